@@ -1,0 +1,2 @@
+//! The `relpose` command line.
+fn main() {}

@@ -1,0 +1,258 @@
+//! Pinhole cameras: intrinsics K, a world-to-camera [`Pose`], and the image size.
+
+use nalgebra::{Matrix3, Matrix3x4, Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::pose::{GeometryError, Pose};
+
+/// The size of an image in pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct ImageSize {
+    /// Width in pixels (columns).
+    pub width: u32,
+    /// Height in pixels (rows).
+    pub height: u32,
+}
+
+impl ImageSize {
+    /// A size of `width` x `height`.
+    pub const fn new(width: u32, height: u32) -> Self {
+        Self { width, height }
+    }
+}
+
+impl std::fmt::Display for ImageSize {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}x{}", self.width, self.height)
+    }
+}
+
+/// Why a camera could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum CameraError {
+    /// The projection matrix had a NaN or infinite entry.
+    #[error("projection matrix has a non-finite entry")]
+    NonFiniteProjection,
+    /// The left 3x3 block of the projection matrix is singular.
+    #[error("projection matrix is rank-deficient (det of its 3x3 block is {det:.3e})")]
+    SingularProjection {
+        /// The determinant of the left 3x3 block.
+        det: f64,
+    },
+    /// The intrinsic matrix is not upper triangular with positive focal lengths.
+    #[error("intrinsic matrix is invalid: {reason}")]
+    InvalidIntrinsics {
+        /// What is wrong.
+        reason: String,
+    },
+    /// The extrinsics were not a rigid transform.
+    #[error(transparent)]
+    Geometry(#[from] GeometryError),
+}
+
+/// A pinhole camera: `u ~ K (R x + t)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Camera {
+    /// Intrinsic matrix, upper triangular, `K[2][2] = 1`, positive diagonal.
+    pub k: Matrix3<f64>,
+    /// World-to-camera pose.
+    pub pose: Pose,
+}
+
+/// Checks that K is a valid intrinsic matrix.
+pub fn check_intrinsics(k: &Matrix3<f64>) -> Result<(), CameraError> {
+    if !k.iter().all(|v| v.is_finite()) {
+        return Err(CameraError::InvalidIntrinsics { reason: "non-finite entry".into() });
+    }
+    if k[(1, 0)] != 0.0 || k[(2, 0)] != 0.0 || k[(2, 1)] != 0.0 {
+        return Err(CameraError::InvalidIntrinsics { reason: "not upper triangular".into() });
+    }
+    if k[(0, 0)] <= 0.0 || k[(1, 1)] <= 0.0 {
+        return Err(CameraError::InvalidIntrinsics {
+            reason: format!("focal lengths must be positive, got fx {} fy {}", k[(0, 0)], k[(1, 1)]),
+        });
+    }
+    if (k[(2, 2)] - 1.0).abs() > 1e-9 {
+        return Err(CameraError::InvalidIntrinsics { reason: format!("K[2][2] is {}, expected 1", k[(2, 2)]) });
+    }
+    Ok(())
+}
+
+/// RQ decomposition of a 3x3 matrix: `m = r q` with r upper triangular, q orthogonal.
+fn rq3(m: &Matrix3<f64>) -> (Matrix3<f64>, Matrix3<f64>) {
+    // With the exchange matrix F: QR of (F m)^T = Q' R' gives m = (F R'^T F) (F Q'^T).
+    let f = Matrix3::new(0.0, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0);
+    let qr = (f * m).transpose().qr();
+    let r = f * qr.r().transpose() * f;
+    let q = f * qr.q().transpose();
+    (r, q)
+}
+
+impl Camera {
+    /// A camera from intrinsics and a pose; K is checked.
+    pub fn new(k: Matrix3<f64>, pose: Pose) -> Result<Self, CameraError> {
+        check_intrinsics(&k)?;
+        Ok(Self { k, pose })
+    }
+
+    /// Decomposes a projection matrix `P ~ K [R | t]` (any scale and sign).
+    ///
+    /// Signs are fixed so that K has a positive diagonal and `det R = +1`; K is scaled to
+    /// `K[2][2] = 1`.
+    pub fn from_projection(p: &Matrix3x4<f64>) -> Result<Self, CameraError> {
+        if !p.iter().all(|v| v.is_finite()) {
+            return Err(CameraError::NonFiniteProjection);
+        }
+        let mut p = *p;
+        let mut m: Matrix3<f64> = p.fixed_view::<3, 3>(0, 0).into_owned();
+        let det = m.determinant();
+        let scale = m.norm();
+        if !(det.abs() > 1e-12 * scale * scale * scale) {
+            return Err(CameraError::SingularProjection { det });
+        }
+        if det < 0.0 {
+            // P and -P are the same camera; pick the sign that makes det R = +1.
+            p = -p;
+            m = -m;
+        }
+        let (mut k, mut r) = rq3(&m);
+        for i in 0..3 {
+            if k[(i, i)] < 0.0 {
+                // K D and D R with D = diag(±1): flip column i of K and row i of R.
+                k.column_mut(i).neg_mut();
+                r.row_mut(i).neg_mut();
+            }
+        }
+        let t = k.lu().solve(&p.column(3).into_owned()).ok_or(CameraError::SingularProjection { det })?;
+        let s = k[(2, 2)];
+        k /= s;
+        k[(1, 0)] = 0.0;
+        k[(2, 0)] = 0.0;
+        k[(2, 1)] = 0.0;
+        k[(2, 2)] = 1.0;
+        let pose = Pose::from_rt(&r, &t)?;
+        Self::new(k, pose)
+    }
+
+    /// The projection matrix `K [R | t]`.
+    pub fn projection(&self) -> Matrix3x4<f64> {
+        self.k * self.pose.matrix3x4()
+    }
+
+    /// The camera centre in world coordinates.
+    pub fn center(&self) -> Vector3<f64> {
+        self.pose.center()
+    }
+
+    /// The optical axis (camera +z) as a world direction.
+    pub fn optical_axis(&self) -> Vector3<f64> {
+        self.pose.rotation.inverse() * Vector3::z()
+    }
+
+    /// Projects a world point to pixels; `None` if it is not in front of the camera.
+    pub fn project(&self, x_world: &Vector3<f64>) -> Option<Vector2<f64>> {
+        let x = self.k * self.pose.apply(x_world);
+        (x.z > 0.0).then(|| Vector2::new(x.x / x.z, x.y / x.z))
+    }
+
+    /// The world point seen at pixel `(u, v)` at depth `depth` (distance along camera z).
+    pub fn unproject(&self, pixel: &Vector2<f64>, depth: f64) -> Vector3<f64> {
+        let fx = self.k[(0, 0)];
+        let fy = self.k[(1, 1)];
+        let s = self.k[(0, 1)];
+        let cx = self.k[(0, 2)];
+        let cy = self.k[(1, 2)];
+        let y = (pixel.y - cy) / fy;
+        let x = (pixel.x - cx - s * y) / fx;
+        let x_cam = Vector3::new(x * depth, y * depth, depth);
+        self.pose.inverse().apply(&x_cam)
+    }
+
+    /// The same camera for an image resized from `from` to `to` (independently per axis).
+    ///
+    /// Pixel centres stay aligned as in every image resampler: `u' = s (u + 0.5) - 0.5`.
+    pub fn resized(&self, from: ImageSize, to: ImageSize) -> Self {
+        let sx = f64::from(to.width) / f64::from(from.width);
+        let sy = f64::from(to.height) / f64::from(from.height);
+        let mut k = self.k;
+        k[(0, 0)] *= sx;
+        k[(0, 1)] *= sx;
+        k[(0, 2)] = sx * (k[(0, 2)] + 0.5) - 0.5;
+        k[(1, 1)] *= sy;
+        k[(1, 2)] = sy * (k[(1, 2)] + 0.5) - 0.5;
+        Self { k, pose: self.pose }
+    }
+
+    /// The same camera for the crop of an image whose top-left pixel is `(x0, y0)`.
+    pub fn cropped(&self, x0: f64, y0: f64) -> Self {
+        let mut k = self.k;
+        k[(0, 2)] -= x0;
+        k[(1, 2)] -= y0;
+        Self { k, pose: self.pose }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+    use nalgebra::UnitQuaternion;
+    use proptest::prelude::*;
+
+    fn sample_camera() -> Camera {
+        let k = Matrix3::new(800.0, 0.5, 320.0, 0.0, 780.0, 240.0, 0.0, 0.0, 1.0);
+        let pose = Pose::new(UnitQuaternion::from_euler_angles(0.2, -0.4, 1.0), Vector3::new(0.1, -0.2, 3.0));
+        Camera::new(k, pose).unwrap()
+    }
+
+    #[test]
+    fn decomposition_recovers_k_r_t_for_any_scale_and_sign() {
+        let cam = sample_camera();
+        for scale in [1.0, -1.0, 1e-3, -250.0] {
+            let back = Camera::from_projection(&(cam.projection() * scale)).unwrap();
+            assert_relative_eq!(back.k, cam.k, epsilon = 1e-9);
+            assert!(back.pose.rotation.angle_to(&cam.pose.rotation) < 1e-12);
+            assert_relative_eq!(back.pose.translation, cam.pose.translation, epsilon = 1e-9);
+        }
+    }
+
+    #[test]
+    fn bad_projections_are_rejected() {
+        let mut p = sample_camera().projection();
+        p[(1, 1)] = f64::NAN;
+        assert_eq!(Camera::from_projection(&p), Err(CameraError::NonFiniteProjection));
+        let mut p = sample_camera().projection();
+        let row0 = p.row(0).into_owned();
+        p.set_row(1, &(row0 * 2.0));
+        assert!(matches!(Camera::from_projection(&p), Err(CameraError::SingularProjection { .. })));
+        assert!(matches!(Camera::from_projection(&Matrix3x4::zeros()), Err(CameraError::SingularProjection { .. })));
+    }
+
+    #[test]
+    fn resize_and_crop_keep_projections_consistent() {
+        let cam = sample_camera();
+        let x = Vector3::new(0.3, 0.2, 1.0);
+        let u = cam.project(&x).unwrap();
+        let from = ImageSize::new(640, 480);
+        let to = ImageSize::new(227, 227);
+        let small = cam.resized(from, to).project(&x).unwrap();
+        let sx = 227.0 / 640.0;
+        let sy = 227.0 / 480.0;
+        assert_relative_eq!(small.x, sx * (u.x + 0.5) - 0.5, epsilon = 1e-9);
+        assert_relative_eq!(small.y, sy * (u.y + 0.5) - 0.5, epsilon = 1e-9);
+        let crop = cam.cropped(10.0, 20.0).project(&x).unwrap();
+        assert_relative_eq!(crop, u - Vector2::new(10.0, 20.0), epsilon = 1e-9);
+    }
+
+    proptest! {
+        #[test]
+        fn unproject_inverts_project(u in 0.0f64..640.0, v in 0.0f64..480.0, d in 0.1f64..50.0) {
+            let cam = sample_camera();
+            let x = cam.unproject(&Vector2::new(u, v), d);
+            let back = cam.project(&x).unwrap();
+            prop_assert!((back - Vector2::new(u, v)).norm() < 1e-6);
+            prop_assert!((cam.pose.apply(&x).z - d).abs() < 1e-9);
+        }
+    }
+}

@@ -1,0 +1,219 @@
+//! The DTU Robot Image (MVS) dataset in its native layout.
+//!
+//! `Calibration/cal18/pos_XXX.txt` holds one 3x4 projection matrix per robot position (world
+//! -> pixel, millimetres, for 1600x1200 images); images are
+//! `Rectified/scanN/rect_XXX_{light}_r5000.png` (light 0-6) or `rect_XXX_max.png`.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::Matrix3x4;
+
+use super::{DatasetError, DepthRange, Scene, View, fit_to_image, image_size_of, numbered_lines, parse_numbers, read_text};
+use crate::camera::{Camera, ImageSize};
+
+/// The image size the DTU calibration is made for.
+pub const CALIBRATION_SIZE: ImageSize = ImageSize::new(1600, 1200);
+
+/// The depth range of the DTU rig in millimetres: the object lies about 425-935 mm in front
+/// of every camera (the range MVSNet's DTU cameras use).
+pub const DEPTH_RANGE: DepthRange = DepthRange { near: 425.0, far: 935.0 };
+
+/// Which lighting of a DTU scan to read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Light {
+    /// One of the seven light positions, 0-6 (`rect_XXX_{i}_r5000.png`).
+    Index(u8),
+    /// The all-lights-on image (`rect_XXX_max.png`), the default.
+    #[default]
+    Max,
+}
+
+impl std::str::FromStr for Light {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "max" => Ok(Light::Max),
+            _ => match s.parse::<u8>() {
+                Ok(i) if i <= 6 => Ok(Light::Index(i)),
+                _ => Err(format!("light must be 0-6 or 'max', got '{s}'")),
+            },
+        }
+    }
+}
+
+impl Light {
+    /// The image file name for a 1-based position.
+    pub fn file_name(self, position: usize) -> String {
+        match self {
+            Light::Index(i) => format!("rect_{position:03}_{i}_r5000.png"),
+            Light::Max => format!("rect_{position:03}_max.png"),
+        }
+    }
+}
+
+/// Reads one `pos_XXX.txt` projection matrix (12 numbers in 3 rows).
+pub fn read_projection(path: &Path) -> Result<Matrix3x4<f64>, DatasetError> {
+    let text = read_text(path)?;
+    let mut values = Vec::with_capacity(12);
+    let mut last_line = 0;
+    for (line_no, line) in numbered_lines(&text) {
+        let numbers = parse_numbers(path, line_no, line)?;
+        if numbers.len() != 4 {
+            return Err(DatasetError::parse(path, line_no, format!("has {} numbers, expected 4", numbers.len())));
+        }
+        values.extend(numbers);
+        last_line = line_no;
+    }
+    if values.len() != 12 {
+        return Err(DatasetError::parse(
+            path,
+            last_line,
+            format!("has {} numbers in all, expected 12 (a 3x4 projection matrix)", values.len()),
+        ));
+    }
+    Ok(Matrix3x4::from_row_slice(&values))
+}
+
+/// The camera of one position file, for [`CALIBRATION_SIZE`] images.
+pub fn read_camera(path: &Path) -> Result<Camera, DatasetError> {
+    let p = read_projection(path)?;
+    Camera::from_projection(&p).map_err(|e| DatasetError::camera(path, 1, e))
+}
+
+/// Path of a position file.
+pub fn position_file(calibration_dir: &Path, position: usize) -> PathBuf {
+    calibration_dir.join(format!("pos_{position:03}.txt"))
+}
+
+/// Loads the rig alone (no images): positions `1..=positions` from a `cal18` folder.
+pub fn load_rig(calibration_dir: &Path, positions: usize) -> Result<Scene, DatasetError> {
+    if positions == 0 {
+        return Err(DatasetError::Missing { message: "the rig needs at least one position".into() });
+    }
+    let views = (1..=positions)
+        .map(|pos| {
+            Ok(View {
+                id: format!("{pos:03}"),
+                image: None,
+                camera: read_camera(&position_file(calibration_dir, pos))?,
+                image_size: CALIBRATION_SIZE,
+                depth_range: Some(DEPTH_RANGE),
+            })
+        })
+        .collect::<Result<Vec<_>, DatasetError>>()?;
+    Ok(Scene { name: format!("dtu-rig-{positions}"), views })
+}
+
+/// Whether a folder looks like a DTU `Rectified/scanN` folder.
+pub fn looks_like_scan(dir: &Path) -> bool {
+    dir.join(Light::Max.file_name(1)).is_file() || (0..=6).any(|i| dir.join(Light::Index(i).file_name(1)).is_file())
+}
+
+/// The default calibration folder of a scan: `scan/../../Calibration/cal18`.
+pub fn default_calibration_dir(scan_dir: &Path) -> PathBuf {
+    scan_dir.join("..").join("..").join("Calibration").join("cal18")
+}
+
+/// Loads a scan: every position whose image exists for `light` (49 or 64 of them).
+///
+/// The calibration is `calibration_dir` or, by default, two levels up. Cameras are rescaled
+/// when an image is not 1600x1200.
+pub fn load_scan(scan_dir: &Path, calibration_dir: Option<&Path>, light: Light) -> Result<Scene, DatasetError> {
+    let calib = calibration_dir.map_or_else(|| default_calibration_dir(scan_dir), Path::to_path_buf);
+    if !calib.is_dir() {
+        return Err(DatasetError::Missing {
+            message: format!(
+                "no DTU calibration folder at {} (give it with --calib DIR)",
+                calib.display()
+            ),
+        });
+    }
+    let mut views = Vec::new();
+    for pos in 1..=64 {
+        let image = scan_dir.join(light.file_name(pos));
+        if !image.is_file() {
+            continue;
+        }
+        let size = image_size_of(&image)?;
+        let camera = fit_to_image(read_camera(&position_file(&calib, pos))?, CALIBRATION_SIZE, size);
+        views.push(View {
+            id: format!("{pos:03}"),
+            image: Some(image),
+            camera,
+            image_size: size,
+            depth_range: Some(DEPTH_RANGE),
+        });
+    }
+    if views.is_empty() {
+        return Err(DatasetError::Missing {
+            message: format!("{} has no DTU images named like {}", scan_dir.display(), light.file_name(1)),
+        });
+    }
+    let name = scan_dir.file_name().map_or_else(|| "dtu".to_string(), |n| n.to_string_lossy().into_owned());
+    Ok(Scene { name, views })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::datasets::test_util::shared_data;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn pos_001_decomposes_to_known_intrinsics() {
+        let cam = read_camera(&shared_data().join("dtu_calibration/cal18/pos_001.txt")).unwrap();
+        assert_relative_eq!(cam.k[(0, 0)], 2892.33, epsilon = 0.01);
+        assert_relative_eq!(cam.k[(1, 1)], 2883.18, epsilon = 0.01);
+        assert_relative_eq!(cam.k[(0, 2)], 823.205, epsilon = 0.001);
+        assert_relative_eq!(cam.k[(1, 2)], 619.071, epsilon = 0.001);
+        let c = cam.center();
+        assert!((c - nalgebra::Vector3::new(190.8, -1.2, 24.3)).norm() < 0.5, "centre {c}");
+        assert_relative_eq!(cam.pose.rotation_matrix().determinant(), 1.0, epsilon = 1e-9);
+    }
+
+    #[test]
+    fn rig_has_64_positions_about_120_mm_apart() {
+        let rig = load_rig(&shared_data().join("dtu_calibration/cal18"), 64).unwrap();
+        assert_eq!(rig.views.len(), 64);
+        let d = (rig.views[0].camera.center() - rig.views[1].camera.center()).norm();
+        assert!((80.0..160.0).contains(&d), "neighbour distance {d}");
+        assert!(load_rig(&shared_data().join("dtu_calibration/cal18"), 65).is_err());
+    }
+
+    #[test]
+    fn bad_position_files_name_file_and_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("pos_001.txt");
+        std::fs::write(&p, "1 2 3 4\n5 6 7 8\n9 10 11\n").unwrap();
+        let msg = read_camera(&p).unwrap_err().to_string();
+        assert!(msg.contains("pos_001.txt:3") && msg.contains("3 numbers, expected 4"), "{msg}");
+        std::fs::write(&p, "1 2 3 4\n5 six 7 8\n9 10 11 12\n").unwrap();
+        let msg = read_camera(&p).unwrap_err().to_string();
+        assert!(msg.contains(":2") && msg.contains("'six'"), "{msg}");
+        std::fs::write(&p, "1 2 3 4\n5 nan 7 8\n9 10 11 12\n").unwrap();
+        assert!(read_camera(&p).unwrap_err().to_string().contains("not a finite number"));
+        std::fs::write(&p, "1 2 3 4\n2 4 6 8\n9 10 11 12\n").unwrap();
+        let msg = read_camera(&p).unwrap_err().to_string();
+        assert!(msg.contains("rank-deficient"), "{msg}");
+        let missing = read_camera(&dir.path().join("pos_002.txt")).unwrap_err().to_string();
+        assert!(missing.contains("pos_002.txt"), "{missing}");
+    }
+
+    #[test]
+    fn empty_scan_folder_is_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let msg = load_scan(dir.path(), Some(&shared_data().join("dtu_calibration/cal18")), Light::Max)
+            .unwrap_err()
+            .to_string();
+        assert!(msg.contains("no DTU images"), "{msg}");
+        assert!(load_scan(dir.path(), None, Light::Max).unwrap_err().to_string().contains("--calib"));
+    }
+
+    #[test]
+    fn light_parses() {
+        assert_eq!("max".parse::<Light>(), Ok(Light::Max));
+        assert_eq!("3".parse::<Light>(), Ok(Light::Index(3)));
+        assert!("7".parse::<Light>().is_err());
+        assert_eq!(Light::Index(3).file_name(7), "rect_007_3_r5000.png");
+    }
+}

@@ -1,0 +1,217 @@
+//! Dataset readers. Each returns a [`Scene`]: images with calibrated cameras in the project
+//! convention (world -> camera, OpenCV axes). Converters from other conventions live here
+//! and nowhere else.
+
+pub mod bundler;
+pub mod dtu;
+pub mod middlebury;
+pub mod mvsnet;
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::camera::{Camera, CameraError, ImageSize};
+
+/// Why a dataset could not be read. Every variant names the file (and line where there is one).
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum DatasetError {
+    /// A file could not be opened or read.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A file's content is malformed.
+    #[error("{path}:{line}: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number (0 when the problem is the file as a whole).
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// A camera in a file is invalid (singular projection, not a rotation, ...).
+    #[error("{path}:{line}: invalid camera: {source}")]
+    Camera {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number where the camera starts.
+        line: usize,
+        /// Why.
+        #[source]
+        source: CameraError,
+    },
+    /// An image's size could not be read.
+    #[error("cannot read the size of image {path}: {message}")]
+    Image {
+        /// The image.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+    /// Something a layout needs is not there.
+    #[error("{message}")]
+    Missing {
+        /// What was looked for, and where.
+        message: String,
+    },
+}
+
+impl DatasetError {
+    pub(crate) fn io(path: &Path, source: std::io::Error) -> Self {
+        Self::Io { path: path.to_path_buf(), source }
+    }
+    pub(crate) fn parse(path: &Path, line: usize, message: impl Into<String>) -> Self {
+        Self::Parse { path: path.to_path_buf(), line, message: message.into() }
+    }
+    pub(crate) fn camera(path: &Path, line: usize, source: impl Into<CameraError>) -> Self {
+        Self::Camera { path: path.to_path_buf(), line, source: source.into() }
+    }
+}
+
+/// The depth range in which a camera sees the scene (distances along the camera's z axis).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DepthRange {
+    /// Nearest depth.
+    pub near: f64,
+    /// Farthest depth.
+    pub far: f64,
+}
+
+/// One calibrated view of a scene.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct View {
+    /// Identifier from the dataset (file stem or position number).
+    pub id: String,
+    /// The image, if the dataset has one for this view.
+    pub image: Option<PathBuf>,
+    /// Camera for an image of `image_size`.
+    pub camera: Camera,
+    /// Size of the image the camera is calibrated for (the image's actual size where known).
+    pub image_size: ImageSize,
+    /// Depth range from the dataset, if it has one.
+    pub depth_range: Option<DepthRange>,
+}
+
+/// A set of calibrated views of one scene.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Scene {
+    /// Scene name (usually the folder name).
+    pub name: String,
+    /// The views, in dataset order.
+    pub views: Vec<View>,
+}
+
+/// The size of an image file, read from its header only.
+pub fn image_size_of(path: &Path) -> Result<ImageSize, DatasetError> {
+    let (width, height) = image::image_dimensions(path)
+        .map_err(|e| DatasetError::Image { path: path.to_path_buf(), message: e.to_string() })?;
+    Ok(ImageSize::new(width, height))
+}
+
+/// Reads a whole text file.
+pub(crate) fn read_text(path: &Path) -> Result<String, DatasetError> {
+    std::fs::read_to_string(path).map_err(|e| DatasetError::io(path, e))
+}
+
+/// Parses whitespace-separated numbers of one line; errors name the token.
+pub(crate) fn parse_numbers(path: &Path, line_no: usize, line: &str) -> Result<Vec<f64>, DatasetError> {
+    line.split_whitespace()
+        .map(|tok| {
+            let v: f64 = tok
+                .parse()
+                .map_err(|_| DatasetError::parse(path, line_no, format!("'{tok}' is not a number")))?;
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(DatasetError::parse(path, line_no, format!("'{tok}' is not a finite number")))
+            }
+        })
+        .collect()
+}
+
+/// Non-empty lines with their 1-based numbers.
+pub(crate) fn numbered_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
+    text.lines().enumerate().map(|(i, l)| (i + 1, l.trim())).filter(|(_, l)| !l.is_empty())
+}
+
+/// Returns the camera rescaled to the actual image size when it differs from the
+/// calibration size.
+pub(crate) fn fit_to_image(camera: Camera, calibrated: ImageSize, actual: ImageSize) -> Camera {
+    if calibrated == actual { camera } else { camera.resized(calibrated, actual) }
+}
+
+/// The dataset layouts [`load`] recognises.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Layout {
+    /// DTU native (`Rectified/scanN` with `Calibration/cal18`).
+    Dtu,
+    /// MVSNet (`cams/`, `images/`, `pair.txt`).
+    MvsNet,
+    /// Middlebury `*_par.txt`.
+    Middlebury(PathBuf),
+    /// Bundler v0.3 / 1DSfM (`list.txt` + `bundle.out`).
+    Bundler,
+}
+
+/// Detects the layout of a folder (or a Middlebury `*_par.txt` file).
+pub fn detect(path: &Path) -> Result<Layout, DatasetError> {
+    if path.is_file() {
+        if path.to_string_lossy().ends_with("_par.txt") {
+            return Ok(Layout::Middlebury(path.to_path_buf()));
+        }
+        return Err(DatasetError::Missing {
+            message: format!("{} is a file but not a Middlebury *_par.txt", path.display()),
+        });
+    }
+    if !path.is_dir() {
+        return Err(DatasetError::Missing { message: format!("{} does not exist", path.display()) });
+    }
+    if path.join("cams").is_dir() {
+        return Ok(Layout::MvsNet);
+    }
+    if path.join("list.txt").is_file() {
+        return Ok(Layout::Bundler);
+    }
+    if let Some(par) = middlebury::find_par_file(path) {
+        return Ok(Layout::Middlebury(par));
+    }
+    if dtu::looks_like_scan(path) {
+        return Ok(Layout::Dtu);
+    }
+    Err(DatasetError::Missing {
+        message: format!(
+            "{} holds no dataset: looked for cams/ (MVSNet), list.txt (Bundler/1DSfM), a *_par.txt \
+             (Middlebury) and rect_XXX_*.png images (DTU)",
+            path.display()
+        ),
+    })
+}
+
+/// Loads a scene with the detected layout and each reader's defaults.
+pub fn load(path: &Path) -> Result<Scene, DatasetError> {
+    match detect(path)? {
+        Layout::Dtu => dtu::load_scan(path, None, dtu::Light::default()),
+        Layout::MvsNet => mvsnet::load(path),
+        Layout::Middlebury(par) => middlebury::load(&par),
+        Layout::Bundler => bundler::load(path),
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod test_util {
+    use std::path::PathBuf;
+
+    /// `../shared/data` beside the repository (the real data the tests run on).
+    pub fn shared_data() -> PathBuf {
+        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data");
+        assert!(p.is_dir(), "the real test data is missing: expected {}", p.display());
+        p
+    }
+}

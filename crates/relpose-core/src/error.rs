@@ -1,0 +1,33 @@
+//! The crate-level error type: every module's error converts into it.
+
+use std::path::PathBuf;
+
+/// Any error of relpose-core.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// A geometric quantity was degenerate or not finite.
+    #[error(transparent)]
+    Geometry(#[from] crate::pose::GeometryError),
+    /// A camera could not be built.
+    #[error(transparent)]
+    Camera(#[from] crate::camera::CameraError),
+    /// A dataset could not be read.
+    #[error(transparent)]
+    Dataset(#[from] crate::datasets::DatasetError),
+    /// A metric could not be computed.
+    #[error(transparent)]
+    Metrics(#[from] crate::metrics::MetricsError),
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// `Result` with the crate's [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;

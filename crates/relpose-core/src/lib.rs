@@ -1,0 +1,22 @@
+//! relpose-core: relative camera pose estimation between two images.
+//!
+//! Conventions (one truth for the whole project):
+//! - A camera pose maps world to camera: `x_cam = R x_world + t`, centre `c = -R^T t`,
+//!   OpenCV axes (x right, y down, z forward), pixels from the top-left with the centre of
+//!   the first pixel at (0, 0).
+//! - The relative pose of a pair (1, 2) maps camera 1 to camera 2: `x_2 = R x_1 + t`, so
+//!   `R = R2 R1^T`, `t = t2 - R t1`, reported with `|t| = 1` (as OpenCV `recoverPose`).
+//! - Quaternions are Hamilton, ordered (w, x, y, z), sign fixed to `w >= 0`.
+//! - ROE = `2 acos(|<q_est, q_gt>|)` and RTE = `acos(<t_est, t_gt>)`, both in degrees.
+
+pub mod camera;
+pub mod datasets;
+pub mod error;
+
+pub mod metrics;
+
+pub mod pose;
+
+pub use camera::{Camera, ImageSize};
+pub use error::{Error, Result};
+pub use pose::{Pose, RelativePose};

@@ -1,0 +1,277 @@
+//! Pose-error metrics (ROE, RTE) and their summaries, as in Melekhov et al. 2017.
+
+use serde::{Deserialize, Serialize};
+
+/// The error a failed estimate counts as, in degrees (the worst possible angle).
+pub const FAILURE_ERROR_DEG: f64 = 180.0;
+
+/// The thresholds whose shares a summary reports, in degrees.
+pub const THRESHOLDS_DEG: [f64; 4] = [5.0, 10.0, 20.0, 30.0];
+
+/// Why a metric could not be computed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum MetricsError {
+    /// An input vector had zero length or a non-finite component.
+    #[error("{what} must be finite and non-zero, got {values:?}")]
+    InvalidInput {
+        /// Which input.
+        what: &'static str,
+        /// Its values.
+        values: Vec<f64>,
+    },
+    /// A summary or curve was asked of no errors.
+    #[error("no errors to summarise")]
+    Empty,
+    /// An error value was negative or not finite.
+    #[error("error value {value} at index {index} is not an angle in [0, 180]")]
+    InvalidError {
+        /// Position in the input.
+        index: usize,
+        /// The value.
+        value: f64,
+    },
+}
+
+fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+fn checked(what: &'static str, v: &[f64]) -> Result<f64, MetricsError> {
+    let n = norm(v);
+    if v.iter().all(|x| x.is_finite()) && n > 0.0 {
+        Ok(n)
+    } else {
+        Err(MetricsError::InvalidInput { what, values: v.to_vec() })
+    }
+}
+
+/// ROE: the angle of the rotation between two quaternions (w, x, y, z), in degrees.
+///
+/// Equal to `2 acos(|<q_est, q_gt>|)` for unit inputs, computed as
+/// `2 atan2(|imag(q_est^-1 q_gt)|, |real(q_est^-1 q_gt)|)` so that it stays accurate near
+/// 0 and 180 degrees. Inputs are normalised first; the sign of either is irrelevant.
+pub fn rotation_error_deg(q_est: [f64; 4], q_gt: [f64; 4]) -> Result<f64, MetricsError> {
+    let na = checked("estimated quaternion", &q_est)?;
+    let nb = checked("ground-truth quaternion", &q_gt)?;
+    let a = q_est.map(|x| x / na);
+    let b = q_gt.map(|x| x / nb);
+    // conj(a) * b
+    let (aw, ax, ay, az) = (a[0], -a[1], -a[2], -a[3]);
+    let (bw, bx, by, bz) = (b[0], b[1], b[2], b[3]);
+    let w = aw * bw - ax * bx - ay * by - az * bz;
+    let x = aw * bx + ax * bw + ay * bz - az * by;
+    let y = aw * by - ax * bz + ay * bw + az * bx;
+    let z = aw * bz + ax * by - ay * bx + az * bw;
+    let imag = norm(&[x, y, z]);
+    Ok((2.0 * imag.atan2(w.abs())).to_degrees())
+}
+
+/// RTE: the angle between two translation directions, in degrees (`acos(<t_est, t_gt>)`).
+///
+/// Inputs are normalised first; computed as `atan2(|a x b|, a . b)` for accuracy at 0 and 180.
+pub fn translation_angle_error_deg(t_est: [f64; 3], t_gt: [f64; 3]) -> Result<f64, MetricsError> {
+    let na = checked("estimated translation", &t_est)?;
+    let nb = checked("ground-truth translation", &t_gt)?;
+    let a = t_est.map(|x| x / na);
+    let b = t_gt.map(|x| x / nb);
+    let cross = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+    let dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    Ok(norm(&cross).atan2(dot).to_degrees())
+}
+
+/// The share of errors at or under a threshold.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ThresholdShare {
+    /// Threshold in degrees.
+    pub threshold_deg: f64,
+    /// Share of errors `<= threshold_deg`, in [0, 1].
+    pub share: f64,
+}
+
+/// Summary statistics of a set of angular errors in degrees.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ErrorSummary {
+    /// Number of errors.
+    pub count: usize,
+    /// Median.
+    pub median_deg: f64,
+    /// Mean.
+    pub mean_deg: f64,
+    /// 25th percentile.
+    pub p25_deg: f64,
+    /// 75th percentile.
+    pub p75_deg: f64,
+    /// 90th percentile.
+    pub p90_deg: f64,
+    /// Largest error.
+    pub max_deg: f64,
+    /// Shares under 5, 10, 20 and 30 degrees.
+    pub under: Vec<ThresholdShare>,
+}
+
+fn validated_sorted(errors: &[f64]) -> Result<Vec<f64>, MetricsError> {
+    if errors.is_empty() {
+        return Err(MetricsError::Empty);
+    }
+    if let Some((index, &value)) = errors.iter().enumerate().find(|(_, e)| !(e.is_finite() && **e >= 0.0)) {
+        return Err(MetricsError::InvalidError { index, value });
+    }
+    let mut sorted = errors.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    Ok(sorted)
+}
+
+/// Percentile `p` in [0, 100] of sorted data, with linear interpolation (numpy's default).
+fn percentile_sorted(sorted: &[f64], p: f64) -> f64 {
+    let pos = (p / 100.0) * (sorted.len() - 1) as f64;
+    let lo = pos.floor() as usize;
+    let hi = pos.ceil() as usize;
+    sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo as f64)
+}
+
+/// The share of `sorted` errors that are `<= threshold`.
+fn share_at_most(sorted: &[f64], threshold: f64) -> f64 {
+    sorted.partition_point(|&e| e <= threshold) as f64 / sorted.len() as f64
+}
+
+impl ErrorSummary {
+    /// Summarises errors in degrees (failures should already be counted as 180).
+    pub fn from_errors(errors: &[f64]) -> Result<Self, MetricsError> {
+        let sorted = validated_sorted(errors)?;
+        Ok(Self {
+            count: sorted.len(),
+            median_deg: percentile_sorted(&sorted, 50.0),
+            mean_deg: sorted.iter().sum::<f64>() / sorted.len() as f64,
+            p25_deg: percentile_sorted(&sorted, 25.0),
+            p75_deg: percentile_sorted(&sorted, 75.0),
+            p90_deg: percentile_sorted(&sorted, 90.0),
+            max_deg: sorted[sorted.len() - 1],
+            under: THRESHOLDS_DEG
+                .iter()
+                .map(|&t| ThresholdShare { threshold_deg: t, share: share_at_most(&sorted, t) })
+                .collect(),
+        })
+    }
+
+    /// The share at or under `threshold_deg`, if it is one of [`THRESHOLDS_DEG`].
+    pub fn share_under(&self, threshold_deg: f64) -> Option<f64> {
+        self.under.iter().find(|s| s.threshold_deg == threshold_deg).map(|s| s.share)
+    }
+}
+
+/// A percentile in [0, 100] of errors, linearly interpolated.
+pub fn percentile(errors: &[f64], p: f64) -> Result<f64, MetricsError> {
+    let sorted = validated_sorted(errors)?;
+    Ok(percentile_sorted(&sorted, p.clamp(0.0, 100.0)))
+}
+
+/// One point of a normalised cumulative histogram.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CurvePoint {
+    /// Upper edge of the bin, in degrees.
+    pub error_deg: f64,
+    /// Share of errors `<= error_deg`, in [0, 1].
+    pub share: f64,
+}
+
+/// The normalised cumulative histogram of the paper's figures: for bin edges
+/// `step, 2 step, ..., max_deg`, the share of errors at or under each edge.
+pub fn cumulative_curve(errors: &[f64], step_deg: f64, max_deg: f64) -> Result<Vec<CurvePoint>, MetricsError> {
+    let sorted = validated_sorted(errors)?;
+    let step = if step_deg.is_finite() && step_deg > 0.0 { step_deg } else { 1.0 };
+    let bins = (max_deg / step).ceil().max(1.0) as usize;
+    Ok((0..=bins)
+        .map(|i| {
+            let edge = (i as f64 * step).min(max_deg.max(step));
+            CurvePoint { error_deg: edge, share: share_at_most(&sorted, edge) }
+        })
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+    use nalgebra::{UnitQuaternion, Vector3};
+    use proptest::prelude::*;
+
+    fn q(axis_angle: [f64; 3]) -> [f64; 4] {
+        let q = UnitQuaternion::from_scaled_axis(Vector3::from(axis_angle));
+        [q.w, q.i, q.j, q.k]
+    }
+
+    #[test]
+    fn rotation_error_known_values() {
+        let id = [1.0, 0.0, 0.0, 0.0];
+        assert_eq!(rotation_error_deg(id, id).unwrap(), 0.0);
+        assert_relative_eq!(rotation_error_deg(id, q([0.0, 0.0, 0.5f64.to_radians()])).unwrap(), 0.5, epsilon = 1e-10);
+        assert_relative_eq!(rotation_error_deg(id, [0.0, 1.0, 0.0, 0.0]).unwrap(), 180.0, epsilon = 1e-12);
+        // Tiny angles stay accurate where acos would round to zero.
+        let tiny = rotation_error_deg(id, q([1e-9, 0.0, 0.0])).unwrap();
+        assert_relative_eq!(tiny, 1e-9f64.to_degrees(), max_relative = 1e-6);
+        // Sign of the quaternion does not matter.
+        let a = q([0.1, 0.2, 0.3]);
+        assert!(rotation_error_deg(a, a.map(|x| -x)).unwrap() < 1e-12);
+        assert!(rotation_error_deg([0.0; 4], id).is_err());
+        assert!(rotation_error_deg([f64::NAN, 0.0, 0.0, 0.0], id).is_err());
+    }
+
+    #[test]
+    fn translation_error_known_values() {
+        assert_eq!(translation_angle_error_deg([1.0, 0.0, 0.0], [2.0, 0.0, 0.0]).unwrap(), 0.0);
+        assert_relative_eq!(translation_angle_error_deg([1.0, 0.0, 0.0], [0.0, 1.0, 0.0]).unwrap(), 90.0);
+        assert_relative_eq!(translation_angle_error_deg([1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]).unwrap(), 180.0);
+        let tiny = translation_angle_error_deg([1.0, 0.0, 0.0], [1.0, 1e-10, 0.0]).unwrap();
+        assert_relative_eq!(tiny, 1e-10f64.to_degrees(), max_relative = 1e-6);
+        assert!(translation_angle_error_deg([0.0; 3], [1.0, 0.0, 0.0]).is_err());
+    }
+
+    #[test]
+    fn summary_known_values() {
+        let s = ErrorSummary::from_errors(&[1.0, 3.0, 8.0, 15.0, 25.0, 180.0]).unwrap();
+        assert_eq!(s.count, 6);
+        assert_relative_eq!(s.median_deg, 11.5);
+        assert_relative_eq!(s.mean_deg, 232.0 / 6.0);
+        assert_eq!(s.share_under(5.0), Some(2.0 / 6.0));
+        assert_eq!(s.share_under(10.0), Some(3.0 / 6.0));
+        assert_eq!(s.share_under(30.0), Some(5.0 / 6.0));
+        assert_eq!(s.max_deg, 180.0);
+        assert_eq!(ErrorSummary::from_errors(&[]), Err(MetricsError::Empty));
+        assert!(matches!(ErrorSummary::from_errors(&[1.0, f64::NAN]), Err(MetricsError::InvalidError { index: 1, .. })));
+    }
+
+    #[test]
+    fn curve_is_cumulative_and_normalised() {
+        let c = cumulative_curve(&[0.5, 1.5, 1.5, 9.0], 1.0, 10.0).unwrap();
+        assert_eq!(c.len(), 11);
+        assert_eq!(c[0], CurvePoint { error_deg: 0.0, share: 0.0 });
+        assert_eq!(c[1].share, 0.25);
+        assert_eq!(c[2].share, 0.75);
+        assert_eq!(c[10].share, 1.0);
+    }
+
+    proptest! {
+        #[test]
+        fn rotation_error_is_symmetric(a in prop::array::uniform3(-3.0f64..3.0), b in prop::array::uniform3(-3.0f64..3.0)) {
+            let (qa, qb) = (q(a), q(b));
+            let ab = rotation_error_deg(qa, qb).unwrap();
+            let ba = rotation_error_deg(qb, qa).unwrap();
+            prop_assert!((ab - ba).abs() < 1e-9);
+            prop_assert!((0.0..=180.0).contains(&ab));
+            // Matches the definition 2 acos |<qa, qb>|.
+            let dot: f64 = qa.iter().zip(qb.iter()).map(|(x, y)| x * y).sum();
+            let def = 2.0 * dot.abs().min(1.0).acos().to_degrees();
+            prop_assert!((ab - def).abs() < 1e-5);
+        }
+
+        #[test]
+        fn translation_error_is_symmetric(a in prop::array::uniform3(-1.0f64..1.0), b in prop::array::uniform3(-1.0f64..1.0)) {
+            prop_assume!(norm(&a) > 1e-3 && norm(&b) > 1e-3);
+            let ab = translation_angle_error_deg(a, b).unwrap();
+            let ba = translation_angle_error_deg(b, a).unwrap();
+            prop_assert!((ab - ba).abs() < 1e-9);
+            prop_assert!((0.0..=180.0).contains(&ab));
+        }
+    }
+}
