@@ -1,2 +1,43 @@
-//! The `relpose` command line.
-fn main() {}
+//! The `relpose` command line: each subcommand parses its arguments, calls the core and
+//! formats the result. Errors reach the user as one sentence and exit code 1.
+
+mod commands;
+
+use clap::{Parser, Subcommand};
+
+/// Relative camera pose estimation from two images.
+#[derive(Parser)]
+#[command(name = "relpose", version, about, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// List the view pairs of a dataset whose frusta overlap, with ground-truth relative poses.
+    Pairs(commands::pairs::Args),
+    /// Render synthetic multi-view scenes with exact ground truth.
+    Synth(commands::synth::Args),
+    /// Estimate the relative pose of image pairs with a model.
+    Infer(commands::infer::Args),
+    /// Evaluate a model on a pair list with ground truth.
+    Eval(commands::eval::Args),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Pairs(args) => commands::pairs::run(args),
+        Command::Synth(args) => commands::synth::run(args),
+        Command::Infer(args) => commands::infer::run(args),
+        Command::Eval(args) => commands::eval::run(args),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {}", commands::one_sentence(&e));
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -1,1 +1,16 @@
-//! Python bindings.
+//! Python bindings of relpose-core: one submodule per core module, each registering its
+//! functions and classes on the extension module `relpose._relpose`.
+
+use pyo3::prelude::*;
+
+mod model;
+mod synth;
+
+/// The compiled part of the `relpose` package.
+#[pymodule]
+fn _relpose(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    model::register(m)?;
+    synth::register(m)?;
+    Ok(())
+}
