@@ -6,8 +6,8 @@ maps camera 1 to camera 2, ``x_2 = R x_1 + t`` with ``|t| = 1``; quaternions are
 (w, x, y, z) with ``w >= 0``; angles are in degrees.
 """
 
-from relpose import _relpose
+from relpose import datasets, errors, metrics
+from relpose._relpose import RelativePose, __version__
+from relpose.errors import RelposeError
 
-__version__ = _relpose.__version__
-
-__all__ = ["__version__"]
+__all__ = ["RelativePose", "RelposeError", "__version__", "datasets", "errors", "metrics"]

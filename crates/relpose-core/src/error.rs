@@ -18,6 +18,9 @@ pub enum Error {
     /// A metric could not be computed.
     #[error(transparent)]
     Metrics(#[from] crate::metrics::MetricsError),
+    /// Pairs could not be generated.
+    #[error(transparent)]
+    Pairs(#[from] crate::pairs::PairsError),
     /// A file could not be read or written.
     #[error("{path}: {source}")]
     Io {

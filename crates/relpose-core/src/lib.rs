@@ -12,11 +12,12 @@
 pub mod camera;
 pub mod datasets;
 pub mod error;
-
+pub mod frustum;
 pub mod metrics;
-
+pub mod pairs;
 pub mod pose;
 
 pub use camera::{Camera, ImageSize};
+pub use nalgebra;
 pub use error::{Error, Result};
 pub use pose::{Pose, RelativePose};

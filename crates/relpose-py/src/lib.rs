@@ -3,14 +3,21 @@
 
 use pyo3::prelude::*;
 
+mod datasets;
+mod errors;
+mod metrics;
 mod model;
+mod pose;
 mod synth;
 
 /// The compiled part of the `relpose` package.
 #[pymodule]
 fn _relpose(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    datasets::register(m)?;
+    metrics::register(m)?;
     model::register(m)?;
+    pose::register(m)?;
     synth::register(m)?;
     Ok(())
 }

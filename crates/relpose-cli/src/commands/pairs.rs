@@ -1,10 +1,164 @@
-//! `relpose pairs` (placeholder until implemented).
+//! `relpose pairs`: the view pairs of a dataset whose frusta overlap, with ground truth.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use relpose_core::datasets::{self, DepthRange, Scene, dtu};
+use relpose_core::pairs::{self, PairOptions, PairRecord};
+
+/// Output format of pair and estimate lists.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Format {
+    /// A JSON array of records.
+    Json,
+    /// CSV with one row per record.
+    Csv,
+}
 
 /// Arguments of `relpose pairs`.
 #[derive(clap::Args)]
-pub struct Args {}
+#[command(group(clap::ArgGroup::new("dataset").required(true).args(["path", "dtu", "rig", "mvsnet", "middlebury", "bundler"])))]
+pub struct Args {
+    /// A dataset folder (or Middlebury *_par.txt) whose layout is detected.
+    path: Option<PathBuf>,
+    /// A DTU scan folder (`Rectified/scanN`); calibration two levels up unless --calib.
+    #[arg(long, value_name = "DIR")]
+    dtu: Option<PathBuf>,
+    /// The DTU calibration folder (`Calibration/cal18`) for --dtu.
+    #[arg(long, value_name = "DIR")]
+    calib: Option<PathBuf>,
+    /// DTU lighting: 0-6 or max.
+    #[arg(long, default_value = "max")]
+    light: dtu::Light,
+    /// The DTU rig without images (use with --positions): from a calibration folder, or
+    /// the calibration shipped with relpose when no folder is given.
+    #[arg(long, value_name = "DIR", num_args = 0..=1)]
+    rig: Option<Option<PathBuf>>,
+    /// Number of rig positions for --rig (49 or 64).
+    #[arg(long, default_value_t = 49)]
+    positions: usize,
+    /// An MVSNet folder (cams/, images/, pair.txt).
+    #[arg(long, value_name = "DIR")]
+    mvsnet: Option<PathBuf>,
+    /// A Middlebury *_par.txt file.
+    #[arg(long, value_name = "FILE")]
+    middlebury: Option<PathBuf>,
+    /// A Bundler v0.3 / 1DSfM folder (list.txt + gt_bundle.out or bundle.out).
+    #[arg(long, value_name = "DIR")]
+    bundler: Option<PathBuf>,
+    /// Keep pairs whose frustum overlap (intersection over the smaller frustum) is at least this.
+    #[arg(long, default_value_t = pairs::DEFAULT_MIN_OVERLAP)]
+    min_overlap: f64,
+    /// Near plane of every frustum (dataset units), overriding the dataset's depth range.
+    #[arg(long, requires = "far")]
+    near: Option<f64>,
+    /// Far plane of every frustum (dataset units).
+    #[arg(long, requires = "near")]
+    far: Option<f64>,
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = Format::Json)]
+    format: Format,
+    /// Output file (default: standard output).
+    #[arg(long, short)]
+    out: Option<PathBuf>,
+}
+
+fn load_scene(args: &Args) -> Result<Scene> {
+    let scene = if let Some(dir) = &args.dtu {
+        dtu::load_scan(dir, args.calib.as_deref(), args.light)
+            .with_context(|| format!("reading DTU scan {}", dir.display()))?
+    } else if let Some(rig) = &args.rig {
+        match rig {
+            Some(dir) => dtu::load_rig(dir, args.positions).with_context(|| format!("reading DTU rig {}", dir.display()))?,
+            None => dtu::bundled_rig(args.positions).context("reading the bundled DTU rig")?,
+        }
+    } else if let Some(dir) = &args.mvsnet {
+        datasets::mvsnet::load(dir).with_context(|| format!("reading MVSNet folder {}", dir.display()))?
+    } else if let Some(file) = &args.middlebury {
+        datasets::middlebury::load(file).with_context(|| format!("reading Middlebury file {}", file.display()))?
+    } else if let Some(dir) = &args.bundler {
+        datasets::bundler::load(dir).with_context(|| format!("reading Bundler folder {}", dir.display()))?
+    } else if let Some(path) = &args.path {
+        datasets::load(path).with_context(|| format!("reading {}", path.display()))?
+    } else {
+        bail!("no dataset given")
+    };
+    Ok(scene)
+}
 
 /// Runs `relpose pairs`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("relpose pairs is not implemented yet")
+pub fn run(args: Args) -> Result<()> {
+    let scene = load_scene(&args)?;
+    let mut options = PairOptions::default().with_min_overlap(args.min_overlap);
+    if let (Some(near), Some(far)) = (args.near, args.far) {
+        options = options.with_depth_range(DepthRange { near, far });
+    }
+    let records = pairs::generate(&scene, &options).context("computing pairs")?;
+    eprintln!(
+        "{}: {} views, {} pairs with overlap >= {}",
+        scene.name,
+        scene.views.len(),
+        records.len(),
+        args.min_overlap
+    );
+    write_output(args.out.as_ref(), |w| match args.format {
+        Format::Json => write_json(w, &records),
+        Format::Csv => write_csv(w, &records),
+    })
+}
+
+/// Writes to a file or standard output.
+pub fn write_output(out: Option<&PathBuf>, write: impl FnOnce(&mut dyn Write) -> Result<()>) -> Result<()> {
+    match out {
+        Some(path) => {
+            let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+            let mut w = std::io::BufWriter::new(file);
+            write(&mut w)?;
+            w.flush().with_context(|| format!("writing {}", path.display()))
+        }
+        None => {
+            let stdout = std::io::stdout();
+            let mut w = stdout.lock();
+            write(&mut w)?;
+            w.flush().context("writing to standard output")
+        }
+    }
+}
+
+fn write_json(w: &mut dyn Write, records: &[PairRecord]) -> Result<()> {
+    serde_json::to_writer_pretty(&mut *w, records).context("writing JSON")?;
+    writeln!(w).context("writing JSON")
+}
+
+fn write_csv(w: &mut dyn Write, records: &[PairRecord]) -> Result<()> {
+    let mut csv = csv::Writer::from_writer(w);
+    let mut header: Vec<String> = ["scene", "index_a", "index_b", "id_a", "id_b", "image_a", "image_b", "width_a", "height_a", "width_b", "height_b"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    header.extend((0..9).map(|i| format!("k_a_{i}")));
+    header.extend((0..9).map(|i| format!("k_b_{i}")));
+    header.extend(["q_w", "q_x", "q_y", "q_z", "t_x", "t_y", "t_z", "overlap", "baseline", "axis_angle_deg"].map(String::from));
+    csv.write_record(&header).context("writing CSV")?;
+    let path = |p: &Option<PathBuf>| p.as_ref().map_or_else(String::new, |p| p.display().to_string());
+    for r in records {
+        let mut row = vec![
+            r.scene.clone(),
+            r.index_a.to_string(),
+            r.index_b.to_string(),
+            r.id_a.clone(),
+            r.id_b.clone(),
+            path(&r.image_a),
+            path(&r.image_b),
+            r.size_a[0].to_string(),
+            r.size_a[1].to_string(),
+            r.size_b[0].to_string(),
+            r.size_b[1].to_string(),
+        ];
+        row.extend(r.k_a.iter().chain(&r.k_b).chain(&r.q).chain(&r.t).map(|v| v.to_string()));
+        row.extend([r.overlap, r.baseline, r.axis_angle_deg].map(|v| v.to_string()));
+        csv.write_record(&row).context("writing CSV")?;
+    }
+    csv.flush().context("writing CSV")
 }

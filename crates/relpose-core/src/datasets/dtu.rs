@@ -53,10 +53,14 @@ impl Light {
 
 /// Reads one `pos_XXX.txt` projection matrix (12 numbers in 3 rows).
 pub fn read_projection(path: &Path) -> Result<Matrix3x4<f64>, DatasetError> {
-    let text = read_text(path)?;
+    parse_projection(path, &read_text(path)?)
+}
+
+/// Parses the text of a `pos_XXX.txt` file; `path` names it in errors.
+pub fn parse_projection(path: &Path, text: &str) -> Result<Matrix3x4<f64>, DatasetError> {
     let mut values = Vec::with_capacity(12);
     let mut last_line = 0;
-    for (line_no, line) in numbered_lines(&text) {
+    for (line_no, line) in numbered_lines(text) {
         let numbers = parse_numbers(path, line_no, line)?;
         if numbers.len() != 4 {
             return Err(DatasetError::parse(path, line_no, format!("has {} numbers, expected 4", numbers.len())));
@@ -78,6 +82,42 @@ pub fn read_projection(path: &Path) -> Result<Matrix3x4<f64>, DatasetError> {
 pub fn read_camera(path: &Path) -> Result<Camera, DatasetError> {
     let p = read_projection(path)?;
     Camera::from_projection(&p).map_err(|e| DatasetError::camera(path, 1, e))
+}
+
+macro_rules! bundled {
+    ($($n:literal),*) => { [$(include_str!(concat!("../../assets/dtu_cal18/pos_", $n, ".txt"))),*] };
+}
+
+/// The DTU robot's 64 calibration files (`cal18`), shipped with relpose.
+const BUNDLED: [&str; 64] = bundled!(
+    "001", "002", "003", "004", "005", "006", "007", "008", "009", "010", "011", "012", "013", "014", "015", "016",
+    "017", "018", "019", "020", "021", "022", "023", "024", "025", "026", "027", "028", "029", "030", "031", "032",
+    "033", "034", "035", "036", "037", "038", "039", "040", "041", "042", "043", "044", "045", "046", "047", "048",
+    "049", "050", "051", "052", "053", "054", "055", "056", "057", "058", "059", "060", "061", "062", "063", "064"
+);
+
+/// The real DTU rig (positions `1..=positions`, at most 64) from the calibration shipped
+/// with relpose, for 1600x1200 images.
+pub fn bundled_rig(positions: usize) -> Result<Scene, DatasetError> {
+    if positions == 0 || positions > BUNDLED.len() {
+        return Err(DatasetError::Missing { message: format!("the DTU rig has 1 to 64 positions, not {positions}") });
+    }
+    let views = BUNDLED[..positions]
+        .iter()
+        .enumerate()
+        .map(|(i, text)| {
+            let label = PathBuf::from(format!("<bundled>/cal18/pos_{:03}.txt", i + 1));
+            let p = parse_projection(&label, text)?;
+            Ok(View {
+                id: format!("{:03}", i + 1),
+                image: None,
+                camera: Camera::from_projection(&p).map_err(|e| DatasetError::camera(&label, 1, e))?,
+                image_size: CALIBRATION_SIZE,
+                depth_range: Some(DEPTH_RANGE),
+            })
+        })
+        .collect::<Result<Vec<_>, DatasetError>>()?;
+    Ok(Scene { name: format!("dtu-rig-{positions}"), views })
 }
 
 /// Path of a position file.
@@ -207,6 +247,14 @@ mod tests {
             .to_string();
         assert!(msg.contains("no DTU images"), "{msg}");
         assert!(load_scan(dir.path(), None, Light::Max).unwrap_err().to_string().contains("--calib"));
+    }
+
+    #[test]
+    fn bundled_rig_equals_the_shared_calibration() {
+        let shipped = bundled_rig(64).unwrap();
+        let read = load_rig(&shared_data().join("dtu_calibration/cal18"), 64).unwrap();
+        assert_eq!(shipped.views, read.views);
+        assert!(bundled_rig(65).is_err() && bundled_rig(0).is_err());
     }
 
     #[test]

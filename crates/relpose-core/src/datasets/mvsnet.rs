@@ -81,8 +81,11 @@ fn image_for(dir: &Path, id: &str) -> Option<PathBuf> {
         .find(|p| p.is_file())
 }
 
+/// One entry of `pair.txt`: a reference view and its (neighbour, score) list.
+pub type PairFileEntry = (usize, Vec<(usize, f64)>);
+
 /// MVSNet's `pair.txt`: for each view, its neighbours with scores.
-pub fn read_pair_file(path: &Path) -> Result<Vec<(usize, Vec<(usize, f64)>)>, DatasetError> {
+pub fn read_pair_file(path: &Path) -> Result<Vec<PairFileEntry>, DatasetError> {
     let text = read_text(path)?;
     let mut lines = numbered_lines(&text);
     let (no, first) = lines.next().ok_or_else(|| DatasetError::parse(path, 0, "is empty"))?;

@@ -1,0 +1,216 @@
+//! Bindings of `relpose_core::datasets` and `relpose_core::pairs`.
+
+use std::path::PathBuf;
+
+use numpy::{PyArray1, PyArray2, PyArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+use relpose_core::datasets::{self, DepthRange, Scene, View, dtu};
+use relpose_core::nalgebra::Matrix3;
+use relpose_core::pairs::{self, PairOptions};
+
+use crate::errors::to_pyerr;
+
+fn mat3<'py>(py: Python<'py>, m: &Matrix3<f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    PyArray1::from_vec(py, m.transpose().as_slice().to_vec()).reshape([3, 3])
+}
+
+/// One calibrated view: ``id``, ``image`` (path or None), ``K``, ``R``, ``t`` (world ->
+/// camera, ``x_cam = R x_world + t``), ``center``, ``width``, ``height``, ``depth_range``.
+#[pyclass(name = "View", module = "relpose.datasets", frozen)]
+#[derive(Clone)]
+pub struct PyView {
+    inner: View,
+}
+
+#[pymethods]
+impl PyView {
+    /// The view's id in its dataset.
+    #[getter]
+    fn id(&self) -> String {
+        self.inner.id.clone()
+    }
+    /// The image path, or None for a rig without images.
+    #[getter]
+    fn image(&self) -> Option<PathBuf> {
+        self.inner.image.clone()
+    }
+    /// Intrinsics (3x3) for an image of ``width`` x ``height``.
+    #[getter(K)]
+    fn k<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        mat3(py, &self.inner.camera.k)
+    }
+    /// World-to-camera rotation (3x3).
+    #[getter(R)]
+    fn r<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        mat3(py, &self.inner.camera.pose.rotation_matrix())
+    }
+    /// World-to-camera translation.
+    #[getter]
+    fn t<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, self.inner.camera.pose.translation.as_slice())
+    }
+    /// Camera centre in world coordinates.
+    #[getter]
+    fn center<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, self.inner.camera.center().as_slice())
+    }
+    /// Image width in pixels.
+    #[getter]
+    fn width(&self) -> u32 {
+        self.inner.image_size.width
+    }
+    /// Image height in pixels.
+    #[getter]
+    fn height(&self) -> u32 {
+        self.inner.image_size.height
+    }
+    /// (near, far) depths from the dataset, or None.
+    #[getter]
+    fn depth_range(&self) -> Option<(f64, f64)> {
+        self.inner.depth_range.map(|r| (r.near, r.far))
+    }
+    fn __repr__(&self) -> String {
+        format!("View(id={:?}, {}x{}, image={:?})", self.inner.id, self.inner.image_size.width, self.inner.image_size.height, self.inner.image)
+    }
+}
+
+/// A scene: a name and calibrated views (``len(scene)``, ``scene[i]``, iteration).
+#[pyclass(name = "Scene", module = "relpose.datasets", frozen)]
+pub struct PyScene {
+    pub inner: Scene,
+}
+
+#[pymethods]
+impl PyScene {
+    /// The scene's name.
+    #[getter]
+    fn name(&self) -> String {
+        self.inner.name.clone()
+    }
+    /// The views, in dataset order.
+    #[getter]
+    fn views(&self) -> Vec<PyView> {
+        self.inner.views.iter().map(|v| PyView { inner: v.clone() }).collect()
+    }
+    fn __len__(&self) -> usize {
+        self.inner.views.len()
+    }
+    fn __getitem__(&self, index: isize) -> PyResult<PyView> {
+        let n = self.inner.views.len() as isize;
+        let i = if index < 0 { index + n } else { index };
+        if !(0..n).contains(&i) {
+            return Err(pyo3::exceptions::PyIndexError::new_err(format!("view index {index} out of range for {n} views")));
+        }
+        Ok(PyView { inner: self.inner.views[i as usize].clone() })
+    }
+    fn __repr__(&self) -> String {
+        format!("Scene(name={:?}, views={})", self.inner.name, self.inner.views.len())
+    }
+
+    /// The pairs whose truncated frusta overlap by at least ``min_overlap``, as a list of
+    /// dicts in the "Pair list" format of docs/FORMATS.md. ``near``/``far`` override the
+    /// dataset's depth range.
+    #[pyo3(signature = (min_overlap = pairs::DEFAULT_MIN_OVERLAP, near = None, far = None))]
+    fn pairs<'py>(&self, py: Python<'py>, min_overlap: f64, near: Option<f64>, far: Option<f64>) -> PyResult<Bound<'py, PyList>> {
+        let mut options = PairOptions::default().with_min_overlap(min_overlap);
+        match (near, far) {
+            (Some(near), Some(far)) => options = options.with_depth_range(DepthRange { near, far }),
+            (None, None) => {}
+            _ => return Err(pyo3::exceptions::PyValueError::new_err("give both near and far, or neither")),
+        }
+        let records = py.detach(|| pairs::generate(&self.inner, &options)).map_err(to_pyerr)?;
+        let value = serde_json::to_value(&records).map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(e.to_string()))?;
+        match json_to_py(py, &value)?.cast_into::<PyList>() {
+            Ok(list) => Ok(list),
+            Err(_) => Err(pyo3::exceptions::PyRuntimeError::new_err("pair records did not serialise to a list")),
+        }
+    }
+}
+
+/// Converts a JSON value to Python objects (lists, dicts, floats, ints, str, None).
+pub fn json_to_py<'py>(py: Python<'py>, v: &serde_json::Value) -> PyResult<Bound<'py, PyAny>> {
+    use serde_json::Value;
+    Ok(match v {
+        Value::Null => py.None().into_bound(py),
+        Value::Bool(b) => b.into_pyobject(py)?.to_owned().into_any(),
+        Value::Number(n) => match n.as_i64() {
+            Some(i) => i.into_pyobject(py)?.into_any(),
+            None => n.as_f64().unwrap_or(f64::NAN).into_pyobject(py)?.into_any(),
+        },
+        Value::String(s) => s.into_pyobject(py)?.into_any(),
+        Value::Array(a) => {
+            let items = a.iter().map(|x| json_to_py(py, x)).collect::<PyResult<Vec<_>>>()?;
+            PyList::new(py, items)?.into_any()
+        }
+        Value::Object(o) => {
+            let d = PyDict::new(py);
+            for (k, x) in o {
+                d.set_item(k, json_to_py(py, x)?)?;
+            }
+            d.into_any()
+        }
+    })
+}
+
+fn wrap(py: Python<'_>, f: impl FnOnce() -> Result<Scene, datasets::DatasetError> + Send) -> PyResult<PyScene> {
+    py.detach(f).map(|inner| PyScene { inner }).map_err(to_pyerr)
+}
+
+/// Loads a dataset folder (or Middlebury ``*_par.txt``), detecting its layout.
+#[pyfunction]
+fn load(py: Python<'_>, path: PathBuf) -> PyResult<PyScene> {
+    wrap(py, || datasets::load(&path))
+}
+
+/// Loads a DTU scan folder (``Rectified/scanN``); ``calib`` defaults to two levels up;
+/// ``light`` is 0-6 or "max".
+#[pyfunction]
+#[pyo3(signature = (scan, calib = None, light = "max"))]
+fn load_dtu(py: Python<'_>, scan: PathBuf, calib: Option<PathBuf>, light: &str) -> PyResult<PyScene> {
+    let light: dtu::Light = light.parse().map_err(pyo3::exceptions::PyValueError::new_err)?;
+    wrap(py, || dtu::load_scan(&scan, calib.as_deref(), light))
+}
+
+/// Loads the DTU rig (cameras without images, 49 or 64 positions) from a ``cal18``
+/// folder, or the copy shipped with relpose when ``calib`` is None.
+#[pyfunction]
+#[pyo3(signature = (calib = None, positions = 49))]
+fn load_dtu_rig(py: Python<'_>, calib: Option<PathBuf>, positions: usize) -> PyResult<PyScene> {
+    wrap(py, || match &calib {
+        Some(dir) => dtu::load_rig(dir, positions),
+        None => dtu::bundled_rig(positions),
+    })
+}
+
+/// Loads an MVSNet folder (``cams/``, ``images/``, ``pair.txt``).
+#[pyfunction]
+fn load_mvsnet(py: Python<'_>, path: PathBuf) -> PyResult<PyScene> {
+    wrap(py, || datasets::mvsnet::load(&path))
+}
+
+/// Loads a Middlebury ``*_par.txt`` file.
+#[pyfunction]
+fn load_middlebury(py: Python<'_>, path: PathBuf) -> PyResult<PyScene> {
+    wrap(py, || datasets::middlebury::load(&path))
+}
+
+/// Loads a Bundler v0.3 / 1DSfM folder (``list.txt`` + ``gt_bundle.out``/``bundle.out``).
+#[pyfunction]
+fn load_bundler(py: Python<'_>, path: PathBuf) -> PyResult<PyScene> {
+    wrap(py, || datasets::bundler::load(&path))
+}
+
+/// Adds this module's classes and functions to the extension module.
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyScene>()?;
+    m.add_class::<PyView>()?;
+    m.add_function(wrap_pyfunction!(load, m)?)?;
+    m.add_function(wrap_pyfunction!(load_dtu, m)?)?;
+    m.add_function(wrap_pyfunction!(load_dtu_rig, m)?)?;
+    m.add_function(wrap_pyfunction!(load_mvsnet, m)?)?;
+    m.add_function(wrap_pyfunction!(load_middlebury, m)?)?;
+    m.add_function(wrap_pyfunction!(load_bundler, m)?)?;
+    m.add("DEFAULT_MIN_OVERLAP", pairs::DEFAULT_MIN_OVERLAP)?;
+    Ok(())
+}
