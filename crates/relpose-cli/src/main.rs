@@ -14,6 +14,7 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
+#[allow(clippy::large_enum_variant)] // parsed once; the size does not matter
 enum Command {
     /// List the view pairs of a dataset whose frusta overlap, with ground-truth relative poses.
     Pairs(commands::pairs::Args),

@@ -9,6 +9,8 @@
 //! - Quaternions are Hamilton, ordered (w, x, y, z), sign fixed to `w >= 0`.
 //! - ROE = `2 acos(|<q_est, q_gt>|)` and RTE = `acos(<t_est, t_gt>)`, both in degrees.
 
+#![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used, clippy::panic))]
+
 pub mod camera;
 pub mod datasets;
 pub mod error;
