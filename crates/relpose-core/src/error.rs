@@ -18,6 +18,9 @@ pub enum Error {
     /// A metric could not be computed.
     #[error(transparent)]
     Metrics(#[from] crate::metrics::MetricsError),
+    /// An image could not be read or prepared, or a model's input policy not parsed.
+    #[error(transparent)]
+    Preprocess(#[from] crate::preprocess::PreprocessError),
     /// A file could not be read or written.
     #[error("{path}: {source}")]
     Io {

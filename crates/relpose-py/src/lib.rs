@@ -4,6 +4,7 @@
 use pyo3::prelude::*;
 
 mod model;
+mod preprocess;
 mod synth;
 
 /// The compiled part of the `relpose` package.
@@ -11,6 +12,7 @@ mod synth;
 fn _relpose(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     model::register(m)?;
+    preprocess::register(m)?;
     synth::register(m)?;
     Ok(())
 }

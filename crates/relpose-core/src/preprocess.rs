@@ -1,0 +1,661 @@
+//! Image preprocessing for the models: decoding to RGB, resizing and cropping per a model's
+//! [`InputPolicy`], and normalisation into a CHW float tensor.
+//!
+//! The policy is stored in the encoder's ONNX `metadata_props` (docs/FORMATS.md):
+//! `relpose.input_size` (`WxH` or `dynamic`), `relpose.resize` (`squash` or `shorter-crop`),
+//! `relpose.resize_shorter`, `relpose.mean`, `relpose.std`. Training calls the same code through
+//! the Python binding `relpose._relpose.prepare_image`, so the model sees identical inputs in
+//! training and inference.
+//!
+//! Resizing uses `fast_image_resize` with a bilinear convolution filter whose support grows
+//! with the scale factor, so downscaling is antialiased (as PIL's `BILINEAR`).
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use fast_image_resize::images::Image as FirImage;
+use fast_image_resize::{FilterType, PixelType, ResizeAlg, ResizeOptions, Resizer};
+pub use image::RgbImage;
+
+use crate::camera::ImageSize;
+
+/// Metadata key of the input size (`WxH` or `dynamic`).
+pub const KEY_INPUT_SIZE: &str = "relpose.input_size";
+/// Metadata key of the resize mode (`squash` or `shorter-crop`).
+pub const KEY_RESIZE: &str = "relpose.resize";
+/// Metadata key of the shorter side for `shorter-crop`.
+pub const KEY_RESIZE_SHORTER: &str = "relpose.resize_shorter";
+/// Metadata key of the per-channel mean.
+pub const KEY_MEAN: &str = "relpose.mean";
+/// Metadata key of the per-channel standard deviation.
+pub const KEY_STD: &str = "relpose.std";
+
+/// ImageNet per-channel mean of RGB in [0, 1].
+pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+/// ImageNet per-channel standard deviation of RGB in [0, 1].
+pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
+
+/// Why an image could not be read or prepared, or a policy not parsed.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum PreprocessError {
+    /// The image file could not be opened or read.
+    #[error("reading image {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The image file could not be decoded.
+    #[error("decoding image {path}: {source}")]
+    Decode {
+        /// The file (or `<memory>` for bytes).
+        path: PathBuf,
+        /// The underlying error.
+        #[source]
+        source: image::ImageError,
+    },
+    /// A pixel buffer does not match its stated size.
+    #[error("pixel buffer has {got} bytes, expected {expected} for {size} with {channels} channels")]
+    BufferSize {
+        /// The stated size.
+        size: ImageSize,
+        /// Channels per pixel.
+        channels: usize,
+        /// Bytes expected.
+        expected: usize,
+        /// Bytes given.
+        got: usize,
+    },
+    /// An image or target size has a zero side.
+    #[error("image size {size} has a zero side")]
+    EmptyImage {
+        /// The size.
+        size: ImageSize,
+    },
+    /// A crop offset does not fit into the resized image.
+    #[error("crop {crop} at offset ({x}, {y}) does not fit into the resized image {resized}")]
+    CropOutside {
+        /// The crop size (the model's input size).
+        crop: ImageSize,
+        /// Offset x in resized pixels.
+        x: u32,
+        /// Offset y in resized pixels.
+        y: u32,
+        /// The size of the image after resizing.
+        resized: ImageSize,
+    },
+    /// A metadata key is missing.
+    #[error("model metadata lacks `{key}`")]
+    MissingKey {
+        /// The key.
+        key: &'static str,
+    },
+    /// A metadata value could not be parsed.
+    #[error("model metadata `{key}` = {value:?} is invalid: {reason}")]
+    InvalidValue {
+        /// The key.
+        key: &'static str,
+        /// The value found.
+        value: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The resizer failed (should not happen for valid sizes).
+    #[error("resizing {from} to {to}: {reason}")]
+    Resize {
+        /// Source size.
+        from: ImageSize,
+        /// Target size.
+        to: ImageSize,
+        /// The resizer's message.
+        reason: String,
+    },
+}
+
+/// How an image is brought to the model's input size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ResizeMode {
+    /// Resize the whole image to W x H (independent scale per axis), as the paper does for DTU.
+    Squash,
+    /// Resize the shorter side to `shorter` keeping the aspect ratio, then crop W x H (centred
+    /// unless an explicit offset is given).
+    ShorterCrop {
+        /// The shorter side after resizing, in pixels.
+        shorter: u32,
+    },
+}
+
+/// A model's input policy: size, resize mode and normalisation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InputPolicy {
+    /// The input size W x H, or `None` when the encoder takes any size (`dynamic`): then
+    /// `Squash` keeps the image's own size and `ShorterCrop` resizes without cropping.
+    pub size: Option<ImageSize>,
+    /// The resize mode.
+    pub resize: ResizeMode,
+    /// Per-channel mean of RGB in [0, 1].
+    pub mean: [f32; 3],
+    /// Per-channel standard deviation of RGB in [0, 1].
+    pub std: [f32; 3],
+}
+
+impl Default for InputPolicy {
+    /// The paper's policy: 227 x 227, squash, ImageNet normalisation.
+    fn default() -> Self {
+        Self { size: Some(ImageSize::new(227, 227)), resize: ResizeMode::Squash, mean: IMAGENET_MEAN, std: IMAGENET_STD }
+    }
+}
+
+impl InputPolicy {
+    /// A fixed-size `squash` policy with ImageNet normalisation.
+    pub fn squash(width: u32, height: u32) -> Self {
+        Self { size: Some(ImageSize::new(width, height)), ..Self::default() }
+    }
+
+    /// A fixed-size `shorter-crop` policy with ImageNet normalisation.
+    pub fn shorter_crop(width: u32, height: u32, shorter: u32) -> Self {
+        Self {
+            size: Some(ImageSize::new(width, height)),
+            resize: ResizeMode::ShorterCrop { shorter },
+            ..Self::default()
+        }
+    }
+
+    /// The same policy with another normalisation.
+    pub fn with_normalisation(self, mean: [f32; 3], std: [f32; 3]) -> Self {
+        Self { mean, std, ..self }
+    }
+
+    /// Checks sizes and normalisation values.
+    pub fn validate(&self) -> Result<(), PreprocessError> {
+        if let Some(size) = self.size
+            && (size.width == 0 || size.height == 0)
+        {
+            return Err(PreprocessError::EmptyImage { size });
+        }
+        if let ResizeMode::ShorterCrop { shorter } = self.resize {
+            if shorter == 0 {
+                return Err(invalid(KEY_RESIZE_SHORTER, "0", "must be positive"));
+            }
+            if let Some(size) = self.size
+                && shorter < size.width.min(size.height)
+            {
+                return Err(invalid(
+                    KEY_RESIZE_SHORTER,
+                    &shorter.to_string(),
+                    &format!("smaller than the input size {size}, the crop would not fit"),
+                ));
+            }
+        }
+        if !self.mean.iter().all(|m| m.is_finite()) {
+            return Err(invalid(KEY_MEAN, &join3(&self.mean), "must be finite"));
+        }
+        if !self.std.iter().all(|s| s.is_finite() && *s > 0.0) {
+            return Err(invalid(KEY_STD, &join3(&self.std), "must be finite and positive"));
+        }
+        Ok(())
+    }
+
+    /// Parses the policy from a model's metadata (keys of docs/FORMATS.md). `relpose.mean` and
+    /// `relpose.std` default to ImageNet's when absent; `relpose.input_size` and
+    /// `relpose.resize` are required.
+    pub fn from_metadata(metadata: &HashMap<String, String>) -> Result<Self, PreprocessError> {
+        let get = |key: &'static str| metadata.get(key).map(|s| s.trim());
+        let size_text = get(KEY_INPUT_SIZE).ok_or(PreprocessError::MissingKey { key: KEY_INPUT_SIZE })?;
+        let size = parse_size(size_text)?;
+        let resize_text = get(KEY_RESIZE).ok_or(PreprocessError::MissingKey { key: KEY_RESIZE })?;
+        let resize = match resize_text {
+            "squash" => ResizeMode::Squash,
+            "shorter-crop" => {
+                let text =
+                    get(KEY_RESIZE_SHORTER).ok_or(PreprocessError::MissingKey { key: KEY_RESIZE_SHORTER })?;
+                let shorter = text
+                    .parse::<u32>()
+                    .map_err(|e| invalid(KEY_RESIZE_SHORTER, text, &e.to_string()))?;
+                ResizeMode::ShorterCrop { shorter }
+            }
+            other => return Err(invalid(KEY_RESIZE, other, "expected `squash` or `shorter-crop`")),
+        };
+        let mean = match get(KEY_MEAN) {
+            Some(text) => parse3(KEY_MEAN, text)?,
+            None => IMAGENET_MEAN,
+        };
+        let std = match get(KEY_STD) {
+            Some(text) => parse3(KEY_STD, text)?,
+            None => IMAGENET_STD,
+        };
+        let policy = Self { size, resize, mean, std };
+        policy.validate()?;
+        Ok(policy)
+    }
+
+    /// The metadata entries describing this policy, as written into `encoder.onnx`.
+    pub fn to_metadata(&self) -> Vec<(String, String)> {
+        let mut out = vec![
+            (
+                KEY_INPUT_SIZE.to_owned(),
+                self.size.map_or_else(|| "dynamic".to_owned(), |s| s.to_string()),
+            ),
+            (
+                KEY_RESIZE.to_owned(),
+                match self.resize {
+                    ResizeMode::Squash => "squash".to_owned(),
+                    ResizeMode::ShorterCrop { .. } => "shorter-crop".to_owned(),
+                },
+            ),
+        ];
+        if let ResizeMode::ShorterCrop { shorter } = self.resize {
+            out.push((KEY_RESIZE_SHORTER.to_owned(), shorter.to_string()));
+        }
+        out.push((KEY_MEAN.to_owned(), join3(&self.mean)));
+        out.push((KEY_STD.to_owned(), join3(&self.std)));
+        out
+    }
+
+    /// The size of an image of `size` after resizing, before any crop.
+    pub fn resized_size(&self, size: ImageSize) -> ImageSize {
+        match (self.resize, self.size) {
+            (ResizeMode::Squash, Some(target)) => target,
+            (ResizeMode::Squash, None) => size,
+            (ResizeMode::ShorterCrop { shorter }, _) => {
+                let (w, h) = (f64::from(size.width), f64::from(size.height));
+                let scale = f64::from(shorter) / w.min(h);
+                // The shorter side is exactly `shorter`; the longer one rounds.
+                let (rw, rh) = if size.width <= size.height {
+                    (shorter, ((h * scale).round() as u32).max(shorter))
+                } else {
+                    (((w * scale).round() as u32).max(shorter), shorter)
+                };
+                ImageSize::new(rw, rh)
+            }
+        }
+    }
+
+    /// The size of the prepared tensor for an image of `size`.
+    pub fn output_size(&self, size: ImageSize) -> ImageSize {
+        self.size.unwrap_or_else(|| self.resized_size(size))
+    }
+
+    /// The centred crop offset (in resized pixels) for an image of `size`.
+    pub fn centre_crop_offset(&self, size: ImageSize) -> CropOffset {
+        let resized = self.resized_size(size);
+        let out = self.output_size(size);
+        CropOffset { x: resized.width.saturating_sub(out.width) / 2, y: resized.height.saturating_sub(out.height) / 2 }
+    }
+}
+
+fn invalid(key: &'static str, value: &str, reason: &str) -> PreprocessError {
+    PreprocessError::InvalidValue { key, value: value.to_owned(), reason: reason.to_owned() }
+}
+
+fn join3(v: &[f32; 3]) -> String {
+    format!("{},{},{}", v[0], v[1], v[2])
+}
+
+fn parse_size(text: &str) -> Result<Option<ImageSize>, PreprocessError> {
+    if text == "dynamic" {
+        return Ok(None);
+    }
+    let bad = |reason: &str| invalid(KEY_INPUT_SIZE, text, reason);
+    let (w, h) = text.split_once(['x', 'X']).ok_or_else(|| bad("expected `WxH` or `dynamic`"))?;
+    let width = w.trim().parse::<u32>().map_err(|e| bad(&format!("width: {e}")))?;
+    let height = h.trim().parse::<u32>().map_err(|e| bad(&format!("height: {e}")))?;
+    if width == 0 || height == 0 {
+        return Err(bad("sides must be positive"));
+    }
+    Ok(Some(ImageSize::new(width, height)))
+}
+
+fn parse3(key: &'static str, text: &str) -> Result<[f32; 3], PreprocessError> {
+    let values: Vec<&str> = text.split(',').map(str::trim).collect();
+    if values.len() != 3 {
+        return Err(invalid(key, text, &format!("expected 3 comma-separated numbers, got {}", values.len())));
+    }
+    let mut out = [0.0f32; 3];
+    for (o, v) in out.iter_mut().zip(&values) {
+        *o = v.parse::<f32>().map_err(|e| invalid(key, text, &format!("{v:?}: {e}")))?;
+    }
+    Ok(out)
+}
+
+/// Offset of the crop window in the resized image, in pixels from the top-left.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct CropOffset {
+    /// Columns skipped on the left.
+    pub x: u32,
+    /// Rows skipped at the top.
+    pub y: u32,
+}
+
+/// A prepared image: a float32 tensor of shape `(3, height, width)` in channel-major (CHW)
+/// layout, RGB order, normalised as `(v / 255 - mean[c]) / std[c]`. The value of channel `c`
+/// at row `y`, column `x` is `data[(c * height + y) * width + x]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChwImage {
+    /// Width and height of each channel plane.
+    pub size: ImageSize,
+    /// `3 * height * width` values, channel planes one after the other, each row-major.
+    pub data: Vec<f32>,
+}
+
+impl ChwImage {
+    /// The value of channel `c` at row `y`, column `x`.
+    pub fn at(&self, c: usize, y: usize, x: usize) -> f32 {
+        let (w, h) = (self.size.width as usize, self.size.height as usize);
+        self.data[(c * h + y) * w + x]
+    }
+}
+
+/// Reads and decodes an image file (JPEG or PNG; grayscale, RGBA and 16-bit are converted) to
+/// 8-bit RGB. The format is detected from the content, not the extension.
+pub fn load_rgb(path: &Path) -> Result<RgbImage, PreprocessError> {
+    let bytes =
+        std::fs::read(path).map_err(|source| PreprocessError::Read { path: path.to_path_buf(), source })?;
+    decode_rgb_named(&bytes, path)
+}
+
+/// Decodes an encoded image (JPEG or PNG) from memory to 8-bit RGB.
+pub fn decode_rgb(bytes: &[u8]) -> Result<RgbImage, PreprocessError> {
+    decode_rgb_named(bytes, Path::new("<memory>"))
+}
+
+fn decode_rgb_named(bytes: &[u8], path: &Path) -> Result<RgbImage, PreprocessError> {
+    let decoded = image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|source| PreprocessError::Read { path: path.to_path_buf(), source })?
+        .decode()
+        .map_err(|source| PreprocessError::Decode { path: path.to_path_buf(), source })?;
+    Ok(match decoded {
+        image::DynamicImage::ImageRgb8(rgb) => rgb,
+        other => other.to_rgb8(),
+    })
+}
+
+/// Builds an RGB image from an interleaved 8-bit buffer of `channels` per pixel, row-major
+/// (HWC): 1 (gray), 3 (RGB) or 4 (RGBA, alpha dropped).
+pub fn rgb_from_interleaved(size: ImageSize, channels: usize, data: &[u8]) -> Result<RgbImage, PreprocessError> {
+    let pixels = size.width as usize * size.height as usize;
+    let expected = pixels * channels;
+    if !matches!(channels, 1 | 3 | 4) || data.len() != expected {
+        return Err(PreprocessError::BufferSize { size, channels, expected, got: data.len() });
+    }
+    let rgb: Vec<u8> = match channels {
+        3 => data.to_vec(),
+        1 => data.iter().flat_map(|&g| [g, g, g]).collect(),
+        _ => data.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect(),
+    };
+    RgbImage::from_raw(size.width, size.height, rgb)
+        .ok_or(PreprocessError::BufferSize { size, channels, expected, got: data.len() })
+}
+
+/// Prepares an image for the model: resize (and centre-crop) per the policy, normalise, CHW.
+pub fn prepare(image: &RgbImage, policy: &InputPolicy) -> Result<ChwImage, PreprocessError> {
+    let size = ImageSize::new(image.width(), image.height());
+    prepare_at(image, policy, policy.centre_crop_offset(size))
+}
+
+/// As [`prepare`], with an explicit crop offset in resized pixels (training's random crops).
+/// With `squash` the resized image is the crop, so only the offset (0, 0) fits.
+pub fn prepare_at(image: &RgbImage, policy: &InputPolicy, offset: CropOffset) -> Result<ChwImage, PreprocessError> {
+    policy.validate()?;
+    let size = ImageSize::new(image.width(), image.height());
+    if size.width == 0 || size.height == 0 {
+        return Err(PreprocessError::EmptyImage { size });
+    }
+    let resized = policy.resized_size(size);
+    let out = policy.output_size(size);
+    if u64::from(offset.x) + u64::from(out.width) > u64::from(resized.width)
+        || u64::from(offset.y) + u64::from(out.height) > u64::from(resized.height)
+    {
+        return Err(PreprocessError::CropOutside { crop: out, x: offset.x, y: offset.y, resized });
+    }
+    let pixels = if resized == size && out == size {
+        // Nothing to resize or crop.
+        std::borrow::Cow::Borrowed(image.as_raw().as_slice())
+    } else {
+        // Resize-then-crop equals resizing the matching source window straight to the output:
+        // the source window is the crop mapped back through the per-axis scale.
+        let sx = f64::from(size.width) / f64::from(resized.width);
+        let sy = f64::from(size.height) / f64::from(resized.height);
+        let window = (
+            f64::from(offset.x) * sx,
+            f64::from(offset.y) * sy,
+            f64::from(out.width) * sx,
+            f64::from(out.height) * sy,
+        );
+        std::borrow::Cow::Owned(resize_window(image, window, out)?)
+    };
+    Ok(normalise(&pixels, out, &policy.mean, &policy.std))
+}
+
+fn resize_window(image: &RgbImage, window: (f64, f64, f64, f64), out: ImageSize) -> Result<Vec<u8>, PreprocessError> {
+    let from = ImageSize::new(image.width(), image.height());
+    let fail = |reason: String| PreprocessError::Resize { from, to: out, reason };
+    // fast_image_resize's source view borrows mutably only for typed access: copy-free read.
+    let src = fast_image_resize::images::ImageRef::new(image.width(), image.height(), image.as_raw(), PixelType::U8x3)
+        .map_err(|e| fail(e.to_string()))?;
+    let mut dst = FirImage::new(out.width, out.height, PixelType::U8x3);
+    let options = ResizeOptions::new()
+        .resize_alg(ResizeAlg::Convolution(FilterType::Bilinear))
+        .crop(window.0, window.1, window.2, window.3);
+    Resizer::new().resize(&src, &mut dst, &options).map_err(|e| fail(e.to_string()))?;
+    Ok(dst.into_vec())
+}
+
+fn normalise(rgb: &[u8], size: ImageSize, mean: &[f32; 3], std: &[f32; 3]) -> ChwImage {
+    let plane = size.width as usize * size.height as usize;
+    let mut data = vec![0.0f32; 3 * plane];
+    let scale: [f32; 3] = std::array::from_fn(|c| 1.0 / (255.0 * std[c]));
+    let offset: [f32; 3] = std::array::from_fn(|c| -mean[c] / std[c]);
+    let (r, rest) = data.split_at_mut(plane);
+    let (g, b) = rest.split_at_mut(plane);
+    for (i, px) in rgb.chunks_exact(3).enumerate() {
+        r[i] = f32::from(px[0]) * scale[0] + offset[0];
+        g[i] = f32::from(px[1]) * scale[1] + offset[1];
+        b[i] = f32::from(px[2]) * scale[2] + offset[2];
+    }
+    ChwImage { size, data }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use image::{ImageBuffer, Luma, Rgb, Rgba};
+
+    /// A non-square test image whose red encodes x and green encodes y.
+    fn gradient(w: u32, h: u32) -> RgbImage {
+        RgbImage::from_fn(w, h, |x, y| Rgb([(x * 255 / (w - 1)) as u8, (y * 255 / (h - 1)) as u8, 77]))
+    }
+
+    fn identity_norm(p: InputPolicy) -> InputPolicy {
+        p.with_normalisation([0.0; 3], [1.0; 3])
+    }
+
+    #[test]
+    fn squash_non_square_keeps_axes() {
+        // 64 wide, 32 high -> 20 wide, 10 high: a (3, W, H) mix-up would fail here.
+        let img = gradient(64, 32);
+        let out = prepare(&img, &identity_norm(InputPolicy::squash(20, 10))).unwrap();
+        assert_eq!(out.size, ImageSize::new(20, 10));
+        assert_eq!(out.data.len(), 3 * 20 * 10);
+        // Red grows along x (columns), green along y (rows).
+        assert!(out.at(0, 5, 19) > out.at(0, 5, 0) + 0.8);
+        assert!((out.at(0, 0, 10) - out.at(0, 9, 10)).abs() < 0.02);
+        assert!(out.at(1, 9, 10) > out.at(1, 0, 10) + 0.8);
+        assert!((out.at(1, 5, 0) - out.at(1, 5, 19)).abs() < 0.02);
+        // Blue is constant 77.
+        assert!((out.at(2, 3, 7) - 77.0 / 255.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn squash_tall_image_to_wide_target() {
+        let img = gradient(30, 90);
+        let out = prepare(&img, &identity_norm(InputPolicy::squash(48, 16))).unwrap();
+        assert_eq!(out.size, ImageSize::new(48, 16));
+        assert!(out.at(0, 8, 47) > 0.9 && out.at(0, 8, 0) < 0.1);
+        assert!(out.at(1, 15, 24) > 0.9 && out.at(1, 0, 24) < 0.1);
+    }
+
+    #[test]
+    fn shorter_crop_centre_and_offset() {
+        // 200 x 100, shorter side -> 50 gives 100 x 50; crop 40 x 30 centred at (30, 10).
+        let img = gradient(200, 100);
+        let policy = identity_norm(InputPolicy::shorter_crop(40, 30, 50));
+        assert_eq!(policy.resized_size(ImageSize::new(200, 100)), ImageSize::new(100, 50));
+        assert_eq!(policy.centre_crop_offset(ImageSize::new(200, 100)), CropOffset { x: 30, y: 10 });
+        let centred = prepare(&img, &policy).unwrap();
+        assert_eq!(centred.size, ImageSize::new(40, 30));
+        // The centre crop's middle column is the image's middle: red about 0.5.
+        assert!((centred.at(0, 15, 20) - 0.5).abs() < 0.03, "{}", centred.at(0, 15, 20));
+        let same = prepare_at(&img, &policy, CropOffset { x: 30, y: 10 }).unwrap();
+        assert_eq!(centred, same);
+        // Left-most crop starts at red 0, top-most at green 0.
+        let corner = prepare_at(&img, &policy, CropOffset { x: 0, y: 0 }).unwrap();
+        assert!(corner.at(0, 0, 0) < 0.02 && corner.at(1, 0, 0) < 0.03);
+        // The crop at x = 60 is the right edge: last column red about 1.
+        let right = prepare_at(&img, &policy, CropOffset { x: 60, y: 20 }).unwrap();
+        assert!(right.at(0, 29, 39) > 0.97 && right.at(1, 29, 39) > 0.97);
+        let err = prepare_at(&img, &policy, CropOffset { x: 61, y: 0 }).unwrap_err();
+        assert!(matches!(err, PreprocessError::CropOutside { .. }), "{err}");
+    }
+
+    #[test]
+    fn shorter_crop_equals_resize_then_crop() {
+        // Resizing the window directly must match resizing fully then cropping (up to rounding).
+        let img = gradient(120, 80);
+        let policy = identity_norm(InputPolicy::shorter_crop(32, 40, 40));
+        let direct = prepare_at(&img, &policy, CropOffset { x: 10, y: 0 }).unwrap();
+        let full_policy = identity_norm(InputPolicy::squash(60, 40));
+        let full = prepare(&img, &full_policy).unwrap();
+        for c in 0..3 {
+            for y in 1..39 {
+                for x in 1..31 {
+                    let d = (direct.at(c, y, x) - full.at(c, y, x + 10)).abs();
+                    assert!(d < 0.02, "c{c} y{y} x{x}: {d}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn squash_rejects_nonzero_offset() {
+        let img = gradient(50, 40);
+        let err = prepare_at(&img, &InputPolicy::squash(20, 20), CropOffset { x: 1, y: 0 }).unwrap_err();
+        assert!(matches!(err, PreprocessError::CropOutside { .. }));
+    }
+
+    #[test]
+    fn normalisation_matches_formula() {
+        let img = RgbImage::from_pixel(7, 5, Rgb([255, 0, 128]));
+        let policy = InputPolicy { size: None, ..InputPolicy::default() };
+        let out = prepare(&img, &policy).unwrap();
+        assert_eq!(out.size, ImageSize::new(7, 5));
+        let expect = |v: f32, c: usize| (v / 255.0 - IMAGENET_MEAN[c]) / IMAGENET_STD[c];
+        assert!((out.at(0, 4, 6) - expect(255.0, 0)).abs() < 1e-5);
+        assert!((out.at(1, 0, 0) - expect(0.0, 1)).abs() < 1e-5);
+        assert!((out.at(2, 2, 3) - expect(128.0, 2)).abs() < 1e-5);
+    }
+
+    #[test]
+    fn downscaling_is_antialiased() {
+        // A one-pixel checkerboard averages to mid-grey, not to aliasing stripes.
+        let img = RgbImage::from_fn(100, 60, |x, y| if (x + y) % 2 == 0 { Rgb([255; 3]) } else { Rgb([0; 3]) });
+        let out = prepare(&img, &identity_norm(InputPolicy::squash(10, 6))).unwrap();
+        for v in &out.data {
+            assert!((v - 0.5).abs() < 0.05, "{v}");
+        }
+    }
+
+    #[test]
+    fn decodes_gray_rgba_and_16_bit_png() {
+        let dir = tempfile::tempdir().unwrap();
+        let gray: ImageBuffer<Luma<u8>, Vec<u8>> = ImageBuffer::from_pixel(6, 4, Luma([100]));
+        let p = dir.path().join("gray.png");
+        gray.save(&p).unwrap();
+        let rgb = load_rgb(&p).unwrap();
+        assert_eq!((rgb.width(), rgb.height()), (6, 4));
+        assert_eq!(rgb.get_pixel(5, 3).0, [100, 100, 100]);
+
+        let rgba: ImageBuffer<Rgba<u8>, Vec<u8>> = ImageBuffer::from_pixel(3, 5, Rgba([10, 20, 30, 40]));
+        let p = dir.path().join("rgba.png");
+        rgba.save(&p).unwrap();
+        assert_eq!(load_rgb(&p).unwrap().get_pixel(2, 4).0, [10, 20, 30]);
+
+        let deep: ImageBuffer<Rgb<u16>, Vec<u16>> = ImageBuffer::from_pixel(4, 2, Rgb([65535, 0, 32896]));
+        let p = dir.path().join("deep.png");
+        deep.save(&p).unwrap();
+        assert_eq!(load_rgb(&p).unwrap().get_pixel(3, 1).0, [255, 0, 128]);
+
+        let jpg = dir.path().join("gray.jpg");
+        gray.save(&jpg).unwrap();
+        let decoded = load_rgb(&jpg).unwrap();
+        assert_eq!((decoded.width(), decoded.height()), (6, 4));
+        assert!(decoded.get_pixel(0, 0).0.iter().all(|&v| v.abs_diff(100) <= 2));
+    }
+
+    #[test]
+    fn unreadable_files_are_typed_errors() {
+        let dir = tempfile::tempdir().unwrap();
+        let missing = dir.path().join("nope.jpg");
+        assert!(matches!(load_rgb(&missing), Err(PreprocessError::Read { .. })));
+        let junk = dir.path().join("junk.jpg");
+        std::fs::write(&junk, b"not an image at all").unwrap();
+        let err = load_rgb(&junk).unwrap_err();
+        assert!(matches!(err, PreprocessError::Decode { .. }), "{err}");
+        assert!(err.to_string().contains("junk.jpg"));
+    }
+
+    #[test]
+    fn interleaved_buffers() {
+        let size = ImageSize::new(3, 2);
+        let gray = rgb_from_interleaved(size, 1, &[1, 2, 3, 4, 5, 6]).unwrap();
+        assert_eq!(gray.get_pixel(2, 1).0, [6, 6, 6]);
+        let rgba: Vec<u8> = (0..24).collect();
+        assert_eq!(rgb_from_interleaved(size, 4, &rgba).unwrap().get_pixel(1, 0).0, [4, 5, 6]);
+        assert!(matches!(rgb_from_interleaved(size, 3, &[0; 17]), Err(PreprocessError::BufferSize { .. })));
+        assert!(rgb_from_interleaved(size, 2, &[0; 12]).is_err());
+    }
+
+    fn meta(pairs: &[(&str, &str)]) -> HashMap<String, String> {
+        pairs.iter().map(|(k, v)| ((*k).to_owned(), (*v).to_owned())).collect()
+    }
+
+    #[test]
+    fn metadata_round_trip() {
+        for policy in [
+            InputPolicy::squash(227, 113),
+            InputPolicy::shorter_crop(224, 160, 256).with_normalisation([0.5; 3], [0.25, 0.5, 1.0]),
+            InputPolicy { size: None, ..InputPolicy::default() },
+        ] {
+            let m: HashMap<String, String> = policy.to_metadata().into_iter().collect();
+            assert_eq!(InputPolicy::from_metadata(&m).unwrap(), policy);
+        }
+        let m = meta(&[(KEY_INPUT_SIZE, "227x227"), (KEY_RESIZE, "squash")]);
+        assert_eq!(InputPolicy::from_metadata(&m).unwrap(), InputPolicy::default());
+    }
+
+    #[test]
+    fn metadata_errors_name_the_key() {
+        let cases = [
+            (meta(&[(KEY_RESIZE, "squash")]), KEY_INPUT_SIZE),
+            (meta(&[(KEY_INPUT_SIZE, "227")]), KEY_INPUT_SIZE),
+            (meta(&[(KEY_INPUT_SIZE, "0x5"), (KEY_RESIZE, "squash")]), KEY_INPUT_SIZE),
+            (meta(&[(KEY_INPUT_SIZE, "227x227")]), KEY_RESIZE),
+            (meta(&[(KEY_INPUT_SIZE, "227x227"), (KEY_RESIZE, "stretch")]), KEY_RESIZE),
+            (meta(&[(KEY_INPUT_SIZE, "227x227"), (KEY_RESIZE, "shorter-crop")]), KEY_RESIZE_SHORTER),
+            (
+                meta(&[(KEY_INPUT_SIZE, "227x227"), (KEY_RESIZE, "shorter-crop"), (KEY_RESIZE_SHORTER, "100")]),
+                KEY_RESIZE_SHORTER,
+            ),
+            (meta(&[(KEY_INPUT_SIZE, "8x8"), (KEY_RESIZE, "squash"), (KEY_MEAN, "0.5,0.5")]), KEY_MEAN),
+            (meta(&[(KEY_INPUT_SIZE, "8x8"), (KEY_RESIZE, "squash"), (KEY_STD, "1,0,1")]), KEY_STD),
+        ];
+        for (m, key) in cases {
+            let err = InputPolicy::from_metadata(&m).unwrap_err();
+            assert!(err.to_string().contains(key), "{err} should name {key}");
+        }
+    }
+}

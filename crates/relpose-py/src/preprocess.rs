@@ -1,0 +1,146 @@
+//! Bindings of `relpose_core::preprocess`: image loading and model input preparation, so that
+//! training feeds the network exactly what inference feeds it.
+
+use numpy::ndarray::Array3;
+use numpy::{IntoPyArray, PyArray3, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use relpose_core::ImageSize;
+use relpose_core::preprocess::{
+    self, CropOffset, IMAGENET_MEAN, IMAGENET_STD, InputPolicy, PreprocessError, ResizeMode, RgbImage,
+};
+
+/// Maps a preprocessing error to the matching Python exception.
+pub fn to_py_err(e: PreprocessError) -> PyErr {
+    let message = e.to_string();
+    match &e {
+        PreprocessError::Read { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
+            PyFileNotFoundError::new_err(message)
+        }
+        PreprocessError::Read { .. } => PyOSError::new_err(message),
+        _ => PyValueError::new_err(message),
+    }
+}
+
+/// Builds a policy from the Python arguments.
+pub fn policy_from_args(
+    width: u32,
+    height: u32,
+    resize: &str,
+    shorter: Option<u32>,
+    mean: [f32; 3],
+    std: [f32; 3],
+) -> PyResult<InputPolicy> {
+    let resize = match (resize, shorter) {
+        ("squash", None) => ResizeMode::Squash,
+        ("squash", Some(_)) => return Err(PyValueError::new_err("`shorter` is only used with resize=\"shorter-crop\"")),
+        ("shorter-crop", Some(shorter)) => ResizeMode::ShorterCrop { shorter },
+        ("shorter-crop", None) => return Err(PyValueError::new_err("resize=\"shorter-crop\" needs `shorter`")),
+        (other, _) => {
+            return Err(PyValueError::new_err(format!(
+                "resize must be \"squash\" or \"shorter-crop\", got {other:?}"
+            )));
+        }
+    };
+    let policy = InputPolicy { size: Some(ImageSize::new(width, height)), resize, mean, std };
+    policy.validate().map_err(to_py_err)?;
+    Ok(policy)
+}
+
+/// Copies a uint8 array of shape (H, W), (H, W, 1), (H, W, 3) or (H, W, 4) into an RGB image.
+pub fn rgb_from_array(image: &PyReadonlyArrayDyn<'_, u8>) -> PyResult<RgbImage> {
+    let shape = image.shape().to_vec();
+    let (h, w, channels) = match shape.as_slice() {
+        [h, w] => (*h, *w, 1),
+        [h, w, c] if matches!(c, 1 | 3 | 4) => (*h, *w, *c),
+        _ => {
+            return Err(PyValueError::new_err(format!(
+                "image must have shape (H, W), (H, W, 1), (H, W, 3) or (H, W, 4), got {shape:?}"
+            )));
+        }
+    };
+    let too_big = || PyValueError::new_err(format!("image of shape {shape:?} is too large"));
+    let size = ImageSize::new(u32::try_from(w).map_err(|_| too_big())?, u32::try_from(h).map_err(|_| too_big())?);
+    let view = image.as_array();
+    let rgb = match view.as_slice() {
+        Some(contiguous) => preprocess::rgb_from_interleaved(size, channels, contiguous),
+        None => preprocess::rgb_from_interleaved(size, channels, &view.iter().copied().collect::<Vec<u8>>()),
+    };
+    rgb.map_err(to_py_err)
+}
+
+/// Prepares an image for a model: resize (`squash`: whole image to width x height;
+/// `shorter-crop`: shorter side to `shorter`, then a width x height crop, centred unless
+/// `crop_offset=(x, y)` in resized pixels is given), then `(v / 255 - mean) / std` per RGB
+/// channel. `image` is uint8 of shape (H, W) or (H, W, C) with C in 1, 3, 4 (alpha dropped).
+/// Returns float32 of shape (3, height, width), C-contiguous.
+#[pyfunction]
+#[pyo3(signature = (image, width, height, resize = "squash", shorter = None, mean = IMAGENET_MEAN, std = IMAGENET_STD, crop_offset = None))]
+#[allow(clippy::too_many_arguments)]
+fn prepare_image<'py>(
+    py: Python<'py>,
+    image: PyReadonlyArrayDyn<'py, u8>,
+    width: u32,
+    height: u32,
+    resize: &str,
+    shorter: Option<u32>,
+    mean: [f32; 3],
+    std: [f32; 3],
+    crop_offset: Option<(u32, u32)>,
+) -> PyResult<Bound<'py, PyArray3<f32>>> {
+    let policy = policy_from_args(width, height, resize, shorter, mean, std)?;
+    let rgb = rgb_from_array(&image)?;
+    drop(image);
+    let prepared = py.detach(move || match crop_offset {
+        Some((x, y)) => preprocess::prepare_at(&rgb, &policy, CropOffset { x, y }),
+        None => preprocess::prepare(&rgb, &policy),
+    });
+    chw_to_numpy(py, prepared.map_err(to_py_err)?)
+}
+
+/// Converts a prepared image to a (3, H, W) float32 array.
+pub fn chw_to_numpy(py: Python<'_>, chw: preprocess::ChwImage) -> PyResult<Bound<'_, PyArray3<f32>>> {
+    let shape = (3, chw.size.height as usize, chw.size.width as usize);
+    let array = Array3::from_shape_vec(shape, chw.data).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok(array.into_pyarray(py))
+}
+
+/// Reads an image file (JPEG or PNG; grayscale, RGBA and 16-bit are converted) as uint8 RGB of
+/// shape (H, W, 3).
+#[pyfunction]
+fn load_image<'py>(py: Python<'py>, path: std::path::PathBuf) -> PyResult<Bound<'py, PyArray3<u8>>> {
+    let rgb = py.detach(move || preprocess::load_rgb(&path)).map_err(to_py_err)?;
+    let shape = (rgb.height() as usize, rgb.width() as usize, 3);
+    let array = Array3::from_shape_vec(shape, rgb.into_raw()).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok(array.into_pyarray(py))
+}
+
+/// The `relpose.*` metadata entries (docs/FORMATS.md) describing an input policy, for writing
+/// into `encoder.onnx`'s `metadata_props`.
+#[pyfunction]
+#[pyo3(signature = (width, height, resize = "squash", shorter = None, mean = IMAGENET_MEAN, std = IMAGENET_STD))]
+fn input_policy_metadata<'py>(
+    py: Python<'py>,
+    width: u32,
+    height: u32,
+    resize: &str,
+    shorter: Option<u32>,
+    mean: [f32; 3],
+    std: [f32; 3],
+) -> PyResult<Bound<'py, PyDict>> {
+    let policy = policy_from_args(width, height, resize, shorter, mean, std)?;
+    let dict = PyDict::new(py);
+    for (k, v) in policy.to_metadata() {
+        dict.set_item(k, v)?;
+    }
+    Ok(dict)
+}
+
+/// Adds this module's functions to the extension module.
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(prepare_image, m)?)?;
+    m.add_function(wrap_pyfunction!(load_image, m)?)?;
+    m.add_function(wrap_pyfunction!(input_policy_metadata, m)?)?;
+    Ok(())
+}
