@@ -461,6 +461,7 @@ fn normalise(rgb: &[u8], size: ImageSize, mean: &[f32; 3], std: &[f32; 3]) -> Ch
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
     use image::{ImageBuffer, Luma, Rgb, Rgba};
