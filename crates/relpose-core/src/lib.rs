@@ -18,6 +18,7 @@ pub mod frustum;
 pub mod metrics;
 pub mod pairs;
 pub mod pose;
+pub mod preprocess;
 
 pub use camera::{Camera, ImageSize};
 pub use nalgebra;

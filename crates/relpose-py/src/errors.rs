@@ -22,6 +22,7 @@ fn class_name(e: &Error) -> &'static str {
         Error::Geometry(_) | Error::Camera(_) => "GeometryError",
         Error::Metrics(_) => "MetricsError",
         Error::Pairs(_) => "PairsError",
+        Error::Preprocess(_) => "ImageError",
         _ => "RelposeError",
     }
 }

@@ -8,6 +8,7 @@ mod errors;
 mod metrics;
 mod model;
 mod pose;
+mod preprocess;
 mod synth;
 
 /// The compiled part of the `relpose` package.
@@ -18,6 +19,7 @@ fn _relpose(m: &Bound<'_, PyModule>) -> PyResult<()> {
     metrics::register(m)?;
     model::register(m)?;
     pose::register(m)?;
+    preprocess::register(m)?;
     synth::register(m)?;
     Ok(())
 }
