@@ -1,0 +1,31 @@
+# relpose: `make help` lists the targets.
+.PHONY: help setup setup-dev demo test test-rust test-python bench lint
+
+REL := target/release/relpose
+PY := .venv/bin/python
+
+help: ## list the targets
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-12s %s\n", $$1, $$2}'
+
+setup: ## .venv with ONNX Runtime + the Python package, and the CLI (target/release/relpose)
+	scripts/setup.sh
+
+setup-dev: ## setup plus test, training and baseline dependencies
+	scripts/setup.sh dev
+
+demo: setup ## set up, then estimate the relative pose of the bundled image pair
+	$(REL) infer data/example/dtu_scan24_000.png data/example/dtu_scan24_010.png
+
+test: setup-dev test-rust test-python ## set up, then run every test (Rust and Python)
+
+test-rust: ## Rust unit, property and CLI end-to-end tests
+	cargo test --workspace --exclude relpose-py --locked
+
+test-python: ## pytest suite of the Python package, training and baselines
+	$(PY) -m pytest -q tests
+
+bench: ## criterion benches of the core (pairs, synth, infer)
+	cargo bench -p relpose-core
+
+lint: ## clippy (warnings are errors) and the stub check
+	cargo clippy --workspace --all-targets --locked -- -D warnings
