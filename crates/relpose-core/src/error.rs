@@ -18,6 +18,9 @@ pub enum Error {
     /// A metric could not be computed.
     #[error(transparent)]
     Metrics(#[from] crate::metrics::MetricsError),
+    /// Synthetic data could not be made.
+    #[error(transparent)]
+    Synth(#[from] crate::synth::SynthError),
     /// A file could not be read or written.
     #[error("{path}: {source}")]
     Io {

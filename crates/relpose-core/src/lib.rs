@@ -16,6 +16,7 @@ pub mod error;
 pub mod metrics;
 
 pub mod pose;
+pub mod synth;
 
 pub use camera::{Camera, ImageSize};
 pub use error::{Error, Result};

@@ -1,0 +1,610 @@
+//! Synthetic multi-view scenes with exact ground truth.
+//!
+//! A [`SceneSampler`] turns `(seed, index)` into a [`PairSample`]: two rendered images of one
+//! random scene, both cameras (intrinsics for the output image size, world-to-camera
+//! poses), their relative pose in the project convention and a [`SampleTag`] for stratified
+//! evaluation. Everything is deterministic in the seed and the index, and batches render in
+//! parallel (rayon).
+//!
+//! Two families of scene: object-centric (an object group on a table in front of walls,
+//! seen by the real DTU rig, a Middlebury-like ring or a random sphere cap) and free motion
+//! (a room or a street, cameras moving and turning freely). Surfaces are textured
+//! (procedural patterns or photographs) or, for a configurable share of scenes, textureless
+//! (one albedo each, shading only).
+//!
+//! Cameras are made for their own original image size (1600x1200 for DTU, 640x480 for the
+//! ring, a random common size otherwise) and squashed per axis to the output size with
+//! [`Camera::resized`], exactly as resizing a rendered original image would do; the images
+//! are rendered directly through the squashed camera with `supersample x supersample` rays
+//! per pixel (box filter).
+
+pub mod render;
+pub mod rig;
+pub mod rng;
+pub mod shape;
+pub mod sheet;
+pub mod texture;
+pub mod world;
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use image::RgbImage;
+use nalgebra::Vector3;
+use rayon::prelude::*;
+
+pub use render::{RenderOptions, render, render_depth};
+pub use rig::Shot;
+pub use sheet::contact_sheet;
+pub use texture::TextureBank;
+pub use world::World;
+
+use crate::camera::{Camera, ImageSize};
+use crate::pose::{GeometryError, RelativePose};
+use rng::Rng;
+use world::Appearance;
+
+/// Why synthetic data could not be made.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SynthError {
+    /// A texture image could not be read.
+    #[error("texture {path}: {message}")]
+    Texture {
+        /// The image.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+    /// The texture folder could not be used.
+    #[error("texture folder {path}: {message}")]
+    TextureDir {
+        /// The folder.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+    /// A configuration value is out of range.
+    #[error("invalid synth setting {name} = {value}: {reason}")]
+    Config {
+        /// The setting.
+        name: &'static str,
+        /// Its value.
+        value: String,
+        /// What is allowed.
+        reason: &'static str,
+    },
+    /// A name (family, rig) is not known.
+    #[error("unknown {what} '{name}' (expected one of {expected})")]
+    UnknownName {
+        /// What was being parsed.
+        what: &'static str,
+        /// The name given.
+        name: String,
+        /// The accepted names.
+        expected: &'static str,
+    },
+    /// A camera rig could not be built.
+    #[error("camera rig: {message}")]
+    Rig {
+        /// Why.
+        message: String,
+    },
+    /// A pose was degenerate.
+    #[error(transparent)]
+    Geometry(#[from] GeometryError),
+}
+
+/// Which family of scenes to draw.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Family {
+    /// Object group on a table, cameras around it.
+    Object,
+    /// Room or street, cameras moving freely.
+    Free,
+    /// Half and half.
+    #[default]
+    Mixed,
+}
+
+impl std::str::FromStr for Family {
+    type Err = SynthError;
+    fn from_str(s: &str) -> Result<Self, SynthError> {
+        match s {
+            "object" => Ok(Self::Object),
+            "free" => Ok(Self::Free),
+            "mixed" => Ok(Self::Mixed),
+            _ => Err(SynthError::UnknownName { what: "family", name: s.into(), expected: "object, free, mixed" }),
+        }
+    }
+}
+
+/// Which rig object-centric scenes use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum RigChoice {
+    /// The real DTU rig, positions 1-49.
+    Dtu49,
+    /// The real DTU rig, positions 1-64.
+    Dtu64,
+    /// A Middlebury-like ring (narrow lens, rolls of 0/90/180 degrees).
+    Ring,
+    /// Random cameras on a sphere cap (random lens and image size).
+    Cap,
+    /// A mix: cap 45 %, DTU-49 20 %, DTU-64 10 %, ring 25 %.
+    #[default]
+    Random,
+}
+
+impl std::str::FromStr for RigChoice {
+    type Err = SynthError;
+    fn from_str(s: &str) -> Result<Self, SynthError> {
+        match s {
+            "dtu49" => Ok(Self::Dtu49),
+            "dtu64" => Ok(Self::Dtu64),
+            "ring" => Ok(Self::Ring),
+            "cap" => Ok(Self::Cap),
+            "random" => Ok(Self::Random),
+            _ => Err(SynthError::UnknownName { what: "rig", name: s.into(), expected: "dtu49, dtu64, ring, cap, random" }),
+        }
+    }
+}
+
+/// The rig a sample was actually drawn with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum RigKind {
+    /// DTU positions 1-49.
+    Dtu49,
+    /// DTU positions 1-64.
+    Dtu64,
+    /// Middlebury-like ring.
+    Ring,
+    /// Random sphere cap.
+    Cap,
+    /// Free motion.
+    Free,
+}
+
+impl RigKind {
+    /// The rig's name (`dtu49`, `dtu64`, `ring`, `cap`, `free`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Dtu49 => "dtu49",
+            Self::Dtu64 => "dtu64",
+            Self::Ring => "ring",
+            Self::Cap => "cap",
+            Self::Free => "free",
+        }
+    }
+
+    /// `object` or `free`.
+    pub fn family(self) -> &'static str {
+        if self == Self::Free { "free" } else { "object" }
+    }
+}
+
+impl std::str::FromStr for RigKind {
+    type Err = SynthError;
+    fn from_str(s: &str) -> Result<Self, SynthError> {
+        match s {
+            "dtu49" => Ok(Self::Dtu49),
+            "dtu64" => Ok(Self::Dtu64),
+            "ring" => Ok(Self::Ring),
+            "cap" => Ok(Self::Cap),
+            "free" => Ok(Self::Free),
+            _ => Err(SynthError::UnknownName { what: "rig", name: s.into(), expected: "dtu49, dtu64, ring, cap, free" }),
+        }
+    }
+}
+
+/// Settings of a [`SceneSampler`]; `Default` is seeded (seed 0) and renders 227x227.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SynthConfig {
+    /// Seed of every random choice.
+    pub seed: u64,
+    /// Output image size.
+    pub size: ImageSize,
+    /// Scene family.
+    pub family: Family,
+    /// Rig of the object-centric family.
+    pub rig: RigChoice,
+    /// Share of textureless scenes, in [0, 1].
+    pub textureless_share: f64,
+    /// Share of textured surfaces that show a photograph (when `textures_dir` has any).
+    pub photo_share: f64,
+    /// Rays per pixel per axis (>= 1; 2 means 2x2).
+    pub supersample: u32,
+    /// Whether to add sensor noise (sigma drawn per sample, 0-4 levels).
+    pub noise: bool,
+    /// A folder of photographs to use as textures.
+    pub textures_dir: Option<PathBuf>,
+    /// How many procedural textures to make.
+    pub procedural_textures: usize,
+    /// Seed of the texture bank (the bank is shared by samplers of any `seed`).
+    pub bank_seed: u64,
+}
+
+impl Default for SynthConfig {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            size: ImageSize::new(227, 227),
+            family: Family::Mixed,
+            rig: RigChoice::Random,
+            textureless_share: 0.3,
+            photo_share: 0.5,
+            supersample: 2,
+            noise: true,
+            textures_dir: None,
+            procedural_textures: 60,
+            bank_seed: 0x5EED,
+        }
+    }
+}
+
+impl SynthConfig {
+    /// Sets the seed.
+    pub fn with_seed(mut self, seed: u64) -> Self {
+        self.seed = seed;
+        self
+    }
+    /// Sets the output image size.
+    pub fn with_size(mut self, size: ImageSize) -> Self {
+        self.size = size;
+        self
+    }
+    /// Sets the scene family.
+    pub fn with_family(mut self, family: Family) -> Self {
+        self.family = family;
+        self
+    }
+    /// Sets the rig of the object-centric family.
+    pub fn with_rig(mut self, rig: RigChoice) -> Self {
+        self.rig = rig;
+        self
+    }
+    /// Sets the share of textureless scenes.
+    pub fn with_textureless_share(mut self, share: f64) -> Self {
+        self.textureless_share = share;
+        self
+    }
+    /// Sets the share of photographs among textures.
+    pub fn with_photo_share(mut self, share: f64) -> Self {
+        self.photo_share = share;
+        self
+    }
+    /// Sets the supersampling factor per axis.
+    pub fn with_supersample(mut self, supersample: u32) -> Self {
+        self.supersample = supersample;
+        self
+    }
+    /// Turns sensor noise on or off.
+    pub fn with_noise(mut self, noise: bool) -> Self {
+        self.noise = noise;
+        self
+    }
+    /// Uses the photographs of a folder as textures.
+    pub fn with_textures_dir(mut self, dir: Option<PathBuf>) -> Self {
+        self.textures_dir = dir;
+        self
+    }
+    /// Sets the number of procedural textures.
+    pub fn with_procedural_textures(mut self, count: usize) -> Self {
+        self.procedural_textures = count;
+        self
+    }
+
+    /// Checks every value.
+    pub fn validate(&self) -> Result<(), SynthError> {
+        if self.size.width == 0 || self.size.height == 0 {
+            return Err(SynthError::Config { name: "size", value: self.size.to_string(), reason: "width and height must be positive" });
+        }
+        if !(0.0..=1.0).contains(&self.textureless_share) {
+            return Err(SynthError::Config { name: "textureless_share", value: self.textureless_share.to_string(), reason: "must be in [0, 1]" });
+        }
+        if !(0.0..=1.0).contains(&self.photo_share) {
+            return Err(SynthError::Config { name: "photo_share", value: self.photo_share.to_string(), reason: "must be in [0, 1]" });
+        }
+        if !(1..=8).contains(&self.supersample) {
+            return Err(SynthError::Config { name: "supersample", value: self.supersample.to_string(), reason: "must be 1-8" });
+        }
+        if self.procedural_textures == 0 && self.textures_dir.is_none() {
+            return Err(SynthError::Config { name: "procedural_textures", value: "0".into(), reason: "needs at least one texture when no textures_dir is given" });
+        }
+        Ok(())
+    }
+}
+
+/// What a sample is, for stratified evaluation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SampleTag {
+    /// The rig (and through it the family).
+    pub rig: RigKind,
+    /// Whether the surfaces carry texture (false: one albedo per surface, shading only).
+    pub textured: bool,
+    /// Distance between the two camera centres over the distance from camera A to the
+    /// point both look at (dimensionless).
+    pub baseline: f64,
+    /// Metric distance between the centres in metres.
+    pub baseline_m: f64,
+    /// Angle of the relative rotation in degrees.
+    pub rotation_deg: f64,
+}
+
+/// Two rendered views of one scene with exact ground truth.
+#[derive(Debug, Clone)]
+pub struct PairSample {
+    /// The sample index.
+    pub index: u64,
+    /// First image (row-major RGB, `size.height` rows of `size.width` pixels).
+    pub image_a: RgbImage,
+    /// Second image.
+    pub image_b: RgbImage,
+    /// Camera of the first image (intrinsics for the output size).
+    pub camera_a: Camera,
+    /// Camera of the second image.
+    pub camera_b: Camera,
+    /// The relative pose from A to B (`x_b = R x_a + t`, `|t| = 1`).
+    pub relative: RelativePose,
+    /// Tag for stratification.
+    pub tag: SampleTag,
+}
+
+/// A random scene with a rig of cameras, before rendering.
+#[derive(Debug, Clone)]
+pub struct SynthScene {
+    /// What is rendered.
+    pub world: World,
+    /// The rig's cameras, each for its own original size.
+    pub shots: Vec<Shot>,
+    /// The point the cameras look at.
+    pub target: Vector3<f64>,
+    /// The rig.
+    pub rig: RigKind,
+    /// Whether the surfaces are textured.
+    pub textured: bool,
+    /// Exposure of the scene (gain, white balance, gamma), jittered per view.
+    exposure: ([f32; 3], f32),
+    /// Sensor noise level in 8-bit steps.
+    noise_sigma: f32,
+}
+
+/// Makes [`PairSample`]s (and whole rigs of views for scans) from a [`SynthConfig`].
+#[derive(Debug, Clone)]
+pub struct SceneSampler {
+    config: SynthConfig,
+    bank: Arc<TextureBank>,
+}
+
+/// Stream ids of the random generator: samples and scans never share numbers.
+const STREAM_SAMPLE: u64 = 0;
+const STREAM_SCAN: u64 = 1 << 62;
+
+impl SceneSampler {
+    /// A sampler; builds the texture bank (procedural textures and the folder's photos).
+    pub fn new(config: SynthConfig) -> Result<Self, SynthError> {
+        config.validate()?;
+        let bank = TextureBank::new(config.bank_seed, config.procedural_textures, config.textures_dir.as_deref())?;
+        Ok(Self { config, bank: Arc::new(bank) })
+    }
+
+    /// A sampler reusing a texture bank built for the same `textures_dir`,
+    /// `procedural_textures` and `bank_seed`.
+    pub fn with_bank(config: SynthConfig, bank: Arc<TextureBank>) -> Result<Self, SynthError> {
+        config.validate()?;
+        if bank.textures.is_empty() {
+            return Err(SynthError::Config { name: "bank", value: "0 textures".into(), reason: "needs at least one texture" });
+        }
+        Ok(Self { config, bank })
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &SynthConfig {
+        &self.config
+    }
+
+    /// The texture bank.
+    pub fn bank(&self) -> &Arc<TextureBank> {
+        &self.bank
+    }
+
+    fn pick_rig(&self, rng: &mut Rng) -> RigKind {
+        let object = match self.config.family {
+            Family::Object => true,
+            Family::Free => false,
+            Family::Mixed => rng.chance(0.5),
+        };
+        if !object {
+            return RigKind::Free;
+        }
+        match self.config.rig {
+            RigChoice::Dtu49 => RigKind::Dtu49,
+            RigChoice::Dtu64 => RigKind::Dtu64,
+            RigChoice::Ring => RigKind::Ring,
+            RigChoice::Cap => RigKind::Cap,
+            RigChoice::Random => {
+                let x = rng.f64();
+                if x < 0.45 {
+                    RigKind::Cap
+                } else if x < 0.65 {
+                    RigKind::Dtu49
+                } else if x < 0.75 {
+                    RigKind::Dtu64
+                } else {
+                    RigKind::Ring
+                }
+            }
+        }
+    }
+
+    /// Builds a scene of rig `rig` with `views` cameras (the DTU rigs always have 49 or 64,
+    /// the ring has `views` cameras around the full circle).
+    fn build(&self, rng: &mut Rng, rig: RigKind, views: usize) -> Result<SynthScene, SynthError> {
+        let textured = !rng.chance(self.config.textureless_share);
+        let single_albedo = (!textured && rng.chance(0.5)).then(|| [0, 1, 2].map(|_| rng.range(0.35, 0.85) as f32));
+        let look = Appearance { bank: &self.bank, textured, photo_share: self.config.photo_share, single_albedo };
+        let (world, shots, target) = match rig {
+            RigKind::Dtu49 | RigKind::Dtu64 => {
+                let dtu = rig::dtu_rig()?;
+                let n = if rig == RigKind::Dtu49 { 49 } else { 64 };
+                let radius = rng.range(90.0, 150.0);
+                let target = dtu.target + rng.unit_vector() * (radius * 0.1);
+                let world = world::object_world(rng, &look, &target, &dtu.up, &dtu.towards_cameras, radius, true, 1e-3);
+                let shots = dtu.cameras[..n].iter().map(|&camera| Shot { camera, size: crate::datasets::dtu::CALIBRATION_SIZE }).collect();
+                (world, shots, target)
+            }
+            RigKind::Ring => {
+                let up = Vector3::z();
+                let target = Vector3::zeros();
+                let radius = rng.range(60.0, 150.0);
+                let towards = Vector3::new(1.0, 0.0, 0.5).normalize();
+                let world = world::object_world(rng, &look, &target, &up, &towards, radius, false, 1e-3);
+                let shots = rig::ring(rng, &target, &up, radius, views.max(2))?;
+                (world, shots, target)
+            }
+            RigKind::Cap => {
+                let up = Vector3::z();
+                let target = Vector3::zeros();
+                let radius = rng.range(60.0, 150.0);
+                let az = rng.range(0.0, std::f64::consts::TAU);
+                let towards = Vector3::new(az.cos(), az.sin(), 0.6).normalize();
+                let world = world::object_world(rng, &look, &target, &up, &towards, radius, true, 1e-3);
+                let spread = if views <= 2 { rng.range(0.1, 0.7) } else { 0.6 };
+                let shots = rig::cap(rng, &target, &up, &towards, radius, views.max(2), spread)?;
+                (world, shots, target)
+            }
+            RigKind::Free => {
+                let mut last = None;
+                let mut result = None;
+                for _ in 0..5 {
+                    let (world, space) = world::free_world(rng, &look);
+                    match rig::free(rng, &world, &space, views.max(2)) {
+                        Ok((shots, target)) => {
+                            result = Some((world, shots, target));
+                            break;
+                        }
+                        Err(e) => last = Some(e),
+                    }
+                }
+                match result {
+                    Some(r) => r,
+                    None => return Err(last.unwrap_or(SynthError::Rig { message: "free-motion rig failed".into() })),
+                }
+            }
+        };
+        let wb = [rng.range(0.85, 1.15) as f32, 1.0, rng.range(0.85, 1.15) as f32];
+        // Expose a mid-grey surface half lit to about mid-grey, then jitter.
+        let typical = world.ambient + 0.5 * world.light;
+        let exposure = (rng.log_range(0.6, 1.25) / f64::from(typical)) as f32;
+        let gamma = rng.range(0.8, 1.3) as f32;
+        let noise_sigma = if self.config.noise { rng.range(0.0, 4.0) as f32 } else { 0.0 };
+        Ok(SynthScene { world, shots, target, rig, textured, exposure: (wb.map(|c| c * exposure), gamma), noise_sigma })
+    }
+
+    fn render_options(&self, scene: &SynthScene, rng: &mut Rng) -> RenderOptions {
+        let jitter = rng.range(0.92, 1.08) as f32;
+        RenderOptions {
+            supersample: self.config.supersample,
+            gain: scene.exposure.0.map(|g| g * jitter),
+            gamma: scene.exposure.1,
+            noise_sigma: scene.noise_sigma,
+            noise_seed: rng.next_u64(),
+        }
+    }
+
+    /// Renders one view of a scene at the output size; returns the image and the camera for
+    /// that size.
+    pub fn render_view(&self, scene: &SynthScene, view: usize, rng: &mut Rng) -> Result<(RgbImage, Camera), SynthError> {
+        let shot = scene.shots.get(view).ok_or_else(|| SynthError::Config {
+            name: "view",
+            value: view.to_string(),
+            reason: "is not a camera of the scene",
+        })?;
+        let camera = shot.camera_for(self.config.size);
+        let opts = self.render_options(scene, rng);
+        Ok((render(&scene.world, &self.bank, &camera, self.config.size, &opts), camera))
+    }
+
+    /// The scene and the two views of sample `index` (no rendering).
+    pub fn sample_scene(&self, index: u64) -> Result<(SynthScene, usize, usize), SynthError> {
+        let mut rng = Rng::new(self.config.seed, STREAM_SAMPLE ^ index);
+        let rig = self.pick_rig(&mut rng);
+        let views = if rig == RigKind::Ring { 16 + rng.below(33) } else { 2 };
+        let scene = self.build(&mut rng, rig, views)?;
+        let n = scene.shots.len();
+        let (a, b) = match rig {
+            RigKind::Dtu49 | RigKind::Dtu64 => {
+                let a = rng.below(n);
+                let b = (a + 1 + rng.below(n - 1)) % n;
+                (a, b)
+            }
+            RigKind::Ring => {
+                let a = rng.below(n);
+                let max_step = (n / 8).max(1);
+                let step = 1 + rng.below(max_step);
+                (a, (a + if rng.chance(0.5) { step } else { n - step }) % n)
+            }
+            RigKind::Cap | RigKind::Free => (0, 1),
+        };
+        Ok((scene, a, b))
+    }
+
+    /// Sample `index`: deterministic in the seed and the index.
+    pub fn sample(&self, index: u64) -> Result<PairSample, SynthError> {
+        let (scene, a, b) = self.sample_scene(index)?;
+        let mut rng = Rng::new(self.config.seed ^ 0xA5A5_A5A5, STREAM_SAMPLE ^ index);
+        let (image_a, camera_a) = self.render_view(&scene, a, &mut rng)?;
+        let (image_b, camera_b) = self.render_view(&scene, b, &mut rng)?;
+        let relative = RelativePose::between(&camera_a.pose, &camera_b.pose)?;
+        let distance = (camera_a.center() - camera_b.center()).norm();
+        let view_distance = (scene.target - camera_a.center()).norm().max(1e-12);
+        let tag = SampleTag {
+            rig: scene.rig,
+            textured: scene.textured,
+            baseline: distance / view_distance,
+            baseline_m: distance * scene.world.metres_per_unit,
+            rotation_deg: relative.rotation_angle_deg(),
+        };
+        Ok(PairSample { index, image_a, image_b, camera_a, camera_b, relative, tag })
+    }
+
+    /// Samples `start..start + count`, rendered in parallel, in index order.
+    pub fn batch(&self, start: u64, count: usize) -> Result<Vec<PairSample>, SynthError> {
+        (0..count as u64).into_par_iter().map(|i| self.sample(start + i)).collect()
+    }
+
+    /// A whole rig of views of one scene (for writing a scan): the DTU rigs' 49 or 64
+    /// positions, a 49-camera ring, 49 cameras on a cap, or 49 free-motion cameras that all
+    /// see one point. Deterministic in the seed and `index`.
+    pub fn scan(&self, rig: RigKind, index: u64) -> Result<SynthScene, SynthError> {
+        let mut rng = Rng::new(self.config.seed, STREAM_SCAN ^ index);
+        let views = match rig {
+            RigKind::Dtu64 => 64,
+            _ => 49,
+        };
+        self.build(&mut rng, rig, views)
+    }
+
+    /// Renders every view of a scan scene at the output size, in parallel.
+    pub fn render_scan(&self, scene: &SynthScene, index: u64) -> Result<Vec<(RgbImage, Camera)>, SynthError> {
+        (0..scene.shots.len())
+            .into_par_iter()
+            .map(|view| {
+                let mut rng = Rng::new(self.config.seed ^ 0x5CA7, STREAM_SCAN ^ index ^ ((view as u64) << 32));
+                self.render_view(scene, view, &mut rng)
+            })
+            .collect()
+    }
+}
+
+/// Where skimage-style folders of photographs are looked for is up to the caller; this
+/// checks that a folder exists and holds at least one usable image file.
+pub fn check_textures_dir(dir: &Path) -> Result<usize, SynthError> {
+    let files = texture::image_files(dir)?;
+    if files.is_empty() {
+        return Err(SynthError::TextureDir { path: dir.to_path_buf(), message: "holds no .png/.jpg image".into() });
+    }
+    Ok(files.len())
+}
+
+#[cfg(test)]
+mod tests;

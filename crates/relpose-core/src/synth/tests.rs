@@ -1,0 +1,199 @@
+//! Tests of the generator as a whole: geometry against ground truth, determinism.
+
+use nalgebra::{UnitQuaternion, Vector2, Vector3};
+
+use super::shape::{Frame, Shape, V3};
+use super::world::{Material, Surface};
+use super::*;
+use crate::pose::Pose;
+
+fn small_config() -> SynthConfig {
+    SynthConfig::default().with_size(ImageSize::new(96, 72)).with_procedural_textures(6)
+}
+
+/// A plane of one colour behind a red sphere and a green box.
+fn known_world() -> World {
+    let frame = Frame::from_z(V3::z(), 0.0);
+    World {
+        surfaces: vec![
+            Surface { shape: Shape::Quad { center: V3::new(0.0, 0.0, 10.0), frame, half: [50.0, 50.0] }, material: Material::flat([0.1, 0.1, 0.8]) },
+            Surface { shape: Shape::Sphere { center: V3::new(-1.0, 0.0, 6.0), radius: 1.0, frame }, material: Material::flat([0.9, 0.1, 0.1]) },
+            Surface {
+                shape: Shape::Cuboid { center: V3::new(1.5, 0.5, 7.0), frame, half: [0.6, 0.6, 0.6] },
+                material: Material::flat([0.1, 0.9, 0.1]),
+            },
+        ],
+        light_dir: V3::new(0.0, 0.0, -1.0),
+        light: 0.0,
+        ambient: 1.0,
+        background: [0.0; 3],
+        up: -Vector3::y(),
+        metres_per_unit: 1.0,
+    }
+}
+
+#[test]
+fn known_points_project_to_their_colour_and_depth() {
+    let bank = TextureBank::new(0, 1, None).unwrap();
+    let size = ImageSize::new(160, 120);
+    for (yaw, roll) in [(0.0, 0.0), (0.15, 0.5), (-0.1, std::f64::consts::FRAC_PI_2)] {
+        // A camera at the origin looking along +z, turned a little; K anisotropic (squashed).
+        let rot = UnitQuaternion::from_euler_angles(0.0, yaw, 0.0) * UnitQuaternion::from_euler_angles(0.0, 0.0, roll);
+        let pose = Pose::from_center(rot.inverse(), &Vector3::new(0.2, -0.1, 0.0));
+        let k = nalgebra::Matrix3::new(150.0, 0.0, 81.3, 0.0, 110.0, 58.7, 0.0, 0.0, 1.0);
+        let camera = Camera::new(k, pose).unwrap();
+        let world = known_world();
+        let image = render(&world, &bank, &camera, size, &RenderOptions { supersample: 3, ..RenderOptions::default() });
+        let depth = render_depth(&world, &camera, size);
+        let cases = [
+            (Vector3::new(-1.0, 0.0, 5.0), [0.9, 0.1, 0.1]), // front of the sphere
+            (Vector3::new(1.5, 0.5, 6.4), [0.1, 0.9, 0.1]),  // front face of the box
+            (Vector3::new(2.0, -2.5, 10.0), [0.1, 0.1, 0.8]), // the plane
+        ];
+        for (point, colour) in cases {
+            let uv = camera.project(&point).unwrap();
+            let (x, y) = (uv.x.round() as u32, uv.y.round() as u32);
+            assert!(x < size.width && y < size.height, "{uv} outside");
+            let px = image.get_pixel(x, y).0;
+            for c in 0..3 {
+                assert!((f64::from(px[c]) / 255.0 - colour[c]).abs() < 0.02, "pixel {px:?} for {colour:?} at {uv}");
+            }
+            // The depth at the nearest pixel centre is that of the point, up to the change of
+            // depth over half a pixel on these surfaces.
+            let z = camera.pose.apply(&point).z;
+            let d = f64::from(depth[(y * size.width + x) as usize]);
+            assert!((d - z).abs() < 0.05 * z, "depth {d} vs {z}");
+            // Unprojecting the pixel at its rendered depth lands on the surface.
+            let back = camera.unproject(&Vector2::new(f64::from(x), f64::from(y)), d);
+            assert!((camera.project(&back).unwrap() - Vector2::new(f64::from(x), f64::from(y))).norm() < 1e-6);
+        }
+    }
+}
+
+/// Unprojects pixels of A with their depth, projects them into B and compares with B's depth.
+fn depth_agreement(sample: &PairSample, world: &World, size: ImageSize) -> f64 {
+    let da = render_depth(world, &sample.camera_a, size);
+    let db = render_depth(world, &sample.camera_b, size);
+    let (mut agree, mut total) = (0usize, 0usize);
+    for y in (0..size.height).step_by(3) {
+        for x in (0..size.width).step_by(3) {
+            let d = f64::from(da[(y * size.width + x) as usize]);
+            if !d.is_finite() {
+                continue;
+            }
+            let p = sample.camera_a.unproject(&Vector2::new(f64::from(x), f64::from(y)), d);
+            let Some(uv) = sample.camera_b.project(&p) else { continue };
+            let (u, v) = (uv.x.round(), uv.y.round());
+            if u < 0.0 || v < 0.0 || u >= f64::from(size.width) || v >= f64::from(size.height) {
+                continue;
+            }
+            // Also check the relative pose: x_b = R x_a + t (up to the scale of t).
+            total += 1;
+            let zb = sample.camera_b.pose.apply(&p).z;
+            let dbv = f64::from(db[(v as u32 * size.width + u as u32) as usize]);
+            if (dbv - zb).abs() < 0.02 * zb {
+                agree += 1;
+            }
+        }
+    }
+    assert!(total > 50, "too few pixels of A project into B: {total}");
+    agree as f64 / total as f64
+}
+
+#[test]
+fn views_of_every_rig_agree_on_depth() {
+    for rig in [RigChoice::Dtu49, RigChoice::Dtu64, RigChoice::Ring, RigChoice::Cap] {
+        let sampler = SceneSampler::new(small_config().with_family(Family::Object).with_rig(rig)).unwrap();
+        for index in 0..3 {
+            let sample = sampler.sample(index).unwrap();
+            let (scene, _, _) = sampler.sample_scene(index).unwrap();
+            let share = depth_agreement(&sample, &scene.world, sampler.config().size);
+            assert!(share > 0.8, "{rig:?} sample {index}: only {share} of the points agree");
+        }
+    }
+    let sampler = SceneSampler::new(small_config().with_family(Family::Free)).unwrap();
+    for index in 0..4 {
+        let sample = sampler.sample(index).unwrap();
+        let (scene, _, _) = sampler.sample_scene(index).unwrap();
+        let share = depth_agreement(&sample, &scene.world, sampler.config().size);
+        assert!(share > 0.6, "free sample {index}: only {share} of the points agree");
+    }
+}
+
+#[test]
+fn relative_pose_and_intrinsics_are_consistent() {
+    let sampler = SceneSampler::new(small_config()).unwrap();
+    for sample in sampler.batch(0, 12).unwrap() {
+        let rel = RelativePose::between(&sample.camera_a.pose, &sample.camera_b.pose).unwrap();
+        assert!(rel.rotation.angle_to(&sample.relative.rotation) < 1e-12);
+        let x = Vector3::new(0.3, 0.1, 2.0);
+        let xb = sample.camera_b.pose.apply(&sample.camera_a.pose.inverse().apply(&x));
+        let rx = sample.relative.rotation * x;
+        // xb - R x is parallel to t.
+        let diff = (xb - rx).normalize();
+        assert!((diff - sample.relative.direction.into_inner()).norm() < 1e-9);
+        assert!(sample.relative.q_wxyz()[0] >= 0.0);
+        assert!((sample.tag.rotation_deg - sample.relative.rotation_angle_deg()).abs() < 1e-12);
+        assert!(sample.tag.baseline > 0.0 && sample.tag.baseline_m > 0.0);
+        for cam in [sample.camera_a, sample.camera_b] {
+            assert!(cam.k[(0, 2)] > 0.0 && cam.k[(0, 2)] < 96.0 && cam.k[(1, 2)] > 0.0 && cam.k[(1, 2)] < 72.0);
+        }
+        assert_eq!(sample.image_a.dimensions(), (96, 72));
+    }
+}
+
+#[test]
+fn samples_are_deterministic_and_batches_match_singles() {
+    let sampler = SceneSampler::new(small_config().with_seed(42)).unwrap();
+    let batch = sampler.batch(10, 4).unwrap();
+    for s in &batch {
+        let again = sampler.sample(s.index).unwrap();
+        assert_eq!(again.image_a, s.image_a);
+        assert_eq!(again.image_b, s.image_b);
+        assert_eq!(again.camera_a, s.camera_a);
+        assert_eq!(again.relative, s.relative);
+    }
+    let other = SceneSampler::new(small_config().with_seed(43)).unwrap().sample(10).unwrap();
+    assert_ne!(other.image_a, batch[0].image_a);
+    // A fresh sampler with the same config gives the same pixels.
+    let fresh = SceneSampler::new(small_config().with_seed(42)).unwrap().sample(11).unwrap();
+    assert_eq!(fresh.image_b, batch[1].image_b);
+}
+
+#[test]
+fn textureless_share_is_respected_and_textureless_images_are_smooth() {
+    let sampler = SceneSampler::new(small_config().with_family(Family::Object).with_textureless_share(1.0).with_noise(false)).unwrap();
+    let textured = SceneSampler::new(small_config().with_family(Family::Object).with_textureless_share(0.0).with_noise(false)).unwrap();
+    let energy = |img: &RgbImage| -> f64 {
+        let (w, h) = img.dimensions();
+        let mut e = 0.0;
+        for y in 0..h {
+            for x in 1..w {
+                let a = img.get_pixel(x, y).0;
+                let b = img.get_pixel(x - 1, y).0;
+                e += (0..3).map(|c| (f64::from(a[c]) - f64::from(b[c])).abs()).sum::<f64>();
+            }
+        }
+        e
+    };
+    let (mut flat, mut rich) = (0.0, 0.0);
+    for i in 0..6 {
+        let s = sampler.sample(i).unwrap();
+        assert!(!s.tag.textured);
+        flat += energy(&s.image_a);
+        let t = textured.sample(i).unwrap();
+        assert!(t.tag.textured);
+        rich += energy(&t.image_a);
+    }
+    assert!(rich > 2.0 * flat, "textured {rich} vs textureless {flat}");
+}
+
+#[test]
+fn bad_settings_are_errors() {
+    assert!(SceneSampler::new(SynthConfig::default().with_size(ImageSize::new(0, 10))).is_err());
+    assert!(SceneSampler::new(SynthConfig::default().with_textureless_share(1.5)).is_err());
+    assert!(SceneSampler::new(SynthConfig::default().with_supersample(0)).is_err());
+    let msg = "dtu50".parse::<RigChoice>().unwrap_err().to_string();
+    assert!(msg.contains("dtu50") && msg.contains("dtu49"), "{msg}");
+    assert!("room".parse::<Family>().is_err());
+}
