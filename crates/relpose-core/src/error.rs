@@ -24,6 +24,9 @@ pub enum Error {
     /// An image could not be read or prepared, or a model's input policy not parsed.
     #[error(transparent)]
     Preprocess(#[from] crate::preprocess::PreprocessError),
+    /// Synthetic data could not be made.
+    #[error(transparent)]
+    Synth(#[from] crate::synth::SynthError),
     /// A file could not be read or written.
     #[error("{path}: {source}")]
     Io {

@@ -19,6 +19,7 @@ pub mod metrics;
 pub mod pairs;
 pub mod pose;
 pub mod preprocess;
+pub mod synth;
 
 pub use camera::{Camera, ImageSize};
 pub use nalgebra;
