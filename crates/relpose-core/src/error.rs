@@ -18,6 +18,9 @@ pub enum Error {
     /// A metric could not be computed.
     #[error(transparent)]
     Metrics(#[from] crate::metrics::MetricsError),
+    /// A model could not be loaded or run.
+    #[error(transparent)]
+    Model(#[from] crate::model::ModelError),
     /// An image could not be read or prepared, or a model's input policy not parsed.
     #[error(transparent)]
     Preprocess(#[from] crate::preprocess::PreprocessError),

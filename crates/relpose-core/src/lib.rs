@@ -14,6 +14,7 @@ pub mod datasets;
 pub mod error;
 
 pub mod metrics;
+pub mod model;
 
 pub mod pose;
 pub mod preprocess;

@@ -1,0 +1,182 @@
+//! Tests of the model loader and the Siamese cache on the tiny random fixture model.
+//! They need ONNX Runtime (found as in production: `.venv` above the crate, ORT_DYLIB_PATH, ...).
+
+use super::*;
+use image::Rgb;
+
+fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures")
+}
+
+fn tiny() -> Model {
+    Model::load(&fixtures().join("tiny_model"), &ModelOptions::default().with_threads(1).with_batch_size(3)).unwrap()
+}
+
+/// Non-square images with different content.
+fn images(dir: &Path, n: usize) -> Vec<PathBuf> {
+    (0..n)
+        .map(|k| {
+            let (w, h) = (90 + 13 * k as u32, 50 + 7 * k as u32);
+            let img = RgbImage::from_fn(w, h, |x, y| {
+                Rgb([((x * (k as u32 + 3)) % 256) as u8, ((y * 5 + k as u32 * 40) % 256) as u8, ((x + y) % 256) as u8])
+            });
+            let path = dir.join(format!("img{k}.png"));
+            img.save(&path).unwrap();
+            path
+        })
+        .collect()
+}
+
+#[test]
+fn model_is_send_and_sync() {
+    fn check<T: Send + Sync>() {}
+    check::<Model>();
+}
+
+#[test]
+fn loads_tiny_model_and_reads_metadata() {
+    let m = tiny();
+    assert_eq!(m.policy().size, Some(ImageSize::new(64, 48)));
+    assert_eq!(m.info().arch, "tiny-random");
+    assert_eq!(m.embedding_shape, vec![16]);
+    assert!(loaded_library().is_some());
+}
+
+#[test]
+fn embedded_default_loads() {
+    let m = Model::embedded_default(&ModelOptions::default().with_threads(1)).unwrap();
+    assert_eq!(m.info().source, "embedded default");
+    assert!(m.policy().size.is_some());
+}
+
+#[test]
+fn estimate_gives_unit_outputs() {
+    let m = tiny();
+    let dir = tempfile::tempdir().unwrap();
+    let paths = images(dir.path(), 2);
+    let a = preprocess::load_rgb(&paths[0]).unwrap();
+    let b = preprocess::load_rgb(&paths[1]).unwrap();
+    let pose = m.estimate(&a, &b).unwrap();
+    let q = pose.q_wxyz();
+    assert!(q[0] >= 0.0);
+    assert!((q.iter().map(|v| v * v).sum::<f64>() - 1.0).abs() < 1e-9);
+    assert!((pose.t().iter().map(|v| v * v).sum::<f64>() - 1.0).abs() < 1e-9);
+    // Swapping the images changes the estimate: the head sees the order.
+    let swapped = m.estimate(&b, &a).unwrap();
+    assert_ne!(pose.q_wxyz(), swapped.q_wxyz());
+}
+
+#[test]
+fn cached_equals_naive_and_encodes_each_image_once() {
+    let m = tiny();
+    let dir = tempfile::tempdir().unwrap();
+    let paths = images(dir.path(), 7);
+    let pairs: Vec<(usize, usize)> = (0..7).flat_map(|a| (a + 1..7).map(move |b| (a, b))).collect();
+    let progress_calls = std::sync::atomic::AtomicUsize::new(0);
+    let run = m
+        .estimate_pairs(&paths, &pairs, false, &|p| {
+            assert!(p.done <= p.total);
+            progress_calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        })
+        .unwrap();
+    assert_eq!(run.stats.images_encoded, 7);
+    assert_eq!(run.stats.encoder_runs, 3); // batches of 3: 3 + 3 + 1
+    assert!(progress_calls.into_inner() >= 4);
+    let naive = m.estimate_pairs_naive(&paths, &pairs).unwrap();
+    assert_eq!(naive.len(), pairs.len());
+    for (k, (cached, plain)) in run.estimates.iter().zip(&naive).enumerate() {
+        let cached = cached.pose().unwrap();
+        for (x, y) in cached.q_wxyz().iter().zip(plain.q_wxyz()) {
+            assert!((x - y).abs() < 1e-5, "pair {k}: q {x} vs {y}");
+        }
+        for (x, y) in cached.t().iter().zip(plain.t()) {
+            assert!((x - y).abs() < 1e-5, "pair {k}: t {x} vs {y}");
+        }
+    }
+}
+
+#[test]
+fn batched_encoding_matches_single() {
+    let m = tiny();
+    let dir = tempfile::tempdir().unwrap();
+    let paths = images(dir.path(), 3);
+    let prepared: Vec<ChwImage> = paths.iter().map(|p| m.prepare(&preprocess::load_rgb(p).unwrap()).unwrap()).collect();
+    let batch = m.encode(&prepared.iter().collect::<Vec<_>>()).unwrap();
+    for (p, e) in prepared.iter().zip(&batch) {
+        let single = m.encode(&[p]).unwrap();
+        for (x, y) in single[0].0.iter().zip(&e.0) {
+            assert!((x - y).abs() < 1e-5);
+        }
+    }
+}
+
+#[test]
+fn keep_going_skips_unreadable_images() {
+    let m = tiny();
+    let dir = tempfile::tempdir().unwrap();
+    let mut paths = images(dir.path(), 3);
+    let junk = dir.path().join("junk.jpg");
+    std::fs::write(&junk, b"not a jpeg").unwrap();
+    paths.push(junk);
+    let pairs = vec![(0, 1), (1, 3), (2, 0), (3, 2)];
+    let run = m.estimate_pairs(&paths, &pairs, true, &|_| {}).unwrap();
+    assert_eq!(run.image_failures.len(), 1);
+    assert_eq!(run.image_failures[0].index, 3);
+    let ok: Vec<bool> = run.estimates.iter().map(|e| e.pose().is_some()).collect();
+    assert_eq!(ok, [true, false, true, false]);
+    assert!(matches!(run.estimates[1], PairOutcome::Failed(PairFailure::Image { index: 3 })));
+    let err = m.estimate_pairs(&paths, &pairs, false, &|_| {}).unwrap_err();
+    assert!(matches!(err, ModelError::Image { .. }), "{err}");
+    assert!(err.to_string().contains("junk.jpg"), "{err}");
+}
+
+#[test]
+fn pair_index_out_of_range() {
+    let m = tiny();
+    let paths: Vec<PathBuf> = vec![PathBuf::from("a.png")];
+    let err = m.estimate_pairs(&paths, &[(0, 1)], true, &|_| {}).unwrap_err();
+    assert!(matches!(err, ModelError::PairIndex { index: 1, count: 1, .. }));
+}
+
+#[test]
+fn wrong_sized_input_is_rejected() {
+    let m = tiny();
+    let chw = preprocess::prepare(&RgbImage::new(10, 10), &InputPolicy::squash(32, 32)).unwrap();
+    assert!(matches!(m.encode(&[&chw]), Err(ModelError::InputSize { .. })));
+    let short = Embedding(vec![0.0; 5]);
+    assert!(matches!(m.head(&[(&short, &short)]), Err(ModelError::EmbeddingSize { expected: 16, got: 5 })));
+}
+
+#[test]
+fn loading_errors_are_typed_and_clear() {
+    let opts = ModelOptions::default().with_threads(1);
+    let dir = tempfile::tempdir().unwrap();
+    let err = Model::load(&dir.path().join("nope"), &opts).unwrap_err();
+    assert!(matches!(err, ModelError::ModelNotFound { .. }), "{err}");
+
+    let half = dir.path().join("half");
+    std::fs::create_dir(&half).unwrap();
+    std::fs::copy(fixtures().join("tiny_model/encoder.onnx"), half.join("encoder.onnx")).unwrap();
+    let err = Model::load(&half, &opts).unwrap_err();
+    assert!(matches!(err, ModelError::MissingFile { file: "head.onnx", .. }), "{err}");
+
+    let junk = dir.path().join("junk");
+    std::fs::create_dir(&junk).unwrap();
+    std::fs::write(junk.join("encoder.onnx"), b"this is not protobuf").unwrap();
+    std::fs::copy(fixtures().join("tiny_model/head.onnx"), junk.join("head.onnx")).unwrap();
+    let err = Model::load(&junk, &opts).unwrap_err();
+    assert!(matches!(err, ModelError::InvalidOnnx { .. }), "{err}");
+    assert!(err.to_string().contains("is not a valid ONNX model"), "{err}");
+
+    let bad = fixtures().join("bad_models");
+    let err = Model::load(&bad.join("wrong_input_size"), &opts).unwrap_err();
+    assert!(matches!(err, ModelError::Signature { .. }), "{err}");
+    assert!(err.to_string().contains("80x60"), "{err}");
+    let err = Model::load(&bad.join("no_format"), &opts).unwrap_err();
+    assert!(matches!(err, ModelError::FormatVersion { got: None, .. }), "{err}");
+    let err = Model::load(&bad.join("wrong_input_name"), &opts).unwrap_err();
+    assert!(matches!(err, ModelError::Signature { .. }), "{err}");
+    assert!(err.to_string().contains("`image`"), "{err}");
+    let err = Model::load(&bad.join("head_mismatch"), &opts).unwrap_err();
+    assert!(matches!(err, ModelError::Signature { .. }), "{err}");
+}
