@@ -253,6 +253,15 @@ pub struct ModelInfo {
     pub metadata: HashMap<String, String>,
 }
 
+/// The head's raw outputs for one pair, before normalisation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RawPose {
+    /// Quaternion (w, x, y, z), not normalised.
+    pub q: [f64; 4],
+    /// Translation, not normalised.
+    pub t: [f64; 3],
+}
+
 /// An image's embedding, the encoder's output for it (flattened).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Embedding(pub Vec<f32>);
@@ -412,8 +421,8 @@ impl Model {
         Ok(data.chunks_exact(per).map(|c| Embedding(c.to_vec())).collect())
     }
 
-    /// Runs the head on pairs of embeddings in one run; returns the raw (q, t) per pair.
-    pub fn head_raw(&self, pairs: &[(&Embedding, &Embedding)]) -> Result<Vec<([f64; 4], [f64; 3])>, ModelError> {
+    /// Runs the head on pairs of embeddings in one run; returns the raw outputs per pair.
+    pub fn head_raw(&self, pairs: &[(&Embedding, &Embedding)]) -> Result<Vec<RawPose>, ModelError> {
         let Some(first) = pairs.first() else { return Ok(Vec::new()) };
         let len = first.0.0.len();
         if let Some(expected) = self.embedding_len()
@@ -457,12 +466,15 @@ impl Model {
         };
         let q = extract("q", 4)?;
         let t = extract("t", 3)?;
-        Ok(q.chunks_exact(4).zip(t.chunks_exact(3)).map(|(q, t)| ([q[0], q[1], q[2], q[3]], [t[0], t[1], t[2]])).collect())
+        Ok(q.chunks_exact(4)
+            .zip(t.chunks_exact(3))
+            .map(|(q, t)| RawPose { q: [q[0], q[1], q[2], q[3]], t: [t[0], t[1], t[2]] })
+            .collect())
     }
 
     /// Runs the head on pairs of embeddings; outputs normalised with [`RelativePose::from_raw`].
-    pub fn head(&self, pairs: &[(&Embedding, &Embedding)]) -> Result<Vec<Result<RelativePose, GeometryError>>, ModelError> {
-        Ok(self.head_raw(pairs)?.into_iter().map(|(q, t)| RelativePose::from_raw(q, t)).collect())
+    pub fn head(&self, pairs: &[(&Embedding, &Embedding)]) -> Result<Vec<PoseResult>, ModelError> {
+        Ok(self.head_raw(pairs)?.into_iter().map(|r| RelativePose::from_raw(r.q, r.t)).collect())
     }
 
     /// The relative pose of one pair of images (two encoder inputs in one run, one head run).
@@ -625,6 +637,9 @@ impl Model {
         shape
     }
 }
+
+/// A normalised head output, or why it could not be normalised.
+pub type PoseResult = Result<RelativePose, GeometryError>;
 
 /// Something [`Model::estimate_pairs`] can read an image from.
 pub trait ImageSource: Sync {

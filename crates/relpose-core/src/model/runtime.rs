@@ -145,10 +145,10 @@ fn python_package_library() -> Option<PathBuf> {
     let mut pythons: Vec<PathBuf> = venvs.iter().map(|v| v.join("bin").join("python3")).filter(|p| p.exists()).collect();
     pythons.push(PathBuf::from("python3"));
     for python in pythons {
-        if let Some(dir) = ask_python(&python) {
-            if let Some(lib) = library_in(&dir.join("capi")) {
-                return Some(lib);
-            }
+        if let Some(dir) = ask_python(&python)
+            && let Some(lib) = library_in(&dir.join("capi"))
+        {
+            return Some(lib);
         }
     }
     None
