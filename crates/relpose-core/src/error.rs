@@ -21,6 +21,12 @@ pub enum Error {
     /// A model could not be loaded or run.
     #[error(transparent)]
     Model(#[from] crate::model::ModelError),
+    /// A plot could not be drawn or written.
+    #[error(transparent)]
+    Plot(#[from] crate::plot::PlotError),
+    /// A pair list or estimates file could not be read or written.
+    #[error(transparent)]
+    Records(#[from] crate::records::RecordsError),
     /// An image could not be read or prepared, or a model's input policy not parsed.
     #[error(transparent)]
     Preprocess(#[from] crate::preprocess::PreprocessError),

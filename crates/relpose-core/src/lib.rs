@@ -17,7 +17,9 @@ pub mod metrics;
 pub mod model;
 
 pub mod pose;
+pub mod plot;
 pub mod preprocess;
+pub mod records;
 
 pub use camera::{Camera, ImageSize};
 pub use error::{Error, Result};
