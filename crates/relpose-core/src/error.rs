@@ -21,6 +21,9 @@ pub enum Error {
     /// A model could not be loaded or run.
     #[error(transparent)]
     Model(#[from] crate::model::ModelError),
+    /// A pair list could not be run.
+    #[error(transparent)]
+    Estimate(#[from] crate::estimate::EstimateError),
     /// A plot could not be drawn or written.
     #[error(transparent)]
     Plot(#[from] crate::plot::PlotError),

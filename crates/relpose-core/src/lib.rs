@@ -12,6 +12,7 @@
 pub mod camera;
 pub mod datasets;
 pub mod error;
+pub mod estimate;
 
 pub mod metrics;
 pub mod model;

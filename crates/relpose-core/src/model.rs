@@ -786,7 +786,7 @@ fn describe(t: &ValueType) -> String {
     match t {
         ValueType::Tensor { ty, shape, .. } => {
             let dims: Vec<String> = shape.iter().map(|d| if *d < 0 { "?".to_owned() } else { d.to_string() }).collect();
-            format!("{ty:?} [{}]", dims.join(", "))
+            format!("{} [{}]", format!("{ty:?}").to_lowercase(), dims.join(", "))
         }
         other => format!("{other:?}"),
     }

@@ -123,6 +123,7 @@ where
         .configure_mesh()
         .x_desc(&plot.x_label)
         .y_desc("share of pairs")
+        .x_label_formatter(&|v| format!("{v:.0}"))
         .label_style(font(14))
         .axis_desc_style(font(16))
         .light_line_style(RGBColor(235, 235, 235))

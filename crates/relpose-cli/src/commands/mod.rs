@@ -2,6 +2,7 @@
 
 pub mod eval;
 pub mod infer;
+pub mod model_args;
 pub mod pairs;
 pub mod synth;
 

@@ -1,8 +1,8 @@
 //! Finding and loading the ONNX Runtime shared library (`ort` with `load-dynamic`).
 //!
 //! Lookup order: an explicit path, `ORT_DYLIB_PATH`, the `onnxruntime` package of the active
-//! Python (`$VIRTUAL_ENV`, a `.venv` in a folder above the executable or the working
-//! directory, including folders those site-packages reach through `.pth` files, then asking
+//! Python (`$VIRTUAL_ENV`, a `.venv` in a folder above the executable, the working directory
+//! or the repository relpose was built from, including folders those site-packages reach through `.pth` files, then asking
 //! `python3` where the package is), then the system's library search path. The library is
 //! loaded once per process; later calls reuse it.
 
@@ -125,7 +125,11 @@ fn python_package_library() -> Option<PathBuf> {
     if let Some(v) = std::env::var_os("VIRTUAL_ENV").filter(|v| !v.is_empty()) {
         venvs.push(PathBuf::from(v));
     }
-    let starts = [std::env::current_exe().ok(), std::env::current_dir().ok()];
+    // The executable's folder, the working directory, and the repository relpose was built
+    // from (a development checkout keeps its `.venv` there while the binary sits in a shared
+    // target folder).
+    let built_from = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let starts = [std::env::current_exe().ok(), std::env::current_dir().ok(), built_from.canonicalize().ok()];
     for start in starts.iter().flatten() {
         for dir in start.ancestors() {
             let venv = dir.join(".venv");

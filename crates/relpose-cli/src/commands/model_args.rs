@@ -1,0 +1,89 @@
+//! Arguments shared by `relpose infer` and `relpose eval`: which model, how to run it.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use relpose_core::model::{Model, ModelOptions, Progress};
+
+/// Model selection and runtime options.
+#[derive(clap::Args, Debug)]
+pub struct ModelArgs {
+    /// Model folder (encoder.onnx + head.onnx); default: the model embedded in relpose.
+    #[arg(long, value_name = "DIR")]
+    pub model: Option<PathBuf>,
+    /// ONNX Runtime library file or folder (default: ORT_DYLIB_PATH, the onnxruntime Python package, system paths).
+    #[arg(long, value_name = "PATH")]
+    pub runtime: Option<PathBuf>,
+    /// Threads ONNX Runtime uses (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Images per encoder run.
+    #[arg(long, default_value_t = 16)]
+    pub batch: usize,
+}
+
+impl ModelArgs {
+    /// Loads the model.
+    pub fn load(&self) -> anyhow::Result<Model> {
+        let mut options = ModelOptions::default().with_batch_size(self.batch);
+        if let Some(t) = self.threads {
+            options = options.with_threads(t);
+        }
+        if let Some(r) = &self.runtime {
+            options = options.with_runtime_library(r);
+        }
+        match &self.model {
+            Some(dir) => Model::load(dir, &options).with_context(|| format!("loading model {}", dir.display())),
+            None => Model::embedded_default(&options).context("loading the embedded default model"),
+        }
+    }
+
+    /// The method name for the records: `cnn:default` or `cnn:<folder name>`.
+    pub fn method(&self) -> String {
+        match &self.model {
+            None => "cnn:default".to_owned(),
+            Some(dir) => {
+                let name = dir.canonicalize().ok().and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()));
+                format!("cnn:{}", name.unwrap_or_else(|| dir.display().to_string()))
+            }
+        }
+    }
+}
+
+/// A progress bar on stderr (hidden when stderr is not a terminal).
+pub fn progress_bar(message: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(0);
+    let style = indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} ({per_sec}, eta {eta})")
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> ");
+    bar.set_style(style);
+    bar.set_message(message.to_owned());
+    bar
+}
+
+/// Updates `bar` from a run's progress.
+pub fn update(bar: &indicatif::ProgressBar, p: Progress) {
+    bar.set_length(p.total as u64);
+    bar.set_position(p.done as u64);
+}
+
+/// The folder relative image paths are resolved against: `--images`, else the list's folder.
+pub fn images_dir(images: Option<&Path>, list: &Path) -> PathBuf {
+    match images {
+        Some(d) => d.to_path_buf(),
+        None => list.parent().map(Path::to_path_buf).unwrap_or_default(),
+    }
+}
+
+/// Prints what `--keep-going` skipped to stderr.
+pub fn report_skipped(run: &relpose_core::estimate::PairListRun) {
+    if !run.image_failures.is_empty() {
+        eprintln!("skipped {} unreadable image(s); their pairs are recorded as failed:", run.image_failures.len());
+        for f in &run.image_failures {
+            eprintln!("  {}", f.error);
+        }
+    }
+    if !run.pairs_without_images.is_empty() {
+        eprintln!("skipped {} pair(s) without image paths", run.pairs_without_images.len());
+    }
+}
