@@ -21,6 +21,18 @@ pub enum Error {
     /// Pairs could not be generated.
     #[error(transparent)]
     Pairs(#[from] crate::pairs::PairsError),
+    /// A model could not be loaded or run.
+    #[error(transparent)]
+    Model(#[from] crate::model::ModelError),
+    /// A pair list could not be run.
+    #[error(transparent)]
+    Estimate(#[from] crate::estimate::EstimateError),
+    /// A plot could not be drawn or written.
+    #[error(transparent)]
+    Plot(#[from] crate::plot::PlotError),
+    /// A pair list or estimates file could not be read or written.
+    #[error(transparent)]
+    Records(#[from] crate::records::RecordsError),
     /// An image could not be read or prepared, or a model's input policy not parsed.
     #[error(transparent)]
     Preprocess(#[from] crate::preprocess::PreprocessError),
