@@ -73,3 +73,16 @@ fn bad_inputs_give_one_sentence_and_exit_code() {
     let (ok, _, err) = relpose(&["pairs", "--rig", rig.to_str().unwrap(), "--min-overlap", "2"]);
     assert!(!ok && err.contains("not in [0, 1]"), "{err}");
 }
+
+#[test]
+fn csv_pair_lists_are_read_back_by_eval() {
+    // The CSV that `relpose pairs` writes is the CSV that `relpose eval` reads.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("pairs.csv");
+    let (ok, _, err) = relpose(&["pairs", "--rig", "--positions", "5", "--min-overlap", "0", "--format", "csv", "--out", out.to_str().unwrap()]);
+    assert!(ok, "{err}");
+    let back = relpose_core::records::read_pairs(&out).unwrap();
+    assert_eq!(back.len(), 10);
+    assert_eq!(back[0].size_a, Some([1600, 1200]));
+    assert!(back[0].k_a.is_some() && back[0].q.is_some() && back[0].overlap.is_some());
+}

@@ -3,6 +3,7 @@
 //! `k_a_0..k_a_8`, `size_a_w,size_a_h`; null is an empty cell). The format is chosen by the
 //! file extension: `.csv` is CSV, anything else JSON.
 
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -252,6 +253,52 @@ pub fn write_estimates(path: &Path, records: &[EstimateRecord]) -> Result<(), Re
     } else {
         let text = serde_json::to_string_pretty(records).map_err(|source| RecordsError::Json { path: path.to_path_buf(), source })?;
         std::fs::write(path, text + "\n").map_err(io)
+    }
+}
+
+/// The columns of the pair-list CSV, in order (vectors flattened as the reader expects).
+pub fn pair_columns() -> Vec<String> {
+    let mut c: Vec<String> =
+        ["scene", "index_a", "index_b", "id_a", "id_b", "image_a", "image_b", "size_a_w", "size_a_h", "size_b_w", "size_b_h"]
+            .map(String::from)
+            .to_vec();
+    c.extend((0..9).map(|i| format!("k_a_{i}")));
+    c.extend((0..9).map(|i| format!("k_b_{i}")));
+    c.extend(["q_w", "q_x", "q_y", "q_z", "t_x", "t_y", "t_z", "overlap", "baseline", "axis_angle_deg"].map(String::from));
+    c
+}
+
+fn pair_row(r: &crate::pairs::PairRecord) -> Vec<String> {
+    let path = |p: &Option<PathBuf>| p.as_ref().map_or_else(String::new, |p| p.display().to_string());
+    let mut row = vec![r.scene.clone(), r.index_a.to_string(), r.index_b.to_string(), r.id_a.clone(), r.id_b.clone()];
+    row.extend([path(&r.image_a), path(&r.image_b)]);
+    row.extend(r.size_a.iter().chain(&r.size_b).map(u32::to_string));
+    row.extend(r.k_a.iter().chain(&r.k_b).chain(&r.q).chain(&r.t).map(f64::to_string));
+    row.extend([r.overlap, r.baseline, r.axis_angle_deg].map(|v| v.to_string()));
+    row
+}
+
+/// Writes a generated pair list as JSON or CSV to `out` (a file, or standard output when
+/// `None`), in the format [`read_pairs`] reads back.
+pub fn write_pairs(out: Option<&Path>, pairs: &[crate::pairs::PairRecord], csv: bool) -> Result<(), RecordsError> {
+    let label = out.map_or_else(|| PathBuf::from("<stdout>"), Path::to_path_buf);
+    let io = |source| RecordsError::Io { path: label.clone(), source };
+    let writer: Box<dyn std::io::Write> = match out {
+        Some(path) => Box::new(std::io::BufWriter::new(std::fs::File::create(path).map_err(io)?)),
+        None => Box::new(std::io::stdout().lock()),
+    };
+    if csv {
+        let mut w = csv::Writer::from_writer(writer);
+        let csv_err = |source| RecordsError::Csv { path: label.clone(), source };
+        w.write_record(pair_columns()).map_err(csv_err)?;
+        for r in pairs {
+            w.write_record(pair_row(r)).map_err(csv_err)?;
+        }
+        w.flush().map_err(io)
+    } else {
+        let mut w = writer;
+        serde_json::to_writer_pretty(&mut w, pairs).map_err(|source| RecordsError::Json { path: label.clone(), source })?;
+        writeln!(w).and_then(|()| w.flush()).map_err(io)
     }
 }
 

@@ -1,11 +1,10 @@
 //! `relpose pairs`: the view pairs of a dataset whose frusta overlap, with ground truth.
 
-use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use relpose_core::datasets::{self, DepthRange, Scene, dtu};
-use relpose_core::pairs::{self, PairOptions, PairRecord};
+use relpose_core::pairs::{self, PairOptions};
 
 /// Output format of pair and estimate lists.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -102,63 +101,6 @@ pub fn run(args: Args) -> Result<()> {
         records.len(),
         args.min_overlap
     );
-    write_output(args.out.as_ref(), |w| match args.format {
-        Format::Json => write_json(w, &records),
-        Format::Csv => write_csv(w, &records),
-    })
-}
-
-/// Writes to a file or standard output.
-pub fn write_output(out: Option<&PathBuf>, write: impl FnOnce(&mut dyn Write) -> Result<()>) -> Result<()> {
-    match out {
-        Some(path) => {
-            let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-            let mut w = std::io::BufWriter::new(file);
-            write(&mut w)?;
-            w.flush().with_context(|| format!("writing {}", path.display()))
-        }
-        None => {
-            let stdout = std::io::stdout();
-            let mut w = stdout.lock();
-            write(&mut w)?;
-            w.flush().context("writing to standard output")
-        }
-    }
-}
-
-fn write_json(w: &mut dyn Write, records: &[PairRecord]) -> Result<()> {
-    serde_json::to_writer_pretty(&mut *w, records).context("writing JSON")?;
-    writeln!(w).context("writing JSON")
-}
-
-fn write_csv(w: &mut dyn Write, records: &[PairRecord]) -> Result<()> {
-    let mut csv = csv::Writer::from_writer(w);
-    let mut header: Vec<String> = ["scene", "index_a", "index_b", "id_a", "id_b", "image_a", "image_b", "width_a", "height_a", "width_b", "height_b"]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-    header.extend((0..9).map(|i| format!("k_a_{i}")));
-    header.extend((0..9).map(|i| format!("k_b_{i}")));
-    header.extend(["q_w", "q_x", "q_y", "q_z", "t_x", "t_y", "t_z", "overlap", "baseline", "axis_angle_deg"].map(String::from));
-    csv.write_record(&header).context("writing CSV")?;
-    let path = |p: &Option<PathBuf>| p.as_ref().map_or_else(String::new, |p| p.display().to_string());
-    for r in records {
-        let mut row = vec![
-            r.scene.clone(),
-            r.index_a.to_string(),
-            r.index_b.to_string(),
-            r.id_a.clone(),
-            r.id_b.clone(),
-            path(&r.image_a),
-            path(&r.image_b),
-            r.size_a[0].to_string(),
-            r.size_a[1].to_string(),
-            r.size_b[0].to_string(),
-            r.size_b[1].to_string(),
-        ];
-        row.extend(r.k_a.iter().chain(&r.k_b).chain(&r.q).chain(&r.t).map(|v| v.to_string()));
-        row.extend([r.overlap, r.baseline, r.axis_angle_deg].map(|v| v.to_string()));
-        csv.write_record(&row).context("writing CSV")?;
-    }
-    csv.flush().context("writing CSV")
+    relpose_core::records::write_pairs(args.out.as_deref(), &records, args.format == Format::Csv)
+        .context("writing the pair list")
 }
