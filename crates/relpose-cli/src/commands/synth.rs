@@ -1,10 +1,187 @@
-//! `relpose synth` (placeholder until implemented).
+//! `relpose synth`: writes a synthetic scan in the DTU native layout, and/or a contact
+//! sheet of sample pairs of each family.
+//!
+//! The scan is `OUT/Calibration/cal18/pos_XXX.txt` (one `P = K [R | t]` per view, for
+//! 1600x1200 images as in DTU; `datasets::dtu::load_scan` rescales it to the written image
+//! size, which gives back the rendering camera exactly) and
+//! `OUT/Rectified/scanN/rect_XXX_3_r5000.png`.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use relpose_core::ImageSize;
+use relpose_core::datasets::dtu::{CALIBRATION_SIZE, Light};
+use relpose_core::synth::{Family, RigChoice, RigKind, SceneSampler, SynthConfig, contact_sheet, write_png};
 
 /// Arguments of `relpose synth`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Folder to write the scan to (DTU layout); optional with --contact-sheet.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Camera rig of the scan: dtu49, dtu64, ring, cap or free.
+    #[arg(long, default_value = "dtu49")]
+    rig: String,
+    /// Image size WxH of the written images.
+    #[arg(long, default_value = "400x300", value_parser = parse_size)]
+    size: ImageSize,
+    /// Seed of the random scene.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Scan number N of the folder Rectified/scanN.
+    #[arg(long, default_value_t = 1)]
+    scan: u32,
+    /// A folder of photographs (.png/.jpg) to use as textures besides the procedural ones.
+    #[arg(long)]
+    textures: Option<PathBuf>,
+    /// Make the scene textureless (one albedo per surface, shading only).
+    #[arg(long)]
+    textureless: bool,
+    /// Light index of the written file names (rect_XXX_{light}_r5000.png) or 'max'
+    /// (rect_XXX_max.png).
+    #[arg(long, default_value = "3")]
+    light: Light,
+    /// Add sensor noise.
+    #[arg(long)]
+    noise: bool,
+    /// Rays per pixel per axis on edges.
+    #[arg(long, default_value_t = 2)]
+    supersample: u32,
+    /// Also write a contact sheet (PNG) of sample pairs of every family to this file.
+    #[arg(long)]
+    contact_sheet: Option<PathBuf>,
+    /// Pairs per family on the contact sheet.
+    #[arg(long, default_value_t = 4)]
+    sheet_pairs: usize,
+}
+
+fn parse_size(s: &str) -> Result<ImageSize, String> {
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("size must look like 400x300, got '{s}'"))?;
+    let w: u32 = w.trim().parse().map_err(|_| format!("width '{w}' is not a positive integer"))?;
+    let h: u32 = h.trim().parse().map_err(|_| format!("height '{h}' is not a positive integer"))?;
+    if w == 0 || h == 0 {
+        return Err(format!("size must be positive, got {w}x{h}"));
+    }
+    Ok(ImageSize::new(w, h))
+}
 
 /// Runs `relpose synth`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("relpose synth is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.out.is_none() && args.contact_sheet.is_none() {
+        bail!("nothing to do: give --out DIR and/or --contact-sheet FILE.png");
+    }
+    let rig: RigKind = args.rig.parse()?;
+    let config = SynthConfig::default()
+        .with_seed(args.seed)
+        .with_size(args.size)
+        .with_textureless_share(if args.textureless { 1.0 } else { 0.0 })
+        .with_noise(args.noise)
+        .with_supersample(args.supersample)
+        .with_textures_dir(args.textures.clone());
+    let sampler = SceneSampler::new(config.clone()).context("setting up the generator")?;
+    if let Some(out) = &args.out {
+        let views = write_scan(&sampler, rig, out, args.scan, args.light)?;
+        eprintln!(
+            "wrote {views} views of a synthetic {} scan ({}, {}) to {}",
+            rig.as_str(),
+            args.size,
+            if args.textureless { "textureless" } else { "textured" },
+            out.display()
+        );
+    }
+    if let Some(sheet) = &args.contact_sheet {
+        write_contact_sheet(&config, sampler.bank(), sheet, args.sheet_pairs)?;
+        eprintln!("wrote contact sheet {}", sheet.display());
+    }
+    Ok(())
+}
+
+/// Renders a scan of rig `rig` and writes it in the DTU layout; returns the view count.
+pub fn write_scan(sampler: &SceneSampler, rig: RigKind, out: &Path, scan: u32, light: Light) -> anyhow::Result<usize> {
+    let calib = out.join("Calibration").join("cal18");
+    let images = out.join("Rectified").join(format!("scan{scan}"));
+    for dir in [&calib, &images] {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let scene = sampler.scan(rig, u64::from(scan)).context("building the scene")?;
+    let views = sampler.render_scan(&scene, u64::from(scan)).context("rendering the scan")?;
+    for (i, ((image, _), shot)) in views.iter().zip(&scene.shots).enumerate() {
+        let position = i + 1;
+        let p = shot.camera_for(CALIBRATION_SIZE).projection();
+        let mut text = String::new();
+        for r in 0..3 {
+            let row: Vec<String> = (0..4).map(|c| format!("{}", p[(r, c)])).collect();
+            let _ = writeln!(text, "{}", row.join(" "));
+        }
+        let pos_file = calib.join(format!("pos_{position:03}.txt"));
+        std::fs::write(&pos_file, text).with_context(|| format!("writing {}", pos_file.display()))?;
+        let png = images.join(light.file_name(position));
+        write_png(image, &png)?;
+    }
+    Ok(views.len())
+}
+
+/// Writes a grid of `pairs` sample pairs of each family/rig (DTU-49, ring, cap, free; the
+/// last pair of each row is textureless).
+pub fn write_contact_sheet(
+    config: &SynthConfig,
+    bank: &std::sync::Arc<relpose_core::synth::TextureBank>,
+    path: &Path,
+    pairs: usize,
+) -> anyhow::Result<()> {
+    let pairs = pairs.max(1);
+    let mut samples = Vec::new();
+    for (family, rig) in [(Family::Object, RigChoice::Dtu49), (Family::Object, RigChoice::Ring), (Family::Object, RigChoice::Cap), (Family::Free, RigChoice::Random)] {
+        let textured = config.clone().with_family(family).with_rig(rig).with_textureless_share(0.0).with_size(ImageSize::new(200, 150));
+        let sampler = SceneSampler::with_bank(textured.clone(), bank.clone())?;
+        samples.extend(sampler.batch(0, pairs.saturating_sub(1).max(1))?);
+        if pairs > 1 {
+            let flat = SceneSampler::with_bank(textured.with_textureless_share(1.0), bank.clone())?;
+            samples.extend(flat.batch(100, 1)?);
+        }
+    }
+    write_png(&contact_sheet(&samples, pairs), path)?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use relpose_core::datasets::dtu;
+
+    #[test]
+    fn scans_round_trip_through_the_dtu_reader() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = SynthConfig::default().with_size(ImageSize::new(120, 90)).with_procedural_textures(4).with_noise(false);
+        let sampler = SceneSampler::new(config).unwrap();
+        for (rig, n) in [(RigKind::Dtu49, 49), (RigKind::Ring, 49), (RigKind::Free, 49)] {
+            let out = dir.path().join(rig.as_str());
+            assert_eq!(write_scan(&sampler, rig, &out, 7, Light::Index(3)).unwrap(), n);
+            let loaded = dtu::load_scan(&out.join("Rectified/scan7"), None, Light::Index(3)).unwrap();
+            assert_eq!(loaded.views.len(), n);
+            let scene = sampler.scan(rig, 7).unwrap();
+            for (view, shot) in loaded.views.iter().zip(&scene.shots) {
+                assert_eq!(view.image_size, ImageSize::new(120, 90));
+                let expected = shot.camera_for(ImageSize::new(120, 90));
+                let dk = (view.camera.k - expected.k).abs().max();
+                assert!(dk < 1e-6 * expected.k[(0, 0)], "{rig:?}: K differs by {dk}");
+                assert!(view.camera.pose.rotation.angle_to(&expected.pose.rotation) < 1e-9);
+                let dc = (view.camera.center() - expected.center()).norm();
+                assert!(dc < 1e-6 * expected.center().norm().max(1.0), "{rig:?}: centre differs by {dc}");
+            }
+            // The images are the rendered ones.
+            let rendered = sampler.render_scan(&scene, 7).unwrap();
+            let first = image::open(out.join("Rectified/scan7/rect_001_3_r5000.png")).unwrap().to_rgb8();
+            assert_eq!(first, rendered[0].0);
+        }
+    }
+
+    #[test]
+    fn sizes_parse() {
+        assert_eq!(parse_size("400x300"), Ok(ImageSize::new(400, 300)));
+        assert!(parse_size("400").is_err());
+        assert!(parse_size("0x3").is_err());
+        assert!(parse_size("ax3").is_err());
+    }
 }

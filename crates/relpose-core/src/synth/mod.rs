@@ -93,6 +93,14 @@ pub enum SynthError {
     /// A pose was degenerate.
     #[error(transparent)]
     Geometry(#[from] GeometryError),
+    /// An image could not be written.
+    #[error("cannot write {path}: {message}")]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
 }
 
 /// Which family of scenes to draw.
@@ -494,7 +502,7 @@ impl SceneSampler {
         let wb = [rng.range(0.85, 1.15) as f32, 1.0, rng.range(0.85, 1.15) as f32];
         // Expose a mid-grey surface half lit to about mid-grey, then jitter.
         let typical = world.ambient + 0.5 * world.light;
-        let exposure = (rng.log_range(0.6, 1.25) / f64::from(typical)) as f32;
+        let exposure = (rng.log_range(0.55, 1.0) / f64::from(typical)) as f32;
         let gamma = rng.range(0.8, 1.3) as f32;
         let noise_sigma = if self.config.noise { rng.range(0.0, 4.0) as f32 } else { 0.0 };
         Ok(SynthScene { world, shots, target, rig, textured, exposure: (wb.map(|c| c * exposure), gamma), noise_sigma })
@@ -533,8 +541,14 @@ impl SceneSampler {
         let n = scene.shots.len();
         let (a, b) = match rig {
             RigKind::Dtu49 | RigKind::Dtu64 => {
+                // Any other position whose viewing direction is within 45 degrees of A's.
                 let a = rng.below(n);
-                let b = (a + 1 + rng.below(n - 1)) % n;
+                let dir = |i: usize| (scene.shots[i].camera.center() - scene.target).normalize();
+                let near: Vec<usize> = (0..n).filter(|&i| i != a && dir(i).dot(&dir(a)) > 45f64.to_radians().cos()).collect();
+                let b = match rng.pick(&near) {
+                    Some(&b) => b,
+                    None => (a + 1) % n,
+                };
                 (a, b)
             }
             RigKind::Ring => {
@@ -594,6 +608,19 @@ impl SceneSampler {
             })
             .collect()
     }
+}
+
+/// Writes an RGB image as PNG with the strongest compression (for files that ship in the
+/// repository).
+pub fn write_png(image: &RgbImage, path: &Path) -> Result<(), SynthError> {
+    use image::ImageEncoder;
+    use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+    let err = |message: String| SynthError::Write { path: path.to_path_buf(), message };
+    let file = std::fs::File::create(path).map_err(|e| err(e.to_string()))?;
+    let encoder = PngEncoder::new_with_quality(std::io::BufWriter::new(file), CompressionType::Best, FilterType::Adaptive);
+    encoder
+        .write_image(image.as_raw(), image.width(), image.height(), image::ExtendedColorType::Rgb8)
+        .map_err(|e| err(e.to_string()))
 }
 
 /// Where skimage-style folders of photographs are looked for is up to the caller; this

@@ -372,9 +372,11 @@ pub fn free(rng: &mut Rng, world: &World, space: &FreeSpace, count: usize) -> Re
                     }
                 }
             };
-            // Aim so that the target lands anywhere in the central 70 % of the view.
+            // Aim so that the target lands in the central half of the view (now and then
+            // anywhere in the central 80 %).
             let d = (target - centre).norm();
-            let offset = rng.unit_vector() * (d * (half_fov * 0.7).tan() * rng.range(0.0, 1.0));
+            let reach = if rng.chance(0.2) { 0.8 } else { 0.5 };
+            let offset = rng.unit_vector() * (d * (half_fov * reach).tan() * rng.range(0.0, 1.0));
             let roll = random_roll(rng, 0.1, 15.0);
             let pose = look_at(&centre, &(target + offset), &up, roll)?;
             shots.push(shot(pose, intrinsics(rng, size, focal, 0.01), size)?);

@@ -28,6 +28,8 @@ pub struct Hit {
     pub normal: V3,
     /// Surface coordinates in world units.
     pub uv: [f32; 2],
+    /// Which face of the shape was hit (box faces 0-5, cylinder side 0 and caps 1-2).
+    pub part: u8,
 }
 
 /// An orthonormal frame: three unit axes as world vectors.
@@ -120,6 +122,26 @@ impl Shape {
         }
     }
 
+    /// Eight points whose convex hull contains the shape.
+    pub fn hull_corners(&self) -> [V3; 8] {
+        let (center, ex, ey, ez) = match *self {
+            Shape::Quad { center, frame, half } => (center, frame.x * half[0], frame.y * half[1], V3::zeros()),
+            Shape::Sphere { center, radius, .. } => (center, V3::x() * radius, V3::y() * radius, V3::z() * radius),
+            Shape::Cuboid { center, frame, half } => (center, frame.x * half[0], frame.y * half[1], frame.z * half[2]),
+            Shape::Cylinder { center, frame, radius, half_height } => {
+                (center, frame.x * radius, frame.y * radius, frame.z * half_height)
+            }
+        };
+        let mut out = [center; 8];
+        for (i, p) in out.iter_mut().enumerate() {
+            let sx = if i & 1 == 0 { -1.0 } else { 1.0 };
+            let sy = if i & 2 == 0 { -1.0 } else { 1.0 };
+            let sz = if i & 4 == 0 { -1.0 } else { 1.0 };
+            *p = center + ex * sx + ey * sy + ez * sz;
+        }
+        out
+    }
+
     /// The nearest hit with `s_min < s < s_max`.
     #[inline]
     pub fn intersect(&self, ray: &Ray, s_min: f32, s_max: f32) -> Option<Hit> {
@@ -139,7 +161,7 @@ impl Shape {
                 if a.abs() > half[0] || b.abs() > half[1] {
                     return None;
                 }
-                Some(Hit { s, normal: frame.z, uv: [a, b] })
+                Some(Hit { s, normal: frame.z, uv: [a, b], part: 0 })
             }
             Shape::Sphere { center, radius, frame } => {
                 let oc = ray.o - center;
@@ -162,7 +184,7 @@ impl Shape {
                 let l = frame.to_local(&n);
                 let u = l.y.atan2(l.x) * radius;
                 let v = l.z.clamp(-1.0, 1.0).acos() * radius;
-                Some(Hit { s, normal: n, uv: [u, v] })
+                Some(Hit { s, normal: n, uv: [u, v], part: 0 })
             }
             Shape::Cuboid { center, frame, half } => {
                 let o = frame.to_local(&(ray.o - center));
@@ -201,7 +223,8 @@ impl Shape {
                     1 => (frame.y, [p.x, p.z + 5.0 * half[2]]),
                     _ => (frame.z, [p.x + 7.0 * half[0], p.y]),
                 };
-                Some(Hit { s, normal, uv })
+                let part = axis as u8 + if p[axis] > 0.0 { 3 } else { 0 };
+                Some(Hit { s, normal, uv, part })
             }
             Shape::Cylinder { center, frame, radius, half_height } => {
                 let o = frame.to_local(&(ray.o - center));
@@ -223,7 +246,7 @@ impl Shape {
                                     let px = o.x + d.x * s;
                                     let py = o.y + d.y * s;
                                     let normal = (frame.x * px + frame.y * py) / radius;
-                                    best = Some(Hit { s, normal, uv: [py.atan2(px) * radius, z] });
+                                    best = Some(Hit { s, normal, uv: [py.atan2(px) * radius, z], part: 0 });
                                     s_best = s;
                                     break;
                                 }
@@ -239,7 +262,8 @@ impl Shape {
                             let px = o.x + d.x * s;
                             let py = o.y + d.y * s;
                             if px * px + py * py <= radius * radius {
-                                best = Some(Hit { s, normal: frame.z, uv: [px, py + 4.0 * radius] });
+                                let part = if zc > 0.0 { 2 } else { 1 };
+                                best = Some(Hit { s, normal: frame.z, uv: [px, py + 4.0 * radius], part });
                                 s_best = s;
                             }
                         }

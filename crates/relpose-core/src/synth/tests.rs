@@ -70,53 +70,60 @@ fn known_points_project_to_their_colour_and_depth() {
     }
 }
 
-/// Unprojects pixels of A with their depth, projects them into B and compares with B's depth.
-fn depth_agreement(sample: &PairSample, world: &World, size: ImageSize) -> f64 {
+/// Unprojects pixels of A with their depth, projects them into B and compares with B's
+/// depth around that pixel. Returns (share that agree, share that B sees through): a point
+/// of a surface may be hidden in B (B's depth smaller) but B can never see past it.
+fn depth_agreement(sample: &PairSample, world: &World, size: ImageSize) -> (f64, f64) {
     let da = render_depth(world, &sample.camera_a, size);
     let db = render_depth(world, &sample.camera_b, size);
-    let (mut agree, mut total) = (0usize, 0usize);
-    for y in (0..size.height).step_by(3) {
-        for x in (0..size.width).step_by(3) {
+    let (w, h) = (size.width as i64, size.height as i64);
+    let (mut agree, mut through, mut total) = (0usize, 0usize, 0usize);
+    for y in (0..size.height).step_by(2) {
+        for x in (0..size.width).step_by(2) {
             let d = f64::from(da[(y * size.width + x) as usize]);
             if !d.is_finite() {
                 continue;
             }
             let p = sample.camera_a.unproject(&Vector2::new(f64::from(x), f64::from(y)), d);
             let Some(uv) = sample.camera_b.project(&p) else { continue };
-            let (u, v) = (uv.x.round(), uv.y.round());
-            if u < 0.0 || v < 0.0 || u >= f64::from(size.width) || v >= f64::from(size.height) {
+            let (u, v) = (uv.x.round() as i64, uv.y.round() as i64);
+            if u < 1 || v < 1 || u >= w - 1 || v >= h - 1 {
                 continue;
             }
-            // Also check the relative pose: x_b = R x_a + t (up to the scale of t).
             total += 1;
             let zb = sample.camera_b.pose.apply(&p).z;
-            let dbv = f64::from(db[(v as u32 * size.width + u as u32) as usize]);
-            if (dbv - zb).abs() < 0.02 * zb {
+            let around: Vec<f64> = (-1..=1)
+                .flat_map(|dy| (-1..=1).map(move |dx| (dx, dy)))
+                .map(|(dx, dy)| f64::from(db[((v + dy) * w + u + dx) as usize]))
+                .collect();
+            if around.iter().any(|z| (z - zb).abs() < 0.015 * zb) {
                 agree += 1;
+            } else if around.iter().all(|z| *z > 1.02 * zb) {
+                through += 1;
             }
         }
     }
     assert!(total > 50, "too few pixels of A project into B: {total}");
-    agree as f64 / total as f64
+    (agree as f64 / total as f64, through as f64 / total as f64)
 }
 
 #[test]
 fn views_of_every_rig_agree_on_depth() {
+    let check = |sampler: &SceneSampler, index: u64, what: &str| {
+        let sample = sampler.sample(index).unwrap();
+        let (scene, _, _) = sampler.sample_scene(index).unwrap();
+        let (agree, through) = depth_agreement(&sample, &scene.world, sampler.config().size);
+        assert!(agree > 0.4 && through < 0.01, "{what} sample {index}: {agree} agree, {through} seen through");
+    };
     for rig in [RigChoice::Dtu49, RigChoice::Dtu64, RigChoice::Ring, RigChoice::Cap] {
         let sampler = SceneSampler::new(small_config().with_family(Family::Object).with_rig(rig)).unwrap();
-        for index in 0..3 {
-            let sample = sampler.sample(index).unwrap();
-            let (scene, _, _) = sampler.sample_scene(index).unwrap();
-            let share = depth_agreement(&sample, &scene.world, sampler.config().size);
-            assert!(share > 0.8, "{rig:?} sample {index}: only {share} of the points agree");
+        for index in 0..4 {
+            check(&sampler, index, &format!("{rig:?}"));
         }
     }
     let sampler = SceneSampler::new(small_config().with_family(Family::Free)).unwrap();
-    for index in 0..4 {
-        let sample = sampler.sample(index).unwrap();
-        let (scene, _, _) = sampler.sample_scene(index).unwrap();
-        let share = depth_agreement(&sample, &scene.world, sampler.config().size);
-        assert!(share > 0.6, "free sample {index}: only {share} of the points agree");
+    for index in 0..6 {
+        check(&sampler, index, "free");
     }
 }
 

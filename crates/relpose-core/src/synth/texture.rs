@@ -12,11 +12,17 @@ use super::rng::{Rng, hash64};
 /// Side length of every texture's base level.
 pub const TEXTURE_SIZE: usize = 256;
 
-/// One mip level: `size x size` texels, row-major RGB albedo in [0, 1].
+/// One mip level: `size x size` texels, row-major RGB albedo in 1/255 steps (the fourth
+/// byte is padding, for aligned 4-byte loads).
 #[derive(Debug, Clone)]
 struct Level {
     size: usize,
-    texels: Vec<[f32; 3]>,
+    texels: Vec<[u8; 4]>,
+}
+
+fn quantise(c: [f32; 3]) -> [u8; 4] {
+    let q = |v: f32| (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+    [q(c[0]), q(c[1]), q(c[2]), 0]
 }
 
 /// A mip-mapped square texture, repeated in both directions.
@@ -43,18 +49,19 @@ pub enum TextureKind {
 impl Texture {
     /// A texture from a base level of `TEXTURE_SIZE^2` texels.
     fn from_base(texels: Vec<[f32; 3]>) -> Self {
-        let mut levels = vec![Level { size: TEXTURE_SIZE, texels }];
-        while let Some(prev) = levels.last() {
-            if prev.size <= 1 {
+        // Averaging happens in floating point; each level is quantised on its own.
+        let mut float_levels = vec![(TEXTURE_SIZE, texels)];
+        while let Some((prev_size, prev)) = float_levels.last() {
+            if *prev_size <= 1 {
                 break;
             }
-            let size = prev.size / 2;
+            let size = prev_size / 2;
             let mut texels = vec![[0.0f32; 3]; size * size];
             for y in 0..size {
                 for x in 0..size {
                     let mut acc = [0.0f32; 3];
                     for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
-                        let t = prev.texels[(2 * y + dy) * prev.size + 2 * x + dx];
+                        let t = prev[(2 * y + dy) * prev_size + 2 * x + dx];
                         for c in 0..3 {
                             acc[c] += 0.25 * t[c];
                         }
@@ -62,8 +69,12 @@ impl Texture {
                     texels[y * size + x] = acc;
                 }
             }
-            levels.push(Level { size, texels });
+            float_levels.push((size, texels));
         }
+        let levels = float_levels
+            .into_iter()
+            .map(|(size, texels)| Level { size, texels: texels.into_iter().map(quantise).collect() })
+            .collect();
         Self { levels }
     }
 
@@ -87,11 +98,10 @@ impl Texture {
         let b = t[y0 * n + x1];
         let c = t[y1 * n + x0];
         let d = t[y1 * n + x1];
+        let (wa, wb, wc, wd) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy);
         let mut out = [0.0f32; 3];
         for i in 0..3 {
-            let top = a[i] + (b[i] - a[i]) * fx;
-            let bottom = c[i] + (d[i] - c[i]) * fx;
-            out[i] = top + (bottom - top) * fy;
+            out[i] = (wa * f32::from(a[i]) + wb * f32::from(b[i]) + wc * f32::from(c[i]) + wd * f32::from(d[i])) * (1.0 / 255.0);
         }
         out
     }
@@ -115,7 +125,7 @@ impl Texture {
 
     /// The mean albedo (the top mip level).
     pub fn mean(&self) -> [f32; 3] {
-        self.levels.last().map_or([0.5; 3], |l| l.texels[0])
+        self.levels.last().map_or([0.5; 3], |l| [0, 1, 2].map(|c| f32::from(l.texels[0][c]) / 255.0))
     }
 }
 
@@ -189,13 +199,13 @@ fn procedural(kind: TextureKind, rng: &mut Rng) -> Texture {
     let n = TEXTURE_SIZE;
     let seed = rng.next_u64();
     let palette: Vec<[f32; 3]> = (0..2 + rng.below(3)).map(|_| random_colour(rng)).collect();
-    let detail = rng.range(0.1, 0.35) as f32;
+    let detail = rng.range(0.15, 0.45) as f32;
     let mut texels = vec![[0.0f32; 3]; n * n];
     match kind {
         TextureKind::Noise | TextureKind::Photo => {
             let base = *rng.pick(&[2usize, 4, 8, 16]).unwrap_or(&4);
-            let octaves = 3 + rng.below(4);
-            let persistence = rng.range(0.45, 0.75) as f32;
+            let octaves = 4 + rng.below(4);
+            let persistence = rng.range(0.55, 0.8) as f32;
             let contrast = rng.range(1.0, 3.0) as f32;
             for (i, t) in texels.iter_mut().enumerate() {
                 let (x, y) = ((i % n) as f32, (i / n) as f32);
@@ -359,15 +369,15 @@ mod tests {
         for t in &bank.textures {
             assert_eq!(t.levels.len(), 9);
             let base = &t.levels[0].texels;
-            let mean: f32 = base.iter().map(|c| c[0]).sum::<f32>() / base.len() as f32;
-            assert!((mean - t.mean()[0]).abs() < 1e-3);
+            let mean: f32 = base.iter().map(|c| f32::from(c[0]) / 255.0).sum::<f32>() / base.len() as f32;
+            assert!((mean - t.mean()[0]).abs() < 2.0 / 255.0);
             for (u, v, f) in [(0.0, 0.0, 1.0), (-17.3, 900.2, 3.0), (12.5, 7.5, 1000.0)] {
                 let c = t.sample(u, v, f);
                 assert!(c.iter().all(|x| (0.0..=1.0).contains(x)), "{c:?}");
             }
             // A huge footprint gives the mean colour.
             let far = t.sample(10.0, 10.0, 1e6);
-            assert!((far[1] - t.mean()[1]).abs() < 1e-4);
+            assert!((far[1] - t.mean()[1]).abs() < 1e-5);
         }
     }
 
@@ -376,10 +386,10 @@ mod tests {
         let bank = TextureBank::new(11, 8, None).unwrap();
         for t in &bank.textures {
             let base = &t.levels[0].texels;
-            let lum: Vec<f32> = base.iter().map(|c| c[0] + c[1] + c[2]).collect();
+            let lum: Vec<f32> = base.iter().map(|c| f32::from(c[0]) + f32::from(c[1]) + f32::from(c[2])).collect();
             let mean = lum.iter().sum::<f32>() / lum.len() as f32;
             let var = lum.iter().map(|l| (l - mean).powi(2)).sum::<f32>() / lum.len() as f32;
-            assert!(var > 1e-3, "variance {var}");
+            assert!(var > 50.0, "variance {var}");
         }
     }
 

@@ -121,8 +121,8 @@ pub fn random_material(rng: &mut Rng, look: &Appearance<'_>, extent: f64) -> Mat
     } else {
         procedural[rng.below(procedural.len())]
     };
-    // One texture tile spans 0.25-1.2 of the surface.
-    let tile = extent * rng.log_range(0.25, 1.2);
+    // One texture tile spans 0.2-1 of the surface.
+    let tile = extent * rng.log_range(0.2, 1.0);
     let angle = rng.range(0.0, std::f64::consts::TAU);
     let gain = rng.range(0.75, 1.1) as f32;
     Material {
