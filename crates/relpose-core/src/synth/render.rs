@@ -7,7 +7,7 @@ use rayon::prelude::*;
 
 use super::rng::hash64;
 use super::shape::{Hit, Ray, Shape, V3};
-use super::texture::TextureBank;
+use super::texture::{TEXTURE_SIZE, TextureBank};
 use super::world::World;
 use crate::camera::{Camera, ImageSize};
 
@@ -176,8 +176,15 @@ fn shade(world: &World, bank: &TextureBank, ray: &Ray, hit: Option<(usize, Hit)>
         None => m.tint,
         Some(t) => {
             let [c, s] = m.rotation;
-            let u = (c * hit.uv[0] - s * hit.uv[1]) * m.texels_per_unit + m.offset[0];
-            let v = (s * hit.uv[0] + c * hit.uv[1]) * m.texels_per_unit + m.offset[1];
+            let mut u = (c * hit.uv[0] - s * hit.uv[1]) * m.texels_per_unit + m.offset[0];
+            let mut v = (s * hit.uv[0] + c * hit.uv[1]) * m.texels_per_unit + m.offset[1];
+            // Every repeat of the texture gets its own random shift, so that no patch
+            // repeats exactly across a surface (repeats would make matching ambiguous).
+            let cell_u = (u * (1.0 / TEXTURE_SIZE as f32)).floor() as i32;
+            let cell_v = (v * (1.0 / TEXTURE_SIZE as f32)).floor() as i32;
+            let h = hash64((u64::from(cell_u as u32) << 32) ^ u64::from(cell_v as u32) ^ ((i as u64) << 52));
+            u += (h & 0xFFFF) as f32 * (TEXTURE_SIZE as f32 / 65536.0);
+            v += ((h >> 16) & 0xFFFF) as f32 * (TEXTURE_SIZE as f32 / 65536.0);
             let footprint = hit.s * d_len * pixel_angle / cos_view.max(0.3) * m.texels_per_unit;
             let a = bank.textures[t].sample(u, v, footprint);
             [a[0] * m.tint[0], a[1] * m.tint[1], a[2] * m.tint[2]]

@@ -340,11 +340,13 @@ pub fn free(rng: &mut Rng, world: &World, space: &FreeSpace, count: usize) -> Re
     for _attempt in 0..30 {
         let first = random_free_centre(rng, world, space);
         let heading = rng.range(0.0, std::f64::consts::TAU);
-        let pitch = rng.range(-35.0f64, 20.0).to_radians();
+        let pitch = rng.range(-25.0f64, 15.0).to_radians();
         let dir = Vector3::new(heading.cos() * pitch.cos(), heading.sin() * pitch.cos(), pitch.sin());
         let Some(target) = first_hit(world, &first, &dir) else { continue };
         let distance = (target - first).norm();
-        if distance < 0.8 {
+        // Look at something at least 1.5 m away: a view filled by one nearby box is a
+        // single plane, which pose estimation cannot tell apart from others.
+        if distance < 1.5 {
             continue;
         }
         let mut shots = Vec::with_capacity(count);

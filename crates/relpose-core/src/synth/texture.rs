@@ -320,7 +320,16 @@ impl TextureBank {
     /// the photographs in `photo_dir` (files that cannot be decoded are an error; a folder
     /// without any image is an error).
     pub fn new(seed: u64, procedural_count: usize, photo_dir: Option<&Path>) -> Result<Self, SynthError> {
-        let kinds = [TextureKind::Noise, TextureKind::Stripes, TextureKind::Checkers, TextureKind::Patches, TextureKind::Noise];
+        // Periodic patterns (stripes, checkers) are ambiguous to match: 2 of 7.
+        let kinds = [
+            TextureKind::Noise,
+            TextureKind::Patches,
+            TextureKind::Stripes,
+            TextureKind::Noise,
+            TextureKind::Checkers,
+            TextureKind::Patches,
+            TextureKind::Noise,
+        ];
         let mut out: Vec<(TextureKind, Texture)> = (0..procedural_count)
             .into_par_iter()
             .map(|i| {

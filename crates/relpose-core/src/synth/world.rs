@@ -111,7 +111,7 @@ fn random_albedo(rng: &mut Rng) -> [f32; 3] {
 
 /// A random material for a surface about `extent` world units across.
 pub fn random_material(rng: &mut Rng, look: &Appearance<'_>, extent: f64) -> Material {
-    if !look.textured || rng.chance(0.08) {
+    if !look.textured || rng.chance(0.05) {
         return Material::flat(look.single_albedo.unwrap_or_else(|| random_albedo(rng)));
     }
     let photos = look.bank.photos();
@@ -287,11 +287,11 @@ pub fn free_world(rng: &mut Rng, look: &Appearance<'_>) -> (World, FreeSpace) {
             let frame = wall_frame(&normal, &along);
             surfaces.push(Surface {
                 shape: Shape::Quad { center: v3(&centre), frame, half: [half[0] as f32 + 1e-3, half[1] as f32 + 1e-3] },
-                material: random_material(rng, look, 2.0 * half[0].max(half[1]).min(4.0)),
+                material: random_material(rng, look, 1.5),
             });
         }
-        let count = 4 + rng.below(9);
-        add_objects(rng, look, &mut surfaces, &Vector3::new(sx / 2.0, sy / 2.0, 0.0), &up, 0.45 * sx.min(sy), (0.3, 1.3), count);
+        let count = 3 + rng.below(8);
+        add_objects(rng, look, &mut surfaces, &Vector3::new(sx / 2.0, sy / 2.0, 0.0), &up, 0.45 * sx.min(sy), (0.3, 1.1), count);
         space = FreeSpace { min: Vector3::new(0.4, 0.4, 0.6), max: Vector3::new(sx - 0.4, sy - 0.4, (sz - 0.4).min(2.2)) };
         background = [0.0; 3];
     } else {
@@ -299,7 +299,7 @@ pub fn free_world(rng: &mut Rng, look: &Appearance<'_>) -> (World, FreeSpace) {
         let length = 80.0;
         surfaces.push(Surface {
             shape: Shape::Quad { center: V3::zeros(), frame: wall_frame(&up, &Vector3::y()), half: [60.0, length as f32] },
-            material: random_material(rng, look, 6.0),
+            material: random_material(rng, look, 2.0),
         });
         for sign in [-1.0, 1.0] {
             let mut y = -length / 2.0;
@@ -311,7 +311,7 @@ pub fn free_world(rng: &mut Rng, look: &Appearance<'_>) -> (World, FreeSpace) {
                 let centre = Vector3::new(sign * (road / 2.0 + setback + depth / 2.0), y + width / 2.0, height / 2.0);
                 surfaces.push(Surface {
                     shape: Shape::Cuboid { center: v3(&centre), frame: Frame { x: V3::x(), y: V3::y(), z: V3::z() }, half: [(depth / 2.0) as f32, (width / 2.0) as f32, (height / 2.0) as f32] },
-                    material: random_material(rng, look, width.max(height).min(10.0)),
+                    material: random_material(rng, look, 3.0),
                 });
                 y += width + rng.range(0.0, 3.0);
             }
@@ -328,6 +328,8 @@ pub fn free_world(rng: &mut Rng, look: &Appearance<'_>) -> (World, FreeSpace) {
         background = [sky * 0.85, sky * 0.92, sky];
     }
     let towards = Vector3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), 0.0);
-    let (light_dir, light, ambient) = random_light(rng, &up, &towards);
+    let (light_dir, light, mut ambient) = random_light(rng, &up, &towards);
+    // Rooms and streets have walls facing away from any one light: more ambient light.
+    ambient += rng.range(0.1, 0.25) as f32;
     (World { surfaces, light_dir, light, ambient, background, up, metres_per_unit: 1.0 }, space)
 }
