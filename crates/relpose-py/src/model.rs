@@ -1,8 +1,352 @@
-//! Bindings of `relpose_core::model` (placeholder until implemented).
+//! Bindings of `relpose_core::model`: the `Estimator` class (a loaded Siamese model) and its
+//! `PoseEstimate` results. Arguments are converted to owned Rust values under the GIL; the
+//! work runs with the GIL released.
 
+use std::path::PathBuf;
+
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyFileNotFoundError, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use relpose_core::RelativePose;
+use relpose_core::model::{Embedding, ImageSource, Model, ModelError, ModelOptions, PairOutcome};
+use relpose_core::preprocess::{self, PreprocessError, RgbImage};
 
-/// Adds this module's functions and classes to the extension module.
-pub fn register(_m: &Bound<'_, PyModule>) -> PyResult<()> {
+use crate::preprocess::{chw_to_numpy, rgb_from_array, to_py_err as preprocess_err};
+
+/// Maps a model error to the matching Python exception.
+fn model_err(e: ModelError) -> PyErr {
+    let message = e.to_string();
+    match e {
+        ModelError::ModelNotFound { .. } | ModelError::MissingFile { .. } => PyFileNotFoundError::new_err(message),
+        ModelError::Image { source, .. } => match source {
+            PreprocessError::Read { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
+                PyFileNotFoundError::new_err(message)
+            }
+            _ => PyValueError::new_err(message),
+        },
+        ModelError::InvalidOnnx { .. }
+        | ModelError::Metadata { .. }
+        | ModelError::FormatVersion { .. }
+        | ModelError::Signature { .. }
+        | ModelError::InputSize { .. }
+        | ModelError::EmbeddingSize { .. }
+        | ModelError::PairIndex { .. } => PyValueError::new_err(message),
+        _ => PyRuntimeError::new_err(message),
+    }
+}
+
+/// An image argument: a path (decoded in Rust) or an array already in memory.
+enum Input {
+    Path(PathBuf),
+    Array(RgbImage),
+}
+
+impl ImageSource for Input {
+    fn load(&self) -> Result<RgbImage, PreprocessError> {
+        match self {
+            Self::Path(p) => preprocess::load_rgb(p),
+            Self::Array(a) => Ok(a.clone()),
+        }
+    }
+    fn label(&self) -> String {
+        match self {
+            Self::Path(p) => p.display().to_string(),
+            Self::Array(a) => format!("{}x{} array", a.width(), a.height()),
+        }
+    }
+}
+
+fn extract_input(obj: &Bound<'_, PyAny>) -> PyResult<Input> {
+    if let Ok(array) = obj.extract::<PyReadonlyArrayDyn<'_, u8>>() {
+        return rgb_from_array(&array).map(Input::Array);
+    }
+    if let Ok(path) = obj.extract::<PathBuf>() {
+        return Ok(Input::Path(path));
+    }
+    Err(PyTypeError::new_err(format!(
+        "an image is a path (str or os.PathLike) or a uint8 numpy array (H, W) / (H, W, 3), got {}",
+        obj.get_type().name()?
+    )))
+}
+
+/// A relative pose estimated by a model: `x_b = R x_a + t` with `|t| = 1`.
+#[pyclass(frozen, module = "relpose._relpose")]
+#[derive(Clone)]
+pub struct PoseEstimate {
+    pose: RelativePose,
+}
+
+#[pymethods]
+impl PoseEstimate {
+    /// The rotation quaternion (w, x, y, z), w >= 0.
+    #[getter]
+    fn q(&self) -> (f64, f64, f64, f64) {
+        let q = self.pose.q_wxyz();
+        (q[0], q[1], q[2], q[3])
+    }
+
+    /// The unit translation direction (x, y, z).
+    #[getter]
+    fn t(&self) -> (f64, f64, f64) {
+        let t = self.pose.t();
+        (t[0], t[1], t[2])
+    }
+
+    /// The rotation angle in degrees.
+    #[getter]
+    fn rotation_angle_deg(&self) -> f64 {
+        self.pose.rotation_angle_deg()
+    }
+
+    /// The 3x3 rotation matrix R.
+    fn rotation_matrix<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let m = self.pose.rotation_matrix();
+        let flat: Vec<f64> = (0..3).flat_map(|r| (0..3).map(move |c| m[(r, c)])).collect();
+        Array2::from_shape_vec((3, 3), flat).map(|a| a.into_pyarray(py)).map_err(|e| PyValueError::new_err(e.to_string()))
+    }
+
+    fn __repr__(&self) -> String {
+        let q = self.pose.q_wxyz();
+        let t = self.pose.t();
+        format!(
+            "PoseEstimate(q=({:.6}, {:.6}, {:.6}, {:.6}), t=({:.6}, {:.6}, {:.6}), rotation_angle_deg={:.3})",
+            q[0],
+            q[1],
+            q[2],
+            q[3],
+            t[0],
+            t[1],
+            t[2],
+            self.pose.rotation_angle_deg()
+        )
+    }
+}
+
+/// A Siamese relative-pose model on ONNX Runtime. `model` is a model folder (encoder.onnx +
+/// head.onnx) or None for the model embedded in relpose.
+#[pyclass(frozen, module = "relpose._relpose")]
+pub struct Estimator {
+    model: Model,
+}
+
+fn embedding_from(array: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<Embedding>> {
+    let a = array
+        .extract::<PyReadonlyArrayDyn<'_, f32>>()
+        .map_err(|_| PyTypeError::new_err(format!("{what} must be a float32 numpy array")))?;
+    let shape = a.shape().to_vec();
+    let view = a.as_array();
+    let data: Vec<f32> = view.iter().copied().collect();
+    match shape.as_slice() {
+        [_] => Ok(vec![Embedding(data)]),
+        [n, d] if *n > 0 && *d > 0 => Ok(data.chunks_exact(*d).map(|c| Embedding(c.to_vec())).collect()),
+        _ => Err(PyValueError::new_err(format!("{what} must have shape (D,) or (N, D), got {shape:?}"))),
+    }
+}
+
+#[pymethods]
+impl Estimator {
+    #[new]
+    #[pyo3(signature = (model = None, threads = None, batch_size = 16, runtime = None))]
+    fn new(
+        py: Python<'_>,
+        model: Option<PathBuf>,
+        threads: Option<usize>,
+        batch_size: usize,
+        runtime: Option<PathBuf>,
+    ) -> PyResult<Self> {
+        let mut options = ModelOptions::default().with_batch_size(batch_size);
+        if let Some(t) = threads {
+            options = options.with_threads(t);
+        }
+        // Inside Python, the onnxruntime package of this interpreter is the natural runtime.
+        let runtime = match runtime {
+            Some(r) => Some(r),
+            None if std::env::var_os("ORT_DYLIB_PATH").is_none() => this_pythons_onnxruntime(py),
+            None => None,
+        };
+        if let Some(r) = runtime {
+            options = options.with_runtime_library(r);
+        }
+        let model = py.detach(move || Model::load_or_default(model.as_deref(), &options)).map_err(model_err)?;
+        Ok(Self { model })
+    }
+
+    /// Where the model came from, its architecture, description, input policy and metadata.
+    #[getter]
+    fn info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let info = self.model.info();
+        let d = PyDict::new(py);
+        d.set_item("source", &info.source)?;
+        d.set_item("arch", &info.arch)?;
+        d.set_item("description", &info.description)?;
+        d.set_item("input_size", info.policy.size.map(|s| (s.width, s.height)))?;
+        let meta = PyDict::new(py);
+        for (k, v) in &info.metadata {
+            meta.set_item(k, v)?;
+        }
+        d.set_item("metadata", meta)?;
+        Ok(d)
+    }
+
+    /// The image as the model sees it: float32 (3, H, W).
+    fn prepare<'py>(&self, py: Python<'py>, image: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray3<f32>>> {
+        let input = extract_input(image)?;
+        let chw = py
+            .detach(|| input.load().and_then(|img| self.model.prepare(&img)))
+            .map_err(preprocess_err)?;
+        chw_to_numpy(py, chw)
+    }
+
+    /// The relative pose from image `a` to image `b` (paths or uint8 arrays).
+    fn estimate(&self, py: Python<'_>, a: &Bound<'_, PyAny>, b: &Bound<'_, PyAny>) -> PyResult<PoseEstimate> {
+        let (a, b) = (extract_input(a)?, extract_input(b)?);
+        let pose = py
+            .detach(|| {
+                let load = |i: &Input| i.load().map_err(|source| ModelError::Image { label: i.label(), source });
+                let (ia, ib) = rayon::join(|| load(&a), || load(&b));
+                self.model.estimate(&ia?, &ib?)
+            })
+            .map_err(model_err)?;
+        Ok(PoseEstimate { pose })
+    }
+
+    /// The relative poses of many pairs `[(a, b), ...]` with the Siamese cache (each distinct
+    /// path, or array object, is encoded once). With `keep_going`, pairs whose images cannot
+    /// be read give None instead of raising.
+    #[pyo3(signature = (pairs, keep_going = false))]
+    fn estimate_batch(
+        &self,
+        py: Python<'_>,
+        pairs: Vec<(Bound<'_, PyAny>, Bound<'_, PyAny>)>,
+        keep_going: bool,
+    ) -> PyResult<Vec<Option<PoseEstimate>>> {
+        let mut inputs: Vec<Input> = Vec::new();
+        let mut keys: Vec<String> = Vec::new();
+        let mut index = |obj: &Bound<'_, PyAny>| -> PyResult<usize> {
+            // Paths are shared by value, arrays by identity.
+            let key = match obj.extract::<PathBuf>() {
+                Ok(p) => format!("path:{}", p.display()),
+                Err(_) => format!("object:{}", obj.as_ptr() as usize),
+            };
+            if let Some(i) = keys.iter().position(|k| *k == key) {
+                return Ok(i);
+            }
+            inputs.push(extract_input(obj)?);
+            keys.push(key);
+            Ok(inputs.len() - 1)
+        };
+        let mut jobs = Vec::with_capacity(pairs.len());
+        for (a, b) in &pairs {
+            jobs.push((index(a)?, index(b)?));
+        }
+        let run = py.detach(|| self.model.estimate_pairs(&inputs, &jobs, keep_going, &|_| {})).map_err(model_err)?;
+        Ok(run
+            .estimates
+            .into_iter()
+            .map(|o| match o {
+                PairOutcome::Estimated(pose) => Some(PoseEstimate { pose }),
+                PairOutcome::Failed(_) => None,
+            })
+            .collect())
+    }
+
+    /// The embedding of one image: float32 (D,).
+    fn embed<'py>(&self, py: Python<'py>, image: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let input = extract_input(image)?;
+        let emb = py
+            .detach(|| {
+                let img = input.load().map_err(|source| ModelError::Image { label: input.label(), source })?;
+                let chw = self.model.prepare(&img).map_err(|source| ModelError::Image { label: input.label(), source })?;
+                self.model.encode(&[&chw])
+            })
+            .map_err(model_err)?;
+        let data = emb.into_iter().next().map(|e| e.0).unwrap_or_default();
+        Ok(PyArray1::from_vec(py, data))
+    }
+
+    /// The embeddings of several images in batched encoder runs: float32 (N, D).
+    fn embed_batch<'py>(&self, py: Python<'py>, images: Vec<Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let inputs: Vec<Input> = images.iter().map(extract_input).collect::<PyResult<_>>()?;
+        let batch = self.model.batch_size();
+        let embeddings = py
+            .detach(|| -> Result<Vec<Embedding>, ModelError> {
+                use rayon::prelude::*;
+                let mut out = Vec::with_capacity(inputs.len());
+                for chunk in inputs.chunks(batch) {
+                    let prepared = chunk
+                        .par_iter()
+                        .map(|i| {
+                            i.load()
+                                .and_then(|img| self.model.prepare(&img))
+                                .map_err(|source| ModelError::Image { label: i.label(), source })
+                        })
+                        .collect::<Result<Vec<_>, _>>()?;
+                    out.extend(self.model.encode(&prepared.iter().collect::<Vec<_>>())?);
+                }
+                Ok(out)
+            })
+            .map_err(model_err)?;
+        let d = embeddings.first().map_or(0, |e| e.0.len());
+        let flat: Vec<f32> = embeddings.into_iter().flat_map(|e| e.0).collect();
+        let array = Array2::from_shape_vec((flat.len().checked_div(d).unwrap_or(0), d), flat)
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        Ok(array.into_pyarray(py))
+    }
+
+    /// The relative pose from embeddings: `a`, `b` float32 (D,) give one PoseEstimate;
+    /// (N, D) give a list of N.
+    fn estimate_embedded(&self, py: Python<'_>, a: &Bound<'_, PyAny>, b: &Bound<'_, PyAny>) -> PyResult<Py<PyAny>> {
+        let single = a.extract::<PyReadonlyArrayDyn<'_, f32>>().map(|x| x.ndim() == 1).unwrap_or(false);
+        let ea = embedding_from(a, "a")?;
+        let eb = embedding_from(b, "b")?;
+        if ea.len() != eb.len() {
+            return Err(PyValueError::new_err(format!("a has {} embeddings, b has {}", ea.len(), eb.len())));
+        }
+        let pairs: Vec<(&Embedding, &Embedding)> = ea.iter().zip(&eb).collect();
+        let batch = self.model.batch_size() * 8;
+        let poses = py
+            .detach(|| -> Result<Vec<RelativePose>, ModelError> {
+                let mut out = Vec::with_capacity(pairs.len());
+                for (k, chunk) in pairs.chunks(batch).enumerate() {
+                    for (i, p) in self.model.head(chunk)?.into_iter().enumerate() {
+                        out.push(p.map_err(|source| ModelError::Degenerate { pair: k * batch + i, source })?);
+                    }
+                }
+                Ok(out)
+            })
+            .map_err(model_err)?;
+        let mut results: Vec<PoseEstimate> = poses.into_iter().map(|pose| PoseEstimate { pose }).collect();
+        if single {
+            Ok(Py::new(py, results.remove(0))?.into_any())
+        } else {
+            Ok(results.into_pyobject(py)?.into_any().unbind())
+        }
+    }
+
+    fn __repr__(&self) -> String {
+        let info = self.model.info();
+        format!("Estimator(source={:?}, arch={:?})", info.source, info.arch)
+    }
+}
+
+/// The ONNX Runtime library of this interpreter's `onnxruntime` package, if installed (found
+/// with `importlib.util.find_spec`, which does not import it).
+fn this_pythons_onnxruntime(py: Python<'_>) -> Option<PathBuf> {
+    let util = py.import("importlib.util").ok()?;
+    let spec = util.call_method1("find_spec", ("onnxruntime",)).ok()?;
+    if spec.is_none() {
+        return None;
+    }
+    let origin: PathBuf = spec.getattr("origin").ok()?.extract().ok()?;
+    let capi = origin.parent()?.join("capi");
+    capi.is_dir().then_some(capi)
+}
+
+/// Adds this module's classes to the extension module.
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Estimator>()?;
+    m.add_class::<PoseEstimate>()?;
     Ok(())
 }
