@@ -59,7 +59,10 @@ fn infer_two_images_text_and_json() {
     let o = relpose().arg("infer").arg(&a).arg(&b).arg("--model").arg(tiny_model()).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let text = stdout(&o);
-    assert!(text.contains("q (w, x, y, z):") && text.contains("t (unit):") && text.contains("rotation angle:"), "{text}");
+    assert!(
+        text.contains("q (w, x, y, z):") && text.contains("t (unit):") && text.contains("rotation angle:"),
+        "{text}"
+    );
     let o = relpose().arg("infer").arg(&a).arg(&b).arg("--json").arg("--model").arg(tiny_model()).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
@@ -142,11 +145,15 @@ fn eval_writes_summary_and_curves_with_compare() {
         .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let text = stdout(&o);
-    assert!(text.contains("ROE") && text.contains("RTE") && text.contains("oracle") && text.contains("cnn:tiny_model"), "{text}");
+    assert!(
+        text.contains("ROE") && text.contains("RTE") && text.contains("oracle") && text.contains("cnn:tiny_model"),
+        "{text}"
+    );
     for f in ["estimates.json", "summary.json", "roe.svg", "roe.png", "rte.svg", "rte.png"] {
         assert!(out.join(f).is_file(), "missing {f}");
     }
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     let oracle = &summary[1];
     assert_eq!(oracle["method"], "oracle");
     // 5 of 6 pairs exact, one failure at 180 degrees.

@@ -36,6 +36,9 @@ pub struct PairListOptions {
     pub images_dir: PathBuf,
     /// Skip unreadable images (their pairs are recorded as failed) instead of stopping.
     pub keep_going: bool,
+    /// Use the Siamese cache (the default). `false` encodes both images of every pair anew,
+    /// for benchmarks; it stops at the first unreadable image whatever `keep_going` says.
+    pub cache: bool,
 }
 
 /// A run over a pair list.
@@ -49,6 +52,30 @@ pub struct PairListRun {
     pub pairs_without_images: Vec<usize>,
     /// Counts and timings of the model run.
     pub stats: RunStats,
+}
+
+/// The uncached run: every pair encodes both its images.
+fn naive_run(
+    model: &Model,
+    images: &[PathBuf],
+    jobs: &[(usize, usize)],
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<crate::model::PairRun, ModelError> {
+    let started = std::time::Instant::now();
+    let mut estimates = Vec::with_capacity(jobs.len());
+    for (k, job) in jobs.chunks(1).enumerate() {
+        let poses = model.estimate_pairs_naive(images, job)?;
+        estimates.extend(poses.into_iter().map(PairOutcome::Estimated));
+        progress(Progress { done: k + 1, total: jobs.len() });
+    }
+    let stats = RunStats {
+        images_encoded: 2 * jobs.len(),
+        encoder_runs: jobs.len(),
+        head_runs: jobs.len(),
+        total_s: started.elapsed().as_secs_f64(),
+        ..RunStats::default()
+    };
+    Ok(crate::model::PairRun { estimates, image_failures: Vec::new(), stats })
 }
 
 /// Resolves an image path of a pair list against `images_dir`.
@@ -96,7 +123,11 @@ pub fn run_pair_list(
         job_of_pair.push(Some(jobs.len()));
         jobs.push((ia, ib));
     }
-    let run = model.estimate_pairs(&images, &jobs, options.keep_going, progress)?;
+    let run = if options.cache {
+        model.estimate_pairs(&images, &jobs, options.keep_going, progress)?
+    } else {
+        naive_run(model, &images, &jobs, progress)?
+    };
     let per_pair_ms = run.stats.total_s * 1e3 / pairs.len() as f64;
     let records = pairs
         .iter()

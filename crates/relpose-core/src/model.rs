@@ -35,7 +35,8 @@ pub const KEY_ARCH: &str = "relpose.arch";
 pub const KEY_DESCRIPTION: &str = "relpose.description";
 
 /// The default model's encoder, embedded in the binary.
-static DEFAULT_ENCODER: &[u8] = include_bytes!(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/default/encoder.onnx"));
+static DEFAULT_ENCODER: &[u8] =
+    include_bytes!(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/default/encoder.onnx"));
 /// The default model's head, embedded in the binary.
 static DEFAULT_HEAD: &[u8] = include_bytes!(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/default/head.onnx"));
 
@@ -405,7 +406,12 @@ impl Model {
             .map_err(|source| ModelError::Runtime { context: "running the encoder".into(), source })?;
         let (out_shape, data) = outputs
             .get("embedding")
-            .ok_or_else(|| ModelError::OutputShape { file: "encoder", name: "embedding", got: vec![], expected: "an output".into() })?
+            .ok_or_else(|| ModelError::OutputShape {
+                file: "encoder",
+                name: "embedding",
+                got: vec![],
+                expected: "an output".into(),
+            })?
             .try_extract_tensor::<f32>()
             .map_err(|source| ModelError::Runtime { context: "reading the encoder output".into(), source })?;
         let dims: Vec<i64> = out_shape.iter().copied().collect();
@@ -455,12 +461,22 @@ impl Model {
         let extract = |name: &'static str, width: usize| -> Result<Vec<f64>, ModelError> {
             let (shape, data) = outputs
                 .get(name)
-                .ok_or_else(|| ModelError::OutputShape { file: "head", name, got: vec![], expected: "an output".into() })?
+                .ok_or_else(|| ModelError::OutputShape {
+                    file: "head",
+                    name,
+                    got: vec![],
+                    expected: "an output".into(),
+                })?
                 .try_extract_tensor::<f32>()
                 .map_err(|source| ModelError::Runtime { context: format!("reading the head output {name}"), source })?;
             let dims: Vec<i64> = shape.iter().copied().collect();
             if dims != [n as i64, width as i64] {
-                return Err(ModelError::OutputShape { file: "head", name, got: dims, expected: format!("[{n}, {width}]") });
+                return Err(ModelError::OutputShape {
+                    file: "head",
+                    name,
+                    got: dims,
+                    expected: format!("[{n}, {width}]"),
+                });
             }
             Ok(data.iter().map(|&v| f64::from(v)).collect())
         };
@@ -534,7 +550,9 @@ impl Model {
             for (i, result) in prepared {
                 match result {
                     Ok(chw) => ok.push((i, chw)),
-                    Err(source) if keep_going => failures.push(ImageFailure { index: i, label: images[i].label(), error: source }),
+                    Err(source) if keep_going => {
+                        failures.push(ImageFailure { index: i, label: images[i].label(), error: source })
+                    }
                     Err(source) => return Err(ModelError::Image { label: images[i].label(), source }),
                 }
             }
@@ -611,7 +629,8 @@ impl Model {
                     return Err(ModelError::PairIndex { pair: i, index, count: images.len() });
                 }
             }
-            let load = |k: usize| images[k].load().map_err(|source| ModelError::Image { label: images[k].label(), source });
+            let load =
+                |k: usize| images[k].load().map_err(|source| ModelError::Image { label: images[k].label(), source });
             let (ia, ib) = rayon::join(|| load(a), || load(b));
             let pose = self.estimate(&ia?, &ib?).map_err(|e| match e {
                 ModelError::Degenerate { source, .. } => ModelError::Degenerate { pair: i, source },
@@ -760,7 +779,12 @@ pub struct PairRun {
     pub stats: RunStats,
 }
 
-fn session(env: &ort::environment::Environment, bytes: &[u8], path: &Path, options: &ModelOptions) -> Result<Session, ModelError> {
+fn session(
+    env: &ort::environment::Environment,
+    bytes: &[u8],
+    path: &Path,
+    options: &ModelOptions,
+) -> Result<Session, ModelError> {
     let threads = options.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from));
     let ctx = |what: &str| format!("configuring the session for {} ({what})", path.display());
     let builder = Session::builder(env)
@@ -794,7 +818,9 @@ fn describe(t: &ValueType) -> String {
 
 fn tensor_f32_dims(t: &ValueType) -> Option<Vec<i64>> {
     match t {
-        ValueType::Tensor { ty: ort::value::TensorElementType::Float32, shape, .. } => Some(shape.iter().copied().collect()),
+        ValueType::Tensor { ty: ort::value::TensorElementType::Float32, shape, .. } => {
+            Some(shape.iter().copied().collect())
+        }
         _ => None,
     }
 }
@@ -846,9 +872,9 @@ fn check_signatures(
     let Some(embedding) = outputs.iter().find(|o| o.name() == "embedding") else {
         return Err(sig(enc_path, "the outputs".into(), "an output named `embedding`".into(), names(outputs)));
     };
-    let emb_dims = tensor_f32_dims(embedding.dtype())
-        .filter(|d| d.len() >= 2)
-        .ok_or_else(|| sig(enc_path, "output `embedding`".into(), "float32 [N, ...]".into(), describe(embedding.dtype())))?;
+    let emb_dims = tensor_f32_dims(embedding.dtype()).filter(|d| d.len() >= 2).ok_or_else(|| {
+        sig(enc_path, "output `embedding`".into(), "float32 [N, ...]".into(), describe(embedding.dtype()))
+    })?;
     let emb_rest: Vec<i64> = emb_dims[1..].to_vec();
 
     // Head: inputs `embedding_a`, `embedding_b` shaped as the embedding; outputs q [N, 4], t [N, 3].
@@ -861,7 +887,12 @@ fn check_signatures(
     let mut known_rest = emb_rest.clone();
     for input in hin {
         let d = tensor_f32_dims(input.dtype()).filter(|d| d.len() == emb_dims.len()).ok_or_else(|| {
-            sig(head_path, format!("input `{}`", input.name()), format!("float32 shaped as the encoder's embedding {}", describe(embedding.dtype())), describe(input.dtype()))
+            sig(
+                head_path,
+                format!("input `{}`", input.name()),
+                format!("float32 shaped as the encoder's embedding {}", describe(embedding.dtype())),
+                describe(input.dtype()),
+            )
         })?;
         for (k, (&h, e)) in d[1..].iter().zip(known_rest.iter_mut()).enumerate() {
             if h >= 0 && *e >= 0 && h != *e {
@@ -884,7 +915,12 @@ fn check_signatures(
         };
         let ok = tensor_f32_dims(o.dtype()).is_some_and(|d| d.len() == 2 && (d[1] == width || d[1] < 0));
         if !ok {
-            return Err(sig(head_path, format!("output `{name}`"), format!("float32 [N, {width}]"), describe(o.dtype())));
+            return Err(sig(
+                head_path,
+                format!("output `{name}`"),
+                format!("float32 [N, {width}]"),
+                describe(o.dtype()),
+            ));
         }
     }
     Ok(known_rest)

@@ -171,8 +171,10 @@ pub fn write_png(plot: &CumulativePlot, path: &Path) -> Result<(), PlotError> {
         let root = BitMapBackend::with_buffer(&mut buffer, SIZE).into_drawing_area();
         draw(root, plot).map_err(|reason| PlotError::Draw { path: path.to_path_buf(), reason })?;
     }
-    let image = image::RgbImage::from_raw(SIZE.0, SIZE.1, buffer)
-        .ok_or_else(|| PlotError::Draw { path: path.to_path_buf(), reason: "bitmap buffer has the wrong size".into() })?;
+    let image = image::RgbImage::from_raw(SIZE.0, SIZE.1, buffer).ok_or_else(|| PlotError::Draw {
+        path: path.to_path_buf(),
+        reason: "bitmap buffer has the wrong size".into(),
+    })?;
     image.save(path).map_err(|source| PlotError::Write { path: path.to_path_buf(), source })
 }
 

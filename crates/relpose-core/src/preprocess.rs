@@ -145,7 +145,12 @@ pub struct InputPolicy {
 impl Default for InputPolicy {
     /// The paper's policy: 227 x 227, squash, ImageNet normalisation.
     fn default() -> Self {
-        Self { size: Some(ImageSize::new(227, 227)), resize: ResizeMode::Squash, mean: IMAGENET_MEAN, std: IMAGENET_STD }
+        Self {
+            size: Some(ImageSize::new(227, 227)),
+            resize: ResizeMode::Squash,
+            mean: IMAGENET_MEAN,
+            std: IMAGENET_STD,
+        }
     }
 }
 
@@ -210,11 +215,8 @@ impl InputPolicy {
         let resize = match resize_text {
             "squash" => ResizeMode::Squash,
             "shorter-crop" => {
-                let text =
-                    get(KEY_RESIZE_SHORTER).ok_or(PreprocessError::MissingKey { key: KEY_RESIZE_SHORTER })?;
-                let shorter = text
-                    .parse::<u32>()
-                    .map_err(|e| invalid(KEY_RESIZE_SHORTER, text, &e.to_string()))?;
+                let text = get(KEY_RESIZE_SHORTER).ok_or(PreprocessError::MissingKey { key: KEY_RESIZE_SHORTER })?;
+                let shorter = text.parse::<u32>().map_err(|e| invalid(KEY_RESIZE_SHORTER, text, &e.to_string()))?;
                 ResizeMode::ShorterCrop { shorter }
             }
             other => return Err(invalid(KEY_RESIZE, other, "expected `squash` or `shorter-crop`")),
@@ -235,10 +237,7 @@ impl InputPolicy {
     /// The metadata entries describing this policy, as written into `encoder.onnx`.
     pub fn to_metadata(&self) -> Vec<(String, String)> {
         let mut out = vec![
-            (
-                KEY_INPUT_SIZE.to_owned(),
-                self.size.map_or_else(|| "dynamic".to_owned(), |s| s.to_string()),
-            ),
+            (KEY_INPUT_SIZE.to_owned(), self.size.map_or_else(|| "dynamic".to_owned(), |s| s.to_string())),
             (
                 KEY_RESIZE.to_owned(),
                 match self.resize {
@@ -352,8 +351,7 @@ impl ChwImage {
 /// Reads and decodes an image file (JPEG or PNG; grayscale, RGBA and 16-bit are converted) to
 /// 8-bit RGB. The format is detected from the content, not the extension.
 pub fn load_rgb(path: &Path) -> Result<RgbImage, PreprocessError> {
-    let bytes =
-        std::fs::read(path).map_err(|source| PreprocessError::Read { path: path.to_path_buf(), source })?;
+    let bytes = std::fs::read(path).map_err(|source| PreprocessError::Read { path: path.to_path_buf(), source })?;
     decode_rgb_named(&bytes, path)
 }
 
@@ -387,8 +385,12 @@ pub fn rgb_from_interleaved(size: ImageSize, channels: usize, data: &[u8]) -> Re
         1 => data.iter().flat_map(|&g| [g, g, g]).collect(),
         _ => data.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect(),
     };
-    RgbImage::from_raw(size.width, size.height, rgb)
-        .ok_or(PreprocessError::BufferSize { size, channels, expected, got: data.len() })
+    RgbImage::from_raw(size.width, size.height, rgb).ok_or(PreprocessError::BufferSize {
+        size,
+        channels,
+        expected,
+        got: data.len(),
+    })
 }
 
 /// Prepares an image for the model: resize (and centre-crop) per the policy, normalise, CHW.
@@ -420,12 +422,8 @@ pub fn prepare_at(image: &RgbImage, policy: &InputPolicy, offset: CropOffset) ->
         // the source window is the crop mapped back through the per-axis scale.
         let sx = f64::from(size.width) / f64::from(resized.width);
         let sy = f64::from(size.height) / f64::from(resized.height);
-        let window = (
-            f64::from(offset.x) * sx,
-            f64::from(offset.y) * sy,
-            f64::from(out.width) * sx,
-            f64::from(out.height) * sy,
-        );
+        let window =
+            (f64::from(offset.x) * sx, f64::from(offset.y) * sy, f64::from(out.width) * sx, f64::from(out.height) * sy);
         std::borrow::Cow::Owned(resize_window(image, window, out)?)
     };
     Ok(normalise(&pixels, out, &policy.mean, &policy.std))

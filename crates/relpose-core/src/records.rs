@@ -213,7 +213,8 @@ pub fn read_pairs(path: &Path) -> Result<Vec<PairRecord>, RecordsError> {
     let pairs = if is_csv(path) {
         read_pairs_csv(path)?
     } else {
-        serde_json::from_str(&read_text(path)?).map_err(|source| RecordsError::Json { path: path.to_path_buf(), source })?
+        serde_json::from_str(&read_text(path)?)
+            .map_err(|source| RecordsError::Json { path: path.to_path_buf(), source })?
     };
     if pairs.is_empty() {
         return Err(RecordsError::Empty { path: path.to_path_buf() });
@@ -226,7 +227,8 @@ pub fn read_estimates(path: &Path) -> Result<Vec<EstimateRecord>, RecordsError> 
     let records = if is_csv(path) {
         read_estimates_csv(path)?
     } else {
-        serde_json::from_str(&read_text(path)?).map_err(|source| RecordsError::Json { path: path.to_path_buf(), source })?
+        serde_json::from_str(&read_text(path)?)
+            .map_err(|source| RecordsError::Json { path: path.to_path_buf(), source })?
     };
     if records.is_empty() {
         return Err(RecordsError::Empty { path: path.to_path_buf() });
@@ -241,7 +243,8 @@ pub fn write_estimates(path: &Path, records: &[EstimateRecord]) -> Result<(), Re
         std::fs::create_dir_all(parent).map_err(io)?;
     }
     if is_csv(path) {
-        let mut w = csv::Writer::from_path(path).map_err(|source| RecordsError::Csv { path: path.to_path_buf(), source })?;
+        let mut w =
+            csv::Writer::from_path(path).map_err(|source| RecordsError::Csv { path: path.to_path_buf(), source })?;
         let csv_err = |source| RecordsError::Csv { path: path.to_path_buf(), source };
         w.write_record(ESTIMATE_COLUMNS).map_err(csv_err)?;
         for r in records {
@@ -250,15 +253,16 @@ pub fn write_estimates(path: &Path, records: &[EstimateRecord]) -> Result<(), Re
         w.flush().map_err(io)?;
         Ok(())
     } else {
-        let text = serde_json::to_string_pretty(records).map_err(|source| RecordsError::Json { path: path.to_path_buf(), source })?;
+        let text = serde_json::to_string_pretty(records)
+            .map_err(|source| RecordsError::Json { path: path.to_path_buf(), source })?;
         std::fs::write(path, text + "\n").map_err(io)
     }
 }
 
 /// The columns of the estimates CSV, in order (as `relpose.baselines.records` writes them).
 pub const ESTIMATE_COLUMNS: [&str; 24] = [
-    "method", "id_a", "id_b", "image_a", "image_b", "q_w", "q_x", "q_y", "q_z", "t_x", "t_y", "t_z", "q_gt_w", "q_gt_x",
-    "q_gt_y", "q_gt_z", "t_gt_x", "t_gt_y", "t_gt_z", "roe_deg", "rte_deg", "failed", "inliers", "time_ms",
+    "method", "id_a", "id_b", "image_a", "image_b", "q_w", "q_x", "q_y", "q_z", "t_x", "t_y", "t_z", "q_gt_w",
+    "q_gt_x", "q_gt_y", "q_gt_z", "t_gt_x", "t_gt_y", "t_gt_z", "roe_deg", "rte_deg", "failed", "inliers", "time_ms",
 ];
 
 fn opt<T: ToString>(v: &Option<T>) -> String {
@@ -325,7 +329,10 @@ impl Row<'_> {
     }
 }
 
-fn each_csv_row<T>(path: &Path, mut f: impl FnMut(&Row<'_>) -> Result<T, RecordsError>) -> Result<Vec<T>, RecordsError> {
+fn each_csv_row<T>(
+    path: &Path,
+    mut f: impl FnMut(&Row<'_>) -> Result<T, RecordsError>,
+) -> Result<Vec<T>, RecordsError> {
     let csv_err = |source| RecordsError::Csv { path: path.to_path_buf(), source };
     let mut reader = csv::ReaderBuilder::new().flexible(true).from_path(path).map_err(csv_err)?;
     let headers = reader.headers().map_err(csv_err)?.clone();
@@ -344,8 +351,12 @@ fn names<const N: usize>(prefix: &str, suffixes: [&str; N]) -> [String; N] {
 fn read_pairs_csv(path: &Path) -> Result<Vec<PairRecord>, RecordsError> {
     each_csv_row(path, |r| {
         let size = |side: &str| -> Result<Option<[u32; 2]>, RecordsError> {
-            let w = r.parse::<u32>(&format!("size_{side}_w"), "an integer")?.or(r.parse::<u32>(&format!("size_{side}_0"), "an integer")?);
-            let h = r.parse::<u32>(&format!("size_{side}_h"), "an integer")?.or(r.parse::<u32>(&format!("size_{side}_1"), "an integer")?);
+            let w = r
+                .parse::<u32>(&format!("size_{side}_w"), "an integer")?
+                .or(r.parse::<u32>(&format!("size_{side}_0"), "an integer")?);
+            let h = r
+                .parse::<u32>(&format!("size_{side}_h"), "an integer")?
+                .or(r.parse::<u32>(&format!("size_{side}_1"), "an integer")?);
             Ok(w.zip(h).map(|(w, h)| [w, h]))
         };
         let k = |side: &str| r.vector(std::array::from_fn::<String, 9, _>(|i| format!("k_{side}_{i}")));
@@ -372,7 +383,8 @@ fn read_pairs_csv(path: &Path) -> Result<Vec<PairRecord>, RecordsError> {
 
 fn read_estimates_csv(path: &Path) -> Result<Vec<EstimateRecord>, RecordsError> {
     each_csv_row(path, |r| {
-        let method = r.string("method").ok_or(RecordsError::MissingColumn { path: path.to_path_buf(), column: "method" })?;
+        let method =
+            r.string("method").ok_or(RecordsError::MissingColumn { path: path.to_path_buf(), column: "method" })?;
         let failed = match r.cell("failed") {
             Some(v) if v.eq_ignore_ascii_case("true") || v == "1" => true,
             Some(v) if v.eq_ignore_ascii_case("false") || v == "0" => false,
@@ -426,7 +438,11 @@ mod tests {
 
     #[test]
     fn record_errors_and_failures() {
-        let est = RelativePose::new(UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.1, 0.0)), &Vector3::new(0.0, 1.0, 0.0)).unwrap();
+        let est = RelativePose::new(
+            UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.1, 0.0)),
+            &Vector3::new(0.0, 1.0, 0.0),
+        )
+        .unwrap();
         let r = EstimateRecord::new("cnn:test", &pair(), Some(&est), 2.5);
         assert!((r.roe_deg.unwrap() - 0.1f64.to_degrees()).abs() < 1e-9);
         assert!((r.rte_deg.unwrap() - 90.0).abs() < 1e-9);
@@ -440,8 +456,13 @@ mod tests {
     #[test]
     fn estimates_round_trip_json_and_csv() {
         let dir = tempfile::tempdir().unwrap();
-        let est = RelativePose::new(UnitQuaternion::from_scaled_axis(Vector3::new(0.3, 0.1, 0.0)), &Vector3::new(0.2, 1.0, 0.1)).unwrap();
-        let records = vec![EstimateRecord::new("m", &pair(), Some(&est), 2.5), EstimateRecord::new("m", &pair(), None, 1.0)];
+        let est = RelativePose::new(
+            UnitQuaternion::from_scaled_axis(Vector3::new(0.3, 0.1, 0.0)),
+            &Vector3::new(0.2, 1.0, 0.1),
+        )
+        .unwrap();
+        let records =
+            vec![EstimateRecord::new("m", &pair(), Some(&est), 2.5), EstimateRecord::new("m", &pair(), None, 1.0)];
         for name in ["e.json", "e.csv"] {
             let p = dir.path().join(name);
             write_estimates(&p, &records).unwrap();
@@ -463,7 +484,11 @@ mod tests {
         assert_eq!(p[0].size_a, Some([1600, 1200]));
         assert_eq!(p[0].image_b, None);
         let csv = dir.path().join("p.csv");
-        std::fs::write(&csv, "image_a,image_b,q_w,q_x,q_y,q_z,t_x,t_y,t_z\na.png,b.png,1,0,0,0,0,0,1\nc.png,d.png,,,,,,,\n").unwrap();
+        std::fs::write(
+            &csv,
+            "image_a,image_b,q_w,q_x,q_y,q_z,t_x,t_y,t_z\na.png,b.png,1,0,0,0,0,0,1\nc.png,d.png,,,,,,,\n",
+        )
+        .unwrap();
         let p = read_pairs(&csv).unwrap();
         assert_eq!(p[0].q, Some([1.0, 0.0, 0.0, 0.0]));
         assert_eq!(p[1].q, None);

@@ -104,7 +104,9 @@ impl PoseEstimate {
     fn rotation_matrix<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let m = self.pose.rotation_matrix();
         let flat: Vec<f64> = (0..3).flat_map(|r| (0..3).map(move |c| m[(r, c)])).collect();
-        Array2::from_shape_vec((3, 3), flat).map(|a| a.into_pyarray(py)).map_err(|e| PyValueError::new_err(e.to_string()))
+        Array2::from_shape_vec((3, 3), flat)
+            .map(|a| a.into_pyarray(py))
+            .map_err(|e| PyValueError::new_err(e.to_string()))
     }
 
     fn __repr__(&self) -> String {
@@ -193,9 +195,7 @@ impl Estimator {
     /// The image as the model sees it: float32 (3, H, W).
     fn prepare<'py>(&self, py: Python<'py>, image: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray3<f32>>> {
         let input = extract_input(image)?;
-        let chw = py
-            .detach(|| input.load().and_then(|img| self.model.prepare(&img)))
-            .map_err(preprocess_err)?;
+        let chw = py.detach(|| input.load().and_then(|img| self.model.prepare(&img))).map_err(preprocess_err)?;
         chw_to_numpy(py, chw)
     }
 
@@ -258,7 +258,8 @@ impl Estimator {
         let emb = py
             .detach(|| {
                 let img = input.load().map_err(|source| ModelError::Image { label: input.label(), source })?;
-                let chw = self.model.prepare(&img).map_err(|source| ModelError::Image { label: input.label(), source })?;
+                let chw =
+                    self.model.prepare(&img).map_err(|source| ModelError::Image { label: input.label(), source })?;
                 self.model.encode(&[&chw])
             })
             .map_err(model_err)?;

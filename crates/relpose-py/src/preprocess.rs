@@ -34,13 +34,13 @@ pub fn policy_from_args(
 ) -> PyResult<InputPolicy> {
     let resize = match (resize, shorter) {
         ("squash", None) => ResizeMode::Squash,
-        ("squash", Some(_)) => return Err(PyValueError::new_err("`shorter` is only used with resize=\"shorter-crop\"")),
+        ("squash", Some(_)) => {
+            return Err(PyValueError::new_err("`shorter` is only used with resize=\"shorter-crop\""));
+        }
         ("shorter-crop", Some(shorter)) => ResizeMode::ShorterCrop { shorter },
         ("shorter-crop", None) => return Err(PyValueError::new_err("resize=\"shorter-crop\" needs `shorter`")),
         (other, _) => {
-            return Err(PyValueError::new_err(format!(
-                "resize must be \"squash\" or \"shorter-crop\", got {other:?}"
-            )));
+            return Err(PyValueError::new_err(format!("resize must be \"squash\" or \"shorter-crop\", got {other:?}")));
         }
     };
     let policy = InputPolicy { size: Some(ImageSize::new(width, height)), resize, mean, std };

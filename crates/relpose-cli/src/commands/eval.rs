@@ -37,6 +37,9 @@ pub struct Args {
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
+    /// Encode both images of every pair anew instead of each distinct image once (for benchmarks).
+    #[arg(long)]
+    no_cache: bool,
     #[command(flatten)]
     model: ModelArgs,
 }
@@ -68,6 +71,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         method: args.model.method(),
         images_dir: images_dir(args.images_dir.as_deref(), &args.pairs),
         keep_going: args.keep_going,
+        cache: !args.no_cache,
     };
     let bar = progress_bar("eval");
     let run = run_pair_list(&model, &pairs, &options, &|p| update(&bar, p))?;
@@ -78,7 +82,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut methods = vec![MethodErrors::from_records(&options.method, &ours)];
     let mut compared: Vec<EstimateRecord> = Vec::new();
     for file in &args.compare {
-        compared.extend(records::read_estimates(file).with_context(|| format!("reading --compare {}", file.display()))?);
+        compared
+            .extend(records::read_estimates(file).with_context(|| format!("reading --compare {}", file.display()))?);
     }
     let mut names: Vec<String> = Vec::new();
     for r in &compared {
@@ -143,7 +148,10 @@ fn write_figure(figure: &CumulativePlot, dir: &Path, name: &str) -> anyhow::Resu
 
 fn print_table<'a>(what: &str, rows: impl Iterator<Item = (&'a str, &'a ErrorSummary)>) {
     println!();
-    println!("{what:<24} {:>6} {:>9} {:>9} {:>6} {:>6} {:>6} {:>6}", "pairs", "median", "mean", "<5", "<10", "<20", "<30");
+    println!(
+        "{what:<24} {:>6} {:>9} {:>9} {:>6} {:>6} {:>6} {:>6}",
+        "pairs", "median", "mean", "<5", "<10", "<20", "<30"
+    );
     for (method, s) in rows {
         let share = |t: f64| s.share_under(t).map_or_else(|| "-".to_owned(), |v| format!("{:.1}%", 100.0 * v));
         println!(

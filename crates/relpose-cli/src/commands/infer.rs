@@ -33,6 +33,9 @@ pub struct Args {
     /// Skip unreadable images (their pairs are recorded as failed) instead of stopping.
     #[arg(long)]
     keep_going: bool,
+    /// Encode both images of every pair anew instead of each distinct image once (for benchmarks).
+    #[arg(long)]
+    no_cache: bool,
     #[command(flatten)]
     model: ModelArgs,
 }
@@ -78,6 +81,7 @@ fn run_list(args: &Args, list: &std::path::Path) -> anyhow::Result<()> {
         method: args.model.method(),
         images_dir: images_dir(args.images_dir.as_deref(), list),
         keep_going: args.keep_going,
+        cache: !args.no_cache,
     };
     let bar = progress_bar("infer");
     let run = run_pair_list(&model, &pairs, &options, &|p| update(&bar, p))?;

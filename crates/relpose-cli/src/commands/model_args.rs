@@ -43,7 +43,8 @@ impl ModelArgs {
         match &self.model {
             None => "cnn:default".to_owned(),
             Some(dir) => {
-                let name = dir.canonicalize().ok().and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()));
+                let name =
+                    dir.canonicalize().ok().and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()));
                 format!("cnn:{}", name.unwrap_or_else(|| dir.display().to_string()))
             }
         }

@@ -12,7 +12,8 @@ use std::sync::{Mutex, OnceLock};
 use super::ModelError;
 
 /// The command that installs a runtime this crate works with.
-pub const INSTALL_HINT: &str = "install it with `pip install onnxruntime==1.31.1` or set ORT_DYLIB_PATH to libonnxruntime";
+pub const INSTALL_HINT: &str =
+    "install it with `pip install onnxruntime==1.31.1` or set ORT_DYLIB_PATH to libonnxruntime";
 
 /// The loaded runtime: its environment and where the library came from.
 pub(crate) struct Runtime {
@@ -44,7 +45,10 @@ pub(crate) fn runtime(explicit: Option<&Path>) -> Result<&'static Runtime, Model
         match ort::init_from(path) {
             Ok(builder) => {
                 let environment = builder.with_name("relpose").with_telemetry(false).build().map_err(|source| {
-                    ModelError::Runtime { context: format!("creating the ONNX Runtime environment from {}", path.display()), source }
+                    ModelError::Runtime {
+                        context: format!("creating the ONNX Runtime environment from {}", path.display()),
+                        source,
+                    }
                 })?;
                 return Ok(RUNTIME.get_or_init(|| Runtime { environment, library: path.clone() }));
             }
@@ -83,8 +87,14 @@ fn candidates(explicit: Option<&Path>) -> Result<Vec<PathBuf>, ModelError> {
     Ok(out)
 }
 
-const SYSTEM_DIRS: &[&str] =
-    &["/usr/local/lib", "/usr/lib", "/usr/lib/x86_64-linux-gnu", "/usr/lib/aarch64-linux-gnu", "/opt/onnxruntime/lib", "/opt/homebrew/lib"];
+const SYSTEM_DIRS: &[&str] = &[
+    "/usr/local/lib",
+    "/usr/lib",
+    "/usr/lib/x86_64-linux-gnu",
+    "/usr/lib/aarch64-linux-gnu",
+    "/opt/onnxruntime/lib",
+    "/opt/homebrew/lib",
+];
 
 /// A path given explicitly: the file itself, or the library inside a folder.
 fn resolve_given(path: &Path, what: &'static str) -> Result<PathBuf, ModelError> {
@@ -146,7 +156,8 @@ fn python_package_library() -> Option<PathBuf> {
         }
     }
     // Ask the interpreters where the package is (does not import it).
-    let mut pythons: Vec<PathBuf> = venvs.iter().map(|v| v.join("bin").join("python3")).filter(|p| p.exists()).collect();
+    let mut pythons: Vec<PathBuf> =
+        venvs.iter().map(|v| v.join("bin").join("python3")).filter(|p| p.exists()).collect();
     pythons.push(PathBuf::from("python3"));
     for python in pythons {
         if let Some(dir) = ask_python(&python)
