@@ -11,6 +11,7 @@
    since every naive pair costs the same).
 4. Cold start of a single ``relpose infer a b``.
 5. Peak memory of one pair at 1600x1200 with a dynamic-size model.
+6. An int8-quantised encoder (``benches/quantize.py``) against fp32.
 
 The network is a paper-sized AlexNet-style Siamese net (conv 96-256-384-384-256 on 227x227,
 flattened 256x6x6 embeddings, a 1024-unit head), randomly initialised: speed does not depend on
@@ -154,6 +155,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--naive-pairs", type=int, default=98, help="pairs the naive run covers (scaled to all pairs)")
     parser.add_argument("--batch", type=int, default=16)
+    parser.add_argument("--skip-int8", action="store_true", help="skip the int8 section")
     parser.add_argument("--skip-memory", action="store_true", help="skip the 1600x1200 peak-memory run")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -274,6 +276,31 @@ def main() -> None:
         kb, secs = p.stderr.strip().splitlines()[-1].split()
         print("\n5. one pair at 1600x1200 with a dynamic-size model (AlexNet convs, global pooling: a one-level SPP)")
         print(f"   peak RSS {int(kb) / 1024:.0f} MiB, wall {float(secs):.2f} s")
+    # 6. int8 encoder (static QDQ, calibrated on 16 images of the scan).
+    if not args.skip_int8:
+        from quantize import quantize
+
+        int8_dir = work / "alexnet_int8"
+        quantize(model_dir, int8_dir, paths[:16])
+        out8 = work / "est8.json"
+        runs8 = []
+        for _ in range(args.repeats):
+            _, err = run_relpose([str(args.relpose), "infer", "--model", str(int8_dir), "--threads", str(args.threads), "--batch", str(args.batch), "--pairs", str(pair_list), "--out", str(out8)])
+            runs8.append(run_seconds(err))
+        r8 = json.loads(out8.read_text())
+        q8, t8 = np.array([r["q"] for r in r8]), np.array([r["t"] for r in r8])
+        rot8 = np.degrees(2 * np.arccos(np.clip(np.abs((q8 * q_rust).sum(axis=1)), 0, 1)))
+        dir8 = np.degrees(np.arccos(np.clip((t8 * t_rust).sum(axis=1), -1, 1)))
+        so8 = ort.SessionOptions()
+        so8.intra_op_num_threads = args.threads
+        sess8 = ort.InferenceSession(str(int8_dir / "encoder.onnx"), so8, providers=["CPUExecutionProvider"])
+        sess8.run(None, {"image": xn})
+        t8_enc = best(lambda: sess8.run(None, {"image": xn}))
+        print("\n6. int8 encoder (static QDQ, per-channel; head fp32)")
+        print(f"   encoder alone : {args.batch / t8_enc:7.1f} images/s, {t_ort / t8_enc:.2f}x fp32")
+        print(f"   relpose infer --pairs run: {len(pairs) / min(runs8):.1f} pairs/s, {min(runs8) and rr / min(runs8):.2f}x fp32")
+        print(f"   int8 vs fp32 estimates: rotation median {np.median(rot8):.2f} / max {rot8.max():.2f} deg, translation median {np.median(dir8):.2f} deg")
+        print("   (random weights: the accuracy check against ground truth waits for the trained model)")
     print(f"\nload average at end: {os.getloadavg()[0]:.1f}")
 
 
