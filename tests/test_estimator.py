@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from relpose import _relpose
+from relpose import _relpose, errors
 
 FIXTURES = Path(__file__).parent / "fixtures"
 TINY = FIXTURES / "tiny_model"
@@ -77,14 +77,14 @@ def test_prepare_uses_model_policy(est: _relpose.Estimator, tmp_path: Path) -> N
 
 def test_errors(est: _relpose.Estimator, tmp_path: Path) -> None:
     (a,) = images(tmp_path, 1)
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(errors.RelposeFileNotFoundError):
         _relpose.Estimator(tmp_path / "no_model")
-    with pytest.raises(ValueError, match="input `image`"):
+    with pytest.raises(errors.ModelError, match="input `image`"):
         _relpose.Estimator(FIXTURES / "bad_models" / "wrong_input_size")
     with pytest.raises(FileNotFoundError):
         est.estimate(a, tmp_path / "missing.png")
     (tmp_path / "junk.png").write_bytes(b"junk")
-    with pytest.raises(ValueError, match="junk.png"):
+    with pytest.raises(errors.ImageError, match="junk.png"):
         est.estimate(a, tmp_path / "junk.png")
     assert est.estimate_batch([(a, tmp_path / "junk.png"), (a, a)], keep_going=True)[0] is None
     with pytest.raises(TypeError):

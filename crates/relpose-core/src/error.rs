@@ -18,6 +18,9 @@ pub enum Error {
     /// A metric could not be computed.
     #[error(transparent)]
     Metrics(#[from] crate::metrics::MetricsError),
+    /// Pairs could not be generated.
+    #[error(transparent)]
+    Pairs(#[from] crate::pairs::PairsError),
     /// A model could not be loaded or run.
     #[error(transparent)]
     Model(#[from] crate::model::ModelError),
@@ -33,6 +36,9 @@ pub enum Error {
     /// An image could not be read or prepared, or a model's input policy not parsed.
     #[error(transparent)]
     Preprocess(#[from] crate::preprocess::PreprocessError),
+    /// Synthetic data could not be made.
+    #[error(transparent)]
+    Synth(#[from] crate::synth::SynthError),
     /// A file could not be read or written.
     #[error("{path}: {source}")]
     Io {

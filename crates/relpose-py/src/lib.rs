@@ -3,7 +3,11 @@
 
 use pyo3::prelude::*;
 
+mod datasets;
+mod errors;
+mod metrics;
 mod model;
+mod pose;
 mod preprocess;
 mod synth;
 
@@ -11,7 +15,10 @@ mod synth;
 #[pymodule]
 fn _relpose(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    datasets::register(m)?;
+    metrics::register(m)?;
     model::register(m)?;
+    pose::register(m)?;
     preprocess::register(m)?;
     synth::register(m)?;
     Ok(())

@@ -3,7 +3,7 @@
 
 use numpy::ndarray::Array3;
 use numpy::{IntoPyArray, PyArray3, PyReadonlyArrayDyn, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyValueError};
+use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use relpose_core::ImageSize;
@@ -11,15 +11,14 @@ use relpose_core::preprocess::{
     self, CropOffset, IMAGENET_MEAN, IMAGENET_STD, InputPolicy, PreprocessError, ResizeMode, RgbImage,
 };
 
-/// Maps a preprocessing error to the matching Python exception.
+/// Maps a preprocessing error to the matching `relpose.errors` exception.
 pub fn to_py_err(e: PreprocessError) -> PyErr {
     let message = e.to_string();
     match &e {
         PreprocessError::Read { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
-            PyFileNotFoundError::new_err(message)
+            crate::errors::raise("RelposeFileNotFoundError", message)
         }
-        PreprocessError::Read { .. } => PyOSError::new_err(message),
-        _ => PyValueError::new_err(message),
+        _ => crate::errors::raise("ImageError", message),
     }
 }
 
