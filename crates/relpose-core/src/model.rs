@@ -84,6 +84,12 @@ pub enum ModelError {
         /// The folder.
         path: PathBuf,
     },
+    /// A file was given where a model folder is expected.
+    #[error("{} is a file; a model is a folder with encoder.onnx and head.onnx", .path.display())]
+    NotAFolder {
+        /// The file.
+        path: PathBuf,
+    },
     /// A file of the model folder is missing.
     #[error("model folder {} lacks {file} (a model is a folder with encoder.onnx and head.onnx)", .dir.display())]
     MissingFile {
@@ -288,7 +294,7 @@ impl Model {
     pub fn load(dir: &Path, options: &ModelOptions) -> Result<Self, ModelError> {
         if !dir.is_dir() {
             if dir.is_file() {
-                return Err(ModelError::MissingFile { dir: dir.to_path_buf(), file: "encoder.onnx" });
+                return Err(ModelError::NotAFolder { path: dir.to_path_buf() });
             }
             return Err(ModelError::ModelNotFound { path: dir.to_path_buf() });
         }

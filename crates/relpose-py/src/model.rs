@@ -21,7 +21,9 @@ use crate::preprocess::{chw_to_numpy, rgb_from_array, to_py_err as preprocess_er
 fn model_err(e: ModelError) -> PyErr {
     let message = e.to_string();
     let class = match &e {
-        ModelError::ModelNotFound { .. } | ModelError::MissingFile { .. } => "RelposeFileNotFoundError",
+        ModelError::ModelNotFound { .. } | ModelError::MissingFile { .. } | ModelError::NotAFolder { .. } => {
+            "RelposeFileNotFoundError"
+        }
         ModelError::Image { source: PreprocessError::Read { source, .. }, .. }
             if source.kind() == std::io::ErrorKind::NotFound =>
         {

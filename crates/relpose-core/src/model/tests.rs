@@ -154,6 +154,9 @@ fn loading_errors_are_typed_and_clear() {
     let err = Model::load(&dir.path().join("nope"), &opts).unwrap_err();
     assert!(matches!(err, ModelError::ModelNotFound { .. }), "{err}");
 
+    let err = Model::load(&fixtures().join("tiny_model/encoder.onnx"), &opts).unwrap_err();
+    assert!(matches!(err, ModelError::NotAFolder { .. }), "{err}");
+
     let half = dir.path().join("half");
     std::fs::create_dir(&half).unwrap();
     std::fs::copy(fixtures().join("tiny_model/encoder.onnx"), half.join("encoder.onnx")).unwrap();
