@@ -338,8 +338,13 @@ impl Model {
         let rt = runtime::runtime(options.runtime_library.as_deref())?;
         let enc_path = dir.join("encoder.onnx");
         let head_path = dir.join("head.onnx");
-        let encoder = session(&rt.environment, encoder, &enc_path, options)?;
-        let head = session(&rt.environment, head, &head_path, options)?;
+        // The two sessions are built concurrently: for large weights, session creation
+        // (parsing, graph optimisation, weight prepacking) is most of a cold start.
+        let (encoder, head) = rayon::join(
+            || session(&rt.environment, encoder, &enc_path, options),
+            || session(&rt.environment, head, &head_path, options),
+        );
+        let (encoder, head) = (encoder?, head?);
         let metadata = read_metadata(&encoder, &enc_path)?;
         match metadata.get(KEY_FORMAT).map(|s| s.trim()) {
             Some(FORMAT_VERSION) => {}
