@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArrayDyn, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyFileNotFoundError, PyRuntimeError, PyTypeError, PyValueError};
+use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use relpose_core::RelativePose;
@@ -15,26 +15,24 @@ use relpose_core::preprocess::{self, PreprocessError, RgbImage};
 
 use crate::preprocess::{chw_to_numpy, rgb_from_array, to_py_err as preprocess_err};
 
-/// Maps a model error to the matching Python exception.
+/// Maps a model error to the matching `relpose.errors` exception: missing files are
+/// `RelposeFileNotFoundError`, unreadable images `ImageError`, everything else (missing
+/// runtime, invalid model, failed run) `ModelError`.
 fn model_err(e: ModelError) -> PyErr {
     let message = e.to_string();
-    match e {
-        ModelError::ModelNotFound { .. } | ModelError::MissingFile { .. } => PyFileNotFoundError::new_err(message),
-        ModelError::Image { source, .. } => match source {
-            PreprocessError::Read { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
-                PyFileNotFoundError::new_err(message)
-            }
-            _ => PyValueError::new_err(message),
-        },
-        ModelError::InvalidOnnx { .. }
-        | ModelError::Metadata { .. }
-        | ModelError::FormatVersion { .. }
-        | ModelError::Signature { .. }
-        | ModelError::InputSize { .. }
-        | ModelError::EmbeddingSize { .. }
-        | ModelError::PairIndex { .. } => PyValueError::new_err(message),
-        _ => PyRuntimeError::new_err(message),
-    }
+    let class = match &e {
+        ModelError::ModelNotFound { .. } | ModelError::MissingFile { .. } | ModelError::NotAFolder { .. } => {
+            "RelposeFileNotFoundError"
+        }
+        ModelError::Image { source: PreprocessError::Read { source, .. }, .. }
+            if source.kind() == std::io::ErrorKind::NotFound =>
+        {
+            "RelposeFileNotFoundError"
+        }
+        ModelError::Image { .. } => "ImageError",
+        _ => "ModelError",
+    };
+    crate::errors::raise(class, message)
 }
 
 /// An image argument: a path (decoded in Rust) or an array already in memory.
