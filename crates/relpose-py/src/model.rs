@@ -1,5 +1,5 @@
-//! Bindings of `relpose_core::model`: the `Estimator` class (a loaded Siamese model) and its
-//! `PoseEstimate` results. Arguments are converted to owned Rust values under the GIL; the
+//! Bindings of `relpose_core::model`: the `Estimator` class (a loaded Siamese model), whose
+//! results are `RelativePose` objects. Arguments are converted to owned Rust values under the GIL; the
 //! work runs with the GIL released.
 
 use std::path::PathBuf;
@@ -13,7 +13,8 @@ use relpose_core::RelativePose;
 use relpose_core::model::{Embedding, ImageSource, Model, ModelError, ModelOptions, PairOutcome};
 use relpose_core::preprocess::{self, PreprocessError, RgbImage};
 
-use crate::preprocess::{chw_to_numpy, rgb_from_array, to_py_err as preprocess_err};
+use crate::pose::PyRelativePose;
+use crate::preprocess::{chw_to_numpy, image_from_py, to_py_err as preprocess_err};
 
 /// Maps a model error to the matching `relpose.errors` exception: missing files are
 /// `RelposeFileNotFoundError`, unreadable images `ImageError`, everything else (missing
@@ -57,71 +58,17 @@ impl ImageSource for Input {
 }
 
 fn extract_input(obj: &Bound<'_, PyAny>) -> PyResult<Input> {
-    if let Ok(array) = obj.extract::<PyReadonlyArrayDyn<'_, u8>>() {
-        return rgb_from_array(&array).map(Input::Array);
+    if let Some(image) = image_from_py(obj)? {
+        return Ok(Input::Array(image));
     }
     if let Ok(path) = obj.extract::<PathBuf>() {
         return Ok(Input::Path(path));
     }
     Err(PyTypeError::new_err(format!(
-        "an image is a path (str or os.PathLike) or a uint8 numpy array (H, W) / (H, W, 3), got {}",
+        "an image is a path (str or os.PathLike), a numpy array (H, W) / (H, W, 3) / (H, W, 4) of \
+         uint8 or of floats in [0, 1], or a PIL image; got {}",
         obj.get_type().name()?
     )))
-}
-
-/// A relative pose estimated by a model: `x_b = R x_a + t` with `|t| = 1`.
-#[pyclass(frozen, module = "relpose._relpose")]
-#[derive(Clone)]
-pub struct PoseEstimate {
-    pose: RelativePose,
-}
-
-#[pymethods]
-impl PoseEstimate {
-    /// The rotation quaternion (w, x, y, z), w >= 0.
-    #[getter]
-    fn q(&self) -> (f64, f64, f64, f64) {
-        let q = self.pose.q_wxyz();
-        (q[0], q[1], q[2], q[3])
-    }
-
-    /// The unit translation direction (x, y, z).
-    #[getter]
-    fn t(&self) -> (f64, f64, f64) {
-        let t = self.pose.t();
-        (t[0], t[1], t[2])
-    }
-
-    /// The rotation angle in degrees.
-    #[getter]
-    fn rotation_angle_deg(&self) -> f64 {
-        self.pose.rotation_angle_deg()
-    }
-
-    /// The 3x3 rotation matrix R.
-    fn rotation_matrix<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let m = self.pose.rotation_matrix();
-        let flat: Vec<f64> = (0..3).flat_map(|r| (0..3).map(move |c| m[(r, c)])).collect();
-        Array2::from_shape_vec((3, 3), flat)
-            .map(|a| a.into_pyarray(py))
-            .map_err(|e| PyValueError::new_err(e.to_string()))
-    }
-
-    fn __repr__(&self) -> String {
-        let q = self.pose.q_wxyz();
-        let t = self.pose.t();
-        format!(
-            "PoseEstimate(q=({:.6}, {:.6}, {:.6}, {:.6}), t=({:.6}, {:.6}, {:.6}), rotation_angle_deg={:.3})",
-            q[0],
-            q[1],
-            q[2],
-            q[3],
-            t[0],
-            t[1],
-            t[2],
-            self.pose.rotation_angle_deg()
-        )
-    }
 }
 
 /// A Siamese relative-pose model on ONNX Runtime. `model` is a model folder (encoder.onnx +
@@ -198,7 +145,7 @@ impl Estimator {
     }
 
     /// The relative pose from image `a` to image `b` (paths or uint8 arrays).
-    fn estimate(&self, py: Python<'_>, a: &Bound<'_, PyAny>, b: &Bound<'_, PyAny>) -> PyResult<PoseEstimate> {
+    fn estimate(&self, py: Python<'_>, a: &Bound<'_, PyAny>, b: &Bound<'_, PyAny>) -> PyResult<PyRelativePose> {
         let (a, b) = (extract_input(a)?, extract_input(b)?);
         let pose = py
             .detach(|| {
@@ -207,7 +154,7 @@ impl Estimator {
                 self.model.estimate(&ia?, &ib?)
             })
             .map_err(model_err)?;
-        Ok(PoseEstimate { pose })
+        Ok(PyRelativePose { inner: pose })
     }
 
     /// The relative poses of many pairs `[(a, b), ...]` with the Siamese cache (each distinct
@@ -219,7 +166,7 @@ impl Estimator {
         py: Python<'_>,
         pairs: Vec<(Bound<'_, PyAny>, Bound<'_, PyAny>)>,
         keep_going: bool,
-    ) -> PyResult<Vec<Option<PoseEstimate>>> {
+    ) -> PyResult<Vec<Option<PyRelativePose>>> {
         let mut inputs: Vec<Input> = Vec::new();
         let mut keys: Vec<String> = Vec::new();
         let mut index = |obj: &Bound<'_, PyAny>| -> PyResult<usize> {
@@ -244,7 +191,7 @@ impl Estimator {
             .estimates
             .into_iter()
             .map(|o| match o {
-                PairOutcome::Estimated(pose) => Some(PoseEstimate { pose }),
+                PairOutcome::Estimated(pose) => Some(PyRelativePose { inner: pose }),
                 PairOutcome::Failed(_) => None,
             })
             .collect())
@@ -294,7 +241,7 @@ impl Estimator {
         Ok(array.into_pyarray(py))
     }
 
-    /// The relative pose from embeddings: `a`, `b` float32 (D,) give one PoseEstimate;
+    /// The relative pose from embeddings: `a`, `b` float32 (D,) give one RelativePose;
     /// (N, D) give a list of N.
     fn estimate_embedded(&self, py: Python<'_>, a: &Bound<'_, PyAny>, b: &Bound<'_, PyAny>) -> PyResult<Py<PyAny>> {
         let single = a.extract::<PyReadonlyArrayDyn<'_, f32>>().map(|x| x.ndim() == 1).unwrap_or(false);
@@ -316,7 +263,7 @@ impl Estimator {
                 Ok(out)
             })
             .map_err(model_err)?;
-        let mut results: Vec<PoseEstimate> = poses.into_iter().map(|pose| PoseEstimate { pose }).collect();
+        let mut results: Vec<PyRelativePose> = poses.into_iter().map(|pose| PyRelativePose { inner: pose }).collect();
         if single {
             Ok(Py::new(py, results.remove(0))?.into_any())
         } else {
@@ -346,6 +293,5 @@ fn this_pythons_onnxruntime(py: Python<'_>) -> Option<PathBuf> {
 /// Adds this module's classes to the extension module.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Estimator>()?;
-    m.add_class::<PoseEstimate>()?;
     Ok(())
 }

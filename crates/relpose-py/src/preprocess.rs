@@ -49,8 +49,16 @@ pub fn policy_from_args(
 
 /// Copies a uint8 array of shape (H, W), (H, W, 1), (H, W, 3) or (H, W, 4) into an RGB image.
 pub fn rgb_from_array(image: &PyReadonlyArrayDyn<'_, u8>) -> PyResult<RgbImage> {
-    let shape = image.shape().to_vec();
-    let (h, w, channels) = match shape.as_slice() {
+    let view = image.as_array();
+    match view.as_slice() {
+        Some(contiguous) => rgb_from_bytes(image.shape(), contiguous),
+        None => rgb_from_bytes(image.shape(), &view.iter().copied().collect::<Vec<u8>>()),
+    }
+}
+
+/// An RGB image from interleaved bytes of shape (H, W) or (H, W, C), C in 1, 3, 4.
+fn rgb_from_bytes(shape: &[usize], bytes: &[u8]) -> PyResult<RgbImage> {
+    let (h, w, channels) = match shape {
         [h, w] => (*h, *w, 1),
         [h, w, c] if matches!(c, 1 | 3 | 4) => (*h, *w, *c),
         _ => {
@@ -61,12 +69,55 @@ pub fn rgb_from_array(image: &PyReadonlyArrayDyn<'_, u8>) -> PyResult<RgbImage> 
     };
     let too_big = || PyValueError::new_err(format!("image of shape {shape:?} is too large"));
     let size = ImageSize::new(u32::try_from(w).map_err(|_| too_big())?, u32::try_from(h).map_err(|_| too_big())?);
+    preprocess::rgb_from_interleaved(size, channels, bytes).map_err(to_py_err)
+}
+
+/// Floats in [0, 1] to bytes; errors name the first value outside the range.
+fn float_to_u8<T: Copy + Into<f64>>(image: &PyReadonlyArrayDyn<'_, T>) -> PyResult<(Vec<usize>, Vec<u8>)>
+where
+    T: numpy::Element,
+{
     let view = image.as_array();
-    let rgb = match view.as_slice() {
-        Some(contiguous) => preprocess::rgb_from_interleaved(size, channels, contiguous),
-        None => preprocess::rgb_from_interleaved(size, channels, &view.iter().copied().collect::<Vec<u8>>()),
+    let mut out = Vec::with_capacity(view.len());
+    for v in view.iter() {
+        let v: f64 = (*v).into();
+        if !(0.0..=1.0).contains(&v) {
+            return Err(crate::errors::raise(
+                "ImageError",
+                format!("float images must hold values in [0, 1], found {v}"),
+            ));
+        }
+        out.push((v * 255.0).round() as u8);
+    }
+    Ok((image.shape().to_vec(), out))
+}
+
+/// An image from a Python object, if it is one: a uint8 array (H, W) / (H, W, C), a float
+/// array with values in [0, 1], or a PIL image (converted to RGB). `None` for anything else
+/// (for example a path).
+pub fn image_from_py(obj: &Bound<'_, PyAny>) -> PyResult<Option<RgbImage>> {
+    if let Ok(array) = obj.extract::<PyReadonlyArrayDyn<'_, u8>>() {
+        return rgb_from_array(&array).map(Some);
+    }
+    let floats = if let Ok(array) = obj.extract::<PyReadonlyArrayDyn<'_, f32>>() {
+        Some(float_to_u8(&array)?)
+    } else if let Ok(array) = obj.extract::<PyReadonlyArrayDyn<'_, f64>>() {
+        Some(float_to_u8(&array)?)
+    } else {
+        None
     };
-    rgb.map_err(to_py_err)
+    if let Some((shape, bytes)) = floats {
+        return rgb_from_bytes(&shape, &bytes).map(Some);
+    }
+    let py = obj.py();
+    // PIL images (anything with `convert` and `size`, such as PIL.Image.Image).
+    if obj.hasattr("convert")? && obj.hasattr("size")? && obj.hasattr("mode")? {
+        let rgb = obj.call_method1("convert", ("RGB",))?;
+        let array = py.import("numpy")?.call_method1("asarray", (rgb,))?;
+        let array = array.extract::<PyReadonlyArrayDyn<'_, u8>>()?;
+        return rgb_from_array(&array).map(Some);
+    }
+    Ok(None)
 }
 
 /// Prepares an image for a model: resize (`squash`: whole image to width x height;
