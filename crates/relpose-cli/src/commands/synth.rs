@@ -178,6 +178,22 @@ mod tests {
     }
 
     #[test]
+    fn the_demo_scan_loads_with_the_dtu_rig() {
+        let demo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/demo_scan");
+        let rig = relpose_core::synth::rig::dtu_rig().unwrap();
+        for scan in ["scan1", "scan2"] {
+            let loaded = dtu::load_scan(&demo.join("Rectified").join(scan), None, Light::Index(3)).unwrap();
+            assert_eq!(loaded.views.len(), 49);
+            for (view, cam) in loaded.views.iter().zip(&rig.cameras) {
+                assert_eq!(view.image_size, ImageSize::new(400, 300));
+                let expected = cam.resized(CALIBRATION_SIZE, view.image_size);
+                assert!((view.camera.k - expected.k).abs().max() < 1e-6);
+                assert!(view.camera.pose.rotation.angle_to(&expected.pose.rotation) < 1e-9);
+            }
+        }
+    }
+
+    #[test]
     fn sizes_parse() {
         assert_eq!(parse_size("400x300"), Ok(ImageSize::new(400, 300)));
         assert!(parse_size("400").is_err());

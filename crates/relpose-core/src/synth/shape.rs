@@ -59,7 +59,7 @@ impl Frame {
 
     /// World vector to frame coordinates.
     #[inline]
-    fn to_local(&self, v: &V3) -> V3 {
+    fn local(&self, v: &V3) -> V3 {
         V3::new(self.x.dot(v), self.y.dot(v), self.z.dot(v))
     }
 }
@@ -174,21 +174,21 @@ impl Shape {
                 }
                 let sq = disc.sqrt();
                 let mut s = (-b - sq) / a;
-                if !(s > s_min) {
+                if s.is_nan() || s <= s_min {
                     s = (-b + sq) / a;
                 }
                 if !(s > s_min && s < s_max) {
                     return None;
                 }
                 let n = (oc + ray.d * s) / radius;
-                let l = frame.to_local(&n);
+                let l = frame.local(&n);
                 let u = l.y.atan2(l.x) * radius;
                 let v = l.z.clamp(-1.0, 1.0).acos() * radius;
                 Some(Hit { s, normal: n, uv: [u, v], part: 0 })
             }
             Shape::Cuboid { center, frame, half } => {
-                let o = frame.to_local(&(ray.o - center));
-                let d = frame.to_local(&ray.d);
+                let o = frame.local(&(ray.o - center));
+                let d = frame.local(&ray.d);
                 let mut s_near = s_min;
                 let mut s_far = s_max;
                 let mut axis_near = usize::MAX;
@@ -227,8 +227,8 @@ impl Shape {
                 Some(Hit { s, normal, uv, part })
             }
             Shape::Cylinder { center, frame, radius, half_height } => {
-                let o = frame.to_local(&(ray.o - center));
-                let d = frame.to_local(&ray.d);
+                let o = frame.local(&(ray.o - center));
+                let d = frame.local(&ray.d);
                 let mut best: Option<Hit> = None;
                 let mut s_best = s_max;
                 // Side.

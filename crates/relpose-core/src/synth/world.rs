@@ -163,6 +163,7 @@ fn random_light(rng: &mut Rng, up: &Vector3<f64>, towards_viewer: &Vector3<f64>)
 
 /// Adds `count` random objects resting on the plane through `base` with normal `up`,
 /// within `radius` of `base`; object sizes scale with `size`.
+#[allow(clippy::too_many_arguments)] // a private helper; its call sites name every value
 fn add_objects(
     rng: &mut Rng,
     look: &Appearance<'_>,
@@ -215,6 +216,7 @@ fn add_objects(
 /// `target` is the centre of the group, `up` the table normal, `towards_cameras` a unit
 /// vector from the group to the cameras and `radius` the radius of the group, all in world
 /// units. The wall stands on the far side of the group from the cameras.
+#[allow(clippy::too_many_arguments)] // plain numbers of one scene layout, all named at the call
 pub fn object_world(
     rng: &mut Rng,
     look: &Appearance<'_>,
