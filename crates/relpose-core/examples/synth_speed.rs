@@ -11,7 +11,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             SynthConfig::default().with_family(family).with_size(ImageSize::new(227, 227)).with_supersample(ss).with_textureless_share(flat),
         )?;
         sampler.batch(0, 4)?;
-        let n = 64;
+        let n: usize = std::env::var("N").ok().and_then(|v| v.parse().ok()).unwrap_or(64);
         let t = std::time::Instant::now();
         let v = sampler.batch(1000, n)?;
         let dt = t.elapsed().as_secs_f64();

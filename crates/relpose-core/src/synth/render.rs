@@ -7,7 +7,7 @@ use rayon::prelude::*;
 
 use super::rng::hash64;
 use super::shape::{Hit, Ray, Shape, V3};
-use super::texture::{TEXTURE_SIZE, TextureBank};
+use super::texture::{TEXTURE_SIZE, TextureBank, fast_floor};
 use super::world::World;
 use crate::camera::{Camera, ImageSize};
 
@@ -180,8 +180,8 @@ fn shade(world: &World, bank: &TextureBank, ray: &Ray, hit: Option<(usize, Hit)>
             let mut v = (s * hit.uv[0] + c * hit.uv[1]) * m.texels_per_unit + m.offset[1];
             // Every repeat of the texture gets its own random shift, so that no patch
             // repeats exactly across a surface (repeats would make matching ambiguous).
-            let cell_u = (u * (1.0 / TEXTURE_SIZE as f32)).floor() as i32;
-            let cell_v = (v * (1.0 / TEXTURE_SIZE as f32)).floor() as i32;
+            let cell_u = fast_floor(u * (1.0 / TEXTURE_SIZE as f32));
+            let cell_v = fast_floor(v * (1.0 / TEXTURE_SIZE as f32));
             let h = hash64((u64::from(cell_u as u32) << 32) ^ u64::from(cell_v as u32) ^ ((i as u64) << 52));
             u += (h & 0xFFFF) as f32 * (TEXTURE_SIZE as f32 / 65536.0);
             v += ((h >> 16) & 0xFFFF) as f32 * (TEXTURE_SIZE as f32 / 65536.0);
@@ -279,7 +279,7 @@ pub fn render(world: &World, bank: &TextureBank, camera: &Camera, size: ImageSiz
                     let b = ((r >> 16) & 0xFFFF) as f32 / 65536.0;
                     value += (a + b - 1.0) * opts.noise_sigma * 2.449_49;
                 }
-                row[3 * x + c] = value.round().clamp(0.0, 255.0) as u8;
+                row[3 * x + c] = (value.clamp(0.0, 255.0) + 0.5) as u8;
             }
         }
     });

@@ -20,6 +20,13 @@ struct Level {
     texels: Vec<[u8; 4]>,
 }
 
+/// `x.floor() as i32` without the libm call that `floor` is on baseline x86-64.
+#[inline(always)]
+pub(crate) fn fast_floor(x: f32) -> i32 {
+    let i = x as i32;
+    if (i as f32) > x { i - 1 } else { i }
+}
+
 fn quantise(c: [f32; 3]) -> [u8; 4] {
     let q = |v: f32| (v.clamp(0.0, 1.0) * 255.0).round() as u8;
     [q(c[0]), q(c[1]), q(c[2]), 0]
@@ -84,13 +91,13 @@ impl Texture {
         let n = level.size;
         let x = u * scale - 0.5;
         let y = v * scale - 0.5;
-        let xf = x.floor();
-        let yf = y.floor();
-        let fx = x - xf;
-        let fy = y - yf;
-        let mask = n - 1; // sizes are powers of two
-        let x0 = (xf as i64 as usize) & mask;
-        let y0 = (yf as i64 as usize) & mask;
+        let xi = fast_floor(x);
+        let yi = fast_floor(y);
+        let fx = x - xi as f32;
+        let fy = y - yi as f32;
+        let mask = n - 1; // sizes are powers of two; two's complement makes this a modulo
+        let x0 = (xi as usize) & mask;
+        let y0 = (yi as usize) & mask;
         let x1 = (x0 + 1) & mask;
         let y1 = (y0 + 1) & mask;
         let t = &level.texels;
@@ -112,7 +119,7 @@ impl Texture {
     pub fn sample(&self, u: f32, v: f32, footprint: f32) -> [f32; 3] {
         let max_level = (self.levels.len() - 1) as f32;
         let lod = footprint.max(1e-6).log2().clamp(0.0, max_level);
-        let l0 = lod.floor() as usize;
+        let l0 = lod as usize; // lod >= 0: truncation is floor
         let f = lod - l0 as f32;
         let s0 = 1.0 / (1u32 << l0) as f32;
         let a = Self::bilinear(&self.levels[l0], u, v, s0);
