@@ -170,3 +170,25 @@ def test_sift_recovers_textured_pairs_and_fails_on_textureless_ones(family: str,
     flat, f_errors, _ = success_rate(family, rig, 1.0)
     assert flat <= 0.15 and flat < textured - 0.35, f"{family}/{rig}: textureless {flat:.0%} vs textured {textured:.0%}"
     assert float(np.median([e[1] for e in f_errors])) > 10.0
+
+
+def test_rendering_releases_the_gil():
+    import threading
+    import time
+
+    _relpose.synth_pairs(0, 0, 1, 64, 48)  # builds and caches the texture bank
+    done = threading.Event()
+
+    def work():
+        _relpose.synth_pairs(0, 0, 24, 227, 227)
+        done.set()
+
+    worker = threading.Thread(target=work)
+    ticks = 0
+    worker.start()
+    while not done.is_set():
+        ticks += 1
+        time.sleep(0.001)
+    worker.join()
+    # With the GIL held for the whole render this loop could not run at all meanwhile.
+    assert ticks > 20, ticks
