@@ -534,10 +534,24 @@ impl SceneSampler {
 
     /// The scene and the two views of sample `index` (no rendering).
     pub fn sample_scene(&self, index: u64) -> Result<(SynthScene, usize, usize), SynthError> {
-        let mut rng = Rng::new(self.config.seed, STREAM_SAMPLE ^ index);
-        let rig = self.pick_rig(&mut rng);
+        // A free-motion scene can (rarely) offer no two cameras that see a common point:
+        // then the sample is drawn again from a second stream, deterministically.
+        let mut last_error = None;
+        for attempt in 0..4u64 {
+            let mut rng = Rng::new(self.config.seed, STREAM_SAMPLE ^ index ^ (attempt << 56));
+            match self.sample_scene_with(&mut rng) {
+                Ok(found) => return Ok(found),
+                Err(SynthError::Rig { message }) => last_error = Some(SynthError::Rig { message }),
+                Err(e) => return Err(e),
+            }
+        }
+        Err(last_error.unwrap_or(SynthError::Rig { message: format!("sample {index} could not be drawn") }))
+    }
+
+    fn sample_scene_with(&self, rng: &mut Rng) -> Result<(SynthScene, usize, usize), SynthError> {
+        let rig = self.pick_rig(rng);
         let views = if rig == RigKind::Ring { 16 + rng.below(33) } else { 2 };
-        let scene = self.build(&mut rng, rig, views)?;
+        let scene = self.build(rng, rig, views)?;
         let n = scene.shots.len();
         let (a, b) = match rig {
             RigKind::Dtu49 | RigKind::Dtu64 => {
