@@ -86,3 +86,14 @@ fn csv_pair_lists_are_read_back_by_eval() {
     assert_eq!(back[0].size_a, Some([1600, 1200]));
     assert!(back[0].k_a.is_some() && back[0].q.is_some() && back[0].overlap.is_some());
 }
+
+#[test]
+fn demo_scan_is_found_without_naming_the_light() {
+    let scan = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/demo_scan/Rectified/scan1");
+    let (ok, out, err) = relpose(&["pairs", scan.to_str().unwrap()]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(!v.as_array().unwrap().is_empty());
+    assert!(v[0]["image_a"].as_str().unwrap().ends_with("rect_001_3_r5000.png"));
+    assert_eq!(v[0]["size_a"], serde_json::json!([400, 300]));
+}

@@ -164,11 +164,12 @@ fn load(py: Python<'_>, path: PathBuf) -> PyResult<PyScene> {
 }
 
 /// Loads a DTU scan folder (``Rectified/scanN``); ``calib`` defaults to two levels up;
-/// ``light`` is 0-6 or "max".
+/// ``light`` is 0-6 or "max" (default: max if present, else 3, else any other).
 #[pyfunction]
-#[pyo3(signature = (scan, calib = None, light = "max"))]
-fn load_dtu(py: Python<'_>, scan: PathBuf, calib: Option<PathBuf>, light: &str) -> PyResult<PyScene> {
-    let light: dtu::Light = light.parse().map_err(pyo3::exceptions::PyValueError::new_err)?;
+#[pyo3(signature = (scan, calib = None, light = None))]
+fn load_dtu(py: Python<'_>, scan: PathBuf, calib: Option<PathBuf>, light: Option<&str>) -> PyResult<PyScene> {
+    let light: Option<dtu::Light> =
+        light.map(str::parse).transpose().map_err(pyo3::exceptions::PyValueError::new_err)?;
     wrap(py, || dtu::load_scan(&scan, calib.as_deref(), light))
 }
 

@@ -27,9 +27,9 @@ pub struct Args {
     /// The DTU calibration folder (`Calibration/cal18`) for --dtu.
     #[arg(long, value_name = "DIR")]
     calib: Option<PathBuf>,
-    /// DTU lighting: 0-6 or max.
-    #[arg(long, default_value = "max")]
-    light: dtu::Light,
+    /// DTU lighting: 0-6 or max (default: max if present, else 3, else any other).
+    #[arg(long)]
+    light: Option<dtu::Light>,
     /// The DTU rig without images (use with --positions): from a calibration folder, or
     /// the calibration shipped with relpose when no folder is given.
     #[arg(long, value_name = "DIR", num_args = 0..=1)]

@@ -158,7 +158,7 @@ mod tests {
         for (rig, n) in [(RigKind::Dtu49, 49), (RigKind::Ring, 49), (RigKind::Free, 49)] {
             let out = dir.path().join(rig.as_str());
             assert_eq!(write_scan(&sampler, rig, &out, 7, Light::Index(3)).unwrap(), n);
-            let loaded = dtu::load_scan(&out.join("Rectified/scan7"), None, Light::Index(3)).unwrap();
+            let loaded = dtu::load_scan(&out.join("Rectified/scan7"), None, Some(Light::Index(3))).unwrap();
             assert_eq!(loaded.views.len(), n);
             let scene = sampler.scan(rig, 7).unwrap();
             for (view, shot) in loaded.views.iter().zip(&scene.shots) {
@@ -182,7 +182,7 @@ mod tests {
         let demo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/demo_scan");
         let rig = relpose_core::synth::rig::dtu_rig().unwrap();
         for scan in ["scan1", "scan2"] {
-            let loaded = dtu::load_scan(&demo.join("Rectified").join(scan), None, Light::Index(3)).unwrap();
+            let loaded = dtu::load_scan(&demo.join("Rectified").join(scan), None, Some(Light::Index(3))).unwrap();
             assert_eq!(loaded.views.len(), 49);
             for (view, cam) in loaded.views.iter().zip(&rig.cameras) {
                 assert_eq!(view.image_size, ImageSize::new(400, 300));

@@ -144,9 +144,27 @@ pub fn load_rig(calibration_dir: &Path, positions: usize) -> Result<Scene, Datas
     Ok(Scene { name: format!("dtu-rig-{positions}"), views })
 }
 
+/// The lights tried, in order, when none is given: all lights on, then light 3 (the one
+/// most DTU-based work uses), then the others.
+const LIGHT_PREFERENCE: [Light; 8] = [
+    Light::Max,
+    Light::Index(3),
+    Light::Index(0),
+    Light::Index(1),
+    Light::Index(2),
+    Light::Index(4),
+    Light::Index(5),
+    Light::Index(6),
+];
+
+/// The first lighting (in [`LIGHT_PREFERENCE`] order) that a scan folder has images for.
+pub fn detect_light(dir: &Path) -> Option<Light> {
+    LIGHT_PREFERENCE.into_iter().find(|l| (1..=64).any(|pos| dir.join(l.file_name(pos)).is_file()))
+}
+
 /// Whether a folder looks like a DTU `Rectified/scanN` folder.
 pub fn looks_like_scan(dir: &Path) -> bool {
-    dir.join(Light::Max.file_name(1)).is_file() || (0..=6).any(|i| dir.join(Light::Index(i).file_name(1)).is_file())
+    detect_light(dir).is_some()
 }
 
 /// The default calibration folder of a scan: `scan/../../Calibration/cal18`.
@@ -154,11 +172,13 @@ pub fn default_calibration_dir(scan_dir: &Path) -> PathBuf {
     scan_dir.join("..").join("..").join("Calibration").join("cal18")
 }
 
-/// Loads a scan: every position whose image exists for `light` (49 or 64 of them).
+/// Loads a scan: every position whose image exists for `light` (49 or 64 of them); with no
+/// light given, the first one the folder has images for (max, then 3, then the others).
 ///
 /// The calibration is `calibration_dir` or, by default, two levels up. Cameras are rescaled
 /// when an image is not 1600x1200.
-pub fn load_scan(scan_dir: &Path, calibration_dir: Option<&Path>, light: Light) -> Result<Scene, DatasetError> {
+pub fn load_scan(scan_dir: &Path, calibration_dir: Option<&Path>, light: Option<Light>) -> Result<Scene, DatasetError> {
+    let light = light.or_else(|| detect_light(scan_dir)).unwrap_or_default();
     let calib = calibration_dir.map_or_else(|| default_calibration_dir(scan_dir), Path::to_path_buf);
     if !calib.is_dir() {
         return Err(DatasetError::Missing {
@@ -242,11 +262,11 @@ mod tests {
     #[test]
     fn empty_scan_folder_is_an_error() {
         let dir = tempfile::tempdir().unwrap();
-        let msg = load_scan(dir.path(), Some(&shared_data().join("dtu_calibration/cal18")), Light::Max)
+        let msg = load_scan(dir.path(), Some(&shared_data().join("dtu_calibration/cal18")), None)
             .unwrap_err()
             .to_string();
         assert!(msg.contains("no DTU images"), "{msg}");
-        assert!(load_scan(dir.path(), None, Light::Max).unwrap_err().to_string().contains("--calib"));
+        assert!(load_scan(dir.path(), None, Some(Light::Max)).unwrap_err().to_string().contains("--calib"));
     }
 
     #[test]

@@ -197,7 +197,7 @@ pub fn detect(path: &Path) -> Result<Layout, DatasetError> {
 /// Loads a scene with the detected layout and each reader's defaults.
 pub fn load(path: &Path) -> Result<Scene, DatasetError> {
     match detect(path)? {
-        Layout::Dtu => dtu::load_scan(path, None, dtu::Light::default()),
+        Layout::Dtu => dtu::load_scan(path, None, None),
         Layout::MvsNet => mvsnet::load(path),
         Layout::Middlebury(par) => middlebury::load(&par),
         Layout::Bundler => bundler::load(path),

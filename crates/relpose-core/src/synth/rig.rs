@@ -7,7 +7,7 @@
 
 use std::sync::OnceLock;
 
-use nalgebra::{Matrix3, Matrix3x4, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
 use super::SynthError;
 use super::rng::Rng;
@@ -33,74 +33,6 @@ impl Shot {
     }
 }
 
-/// The DTU `cal18` projection matrices, positions 1-64, for 1600x1200 images (millimetres).
-const DTU_CAL18: [&str; 64] = [
-    include_str!("../../assets/dtu_cal18/pos_001.txt"),
-    include_str!("../../assets/dtu_cal18/pos_002.txt"),
-    include_str!("../../assets/dtu_cal18/pos_003.txt"),
-    include_str!("../../assets/dtu_cal18/pos_004.txt"),
-    include_str!("../../assets/dtu_cal18/pos_005.txt"),
-    include_str!("../../assets/dtu_cal18/pos_006.txt"),
-    include_str!("../../assets/dtu_cal18/pos_007.txt"),
-    include_str!("../../assets/dtu_cal18/pos_008.txt"),
-    include_str!("../../assets/dtu_cal18/pos_009.txt"),
-    include_str!("../../assets/dtu_cal18/pos_010.txt"),
-    include_str!("../../assets/dtu_cal18/pos_011.txt"),
-    include_str!("../../assets/dtu_cal18/pos_012.txt"),
-    include_str!("../../assets/dtu_cal18/pos_013.txt"),
-    include_str!("../../assets/dtu_cal18/pos_014.txt"),
-    include_str!("../../assets/dtu_cal18/pos_015.txt"),
-    include_str!("../../assets/dtu_cal18/pos_016.txt"),
-    include_str!("../../assets/dtu_cal18/pos_017.txt"),
-    include_str!("../../assets/dtu_cal18/pos_018.txt"),
-    include_str!("../../assets/dtu_cal18/pos_019.txt"),
-    include_str!("../../assets/dtu_cal18/pos_020.txt"),
-    include_str!("../../assets/dtu_cal18/pos_021.txt"),
-    include_str!("../../assets/dtu_cal18/pos_022.txt"),
-    include_str!("../../assets/dtu_cal18/pos_023.txt"),
-    include_str!("../../assets/dtu_cal18/pos_024.txt"),
-    include_str!("../../assets/dtu_cal18/pos_025.txt"),
-    include_str!("../../assets/dtu_cal18/pos_026.txt"),
-    include_str!("../../assets/dtu_cal18/pos_027.txt"),
-    include_str!("../../assets/dtu_cal18/pos_028.txt"),
-    include_str!("../../assets/dtu_cal18/pos_029.txt"),
-    include_str!("../../assets/dtu_cal18/pos_030.txt"),
-    include_str!("../../assets/dtu_cal18/pos_031.txt"),
-    include_str!("../../assets/dtu_cal18/pos_032.txt"),
-    include_str!("../../assets/dtu_cal18/pos_033.txt"),
-    include_str!("../../assets/dtu_cal18/pos_034.txt"),
-    include_str!("../../assets/dtu_cal18/pos_035.txt"),
-    include_str!("../../assets/dtu_cal18/pos_036.txt"),
-    include_str!("../../assets/dtu_cal18/pos_037.txt"),
-    include_str!("../../assets/dtu_cal18/pos_038.txt"),
-    include_str!("../../assets/dtu_cal18/pos_039.txt"),
-    include_str!("../../assets/dtu_cal18/pos_040.txt"),
-    include_str!("../../assets/dtu_cal18/pos_041.txt"),
-    include_str!("../../assets/dtu_cal18/pos_042.txt"),
-    include_str!("../../assets/dtu_cal18/pos_043.txt"),
-    include_str!("../../assets/dtu_cal18/pos_044.txt"),
-    include_str!("../../assets/dtu_cal18/pos_045.txt"),
-    include_str!("../../assets/dtu_cal18/pos_046.txt"),
-    include_str!("../../assets/dtu_cal18/pos_047.txt"),
-    include_str!("../../assets/dtu_cal18/pos_048.txt"),
-    include_str!("../../assets/dtu_cal18/pos_049.txt"),
-    include_str!("../../assets/dtu_cal18/pos_050.txt"),
-    include_str!("../../assets/dtu_cal18/pos_051.txt"),
-    include_str!("../../assets/dtu_cal18/pos_052.txt"),
-    include_str!("../../assets/dtu_cal18/pos_053.txt"),
-    include_str!("../../assets/dtu_cal18/pos_054.txt"),
-    include_str!("../../assets/dtu_cal18/pos_055.txt"),
-    include_str!("../../assets/dtu_cal18/pos_056.txt"),
-    include_str!("../../assets/dtu_cal18/pos_057.txt"),
-    include_str!("../../assets/dtu_cal18/pos_058.txt"),
-    include_str!("../../assets/dtu_cal18/pos_059.txt"),
-    include_str!("../../assets/dtu_cal18/pos_060.txt"),
-    include_str!("../../assets/dtu_cal18/pos_061.txt"),
-    include_str!("../../assets/dtu_cal18/pos_062.txt"),
-    include_str!("../../assets/dtu_cal18/pos_063.txt"),
-    include_str!("../../assets/dtu_cal18/pos_064.txt"),
-];
-
 /// The DTU rig's geometry: its 64 cameras, the point all optical axes pass closest to,
 /// the world up direction, and the mean unit direction from that point to the cameras.
 #[derive(Debug, Clone)]
@@ -115,38 +47,18 @@ pub struct DtuRig {
     pub towards_cameras: Vector3<f64>,
 }
 
-fn parse_projection(text: &str, position: usize) -> Result<Matrix3x4<f64>, SynthError> {
-    let values: Vec<f64> = text.split_whitespace().filter_map(|t| t.parse().ok()).collect();
-    if values.len() != 12 {
-        return Err(SynthError::Rig { message: format!("bundled DTU pos_{position:03}.txt has {} numbers, expected 12", values.len()) });
-    }
-    Ok(Matrix3x4::from_row_slice(&values))
-}
-
 fn build_dtu_rig() -> Result<DtuRig, SynthError> {
-    let cameras = DTU_CAL18
-        .iter()
-        .enumerate()
-        .map(|(i, text)| {
-            let p = parse_projection(text, i + 1)?;
-            Camera::from_projection(&p).map_err(|e| SynthError::Rig { message: format!("bundled DTU pos_{:03}.txt: {e}", i + 1) })
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-    // Point closest to all optical axes: sum (I - a a^T) x = sum (I - a a^T) c.
-    let mut lhs = Matrix3::zeros();
-    let mut rhs = Vector3::zeros();
+    let scene = crate::datasets::dtu::bundled_rig(64).map_err(|e| SynthError::Rig { message: e.to_string() })?;
+    let target = crate::pairs::common_focus(&scene.views)
+        .ok_or(SynthError::Rig { message: "DTU optical axes are parallel".into() })?;
+    let cameras: Vec<Camera> = scene.views.into_iter().map(|v| v.camera).collect();
     let mut down = Vector3::zeros();
     let mut sideways = Matrix3::zeros();
     for cam in &cameras {
         let x = cam.pose.rotation.inverse() * Vector3::x();
         sideways += x * x.transpose();
-        let a = cam.optical_axis();
-        let m = Matrix3::identity() - a * a.transpose();
-        lhs += m;
-        rhs += m * cam.center();
         down += cam.pose.rotation.inverse() * Vector3::y();
     }
-    let target = lhs.lu().solve(&rhs).ok_or(SynthError::Rig { message: "DTU optical axes are parallel".into() })?;
     // Up is the direction most perpendicular to every camera's image x axis (the robot
     // keeps the images level), signed like minus the mean image y axis.
     let eig = sideways.symmetric_eigen();
