@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+import relpose
 from relpose import _relpose, errors
 
 FIXTURES = Path(__file__).parent / "fixtures"
@@ -44,9 +45,10 @@ def test_estimate_paths_and_arrays_agree(est: _relpose.Estimator, tmp_path: Path
     np.testing.assert_allclose(from_paths.t, from_arrays.t, atol=1e-6)
     assert abs(np.linalg.norm(from_paths.q) - 1) < 1e-9 and from_paths.q[0] >= 0
     assert abs(np.linalg.norm(from_paths.t) - 1) < 1e-9
-    r = from_paths.rotation_matrix()
+    r = from_paths.R
     np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-9)
-    assert 0 <= from_paths.rotation_angle_deg <= 180
+    assert 0 <= from_paths.rotation_deg <= 180
+    assert isinstance(from_paths, relpose.RelativePose)
 
 
 def test_batch_and_embeddings_match_single(est: _relpose.Estimator, tmp_path: Path) -> None:

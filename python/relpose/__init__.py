@@ -4,10 +4,34 @@ The Rust core (``relpose._relpose``) does the work; this package gives it a Pyth
 Conventions: world->camera poses ``x_cam = R x_world + t``; the relative pose of a pair
 maps camera 1 to camera 2, ``x_2 = R x_1 + t`` with ``|t| = 1``; quaternions are
 (w, x, y, z) with ``w >= 0``; angles are in degrees.
+
+>>> import relpose
+>>> est = relpose.Estimator()                      # the embedded default model
+>>> pose = est.estimate("a.jpg", "b.jpg")          # paths, numpy arrays or PIL images
+>>> pose.q, pose.t, pose.R, pose.rotation_deg
 """
 
-from relpose import datasets, errors, metrics
-from relpose._relpose import RelativePose, __version__
+from relpose import datasets, errors, metrics, synth
+from relpose._relpose import (
+    Estimator,
+    RelativePose,
+    __version__,
+    input_policy_metadata,
+    load_image,
+    prepare_image,
+)
 from relpose.errors import RelposeError
 
-__all__ = ["RelativePose", "RelposeError", "__version__", "datasets", "errors", "metrics"]
+__all__ = [
+    "Estimator",
+    "RelativePose",
+    "RelposeError",
+    "__version__",
+    "datasets",
+    "errors",
+    "input_policy_metadata",
+    "load_image",
+    "metrics",
+    "prepare_image",
+    "synth",
+]
