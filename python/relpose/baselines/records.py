@@ -1,0 +1,180 @@
+"""Pair lists in, estimate records out (docs/FORMATS.md "Pair list" and "Estimates").
+
+Errors come from the Rust core (``relpose.metrics``); a failed estimate is recorded with
+``q``/``t`` null and ROE = RTE = 180 degrees, so that it is never a missing row.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from relpose import metrics
+from relpose.baselines.estimate import Estimate
+
+__all__ = [
+    "FAILURE_DEG",
+    "Pair",
+    "pair_key",
+    "read_estimates",
+    "read_pairs",
+    "record",
+    "write_estimates",
+    "write_estimates_csv",
+]
+
+FAILURE_DEG = 180.0
+"""The error a failed estimate counts as, in degrees."""
+
+Pair = dict[str, Any]
+"""One pair-list entry, as read from JSON."""
+
+_PAIR_FIELDS = ("id_a", "id_b", "image_a", "image_b")
+
+
+def read_pairs(path: str | Path) -> list[Pair]:
+    """A pair list (JSON array written by ``relpose pairs``)."""
+    path = Path(path)
+    with path.open() as f:
+        pairs = json.load(f)
+    if not isinstance(pairs, list):
+        raise ValueError(f"{path}: a pair list is a JSON array, got {type(pairs).__name__}")
+    for i, p in enumerate(pairs):
+        missing = [k for k in ("id_a", "id_b", "k_a", "k_b", "size_a", "size_b") if k not in p]
+        if missing:
+            raise ValueError(f"{path}: pair {i} lacks {', '.join(missing)}")
+        for key in ("image_a", "image_b"):
+            if p.get(key) is not None and not Path(p[key]).is_absolute():
+                p[key] = str((path.parent / p[key]).resolve())
+    return pairs
+
+
+def pair_key(entry: Pair) -> tuple[Any, ...]:
+    """What identifies a pair across a pair list and estimate files."""
+    return tuple(entry.get(k) for k in _PAIR_FIELDS)
+
+
+def _floats(v: Any) -> list[float] | None:
+    return None if v is None else [float(x) for x in np.asarray(v, dtype=np.float64).reshape(-1)]
+
+
+def record(method: str, pair: Pair, estimate: Estimate) -> dict[str, Any]:
+    """The estimate record of one method on one pair, errors included when the pair has ground truth."""
+    q_gt = _floats(pair.get("q"))
+    t_gt = _floats(pair.get("t"))
+    failed = bool(estimate.failed or estimate.q is None or estimate.t is None)
+    q = None if failed else _floats(estimate.q)
+    t = None if failed else _floats(estimate.t)
+    roe: float | None = None
+    rte: float | None = None
+    if q_gt is not None and t_gt is not None:
+        if failed:
+            roe = rte = FAILURE_DEG
+        else:
+            roe = float(metrics.rotation_error_deg(q, q_gt))
+            rte = float(metrics.translation_angle_error_deg(t, t_gt))
+    return {
+        "method": method,
+        **{k: pair.get(k) for k in _PAIR_FIELDS},
+        "q": q,
+        "t": t,
+        "q_gt": q_gt,
+        "t_gt": t_gt,
+        "roe_deg": roe,
+        "rte_deg": rte,
+        "failed": failed,
+        "inliers": estimate.inliers,
+        "time_ms": float(estimate.time_ms),
+    }
+
+
+def to_estimate(rec: dict[str, Any]) -> Estimate:
+    """The :class:`Estimate` a record holds."""
+    failed = bool(rec.get("failed")) or rec.get("q") is None or rec.get("t") is None
+    if failed:
+        return Estimate.failure(float(rec.get("time_ms") or 0.0), rec.get("inliers"))
+    return Estimate(
+        q=np.asarray(rec["q"], dtype=np.float64),
+        t=np.asarray(rec["t"], dtype=np.float64),
+        inliers=rec.get("inliers"),
+        failed=False,
+        time_ms=float(rec.get("time_ms") or 0.0),
+    )
+
+
+def write_estimates(path: str | Path, records: Sequence[dict[str, Any]]) -> None:
+    """Writes records as the Estimates JSON array."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    with Path(path).open("w") as f:
+        json.dump(list(records), f, indent=1)
+        f.write("\n")
+
+
+def read_estimates(path: str | Path) -> list[dict[str, Any]]:
+    """Estimate records from a JSON array (``relpose eval``/``infer --pairs`` or this package)."""
+    with Path(path).open() as f:
+        records = json.load(f)
+    if not isinstance(records, list):
+        raise ValueError(f"{path}: an estimates file is a JSON array, got {type(records).__name__}")
+    for i, r in enumerate(records):
+        if "method" not in r or "failed" not in r:
+            raise ValueError(f"{path}: record {i} lacks 'method' or 'failed'")
+    return records
+
+
+_CSV_VECTORS = {"q": "wxyz", "t": "xyz", "q_gt": "wxyz", "t_gt": "xyz"}
+CSV_COLUMNS = [
+    "method",
+    *_PAIR_FIELDS,
+    *[f"{name}_{c}" for name, comps in _CSV_VECTORS.items() for c in comps],
+    "roe_deg",
+    "rte_deg",
+    "failed",
+    "inliers",
+    "time_ms",
+]
+"""Columns of the estimates CSV (vectors flattened, as docs/FORMATS.md says)."""
+
+
+def write_estimates_csv(path: str | Path, records: Iterable[dict[str, Any]]) -> None:
+    """Writes records as CSV, one row per record, vectors flattened; null is an empty cell."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    with Path(path).open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(CSV_COLUMNS)
+        for r in records:
+            row: list[Any] = [r["method"], *[r.get(k) for k in _PAIR_FIELDS]]
+            for name, comps in _CSV_VECTORS.items():
+                v = r.get(name)
+                row.extend([""] * len(comps) if v is None else v)
+            row.extend([r.get("roe_deg"), r.get("rte_deg"), str(bool(r["failed"])).lower(), r.get("inliers"), r.get("time_ms")])
+            writer.writerow(["" if x is None else x for x in row])
+
+
+def read_estimates_csv(path: str | Path) -> list[dict[str, Any]]:
+    """Records back from :func:`write_estimates_csv`'s CSV."""
+
+    def num(s: str) -> float | None:
+        return None if s == "" else float(s)
+
+    out = []
+    with Path(path).open(newline="") as f:
+        for row in csv.DictReader(f):
+            r: dict[str, Any] = {"method": row["method"]}
+            for k in _PAIR_FIELDS:
+                r[k] = row[k] or None
+            for name, comps in _CSV_VECTORS.items():
+                vals = [num(row[f"{name}_{c}"]) for c in comps]
+                r[name] = None if any(v is None for v in vals) else vals
+            r["roe_deg"] = num(row["roe_deg"])
+            r["rte_deg"] = num(row["rte_deg"])
+            r["failed"] = row["failed"] == "true"
+            r["inliers"] = None if row["inliers"] == "" else int(row["inliers"])
+            r["time_ms"] = float(row["time_ms"])
+            out.append(r)
+    return out

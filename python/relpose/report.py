@@ -1,0 +1,336 @@
+"""The paper's comparison as a command: methods on a pair list, curves, a table and raw records.
+
+``python -m relpose.report --pairs PAIRS.json --size 227x227 --methods sift+5pt,orb+5pt
+--out DIR`` runs the chosen methods on every pair (or a seeded subsample) at the chosen image
+size and writes, under DIR:
+
+- ``estimates/<method>.json``: the records, in the "Estimates" format of docs/FORMATS.md (the
+  same as ``relpose eval``), one per pair, failures included;
+- ``per_pair.csv``: every method's records, vectors flattened;
+- ``summary.md`` / ``summary.json``: median, mean, share under 5/10/20/30 degrees of ROE and
+  RTE, failures and time per pair, per method;
+- ``roe_curve.{png,svg}``, ``rte_curve.{png,svg}``: cumulative error curves.
+
+Estimates made elsewhere (``relpose eval`` or ``relpose infer --pairs`` output, e.g. the CNN)
+join with ``--estimates FILE``; ``--hybrid CLASSICAL`` adds the hybrid of a classical method
+and the CNN estimates of ``--cnn-estimates``, with its rule fitted on ``--val-pairs`` (and
+``--val-cnn-estimates``), never on the test pairs. The ``image-blind`` method (identity rotation
+and the mean translation direction of ``--blind-train-pairs``) is always added.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import random
+import sys
+import time
+from collections.abc import Sequence
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from relpose import metrics
+from relpose.baselines import (
+    METHODS,
+    Estimate,
+    EvalSize,
+    PairEstimator,
+    Features,
+    load_image,
+    resized_intrinsics,
+)
+from relpose.baselines.blind import image_blind
+from relpose.baselines.hybrid import HybridRule, combine, fit_rule
+from relpose.baselines.records import (
+    FAILURE_DEG,
+    Pair,
+    pair_key,
+    read_estimates,
+    read_pairs,
+    record,
+    to_estimate,
+    write_estimates,
+    write_estimates_csv,
+)
+
+__all__ = ["main", "run_method", "summarise", "write_report"]
+
+Record = dict[str, Any]
+
+
+class _Views:
+    """Images of a pair list at the evaluation size, loaded once each, with their K."""
+
+    def __init__(self, size: EvalSize) -> None:
+        self.size = size
+        self._images: dict[str, np.ndarray] = {}
+
+    def get(self, pair: Pair, side: str) -> tuple[str, np.ndarray, np.ndarray]:
+        path = pair.get(f"image_{side}")
+        if path is None:
+            raise ValueError(f"pair {pair.get('id_a')}-{pair.get('id_b')} has no image_{side}; image methods need images")
+        image = self._images.get(path)
+        if image is None:
+            image = load_image(path)
+            self._images[path] = image
+        k = np.asarray(pair[f"k_{side}"], dtype=np.float64).reshape(3, 3)
+        stored = tuple(int(v) for v in pair[f"size_{side}"])
+        h, w = image.shape[:2]
+        if stored != (w, h):  # the pair's K is for another size of this image
+            k = resized_intrinsics(k, stored, (w, h))
+        image, k = self.size.apply(image, k)
+        return path, image, k
+
+
+def run_method(name: str, pairs: Sequence[Pair], size: EvalSize, progress: bool = True) -> list[Record]:
+    """Records of a feature-based method on every pair (features computed once per image)."""
+    method = PairEstimator(name)
+    views = _Views(size)
+    features: dict[str, tuple[Features, np.ndarray]] = {}
+    out = []
+    start = time.perf_counter()
+
+    def feats(pair: Pair, side: str) -> tuple[Features, np.ndarray]:
+        path, image, k = views.get(pair, side)
+        key = f"{path}|{k.tobytes().hex()}"
+        if key not in features:
+            features[key] = (method.detect(image), k)
+        return features[key]
+
+    for i, pair in enumerate(pairs):
+        fa, k_a = feats(pair, "a")
+        fb, k_b = feats(pair, "b")
+        out.append(record(name, pair, method.estimate_features(fa, fb, k_a, k_b)))
+        if progress and (i + 1) % 50 == 0:
+            print(f"  {name}: {i + 1}/{len(pairs)} pairs, {time.perf_counter() - start:.0f} s", file=sys.stderr)
+    return out
+
+
+def _matched(records: Sequence[Record], pairs: Sequence[Pair], source: str) -> list[Record]:
+    """The records of ``source`` in the order of ``pairs``; every pair must have one."""
+    by_key = {pair_key(r): r for r in records}
+    missing = [pair_key(p) for p in pairs if pair_key(p) not in by_key]
+    if missing:
+        raise ValueError(f"{source} has no estimate for {len(missing)} of {len(pairs)} pairs, e.g. {missing[0]}")
+    return [by_key[pair_key(p)] for p in pairs]
+
+
+def _methods_in(records: Sequence[Record]) -> dict[str, list[Record]]:
+    grouped: dict[str, list[Record]] = {}
+    for r in records:
+        grouped.setdefault(r["method"], []).append(r)
+    return grouped
+
+
+def _rescored(records: Sequence[Record], pairs: Sequence[Pair]) -> list[Record]:
+    """Records from elsewhere, errors recomputed against this pair list (failures as 180)."""
+    return [record(r["method"], p, to_estimate(r)) for r, p in zip(records, pairs, strict=True)]
+
+
+def _errors(records: Sequence[Record], key: str) -> list[float]:
+    return [FAILURE_DEG if r["failed"] or r[key] is None else float(r[key]) for r in records]
+
+
+def summarise(records: Sequence[Record]) -> dict[str, Any]:
+    """Summary of one method's records (failures count as 180 degrees)."""
+    roe = metrics.summary(_errors(records, "roe_deg"))
+    rte = metrics.summary(_errors(records, "rte_deg"))
+    times = [float(r["time_ms"]) for r in records]
+    return {
+        "method": records[0]["method"],
+        "pairs": len(records),
+        "failures": sum(1 for r in records if r["failed"]),
+        "roe": roe,
+        "rte": rte,
+        "time_ms_mean": float(np.mean(times)),
+        "time_ms_median": float(np.median(times)),
+    }
+
+
+def _share(s: Any, threshold: float) -> float:
+    return float(s.share_under(threshold))
+
+
+def _markdown(summaries: Sequence[dict[str, Any]], title: str, notes: Sequence[str]) -> str:
+    head = (
+        "| method | pairs | failures | ROE median | ROE mean | ROE <=5 | <=10 | <=20 | <=30 "
+        "| RTE median | RTE mean | RTE <=5 | <=10 | <=20 | <=30 | ms/pair |"
+    )
+    lines = [f"### {title}", "", head, "|" + "---|" * 16]
+    for s in summaries:
+        cells = [s["method"], str(s["pairs"]), str(s["failures"])]
+        for key in ("roe", "rte"):
+            m = s[key]
+            cells += [f"{m.median_deg:.2f}", f"{m.mean_deg:.2f}"] + [f"{100 * _share(m, t):.0f}%" for t in (5, 10, 20, 30)]
+        cells.append(f"{s['time_ms_mean']:.1f}")
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    lines += [f"- {n}" for n in notes]
+    return "\n".join(lines) + "\n"
+
+
+def _plot(groups: dict[str, list[Record]], key: str, label: str, title: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plt.rcParams["svg.hashsalt"] = "relpose"
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    for name, records in groups.items():
+        curve = metrics.cumulative_curve(_errors(records, key), 0.5, 180.0)
+        xs = [p.threshold_deg for p in curve]
+        ys = [p.share for p in curve]
+        style = {"linestyle": "--", "color": "grey"} if name == "image-blind" else {}
+        ax.plot(xs, ys, label=name, linewidth=1.6, **style)
+    ax.set_xlim(0, 180)
+    ax.set_ylim(0, 1.0)
+    ax.set_xlabel(f"{label} threshold (degrees)")
+    ax.set_ylabel("share of pairs with error <= threshold")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    for ext in ("png", "svg"):
+        fig.savefig(path.with_suffix(f".{ext}"), dpi=120, metadata={"Date": None} if ext == "svg" else None)
+    plt.close(fig)
+
+
+def write_report(out: Path, groups: dict[str, list[Record]], title: str, notes: Sequence[str]) -> str:
+    """Writes estimates, CSV, summary and curves of every method under ``out``; returns the table."""
+    out.mkdir(parents=True, exist_ok=True)
+    for name, records in groups.items():
+        write_estimates(out / "estimates" / f"{name.replace(':', '_').replace('/', '_')}.json", records)
+    write_estimates_csv(out / "per_pair.csv", [r for records in groups.values() for r in records])
+    summaries = [summarise(records) for records in groups.values()]
+    table = _markdown(summaries, title, notes)
+    (out / "summary.md").write_text(table)
+    (out / "summary.json").write_text(
+        json.dumps(
+            [
+                {
+                    **{k: v for k, v in s.items() if k not in ("roe", "rte")},
+                    "roe": _summary_dict(s["roe"]),
+                    "rte": _summary_dict(s["rte"]),
+                }
+                for s in summaries
+            ],
+            indent=1,
+        )
+        + "\n"
+    )
+    _plot(groups, "roe_deg", "ROE", f"{title}: rotation error", out / "roe_curve")
+    _plot(groups, "rte_deg", "RTE", f"{title}: translation direction error", out / "rte_curve")
+    return table
+
+
+def _summary_dict(s: Any) -> dict[str, Any]:
+    return {
+        "median_deg": s.median_deg,
+        "mean_deg": s.mean_deg,
+        "under": {f"{t:g}": _share(s, t) for t in (5.0, 10.0, 20.0, 30.0)},
+    }
+
+
+def _subsample(pairs: list[Pair], max_pairs: int | None, seed: int) -> list[Pair]:
+    if max_pairs is None or len(pairs) <= max_pairs:
+        return pairs
+    keep = sorted(random.Random(seed).sample(range(len(pairs)), max_pairs))
+    return [pairs[i] for i in keep]
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m relpose.report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--pairs", required=True, type=Path, help="pair list (JSON, `relpose pairs` output)")
+    p.add_argument("--size", default="227x227", help="evaluation image size: WxH (squash, as the paper) or 'full'")
+    p.add_argument("--methods", default="orb+5pt,sift+5pt", help=f"comma-separated feature methods, from: {', '.join(METHODS)}")
+    p.add_argument("--estimates", type=Path, action="append", default=[], help="estimates file to overlay (e.g. `relpose eval` output); repeatable")
+    p.add_argument("--blind-train-pairs", type=Path, help="pair list whose mean translation is the image-blind prior (default: leave-one-out over --pairs)")
+    p.add_argument("--hybrid", help="classical method to combine with the CNN (needs --cnn-estimates, --val-pairs, --val-cnn-estimates)")
+    p.add_argument("--cnn-estimates", type=Path, help="CNN estimates on --pairs")
+    p.add_argument("--val-pairs", type=Path, help="validation pair list for the hybrid's rule")
+    p.add_argument("--val-cnn-estimates", type=Path, help="CNN estimates on --val-pairs")
+    p.add_argument("--max-pairs", type=int, help="evaluate a seeded random subsample of this many pairs")
+    p.add_argument("--max-val-pairs", type=int, help="subsample the validation pairs likewise")
+    p.add_argument("--seed", type=int, default=0, help="subsampling seed")
+    p.add_argument("--title", help="figure and table title (default: the pair list's name and the size)")
+    p.add_argument("--out", required=True, type=Path, help="output folder")
+    return p
+
+
+def _blind_records(pairs: Sequence[Pair], train: Sequence[Pair] | None) -> list[Record]:
+    if train is not None:
+        est = image_blind(train)
+        return [record("image-blind", p, est) for p in pairs]
+    # Leave-one-out: each pair's prior is the mean direction of the other pairs.
+    return [record("image-blind", p, image_blind([o for j, o in enumerate(pairs) if j != i])) for i, p in enumerate(pairs)]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Runs the report; returns the exit status."""
+    args = _parser().parse_args(argv)
+    size = EvalSize(args.size)
+    pairs = _subsample(read_pairs(args.pairs), args.max_pairs, args.seed)
+    title = args.title or f"{args.pairs.stem} at {size}"
+    notes = [
+        f"{len(pairs)} pairs from `{args.pairs}`" + (f" (seeded subsample, seed {args.seed})" if args.max_pairs else "") + f", images at {size}.",
+        "Failures count as 180 degrees in every column; time per pair is wall time on one pair from scratch (both images' features, matching, solving).",
+        f"Made {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC on {platform.machine()} ({platform.processor() or 'cpu'}), "
+        f"command: `python -m relpose.report {' '.join(sys.argv[1:] if argv is None else argv)}`",
+    ]
+    groups: dict[str, list[Record]] = {}
+    methods = [m for m in args.methods.split(",") if m]
+    if args.hybrid and args.hybrid not in methods:
+        methods.append(args.hybrid)
+    for name in methods:
+        print(f"running {name} on {len(pairs)} pairs at {size}", file=sys.stderr)
+        groups[name] = run_method(name, pairs, size)
+    for path in args.estimates:
+        for name, records in _methods_in(read_estimates(path)).items():
+            groups[name] = _rescored(_matched(records, pairs, str(path)), pairs)
+    if args.hybrid:
+        groups["hybrid"], rule_note = _hybrid(args, pairs, size, groups[args.hybrid])
+        notes.append(rule_note)
+    train = read_pairs(args.blind_train_pairs) if args.blind_train_pairs else None
+    groups["image-blind"] = _blind_records(pairs, train)
+    notes.append(
+        f"image-blind: identity rotation and the mean translation direction of `{args.blind_train_pairs}`."
+        if train is not None
+        else "image-blind: identity rotation and, for each pair, the mean translation direction of the other pairs (leave-one-out)."
+    )
+    table = write_report(args.out, groups, title, notes)
+    print(table)
+    return 0
+
+
+def _hybrid(args: argparse.Namespace, pairs: Sequence[Pair], size: EvalSize, classical: Sequence[Record]) -> tuple[list[Record], str]:
+    if not (args.cnn_estimates and args.val_pairs and args.val_cnn_estimates):
+        raise SystemExit("--hybrid needs --cnn-estimates, --val-pairs and --val-cnn-estimates")
+    val_pairs = _subsample(read_pairs(args.val_pairs), args.max_val_pairs, args.seed)
+    cnn_val = _rescored(_matched(read_estimates(args.val_cnn_estimates), val_pairs, str(args.val_cnn_estimates)), val_pairs)
+    print(f"running {args.hybrid} on {len(val_pairs)} validation pairs at {size}", file=sys.stderr)
+    classical_val = run_method(args.hybrid, val_pairs, size)
+    fit = fit_rule(
+        [to_estimate(r) for r in classical_val],
+        [to_estimate(r) for r in cnn_val],
+        _errors(classical_val, "roe_deg"),
+        _errors(cnn_val, "roe_deg"),
+    )
+    cnn_test = _matched(read_estimates(args.cnn_estimates), pairs, str(args.cnn_estimates))
+    cnn_name = cnn_test[0]["method"]
+    out = [record("hybrid", p, combine(fit.rule, to_estimate(c), to_estimate(m))) for p, c, m in zip(pairs, classical, cnn_test, strict=True)]
+    note = (
+        f"hybrid = {args.hybrid} + {cnn_name}; rule fitted on {len(val_pairs)} validation pairs from `{args.val_pairs}` "
+        f"(share of ROE <= 10 deg there {100 * fit.share_under_10:.0f}%, median {fit.median_roe_deg:.2f} deg): {fit.rule}."
+    )
+    return out, note
+
+
+__all__ += ["HybridRule", "Estimate"]
+
+if __name__ == "__main__":
+    raise SystemExit(main())
