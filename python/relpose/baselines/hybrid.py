@@ -83,20 +83,21 @@ def fit_rule(
     disagreement_grid: Sequence[float | None] = DISAGREEMENT_GRID,
 ) -> FitResult:
     """The rule with the largest share of validation ROE <= 10 degrees (ties: lower median ROE,
-    then the simpler rule), from estimates and their ROE (failures as 180) on validation pairs."""
+    then lower mean ROE, then the simpler rule), from estimates and their ROE (failures as 180) on validation pairs."""
     n = len(classical)
     if n == 0 or not (len(cnn) == len(classical_roe) == len(cnn_roe) == n):
         raise ValueError(f"fit_rule needs equally many non-zero validation estimates, got {n}, {len(cnn)}, {len(classical_roe)}, {len(cnn_roe)}")
     table = []
-    best: tuple[tuple[float, float, int], HybridRule, float, float] | None = None
+    best: tuple[tuple[float, float, float, int], HybridRule, float, float] | None = None
     for k, limit in enumerate(disagreement_grid):
         for min_inliers in inlier_grid:
             rule = HybridRule(min_inliers, limit)
             roe = [classical_roe[i] if rule.use_classical(classical[i], cnn[i]) else cnn_roe[i] for i in range(n)]
             share = sum(1 for e in roe if e <= 10.0) / n
             median = _median(roe)
-            table.append({"min_inliers": min_inliers, "max_disagreement_deg": limit, "share_under_10": share, "median_roe_deg": median})
-            score = (share, -median, -k)
+            mean = float(np.mean(roe))
+            table.append({"min_inliers": min_inliers, "max_disagreement_deg": limit, "share_under_10": share, "median_roe_deg": median, "mean_roe_deg": mean})
+            score = (share, -median, -mean, -k)
             if best is None or score > best[0]:
                 best = (score, rule, share, median)
     if best is None:

@@ -1,0 +1,191 @@
+"""Tests of relpose.baselines and relpose.report (CPU, a few seconds)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from relpose import metrics
+from relpose.baselines import Estimate, EvalSize, estimator, quaternion_from_matrix, resize_view
+from relpose.baselines.blind import image_blind
+from relpose.baselines.hybrid import HybridRule, combine, fit_rule
+from relpose.baselines.records import (
+    read_estimates,
+    read_estimates_csv,
+    record,
+    write_estimates,
+    write_estimates_csv,
+)
+
+SHARED = Path(__file__).resolve().parents[1] / ".." / ".." / "shared" / "data"
+
+
+def _texture(seed: int, size: int = 1024) -> np.ndarray:
+    """Multi-scale blob noise: plenty of SIFT/ORB keypoints."""
+    rng = np.random.default_rng(seed)
+    tex = np.zeros((size, size), np.float32)
+    for cells, weight in ((16, 1.0), (64, 0.6), (256, 0.4)):
+        noise = rng.random((cells, cells)).astype(np.float32)
+        tex += weight * cv2.resize(noise, (size, size), interpolation=cv2.INTER_CUBIC)
+    tex = (tex - tex.min()) / (tex.max() - tex.min())
+    return (255 * tex).astype(np.uint8)
+
+
+def _render(r: np.ndarray, t: np.ndarray, k: np.ndarray, w: int, h: int, tex: np.ndarray) -> np.ndarray:
+    """A camera (x_cam = R x + t) viewing the textured ridge z = 4 + 0.5 |x| (texture on x, y)."""
+    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    rays = np.linalg.solve(k, np.stack([u.ravel(), v.ravel(), np.ones(u.size)]))
+    d = r.T @ rays  # world directions
+    c = -r.T @ t
+    best = np.full(u.size, np.inf)
+    for sign in (-1.0, 1.0):
+        # z = 4 + 0.5 sign x along c + s d
+        s = (4.0 + 0.5 * sign * c[0] - c[2]) / (d[2] - 0.5 * sign * d[0])
+        x = c[0] + s * d[0]
+        ok = (s > 0) & (np.sign(x) * sign >= 0)
+        best = np.where(ok & (s < best), s, best)
+    points = c[:, None] + best * d
+    scale = tex.shape[0] / 8.0  # the texture covers x, y in [-4, 4]
+    map_x = ((points[0] + 4.0) * scale).reshape(h, w).astype(np.float32)
+    map_y = ((points[1] + 4.0) * scale).reshape(h, w).astype(np.float32)
+    return cv2.remap(tex, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+
+
+@pytest.fixture(scope="module")
+def synthetic_pair() -> dict:
+    k = np.array([[300.0, 0.0, 159.5], [0.0, 300.0, 119.5], [0.0, 0.0, 1.0]])
+    r_b, _ = cv2.Rodrigues(np.array([0.02, -0.15, 0.03]))
+    t_b = np.array([0.6, -0.1, 0.1])
+    tex = _texture(7)
+    img_a = _render(np.eye(3), np.zeros(3), k, 320, 240, tex)
+    img_b = _render(r_b, t_b, k, 320, 240, tex)
+    # camera a is the world frame, so the relative pose is camera b's pose
+    return {
+        "img_a": img_a,
+        "img_b": img_b,
+        "k": k,
+        "pair": {
+            "id_a": "a",
+            "id_b": "b",
+            "image_a": None,
+            "image_b": None,
+            "size_a": [320, 240],
+            "size_b": [320, 240],
+            "k_a": k.ravel().tolist(),
+            "k_b": k.ravel().tolist(),
+            "q": quaternion_from_matrix(r_b).tolist(),
+            "t": (t_b / np.linalg.norm(t_b)).tolist(),
+        },
+    }
+
+
+# OpenCV's RANSAC has no final refinement; PoseLib refines on the inliers.
+@pytest.mark.parametrize(("name", "max_roe", "max_rte"), [("sift+5pt", 1.5, 6.0), ("sift+magsac", 1.5, 6.0), ("sift+poselib", 0.5, 1.5), ("orb+poselib", 0.5, 1.5)])
+def test_feature_methods_recover_a_known_relative_pose(synthetic_pair: dict, name: str, max_roe: float, max_rte: float) -> None:
+    s = synthetic_pair
+    est = estimator(name).estimate(s["img_a"], s["img_b"], s["k"], s["k"])
+    rec = record(name, s["pair"], est)
+    assert not rec["failed"]
+    assert rec["inliers"] >= 50
+    assert rec["roe_deg"] < max_roe, rec
+    assert rec["rte_deg"] < max_rte, rec
+    assert est.q is not None and est.q[0] >= 0.0
+    assert est.t is not None and abs(np.linalg.norm(est.t) - 1.0) < 1e-9
+
+
+def test_resized_views_keep_the_pose_recoverable(synthetic_pair: dict) -> None:
+    s = synthetic_pair
+    img_a, k_a = resize_view(s["img_a"], s["k"], 227, 227)
+    img_b, k_b = resize_view(s["img_b"], s["k"], 227, 227)
+    assert img_a.shape == (227, 227)
+    assert k_a[0, 0] == pytest.approx(300.0 * 227 / 320)
+    assert k_a[1, 2] == pytest.approx(227 / 240 * 120.0 - 0.5)
+    rec = record("sift+poselib", s["pair"], estimator("sift+poselib").estimate(img_a, img_b, k_a, k_b))
+    assert rec["roe_deg"] < 2.0 and rec["rte_deg"] < 5.0, rec
+
+
+def test_a_method_that_finds_nothing_fails_and_counts_as_180(synthetic_pair: dict) -> None:
+    blank = np.full((240, 320), 128, np.uint8)
+    s = synthetic_pair
+    est = estimator("orb+5pt").estimate(blank, blank, s["k"], s["k"])
+    assert est.failed and est.q is None and est.t is None
+    rec = record("orb+5pt", s["pair"], est)
+    assert rec["failed"] and rec["roe_deg"] == 180.0 and rec["rte_deg"] == 180.0
+    assert rec["q"] is None and rec["t"] is None
+
+
+def test_records_round_trip_through_json_and_csv(tmp_path: Path, synthetic_pair: dict) -> None:
+    s = synthetic_pair
+    ok = record("sift+5pt", s["pair"], estimator("sift+5pt").estimate(s["img_a"], s["img_b"], s["k"], s["k"]))
+    bad = record("sift+5pt", s["pair"], Estimate.failure(3.5, inliers=0))
+    write_estimates(tmp_path / "e.json", [ok, bad])
+    assert read_estimates(tmp_path / "e.json") == [ok, bad]
+    raw = json.loads((tmp_path / "e.json").read_text())
+    assert set(raw[0]) == {"method", "id_a", "id_b", "image_a", "image_b", "q", "t", "q_gt", "t_gt", "roe_deg", "rte_deg", "failed", "inliers", "time_ms"}
+    write_estimates_csv(tmp_path / "e.csv", [ok, bad])
+    back = read_estimates_csv(tmp_path / "e.csv")
+    assert back[1] == bad
+    for key, value in ok.items():
+        if isinstance(value, list):
+            assert back[0][key] == pytest.approx(value)
+        elif isinstance(value, float):
+            assert back[0][key] == pytest.approx(value)
+        else:
+            assert back[0][key] == value
+
+
+def test_image_blind_is_identity_and_the_mean_direction() -> None:
+    pairs = [{"t": [1.0, 0.0, 0.0]}, {"t": [0.0, 1.0, 0.0]}]
+    est = image_blind(pairs)
+    assert est.q is not None and est.t is not None
+    np.testing.assert_allclose(est.q, [1, 0, 0, 0])
+    np.testing.assert_allclose(est.t, [2**-0.5, 2**-0.5, 0.0])
+    with pytest.raises(ValueError):
+        image_blind([{"t": [1.0, 0.0, 0.0]}, {"t": [-1.0, 0.0, 0.0]}])
+
+
+def _est(q: list[float], inliers: int | None, failed: bool = False) -> Estimate:
+    if failed:
+        return Estimate.failure(1.0, inliers)
+    return Estimate(np.asarray(q, float), np.array([1.0, 0.0, 0.0]), inliers, False, 1.0)
+
+
+def test_hybrid_rule_picks_the_classical_pose_when_its_inliers_are_strong() -> None:
+    q_small = quaternion_from_matrix(cv2.Rodrigues(np.array([0.0, 0.1, 0.0]))[0]).tolist()
+    q_far = quaternion_from_matrix(cv2.Rodrigues(np.array([0.0, 1.2, 0.0]))[0]).tolist()
+    cnn = _est([1.0, 0.0, 0.0, 0.0], None)
+    rule = HybridRule(min_inliers=50)
+    assert rule.use_classical(_est(q_small, 400), cnn)
+    assert not rule.use_classical(_est(q_small, 20), cnn)
+    assert not rule.use_classical(_est(q_small, 400, failed=True), cnn)
+    assert combine(rule, _est(q_small, 400), cnn).q == pytest.approx(q_small)
+    assert combine(rule, _est(q_small, 20), cnn).q == pytest.approx(cnn.q)
+    checked = HybridRule(min_inliers=50, max_disagreement_deg=30.0)
+    assert checked.use_classical(_est(q_small, 400), cnn)  # 11.5 degrees from the CNN
+    assert not checked.use_classical(_est(q_far, 400), cnn)  # 69 degrees: implausible
+
+
+def test_fit_rule_prefers_the_threshold_that_separates_good_from_bad_classical_poses() -> None:
+    # validation ROE: classical is right (1 deg) when inliers are many, wrong (90) when few; the CNN is always 15
+    classical = [_est([1.0, 0, 0, 0], n) for n in (400, 300, 250, 12, 8, 25)]
+    cnn = [_est([1.0, 0, 0, 0], None)] * 6
+    fit = fit_rule(classical, cnn, [1.0, 1.0, 1.0, 90.0, 90.0, 90.0], [15.0] * 6)
+    assert 25 < fit.rule.min_inliers <= 250
+    assert fit.share_under_10 == pytest.approx(0.5)
+    assert fit.median_roe_deg == pytest.approx(8.0)
+
+
+def test_eval_size_parses_and_rejects() -> None:
+    assert EvalSize("227x227").size == (227, 227)
+    assert EvalSize("full").size is None
+    for bad in ("227", "0x5", "axb"):
+        with pytest.raises(ValueError):
+            EvalSize(bad)
+
+
+def test_metrics_come_from_the_core() -> None:
+    assert metrics.rotation_error_deg([1.0, 0, 0, 0], [0.0, 1.0, 0, 0]) == pytest.approx(180.0)
