@@ -34,17 +34,9 @@ from typing import Any
 import numpy as np
 
 from relpose import metrics
-from relpose.baselines import (
-    METHODS,
-    Estimate,
-    EvalSize,
-    PairEstimator,
-    Features,
-    load_image,
-    resized_intrinsics,
-)
+from relpose.baselines import METHODS, EvalSize, Features, PairEstimator, load_image, resized_intrinsics
 from relpose.baselines.blind import image_blind
-from relpose.baselines.hybrid import HybridRule, combine, fit_rule
+from relpose.baselines.hybrid import combine, fit_rule
 from relpose.baselines.records import (
     FAILURE_DEG,
     Pair,
@@ -78,7 +70,7 @@ class _Views:
             image = load_image(path)
             self._images[path] = image
         k = np.asarray(pair[f"k_{side}"], dtype=np.float64).reshape(3, 3)
-        stored = tuple(int(v) for v in pair[f"size_{side}"])
+        stored = (int(pair[f"size_{side}"][0]), int(pair[f"size_{side}"][1]))
         h, w = image.shape[:2]
         if stored != (w, h):  # the pair's K is for another size of this image
             k = resized_intrinsics(k, stored, (w, h))
@@ -185,8 +177,10 @@ def _plot(groups: dict[str, list[Record]], key: str, label: str, title: str, pat
         curve = metrics.cumulative_curve(_errors(records, key), 0.5, 180.0)
         xs = [p.threshold_deg for p in curve]
         ys = [p.share for p in curve]
-        style = {"linestyle": "--", "color": "grey"} if name == "image-blind" else {}
-        ax.plot(xs, ys, label=name, linewidth=1.6, **style)
+        if name == "image-blind":
+            ax.plot(xs, ys, label=name, linewidth=1.6, linestyle="--", color="grey")
+        else:
+            ax.plot(xs, ys, label=name, linewidth=1.6)
     ax.set_xlim(0, 180)
     ax.set_ylim(0, 1.0)
     ax.set_xlabel(f"{label} threshold (degrees)")
@@ -328,9 +322,6 @@ def _hybrid(args: argparse.Namespace, pairs: Sequence[Pair], size: EvalSize, cla
         f"(share of ROE <= 10 deg there {100 * fit.share_under_10:.0f}%, median {fit.median_roe_deg:.2f} deg): {fit.rule}."
     )
     return out, note
-
-
-__all__ += ["HybridRule", "Estimate"]
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -50,10 +50,10 @@ class OpenCvDetector:
 
     def __init__(self, kind: str, max_features: int, ratio: float = 0.8) -> None:
         if kind == "orb":
-            self._detector = cv2.ORB_create(nfeatures=max_features)
+            self._detector = cv2.ORB_create(nfeatures=max_features)  # type: ignore[attr-defined]
             self._norm = cv2.NORM_HAMMING
         elif kind == "sift":
-            self._detector = cv2.SIFT_create(nfeatures=max_features)
+            self._detector = cv2.SIFT_create(nfeatures=max_features)  # type: ignore[attr-defined]
             self._norm = cv2.NORM_L2
         else:
             raise ValueError(f"unknown OpenCV detector {kind!r}, expected 'orb' or 'sift'")

@@ -65,8 +65,13 @@ def solve_poselib(
     size_b: tuple[int, int],
     max_epipolar_error_px: float = 1.0,
     seed: int = 0,
+    max_iterations: int = 10_000,
 ) -> tuple[np.ndarray, np.ndarray, int] | None:
-    """PoseLib LO-RANSAC five-point relative pose with bundle refinement, or ``None``."""
+    """PoseLib LO-RANSAC five-point relative pose with bundle refinement, or ``None``.
+
+    ``max_iterations`` caps RANSAC (PoseLib's default, 100000, takes seconds per pair when
+    nearly all matches are outliers).
+    """
     if points_a.shape[0] < 5:
         return None
     pose, info = poselib.estimate_relative_pose(
@@ -74,7 +79,7 @@ def solve_poselib(
         points_b,
         _poselib_camera(k_a, size_a),
         _poselib_camera(k_b, size_b),
-        {"max_epipolar_error": max_epipolar_error_px, "seed": seed},
+        {"max_epipolar_error": max_epipolar_error_px, "seed": seed, "max_iterations": max_iterations},
         {},
     )
     inliers = int(info.get("num_inliers", 0))
