@@ -18,6 +18,12 @@ pub enum Error {
     /// A metric could not be computed.
     #[error(transparent)]
     Metrics(#[from] crate::metrics::MetricsError),
+    /// Pairs could not be generated.
+    #[error(transparent)]
+    Pairs(#[from] crate::pairs::PairsError),
+    /// An image could not be read or prepared, or a model's input policy not parsed.
+    #[error(transparent)]
+    Preprocess(#[from] crate::preprocess::PreprocessError),
     /// A file could not be read or written.
     #[error("{path}: {source}")]
     Io {
