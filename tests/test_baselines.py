@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
-from relpose import metrics
-from relpose.baselines import Estimate, EvalSize, estimator, quaternion_from_matrix, resize_view
+from relpose import datasets, metrics
+from relpose.baselines import Estimate, EvalSize, estimator, load_image, quaternion_from_matrix, resize_view
 from relpose.baselines.blind import image_blind
 from relpose.baselines.hybrid import HybridRule, combine, fit_rule
 from relpose.baselines.records import (
@@ -19,9 +20,11 @@ from relpose.baselines.records import (
     record,
     write_estimates,
     write_estimates_csv,
+    write_pairs,
 )
 
-SHARED = Path(__file__).resolve().parents[1] / ".." / ".." / "shared" / "data"
+# The real data beside the repository (conftest's SHARED), or where RELPOSE_SHARED_DATA says.
+SHARED = Path(os.environ.get("RELPOSE_SHARED_DATA") or Path(__file__).resolve().parent.parent.parent / "shared" / "data")
 
 
 def _texture(seed: int, size: int = 1024) -> np.ndarray:
@@ -189,3 +192,51 @@ def test_eval_size_parses_and_rejects() -> None:
 
 def test_metrics_come_from_the_core() -> None:
     assert metrics.rotation_error_deg([1.0, 0, 0, 0], [0.0, 1.0, 0, 0]) == pytest.approx(180.0)
+
+
+def test_one_to_many_matches_are_dropped_before_solving() -> None:
+    from relpose.baselines.solvers import unique_correspondences
+
+    pa = np.array([[1.0, 2.0], [1.0, 2.0], [3.0, 4.0], [5.0, 6.0]])
+    pb = np.array([[7.0, 8.0], [9.0, 1.0], [2.0, 3.0], [2.0, 3.0]])
+    ua, ub = unique_correspondences(pa, pb)
+    np.testing.assert_array_equal(ua, [[1.0, 2.0], [3.0, 4.0]])
+    np.testing.assert_array_equal(ub, [[7.0, 8.0], [2.0, 3.0]])
+
+
+DTU = SHARED / "dtu_scan24_384"
+
+
+@pytest.fixture(scope="module")
+def dtu_pairs() -> list[dict]:
+    assert DTU.is_dir(), f"the real test data is missing: expected {DTU} (or set RELPOSE_SHARED_DATA)"
+    return datasets.load(DTU).pairs()
+
+
+def test_orb_on_a_real_dtu_pair_gives_a_finite_pose_with_inliers(dtu_pairs: list[dict]) -> None:
+    pair = next(p for p in dtu_pairs if (p["id_a"], p["id_b"]) == ("000000", "000001"))
+    img_a, img_b = load_image(pair["image_a"]), load_image(pair["image_b"])
+    k_a, k_b = np.reshape(pair["k_a"], (3, 3)), np.reshape(pair["k_b"], (3, 3))
+    for name in ("orb+5pt", "orb+poselib"):
+        rec = record(name, pair, estimator(name).estimate(img_a, img_b, k_a, k_b))
+        assert not rec["failed"], name
+        assert rec["inliers"] >= 30, rec
+        assert np.all(np.isfinite(rec["q"])) and np.all(np.isfinite(rec["t"]))
+        assert 0.0 <= rec["roe_deg"] <= 180.0 and 0.0 <= rec["rte_deg"] <= 180.0
+    # a neighbouring pair with 78% overlap: PoseLib's pose is close to the truth
+    assert rec["roe_deg"] < 10.0, rec
+
+
+def test_report_writes_curves_table_and_one_row_per_method_and_pair(tmp_path: Path, dtu_pairs: list[dict]) -> None:
+    from relpose.report import main
+
+    pairs_file = tmp_path / "pairs.json"
+    write_pairs(pairs_file, dtu_pairs[:40])
+    out = tmp_path / "report"
+    assert main(["--pairs", str(pairs_file), "--size", "227x227", "--methods", "orb+poselib", "--max-pairs", "4", "--out", str(out)]) == 0
+    for name in ("roe_curve.png", "roe_curve.svg", "rte_curve.png", "rte_curve.svg", "summary.md", "per_pair.csv", "estimates/orb+poselib.json", "estimates/image-blind.json"):
+        assert (out / name).is_file(), name
+    rows = read_estimates_csv(out / "per_pair.csv")
+    assert len(rows) == 8 and {r["method"] for r in rows} == {"orb+poselib", "image-blind"}
+    table = (out / "summary.md").read_text()
+    assert "| orb+poselib | 4 |" in table and "| image-blind | 4 |" in table

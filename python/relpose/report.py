@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from relpose import metrics
+from relpose import datasets, metrics
 from relpose.baselines import METHODS, EvalSize, Features, PairEstimator, load_image, resized_intrinsics
 from relpose.baselines.blind import image_blind
 from relpose.baselines.hybrid import combine, fit_rule
@@ -47,6 +47,7 @@ from relpose.baselines.records import (
     to_estimate,
     write_estimates,
     write_estimates_csv,
+    write_pairs,
 )
 
 __all__ = ["main", "run_method", "summarise", "write_report"]
@@ -129,8 +130,8 @@ def _errors(records: Sequence[Record], key: str) -> list[float]:
 
 def summarise(records: Sequence[Record]) -> dict[str, Any]:
     """Summary of one method's records (failures count as 180 degrees)."""
-    roe = metrics.summary(_errors(records, "roe_deg"))
-    rte = metrics.summary(_errors(records, "rte_deg"))
+    roe = metrics.summary(np.asarray(_errors(records, "roe_deg")))
+    rte = metrics.summary(np.asarray(_errors(records, "rte_deg")))
     times = [float(r["time_ms"]) for r in records]
     return {
         "method": records[0]["method"],
@@ -143,8 +144,8 @@ def summarise(records: Sequence[Record]) -> dict[str, Any]:
     }
 
 
-def _share(s: Any, threshold: float) -> float:
-    return float(s.share_under(threshold))
+def _share(s: dict[str, float], threshold: int) -> float:
+    return float(s[f"under_{threshold}"])
 
 
 def _markdown(summaries: Sequence[dict[str, Any]], title: str, notes: Sequence[str]) -> str:
@@ -157,7 +158,7 @@ def _markdown(summaries: Sequence[dict[str, Any]], title: str, notes: Sequence[s
         cells = [s["method"], str(s["pairs"]), str(s["failures"])]
         for key in ("roe", "rte"):
             m = s[key]
-            cells += [f"{m.median_deg:.2f}", f"{m.mean_deg:.2f}"] + [f"{100 * _share(m, t):.0f}%" for t in (5, 10, 20, 30)]
+            cells += [f"{m['median_deg']:.2f}", f"{m['mean_deg']:.2f}"] + [f"{100 * _share(m, t):.0f}%" for t in (5, 10, 20, 30)]
         cells.append(f"{s['time_ms_mean']:.1f}")
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
@@ -174,9 +175,7 @@ def _plot(groups: dict[str, list[Record]], key: str, label: str, title: str, pat
     plt.rcParams["svg.hashsalt"] = "relpose"
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
     for name, records in groups.items():
-        curve = metrics.cumulative_curve(_errors(records, key), 0.5, 180.0)
-        xs = [p.threshold_deg for p in curve]
-        ys = [p.share for p in curve]
+        xs, ys = metrics.cumulative_curve(np.asarray(_errors(records, key)), 0.5, 180.0)
         if name == "image-blind":
             ax.plot(xs, ys, label=name, linewidth=1.6, linestyle="--", color="grey")
         else:
@@ -203,31 +202,10 @@ def write_report(out: Path, groups: dict[str, list[Record]], title: str, notes: 
     summaries = [summarise(records) for records in groups.values()]
     table = _markdown(summaries, title, notes)
     (out / "summary.md").write_text(table)
-    (out / "summary.json").write_text(
-        json.dumps(
-            [
-                {
-                    **{k: v for k, v in s.items() if k not in ("roe", "rte")},
-                    "roe": _summary_dict(s["roe"]),
-                    "rte": _summary_dict(s["rte"]),
-                }
-                for s in summaries
-            ],
-            indent=1,
-        )
-        + "\n"
-    )
+    (out / "summary.json").write_text(json.dumps(summaries, indent=1) + "\n")
     _plot(groups, "roe_deg", "ROE", f"{title}: rotation error", out / "roe_curve")
     _plot(groups, "rte_deg", "RTE", f"{title}: translation direction error", out / "rte_curve")
     return table
-
-
-def _summary_dict(s: Any) -> dict[str, Any]:
-    return {
-        "median_deg": s.median_deg,
-        "mean_deg": s.mean_deg,
-        "under": {f"{t:g}": _share(s, t) for t in (5.0, 10.0, 20.0, 30.0)},
-    }
 
 
 def _subsample(pairs: list[Pair], max_pairs: int | None, seed: int) -> list[Pair]:
@@ -239,7 +217,12 @@ def _subsample(pairs: list[Pair], max_pairs: int | None, seed: int) -> list[Pair
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m relpose.report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--pairs", required=True, type=Path, help="pair list (JSON, `relpose pairs` output)")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--pairs", type=Path, help="pair list (JSON, `relpose pairs` output)")
+    src.add_argument("--dataset", type=Path, help="dataset folder (any format `relpose.datasets.load` reads); pairs by frustum overlap")
+    p.add_argument("--min-overlap", type=float, help="with --dataset: minimum frustum overlap (default: the core's)")
+    p.add_argument("--near", type=float, help="with --dataset: near depth of the frusta (with --far; default: the dataset's)")
+    p.add_argument("--far", type=float, help="with --dataset: far depth of the frusta")
     p.add_argument("--size", default="227x227", help="evaluation image size: WxH (squash, as the paper) or 'full'")
     p.add_argument("--methods", default="orb+5pt,sift+5pt", help=f"comma-separated feature methods, from: {', '.join(METHODS)}")
     p.add_argument("--estimates", type=Path, action="append", default=[], help="estimates file to overlay (e.g. `relpose eval` output); repeatable")
@@ -268,10 +251,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Runs the report; returns the exit status."""
     args = _parser().parse_args(argv)
     size = EvalSize(args.size)
-    pairs = _subsample(read_pairs(args.pairs), args.max_pairs, args.seed)
-    title = args.title or f"{args.pairs.stem} at {size}"
+    if args.dataset is not None:
+        scene = datasets.load(args.dataset)
+        kwargs: dict[str, Any] = {"near": args.near, "far": args.far}
+        if args.min_overlap is not None:
+            kwargs["min_overlap"] = args.min_overlap
+        all_pairs: list[Pair] = scene.pairs(**kwargs)
+        source = f"{args.dataset} (frustum overlap >= {args.min_overlap if args.min_overlap is not None else datasets.DEFAULT_MIN_OVERLAP})"
+        write_pairs(args.out / "pairs.json", all_pairs)
+        name = scene.name
+    else:
+        all_pairs = read_pairs(args.pairs)
+        source = str(args.pairs)
+        name = args.pairs.stem
+    if not all_pairs:
+        raise SystemExit(f"no pairs in {source}")
+    pairs = _subsample(all_pairs, args.max_pairs, args.seed)
+    title = args.title or f"{name} at {size}"
     notes = [
-        f"{len(pairs)} pairs from `{args.pairs}`" + (f" (seeded subsample, seed {args.seed})" if args.max_pairs else "") + f", images at {size}.",
+        f"{len(pairs)} of {len(all_pairs)} pairs from `{source}`" + (f" (seeded subsample, seed {args.seed})" if args.max_pairs else "") + f", images at {size}.",
         "Failures count as 180 degrees in every column; time per pair is wall time on one pair from scratch (both images' features, matching, solving).",
         f"Made {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC on {platform.machine()} ({platform.processor() or 'cpu'}), "
         f"command: `python -m relpose.report {' '.join(sys.argv[1:] if argv is None else argv)}`",

@@ -5,7 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import poselib
+
+from relpose import RelativePose
+from relpose.errors import GeometryError
 
 __all__ = ["Estimate", "pose_to_estimate", "quaternion_from_matrix"]
 
@@ -33,22 +35,17 @@ class Estimate:
 
 
 def quaternion_from_matrix(r: np.ndarray) -> np.ndarray:
-    """The unit quaternion (w, x, y, z), ``w >= 0``, of a rotation matrix (via PoseLib)."""
-    pose = poselib.CameraPose()
-    pose.R = np.asarray(r, dtype=np.float64).reshape(3, 3)
-    q = np.asarray(pose.q, dtype=np.float64)
-    q = q / np.linalg.norm(q)
-    return -q if q[0] < 0 else q
+    """The unit quaternion (w, x, y, z), ``w >= 0``, of a rotation matrix (the core's conversion)."""
+    return np.asarray(RelativePose.from_rt(np.asarray(r, dtype=np.float64).reshape(3, 3).tolist(), [0.0, 0.0, 1.0]).q)
 
 
 def pose_to_estimate(r: np.ndarray, t: np.ndarray, inliers: int | None, time_ms: float) -> Estimate:
-    """An estimate from a rotation matrix and a translation (normalised here).
+    """An estimate from a rotation matrix and a translation (the core checks R and normalises t).
 
-    Fails (rather than raising) when the translation is zero or anything is non-finite.
+    Fails (rather than raising) when R is not a rotation, t is zero or anything is non-finite.
     """
-    r = np.asarray(r, dtype=np.float64).reshape(3, 3)
-    t = np.asarray(t, dtype=np.float64).reshape(3)
-    norm = float(np.linalg.norm(t))
-    if not (np.all(np.isfinite(r)) and np.all(np.isfinite(t)) and norm > 0.0):
+    try:
+        pose = RelativePose.from_rt(np.asarray(r, dtype=np.float64).reshape(3, 3).tolist(), [float(v) for v in np.asarray(t).reshape(3)])
+    except GeometryError:
         return Estimate.failure(time_ms, inliers)
-    return Estimate(q=quaternion_from_matrix(r), t=t / norm, inliers=inliers, failed=False, time_ms=time_ms)
+    return Estimate(q=np.asarray(pose.q), t=np.asarray(pose.t), inliers=inliers, failed=False, time_ms=time_ms)

@@ -26,6 +26,7 @@ __all__ = [
     "record",
     "write_estimates",
     "write_estimates_csv",
+    "write_pairs",
 ]
 
 FAILURE_DEG = 180.0
@@ -107,12 +108,21 @@ def to_estimate(rec: dict[str, Any]) -> Estimate:
     )
 
 
-def write_estimates(path: str | Path, records: Sequence[dict[str, Any]]) -> None:
-    """Writes records as the Estimates JSON array."""
+def _write_json_array(path: str | Path, items: Sequence[dict[str, Any]]) -> None:
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     with Path(path).open("w") as f:
-        json.dump(list(records), f, indent=1)
+        json.dump(list(items), f, indent=1)
         f.write("\n")
+
+
+def write_estimates(path: str | Path, records: Sequence[dict[str, Any]]) -> None:
+    """Writes records as the Estimates JSON array."""
+    _write_json_array(path, records)
+
+
+def write_pairs(path: str | Path, pairs: Sequence[Pair]) -> None:
+    """Writes a pair list (JSON array, as ``relpose pairs`` does)."""
+    _write_json_array(path, pairs)
 
 
 def read_estimates(path: str | Path) -> list[dict[str, Any]]:

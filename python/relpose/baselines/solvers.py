@@ -8,7 +8,20 @@ import cv2
 import numpy as np
 import poselib
 
-__all__ = ["solve_opencv", "solve_poselib"]
+__all__ = ["solve_opencv", "solve_poselib", "unique_correspondences"]
+
+
+def unique_correspondences(points_a: np.ndarray, points_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The correspondences whose point in a and point in b are each used once (first kept).
+
+    SIFT returns one keypoint per dominant orientation, so one location can match two
+    points of the other image; a RANSAC sample holding two such matches is degenerate and
+    OpenCV's five-point solver then raises (``solvePoly``) instead of skipping the sample.
+    """
+    _, first_a = np.unique(points_a, axis=0, return_index=True)
+    _, first_b = np.unique(points_b, axis=0, return_index=True)
+    keep = np.intersect1d(first_a, first_b)  # sorted: first-seen order
+    return points_a[keep], points_b[keep]
 
 
 def _normalised(points: np.ndarray, k: np.ndarray) -> np.ndarray:
@@ -31,6 +44,7 @@ def solve_opencv(
     Points are normalised with each view's own K, so the two views may differ; the pixel
     threshold is converted with the mean focal length. Returns ``(R, t, inliers)`` or ``None``.
     """
+    points_a, points_b = unique_correspondences(points_a, points_b)
     if points_a.shape[0] < 5:
         return None
     na = _normalised(points_a, k_a)
@@ -69,9 +83,12 @@ def solve_poselib(
 ) -> tuple[np.ndarray, np.ndarray, int] | None:
     """PoseLib LO-RANSAC five-point relative pose with bundle refinement, or ``None``.
 
+    Duplicate correspondences are removed first (see :func:`unique_correspondences`).
+
     ``max_iterations`` caps RANSAC (PoseLib's default, 100000, takes seconds per pair when
     nearly all matches are outliers).
     """
+    points_a, points_b = unique_correspondences(points_a, points_b)
     if points_a.shape[0] < 5:
         return None
     pose, info = poselib.estimate_relative_pose(
