@@ -225,15 +225,24 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--far", type=float, help="with --dataset: far depth of the frusta")
     p.add_argument("--size", default="227x227", help="evaluation image size: WxH (squash, as the paper) or 'full'")
     p.add_argument("--methods", default="orb+5pt,sift+5pt", help=f"comma-separated feature methods, from: {', '.join(METHODS)}")
-    p.add_argument("--estimates", type=Path, action="append", default=[], help="estimates file to overlay (e.g. `relpose eval` output); repeatable")
+    p.add_argument(
+        "--estimates",
+        type=Path,
+        action="append",
+        default=[],
+        help="estimates file to overlay (`relpose eval` output, or a previous report's estimates/*.json at the same size; "
+        "a method found there is not rerun); repeatable",
+    )
     p.add_argument("--blind-train-pairs", type=Path, help="pair list whose mean translation is the image-blind prior (default: leave-one-out over --pairs)")
     p.add_argument("--hybrid", help="classical method to combine with the CNN (needs --cnn-estimates, --val-pairs, --val-cnn-estimates)")
     p.add_argument("--cnn-estimates", type=Path, help="CNN estimates on --pairs")
     p.add_argument("--val-pairs", type=Path, help="validation pair list for the hybrid's rule")
     p.add_argument("--val-cnn-estimates", type=Path, help="CNN estimates on --val-pairs")
+    p.add_argument("--val-estimates", type=Path, help="the classical method's estimates on --val-pairs (default: run it)")
     p.add_argument("--max-pairs", type=int, help="evaluate a seeded random subsample of this many pairs")
     p.add_argument("--max-val-pairs", type=int, help="subsample the validation pairs likewise")
     p.add_argument("--seed", type=int, default=0, help="subsampling seed")
+    p.add_argument("--by-scene", action="store_true", help="also a table and curves per scene of the pair list (e.g. synth-textured / synth-textureless)")
     p.add_argument("--title", help="figure and table title (default: the pair list's name and the size)")
     p.add_argument("--out", required=True, type=Path, help="output folder")
     return p
@@ -274,16 +283,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"Made {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC on {platform.machine()} ({platform.processor() or 'cpu'}), "
         f"command: `python -m relpose.report {' '.join(sys.argv[1:] if argv is None else argv)}`",
     ]
-    groups: dict[str, list[Record]] = {}
+    loaded: dict[str, list[Record]] = {}
+    for path in [*args.estimates, *([args.cnn_estimates] if args.cnn_estimates else [])]:
+        for name, records in _methods_in(read_estimates(path)).items():
+            loaded[name] = _rescored(_matched(records, pairs, str(path)), pairs)
+            notes.append(f"{name}: estimates read from `{path}`.")
     methods = [m for m in args.methods.split(",") if m]
     if args.hybrid and args.hybrid not in methods:
         methods.append(args.hybrid)
+    groups: dict[str, list[Record]] = {}
     for name in methods:
+        if name in loaded:
+            groups[name] = loaded.pop(name)
+            continue
         print(f"running {name} on {len(pairs)} pairs at {size}", file=sys.stderr)
         groups[name] = run_method(name, pairs, size)
-    for path in args.estimates:
-        for name, records in _methods_in(read_estimates(path)).items():
-            groups[name] = _rescored(_matched(records, pairs, str(path)), pairs)
+    groups.update(loaded)
     if args.hybrid:
         groups["hybrid"], rule_note = _hybrid(args, pairs, size, groups[args.hybrid])
         notes.append(rule_note)
@@ -295,6 +310,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         else "image-blind: identity rotation and, for each pair, the mean translation direction of the other pairs (leave-one-out)."
     )
     table = write_report(args.out, groups, title, notes)
+    if args.by_scene:
+        scenes = sorted({str(p.get("scene")) for p in pairs})
+        for scene in scenes:
+            keep = [i for i, p in enumerate(pairs) if str(p.get("scene")) == scene]
+            sub = {name: [records[i] for i in keep] for name, records in groups.items()}
+            part = write_report(args.out / f"scene_{scene}", sub, f"{title}, {scene}", [f"{len(keep)} pairs of scene {scene}; see the parent folder for the notes."])
+            table += "\n" + part
+        (args.out / "summary.md").write_text(table)
     print(table)
     return 0
 
@@ -303,23 +326,55 @@ def _hybrid(args: argparse.Namespace, pairs: Sequence[Pair], size: EvalSize, cla
     if not (args.cnn_estimates and args.val_pairs and args.val_cnn_estimates):
         raise SystemExit("--hybrid needs --cnn-estimates, --val-pairs and --val-cnn-estimates")
     val_pairs = _subsample(read_pairs(args.val_pairs), args.max_val_pairs, args.seed)
-    cnn_val = _rescored(_matched(read_estimates(args.val_cnn_estimates), val_pairs, str(args.val_cnn_estimates)), val_pairs)
-    print(f"running {args.hybrid} on {len(val_pairs)} validation pairs at {size}", file=sys.stderr)
-    classical_val = run_method(args.hybrid, val_pairs, size)
+    test_keys = {pair_key(p) for p in pairs}
+    shared = [pair_key(p) for p in val_pairs if pair_key(p) in test_keys]
+    if shared:
+        raise SystemExit(f"the validation pairs must not include test pairs; {len(shared)} do, e.g. {shared[0]}")
+    cnn_val = _rescored(_matched(_single_method(args.val_cnn_estimates), val_pairs, str(args.val_cnn_estimates)), val_pairs)
+    if args.val_estimates:
+        found = _methods_in(read_estimates(args.val_estimates)).get(args.hybrid)
+        if found is None:
+            raise SystemExit(f"{args.val_estimates} has no {args.hybrid} estimates")
+        classical_val = _rescored(_matched(found, val_pairs, str(args.val_estimates)), val_pairs)
+    else:
+        print(f"running {args.hybrid} on {len(val_pairs)} validation pairs at {size}", file=sys.stderr)
+        classical_val = run_method(args.hybrid, val_pairs, size)
     fit = fit_rule(
         [to_estimate(r) for r in classical_val],
         [to_estimate(r) for r in cnn_val],
         _errors(classical_val, "roe_deg"),
         _errors(cnn_val, "roe_deg"),
     )
-    cnn_test = _matched(read_estimates(args.cnn_estimates), pairs, str(args.cnn_estimates))
+    cnn_test = _matched(_single_method(args.cnn_estimates), pairs, str(args.cnn_estimates))
     cnn_name = cnn_test[0]["method"]
     out = [record("hybrid", p, combine(fit.rule, to_estimate(c), to_estimate(m))) for p, c, m in zip(pairs, classical, cnn_test, strict=True)]
     note = (
         f"hybrid = {args.hybrid} + {cnn_name}; rule fitted on {len(val_pairs)} validation pairs from `{args.val_pairs}` "
         f"(share of ROE <= 10 deg there {100 * fit.share_under_10:.0f}%, median {fit.median_roe_deg:.2f} deg): {fit.rule}."
     )
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "hybrid_rule.json").write_text(
+        json.dumps(
+            {
+                "classical": args.hybrid,
+                "cnn": cnn_name,
+                "validation_pairs": str(args.val_pairs),
+                "chosen": {"min_inliers": fit.rule.min_inliers, "max_disagreement_deg": fit.rule.max_disagreement_deg},
+                "tried": fit.table,
+            },
+            indent=1,
+        )
+        + "\n"
+    )
     return out, note
+
+
+def _single_method(path: Path) -> list[Record]:
+    groups = _methods_in(read_estimates(path))
+    if len(groups) != 1:
+        raise SystemExit(f"{path} should hold one method's estimates, it holds {', '.join(groups) or 'none'}")
+    return next(iter(groups.values()))
+
 
 if __name__ == "__main__":
     raise SystemExit(main())
