@@ -105,6 +105,9 @@ def run_method(name: str, pairs: Sequence[Pair], size: EvalSize, progress: bool 
 
 def _matched(records: Sequence[Record], pairs: Sequence[Pair], source: str) -> list[Record]:
     """The records of ``source`` in the order of ``pairs``; every pair must have one."""
+    keys = [pair_key(p) for p in pairs]
+    if len(set(keys)) != len(keys):
+        raise ValueError("the pair list has pairs that share view ids and image names; estimates cannot be matched to them")
     by_key = {pair_key(r): r for r in records}
     missing = [pair_key(p) for p in pairs if pair_key(p) not in by_key]
     if missing:

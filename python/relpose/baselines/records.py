@@ -56,8 +56,10 @@ def read_pairs(path: str | Path) -> list[Pair]:
 
 
 def pair_key(entry: Pair) -> tuple[Any, ...]:
-    """What identifies a pair across a pair list and estimate files."""
-    return tuple(entry.get(k) for k in _PAIR_FIELDS)
+    """What identifies a pair across a pair list and estimate files: the view ids and the
+    images' file names (so relative and absolute paths to the same image agree)."""
+    images = tuple(None if entry.get(k) is None else Path(str(entry[k])).name for k in ("image_a", "image_b"))
+    return (str(entry.get("id_a")), str(entry.get("id_b")), *images)
 
 
 def _floats(v: Any) -> list[float] | None:

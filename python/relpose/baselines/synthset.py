@@ -31,7 +31,7 @@ def textures_dir() -> str | None:
         import skimage
     except ImportError:
         return None
-    return str(Path(skimage.data_dir))
+    return str(Path(getattr(skimage, "data_dir")))
 
 
 def write_synthetic_pairs(
