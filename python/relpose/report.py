@@ -2,8 +2,10 @@
 
 ``python -m relpose.report --pairs PAIRS.json --size 227x227 --methods sift+5pt,orb+5pt
 --out DIR`` runs the chosen methods on every pair (or a seeded subsample) at the chosen image
-size and writes, under DIR:
+size; ``--dataset DIR`` takes the pairs of a dataset folder by frustum overlap instead, and
+``--pairs`` may be given several times to join lists (a mixed set). It writes, under DIR:
 
+- ``pairs.json``: the evaluated pairs (the input of ``relpose eval --pairs`` for the CNN);
 - ``estimates/<method>.json``: the records, in the "Estimates" format of docs/FORMATS.md (the
   same as ``relpose eval``), one per pair, failures included;
 - ``per_pair.csv``: every method's records, vectors flattened;
@@ -221,7 +223,7 @@ def _subsample(pairs: list[Pair], max_pairs: int | None, seed: int) -> list[Pair
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m relpose.report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--pairs", type=Path, help="pair list (JSON, `relpose pairs` output)")
+    src.add_argument("--pairs", type=Path, action="append", help="pair list (JSON, `relpose pairs` output); repeatable: the lists are joined")
     src.add_argument("--dataset", type=Path, help="dataset folder (any format `relpose.datasets.load` reads); pairs by frustum overlap")
     p.add_argument("--min-overlap", type=float, help="with --dataset: minimum frustum overlap (default: the core's)")
     p.add_argument("--near", type=float, help="with --dataset: near depth of the frusta (with --far; default: the dataset's)")
@@ -270,15 +272,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             kwargs["min_overlap"] = args.min_overlap
         all_pairs: list[Pair] = scene.pairs(**kwargs)
         source = f"{args.dataset} (frustum overlap >= {args.min_overlap if args.min_overlap is not None else datasets.DEFAULT_MIN_OVERLAP})"
-        write_pairs(args.out / "pairs.json", all_pairs)
         name = scene.name
     else:
-        all_pairs = read_pairs(args.pairs)
-        source = str(args.pairs)
-        name = args.pairs.stem
+        all_pairs = [p for path in args.pairs for p in read_pairs(path)]
+        source = ", ".join(str(p) for p in args.pairs)
+        name = "+".join(p.parent.name if p.stem == "pairs" else p.stem for p in args.pairs)
     if not all_pairs:
         raise SystemExit(f"no pairs in {source}")
     pairs = _subsample(all_pairs, args.max_pairs, args.seed)
+    write_pairs(args.out / "pairs.json", pairs)  # the evaluated pairs, e.g. for `relpose eval --pairs`
     title = args.title or f"{name} at {size}"
     notes = [
         f"{len(pairs)} of {len(all_pairs)} pairs from `{source}`" + (f" (seeded subsample, seed {args.seed})" if args.max_pairs else "") + f", images at {size}.",
