@@ -240,3 +240,20 @@ def test_report_writes_curves_table_and_one_row_per_method_and_pair(tmp_path: Pa
     assert len(rows) == 8 and {r["method"] for r in rows} == {"orb+poselib", "image-blind"}
     table = (out / "summary.md").read_text()
     assert "| orb+poselib | 4 |" in table and "| image-blind | 4 |" in table
+
+
+def test_synthetic_pairs_on_disk_are_a_pair_list_with_exact_ground_truth(tmp_path: Path) -> None:
+    from relpose.baselines.records import read_pairs
+    from relpose.baselines.synthset import write_synthetic_pairs
+
+    written = write_synthetic_pairs(tmp_path, seed=5, count=3, size=(96, 72), textureless_share=0.5)
+    pairs = read_pairs(tmp_path / "pairs.json")
+    assert pairs == written and len(pairs) == 3
+    for p in pairs:
+        assert p["scene"] in ("synth-textured", "synth-textureless")
+        assert load_image(p["image_a"]).shape == (72, 96, 3)
+        assert p["size_a"] == [96, 72]
+        assert abs(np.linalg.norm(p["t"]) - 1.0) < 1e-9 and p["q"][0] >= 0.0
+    # the same seed and index give the same scene, whatever the batch
+    again = write_synthetic_pairs(tmp_path / "again", seed=5, count=1, size=(96, 72), start=2, textureless_share=0.5)
+    assert again[0]["q"] == pairs[2]["q"]

@@ -18,20 +18,12 @@ from typing import Any
 import cv2
 import numpy as np
 
-from relpose import _relpose
 from relpose.baselines.records import Pair, write_pairs
 from relpose.baselines.views import EvalSize
 
-__all__ = ["main", "textures_dir", "write_synthetic_pairs"]
+from relpose.synth import skimage_textures_dir, synth_pairs
 
-
-def textures_dir() -> str | None:
-    """scikit-image's bundled photographs (the textures training uses), if installed."""
-    try:
-        import skimage
-    except ImportError:
-        return None
-    return str(Path(getattr(skimage, "data_dir")))
+__all__ = ["main", "write_synthetic_pairs"]
 
 
 def write_synthetic_pairs(
@@ -46,7 +38,7 @@ def write_synthetic_pairs(
 ) -> list[Pair]:
     """Renders ``count`` pairs of the stream ``seed`` from ``start`` and writes them under ``out``."""
     d: dict[str, Any] = dict(
-        _relpose.synth_pairs(
+        synth_pairs(
             seed,
             start,
             count,
@@ -55,7 +47,7 @@ def write_synthetic_pairs(
             family=family,
             rig=rig,
             textureless_share=textureless_share,
-            textures_dir=textures_dir(),
+            textures_dir=skimage_textures_dir(),
         )
     )
     images = out / "images"
