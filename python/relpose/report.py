@@ -198,11 +198,15 @@ def _plot(groups: dict[str, list[Record]], key: str, label: str, title: str, pat
     plt.close(fig)
 
 
+def _file_name(method: str) -> str:
+    return method.replace(":", "_").replace("/", "_")
+
+
 def write_report(out: Path, groups: dict[str, list[Record]], title: str, notes: Sequence[str]) -> str:
     """Writes estimates, CSV, summary and curves of every method under ``out``; returns the table."""
     out.mkdir(parents=True, exist_ok=True)
     for name, records in groups.items():
-        write_estimates(out / "estimates" / f"{name.replace(':', '_').replace('/', '_')}.json", records)
+        write_estimates(out / "estimates" / f"{_file_name(name)}.json", records)
     write_estimates_csv(out / "per_pair.csv", [r for records in groups.values() for r in records])
     summaries = [summarise(records) for records in groups.values()]
     table = _markdown(summaries, title, notes)
@@ -235,15 +239,15 @@ def _parser() -> argparse.ArgumentParser:
         type=Path,
         action="append",
         default=[],
-        help="estimates file to overlay (`relpose eval` output, or a previous report's estimates/*.json at the same size; "
-        "a method found there is not rerun); repeatable",
+        help="estimates file or folder of them to overlay (`relpose eval` output, or a previous report's estimates/ at the "
+        "same size; a method found there is not rerun); repeatable, joined",
     )
     p.add_argument("--blind-train-pairs", type=Path, help="pair list whose mean translation is the image-blind prior (default: leave-one-out over --pairs)")
     p.add_argument("--hybrid", help="classical method to combine with the CNN (needs --cnn-estimates, --val-pairs, --val-cnn-estimates)")
-    p.add_argument("--cnn-estimates", type=Path, help="CNN estimates on --pairs")
+    p.add_argument("--cnn-estimates", type=Path, action="append", default=[], help="CNN estimates on --pairs (`relpose eval` output); repeatable, joined")
     p.add_argument("--val-pairs", type=Path, help="validation pair list for the hybrid's rule")
-    p.add_argument("--val-cnn-estimates", type=Path, help="CNN estimates on --val-pairs")
-    p.add_argument("--val-estimates", type=Path, help="the classical method's estimates on --val-pairs (default: run it)")
+    p.add_argument("--val-cnn-estimates", type=Path, action="append", default=[], help="CNN estimates on --val-pairs; repeatable, joined")
+    p.add_argument("--val-estimates", type=Path, action="append", default=[], help="estimates files or folders holding the classical method on --val-pairs (default: run it)")
     p.add_argument("--max-pairs", type=int, help="evaluate a seeded random subsample of this many pairs")
     p.add_argument("--max-val-pairs", type=int, help="subsample the validation pairs likewise")
     p.add_argument("--seed", type=int, default=0, help="subsampling seed")
@@ -257,8 +261,37 @@ def _blind_records(pairs: Sequence[Pair], train: Sequence[Pair] | None) -> list[
     if train is not None:
         est = image_blind(train)
         return [record("image-blind", p, est) for p in pairs]
-    # Leave-one-out: each pair's prior is the mean direction of the other pairs.
-    return [record("image-blind", p, image_blind([o for j, o in enumerate(pairs) if j != i])) for i, p in enumerate(pairs)]
+    # Leave-one-out within the scene: each pair's prior is the mean direction of the scene's other pairs.
+    out = []
+    for i, p in enumerate(pairs):
+        others = [o for j, o in enumerate(pairs) if j != i and o.get("scene") == p.get("scene")]
+        out.append(record("image-blind", p, image_blind(others)))
+    return out
+
+
+_COMPUTED_HERE = ("hybrid", "image-blind")
+
+
+def _read_all(paths: Sequence[Path]) -> tuple[list[Record], list[str]]:
+    """Records of every estimates file in ``paths`` (a folder stands for its ``*.json``)."""
+    records: list[Record] = []
+    files: list[str] = []
+    for path in paths:
+        for f in sorted(path.glob("*.json")) if path.is_dir() else [path]:
+            records += read_estimates(f)
+            files.append(str(f))
+    return records, files
+
+
+def _loaded(paths: Sequence[Path], pairs: Sequence[Pair], notes: list[str]) -> dict[str, list[Record]]:
+    records, files = _read_all(paths)
+    out = {}
+    for name, group in _methods_in(records).items():
+        if name in _COMPUTED_HERE:
+            continue  # always made afresh from this run's inputs
+        out[name] = _rescored(_matched(group, pairs, f"the {name} estimates in {', '.join(files)}"), pairs)
+        notes.append(f"{name}: estimates read from {', '.join(f'`{f}`' for f in files if any(r['method'] == name for r in read_estimates(f)))}.")
+    return out
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -288,11 +321,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"Made {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC on {platform.machine()} ({platform.processor() or 'cpu'}), "
         f"command: `python -m relpose.report {' '.join(sys.argv[1:] if argv is None else argv)}`",
     ]
-    loaded: dict[str, list[Record]] = {}
-    for path in [*args.estimates, *([args.cnn_estimates] if args.cnn_estimates else [])]:
-        for name, records in _methods_in(read_estimates(path)).items():
-            loaded[name] = _rescored(_matched(records, pairs, str(path)), pairs)
-            notes.append(f"{name}: estimates read from `{path}`.")
+    loaded = _loaded([*args.estimates, *args.cnn_estimates], pairs, notes)
     methods = [m for m in args.methods.split(",") if m]
     if args.hybrid and args.hybrid not in methods:
         methods.append(args.hybrid)
@@ -312,7 +341,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     notes.append(
         f"image-blind: identity rotation and the mean translation direction of `{args.blind_train_pairs}`."
         if train is not None
-        else "image-blind: identity rotation and, for each pair, the mean translation direction of the other pairs (leave-one-out)."
+        else "image-blind: identity rotation and, for each pair, the mean translation direction of the other pairs of its scene (leave-one-out)."
     )
     table = write_report(args.out, groups, title, notes)
     if args.by_scene:
@@ -335,22 +364,23 @@ def _hybrid(args: argparse.Namespace, pairs: Sequence[Pair], size: EvalSize, cla
     shared = [pair_key(p) for p in val_pairs if pair_key(p) in test_keys]
     if shared:
         raise SystemExit(f"the validation pairs must not include test pairs; {len(shared)} do, e.g. {shared[0]}")
-    cnn_val = _rescored(_matched(_single_method(args.val_cnn_estimates), val_pairs, str(args.val_cnn_estimates)), val_pairs)
+    cnn_val = _rescored(_matched(_single_method(args.val_cnn_estimates), val_pairs, "--val-cnn-estimates"), val_pairs)
     if args.val_estimates:
-        found = _methods_in(read_estimates(args.val_estimates)).get(args.hybrid)
+        found = _methods_in(_read_all(args.val_estimates)[0]).get(args.hybrid)
         if found is None:
-            raise SystemExit(f"{args.val_estimates} has no {args.hybrid} estimates")
-        classical_val = _rescored(_matched(found, val_pairs, str(args.val_estimates)), val_pairs)
+            raise SystemExit(f"--val-estimates hold no {args.hybrid} estimates")
+        classical_val = _rescored(_matched(found, val_pairs, "--val-estimates"), val_pairs)
     else:
         print(f"running {args.hybrid} on {len(val_pairs)} validation pairs at {size}", file=sys.stderr)
         classical_val = run_method(args.hybrid, val_pairs, size)
+    write_estimates(args.out / "validation" / f"{_file_name(args.hybrid)}.json", classical_val)
     fit = fit_rule(
         [to_estimate(r) for r in classical_val],
         [to_estimate(r) for r in cnn_val],
         _errors(classical_val, "roe_deg"),
         _errors(cnn_val, "roe_deg"),
     )
-    cnn_test = _matched(_single_method(args.cnn_estimates), pairs, str(args.cnn_estimates))
+    cnn_test = _matched(_single_method(args.cnn_estimates), pairs, "--cnn-estimates")
     cnn_name = cnn_test[0]["method"]
     out = [record("hybrid", p, combine(fit.rule, to_estimate(c), to_estimate(m))) for p, c, m in zip(pairs, classical, cnn_test, strict=True)]
     note = (
@@ -364,6 +394,8 @@ def _hybrid(args: argparse.Namespace, pairs: Sequence[Pair], size: EvalSize, cla
                 "classical": args.hybrid,
                 "cnn": cnn_name,
                 "validation_pairs": str(args.val_pairs),
+                "validation_share_under_10": fit.share_under_10,
+                "validation_median_roe_deg": fit.median_roe_deg,
                 "chosen": {"min_inliers": fit.rule.min_inliers, "max_disagreement_deg": fit.rule.max_disagreement_deg},
                 "tried": fit.table,
             },
@@ -374,10 +406,10 @@ def _hybrid(args: argparse.Namespace, pairs: Sequence[Pair], size: EvalSize, cla
     return out, note
 
 
-def _single_method(path: Path) -> list[Record]:
-    groups = _methods_in(read_estimates(path))
+def _single_method(paths: Sequence[Path]) -> list[Record]:
+    groups = _methods_in(_read_all(paths)[0])
     if len(groups) != 1:
-        raise SystemExit(f"{path} should hold one method's estimates, it holds {', '.join(groups) or 'none'}")
+        raise SystemExit(f"{', '.join(map(str, paths))} should hold one method's estimates, they hold {', '.join(groups) or 'none'}")
     return next(iter(groups.values()))
 
 
