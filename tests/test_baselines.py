@@ -18,6 +18,7 @@ from relpose.baselines.records import (
     read_estimates,
     read_estimates_csv,
     record,
+    to_estimate,
     write_estimates,
     write_estimates_csv,
     write_pairs,
@@ -257,3 +258,34 @@ def test_synthetic_pairs_on_disk_are_a_pair_list_with_exact_ground_truth(tmp_pat
     # the same seed and index give the same scene, whatever the batch
     again = write_synthetic_pairs(tmp_path / "again", seed=5, count=1, size=(96, 72), start=2, textureless_share=0.5)
     assert again[0]["q"] == pairs[2]["q"]
+
+
+def test_report_hybrid_takes_each_pair_from_the_part_its_fitted_rule_names(tmp_path: Path) -> None:
+    """End to end with a real (untrained, tiny) CNN run by `relpose eval`."""
+    import subprocess
+
+    from relpose.baselines.synthset import write_synthetic_pairs
+    from relpose.report import main
+
+    repo = Path(__file__).resolve().parent.parent
+    cli = Path(os.environ.get("RELPOSE_CLI") or repo / "target" / "release" / "relpose")
+    assert cli.is_file(), f"build the CLI first: cargo build --release ({cli} is missing, or set RELPOSE_CLI)"
+    model = repo / "tests" / "fixtures" / "tiny_model"
+    for split, seed in (("val", 11), ("test", 12)):
+        write_synthetic_pairs(tmp_path / split, seed=seed, count=6, size=(160, 120), textureless_share=0.5)
+        subprocess.run([cli, "eval", "--pairs", tmp_path / split / "pairs.json", "--model", model, "--out-dir", tmp_path / f"cnn_{split}"], check=True, capture_output=True)
+    out = tmp_path / "report"
+    args = ["--pairs", str(tmp_path / "test" / "pairs.json"), "--size", "full", "--methods", "orb+poselib", "--hybrid", "orb+poselib"]
+    args += ["--cnn-estimates", str(tmp_path / "cnn_test" / "estimates.json"), "--val-pairs", str(tmp_path / "val" / "pairs.json")]
+    args += ["--val-cnn-estimates", str(tmp_path / "cnn_val" / "estimates.json"), "--out", str(out)]
+    assert main(args) == 0
+    chosen = json.loads((out / "hybrid_rule.json").read_text())["chosen"]
+    rule = HybridRule(chosen["min_inliers"], chosen["max_disagreement_deg"])
+    classical = read_estimates(out / "estimates" / "orb+poselib.json")
+    cnn = read_estimates(out / "estimates" / "cnn_tiny_model.json")
+    hybrid = read_estimates(out / "estimates" / "hybrid.json")
+    assert len(hybrid) == len(classical) == len(cnn) == 6
+    for h, c, m in zip(hybrid, classical, cnn, strict=True):
+        source = c if rule.use_classical(to_estimate(c), to_estimate(m)) else m
+        assert (h["q"], h["t"], h["failed"], h["roe_deg"]) == (source["q"], source["t"], source["failed"], source["roe_deg"])
+        assert h["method"] == "hybrid"
