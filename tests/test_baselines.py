@@ -264,6 +264,7 @@ def test_report_hybrid_takes_each_pair_from_the_part_its_fitted_rule_names(tmp_p
     """End to end with a real (untrained, tiny) CNN run by `relpose eval`."""
     import subprocess
 
+    from relpose.baselines.records import read_pairs
     from relpose.baselines.synthset import write_synthetic_pairs
     from relpose.report import main
 
@@ -289,3 +290,10 @@ def test_report_hybrid_takes_each_pair_from_the_part_its_fitted_rule_names(tmp_p
         source = c if rule.use_classical(to_estimate(c), to_estimate(m)) else m
         assert (h["q"], h["t"], h["failed"], h["roe_deg"]) == (source["q"], source["t"], source["failed"], source["roe_deg"])
         assert h["method"] == "hybrid"
+    # the in-process Estimator gives the CLI's poses
+    from relpose.report import run_cnn
+
+    in_process = run_cnn(model, read_pairs(tmp_path / "test" / "pairs.json"))
+    for a, b in zip(in_process, cnn, strict=True):
+        assert a["method"] == b["method"] == "cnn:tiny_model"
+        assert a["q"] == pytest.approx(b["q"], abs=1e-5) and a["t"] == pytest.approx(b["t"], abs=1e-5)

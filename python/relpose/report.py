@@ -14,8 +14,9 @@ size; ``--dataset DIR`` takes the pairs of a dataset folder by frustum overlap i
 - ``roe_curve.{png,svg}``, ``rte_curve.{png,svg}``: cumulative error curves.
 
 Estimates made elsewhere (``relpose eval`` or ``relpose infer --pairs`` output, e.g. the CNN)
-join with ``--estimates FILE``; ``--hybrid CLASSICAL`` adds the hybrid of a classical method
-and the CNN estimates of ``--cnn-estimates``, with its rule fitted on ``--val-pairs`` (and
+join with ``--estimates FILE``; ``--cnn-model DIR`` runs the CNN in-process instead.
+``--hybrid CLASSICAL`` adds the hybrid of a classical method and the CNN (``--cnn-model``, or
+the estimates of ``--cnn-estimates``), with its rule fitted on ``--val-pairs`` (and
 ``--val-cnn-estimates``), never on the test pairs. The ``image-blind`` method (identity rotation
 and the mean translation direction of ``--blind-train-pairs``) is always added.
 """
@@ -36,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from relpose import datasets, metrics
-from relpose.baselines import METHODS, EvalSize, Features, PairEstimator, load_image, resized_intrinsics
+from relpose.baselines import METHODS, Estimate, EvalSize, Features, PairEstimator, load_image, resized_intrinsics
 from relpose.baselines.blind import image_blind
 from relpose.baselines.hybrid import combine, fit_rule
 from relpose.baselines.records import (
@@ -102,6 +103,23 @@ def run_method(name: str, pairs: Sequence[Pair], size: EvalSize, progress: bool 
         out.append(record(name, pair, method.estimate_features(fa, fb, k_a, k_b)))
         if progress and (i + 1) % 50 == 0:
             print(f"  {name}: {i + 1}/{len(pairs)} pairs, {time.perf_counter() - start:.0f} s", file=sys.stderr)
+    return out
+
+
+def run_cnn(model: Path | None, pairs: Sequence[Pair]) -> list[Record]:
+    """Records of the CNN (``relpose._relpose.Estimator``; None: the embedded default model) on
+    every pair, each image encoded once; ``time_ms`` is the run's wall time over the pairs."""
+    from relpose._relpose import Estimator
+
+    name = "cnn:default" if model is None else f"cnn:{model.resolve().name}"
+    estimator = Estimator(None if model is None else str(model))
+    start = time.perf_counter()
+    found = estimator.estimate_batch([(p["image_a"], p["image_b"]) for p in pairs], keep_going=True)
+    per_pair = (time.perf_counter() - start) * 1e3 / max(len(pairs), 1)
+    out = []
+    for pair, pose in zip(pairs, found, strict=True):
+        est = Estimate.failure(per_pair) if pose is None else Estimate(np.asarray(pose.q), np.asarray(pose.t), None, False, per_pair)
+        out.append(record(name, pair, est))
     return out
 
 
@@ -245,6 +263,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--blind-train-pairs", type=Path, help="pair list whose mean translation is the image-blind prior (default: leave-one-out over --pairs)")
     p.add_argument("--hybrid", help="classical method to combine with the CNN (needs --cnn-estimates, --val-pairs, --val-cnn-estimates)")
     p.add_argument("--cnn-estimates", type=Path, action="append", default=[], help="CNN estimates on --pairs (`relpose eval` output); repeatable, joined")
+    p.add_argument(
+        "--cnn-model",
+        help="run the CNN in-process on --pairs (and --val-pairs): a model folder, or 'default' for the embedded model; "
+        "instead of --cnn-estimates / --val-cnn-estimates",
+    )
     p.add_argument("--val-pairs", type=Path, help="validation pair list for the hybrid's rule")
     p.add_argument("--val-cnn-estimates", type=Path, action="append", default=[], help="CNN estimates on --val-pairs; repeatable, joined")
     p.add_argument("--val-estimates", type=Path, action="append", default=[], help="estimates files or folders holding the classical method on --val-pairs (default: run it)")
@@ -322,6 +345,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"command: `python -m relpose.report {' '.join(sys.argv[1:] if argv is None else argv)}`",
     ]
     loaded = _loaded([*args.estimates, *args.cnn_estimates], pairs, notes)
+    cnn_run: list[Record] | None = None
+    if args.cnn_model is not None:
+        if args.cnn_estimates or args.val_cnn_estimates:
+            raise SystemExit("give --cnn-model or --cnn-estimates/--val-cnn-estimates, not both")
+        print(f"running the CNN ({args.cnn_model}) on {len(pairs)} pairs", file=sys.stderr)
+        cnn_run = run_cnn(_model_dir(args.cnn_model), pairs)
+        loaded[cnn_run[0]["method"]] = cnn_run
     methods = [m for m in args.methods.split(",") if m]
     if args.hybrid and args.hybrid not in methods:
         methods.append(args.hybrid)
@@ -334,7 +364,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         groups[name] = run_method(name, pairs, size)
     groups.update(loaded)
     if args.hybrid:
-        groups["hybrid"], rule_note = _hybrid(args, pairs, size, groups[args.hybrid])
+        groups["hybrid"], rule_note = _hybrid(args, pairs, size, groups[args.hybrid], cnn_run)
         notes.append(rule_note)
     train = read_pairs(args.blind_train_pairs) if args.blind_train_pairs else None
     groups["image-blind"] = _blind_records(pairs, train)
@@ -356,15 +386,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-def _hybrid(args: argparse.Namespace, pairs: Sequence[Pair], size: EvalSize, classical: Sequence[Record]) -> tuple[list[Record], str]:
-    if not (args.cnn_estimates and args.val_pairs and args.val_cnn_estimates):
-        raise SystemExit("--hybrid needs --cnn-estimates, --val-pairs and --val-cnn-estimates")
+def _model_dir(spec: str) -> Path | None:
+    return None if spec == "default" else Path(spec)
+
+
+def _hybrid(
+    args: argparse.Namespace, pairs: Sequence[Pair], size: EvalSize, classical: Sequence[Record], cnn_run: list[Record] | None
+) -> tuple[list[Record], str]:
+    if not (args.val_pairs and (cnn_run is not None or (args.cnn_estimates and args.val_cnn_estimates))):
+        raise SystemExit("--hybrid needs --val-pairs and either --cnn-model or --cnn-estimates and --val-cnn-estimates")
     val_pairs = _subsample(read_pairs(args.val_pairs), args.max_val_pairs, args.seed)
     test_keys = {pair_key(p) for p in pairs}
     shared = [pair_key(p) for p in val_pairs if pair_key(p) in test_keys]
     if shared:
         raise SystemExit(f"the validation pairs must not include test pairs; {len(shared)} do, e.g. {shared[0]}")
-    cnn_val = _rescored(_matched(_single_method(args.val_cnn_estimates), val_pairs, "--val-cnn-estimates"), val_pairs)
+    if cnn_run is not None:
+        cnn_val = run_cnn(_model_dir(args.cnn_model), val_pairs)
+        write_estimates(args.out / "validation" / f"{_file_name(cnn_val[0]['method'])}.json", cnn_val)
+    else:
+        cnn_val = _rescored(_matched(_single_method(args.val_cnn_estimates), val_pairs, "--val-cnn-estimates"), val_pairs)
     if args.val_estimates:
         found = _methods_in(_read_all(args.val_estimates)[0]).get(args.hybrid)
         if found is None:
@@ -380,7 +420,7 @@ def _hybrid(args: argparse.Namespace, pairs: Sequence[Pair], size: EvalSize, cla
         _errors(classical_val, "roe_deg"),
         _errors(cnn_val, "roe_deg"),
     )
-    cnn_test = _matched(_single_method(args.cnn_estimates), pairs, "--cnn-estimates")
+    cnn_test = cnn_run if cnn_run is not None else _matched(_single_method(args.cnn_estimates), pairs, "--cnn-estimates")
     cnn_name = cnn_test[0]["method"]
     out = [record("hybrid", p, combine(fit.rule, to_estimate(c), to_estimate(m))) for p, c, m in zip(pairs, classical, cnn_test, strict=True)]
     note = (
