@@ -261,7 +261,11 @@ def _parser() -> argparse.ArgumentParser:
         "same size; a method found there is not rerun); repeatable, joined",
     )
     p.add_argument("--blind-train-pairs", type=Path, help="pair list whose mean translation is the image-blind prior (default: leave-one-out over --pairs)")
-    p.add_argument("--hybrid", help="classical method to combine with the CNN (needs --cnn-estimates, --val-pairs, --val-cnn-estimates)")
+    p.add_argument(
+        "--hybrid",
+        help="classical method(s), comma-separated, each combined with the CNN into a hybrid (`hybrid`, or `hybrid:<method>` "
+        "for several); needs --val-pairs and --cnn-model or --cnn-estimates + --val-cnn-estimates",
+    )
     p.add_argument("--cnn-estimates", type=Path, action="append", default=[], help="CNN estimates on --pairs (`relpose eval` output); repeatable, joined")
     p.add_argument(
         "--cnn-model",
@@ -292,28 +296,42 @@ def _blind_records(pairs: Sequence[Pair], train: Sequence[Pair] | None) -> list[
     return out
 
 
-_COMPUTED_HERE = ("hybrid", "image-blind")
+def _computed_here(method: str) -> bool:
+    return method in ("hybrid", "image-blind") or method.startswith("hybrid:")
 
 
-def _read_all(paths: Sequence[Path]) -> tuple[list[Record], list[str]]:
-    """Records of every estimates file in ``paths`` (a folder stands for its ``*.json``)."""
+def _read_all(paths: Sequence[Path]) -> tuple[list[Record], dict[str, list[str]]]:
+    """Records of every estimates file in ``paths`` (a folder stands for its ``*.json``), and
+    the files each method came from."""
     records: list[Record] = []
-    files: list[str] = []
+    files: dict[str, list[str]] = {}
     for path in paths:
         for f in sorted(path.glob("*.json")) if path.is_dir() else [path]:
-            records += read_estimates(f)
-            files.append(str(f))
+            found = read_estimates(f)
+            records += found
+            for name in {r["method"] for r in found}:
+                files.setdefault(name, []).append(str(f))
     return records, files
 
 
-def _loaded(paths: Sequence[Path], pairs: Sequence[Pair], notes: list[str]) -> dict[str, list[Record]]:
+def _loaded(paths: Sequence[Path], pairs: Sequence[Pair], notes: list[str], wanted: Sequence[str]) -> dict[str, list[Record]]:
+    """The methods in the estimates ``paths``: those in ``wanted`` must cover every pair; the
+    others join only where they do (e.g. a CNN file), and are skipped with a note otherwise."""
     records, files = _read_all(paths)
     out = {}
     for name, group in _methods_in(records).items():
-        if name in _COMPUTED_HERE:
+        if _computed_here(name):
             continue  # always made afresh from this run's inputs
-        out[name] = _rescored(_matched(group, pairs, f"the {name} estimates in {', '.join(files)}"), pairs)
-        notes.append(f"{name}: estimates read from {', '.join(f'`{f}`' for f in files if any(r['method'] == name for r in read_estimates(f)))}.")
+        source = f"the {name} estimates in {', '.join(files[name])}"
+        try:
+            matched = _matched(group, pairs, source)
+        except ValueError:
+            if name in wanted:
+                raise
+            notes.append(f"{name}: in the estimates files but not for every pair; left out.")
+            continue
+        out[name] = _rescored(matched, pairs)
+        notes.append(f"{name}: estimates read from {', '.join(f'`{f}`' for f in files[name])}.")
     return out
 
 
@@ -344,7 +362,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"Made {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC on {platform.machine()} ({platform.processor() or 'cpu'}), "
         f"command: `python -m relpose.report {' '.join(sys.argv[1:] if argv is None else argv)}`",
     ]
-    loaded = _loaded([*args.estimates, *args.cnn_estimates], pairs, notes)
+    methods = [m for m in args.methods.split(",") if m]
+    hybrids = [m for m in (args.hybrid or "").split(",") if m]
+    methods += [h for h in hybrids if h not in methods]
+    loaded = _loaded(args.estimates, pairs, notes, methods)
+    if args.cnn_estimates:
+        loaded.update(_loaded(args.cnn_estimates, pairs, notes, ["*"]))
     cnn_run: list[Record] | None = None
     if args.cnn_model is not None:
         if args.cnn_estimates or args.val_cnn_estimates:
@@ -352,9 +375,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"running the CNN ({args.cnn_model}) on {len(pairs)} pairs", file=sys.stderr)
         cnn_run = run_cnn(_model_dir(args.cnn_model), pairs)
         loaded[cnn_run[0]["method"]] = cnn_run
-    methods = [m for m in args.methods.split(",") if m]
-    if args.hybrid and args.hybrid not in methods:
-        methods.append(args.hybrid)
     groups: dict[str, list[Record]] = {}
     for name in methods:
         if name in loaded:
@@ -363,9 +383,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"running {name} on {len(pairs)} pairs at {size}", file=sys.stderr)
         groups[name] = run_method(name, pairs, size)
     groups.update(loaded)
-    if args.hybrid:
-        groups["hybrid"], rule_note = _hybrid(args, pairs, size, groups[args.hybrid], cnn_run)
-        notes.append(rule_note)
+    if hybrids:
+        val_pairs, cnn_val = _validation(args, pairs, cnn_run)
+        for classical in hybrids:
+            name = "hybrid" if len(hybrids) == 1 else f"hybrid:{classical}"
+            groups[name], rule_note = _hybrid(args, name, classical, pairs, size, groups[classical], cnn_run, val_pairs, cnn_val)
+            notes.append(rule_note)
     train = read_pairs(args.blind_train_pairs) if args.blind_train_pairs else None
     groups["image-blind"] = _blind_records(pairs, train)
     notes.append(
@@ -390,9 +413,8 @@ def _model_dir(spec: str) -> Path | None:
     return None if spec == "default" else Path(spec)
 
 
-def _hybrid(
-    args: argparse.Namespace, pairs: Sequence[Pair], size: EvalSize, classical: Sequence[Record], cnn_run: list[Record] | None
-) -> tuple[list[Record], str]:
+def _validation(args: argparse.Namespace, pairs: Sequence[Pair], cnn_run: list[Record] | None) -> tuple[list[Pair], list[Record]]:
+    """The validation pairs (disjoint from the test pairs) and the CNN's records on them."""
     if not (args.val_pairs and (cnn_run is not None or (args.cnn_estimates and args.val_cnn_estimates))):
         raise SystemExit("--hybrid needs --val-pairs and either --cnn-model or --cnn-estimates and --val-cnn-estimates")
     val_pairs = _subsample(read_pairs(args.val_pairs), args.max_val_pairs, args.seed)
@@ -405,15 +427,30 @@ def _hybrid(
         write_estimates(args.out / "validation" / f"{_file_name(cnn_val[0]['method'])}.json", cnn_val)
     else:
         cnn_val = _rescored(_matched(_single_method(args.val_cnn_estimates), val_pairs, "--val-cnn-estimates"), val_pairs)
+    return val_pairs, cnn_val
+
+
+def _hybrid(
+    args: argparse.Namespace,
+    name: str,
+    hybrid: str,
+    pairs: Sequence[Pair],
+    size: EvalSize,
+    classical: Sequence[Record],
+    cnn_run: list[Record] | None,
+    val_pairs: Sequence[Pair],
+    cnn_val: Sequence[Record],
+) -> tuple[list[Record], str]:
+    """The hybrid of the classical method ``hybrid`` and the CNN, its rule fitted on validation."""
     if args.val_estimates:
-        found = _methods_in(_read_all(args.val_estimates)[0]).get(args.hybrid)
+        found = _methods_in(_read_all(args.val_estimates)[0]).get(hybrid)
         if found is None:
-            raise SystemExit(f"--val-estimates hold no {args.hybrid} estimates")
+            raise SystemExit(f"--val-estimates hold no {hybrid} estimates")
         classical_val = _rescored(_matched(found, val_pairs, "--val-estimates"), val_pairs)
     else:
-        print(f"running {args.hybrid} on {len(val_pairs)} validation pairs at {size}", file=sys.stderr)
-        classical_val = run_method(args.hybrid, val_pairs, size)
-    write_estimates(args.out / "validation" / f"{_file_name(args.hybrid)}.json", classical_val)
+        print(f"running {hybrid} on {len(val_pairs)} validation pairs at {size}", file=sys.stderr)
+        classical_val = run_method(hybrid, val_pairs, size)
+    write_estimates(args.out / "validation" / f"{_file_name(hybrid)}.json", classical_val)
     fit = fit_rule(
         [to_estimate(r) for r in classical_val],
         [to_estimate(r) for r in cnn_val],
@@ -422,16 +459,16 @@ def _hybrid(
     )
     cnn_test = cnn_run if cnn_run is not None else _matched(_single_method(args.cnn_estimates), pairs, "--cnn-estimates")
     cnn_name = cnn_test[0]["method"]
-    out = [record("hybrid", p, combine(fit.rule, to_estimate(c), to_estimate(m))) for p, c, m in zip(pairs, classical, cnn_test, strict=True)]
+    out = [record(name, p, combine(fit.rule, to_estimate(c), to_estimate(m))) for p, c, m in zip(pairs, classical, cnn_test, strict=True)]
     note = (
-        f"hybrid = {args.hybrid} + {cnn_name}; rule fitted on {len(val_pairs)} validation pairs from `{args.val_pairs}` "
+        f"{name} = {hybrid} + {cnn_name}; rule fitted on {len(val_pairs)} validation pairs from `{args.val_pairs}` "
         f"(share of ROE <= 10 deg there {100 * fit.share_under_10:.0f}%, median {fit.median_roe_deg:.2f} deg): {fit.rule}."
     )
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "hybrid_rule.json").write_text(
+    (args.out / ("hybrid_rule.json" if name == "hybrid" else f"hybrid_rule_{_file_name(hybrid)}.json")).write_text(
         json.dumps(
             {
-                "classical": args.hybrid,
+                "classical": hybrid,
                 "cnn": cnn_name,
                 "validation_pairs": str(args.val_pairs),
                 "validation_share_under_10": fit.share_under_10,
