@@ -353,6 +353,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         name = "+".join(p.parent.name if p.stem == "pairs" else p.stem for p in args.pairs)
     if not all_pairs:
         raise SystemExit(f"no pairs in {source}")
+    no_truth = [p for p in all_pairs if p.get("q") is None or p.get("t") is None]
+    if no_truth:
+        raise SystemExit(f"the report needs ground truth; {len(no_truth)} pairs of {source} have no q/t, e.g. {pair_key(no_truth[0])}")
     pairs = _subsample(all_pairs, args.max_pairs, args.seed)
     write_pairs(args.out / "pairs.json", pairs)  # the evaluated pairs, e.g. for `relpose eval --pairs`
     title = args.title or f"{name} at {size}"
