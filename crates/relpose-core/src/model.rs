@@ -84,6 +84,12 @@ pub enum ModelError {
         /// The folder.
         path: PathBuf,
     },
+    /// A file was given where a model folder is expected.
+    #[error("{} is a file; a model is a folder with encoder.onnx and head.onnx", .path.display())]
+    NotAFolder {
+        /// The file.
+        path: PathBuf,
+    },
     /// A file of the model folder is missing.
     #[error("model folder {} lacks {file} (a model is a folder with encoder.onnx and head.onnx)", .dir.display())]
     MissingFile {
@@ -288,7 +294,7 @@ impl Model {
     pub fn load(dir: &Path, options: &ModelOptions) -> Result<Self, ModelError> {
         if !dir.is_dir() {
             if dir.is_file() {
-                return Err(ModelError::MissingFile { dir: dir.to_path_buf(), file: "encoder.onnx" });
+                return Err(ModelError::NotAFolder { path: dir.to_path_buf() });
             }
             return Err(ModelError::ModelNotFound { path: dir.to_path_buf() });
         }
@@ -332,8 +338,13 @@ impl Model {
         let rt = runtime::runtime(options.runtime_library.as_deref())?;
         let enc_path = dir.join("encoder.onnx");
         let head_path = dir.join("head.onnx");
-        let encoder = session(&rt.environment, encoder, &enc_path, options)?;
-        let head = session(&rt.environment, head, &head_path, options)?;
+        // The two sessions are built concurrently: for large weights, session creation
+        // (parsing, graph optimisation, weight prepacking) is most of a cold start.
+        let (encoder, head) = rayon::join(
+            || session(&rt.environment, encoder, &enc_path, options),
+            || session(&rt.environment, head, &head_path, options),
+        );
+        let (encoder, head) = (encoder?, head?);
         let metadata = read_metadata(&encoder, &enc_path)?;
         match metadata.get(KEY_FORMAT).map(|s| s.trim()) {
             Some(FORMAT_VERSION) => {}
