@@ -196,13 +196,20 @@ def _plot(groups: dict[str, list[Record]], key: str, label: str, title: str, pat
     import matplotlib.pyplot as plt
 
     plt.rcParams["svg.hashsalt"] = "relpose"
-    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    fig, ax = plt.subplots(figsize=(6.8, 4.6))
+    colours = [plt.get_cmap("tab20")(i) for i in range(20)]
+    features = 0
     for name, records in groups.items():
         xs, ys = metrics.cumulative_curve(np.asarray(_errors(records, key)), 0.5, 180.0)
         if name == "image-blind":
             ax.plot(xs, ys, label=name, linewidth=1.6, linestyle="--", color="grey")
+        elif name.startswith("hybrid"):
+            ax.plot(xs, ys, label=name, linewidth=2.6, color="black" if name == "hybrid" or name.endswith("sift+poselib") else "darkgoldenrod")
+        elif name.startswith("cnn"):
+            ax.plot(xs, ys, label=name, linewidth=2.2, linestyle="-.", color="crimson")
         else:
-            ax.plot(xs, ys, label=name, linewidth=1.6)
+            ax.plot(xs, ys, label=name, linewidth=1.3, color=colours[(2 * features) % 20 if features < 10 else (2 * features + 1) % 20])
+            features += 1
     ax.set_xlim(0, 180)
     ax.set_ylim(0, 1.0)
     ax.set_xlabel(f"{label} threshold (degrees)")
