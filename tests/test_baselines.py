@@ -297,3 +297,17 @@ def test_report_hybrid_takes_each_pair_from_the_part_its_fitted_rule_names(tmp_p
     for a, b in zip(in_process, cnn, strict=True):
         assert a["method"] == b["method"] == "cnn:tiny_model"
         assert a["q"] == pytest.approx(b["q"], abs=1e-5) and a["t"] == pytest.approx(b["t"], abs=1e-5)
+
+
+def test_fit_rule_uses_the_rotation_check_only_when_it_clearly_helps() -> None:
+    q_near = quaternion_from_matrix(cv2.Rodrigues(np.array([0.0, 0.1, 0.0]))[0]).tolist()
+    q_far = quaternion_from_matrix(cv2.Rodrigues(np.array([0.0, 1.2, 0.0]))[0]).tolist()
+    cnn = _est([1.0, 0.0, 0.0, 0.0], None)
+    # strong support everywhere; the far-from-CNN classical poses are the wrong ones
+    classical = [_est(q_near, 400)] * 5 + [_est(q_far, 400)] * 5
+    fit = fit_rule(classical, [cnn] * 10, [1.0] * 5 + [90.0] * 5, [15.0] * 5 + [8.0] * 5)
+    assert fit.rule.max_disagreement_deg is not None and fit.share_under_10 == pytest.approx(1.0)
+    # one wrong pose in 60: the check would gain 1/60 < 2%, so the simpler rule stays
+    classical = [_est(q_near, 400)] * 59 + [_est(q_far, 400)]
+    fit = fit_rule(classical, [cnn] * 60, [1.0] * 59 + [90.0], [15.0] * 59 + [8.0])
+    assert fit.rule.max_disagreement_deg is None and fit.rule.min_inliers <= 400

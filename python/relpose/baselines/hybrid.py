@@ -18,7 +18,7 @@ import numpy as np
 from relpose import metrics
 from relpose.baselines.estimate import Estimate
 
-__all__ = ["INLIER_GRID", "DISAGREEMENT_GRID", "FitResult", "HybridRule", "combine", "fit_rule"]
+__all__ = ["INLIER_GRID", "DISAGREEMENT_GRID", "MIN_CHECK_GAIN", "FitResult", "HybridRule", "combine", "fit_rule"]
 
 INLIER_GRID = (0, 10, 15, 20, 30, 40, 50, 75, 100, 150, 200, 300, 500, 1_000_000)
 """Inlier thresholds :func:`fit_rule` tries (the last one means "always the CNN")."""
@@ -74,6 +74,11 @@ def _median(v: Sequence[float]) -> float:
     return float(np.median(np.asarray(v, dtype=np.float64)))
 
 
+MIN_CHECK_GAIN = 0.02
+"""The rotation-agreement check must raise the validation share under 10 degrees by this much
+over the best rule without it to be chosen (a guard against fitting the check to noise)."""
+
+
 def fit_rule(
     classical: Sequence[Estimate],
     cnn: Sequence[Estimate],
@@ -81,14 +86,18 @@ def fit_rule(
     cnn_roe: Sequence[float],
     inlier_grid: Sequence[int] = INLIER_GRID,
     disagreement_grid: Sequence[float | None] = DISAGREEMENT_GRID,
+    min_check_gain: float = MIN_CHECK_GAIN,
 ) -> FitResult:
     """The rule with the largest share of validation ROE <= 10 degrees (ties: lower median ROE,
-    then lower mean ROE, then the simpler rule), from estimates and their ROE (failures as 180) on validation pairs."""
+    then lower mean ROE, then the looser check), from estimates and their ROE (failures as 180)
+    on validation pairs. A rule with the rotation-agreement check wins only if it beats the best
+    rule without one by ``min_check_gain`` in that share."""
     n = len(classical)
     if n == 0 or not (len(cnn) == len(classical_roe) == len(cnn_roe) == n):
         raise ValueError(f"fit_rule needs equally many non-zero validation estimates, got {n}, {len(cnn)}, {len(classical_roe)}, {len(cnn_roe)}")
     table = []
-    best: tuple[tuple[float, float, float, int], HybridRule, float, float] | None = None
+    Best = tuple[tuple[float, float, float, int], HybridRule, float, float]
+    best: dict[bool, Best] = {}
     for k, limit in enumerate(disagreement_grid):
         for min_inliers in inlier_grid:
             rule = HybridRule(min_inliers, limit)
@@ -98,8 +107,12 @@ def fit_rule(
             mean = float(np.mean(roe))
             table.append({"min_inliers": min_inliers, "max_disagreement_deg": limit, "share_under_10": share, "median_roe_deg": median, "mean_roe_deg": mean})
             score = (share, -median, -mean, -k)
-            if best is None or score > best[0]:
-                best = (score, rule, share, median)
-    if best is None:
+            checked = limit is not None
+            if checked not in best or score > best[checked][0]:
+                best[checked] = (score, rule, share, median)
+    if not best:
         raise ValueError("fit_rule needs non-empty grids")
-    return FitResult(rule=best[1], share_under_10=best[2], median_roe_deg=best[3], table=table)
+    chosen = best.get(False)
+    if chosen is None or (True in best and best[True][2] >= chosen[2] + min_check_gain):
+        chosen = best[True]
+    return FitResult(rule=chosen[1], share_under_10=chosen[2], median_roe_deg=chosen[3], table=table)
