@@ -267,7 +267,7 @@ def _parser() -> argparse.ArgumentParser:
         help="estimates file or folder of them to overlay (`relpose eval` output, or a previous report's estimates/ at the "
         "same size; a method found there is not rerun); repeatable, joined",
     )
-    p.add_argument("--blind-train-pairs", type=Path, help="pair list whose mean translation is the image-blind prior (default: leave-one-out over --pairs)")
+    p.add_argument("--blind-train-pairs", type=Path, help="pair list whose mean translation is the image-blind prior (default: for each pair, the other pairs of its scene)")
     p.add_argument(
         "--hybrid",
         help="classical method(s), comma-separated, each combined with the CNN into a hybrid (`hybrid`, or `hybrid:<method>` "
