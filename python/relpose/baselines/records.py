@@ -18,19 +18,22 @@ from relpose import metrics
 from relpose.baselines.estimate import Estimate
 
 __all__ = [
+    "CSV_COLUMNS",
     "FAILURE_DEG",
     "Pair",
     "pair_key",
     "read_estimates",
+    "read_estimates_csv",
     "read_pairs",
     "record",
+    "to_estimate",
     "write_estimates",
     "write_estimates_csv",
     "write_pairs",
 ]
 
-FAILURE_DEG = 180.0
-"""The error a failed estimate counts as, in degrees."""
+FAILURE_DEG: float = metrics.FAILURE_ERROR_DEG
+"""The error a failed estimate counts as, in degrees (the core's, 180)."""
 
 Pair = dict[str, Any]
 """One pair-list entry, as read from JSON."""
