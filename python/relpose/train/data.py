@@ -1,0 +1,294 @@
+"""Training and validation data: synthetic pairs from the core's renderer, real scenes from the
+core's dataset readers, both preprocessed by the core (``relpose._relpose.prepare_image``) so
+that training and inference see exactly the same pixels.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from relpose import _relpose
+
+
+@dataclass(frozen=True)
+class InputSpec:
+    """How an image becomes network input (mirrors the model metadata in docs/FORMATS.md)."""
+
+    width: int
+    height: int
+    resize: str = "squash"
+    shorter: int | None = None
+    mean: tuple[float, float, float] = (0.485, 0.456, 0.406)
+    std: tuple[float, float, float] = (0.229, 0.224, 0.225)
+
+    def prepare(self, image: np.ndarray, resize: str | None = None, crop_offset: tuple[int, int] | None = None) -> np.ndarray:
+        """One HxWx3 uint8 image -> float32 (3, H, W), through the Rust core."""
+        mode = resize or self.resize
+        shorter = self.shorter if mode == "shorter-crop" else None
+        if mode == "shorter-crop" and shorter is None:
+            shorter = min(self.width, self.height)
+        out = _relpose.prepare_image(
+            np.ascontiguousarray(image),
+            self.width,
+            self.height,
+            resize=mode,
+            shorter=shorter,
+            mean=list(self.mean),
+            std=list(self.std),
+            crop_offset=crop_offset,
+        )
+        return np.asarray(out, dtype=np.float32)
+
+
+@dataclass(frozen=True)
+class SynthSource:
+    """One kind of synthetic pair: a scene family and a camera rig, with a sampling weight."""
+
+    family: str
+    rig: str
+    weight: float = 1.0
+
+    @property
+    def name(self) -> str:
+        """``family:rig``."""
+        return f"{self.family}:{self.rig}"
+
+
+DEFAULT_SOURCES = (
+    SynthSource("object", "dtu49", 0.5),
+    SynthSource("object", "ring", 0.25),
+    SynthSource("free", "random", 0.25),
+)
+
+
+def parse_sources(text: str) -> tuple[SynthSource, ...]:
+    """``object:dtu49:0.5,free:random:0.25`` -> sources (weight optional, default 1)."""
+    out = []
+    for item in text.split(","):
+        parts = item.strip().split(":")
+        if len(parts) not in (2, 3):
+            raise ValueError(f"source {item!r} is not family:rig[:weight]")
+        out.append(SynthSource(parts[0], parts[1], float(parts[2]) if len(parts) == 3 else 1.0))
+    if not out or sum(s.weight for s in out) <= 0:
+        raise ValueError(f"no source with a positive weight in {text!r}")
+    return tuple(out)
+
+
+def textures_dir() -> str:
+    """scikit-image's bundled sample photographs (textures of the synthetic scenes)."""
+    import skimage
+
+    return str(Path(skimage.data_dir))
+
+
+@dataclass
+class PairBatch:
+    """A batch of preprocessed pairs with ground truth (q with w >= 0, unit t)."""
+
+    image_a: torch.Tensor
+    image_b: torch.Tensor
+    q: torch.Tensor
+    t: torch.Tensor
+    textured: torch.Tensor
+    source: list[str] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return int(self.q.shape[0])
+
+
+def render_synth(
+    source: SynthSource,
+    seed: int,
+    start: int,
+    count: int,
+    render_size: tuple[int, int],
+    textureless_share: float,
+) -> dict[str, np.ndarray]:
+    """``count`` rendered pairs of ``source`` (indices ``start..start+count`` of ``seed``)."""
+    return dict(
+        _relpose.synth_pairs(
+            seed,
+            start,
+            count,
+            render_size[0],
+            render_size[1],
+            family=source.family,
+            rig=source.rig,
+            textureless_share=textureless_share,
+            textures_dir=textures_dir(),
+        )
+    )
+
+
+def to_batch(
+    raw: Sequence[tuple[SynthSource, dict[str, np.ndarray]]],
+    spec: InputSpec,
+    rng: np.random.Generator | None = None,
+    augment: bool = False,
+) -> PairBatch:
+    """Preprocess rendered pairs into a batch. With ``augment``, half of the pairs are resized by
+    ``shorter-crop`` with a random crop offset instead of ``squash`` (both images alike)."""
+    ims_a, ims_b, qs, ts, tex, names = [], [], [], [], [], []
+    for source, d in raw:
+        for i in range(len(d["q"])):
+            a, b = d["image_a"][i], d["image_b"][i]
+            mode, off = None, None
+            if augment and rng is not None and rng.random() < 0.5:
+                mode = "shorter-crop"
+                off = _random_crop_offset(a.shape, spec, rng)
+            ims_a.append(spec.prepare(a, mode, off))
+            ims_b.append(spec.prepare(b, mode, off))
+            qs.append(d["q"][i])
+            ts.append(d["t"][i])
+            tex.append(bool(d["textured"][i]) if "textured" in d else True)
+            names.append(source.name)
+    return PairBatch(
+        image_a=torch.from_numpy(np.stack(ims_a)),
+        image_b=torch.from_numpy(np.stack(ims_b)),
+        q=torch.from_numpy(np.stack(qs).astype(np.float32)),
+        t=torch.from_numpy(np.stack(ts).astype(np.float32)),
+        textured=torch.tensor(tex),
+        source=names,
+    )
+
+
+def _random_crop_offset(shape: tuple[int, ...], spec: InputSpec, rng: np.random.Generator) -> tuple[int, int]:
+    """A crop offset (x, y) inside the shorter-side-resized image."""
+    h, w = shape[0], shape[1]
+    shorter = spec.shorter or min(spec.width, spec.height)
+    scale = shorter / min(h, w)
+    rw, rh = round(w * scale), round(h * scale)
+    return int(rng.integers(0, max(rw - spec.width, 0) + 1)), int(rng.integers(0, max(rh - spec.height, 0) + 1))
+
+
+@dataclass
+class StreamState:
+    """Where the synthetic stream is: next pair index per source (saved in checkpoints)."""
+
+    next_index: dict[str, int] = field(default_factory=dict)
+    draws: int = 0
+
+
+class SynthStream:
+    """An endless, resumable stream of training batches rendered on the fly.
+
+    Each batch is made of chunks of ``chunk`` consecutive pairs of one source, the source drawn
+    by weight. Pair indices only grow, so no pair repeats and a resumed run continues where it
+    stopped. A background thread renders and preprocesses ahead of the training loop.
+    """
+
+    def __init__(
+        self,
+        sources: Sequence[SynthSource],
+        spec: InputSpec,
+        batch_size: int,
+        seed: int,
+        render_size: tuple[int, int],
+        textureless_share: float = 0.3,
+        chunk: int = 4,
+        augment: bool = True,
+        state: StreamState | None = None,
+        prefetch: int = 3,
+    ) -> None:
+        self.sources = tuple(sources)
+        self.spec = spec
+        self.batch_size = batch_size
+        self.seed = seed
+        self.render_size = render_size
+        self.textureless_share = textureless_share
+        self.chunk = max(1, min(chunk, batch_size))
+        self.augment = augment
+        self.state = state or StreamState()
+        for s in self.sources:
+            self.state.next_index.setdefault(s.name, 0)
+        self._queue: queue.Queue[tuple[PairBatch, StreamState] | BaseException] = queue.Queue(maxsize=prefetch)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.consumed = StreamState(dict(self.state.next_index), self.state.draws)
+
+    def _make(self, state: StreamState) -> PairBatch:
+        weights = np.array([s.weight for s in self.sources], dtype=np.float64)
+        weights /= weights.sum()
+        rng = np.random.default_rng([self.seed, 7919, state.draws])
+        state.draws += 1
+        raw = []
+        remaining = self.batch_size
+        while remaining > 0:
+            source = self.sources[int(rng.choice(len(self.sources), p=weights))]
+            n = min(self.chunk, remaining)
+            start = state.next_index[source.name]
+            raw.append((source, render_synth(source, self.seed, start, n, self.render_size, self.textureless_share)))
+            state.next_index[source.name] = start + n
+            remaining -= n
+        return to_batch(raw, self.spec, rng, self.augment)
+
+    def _worker(self) -> None:
+        state = StreamState(dict(self.state.next_index), self.state.draws)
+        try:
+            while not self._stop.is_set():
+                batch = self._make(state)
+                snapshot = StreamState(dict(state.next_index), state.draws)
+                while not self._stop.is_set():
+                    try:
+                        self._queue.put((batch, snapshot), timeout=0.5)
+                        break
+                    except queue.Full:
+                        continue
+        except BaseException as e:  # handed to the consumer, which re-raises it
+            self._queue.put(e)
+
+    def __iter__(self) -> Iterator[PairBatch]:
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._worker, daemon=True)
+            self._thread.start()
+        while True:
+            item = self._queue.get()
+            if isinstance(item, BaseException):
+                raise item
+            batch, snapshot = item
+            self.consumed = snapshot
+            yield batch
+
+    def close(self) -> None:
+        """Stop the background thread."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=30)
+
+
+def validation_set(
+    sources: Sequence[SynthSource],
+    spec: InputSpec,
+    pairs_per_source: int,
+    seed: int,
+    render_size: tuple[int, int],
+    textureless_share: float = 0.3,
+) -> PairBatch:
+    """Held-out synthetic pairs: another seed than training's, so other scenes; no augmentation."""
+    raw = [(s, render_synth(s, seed, 0, pairs_per_source, render_size, textureless_share)) for s in sources]
+    return to_batch(raw, spec)
+
+
+def iter_batches(batch: PairBatch, size: int) -> Iterator[PairBatch]:
+    """Consecutive slices of ``batch`` of at most ``size`` pairs."""
+    for i in range(0, len(batch), size):
+        sl = slice(i, i + size)
+        yield PairBatch(batch.image_a[sl], batch.image_b[sl], batch.q[sl], batch.t[sl], batch.textured[sl], batch.source[sl])
+
+
+def mean_translation_direction(raw: dict[str, Any] | None = None, t: np.ndarray | None = None) -> np.ndarray:
+    """Unit mean of translation directions (the image-blind baseline's translation)."""
+    arr = np.asarray(t if t is not None else raw["t"] if raw is not None else [], dtype=np.float64)
+    m = arr.mean(axis=0)
+    n = np.linalg.norm(m)
+    if not np.isfinite(n) or n == 0:
+        raise ValueError("mean translation direction undefined (no pairs or they cancel out)")
+    return m / n

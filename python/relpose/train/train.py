@@ -1,0 +1,427 @@
+"""Training loop: ``python -m relpose.train --run runs/NAME [options]``.
+
+Trains a Siamese pose network on synthetic pairs rendered on the fly (and optionally real
+scenes), with the paper's loss ``||t_hat - t|| + beta ||q_hat - q||`` and Adam. Everything lives
+in the run folder: ``config.json``, ``last.pt`` (written every few minutes and on exit; a run
+started again on the same folder resumes from it), ``best.pt`` (best validation score),
+``log.csv`` and ``curves.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from relpose.train.data import (
+    DEFAULT_SOURCES,
+    InputSpec,
+    PairBatch,
+    StreamState,
+    SynthSource,
+    SynthStream,
+    iter_batches,
+    parse_sources,
+    validation_set,
+)
+from relpose.train.losses import pose_errors_deg, pose_loss
+from relpose.train.models import EffNetLite0Branch, ModelConfig, SiamesePoseNet, build_model
+
+LOG_FIELDS = [
+    "step",
+    "pairs",
+    "elapsed_s",
+    "pairs_per_s",
+    "train_loss",
+    "val_loss",
+    "val_roe_med",
+    "val_rte_med",
+    "val_roe_med_textured",
+    "val_rte_med_textured",
+    "val_roe_med_textureless",
+    "val_rte_med_textureless",
+]
+
+VAL_SEED_OFFSET = 1_000_003
+
+
+@dataclass
+class TrainOptions:
+    """Optimisation and data options (saved with the run; a resumed run keeps them)."""
+
+    batch_size: int = 16
+    lr: float = 1e-4
+    weight_decay: float = 1e-5
+    beta: float = 10.0
+    seed: int = 0
+    sources: str = ",".join(f"{s.family}:{s.rig}:{s.weight}" for s in DEFAULT_SOURCES)
+    render_width: int = 304
+    render_height: int = 228
+    textureless_share: float = 0.3
+    augment: bool = True
+    val_pairs_per_source: int = 64
+    freeze_blocks: int = 0
+    freeze_bn: bool = True
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict."""
+        return dict(self.__dict__)
+
+
+def input_spec(config: ModelConfig) -> InputSpec:
+    """The input policy of a model (what export writes into the metadata)."""
+    return InputSpec(config.input_width, config.input_height, "squash", None, config.mean, config.std)
+
+
+def freeze(model: SiamesePoseNet, blocks: int) -> None:
+    """Stop gradients through the first ``blocks`` stages of the branch (speed, and keeps the
+    pretrained low-level filters): EfficientNet stem + ``blocks`` MBConv blocks, or the first
+    ``blocks`` AlexNet convolutions."""
+    branch = model.encoder.branch
+    if blocks <= 0:
+        return
+    if isinstance(branch, EffNetLite0Branch):
+        modules: list[nn.Module] = [branch._conv_stem, branch._bn0, *list(branch._blocks)[:blocks]]
+    else:
+        modules = list(branch.convs())[:blocks]  # type: ignore[operator]
+    for m in modules:
+        for p in m.parameters():
+            p.requires_grad_(False)
+
+
+def set_train_mode(model: SiamesePoseNet, freeze_bn: bool) -> None:
+    """Training mode, with batch norms kept in eval mode (ImageNet statistics) if asked."""
+    model.train()
+    if freeze_bn:
+        for m in model.modules():
+            if isinstance(m, nn.BatchNorm2d):
+                m.eval()
+
+
+@torch.no_grad()
+def evaluate_batch(model: SiamesePoseNet, val: PairBatch, beta: float, batch_size: int = 32) -> dict[str, float]:
+    """Validation loss and median ROE/RTE (all, textured, textureless) on held-out pairs."""
+    model.eval()
+    qs, ts, losses = [], [], []
+    for b in iter_batches(val, batch_size):
+        q, t = model(b.image_a.float(), b.image_b.float())
+        losses.append(float(pose_loss(q, t, b.q, b.t, beta)) * len(b))
+        qs.append(q.numpy())
+        ts.append(t.numpy())
+    roe, rte = pose_errors_deg(np.concatenate(qs), np.concatenate(ts), val.q.numpy(), val.t.numpy())
+    tex = val.textured.numpy()
+    out = {"val_loss": sum(losses) / len(val), "val_roe_med": float(np.median(roe)), "val_rte_med": float(np.median(rte))}
+    for name, mask in (("textured", tex), ("textureless", ~tex)):
+        out[f"val_roe_med_{name}"] = float(np.median(roe[mask])) if mask.any() else math.nan
+        out[f"val_rte_med_{name}"] = float(np.median(rte[mask])) if mask.any() else math.nan
+    return out
+
+
+def _atomic_save(obj: Any, path: Path) -> None:
+    tmp = path.with_suffix(".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    """A checkpoint written by :func:`train` (model config, weights, optimiser, progress)."""
+    return torch.load(Path(path), map_location="cpu", weights_only=False)
+
+
+def model_from_checkpoint(path: str | Path) -> SiamesePoseNet:
+    """The model of a checkpoint, in eval mode."""
+    ck = load_checkpoint(path)
+    config = ModelConfig.from_dict({**ck["config"], "pretrained": False})
+    model = build_model(config)
+    model.load_state_dict(ck["model"])
+    model.config = ModelConfig.from_dict(ck["config"])
+    return model.eval()
+
+
+def plot_curves(log_path: Path, out_path: Path) -> None:
+    """Training loss and validation medians against the step, from ``log.csv``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = list(csv.DictReader(log_path.open()))
+    if not rows:
+        return
+
+    def col(name: str) -> tuple[list[int], list[float]]:
+        xs, ys = [], []
+        for r in rows:
+            if r.get(name) not in (None, "", "nan"):
+                xs.append(int(r["step"]))
+                ys.append(float(r[name]))
+        return xs, ys
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for name in ("train_loss", "val_loss"):
+        axes[0].plot(*col(name), label=name)
+    axes[0].set_xlabel("step")
+    axes[0].set_ylabel("loss")
+    axes[0].legend()
+    for name in ("val_roe_med", "val_rte_med", "val_roe_med_textureless", "val_rte_med_textureless"):
+        axes[1].plot(*col(name), label=name)
+    axes[1].set_xlabel("step")
+    axes[1].set_ylabel("median error (deg)")
+    axes[1].legend()
+    fig.tight_layout()
+    fig.savefig(out_path, dpi=90)
+    plt.close(fig)
+
+
+def train(
+    run_dir: str | Path,
+    config: ModelConfig,
+    options: TrainOptions,
+    max_steps: int | None = None,
+    max_minutes: float | None = None,
+    checkpoint_minutes: float = 5.0,
+    val_minutes: float = 10.0,
+    val_steps: int | None = None,
+    threads: int = 2,
+    init: str | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Train (or resume) the run in ``run_dir``; returns the last validation record."""
+    torch.set_num_threads(threads)
+    run = Path(run_dir)
+    run.mkdir(parents=True, exist_ok=True)
+    last_path = run / "last.pt"
+    resumed = last_path.exists()
+    ck: dict[str, Any] | None = None
+    if resumed:
+        ck = load_checkpoint(last_path)
+        saved_config = ModelConfig.from_dict(ck["config"])
+        if saved_config != config:
+            print(f"resuming {run}: using the saved model config {saved_config.arch}", file=sys.stderr)
+        config = saved_config
+        options = TrainOptions(**ck["options"])
+    torch.manual_seed(options.seed)
+    model = build_model(ModelConfig.from_dict({**config.to_dict(), "pretrained": config.pretrained and not resumed}), init=None if resumed else init)
+    model.config = config
+    freeze(model, options.freeze_blocks)
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.Adam(params, lr=options.lr, weight_decay=options.weight_decay)
+    step, pairs, elapsed, best = 0, 0, 0.0, math.inf
+    t_sum = np.zeros(3)
+    state = StreamState()
+    if ck is not None:
+        model.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        step, pairs, elapsed, best = ck["step"], ck["pairs"], ck["elapsed_s"], ck["best_score"]
+        t_sum = np.asarray(ck["t_sum"], dtype=np.float64)
+        state = StreamState(dict(ck["stream"]["next_index"]), int(ck["stream"]["draws"]))
+        torch.set_rng_state(ck["torch_rng"])
+    (run / "config.json").write_text(json.dumps({"model": config.to_dict(), "options": options.to_dict()}, indent=2))
+
+    spec = input_spec(config)
+    sources: tuple[SynthSource, ...] = parse_sources(options.sources)
+    render = (options.render_width, options.render_height)
+    val = validation_set(sources, spec, options.val_pairs_per_source, options.seed + VAL_SEED_OFFSET, render, options.textureless_share)
+    stream = SynthStream(sources, spec, options.batch_size, options.seed, render, options.textureless_share, augment=options.augment, state=state)
+
+    log_path = run / "log.csv"
+    new_log = not log_path.exists()
+    log_file = log_path.open("a", newline="")
+    writer = csv.DictWriter(log_file, fieldnames=LOG_FIELDS)
+    if new_log:
+        writer.writeheader()
+
+    stop = {"flag": False}
+
+    def _on_signal(signum: int, _frame: Any) -> None:
+        stop["flag"] = True
+
+    old_handlers = {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGINT)} if _main_thread() else {}
+
+    def checkpoint(path: Path) -> None:
+        _atomic_save(
+            {
+                "config": config.to_dict(),
+                "options": options.to_dict(),
+                "model": model.state_dict(),
+                "optimizer": opt.state_dict(),
+                "step": step,
+                "pairs": pairs,
+                "elapsed_s": elapsed,
+                "best_score": best,
+                "t_sum": t_sum.tolist(),
+                "stream": {"next_index": stream.consumed.next_index, "draws": stream.consumed.draws},
+                "torch_rng": torch.get_rng_state(),
+            },
+            path,
+        )
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=max_steps, initial=step, unit="step", mininterval=5 if sys.stderr.isatty() else 60, dynamic_ncols=True)
+    start_wall = time.monotonic()
+    elapsed_base = elapsed
+    last_ck = last_val = start_wall
+    window_loss, window_n, window_pairs, window_t = 0.0, 0, 0, time.monotonic()
+    record: dict[str, Any] = {}
+    try:
+        for batch in stream:
+            set_train_mode(model, options.freeze_bn)
+            q, t = model(batch.image_a, batch.image_b)
+            loss = pose_loss(q, t, batch.q, batch.t, options.beta)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            step += 1
+            pairs += len(batch)
+            t_sum += batch.t.double().sum(0).numpy()
+            window_loss += float(loss)
+            window_n += 1
+            window_pairs += len(batch)
+            now = time.monotonic()
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(loss=f"{float(loss):.3f}")
+            done = (max_steps is not None and step >= max_steps) or (
+                max_minutes is not None and now - start_wall >= max_minutes * 60
+            ) or stop["flag"]
+            due_val = (val_steps is not None and step % val_steps == 0) or (
+                val_steps is None and now - last_val >= val_minutes * 60
+            )
+            if due_val or done:
+                elapsed = elapsed_base + (now - start_wall)
+                rate = window_pairs / max(now - window_t, 1e-9)
+                record = {"step": step, "pairs": pairs, "elapsed_s": round(elapsed, 1), "pairs_per_s": round(rate, 2), "train_loss": window_loss / max(window_n, 1)}
+                record.update(evaluate_batch(model, val, options.beta))
+                writer.writerow({k: (f"{v:.5g}" if isinstance(v, float) else v) for k, v in record.items()})
+                log_file.flush()
+                score = record["val_roe_med"] + record["val_rte_med"]
+                if score < best:
+                    best = score
+                    checkpoint(run / "best.pt")
+                plot_curves(log_path, run / "curves.png")
+                if bar is not None:
+                    bar.write(
+                        f"step {step}: train {record['train_loss']:.3f} val {record['val_loss']:.3f} "
+                        f"ROE {record['val_roe_med']:.2f} RTE {record['val_rte_med']:.2f} ({rate:.1f} pairs/s)"
+                    )
+                window_loss, window_n, window_pairs = 0.0, 0, 0
+                window_t = last_val = time.monotonic()
+            if done or time.monotonic() - last_ck >= checkpoint_minutes * 60:
+                elapsed = elapsed_base + (time.monotonic() - start_wall)
+                checkpoint(last_path)
+                last_ck = time.monotonic()
+            if done:
+                break
+    finally:
+        stream.close()
+        log_file.close()
+        if bar is not None:
+            bar.close()
+        for s, h in old_handlers.items():
+            signal.signal(s, h)
+    return record
+
+
+def _main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """Command-line options of ``python -m relpose.train``."""
+    d, o = ModelConfig(), TrainOptions()
+    p = argparse.ArgumentParser(prog="python -m relpose.train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--run", required=True, help="run folder (resumed if it holds last.pt)")
+    p.add_argument("--branch", default=d.branch, help="cnnA, cnnB, cnnAspp, cnnBspp, effnet16, effnet32")
+    p.add_argument("--head", default=d.head, help="linear (the paper's), mlp, corr")
+    p.add_argument("--plan", default=d.plan, help="AlexNet channel plan: paper or torchvision")
+    p.add_argument("--init", default=None, help="local AlexNet weights (state dict or .npz) for the AlexNet branches")
+    p.add_argument("--width", type=int, default=d.input_width, help="network input width")
+    p.add_argument("--height", type=int, default=d.input_height, help="network input height")
+    p.add_argument("--reduce", type=int, default=d.reduce, help="channels after the per-image 1x1 reduction (mlp, corr)")
+    p.add_argument("--hidden", type=int, default=d.hidden, help="hidden units of the mlp/corr heads")
+    p.add_argument("--no-pretrained", action="store_true", help="random EfficientNet weights")
+    p.add_argument("--dynamic-input", action="store_true", help="SPP models: export for any input size")
+    p.add_argument("--batch-size", type=int, default=o.batch_size)
+    p.add_argument("--lr", type=float, default=o.lr)
+    p.add_argument("--weight-decay", type=float, default=o.weight_decay)
+    p.add_argument("--beta", type=float, default=o.beta, help="weight of the rotation term")
+    p.add_argument("--seed", type=int, default=o.seed)
+    p.add_argument("--sources", default=o.sources, help="synthetic mix family:rig:weight,...")
+    p.add_argument("--render-size", default=f"{o.render_width}x{o.render_height}", help="WxH the scenes are rendered at")
+    p.add_argument("--textureless-share", type=float, default=o.textureless_share)
+    p.add_argument("--no-augment", action="store_true", help="squash only, no random shorter-side crops")
+    p.add_argument("--val-pairs", type=int, default=o.val_pairs_per_source, help="validation pairs per source")
+    p.add_argument("--freeze-blocks", type=int, default=o.freeze_blocks, help="frozen leading blocks of the branch")
+    p.add_argument("--train-bn", action="store_true", help="update batch-norm statistics (default: frozen)")
+    p.add_argument("--steps", type=int, default=None, help="stop after this many steps in total")
+    p.add_argument("--minutes", type=float, default=None, help="stop after this many minutes in this session")
+    p.add_argument("--checkpoint-minutes", type=float, default=5.0)
+    p.add_argument("--val-minutes", type=float, default=10.0)
+    p.add_argument("--val-steps", type=int, default=None, help="validate every N steps instead of every --val-minutes")
+    p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    p.add_argument("--no-progress", action="store_true")
+    return p.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``python -m relpose.train``."""
+    a = parse_args(argv)
+    rw, rh = (int(v) for v in a.render_size.lower().split("x"))
+    config = ModelConfig(
+        branch=a.branch,
+        head=a.head,
+        plan=a.plan,
+        input_width=a.width,
+        input_height=a.height,
+        reduce=a.reduce,
+        hidden=a.hidden,
+        pretrained=not a.no_pretrained,
+        dynamic_input=a.dynamic_input,
+    )
+    options = TrainOptions(
+        batch_size=a.batch_size,
+        lr=a.lr,
+        weight_decay=a.weight_decay,
+        beta=a.beta,
+        seed=a.seed,
+        sources=a.sources,
+        render_width=rw,
+        render_height=rh,
+        textureless_share=a.textureless_share,
+        augment=not a.no_augment,
+        val_pairs_per_source=a.val_pairs,
+        freeze_blocks=a.freeze_blocks,
+        freeze_bn=not a.train_bn,
+    )
+    record = train(
+        a.run,
+        config,
+        options,
+        max_steps=a.steps,
+        max_minutes=a.minutes,
+        checkpoint_minutes=a.checkpoint_minutes,
+        val_minutes=a.val_minutes,
+        val_steps=a.val_steps,
+        threads=a.threads,
+        init=a.init,
+        progress=not a.no_progress,
+    )
+    print(json.dumps(record))
+    return 0
