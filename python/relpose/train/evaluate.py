@@ -140,8 +140,10 @@ def pair_list_set(name: str, pairs: Sequence[dict[str, Any]], base: Path | None 
 
 def scene_set(path: Path, min_overlap: float) -> EvalSet:
     """Frustum-overlap pairs of a dataset folder the core reads."""
-    pairs = _relpose.scene_pairs(str(path), min_overlap=min_overlap)
-    return pair_list_set(path.name, [dict(p) for p in pairs])
+    from relpose import datasets
+
+    scene = datasets.load(path)
+    return pair_list_set(scene.name, [dict(p) for p in scene.pairs(min_overlap=min_overlap)])
 
 
 @dataclass

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from relpose import _relpose
+from relpose import metrics
 
 
 def pose_loss(
@@ -22,8 +22,6 @@ def pose_errors_deg(
     q_est: np.ndarray, t_est: np.ndarray, q_gt: np.ndarray, t_gt: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per-pair ROE and RTE in degrees, computed by the core's metrics."""
-    roe = np.array([_relpose.rotation_error_deg(list(map(float, a)), list(map(float, b))) for a, b in zip(q_est, q_gt)])
-    rte = np.array(
-        [_relpose.translation_angle_error_deg(list(map(float, a)), list(map(float, b))) for a, b in zip(t_est, t_gt)]
-    )
-    return roe, rte
+    roe = metrics.rotation_errors_deg(np.asarray(q_est, dtype=np.float64), np.asarray(q_gt, dtype=np.float64))
+    rte = metrics.translation_angle_errors_deg(np.asarray(t_est, dtype=np.float64), np.asarray(t_gt, dtype=np.float64))
+    return np.asarray(roe), np.asarray(rte)

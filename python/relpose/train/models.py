@@ -203,14 +203,20 @@ class AlexBranch(nn.Module):
         """The five convolutions in order."""
         return [self.conv1, self.conv2, self.conv3, self.conv4, self.conv5]
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = self.pool1(F.relu(self.conv1(x)))
-        x = self.pool2(F.relu(self.conv2(x)))
-        x = F.relu(self.conv3(x))
-        x = F.relu(self.conv4(x))
-        x = F.relu(self.conv5(x))
-        if self.pool5 is not None:
-            x = self.pool5(x)
+    #: Number of stages :meth:`forward` can start or stop at (one per convolution).
+    stages = 5
+
+    def forward(self, x: torch.Tensor, start: int = 0, stop: int | None = None) -> torch.Tensor:
+        """Stages ``start..stop`` (stage i = conv i+1 with its ReLU and pooling); all by default."""
+        stop = self.stages if stop is None else stop
+        for i in range(start, stop):
+            x = F.relu(self.convs()[i](x))
+            if i == 0:
+                x = self.pool1(x)
+            elif i == 1:
+                x = self.pool2(x)
+            elif i == 4 and self.pool5 is not None:
+                x = self.pool5(x)
         return x
 
 
@@ -346,9 +352,16 @@ class EffNetLite0Branch(nn.Module):
         self._blocks = nn.ModuleList(blocks)
         self.out_channels = cin
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = F.relu6(self._bn0(self._conv_stem(x)))
-        for block in self._blocks:
+    @property
+    def stages(self) -> int:
+        """Number of stages :meth:`forward` can start or stop at (one per MBConv block)."""
+        return len(self._blocks)
+
+    def forward(self, x: torch.Tensor, start: int = 0, stop: int | None = None) -> torch.Tensor:
+        """Blocks ``start..stop`` (the stem runs when ``start`` is 0); all by default."""
+        if start == 0:
+            x = F.relu6(self._bn0(self._conv_stem(x)))
+        for block in list(self._blocks)[start:stop]:
             x = block(x)
         return x
 
@@ -416,12 +429,22 @@ class Encoder(nn.Module):
         else:
             self.embedding_shape = (c, h, w)
 
-    def forward(self, image: torch.Tensor) -> torch.Tensor:
+    def trunk(self, image: torch.Tensor, stop: int) -> torch.Tensor:
+        """The branch's first ``stop`` stages (what a training run may cache)."""
+        self._check_size(image)
+        return self.branch(image, 0, stop)
+
+    def _check_size(self, image: torch.Tensor) -> None:
         if not torch.jit.is_tracing() and not torch.onnx.is_in_onnx_export() and not self.config.dynamic_input:
             expected = (self.config.input_height, self.config.input_width)
             if tuple(image.shape[-2:]) != expected:
                 raise ValueError(f"the encoder takes {expected[1]}x{expected[0]} images, got {image.shape[-1]}x{image.shape[-2]}")
-        x = self.branch(image)
+
+    def forward(self, image: torch.Tensor, start: int = 0) -> torch.Tensor:
+        """Embedding of images (``start`` 0) or of trunk features after ``start`` stages."""
+        if start == 0:
+            self._check_size(image)
+        x = self.branch(image, start)
         if self.spp is not None:
             return self.spp(x)
         if self.reduce is not None:
@@ -525,14 +548,15 @@ class SiamesePoseNet(nn.Module):
         elif config.pretrained and isinstance(self.encoder.branch, EffNetLite0Branch):
             load_effnet_weights(self.encoder.branch)
 
-    def raw(self, image_a: torch.Tensor, image_b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Raw head outputs for a batch of pairs (both images in one encoder pass)."""
+    def raw(self, image_a: torch.Tensor, image_b: torch.Tensor, start: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+        """Raw head outputs for a batch of pairs (both images in one encoder pass); with
+        ``start`` > 0 the inputs are trunk features after that many branch stages."""
         n = image_a.shape[0]
-        e = self.encoder(torch.cat([image_a, image_b], dim=0))
+        e = self.encoder(torch.cat([image_a, image_b], dim=0), start)
         return self.head(e[:n], e[n:])
 
-    def forward(self, image_a: torch.Tensor, image_b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        q, t = self.raw(image_a, image_b)
+    def forward(self, image_a: torch.Tensor, image_b: torch.Tensor, start: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+        q, t = self.raw(image_a, image_b, start)
         return normalise_pose(q, t)
 
 

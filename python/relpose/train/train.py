@@ -19,12 +19,14 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
 
+from relpose.train.cache import FeaturePool
 from relpose.train.data import (
     DEFAULT_SOURCES,
     InputSpec,
@@ -74,6 +76,9 @@ class TrainOptions:
     val_pairs_per_source: int = 64
     freeze_blocks: int = 0
     freeze_bn: bool = True
+    cache_blocks: int = 0
+    pool_pairs: int = 20000
+    reuse: int = 4
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict."""
@@ -111,12 +116,13 @@ def set_train_mode(model: SiamesePoseNet, freeze_bn: bool) -> None:
 
 
 @torch.no_grad()
-def evaluate_batch(model: SiamesePoseNet, val: PairBatch, beta: float, batch_size: int = 32) -> dict[str, float]:
-    """Validation loss and median ROE/RTE (all, textured, textureless) on held-out pairs."""
+def evaluate_batch(model: SiamesePoseNet, val: PairBatch, beta: float, batch_size: int = 32, start: int = 0) -> dict[str, float]:
+    """Validation loss and median ROE/RTE (all, textured, textureless) on held-out pairs
+    (images, or trunk features after ``start`` branch stages)."""
     model.eval()
     qs, ts, losses = [], [], []
     for b in iter_batches(val, batch_size):
-        q, t = model(b.image_a.float(), b.image_b.float())
+        q, t = model(b.image_a.float(), b.image_b.float(), start)
         losses.append(float(pose_loss(q, t, b.q, b.t, beta)) * len(b))
         qs.append(q.numpy())
         ts.append(t.numpy())
@@ -215,7 +221,7 @@ def train(
     torch.manual_seed(options.seed)
     model = build_model(ModelConfig.from_dict({**config.to_dict(), "pretrained": config.pretrained and not resumed}), init=None if resumed else init)
     model.config = config
-    freeze(model, options.freeze_blocks)
+    freeze(model, max(options.freeze_blocks, options.cache_blocks))
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.Adam(params, lr=options.lr, weight_decay=options.weight_decay)
     step, pairs, elapsed, best = 0, 0, 0.0, math.inf
@@ -235,6 +241,25 @@ def train(
     render = (options.render_width, options.render_height)
     val = validation_set(sources, spec, options.val_pairs_per_source, options.seed + VAL_SEED_OFFSET, render, options.textureless_share)
     stream = SynthStream(sources, spec, options.batch_size, options.seed, render, options.textureless_share, augment=options.augment, state=state)
+    start_stage = options.cache_blocks
+    pool: FeaturePool | None = None
+    if start_stage > 0:
+        pool = FeaturePool(model, start_stage, options.pool_pairs, run / "cache")
+        loaded = pool.load()
+        if loaded:
+            print(f"feature pool refilled with {loaded} cached pairs", file=sys.stderr)
+        val = pool.to_features(val)
+    sample_rng = np.random.default_rng([options.seed, 104729, step])
+
+    def batches() -> Iterator[tuple[PairBatch, PairBatch | None]]:
+        """(batch to step on, newly rendered batch or None)."""
+        for new in stream:
+            if pool is None:
+                yield new, new
+                continue
+            pool.add(new)
+            for r in range(max(1, options.reuse)):
+                yield pool.sample(options.batch_size, sample_rng), (new if r == 0 else None)
 
     log_path = run / "log.csv"
     new_log = not log_path.exists()
@@ -279,23 +304,25 @@ def train(
     window_loss, window_n, window_pairs, window_t = 0.0, 0, 0, time.monotonic()
     record: dict[str, Any] = {}
     try:
-        for batch in stream:
+        for batch, new in batches():
             set_train_mode(model, options.freeze_bn)
-            q, t = model(batch.image_a, batch.image_b)
+            q, t = model(batch.image_a, batch.image_b, start_stage)
             loss = pose_loss(q, t, batch.q, batch.t, options.beta)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
             step += 1
-            pairs += len(batch)
-            t_sum += batch.t.double().sum(0).numpy()
-            window_loss += float(loss)
+            if new is not None:
+                pairs += len(new)
+                t_sum += new.t.double().sum(0).numpy()
+                window_pairs += len(new)
+            loss_value = float(loss.detach())
+            window_loss += loss_value
             window_n += 1
-            window_pairs += len(batch)
             now = time.monotonic()
             if bar is not None:
                 bar.update(1)
-                bar.set_postfix(loss=f"{float(loss):.3f}")
+                bar.set_postfix(loss=f"{loss_value:.3f}")
             done = (max_steps is not None and step >= max_steps) or (
                 max_minutes is not None and now - start_wall >= max_minutes * 60
             ) or stop["flag"]
@@ -306,7 +333,7 @@ def train(
                 elapsed = elapsed_base + (now - start_wall)
                 rate = window_pairs / max(now - window_t, 1e-9)
                 record = {"step": step, "pairs": pairs, "elapsed_s": round(elapsed, 1), "pairs_per_s": round(rate, 2), "train_loss": window_loss / max(window_n, 1)}
-                record.update(evaluate_batch(model, val, options.beta))
+                record.update(evaluate_batch(model, val, options.beta, start=start_stage))
                 writer.writerow({k: (f"{v:.5g}" if isinstance(v, float) else v) for k, v in record.items()})
                 log_file.flush()
                 score = record["val_roe_med"] + record["val_rte_med"]
@@ -322,6 +349,8 @@ def train(
                 window_loss, window_n, window_pairs = 0.0, 0, 0
                 window_t = last_val = time.monotonic()
             if done or time.monotonic() - last_ck >= checkpoint_minutes * 60:
+                if pool is not None:
+                    pool.flush()
                 elapsed = elapsed_base + (time.monotonic() - start_wall)
                 checkpoint(last_path)
                 last_ck = time.monotonic()
@@ -370,6 +399,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--val-pairs", type=int, default=o.val_pairs_per_source, help="validation pairs per source")
     p.add_argument("--freeze-blocks", type=int, default=o.freeze_blocks, help="frozen leading blocks of the branch")
     p.add_argument("--train-bn", action="store_true", help="update batch-norm statistics (default: frozen)")
+    p.add_argument("--cache-blocks", type=int, default=o.cache_blocks, help="freeze and cache the first N branch stages (0: off)")
+    p.add_argument("--pool-pairs", type=int, default=o.pool_pairs, help="cached pairs kept (with --cache-blocks)")
+    p.add_argument("--reuse", type=int, default=o.reuse, help="steps per newly rendered batch (with --cache-blocks)")
     p.add_argument("--steps", type=int, default=None, help="stop after this many steps in total")
     p.add_argument("--minutes", type=float, default=None, help="stop after this many minutes in this session")
     p.add_argument("--checkpoint-minutes", type=float, default=5.0)
@@ -409,6 +441,9 @@ def main(argv: list[str] | None = None) -> int:
         val_pairs_per_source=a.val_pairs,
         freeze_blocks=a.freeze_blocks,
         freeze_bn=not a.train_bn,
+        cache_blocks=a.cache_blocks,
+        pool_pairs=a.pool_pairs,
+        reuse=a.reuse,
     )
     record = train(
         a.run,

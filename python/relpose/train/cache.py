@@ -1,0 +1,113 @@
+"""A pool of cached trunk features, so a frozen pretrained trunk runs once per rendered pair.
+
+With ``--cache-blocks K`` the first K stages of the branch are frozen; each new pair is rendered,
+preprocessed and pushed through those stages once, its features (float16) go into a pool that
+keeps the most recent ``capacity`` pairs, and the optimiser steps on minibatches drawn from the
+pool (``--reuse`` steps per new batch). Features are also written to ``cache/`` in the run
+folder in shards, so a resumed run starts with its pool refilled.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from relpose.train.data import PairBatch
+from relpose.train.models import SiamesePoseNet
+
+
+class FeaturePool:
+    """Most recent ``capacity`` pairs as trunk features after ``stop`` branch stages."""
+
+    def __init__(self, model: SiamesePoseNet, stop: int, capacity: int, directory: Path | None, shard_pairs: int = 256) -> None:
+        self.model = model
+        self.stop = stop
+        self.capacity = capacity
+        self.directory = directory
+        self.shard_pairs = shard_pairs
+        self.size = 0
+        self._next = 0
+        self._fa: torch.Tensor | None = None
+        self._fb: torch.Tensor | None = None
+        self._q = torch.zeros(capacity, 4)
+        self._t = torch.zeros(capacity, 3)
+        self._tex = torch.zeros(capacity, dtype=torch.bool)
+        self._pending: list[dict[str, np.ndarray]] = []
+        if directory is not None:
+            directory.mkdir(parents=True, exist_ok=True)
+
+    @torch.no_grad()
+    def features(self, images: torch.Tensor, batch: int = 32) -> torch.Tensor:
+        """Trunk features of preprocessed images (float16)."""
+        was = self.model.training
+        self.model.eval()
+        out = [self.model.encoder.trunk(images[i : i + batch].float(), self.stop).half() for i in range(0, len(images), batch)]
+        self.model.train(was)
+        return torch.cat(out)
+
+    def to_features(self, batch: PairBatch) -> PairBatch:
+        """The same pairs with images replaced by trunk features."""
+        return PairBatch(self.features(batch.image_a), self.features(batch.image_b), batch.q, batch.t, batch.textured, batch.source)
+
+    def _put(self, fa: torch.Tensor, fb: torch.Tensor, q: torch.Tensor, t: torch.Tensor, tex: torch.Tensor) -> None:
+        if self._fa is None:
+            self._fa = torch.zeros(self.capacity, *fa.shape[1:], dtype=torch.float16)
+            self._fb = torch.zeros(self.capacity, *fb.shape[1:], dtype=torch.float16)
+        assert self._fb is not None
+        for i in range(len(q)):
+            j = self._next
+            self._fa[j], self._fb[j], self._q[j], self._t[j], self._tex[j] = fa[i], fb[i], q[i], t[i], tex[i]
+            self._next = (j + 1) % self.capacity
+            self.size = min(self.size + 1, self.capacity)
+
+    def add(self, batch: PairBatch) -> None:
+        """Encode a batch of new pairs and add them (the oldest drop out when full)."""
+        f = self.to_features(batch)
+        self._put(f.image_a, f.image_b, f.q, f.t, f.textured)
+        if self.directory is not None:
+            self._pending.append(
+                {"fa": f.image_a.numpy(), "fb": f.image_b.numpy(), "q": f.q.numpy(), "t": f.t.numpy(), "textured": f.textured.numpy()}
+            )
+            if sum(len(p["q"]) for p in self._pending) >= self.shard_pairs:
+                self.flush()
+
+    def flush(self) -> None:
+        """Write pending features to a new shard."""
+        if self.directory is None or not self._pending:
+            return
+        arrays = {k: np.concatenate([p[k] for p in self._pending]) for k in self._pending[0]}
+        index = len(list(self.directory.glob("shard_*.npz")))
+        path = self.directory / f"shard_{index:06d}.npz"
+        tmp = path.with_name(path.stem + ".tmp.npz")
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+        self._pending = []
+
+    def load(self) -> int:
+        """Refill from the shards on disk (newest ``capacity`` pairs); returns the pairs loaded."""
+        if self.directory is None:
+            return 0
+        shards = sorted(self.directory.glob("shard_*.npz"))
+        chosen: list[Path] = []
+        total = 0
+        for path in reversed(shards):
+            with np.load(path) as z:
+                n = len(z["q"])
+            chosen.insert(0, path)
+            total += n
+            if total >= self.capacity:
+                break
+        for path in chosen:
+            with np.load(path) as z:
+                self._put(torch.from_numpy(z["fa"]), torch.from_numpy(z["fb"]), torch.from_numpy(z["q"]), torch.from_numpy(z["t"]), torch.from_numpy(z["textured"]))
+        return min(total, self.capacity)
+
+    def sample(self, n: int, rng: np.random.Generator) -> PairBatch:
+        """``n`` pairs drawn uniformly from the pool (as float32 features)."""
+        if self.size == 0 or self._fa is None or self._fb is None:
+            raise RuntimeError("the feature pool is empty")
+        idx = torch.from_numpy(rng.integers(0, self.size, size=n))
+        return PairBatch(self._fa[idx].float(), self._fb[idx].float(), self._q[idx], self._t[idx], self._tex[idx], [])

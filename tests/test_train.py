@@ -1,0 +1,237 @@
+"""Tests of relpose.train: the paper's architectures, SPP, weight loading, training, export."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("onnx")
+
+from relpose import _relpose  # noqa: E402
+from relpose.train import models  # noqa: E402
+from relpose.train.export import check_parity, config_from_metadata, export_model, read_metadata  # noqa: E402
+from relpose.train.models import InputTooSmallError, ModelConfig, build_model  # noqa: E402
+
+HAS_SYNTH = hasattr(_relpose, "synth_pairs")
+HAS_PREPROCESS = hasattr(_relpose, "prepare_image")
+needs_synth = pytest.mark.skipif(not (HAS_SYNTH and HAS_PREPROCESS), reason="core built without synth/preprocess bindings")
+
+
+@pytest.fixture(autouse=True)
+def _threads() -> None:
+    torch.set_num_threads(2)
+    torch.manual_seed(0)
+
+
+def test_spp_bins_follow_the_paper() -> None:
+    assert models.spp_bin(13, 13) == (1, 1)
+    assert models.spp_bin(13, 6) == (3, 2)
+    assert models.spp_bin(13, 2) == (7, 6)
+    assert models.spp_bin(20, 3) == (7, 6)
+    with pytest.raises(InputTooSmallError):
+        models.spp_bin(5, 6)
+
+
+def test_spp_pools_max_over_bins_per_axis() -> None:
+    spp = models.SpatialPyramidPool((1, 2))
+    x = torch.arange(5 * 7, dtype=torch.float32).reshape(1, 1, 5, 7)
+    y = spp(x)[0]
+    # level 1: global max; level 2: rows window 3 stride 2 -> [0:3], [2:5]; cols window 4 stride 3 -> [0:4], [3:7]
+    assert y[0] == 34
+    assert y[1:].tolist() == [x[0, 0, 0:3, 0:4].max(), x[0, 0, 0:3, 3:7].max(), x[0, 0, 2:5, 0:4].max(), x[0, 0, 2:5, 3:7].max()]
+
+
+@pytest.mark.parametrize(
+    ("branch", "shape"),
+    [("cnnA", (256, 6, 6)), ("cnnB", (256, 13, 13)), ("cnnAspp", (256 * 50,)), ("cnnBspp", (256 * 219,))],
+)
+def test_paper_architectures(branch: str, shape: tuple[int, ...]) -> None:
+    net = build_model(ModelConfig(branch=branch, head="linear", pretrained=False))
+    assert net.encoder.embedding_shape == shape
+    convs = net.encoder.branch.convs()
+    assert [tuple(c.weight.shape[:2]) for c in convs] == [(96, 3), (256, 96), (384, 256), (384, 384), (256, 384)]
+    assert [(c.kernel_size[0], c.stride[0], c.padding[0]) for c in convs] == [(11, 4, 0), (5, 1, 2), (3, 1, 1), (3, 1, 1), (3, 1, 1)]
+    x = torch.randn(2, 3, 227, 227)
+    q, t = net(x, x.flip(0))
+    assert q.shape == (2, 4) and t.shape == (2, 3)
+    assert torch.allclose(q.norm(dim=1), torch.ones(2)) and bool((q[:, 0] >= 0).all())
+    assert net.head.fc_q.in_features == 2 * int(np.prod(shape))
+
+
+def test_spp_model_takes_any_size_and_rejects_tiny_inputs() -> None:
+    net = build_model(ModelConfig(branch="cnnBspp", head="linear", pretrained=False, dynamic_input=True)).eval()
+    with torch.no_grad():
+        a = net.encoder(torch.randn(1, 3, 227, 227))
+        b = net.encoder(torch.randn(1, 3, 260, 331))
+    assert a.shape == b.shape
+    with pytest.raises(InputTooSmallError, match="smaller than the finest SPP level"):
+        net.encoder(torch.randn(1, 3, 150, 300))
+
+
+def _interaction(net: models.SiamesePoseNet) -> float:
+    """|f(a,b) - f(a,b') - f(a',b) + f(a',b')|: zero for a sum of per-image terms."""
+    g = torch.Generator().manual_seed(1)
+    ea, ea2, eb, eb2 = (torch.rand(1, *net.encoder.embedding_shape, generator=g) for _ in range(4))
+    with torch.no_grad():
+        terms = [torch.cat(net.head(x, y), dim=1) for x, y in ((ea, eb), (ea, eb2), (ea2, eb), (ea2, eb2))]
+    return float((terms[0] - terms[1] - terms[2] + terms[3]).abs().max())
+
+
+def test_paper_head_has_no_interaction_and_the_variants_do() -> None:
+    assert _interaction(build_model(ModelConfig(branch="cnnA", head="linear", pretrained=False))) < 1e-5
+    assert _interaction(build_model(ModelConfig(branch="cnnA", head="mlp", pretrained=False))) > 1e-4
+    assert _interaction(build_model(ModelConfig(branch="cnnB", head="corr", pretrained=False))) > 1e-4
+
+
+def test_alexnet_init_torchvision_plan(tmp_path: Path) -> None:
+    shapes = [(64, 3, 11, 11), (192, 64, 5, 5), (384, 192, 3, 3), (256, 384, 3, 3), (256, 256, 3, 3)]
+    state = {}
+    for i, s in zip((0, 3, 6, 8, 10), shapes):
+        state[f"features.{i}.weight"] = torch.randn(s)
+        state[f"features.{i}.bias"] = torch.randn(s[0])
+    state["classifier.1.weight"] = torch.randn(10, 9216)
+    path = tmp_path / "alexnet.pth"
+    torch.save(state, path)
+    net = build_model(ModelConfig(branch="cnnB", head="linear", plan="torchvision"), init=path)
+    assert torch.equal(net.encoder.branch.conv4.weight, state["features.8.weight"])
+    assert torch.equal(net.encoder.branch.conv1.bias, state["features.0.bias"])
+    with pytest.raises(ValueError, match="plan"):
+        build_model(ModelConfig(branch="cnnB", head="linear", plan="paper"), init=path)
+
+
+def test_alexnet_init_grouped_caffe_weights_become_block_diagonal(tmp_path: Path) -> None:
+    shapes = [(96, 3, 11, 11), (256, 48, 5, 5), (384, 256, 3, 3), (384, 192, 3, 3), (256, 192, 3, 3)]
+    arrays = {}
+    for i, s in enumerate(shapes):
+        arrays[f"conv{i + 1}_w"] = np.random.default_rng(i).standard_normal(s).astype(np.float32)
+        arrays[f"conv{i + 1}_b"] = np.zeros(s[0], np.float32)
+    path = tmp_path / "hybridcnn.npz"
+    np.savez(path, **arrays)
+    net = build_model(ModelConfig(branch="cnnBspp", head="linear", plan="paper"), init=path)
+    w2 = net.encoder.branch.conv2.weight.detach().numpy()
+    assert np.array_equal(w2[:128, :48], arrays["conv2_w"][:128])
+    assert np.array_equal(w2[128:, 48:], arrays["conv2_w"][128:])
+    assert not w2[:128, 48:].any() and not w2[128:, :48].any()
+    # the dense weight computes exactly the grouped convolution
+    x = torch.randn(1, 96, 9, 9)
+    grouped = torch.nn.functional.conv2d(x, torch.from_numpy(arrays["conv2_w"]), padding=2, groups=2)
+    dense = torch.nn.functional.conv2d(x, net.encoder.branch.conv2.weight, padding=2)
+    assert torch.allclose(grouped, dense, atol=1e-4)
+
+
+def test_effnet_lite0_branch_reproduces_imagenet_classification() -> None:
+    """Our Lite0 definition with the shipped weights recognises scikit-image's cat photo."""
+    from skimage import data, transform
+
+    branch = models.EffNetLite0Branch(32)
+    assert models.load_effnet_weights(branch) > 200
+    state = torch.load(models.effnet_weights_path(), map_location="cpu", weights_only=True)
+    head = torch.nn.Conv2d(320, 1280, 1, bias=False)
+    head.weight.data = state["_conv_head.weight"]
+    bn = torch.nn.BatchNorm2d(1280, eps=1e-3)
+    bn.load_state_dict({k[len("_bn1.") :]: v for k, v in state.items() if k.startswith("_bn1.")})
+    fc = torch.nn.Linear(1280, 1000)
+    fc.weight.data, fc.bias.data = state["_fc.weight"], state["_fc.bias"]
+    for m in (branch, bn):
+        m.eval()
+    img = transform.resize(data.chelsea(), (224, 224)).astype(np.float32)
+    x = (torch.from_numpy(img).permute(2, 0, 1)[None] - torch.tensor(models.EFFNET_MEAN)[:, None, None]) / torch.tensor(models.EFFNET_STD)[:, None, None]
+    with torch.no_grad():
+        logits = fc(torch.nn.functional.relu6(bn(head(branch(x)))).mean((2, 3)))
+    assert int(logits.argmax()) in range(281, 286)  # ImageNet's domestic cats
+
+
+@pytest.mark.skipif(not hasattr(_relpose, "input_policy_metadata"), reason="core built without preprocess bindings")
+def test_export_parity_spp_at_many_sizes(tmp_path: Path) -> None:
+    cfg = ModelConfig(branch="cnnBspp", head="linear", pretrained=False, dynamic_input=True)
+    net = build_model(cfg).eval()
+    out = export_model(net, tmp_path / "m", "test", "none")
+    report = check_parity(net, out)
+    sizes = {(s["width"], s["height"]) for s in report["sizes"]}
+    assert len(sizes) >= 4 and (1600, 1200) in sizes and any(w != h for w, h in sizes)
+    assert report["max_abs_diff"] <= 1e-4
+    assert read_metadata(out)["relpose.input_size"] == "dynamic"
+
+
+@pytest.mark.skipif(not hasattr(_relpose, "input_policy_metadata"), reason="core built without preprocess bindings")
+def test_export_parity_and_metadata_round_trip(tmp_path: Path) -> None:
+    cfg = ModelConfig(branch="effnet16", head="corr", pretrained=False, reduce=16, hidden=64)
+    net = build_model(cfg).eval()
+    out = export_model(net, tmp_path / "m", "a test model", "nothing", extra_metadata={"relpose.train_mean_t": "0,0,1"})
+    assert check_parity(net, out)["max_abs_diff"] <= 1e-4
+    meta = read_metadata(out)
+    assert meta["relpose.format"] == "1"
+    assert meta["relpose.arch"] == "effnet16-corr"
+    assert meta["relpose.input_size"] == "227x227"
+    assert meta["relpose.resize"] == "squash"
+    assert [float(v) for v in meta["relpose.mean"].split(",")] == pytest.approx(models.EFFNET_MEAN)
+    assert meta["relpose.description"] == "a test model"
+    assert meta["relpose.train_mean_t"] == "0,0,1"
+    assert config_from_metadata(meta) == cfg
+    import onnx
+
+    enc = onnx.load(str(out / "encoder.onnx"))
+    head = onnx.load(str(out / "head.onnx"))
+    assert [i.name for i in enc.graph.input] == ["image"] and [o.name for o in enc.graph.output] == ["embedding"]
+    assert [i.name for i in head.graph.input] == ["embedding_a", "embedding_b"]
+    assert [o.name for o in head.graph.output] == ["q", "t"]
+
+
+def _tiny_config() -> ModelConfig:
+    return ModelConfig(branch="cnnB", head="mlp", input_width=67, input_height=67, reduce=8, hidden=64, pretrained=False)
+
+
+@needs_synth
+def test_tiny_model_lowers_its_loss_on_synthetic_pairs() -> None:
+    from relpose.train.data import DEFAULT_SOURCES, render_synth, to_batch
+    from relpose.train.losses import pose_loss
+    from relpose.train.train import input_spec
+
+    cfg = _tiny_config()
+    net = build_model(cfg)
+    raw = [(s, render_synth(s, 5, 0, 8, (88, 66), 0.3)) for s in DEFAULT_SOURCES]
+    batch = to_batch(raw, input_spec(cfg))
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+
+    def loss() -> torch.Tensor:
+        q, t = net(batch.image_a, batch.image_b)
+        return pose_loss(q, t, batch.q, batch.t, beta=10.0)
+
+    with torch.no_grad():
+        before = float(loss())
+    for _ in range(40):
+        opt.zero_grad()
+        loss().backward()
+        opt.step()
+    with torch.no_grad():
+        after = float(loss())
+    assert after < 0.7 * before, (before, after)
+
+
+@needs_synth
+@pytest.mark.parametrize("cache_blocks", [0, 2])
+def test_training_run_checkpoints_and_resumes(tmp_path: Path, cache_blocks: int) -> None:
+    from relpose.train.train import TrainOptions, train
+
+    run = tmp_path / "run"
+    opts = TrainOptions(batch_size=4, render_width=88, render_height=66, val_pairs_per_source=4, cache_blocks=cache_blocks, reuse=2)
+    new_batches = 6 if cache_blocks == 0 else 3
+    train(run, _tiny_config(), opts, max_steps=6, val_steps=3, progress=False)
+    ck = torch.load(run / "last.pt", weights_only=False)
+    assert ck["step"] == 6 and ck["pairs"] == 4 * new_batches
+    assert sum(ck["stream"]["next_index"].values()) == 4 * new_batches
+    train(run, _tiny_config(), opts, max_steps=9, val_steps=3, progress=False)
+    ck = torch.load(run / "last.pt", weights_only=False)
+    assert ck["step"] == 9 and sum(ck["stream"]["next_index"].values()) == ck["pairs"] > 4 * new_batches
+    if cache_blocks:
+        assert list((run / "cache").glob("shard_*.npz"))
+    rows = list(csv.DictReader((run / "log.csv").open()))
+    assert [int(r["step"]) for r in rows] == [3, 6, 9]
+    assert all(float(r["val_roe_med"]) >= 0 for r in rows)
+    assert (run / "best.pt").exists() and (run / "curves.png").exists()
+    assert json.loads((run / "config.json").read_text())["model"]["branch"] == "cnnB"
