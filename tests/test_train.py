@@ -230,7 +230,8 @@ def test_training_run_checkpoints_and_resumes(tmp_path: Path, cache_blocks: int)
     assert ck["step"] == 9 and sum(ck["stream"]["next_index"].values()) == ck["pairs"] > 4 * new_batches
     if cache_blocks:
         assert list((run / "cache").glob("shard_*.npz"))
-    rows = list(csv.DictReader((run / "log.csv").open()))
+    with (run / "log.csv").open() as f:
+        rows = list(csv.DictReader(f))
     assert [int(r["step"]) for r in rows] == [3, 6, 9]
     assert all(float(r["val_roe_med"]) >= 0 for r in rows)
     assert (run / "best.pt").exists() and (run / "curves.png").exists()

@@ -19,11 +19,63 @@ from relpose.train.data import PairBatch
 from relpose.train.models import SiamesePoseNet
 
 
+class _Trunk(torch.nn.Module):
+    def __init__(self, model: SiamesePoseNet, stop: int) -> None:
+        super().__init__()
+        self.encoder = model.encoder
+        self.stop = stop
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        return self.encoder.trunk(image, self.stop)
+
+
+class OnnxTrunk:
+    """The frozen trunk run by onnxruntime (several times faster than PyTorch on CPU for the
+    depthwise convolutions of EfficientNet), checked against PyTorch when built."""
+
+    def __init__(self, model: SiamesePoseNet, stop: int, path: Path, threads: int = 2, check: torch.Tensor | None = None, tolerance: float = 1e-3) -> None:
+        import warnings
+
+        import onnxruntime as ort
+
+        cfg = model.config
+        wrapper = _Trunk(model, stop).eval()
+        was = model.training
+        model.eval()
+        example = torch.zeros(1, 3, cfg.input_height, cfg.input_width)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            torch.onnx.export(
+                wrapper, (example,), str(path), input_names=["image"], output_names=["features"],
+                dynamic_axes={"image": {0: "batch"}, "features": {0: "batch"}}, opset_version=17, dynamo=False,
+            )
+        model.train(was)
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = threads
+        opts.log_severity_level = 3
+        self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        if check is not None:
+            with torch.no_grad():
+                model.eval()
+                ref = wrapper(check.float()).numpy()
+                model.train(was)
+            got = self(check)
+            diff = float(np.abs(got.float().numpy() - ref).max()) if got.dtype == torch.float16 else float(np.abs(got.numpy() - ref).max())
+            scale = float(np.abs(ref).max())
+            if diff > tolerance * max(scale, 1.0):
+                raise AssertionError(f"onnxruntime trunk differs from PyTorch by {diff} (scale {scale})")
+
+    def __call__(self, images: torch.Tensor) -> torch.Tensor:
+        out = self.session.run(None, {"image": np.ascontiguousarray(images.float().numpy())})[0]
+        return torch.from_numpy(out)
+
+
 class FeaturePool:
     """Most recent ``capacity`` pairs as trunk features after ``stop`` branch stages."""
 
-    def __init__(self, model: SiamesePoseNet, stop: int, capacity: int, directory: Path | None, shard_pairs: int = 256) -> None:
+    def __init__(self, model: SiamesePoseNet, stop: int, capacity: int, directory: Path | None, shard_pairs: int = 256, runtime: OnnxTrunk | None = None) -> None:
         self.model = model
+        self.runtime = runtime
         self.stop = stop
         self.capacity = capacity
         self.directory = directory
@@ -42,6 +94,8 @@ class FeaturePool:
     @torch.no_grad()
     def features(self, images: torch.Tensor, batch: int = 32) -> torch.Tensor:
         """Trunk features of preprocessed images (float16)."""
+        if self.runtime is not None:
+            return torch.cat([self.runtime(images[i : i + batch]).half() for i in range(0, len(images), batch)])
         was = self.model.training
         self.model.eval()
         out = [self.model.encoder.trunk(images[i : i + batch].float(), self.stop).half() for i in range(0, len(images), batch)]

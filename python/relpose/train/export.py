@@ -135,7 +135,7 @@ def export_model(
     with torch.no_grad():
         emb = model.encoder(image)
     _export(
-        _Head(model),
+        _Head(model).eval(),
         (emb, emb),
         head_path,
         ["embedding_a", "embedding_b"],

@@ -26,7 +26,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from relpose.train.cache import FeaturePool
+from relpose.train.cache import FeaturePool, OnnxTrunk
 from relpose.train.data import (
     DEFAULT_SOURCES,
     InputSpec,
@@ -79,6 +79,7 @@ class TrainOptions:
     cache_blocks: int = 0
     pool_pairs: int = 20000
     reuse: int = 4
+    trunk_runtime: str = "onnxruntime"
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict."""
@@ -163,7 +164,8 @@ def plot_curves(log_path: Path, out_path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = list(csv.DictReader(log_path.open()))
+    with log_path.open() as f:
+        rows = list(csv.DictReader(f))
     if not rows:
         return
 
@@ -244,7 +246,12 @@ def train(
     start_stage = options.cache_blocks
     pool: FeaturePool | None = None
     if start_stage > 0:
-        pool = FeaturePool(model, start_stage, options.pool_pairs, run / "cache")
+        runtime = None
+        if options.trunk_runtime == "onnxruntime":
+            runtime = OnnxTrunk(model, start_stage, run / "trunk.onnx", threads, check=val.image_a[:4])
+        elif options.trunk_runtime != "torch":
+            raise ValueError(f"trunk runtime must be onnxruntime or torch, got {options.trunk_runtime!r}")
+        pool = FeaturePool(model, start_stage, options.pool_pairs, run / "cache", runtime=runtime)
         loaded = pool.load()
         if loaded:
             print(f"feature pool refilled with {loaded} cached pairs", file=sys.stderr)
@@ -402,6 +409,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--cache-blocks", type=int, default=o.cache_blocks, help="freeze and cache the first N branch stages (0: off)")
     p.add_argument("--pool-pairs", type=int, default=o.pool_pairs, help="cached pairs kept (with --cache-blocks)")
     p.add_argument("--reuse", type=int, default=o.reuse, help="steps per newly rendered batch (with --cache-blocks)")
+    p.add_argument("--trunk-runtime", default=o.trunk_runtime, help="what runs the cached trunk: onnxruntime or torch")
     p.add_argument("--steps", type=int, default=None, help="stop after this many steps in total")
     p.add_argument("--minutes", type=float, default=None, help="stop after this many minutes in this session")
     p.add_argument("--checkpoint-minutes", type=float, default=5.0)
@@ -444,6 +452,7 @@ def main(argv: list[str] | None = None) -> int:
         cache_blocks=a.cache_blocks,
         pool_pairs=a.pool_pairs,
         reuse=a.reuse,
+        trunk_runtime=a.trunk_runtime,
     )
     record = train(
         a.run,
