@@ -21,6 +21,9 @@ pub enum Error {
     /// Pairs could not be generated.
     #[error(transparent)]
     Pairs(#[from] crate::pairs::PairsError),
+    /// An image could not be read or prepared, or a model's input policy not parsed.
+    #[error(transparent)]
+    Preprocess(#[from] crate::preprocess::PreprocessError),
     /// A file could not be read or written.
     #[error("{path}: {source}")]
     Io {
