@@ -236,3 +236,40 @@ def test_training_run_checkpoints_and_resumes(tmp_path: Path, cache_blocks: int)
     assert all(float(r["val_roe_med"]) >= 0 for r in rows)
     assert (run / "best.pt").exists() and (run / "curves.png").exists()
     assert json.loads((run / "config.json").read_text())["model"]["branch"] == "cnnB"
+
+
+
+
+def _shared_data(name: str) -> Path:
+    for base in Path(__file__).resolve().parents:
+        candidate = base / "shared" / "data" / name
+        if candidate.is_dir():
+            return candidate
+    pytest.skip(f"shared data {name} not found")
+
+
+@pytest.mark.skipif(not HAS_PREPROCESS, reason="core built without preprocess bindings")
+def test_real_pairs_are_drawn_in_both_orders_and_preprocessed_by_the_core() -> None:
+    from relpose import RelativePose, metrics
+    from relpose.train.data import RealPairs, to_batch
+    from relpose.train.train import input_spec
+
+    real = RealPairs([_shared_data("dino_sparse_ring")], min_overlap=0.3)
+    truth = {(p["image_a"], p["image_b"]): RelativePose(p["q"], p["t"]) for p in real.pairs}
+    rng = np.random.default_rng(0)
+    d = real.draw(24, rng)
+    reversed_count = 0
+    def same(p: RelativePose, q: np.ndarray, t: np.ndarray) -> bool:
+        return metrics.rotation_error_deg(list(p.q), list(q)) < 1e-6 and metrics.translation_angle_error_deg(list(p.t), list(t)) < 1e-6
+
+    for q, t in zip(d["q"], d["t"]):
+        matches = [p for p in truth.values() if same(p, q, t)]
+        inverses = [p for p in truth.values() if same(p.inverse(), q, t)]
+        assert matches or inverses
+        reversed_count += bool(inverses) and not matches
+    assert 0 < reversed_count < 24
+    spec = input_spec(_tiny_config())
+    batch = to_batch([(real, d)], spec, rng, augment=True)
+    assert batch.image_a.shape == (24, 3, 67, 67) and batch.image_a.dtype == torch.float32
+    plain = spec.prepare(real.images[real.pairs[0]["image_a"]])
+    assert plain.shape == (3, 67, 67)

@@ -129,7 +129,7 @@ def render_synth(
 
 
 def to_batch(
-    raw: Sequence[tuple[SynthSource, dict[str, np.ndarray]]],
+    raw: Sequence[tuple[Any, dict[str, np.ndarray]]],
     spec: InputSpec,
     rng: np.random.Generator | None = None,
     augment: bool = False,
@@ -169,6 +169,54 @@ def _random_crop_offset(shape: tuple[int, ...], spec: InputSpec, rng: np.random.
     return int(rng.integers(0, max(rw - spec.width, 0) + 1)), int(rng.integers(0, max(rh - spec.height, 0) + 1))
 
 
+class RealPairs:
+    """Frustum-overlap pairs of real scenes the core's readers load, images held in memory.
+
+    A source of training pairs beside the synthetic ones (``--real DIR``); draws are random
+    (seeded by the stream), each pair in both orders equally often.
+    """
+
+    def __init__(self, dirs: Sequence[str | Path], min_overlap: float = 0.5, weight: float = 0.2) -> None:
+        from relpose import datasets
+
+        self.weight = weight
+        self.pairs: list[dict[str, Any]] = []
+        self.images: dict[str, np.ndarray] = {}
+        self.names: list[str] = []
+        for d in dirs:
+            scene = datasets.load(Path(d))
+            self.names.append(scene.name)
+            for p in scene.pairs(min_overlap=min_overlap):
+                for key in ("image_a", "image_b"):
+                    if p[key] not in self.images:
+                        self.images[p[key]] = np.asarray(_relpose.load_image(p[key]))
+                self.pairs.append(dict(p))
+        if not self.pairs:
+            raise ValueError(f"no pairs with overlap >= {min_overlap} in {list(dirs)}")
+
+    @property
+    def name(self) -> str:
+        """``real:<scene>+<scene>``."""
+        return "real:" + "+".join(self.names)
+
+    def draw(self, count: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """``count`` random pairs as a dict like :func:`render_synth`'s."""
+        ims_a, ims_b, qs, ts = [], [], [], []
+        for i in rng.integers(0, len(self.pairs), size=count):
+            p = self.pairs[int(i)]
+            a, b = self.images[p["image_a"]], self.images[p["image_b"]]
+            q, t = np.asarray(p["q"], dtype=np.float64), np.asarray(p["t"], dtype=np.float64)
+            if rng.random() < 0.5:  # the reversed pair, inverted by the core
+                a, b = b, a
+                inv = _relpose.RelativePose(list(map(float, q)), list(map(float, t))).inverse()
+                q, t = np.asarray(inv.q), np.asarray(inv.t)
+            ims_a.append(a)
+            ims_b.append(b)
+            qs.append(q)
+            ts.append(t)
+        return {"image_a": np.stack(ims_a), "image_b": np.stack(ims_b), "q": np.stack(qs), "t": np.stack(ts), "textured": np.ones(count, dtype=bool)}
+
+
 @dataclass
 class StreamState:
     """Where the synthetic stream is: next pair index per source (saved in checkpoints)."""
@@ -197,7 +245,9 @@ class SynthStream:
         augment: bool = True,
         state: StreamState | None = None,
         prefetch: int = 3,
+        real: RealPairs | None = None,
     ) -> None:
+        self.real = real
         self.sources = tuple(sources)
         self.spec = spec
         self.batch_size = batch_size
@@ -219,11 +269,15 @@ class SynthStream:
         weights /= weights.sum()
         rng = np.random.default_rng([self.seed, 7919, state.draws])
         state.draws += 1
-        raw = []
+        raw: list[tuple[Any, dict[str, np.ndarray]]] = []
         remaining = self.batch_size
         while remaining > 0:
-            source = self.sources[int(rng.choice(len(self.sources), p=weights))]
             n = min(self.chunk, remaining)
+            if self.real is not None and rng.random() < self.real.weight:
+                raw.append((self.real, self.real.draw(n, rng)))
+                remaining -= n
+                continue
+            source = self.sources[int(rng.choice(len(self.sources), p=weights))]
             start = state.next_index[source.name]
             raw.append((source, render_synth(source, self.seed, start, n, self.render_size, self.textureless_share)))
             state.next_index[source.name] = start + n

@@ -31,6 +31,7 @@ from relpose.train.data import (
     DEFAULT_SOURCES,
     InputSpec,
     PairBatch,
+    RealPairs,
     StreamState,
     SynthSource,
     SynthStream,
@@ -80,6 +81,9 @@ class TrainOptions:
     pool_pairs: int = 20000
     reuse: int = 4
     trunk_runtime: str = "onnxruntime"
+    real: str = ""
+    real_share: float = 0.2
+    real_min_overlap: float = 0.5
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict."""
@@ -242,7 +246,8 @@ def train(
     sources: tuple[SynthSource, ...] = parse_sources(options.sources)
     render = (options.render_width, options.render_height)
     val = validation_set(sources, spec, options.val_pairs_per_source, options.seed + VAL_SEED_OFFSET, render, options.textureless_share)
-    stream = SynthStream(sources, spec, options.batch_size, options.seed, render, options.textureless_share, augment=options.augment, state=state)
+    real = RealPairs([d for d in options.real.split(",") if d], options.real_min_overlap, options.real_share) if options.real else None
+    stream = SynthStream(sources, spec, options.batch_size, options.seed, render, options.textureless_share, augment=options.augment, state=state, real=real)
     start_stage = options.cache_blocks
     pool: FeaturePool | None = None
     if start_stage > 0:
@@ -409,6 +414,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--cache-blocks", type=int, default=o.cache_blocks, help="freeze and cache the first N branch stages (0: off)")
     p.add_argument("--pool-pairs", type=int, default=o.pool_pairs, help="cached pairs kept (with --cache-blocks)")
     p.add_argument("--reuse", type=int, default=o.reuse, help="steps per newly rendered batch (with --cache-blocks)")
+    p.add_argument("--real", default="", help="comma-separated real scene folders to train on too (fine-tuning)")
+    p.add_argument("--real-share", type=float, default=o.real_share, help="share of batch chunks drawn from --real")
+    p.add_argument("--real-min-overlap", type=float, default=o.real_min_overlap)
     p.add_argument("--trunk-runtime", default=o.trunk_runtime, help="what runs the cached trunk: onnxruntime or torch")
     p.add_argument("--steps", type=int, default=None, help="stop after this many steps in total")
     p.add_argument("--minutes", type=float, default=None, help="stop after this many minutes in this session")
@@ -453,6 +461,9 @@ def main(argv: list[str] | None = None) -> int:
         pool_pairs=a.pool_pairs,
         reuse=a.reuse,
         trunk_runtime=a.trunk_runtime,
+        real=a.real,
+        real_share=a.real_share,
+        real_min_overlap=a.real_min_overlap,
     )
     record = train(
         a.run,
