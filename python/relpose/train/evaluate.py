@@ -275,8 +275,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--textureless-share", type=float, default=0.5)
     p.add_argument("--seed", type=int, default=None, help="training seed (the test seed is derived from it)")
     p.add_argument("--pairs", action="append", default=[], help="pair-list JSON (repeatable)")
-    p.add_argument("--scene", action="append", default=[], help="dataset folder (repeatable)")
-    p.add_argument("--min-overlap", type=float, default=0.5, help="frustum overlap of --scene pairs")
+    p.add_argument("--scene", action="append", default=[], help="dataset folder, optionally DIR@MIN_OVERLAP (repeatable)")
+    p.add_argument("--min-overlap", type=float, default=0.5, help="frustum overlap of --scene pairs without @")
     p.add_argument("--classical", default="orb+5pt,sift+5pt", help="relpose.baselines methods ('' for none)")
     p.add_argument("--classical-size", default="227x227")
     a = p.parse_args(argv)
@@ -298,7 +298,8 @@ def main(argv: list[str] | None = None) -> int:
         path = Path(f)
         sets.append(pair_list_set(path.stem, json.loads(path.read_text()), path.parent))
     for d in a.scene:
-        sets.append(scene_set(Path(d), a.min_overlap))
+        folder, _, overlap = d.partition("@")
+        sets.append(scene_set(Path(folder), float(overlap) if overlap else a.min_overlap))
     classical = [m for m in a.classical.split(",") if m]
     if classical:
         try:
