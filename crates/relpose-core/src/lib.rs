@@ -14,11 +14,16 @@
 pub mod camera;
 pub mod datasets;
 pub mod error;
+pub mod estimate;
 pub mod frustum;
 pub mod metrics;
+pub mod model;
 pub mod pairs;
+pub mod plot;
 pub mod pose;
 pub mod preprocess;
+pub mod records;
+pub mod synth;
 
 pub use camera::{Camera, ImageSize};
 pub use nalgebra;
