@@ -183,25 +183,32 @@ def test_export_parity_and_metadata_round_trip(tmp_path: Path) -> None:
 
 
 def _tiny_config() -> ModelConfig:
-    return ModelConfig(branch="cnnB", head="mlp", input_width=67, input_height=67, reduce=8, hidden=64, pretrained=False)
+    return ModelConfig(branch="cnnB", head="mlp", plan="torchvision", input_width=67, input_height=67, reduce=8, hidden=32, pretrained=False)
 
 
 @needs_synth
-def test_tiny_model_lowers_its_loss_on_synthetic_pairs() -> None:
+def test_tiny_model_lowers_its_loss_on_synthetic_pairs(tmp_path: Path) -> None:
+    """The default recipe in small: frozen pretrained trunk (features computed once), trained head."""
+    from relpose.train.cache import FeaturePool, OnnxTrunk
     from relpose.train.data import DEFAULT_SOURCES, render_synth, to_batch
     from relpose.train.losses import pose_loss
     from relpose.train.train import input_spec
 
-    cfg = _tiny_config()
+    cfg = ModelConfig(branch="effnet16", head="corr", input_width=99, input_height=99, reduce=16, hidden=64)
     net = build_model(cfg)
-    raw = [(s, render_synth(s, 5, 0, 8, (88, 66), 0.3)) for s in DEFAULT_SOURCES]
-    batch = to_batch(raw, input_spec(cfg))
-    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    stages = net.encoder.branch.stages
+    raw = [(s, render_synth(s, 5, 0, 5, (132, 99), 0.3)) for s in DEFAULT_SOURCES]
+    images = to_batch(raw, input_spec(cfg))
+    trunk = OnnxTrunk(net, stages, tmp_path / "trunk.onnx", check=images.image_a[:2])
+    batch = FeaturePool(net, stages, 32, None, runtime=trunk).to_features(images)
+    params = [p for n, p in net.named_parameters() if not n.startswith("encoder.branch.")]
+    opt = torch.optim.Adam(params, lr=1e-3)
 
     def loss() -> torch.Tensor:
-        q, t = net(batch.image_a, batch.image_b)
+        q, t = net(batch.image_a.float(), batch.image_b.float(), stages)
         return pose_loss(q, t, batch.q, batch.t, beta=10.0)
 
+    net.eval()
     with torch.no_grad():
         before = float(loss())
     for _ in range(40):

@@ -111,6 +111,7 @@ def render_synth(
     count: int,
     render_size: tuple[int, int],
     textureless_share: float,
+    supersample: int = 1,
 ) -> dict[str, np.ndarray]:
     """``count`` rendered pairs of ``source`` (indices ``start..start+count`` of ``seed``)."""
     return dict(
@@ -124,6 +125,7 @@ def render_synth(
             rig=source.rig,
             textureless_share=textureless_share,
             textures_dir=textures_dir(),
+            supersample=supersample,
         )
     )
 
@@ -246,8 +248,10 @@ class SynthStream:
         state: StreamState | None = None,
         prefetch: int = 3,
         real: RealPairs | None = None,
+        supersample: int = 1,
     ) -> None:
         self.real = real
+        self.supersample = supersample
         self.sources = tuple(sources)
         self.spec = spec
         self.batch_size = batch_size
@@ -279,7 +283,7 @@ class SynthStream:
                 continue
             source = self.sources[int(rng.choice(len(self.sources), p=weights))]
             start = state.next_index[source.name]
-            raw.append((source, render_synth(source, self.seed, start, n, self.render_size, self.textureless_share)))
+            raw.append((source, render_synth(source, self.seed, start, n, self.render_size, self.textureless_share, self.supersample)))
             state.next_index[source.name] = start + n
             remaining -= n
         return to_batch(raw, self.spec, rng, self.augment)
@@ -325,9 +329,10 @@ def validation_set(
     seed: int,
     render_size: tuple[int, int],
     textureless_share: float = 0.3,
+    supersample: int = 1,
 ) -> PairBatch:
     """Held-out synthetic pairs: another seed than training's, so other scenes; no augmentation."""
-    raw = [(s, render_synth(s, seed, 0, pairs_per_source, render_size, textureless_share)) for s in sources]
+    raw = [(s, render_synth(s, seed, 0, pairs_per_source, render_size, textureless_share, supersample)) for s in sources]
     return to_batch(raw, spec)
 
 

@@ -99,11 +99,11 @@ class EvalSet:
         return len(self.index_a)
 
 
-def synth_sets(sources: Sequence[SynthSource], seed: int, count: int, render: tuple[int, int], textureless_share: float) -> list[EvalSet]:
+def synth_sets(sources: Sequence[SynthSource], seed: int, count: int, render: tuple[int, int], textureless_share: float, supersample: int = 1) -> list[EvalSet]:
     """Held-out synthetic pairs per source, split into textured and textureless sets."""
     sets = []
     for s in sources:
-        d = render_synth(s, seed, 0, count, render, textureless_share)
+        d = render_synth(s, seed, 0, count, render, textureless_share, supersample)
         tex = np.asarray(d["textured"], dtype=bool)
         for label, mask in (("textured", tex), ("textureless", ~tex)):
             idx = np.flatnonzero(mask)
@@ -293,7 +293,7 @@ def main(argv: list[str] | None = None) -> int:
     seed = (a.seed if a.seed is not None else int(train_info.get("seed", 0))) + TEST_SEED_OFFSET
     sets: list[EvalSet] = []
     if a.synth_pairs > 0:
-        sets += synth_sets(sources, seed, a.synth_pairs, render, a.textureless_share)  # type: ignore[arg-type]
+        sets += synth_sets(sources, seed, a.synth_pairs, render, a.textureless_share, int(train_info.get("supersample", 1)))  # type: ignore[arg-type]
     for f in a.pairs:
         path = Path(f)
         sets.append(pair_list_set(path.stem, json.loads(path.read_text()), path.parent))

@@ -73,6 +73,7 @@ class TrainOptions:
     render_width: int = 304
     render_height: int = 228
     textureless_share: float = 0.3
+    supersample: int = 1
     augment: bool = True
     val_pairs_per_source: int = 64
     freeze_blocks: int = 0
@@ -245,9 +246,9 @@ def train(
     spec = input_spec(config)
     sources: tuple[SynthSource, ...] = parse_sources(options.sources)
     render = (options.render_width, options.render_height)
-    val = validation_set(sources, spec, options.val_pairs_per_source, options.seed + VAL_SEED_OFFSET, render, options.textureless_share)
+    val = validation_set(sources, spec, options.val_pairs_per_source, options.seed + VAL_SEED_OFFSET, render, options.textureless_share, options.supersample)
     real = RealPairs([d for d in options.real.split(",") if d], options.real_min_overlap, options.real_share) if options.real else None
-    stream = SynthStream(sources, spec, options.batch_size, options.seed, render, options.textureless_share, augment=options.augment, state=state, real=real)
+    stream = SynthStream(sources, spec, options.batch_size, options.seed, render, options.textureless_share, augment=options.augment, state=state, real=real, supersample=options.supersample)
     start_stage = options.cache_blocks
     pool: FeaturePool | None = None
     if start_stage > 0:
@@ -334,7 +335,7 @@ def train(
             now = time.monotonic()
             if bar is not None:
                 bar.update(1)
-                bar.set_postfix(loss=f"{loss_value:.3f}")
+                bar.set_postfix(loss=f"{loss_value:.3f}", refresh=False)
             done = (max_steps is not None and step >= max_steps) or (
                 max_minutes is not None and now - start_wall >= max_minutes * 60
             ) or stop["flag"]
@@ -407,6 +408,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--sources", default=o.sources, help="synthetic mix family:rig:weight,...")
     p.add_argument("--render-size", default=f"{o.render_width}x{o.render_height}", help="WxH the scenes are rendered at")
     p.add_argument("--textureless-share", type=float, default=o.textureless_share)
+    p.add_argument("--supersample", type=int, default=o.supersample, help="rays per pixel per axis of the renderer")
     p.add_argument("--no-augment", action="store_true", help="squash only, no random shorter-side crops")
     p.add_argument("--val-pairs", type=int, default=o.val_pairs_per_source, help="validation pairs per source")
     p.add_argument("--freeze-blocks", type=int, default=o.freeze_blocks, help="frozen leading blocks of the branch")
@@ -453,6 +455,7 @@ def main(argv: list[str] | None = None) -> int:
         render_width=rw,
         render_height=rh,
         textureless_share=a.textureless_share,
+        supersample=a.supersample,
         augment=not a.no_augment,
         val_pairs_per_source=a.val_pairs,
         freeze_blocks=a.freeze_blocks,
