@@ -210,8 +210,12 @@ def train(
     threads: int = 2,
     init: str | None = None,
     progress: bool = True,
+    overrides: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Train (or resume) the run in ``run_dir``; returns the last validation record."""
+    """Train (or resume) the run in ``run_dir``; returns the last validation record.
+
+    A resumed run keeps its saved model config and options, except the options named in
+    ``overrides`` (e.g. ``{"lr": 3e-4, "reuse": 8}`` from flags given on the command line)."""
     torch.set_num_threads(threads)
     run = Path(run_dir)
     run.mkdir(parents=True, exist_ok=True)
@@ -224,7 +228,9 @@ def train(
         if saved_config != config:
             print(f"resuming {run}: using the saved model config {saved_config.arch}", file=sys.stderr)
         config = saved_config
-        options = TrainOptions(**ck["options"])
+        options = TrainOptions(**{**ck["options"], **(overrides or {})})
+        if overrides:
+            print(f"resuming {run} with {overrides}", file=sys.stderr)
     torch.manual_seed(options.seed)
     model = build_model(ModelConfig.from_dict({**config.to_dict(), "pretrained": config.pretrained and not resumed}), init=None if resumed else init)
     model.config = config
@@ -237,6 +243,8 @@ def train(
     if ck is not None:
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
+        for group in opt.param_groups:
+            group["lr"], group["weight_decay"] = options.lr, options.weight_decay
         step, pairs, elapsed, best = ck["step"], ck["pairs"], ck["elapsed_s"], ck["best_score"]
         t_sum = np.asarray(ck["t_sum"], dtype=np.float64)
         state = StreamState(dict(ck["stream"]["next_index"]), int(ck["stream"]["draws"]))
@@ -468,6 +476,9 @@ def main(argv: list[str] | None = None) -> int:
         real_share=a.real_share,
         real_min_overlap=a.real_min_overlap,
     )
+    defaults = parse_args(["--run", a.run])
+    keys = {"lr": "lr", "weight_decay": "weight_decay", "beta": "beta", "batch_size": "batch_size", "reuse": "reuse", "real": "real", "real_share": "real_share", "pool_pairs": "pool_pairs"}
+    overrides = {opt: getattr(a, arg) for arg, opt in keys.items() if getattr(a, arg) != getattr(defaults, arg)}
     record = train(
         a.run,
         config,
@@ -480,6 +491,7 @@ def main(argv: list[str] | None = None) -> int:
         threads=a.threads,
         init=a.init,
         progress=not a.no_progress,
+        overrides=overrides,
     )
     print(json.dumps(record))
     return 0
