@@ -136,7 +136,7 @@ class FeaturePool:
         index = len(list(self.directory.glob("shard_*.npz")))
         path = self.directory / f"shard_{index:06d}.npz"
         tmp = path.with_name(path.stem + ".tmp.npz")
-        np.savez(tmp, **arrays)
+        np.savez(tmp, **arrays)  # type: ignore[arg-type]
         os.replace(tmp, path)
         self._pending = []
 

@@ -84,9 +84,9 @@ def parse_sources(text: str) -> tuple[SynthSource, ...]:
 
 def textures_dir() -> str:
     """scikit-image's bundled sample photographs (textures of the synthetic scenes)."""
-    import skimage
+    import skimage.data
 
-    return str(Path(skimage.data_dir))
+    return str(Path(skimage.data.__file__).parent)
 
 
 @dataclass

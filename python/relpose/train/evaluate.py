@@ -121,7 +121,8 @@ def pair_list_set(name: str, pairs: Sequence[dict[str, Any]], base: Path | None 
     paths: dict[str, int] = {}
     images: list[np.ndarray] = []
     ks: list[np.ndarray] = []
-    ia, ib = [], []
+    ia: list[int] = []
+    ib: list[int] = []
     for p in pairs:
         for key, kkey, dst in (("image_a", "k_a", ia), ("image_b", "k_b", ib)):
             path = Path(p[key])
@@ -164,7 +165,7 @@ class Row:
         return {k: v for k, v in self.__dict__.items() if k not in ("roe", "rte")}
 
 
-def _row(set_name: str, method: str, q: np.ndarray | None, t: np.ndarray | None, s: EvalSet, failed: np.ndarray | None = None) -> Row:
+def _row(set_name: str, method: str, q: np.ndarray, t: np.ndarray, s: EvalSet, failed: np.ndarray | None = None) -> Row:
     roe, rte = pose_errors_deg(q, t, s.q, s.t)
     if failed is not None:
         roe = np.where(failed, 180.0, roe)
