@@ -88,7 +88,13 @@ fn load_scene(args: &Args) -> Result<Scene> {
 
 /// Runs `relpose pairs`.
 pub fn run(args: Args) -> Result<()> {
-    let scene = load_scene(&args)?;
+    let mut scene = load_scene(&args)?;
+    // Absolute image paths, so that the list works from any folder.
+    for view in &mut scene.views {
+        if let Some(image) = &view.image {
+            view.image = Some(std::fs::canonicalize(image).with_context(|| format!("resolving {}", image.display()))?);
+        }
+    }
     let mut options = PairOptions::default().with_min_overlap(args.min_overlap);
     if let (Some(near), Some(far)) = (args.near, args.far) {
         options = options.with_depth_range(DepthRange { near, far });
