@@ -408,11 +408,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     table = write_report(args.out, groups, title, notes)
     if args.by_scene:
-        scenes = sorted({str(p.get("scene")) for p in pairs})
-        for scene in scenes:
-            keep = [i for i, p in enumerate(pairs) if str(p.get("scene")) == scene]
+        for scene_name in sorted({str(p.get("scene")) for p in pairs}):
+            keep = [i for i, p in enumerate(pairs) if str(p.get("scene")) == scene_name]
             sub = {name: [records[i] for i in keep] for name, records in groups.items()}
-            part = write_report(args.out / f"scene_{scene}", sub, f"{title}, {scene}", [f"{len(keep)} pairs of scene {scene}; see the parent folder for the notes."])
+            part = write_report(
+                args.out / f"scene_{scene_name}",
+                sub,
+                f"{title}, {scene_name}",
+                [f"{len(keep)} pairs of scene {scene_name}; see the parent folder for the notes."],
+            )
             table += "\n" + part
         (args.out / "summary.md").write_text(table)
     print(table)

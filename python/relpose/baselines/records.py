@@ -79,7 +79,7 @@ def record(method: str, pair: Pair, estimate: Estimate) -> dict[str, Any]:
     roe: float | None = None
     rte: float | None = None
     if q_gt is not None and t_gt is not None:
-        if failed:
+        if q is None or t is None:
             roe = rte = FAILURE_DEG
         else:
             roe = float(metrics.rotation_error_deg(q, q_gt))
