@@ -25,12 +25,16 @@ __all__ = [
     "load_middlebury",
     "load_mvsnet",
     "prepare_image",
+    "read_estimates",
+    "read_pairs",
+    "resized_intrinsics",
     "rotation_error_deg",
     "rotation_errors_deg",
     "summary",
     "synth_pairs",
     "translation_angle_error_deg",
     "translation_angle_errors_deg",
+    "write_estimates",
 ]
 DEFAULT_MIN_OVERLAP: float
 FAILURE_ERROR_DEG: float
@@ -131,6 +135,10 @@ def input_policy_metadata(
     mean: tuple[float, float, float] = ...,
     std: tuple[float, float, float] = ...,
 ) -> dict[str, str]: ...
+def read_pairs(path: _Path) -> list[dict[str, Any]]: ...
+def read_estimates(path: _Path) -> list[dict[str, Any]]: ...
+def write_estimates(path: _Path, records: Sequence[dict[str, Any]]) -> None: ...
+def resized_intrinsics(k: _F64, size_from: tuple[int, int], size_to: tuple[int, int]) -> _F64: ...
 def rotation_error_deg(q_est: Sequence[float], q_gt: Sequence[float]) -> float: ...
 def translation_angle_error_deg(t_est: Sequence[float], t_gt: Sequence[float]) -> float: ...
 def rotation_errors_deg(q_est: npt.NDArray[np.float64], q_gt: npt.NDArray[np.float64]) -> _F64: ...

@@ -33,6 +33,10 @@ class PairsError(RelposeError, ValueError):
     """Pairs could not be generated (bad threshold, missing depth range)."""
 
 
+class RecordsError(RelposeError, ValueError):
+    """A pair list or estimates file is malformed (the message names the file and row)."""
+
+
 class ImageError(RelposeError, ValueError):
     """An image could not be decoded or has an unsupported shape or dtype."""
 
@@ -54,6 +58,7 @@ __all__ = [
     "MetricsError",
     "PairsError",
     "ImageError",
+    "RecordsError",
     "ModelError",
     "SynthError",
 ]

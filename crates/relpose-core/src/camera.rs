@@ -89,6 +89,20 @@ fn rq3(m: &Matrix3<f64>) -> (Matrix3<f64>, Matrix3<f64>) {
     (r, q)
 }
 
+/// Intrinsics for an image resized from `from` to `to` (independently per axis), with pixel
+/// centres aligned as in every image resampler: `u' = s (u + 0.5) - 0.5`.
+pub fn resized_intrinsics(k: &Matrix3<f64>, from: ImageSize, to: ImageSize) -> Matrix3<f64> {
+    let sx = f64::from(to.width) / f64::from(from.width);
+    let sy = f64::from(to.height) / f64::from(from.height);
+    let mut k = *k;
+    k[(0, 0)] *= sx;
+    k[(0, 1)] *= sx;
+    k[(0, 2)] = sx * (k[(0, 2)] + 0.5) - 0.5;
+    k[(1, 1)] *= sy;
+    k[(1, 2)] = sy * (k[(1, 2)] + 0.5) - 0.5;
+    k
+}
+
 impl Camera {
     /// A camera from intrinsics and a pose; K is checked.
     pub fn new(k: Matrix3<f64>, pose: Pose) -> Result<Self, CameraError> {
@@ -173,15 +187,7 @@ impl Camera {
     ///
     /// Pixel centres stay aligned as in every image resampler: `u' = s (u + 0.5) - 0.5`.
     pub fn resized(&self, from: ImageSize, to: ImageSize) -> Self {
-        let sx = f64::from(to.width) / f64::from(from.width);
-        let sy = f64::from(to.height) / f64::from(from.height);
-        let mut k = self.k;
-        k[(0, 0)] *= sx;
-        k[(0, 1)] *= sx;
-        k[(0, 2)] = sx * (k[(0, 2)] + 0.5) - 0.5;
-        k[(1, 1)] *= sy;
-        k[(1, 2)] = sy * (k[(1, 2)] + 0.5) - 0.5;
-        Self { k, pose: self.pose }
+        Self { k: resized_intrinsics(&self.k, from, to), pose: self.pose }
     }
 
     /// The same camera for the crop of an image whose top-left pixel is `(x0, y0)`.

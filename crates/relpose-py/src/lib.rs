@@ -9,6 +9,7 @@ mod metrics;
 mod model;
 mod pose;
 mod preprocess;
+mod records;
 mod synth;
 
 /// The compiled part of the `relpose` package.
@@ -20,6 +21,7 @@ fn _relpose(m: &Bound<'_, PyModule>) -> PyResult<()> {
     model::register(m)?;
     pose::register(m)?;
     preprocess::register(m)?;
+    records::register(m)?;
     synth::register(m)?;
     Ok(())
 }

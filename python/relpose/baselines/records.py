@@ -6,7 +6,6 @@ Errors come from the Rust core (``relpose.metrics``); a failed estimate is recor
 
 from __future__ import annotations
 
-import csv
 import json
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -14,11 +13,10 @@ from typing import Any
 
 import numpy as np
 
-from relpose import metrics
+from relpose import _relpose, metrics
 from relpose.baselines.estimate import Estimate
 
 __all__ = [
-    "CSV_COLUMNS",
     "FAILURE_DEG",
     "Pair",
     "pair_key",
@@ -42,14 +40,12 @@ _PAIR_FIELDS = ("id_a", "id_b", "image_a", "image_b")
 
 
 def read_pairs(path: str | Path) -> list[Pair]:
-    """A pair list (JSON array written by ``relpose pairs``)."""
+    """A pair list (JSON array written by ``relpose pairs``, or its CSV), read by the core;
+    relative image paths are taken relative to the list's folder."""
     path = Path(path)
-    with path.open() as f:
-        pairs = json.load(f)
-    if not isinstance(pairs, list):
-        raise ValueError(f"{path}: a pair list is a JSON array, got {type(pairs).__name__}")
+    pairs = list(_relpose.read_pairs(path))
     for i, p in enumerate(pairs):
-        missing = [k for k in ("id_a", "id_b", "k_a", "k_b", "size_a", "size_b") if k not in p]
+        missing = [k for k in ("id_a", "id_b", "k_a", "k_b", "size_a", "size_b") if p.get(k) is None]
         if missing:
             raise ValueError(f"{path}: pair {i} lacks {', '.join(missing)}")
         for key in ("image_a", "image_b"):
@@ -113,83 +109,32 @@ def to_estimate(rec: dict[str, Any]) -> Estimate:
     )
 
 
-def _write_json_array(path: str | Path, items: Sequence[dict[str, Any]]) -> None:
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    with Path(path).open("w") as f:
-        json.dump(list(items), f, indent=1)
-        f.write("\n")
-
-
 def write_estimates(path: str | Path, records: Sequence[dict[str, Any]]) -> None:
-    """Writes records as the Estimates JSON array."""
-    _write_json_array(path, records)
+    """Writes records as the Estimates JSON array (CSV for a ``.csv`` path), by the core."""
+    _relpose.write_estimates(Path(path), list(records))
 
 
 def write_pairs(path: str | Path, pairs: Sequence[Pair]) -> None:
     """Writes a pair list (JSON array, as ``relpose pairs`` does)."""
-    _write_json_array(path, pairs)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    with Path(path).open("w") as f:
+        json.dump(list(pairs), f, indent=1)
+        f.write("\n")
 
 
 def read_estimates(path: str | Path) -> list[dict[str, Any]]:
-    """Estimate records from a JSON array (``relpose eval``/``infer --pairs`` or this package)."""
-    with Path(path).open() as f:
-        records = json.load(f)
-    if not isinstance(records, list):
-        raise ValueError(f"{path}: an estimates file is a JSON array, got {type(records).__name__}")
-    for i, r in enumerate(records):
-        if "method" not in r or "failed" not in r:
-            raise ValueError(f"{path}: record {i} lacks 'method' or 'failed'")
-    return records
-
-
-_CSV_VECTORS = {"q": "wxyz", "t": "xyz", "q_gt": "wxyz", "t_gt": "xyz"}
-CSV_COLUMNS = [
-    "method",
-    *_PAIR_FIELDS,
-    *[f"{name}_{c}" for name, comps in _CSV_VECTORS.items() for c in comps],
-    "roe_deg",
-    "rte_deg",
-    "failed",
-    "inliers",
-    "time_ms",
-]
-"""Columns of the estimates CSV (vectors flattened, as docs/FORMATS.md says)."""
+    """Estimate records (JSON array, or CSV by extension) read by the core."""
+    return list(_relpose.read_estimates(Path(path)))
 
 
 def write_estimates_csv(path: str | Path, records: Iterable[dict[str, Any]]) -> None:
-    """Writes records as CSV, one row per record, vectors flattened; null is an empty cell."""
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    with Path(path).open("w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(CSV_COLUMNS)
-        for r in records:
-            row: list[Any] = [r["method"], *[r.get(k) for k in _PAIR_FIELDS]]
-            for name, comps in _CSV_VECTORS.items():
-                v = r.get(name)
-                row.extend([""] * len(comps) if v is None else v)
-            row.extend([r.get("roe_deg"), r.get("rte_deg"), str(bool(r["failed"])).lower(), r.get("inliers"), r.get("time_ms")])
-            writer.writerow(["" if x is None else x for x in row])
+    """Writes records as CSV (one row per record, vectors flattened; null is an empty cell)."""
+    path = Path(path)
+    if path.suffix.lower() != ".csv":
+        raise ValueError(f"{path}: a CSV estimates file must end in .csv")
+    _relpose.write_estimates(path, list(records))
 
 
 def read_estimates_csv(path: str | Path) -> list[dict[str, Any]]:
     """Records back from :func:`write_estimates_csv`'s CSV."""
-
-    def num(s: str) -> float | None:
-        return None if s == "" else float(s)
-
-    out = []
-    with Path(path).open(newline="") as f:
-        for row in csv.DictReader(f):
-            r: dict[str, Any] = {"method": row["method"]}
-            for k in _PAIR_FIELDS:
-                r[k] = row[k] or None
-            for name, comps in _CSV_VECTORS.items():
-                vals = [num(row[f"{name}_{c}"]) for c in comps]
-                r[name] = None if any(v is None for v in vals) else vals
-            r["roe_deg"] = num(row["roe_deg"])
-            r["rte_deg"] = num(row["rte_deg"])
-            r["failed"] = row["failed"] == "true"
-            r["inliers"] = None if row["inliers"] == "" else int(row["inliers"])
-            r["time_ms"] = float(row["time_ms"])
-            out.append(r)
-    return out
+    return list(_relpose.read_estimates(Path(path)))

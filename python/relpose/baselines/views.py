@@ -7,23 +7,18 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from relpose import _relpose
+
 __all__ = ["EvalSize", "load_image", "resize_view", "resized_intrinsics"]
 
 
 def resized_intrinsics(k: np.ndarray, size_from: tuple[int, int], size_to: tuple[int, int]) -> np.ndarray:
     """K for an image squashed from ``size_from`` to ``size_to`` (both (width, height)).
 
-    The core's ``Camera::resized`` convention: ``u' = s (u + 0.5) - 0.5`` per axis.
+    The core's ``Camera::resized`` convention, ``u' = s (u + 0.5) - 0.5`` per axis, computed
+    by the core.
     """
-    k = np.asarray(k, dtype=np.float64).reshape(3, 3).copy()
-    sx = size_to[0] / size_from[0]
-    sy = size_to[1] / size_from[1]
-    k[0, 0] *= sx
-    k[0, 1] *= sx
-    k[0, 2] = sx * (k[0, 2] + 0.5) - 0.5
-    k[1, 1] *= sy
-    k[1, 2] = sy * (k[1, 2] + 0.5) - 0.5
-    return k
+    return _relpose.resized_intrinsics(np.asarray(k, dtype=np.float64).reshape(3, 3), tuple(size_from), tuple(size_to))
 
 
 class EvalSize:

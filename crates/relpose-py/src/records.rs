@@ -1,0 +1,86 @@
+//! Bindings of `relpose_core::records` (pair lists and estimate records, JSON or CSV by file
+//! extension) and of the intrinsics resize of `relpose_core::camera`.
+
+use std::path::PathBuf;
+
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2};
+use pyo3::prelude::*;
+use pyo3::types::PyList;
+use relpose_core::ImageSize;
+use relpose_core::nalgebra::Matrix3;
+use relpose_core::records::{self, EstimateRecord};
+
+use crate::datasets::json_to_py;
+use crate::errors::raise;
+
+fn records_err(e: records::RecordsError) -> PyErr {
+    match &e {
+        records::RecordsError::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
+            raise("RelposeFileNotFoundError", e.to_string())
+        }
+        _ => raise("RecordsError", e.to_string()),
+    }
+}
+
+fn to_list<'py, T: serde::Serialize>(py: Python<'py>, items: &[T]) -> PyResult<Bound<'py, PyList>> {
+    let value = serde_json::to_value(items).map_err(|e| raise("RecordsError", e.to_string()))?;
+    json_to_py(py, &value)?.cast_into::<PyList>().map_err(|_| raise("RecordsError", "records are not a list".into()))
+}
+
+/// Reads a pair list (JSON array, or CSV by the ``.csv`` extension) as a list of dicts.
+#[pyfunction]
+fn read_pairs<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyList>> {
+    let pairs = py.detach(|| records::read_pairs(&path)).map_err(records_err)?;
+    to_list(py, &pairs)
+}
+
+/// Reads estimate records (JSON array, or CSV by the ``.csv`` extension) as a list of dicts.
+#[pyfunction]
+fn read_estimates<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyList>> {
+    let estimates = py.detach(|| records::read_estimates(&path)).map_err(records_err)?;
+    to_list(py, &estimates)
+}
+
+/// Writes estimate records (dicts with the fields of docs/FORMATS.md) as JSON, or CSV by the
+/// ``.csv`` extension; parent folders are created.
+#[pyfunction]
+fn write_estimates(py: Python<'_>, path: PathBuf, records: &Bound<'_, PyAny>) -> PyResult<()> {
+    let text: String = py.import("json")?.call_method1("dumps", (records,))?.extract()?;
+    let parsed: Vec<EstimateRecord> =
+        serde_json::from_str(&text).map_err(|e| raise("RecordsError", format!("estimate records: {e}")))?;
+    py.detach(|| records::write_estimates(&path, &parsed)).map_err(records_err)
+}
+
+/// K (3x3) for an image squashed from ``size_from`` to ``size_to`` (each (width, height)):
+/// ``u' = s (u + 0.5) - 0.5`` per axis, as the core resizes images.
+#[pyfunction]
+fn resized_intrinsics<'py>(
+    py: Python<'py>,
+    k: PyReadonlyArray2<'py, f64>,
+    size_from: (u32, u32),
+    size_to: (u32, u32),
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let v = k.as_array();
+    if v.shape() != [3, 3] {
+        return Err(pyo3::exceptions::PyValueError::new_err(format!("K must be 3x3, got {:?}", v.shape())));
+    }
+    if size_from.0 == 0 || size_from.1 == 0 || size_to.0 == 0 || size_to.1 == 0 {
+        return Err(pyo3::exceptions::PyValueError::new_err("image sizes must be positive"));
+    }
+    let m = Matrix3::from_fn(|i, j| v[[i, j]]);
+    let r = relpose_core::camera::resized_intrinsics(
+        &m,
+        ImageSize::new(size_from.0, size_from.1),
+        ImageSize::new(size_to.0, size_to.1),
+    );
+    PyArray1::from_vec(py, r.transpose().as_slice().to_vec()).reshape([3, 3])
+}
+
+/// Adds this module's functions to the extension module.
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(read_pairs, m)?)?;
+    m.add_function(wrap_pyfunction!(read_estimates, m)?)?;
+    m.add_function(wrap_pyfunction!(write_estimates, m)?)?;
+    m.add_function(wrap_pyfunction!(resized_intrinsics, m)?)?;
+    Ok(())
+}
