@@ -280,3 +280,32 @@ def test_real_pairs_are_drawn_in_both_orders_and_preprocessed_by_the_core() -> N
     assert batch.image_a.shape == (24, 3, 67, 67) and batch.image_a.dtype == torch.float32
     plain = spec.prepare(real.images[real.pairs[0]["image_a"]])
     assert plain.shape == (3, 67, 67)
+
+
+def test_flags_given_override_a_resumed_run_even_at_their_default() -> None:
+    from relpose.train.train import TrainOptions, explicit_overrides, parse_args
+
+    argv = ["--run", "r", "--lr", str(TrainOptions().lr), "--reuse=4", "--real-holdout-every", "2", "--threads", "1"]
+    assert explicit_overrides(parse_args(argv), argv) == {"lr": TrainOptions().lr, "reuse": 4, "real_holdout_every": 2}
+    assert explicit_overrides(parse_args(["--run", "r"]), ["--run", "r"]) == {}
+
+
+@pytest.mark.skipif(not HAS_PREPROCESS, reason="core built without preprocess bindings")
+def test_view_split_keeps_every_held_out_image_out_of_training() -> None:
+    from relpose.train.data import RealPairs, held_out_view
+    from relpose.train.evaluate import scene_set
+
+    scan = _shared_data("dtu_scan24_384")
+    real = RealPairs([scan], min_overlap=0.5, holdout_every=2)
+    test = scene_set(scan, 0.5, holdout_every=2)
+    trained = set(real.images)
+    assert real.pairs and len(test) > 0
+    assert all(not held_out_view(p["index_a"], 2) and not held_out_view(p["index_b"], 2) for p in real.pairs)
+    assert test.name == "scan24-heldout2" and len(test.images) == 25
+    # no test image is a training image: compare pixels, not paths
+    test_bytes = {im.tobytes() for im in test.images}
+    assert not test_bytes & {real.images[k].tobytes() for k in trained}
+    whole = scene_set(scan, 0.5)
+    assert len(real.pairs) + len(test) < len(whole)  # pairs across the split are in neither
+    with pytest.raises(ValueError, match="holdout_every"):
+        RealPairs([scan], holdout_every=1)

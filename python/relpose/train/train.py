@@ -85,6 +85,7 @@ class TrainOptions:
     real: str = ""
     real_share: float = 0.2
     real_min_overlap: float = 0.5
+    real_holdout_every: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict."""
@@ -255,7 +256,7 @@ def train(
     sources: tuple[SynthSource, ...] = parse_sources(options.sources)
     render = (options.render_width, options.render_height)
     val = validation_set(sources, spec, options.val_pairs_per_source, options.seed + VAL_SEED_OFFSET, render, options.textureless_share, options.supersample)
-    real = RealPairs([d for d in options.real.split(",") if d], options.real_min_overlap, options.real_share) if options.real else None
+    real = RealPairs([d for d in options.real.split(",") if d], options.real_min_overlap, options.real_share, options.real_holdout_every) if options.real else None
     stream = SynthStream(sources, spec, options.batch_size, options.seed, render, options.textureless_share, augment=options.augment, state=state, real=real, supersample=options.supersample)
     start_stage = options.cache_blocks
     pool: FeaturePool | None = None
@@ -427,6 +428,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--real", default="", help="comma-separated real scene folders to train on too (fine-tuning)")
     p.add_argument("--real-share", type=float, default=o.real_share, help="share of batch chunks drawn from --real")
     p.add_argument("--real-min-overlap", type=float, default=o.real_min_overlap)
+    p.add_argument("--real-holdout-every", type=int, default=o.real_holdout_every, help="hold out every K-th view of the --real scenes (pairs touching one are not trained on; evaluate with --holdout-every K)")
     p.add_argument("--trunk-runtime", default=o.trunk_runtime, help="what runs the cached trunk: onnxruntime or torch")
     p.add_argument("--steps", type=int, default=None, help="stop after this many steps in total")
     p.add_argument("--minutes", type=float, default=None, help="stop after this many minutes in this session")
@@ -436,6 +438,17 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
     p.add_argument("--no-progress", action="store_true")
     return p.parse_args(argv)
+
+
+RESUME_OVERRIDES = ("lr", "weight_decay", "beta", "batch_size", "reuse", "real", "real_share", "pool_pairs", "real_holdout_every", "real_min_overlap")
+"""Training options a resumed run takes from the command line instead of its saved options."""
+
+
+def explicit_overrides(args: argparse.Namespace, argv: list[str]) -> dict[str, Any]:
+    """The :data:`RESUME_OVERRIDES` options written out in ``argv`` (``--lr 1e-4`` counts even
+    when 1e-4 is the default: a resumed run may have been started with another value)."""
+    given = {tok[2:].split("=", 1)[0].replace("-", "_") for tok in argv if tok.startswith("--")}
+    return {name: getattr(args, name) for name in RESUME_OVERRIDES if name in given}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -475,10 +488,9 @@ def main(argv: list[str] | None = None) -> int:
         real=a.real,
         real_share=a.real_share,
         real_min_overlap=a.real_min_overlap,
+        real_holdout_every=a.real_holdout_every,
     )
-    defaults = parse_args(["--run", a.run])
-    keys = {"lr": "lr", "weight_decay": "weight_decay", "beta": "beta", "batch_size": "batch_size", "reuse": "reuse", "real": "real", "real_share": "real_share", "pool_pairs": "pool_pairs"}
-    overrides = {opt: getattr(a, arg) for arg, opt in keys.items() if getattr(a, arg) != getattr(defaults, arg)}
+    overrides = explicit_overrides(a, sys.argv[1:] if argv is None else argv)
     record = train(
         a.run,
         config,

@@ -89,12 +89,15 @@ fn run_list(args: &Args, list: &std::path::Path) -> anyhow::Result<()> {
     report_skipped(&run);
     let s = run.stats;
     eprintln!(
-        "{} pairs over {} images in {:.2} s ({:.1} pairs/s; {} encoder runs)",
+        "{} pairs over {} images in {:.2} s ({:.1} pairs/s; {} encoder runs; decoding {:.2} s, encoder {:.2} s, head {:.2} s)",
         pairs.len(),
         s.images_encoded,
         s.total_s,
         pairs.len() as f64 / s.total_s.max(1e-9),
-        s.encoder_runs
+        s.encoder_runs,
+        s.decode_s,
+        s.encode_s,
+        s.head_s
     );
     match &args.out {
         Some(out) => records::write_estimates(out, &run.records).context("writing the estimates")?,
