@@ -309,3 +309,23 @@ def test_view_split_keeps_every_held_out_image_out_of_training() -> None:
     assert len(real.pairs) + len(test) < len(whole)  # pairs across the split are in neither
     with pytest.raises(ValueError, match="holdout_every"):
         RealPairs([scan], holdout_every=1)
+
+
+def test_feature_pool_cache_keeps_only_what_a_resume_reloads(tmp_path: Path) -> None:
+    from relpose.train.cache import FeaturePool
+    from relpose.train.data import PairBatch
+    from relpose.train.models import build_model
+
+    model = build_model(_tiny_config())
+    pool = FeaturePool(model, 1, capacity=10, directory=tmp_path / "cache", shard_pairs=4)
+    for k in range(8):
+        imgs = torch.rand(4, 3, 67, 67)
+        q = torch.tensor([[1.0, 0, 0, 0]]).repeat(4, 1)
+        t = torch.full((4, 3), float(k))
+        pool.add(PairBatch(imgs, imgs.flip(0), q, t, torch.ones(4, dtype=torch.bool), ["s"] * 4))
+    shards = sorted((tmp_path / "cache").glob("shard_*.npz"))
+    # 8 shards of 4 pairs were written; the newest 3 (12 >= 10 pairs) remain
+    assert [p.name for p in shards] == ["shard_000005.npz", "shard_000006.npz", "shard_000007.npz"]
+    again = FeaturePool(model, 1, capacity=10, directory=tmp_path / "cache", shard_pairs=4)
+    assert again.load() == 10
+    assert sorted(set(again._t[:, 0].tolist())) == [5.0, 6.0, 7.0]

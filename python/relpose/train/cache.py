@@ -133,18 +133,39 @@ class FeaturePool:
         if self.directory is None or not self._pending:
             return
         arrays = {k: np.concatenate([p[k] for p in self._pending]) for k in self._pending[0]}
-        index = len(list(self.directory.glob("shard_*.npz")))
+        shards = self._shards()
+        index = int(shards[-1].stem.split("_")[1]) + 1 if shards else 0
         path = self.directory / f"shard_{index:06d}.npz"
         tmp = path.with_name(path.stem + ".tmp.npz")
         np.savez(tmp, **arrays)  # type: ignore[arg-type]
         os.replace(tmp, path)
         self._pending = []
+        self._prune()
+
+    def _shards(self) -> list[Path]:
+        """Shard files, oldest first."""
+        if self.directory is None:
+            return []
+        return sorted(p for p in self.directory.glob("shard_*.npz") if not p.name.endswith(".tmp.npz"))
+
+    def _prune(self) -> None:
+        """Delete the shards older than the newest ones that already hold ``capacity`` pairs
+        (a resumed run refills from those only), so the cache folder does not grow forever."""
+        total = 0
+        shards = self._shards()
+        for k in range(len(shards) - 1, -1, -1):
+            if total >= self.capacity:
+                for old in shards[: k + 1]:
+                    old.unlink(missing_ok=True)
+                return
+            with np.load(shards[k]) as z:
+                total += len(z["q"])
 
     def load(self) -> int:
         """Refill from the shards on disk (newest ``capacity`` pairs); returns the pairs loaded."""
         if self.directory is None:
             return 0
-        shards = sorted(self.directory.glob("shard_*.npz"))
+        shards = self._shards()
         chosen: list[Path] = []
         total = 0
         for path in reversed(shards):
