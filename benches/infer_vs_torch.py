@@ -32,16 +32,18 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import onnxruntime as ort
 import torch
 from PIL import Image
 from torch import nn
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests" / "fixtures"))
-from make_tiny_model import Siamese, random_siamese, write_model  # noqa: E402
+
+if TYPE_CHECKING:
+    from make_tiny_model import Siamese
 
 ALEXNET = [(96, 11, 4, 0, (3, 2)), (256, 5, 1, 2, (3, 2)), (384, 3, 1, 1, None), (384, 3, 1, 1, None), (256, 3, 1, 1, (3, 2))]
 MEAN = np.array([0.485, 0.456, 0.406], np.float32)
@@ -147,7 +149,29 @@ def cpu_ghz() -> float:
     return float("nan")
 
 
+def torch_process(net_path: Path, pairs_path: Path, out: Path, threads: int, batch: int) -> None:
+    """What a PyTorch user runs end to end: a fresh process that imports torch, loads the
+    saved network, runs the pair list and writes the estimates (timed from outside)."""
+    torch.set_num_threads(threads)
+    net = torch.load(net_path, weights_only=False).eval()
+    listed = json.loads(pairs_path.read_text())
+    paths = sorted({Path(p[k]) for p in listed for k in ("image_a", "image_b")})
+    index = {p: i for i, p in enumerate(paths)}
+    pairs = [(index[Path(p["image_a"])], index[Path(p["image_b"])]) for p in listed]
+    _, q, t = torch_pairs(net, paths, pairs, batch)
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    out.write_text(json.dumps([{"image_a": p["image_a"], "image_b": p["image_b"], "q": qq.tolist(), "t": tt.tolist()} for p, qq, tt in zip(listed, q, t, strict=True)]))
+
+
 def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "--torch-process":
+        net_path, pairs_path, out, threads, batch = sys.argv[2:7]
+        torch_process(Path(net_path), Path(pairs_path), Path(out), int(threads), int(batch))
+        return
+    import onnxruntime as ort
+    from make_tiny_model import random_siamese, write_model
+
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--images", type=Path, default=Path(os.environ.get("RELPOSE_DATA", "/work/shared/data")) / "dtu_scan24_384" / "images")
@@ -200,11 +224,18 @@ def main() -> None:
     # Angles between the two engines' outputs (q and -q are the same rotation).
     d_rot = np.degrees(2 * np.arccos(np.clip(np.abs((qn * q_rust).sum(axis=1)), 0, 1)))
     d_dir = np.degrees(np.arccos(np.clip((tn * t_rust).sum(axis=1), -1, 1)))
+    # PyTorch end to end in a fresh process, as relpose is measured: interpreter start,
+    # imports, loading the saved network, the run, writing the estimates.
+    net_path = work / "torch_net.pt"
+    torch.save(net, net_path)
+    torch_cmd = [sys.executable, str(Path(__file__).resolve()), "--torch-process", str(net_path), str(pair_list), str(work / "torch_est.json"), str(args.threads), str(args.batch)]
+    torch_wall = [run_relpose(torch_cmd)[0] for _ in range(args.repeats)]
     rw, rr, ts = min(rust_wall), min(rust_run), min(torch_s)
+    tw = min(torch_wall)
     print("\n1. end to end, all pairs, Siamese cache on both sides (best of %d)" % args.repeats)
     print(f"   relpose infer --pairs : {len(pairs) / rw:8.1f} pairs/s  ({rw:.2f} s wall incl. process start and model load; {len(pairs) / rr:.1f} pairs/s in the run)")
-    print(f"   PyTorch eager         : {len(pairs) / ts:8.1f} pairs/s  ({ts:.2f} s)")
-    print(f"   ratio relpose / torch : {ts / rw:8.2f}x wall, {ts / rr:.2f}x run only")
+    print(f"   PyTorch eager         : {len(pairs) / tw:8.1f} pairs/s  ({tw:.2f} s wall of a fresh process: start, import torch, load, run, write; {len(pairs) / ts:.1f} pairs/s in the run, {ts:.2f} s)")
+    print(f"   ratio relpose / torch : {tw / rw:8.2f}x process against process, {ts / rr:.2f}x run against run ({ts / rw:.2f}x relpose's whole process against torch's run alone)")
     print(
         f"   relpose vs torch outputs: rotation differs by median {np.median(d_rot):.3f} / max {d_rot.max():.3f} deg, "
         f"translation by median {np.median(d_dir):.3f} / max {d_dir.max():.3f} deg "
@@ -276,31 +307,33 @@ def main() -> None:
         kb, secs = p.stderr.strip().splitlines()[-1].split()
         print("\n5. one pair at 1600x1200 with a dynamic-size model (AlexNet convs, global pooling: a one-level SPP)")
         print(f"   peak RSS {int(kb) / 1024:.0f} MiB, wall {float(secs):.2f} s")
-    # 6. int8 encoder (static QDQ, calibrated on 16 images of the scan).
+    # 6. int8 (static QDQ, calibrated on 16 images of the scan): encoder only, then both parts.
     if not args.skip_int8:
         from quantize import quantize
 
-        int8_dir = work / "alexnet_int8"
-        quantize(model_dir, int8_dir, paths[:16])
-        out8 = work / "est8.json"
-        runs8 = []
-        for _ in range(args.repeats):
-            _, err = run_relpose([str(args.relpose), "infer", "--model", str(int8_dir), "--threads", str(args.threads), "--batch", str(args.batch), "--pairs", str(pair_list), "--out", str(out8)])
-            runs8.append(run_seconds(err))
-        r8 = json.loads(out8.read_text())
-        q8, t8 = np.array([r["q"] for r in r8]), np.array([r["t"] for r in r8])
-        rot8 = np.degrees(2 * np.arccos(np.clip(np.abs((q8 * q_rust).sum(axis=1)), 0, 1)))
-        dir8 = np.degrees(np.arccos(np.clip((t8 * t_rust).sum(axis=1), -1, 1)))
         so8 = ort.SessionOptions()
         so8.intra_op_num_threads = args.threads
-        sess8 = ort.InferenceSession(str(int8_dir / "encoder.onnx"), so8, providers=["CPUExecutionProvider"])
-        sess8.run(None, {"image": xn})
-        t8_enc = best(lambda: sess8.run(None, {"image": xn}))
-        print("\n6. int8 encoder (static QDQ, per-channel; head fp32)")
-        print(f"   encoder alone : {args.batch / t8_enc:7.1f} images/s, {t_ort / t8_enc:.2f}x fp32")
-        print(f"   relpose infer --pairs run: {len(pairs) / min(runs8):.1f} pairs/s, {min(runs8) and rr / min(runs8):.2f}x fp32")
-        print(f"   int8 vs fp32 estimates: rotation median {np.median(rot8):.2f} / max {rot8.max():.2f} deg, translation median {np.median(dir8):.2f} deg")
-        print("   (random weights: the accuracy check against ground truth waits for the trained model)")
+        for label, with_head in (("encoder int8, head fp32", False), ("encoder and head int8", True)):
+            int8_dir = work / f"alexnet_int8_{int(with_head)}"
+            quantize(model_dir, int8_dir, paths[:16], head=with_head)
+            out8 = work / "est8.json"
+            runs8, walls8 = [], []
+            for _ in range(args.repeats):
+                w8, err = run_relpose([str(args.relpose), "infer", "--model", str(int8_dir), "--threads", str(args.threads), "--batch", str(args.batch), "--pairs", str(pair_list), "--out", str(out8)])
+                runs8.append(run_seconds(err))
+                walls8.append(w8)
+            r8 = json.loads(out8.read_text())
+            q8, t8 = np.array([r["q"] for r in r8]), np.array([r["t"] for r in r8])
+            rot8 = np.degrees(2 * np.arccos(np.clip(np.abs((q8 * q_rust).sum(axis=1)), 0, 1)))
+            dir8 = np.degrees(np.arccos(np.clip((t8 * t_rust).sum(axis=1), -1, 1)))
+            sess8 = ort.InferenceSession(str(int8_dir / "encoder.onnx"), so8, providers=["CPUExecutionProvider"])
+            sess8.run(None, {"image": xn})
+            t8_enc = best(lambda: sess8.run(None, {"image": xn}))
+            print(f"\n6. int8, {label} (static QDQ, per-channel)")
+            print(f"   encoder alone : {args.batch / t8_enc:7.1f} images/s, {t_ort / t8_enc:.2f}x fp32")
+            print(f"   relpose infer --pairs run: {len(pairs) / min(runs8):.1f} pairs/s, {rr / min(runs8):.2f}x fp32, {ts / min(runs8):.2f}x torch fp32 run; process {tw / min(walls8):.2f}x torch fp32 process")
+            print(f"   int8 vs fp32 estimates: rotation median {np.median(rot8):.2f} / max {rot8.max():.2f} deg, translation median {np.median(dir8):.2f} deg")
+        print("   (random weights here; the accuracy check on the trained model is in benches/README.md)")
     print(f"\nload average at end: {os.getloadavg()[0]:.1f}")
 
 
