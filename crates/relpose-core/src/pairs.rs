@@ -83,9 +83,11 @@ impl PairOptions {
 /// The default minimum overlap (see the README for the pair counts it gives on DTU).
 pub const DEFAULT_MIN_OVERLAP: f64 = 0.5;
 
-/// One pair record (the "Pair list" format of docs/FORMATS.md).
+/// A generated pair with its complete ground truth (written as one entry of the "Pair list"
+/// format of docs/FORMATS.md; read back as [`crate::records::PairRecord`], whose fields are
+/// optional).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PairRecord {
+pub struct Pair {
     /// Scene name.
     pub scene: String,
     /// Index of view a.
@@ -120,7 +122,7 @@ pub struct PairRecord {
     pub axis_angle_deg: f64,
 }
 
-impl PairRecord {
+impl Pair {
     /// The ground-truth relative pose.
     pub fn relative_pose(&self) -> Result<RelativePose, GeometryError> {
         RelativePose::from_raw(self.q, self.t)
@@ -181,7 +183,7 @@ pub fn depth_ranges(scene: &Scene, options: &PairOptions) -> Result<Vec<DepthRan
 
 /// All pairs `(a, b)`, `a < b`, whose frusta overlap by at least `options.min_overlap`,
 /// computed in parallel, in index order.
-pub fn generate(scene: &Scene, options: &PairOptions) -> Result<Vec<PairRecord>, PairsError> {
+pub fn generate(scene: &Scene, options: &PairOptions) -> Result<Vec<Pair>, PairsError> {
     if !(0.0..=1.0).contains(&options.min_overlap) {
         return Err(PairsError::InvalidMinOverlap(options.min_overlap));
     }
@@ -193,7 +195,7 @@ pub fn generate(scene: &Scene, options: &PairOptions) -> Result<Vec<PairRecord>,
     let frusta: Vec<Frustum> =
         scene.views.par_iter().zip(&ranges).map(|(v, r)| Frustum::new(&v.camera, v.image_size, *r)).collect();
     let index_pairs: Vec<(usize, usize)> = (0..n).flat_map(|a| (a + 1..n).map(move |b| (a, b))).collect();
-    let records: Vec<Option<PairRecord>> = index_pairs
+    let records: Vec<Option<Pair>> = index_pairs
         .par_iter()
         .map(|&(a, b)| {
             let overlap = frusta[a].overlap(&frusta[b]);
@@ -214,12 +216,12 @@ fn row_major(k: &nalgebra::Matrix3<f64>) -> [f64; 9] {
 }
 
 /// The record of pair `(a, b)` with a given overlap.
-pub fn pair_record(scene: &Scene, a: usize, b: usize, overlap: f64) -> Result<PairRecord, PairsError> {
+pub fn pair_record(scene: &Scene, a: usize, b: usize, overlap: f64) -> Result<Pair, PairsError> {
     let (va, vb) = (&scene.views[a], &scene.views[b]);
     let rel = RelativePose::between(&va.camera.pose, &vb.camera.pose)
         .map_err(|source| PairsError::Degenerate { a: va.id.clone(), b: vb.id.clone(), source })?;
     let cos = va.camera.optical_axis().dot(&vb.camera.optical_axis()).clamp(-1.0, 1.0);
-    Ok(PairRecord {
+    Ok(Pair {
         scene: scene.name.clone(),
         index_a: a,
         index_b: b,

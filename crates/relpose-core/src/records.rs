@@ -272,7 +272,7 @@ pub fn pair_columns() -> Vec<String> {
     c
 }
 
-fn pair_row(r: &crate::pairs::PairRecord) -> Vec<String> {
+fn pair_row(r: &crate::pairs::Pair) -> Vec<String> {
     let path = |p: &Option<PathBuf>| p.as_ref().map_or_else(String::new, |p| p.display().to_string());
     let mut row = vec![r.scene.clone(), r.index_a.to_string(), r.index_b.to_string(), r.id_a.clone(), r.id_b.clone()];
     row.extend([path(&r.image_a), path(&r.image_b)]);
@@ -284,7 +284,7 @@ fn pair_row(r: &crate::pairs::PairRecord) -> Vec<String> {
 
 /// Writes a generated pair list as JSON or CSV to `out` (a file, or standard output when
 /// `None`), in the format [`read_pairs`] reads back.
-pub fn write_pairs(out: Option<&Path>, pairs: &[crate::pairs::PairRecord], csv: bool) -> Result<(), RecordsError> {
+pub fn write_pairs(out: Option<&Path>, pairs: &[crate::pairs::Pair], csv: bool) -> Result<(), RecordsError> {
     let label = out.map_or_else(|| PathBuf::from("<stdout>"), Path::to_path_buf);
     let io = |source| RecordsError::Io { path: label.clone(), source };
     let writer: Box<dyn std::io::Write> = match out {
