@@ -292,7 +292,8 @@ def test_flags_given_override_a_resumed_run_even_at_their_default() -> None:
 
 @pytest.mark.skipif(not HAS_PREPROCESS, reason="core built without preprocess bindings")
 def test_view_split_keeps_every_held_out_image_out_of_training() -> None:
-    from relpose.train.data import RealPairs, held_out_view
+    from relpose.datasets import held_out_view
+    from relpose.train.data import RealPairs
     from relpose.train.evaluate import scene_set
 
     scan = _shared_data("dtu_scan24_384")
@@ -307,7 +308,7 @@ def test_view_split_keeps_every_held_out_image_out_of_training() -> None:
     assert not test_bytes & {real.images[k].tobytes() for k in trained}
     whole = scene_set(scan, 0.5)
     assert len(real.pairs) + len(test) < len(whole)  # pairs across the split are in neither
-    with pytest.raises(ValueError, match="holdout_every"):
+    with pytest.raises(ValueError, match="view split"):
         RealPairs([scan], holdout_every=1)
 
 

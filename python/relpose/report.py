@@ -257,6 +257,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--min-overlap", type=float, help="with --dataset: minimum frustum overlap (default: the core's)")
     p.add_argument("--near", type=float, help="with --dataset: near depth of the frusta (with --far; default: the dataset's)")
     p.add_argument("--far", type=float, help="with --dataset: far depth of the frusta")
+    p.add_argument("--heldout-every", type=int, default=0, help="with --dataset: only pairs between every K-th view, the views a `python -m relpose.train --real-holdout-every K` run left out")
     p.add_argument("--size", default="227x227", help="evaluation image size: WxH (squash, as the paper) or 'full'")
     p.add_argument("--methods", default="orb+5pt,sift+5pt", help=f"comma-separated feature methods, from: {', '.join(METHODS)}")
     p.add_argument(
@@ -354,6 +355,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         all_pairs: list[Pair] = scene.pairs(**kwargs)
         source = f"{args.dataset} (frustum overlap >= {args.min_overlap if args.min_overlap is not None else datasets.DEFAULT_MIN_OVERLAP})"
         name = scene.name
+        if args.heldout_every:
+            all_pairs = datasets.view_split(all_pairs, args.heldout_every, held_out=True)
+            source += f", only pairs between held-out views (every {args.heldout_every}-th from the first)"
     else:
         all_pairs = [p for path in args.pairs for p in read_pairs(path)]
         source = ", ".join(str(p) for p in args.pairs)

@@ -171,29 +171,17 @@ def _random_crop_offset(shape: tuple[int, ...], spec: InputSpec, rng: np.random.
     return int(rng.integers(0, max(rw - spec.width, 0) + 1)), int(rng.integers(0, max(rh - spec.height, 0) + 1))
 
 
-def held_out_view(index: int, every: int) -> bool:
-    """Whether view ``index`` (0-based, in the dataset's order) belongs to the held-out views of
-    a scene split by views: every ``every``-th view, starting with the first (``every`` 0: none).
-
-    Training on a scene with ``--real-holdout-every K`` uses only pairs of the other views, and
-    ``python -m relpose.train.evaluate --holdout-every K`` only pairs of the held-out ones, so no
-    test image is ever seen in training."""
-    return every > 0 and index % every == 0
-
-
 class RealPairs:
     """Frustum-overlap pairs of real scenes the core's readers load, images held in memory.
 
     A source of training pairs beside the synthetic ones (``--real DIR``); draws are random
     (seeded by the stream), each pair in both orders equally often. With ``holdout_every`` K,
-    pairs that touch a held-out view (:func:`held_out_view`) are left out.
+    pairs that touch a held-out view (:func:`relpose.datasets.held_out_view`) are left out.
     """
 
     def __init__(self, dirs: Sequence[str | Path], min_overlap: float = 0.5, weight: float = 0.2, holdout_every: int = 0) -> None:
         from relpose import datasets
 
-        if holdout_every < 0 or holdout_every == 1:
-            raise ValueError(f"holdout_every must be 0 (no split) or at least 2, got {holdout_every}")
         self.weight = weight
         self.pairs: list[dict[str, Any]] = []
         self.images: dict[str, np.ndarray] = {}
@@ -201,9 +189,7 @@ class RealPairs:
         for d in dirs:
             scene = datasets.load(Path(d))
             self.names.append(scene.name)
-            for p in scene.pairs(min_overlap=min_overlap):
-                if held_out_view(int(p["index_a"]), holdout_every) or held_out_view(int(p["index_b"]), holdout_every):
-                    continue
+            for p in datasets.view_split(scene.pairs(min_overlap=min_overlap), holdout_every, held_out=False):
                 for key in ("image_a", "image_b"):
                     if p[key] not in self.images:
                         self.images[p[key]] = np.asarray(_relpose.load_image(p[key]))

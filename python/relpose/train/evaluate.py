@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from relpose import _relpose
-from relpose.train.data import InputSpec, SynthSource, held_out_view, parse_sources, render_synth
+from relpose.train.data import InputSpec, SynthSource, parse_sources, render_synth
 from relpose.train.losses import pose_errors_deg
 
 TEST_SEED_OFFSET = 2_000_003
@@ -141,7 +141,7 @@ def pair_list_set(name: str, pairs: Sequence[dict[str, Any]], base: Path | None 
 
 def scene_set(path: Path, min_overlap: float, holdout_every: int = 0) -> EvalSet:
     """Frustum-overlap pairs of a dataset folder the core reads; with ``holdout_every`` K only
-    the pairs between held-out views (:func:`relpose.train.data.held_out_view`), named
+    the pairs between held-out views (:func:`relpose.datasets.held_out_view`), named
     ``<scene>-heldout<K>``."""
     from relpose import datasets
 
@@ -149,7 +149,7 @@ def scene_set(path: Path, min_overlap: float, holdout_every: int = 0) -> EvalSet
     pairs = [dict(p) for p in scene.pairs(min_overlap=min_overlap)]
     name = scene.name
     if holdout_every:
-        pairs = [p for p in pairs if held_out_view(int(p["index_a"]), holdout_every) and held_out_view(int(p["index_b"]), holdout_every)]
+        pairs = datasets.view_split(pairs, holdout_every, held_out=True)
         name = f"{name}-heldout{holdout_every}"
     if not pairs:
         raise ValueError(f"{path}: no pairs with frustum overlap >= {min_overlap}" + (f" between held-out views (every {holdout_every})" if holdout_every else ""))
@@ -288,7 +288,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scene", action="append", default=[], help="dataset folder, optionally DIR@MIN_OVERLAP (repeatable)")
     p.add_argument("--min-overlap", type=float, default=0.5, help="frustum overlap of --scene pairs without @")
     p.add_argument("--heldout-scene", action="append", default=[], help="like --scene, but only pairs between the views a --real-holdout-every K training left out (repeatable)")
-    p.add_argument("--holdout-every", type=int, default=2, help="K of --heldout-scene")
+    p.add_argument("--heldout-every", type=int, default=2, help="K of --heldout-scene")
     p.add_argument("--classical", default="orb+5pt,sift+5pt", help="relpose.baselines methods ('' for none)")
     p.add_argument("--classical-size", default="227x227")
     a = p.parse_args(argv)
@@ -314,7 +314,7 @@ def main(argv: list[str] | None = None) -> int:
         sets.append(scene_set(Path(folder), float(overlap) if overlap else a.min_overlap))
     for d in a.heldout_scene:
         folder, _, overlap = d.partition("@")
-        sets.append(scene_set(Path(folder), float(overlap) if overlap else a.min_overlap, a.holdout_every))
+        sets.append(scene_set(Path(folder), float(overlap) if overlap else a.min_overlap, a.heldout_every))
     classical = [m for m in a.classical.split(",") if m]
     if classical:
         try:

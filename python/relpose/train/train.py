@@ -428,7 +428,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--real", default="", help="comma-separated real scene folders to train on too (fine-tuning)")
     p.add_argument("--real-share", type=float, default=o.real_share, help="share of batch chunks drawn from --real")
     p.add_argument("--real-min-overlap", type=float, default=o.real_min_overlap)
-    p.add_argument("--real-holdout-every", type=int, default=o.real_holdout_every, help="hold out every K-th view of the --real scenes (pairs touching one are not trained on; evaluate with --holdout-every K)")
+    p.add_argument("--real-holdout-every", type=int, default=o.real_holdout_every, help="hold out every K-th view of the --real scenes (pairs touching one are not trained on; evaluate with --heldout-every K)")
     p.add_argument("--trunk-runtime", default=o.trunk_runtime, help="what runs the cached trunk: onnxruntime or torch")
     p.add_argument("--steps", type=int, default=None, help="stop after this many steps in total")
     p.add_argument("--minutes", type=float, default=None, help="stop after this many minutes in this session")
