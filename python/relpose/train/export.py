@@ -219,7 +219,9 @@ def main(argv: list[str] | None = None) -> int:
     opts = ck["options"]
     training_data = f"synthetic {opts['sources']} rendered {opts['render_width']}x{opts['render_height']}, seed {opts['seed']}"
     if opts.get("real"):
-        training_data += f"; real: {opts['real']}"
+        training_data += f"; real: {opts['real']} (share {opts.get('real_share')}"
+        every = int(opts.get("real_holdout_every", 0))
+        training_data += f", every {every}-th view from the first held out)" if every else ", all views)"
     description = a.description or (
         f"{model.config.arch} trained {ck['step']} steps ({ck['pairs']} pairs, {ck['elapsed_s'] / 3600:.1f} h CPU) on {training_data}"
     )
