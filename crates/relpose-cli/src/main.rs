@@ -1,6 +1,8 @@
 //! The `relpose` command line: each subcommand parses its arguments, calls the core and
 //! formats the result. Errors reach the user as one sentence and exit code 1.
 
+#![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used, clippy::panic))]
+
 mod commands;
 
 use clap::{Parser, Subcommand};

@@ -73,9 +73,9 @@ fn rgb_from_bytes(shape: &[usize], bytes: &[u8]) -> PyResult<RgbImage> {
 }
 
 /// Floats in [0, 1] to bytes; errors name the first value outside the range.
-fn float_to_u8<T: Copy + Into<f64>>(image: &PyReadonlyArrayDyn<'_, T>) -> PyResult<(Vec<usize>, Vec<u8>)>
+fn float_to_u8<T>(image: &PyReadonlyArrayDyn<'_, T>) -> PyResult<(Vec<usize>, Vec<u8>)>
 where
-    T: numpy::Element,
+    T: numpy::Element + Copy + Into<f64>,
 {
     let view = image.as_array();
     let mut out = Vec::with_capacity(view.len());
