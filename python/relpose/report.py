@@ -348,7 +348,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     size = EvalSize(args.size)
     if args.dataset is not None:
-        scene = datasets.load(args.dataset)
+        scene = datasets.load(args.dataset.resolve())  # absolute image paths in the written pairs.json
         kwargs: dict[str, Any] = {"near": args.near, "far": args.far}
         if args.min_overlap is not None:
             kwargs["min_overlap"] = args.min_overlap
