@@ -62,3 +62,18 @@ def test_errors_are_typed(tmp_path):
         datasets.load_middlebury(bad)
     with pytest.raises(FileNotFoundError):
         datasets.load_bundler(tmp_path / "missing")
+
+
+def test_read_pairs_resolves_relative_images_like_the_cli(tmp_path, cli):
+    from relpose import _relpose
+    from relpose.baselines.records import read_pairs
+
+    out = tmp_path / "lists" / "p.json"  # the folder does not exist yet: the CLI creates it
+    subprocess.run([str(cli), "pairs", "--rig", "--positions", "49", "--out", str(out)], check=True, capture_output=True)
+    pairs = json.loads(out.read_text())
+    pairs[0]["image_a"], pairs[0]["image_b"] = "a.png", "/abs/b.png"
+    out.write_text(json.dumps(pairs))
+    got = _relpose.read_pairs(out, images_dir=tmp_path / "imgs")[0]
+    assert (got["image_a"], got["image_b"]) == (str(tmp_path / "imgs" / "a.png"), "/abs/b.png")
+    assert _relpose.read_pairs(out)[0]["image_a"] == "a.png"
+    assert read_pairs(out)[0]["image_a"] == str((tmp_path / "lists" / "a.png").resolve())

@@ -237,12 +237,18 @@ pub fn read_estimates(path: &Path) -> Result<Vec<EstimateRecord>, RecordsError> 
     Ok(records)
 }
 
+/// Creates the folders above `path` that do not exist yet.
+fn create_parent(path: &Path) -> std::io::Result<()> {
+    match path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        Some(parent) => std::fs::create_dir_all(parent),
+        None => Ok(()),
+    }
+}
+
 /// Writes estimate records (JSON array, or CSV by extension).
 pub fn write_estimates(path: &Path, records: &[EstimateRecord]) -> Result<(), RecordsError> {
     let io = |source| RecordsError::Io { path: path.to_path_buf(), source };
-    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(io)?;
-    }
+    create_parent(path).map_err(io)?;
     if is_csv(path) {
         let mut w =
             csv::Writer::from_path(path).map_err(|source| RecordsError::Csv { path: path.to_path_buf(), source })?;
@@ -282,13 +288,16 @@ fn pair_row(r: &crate::pairs::Pair) -> Vec<String> {
     row
 }
 
-/// Writes a generated pair list as JSON or CSV to `out` (a file, or standard output when
-/// `None`), in the format [`read_pairs`] reads back.
+/// Writes a generated pair list as JSON or CSV to `out` (a file, its parent folders created,
+/// or standard output when `None`), in the format [`read_pairs`] reads back.
 pub fn write_pairs(out: Option<&Path>, pairs: &[crate::pairs::Pair], csv: bool) -> Result<(), RecordsError> {
     let label = out.map_or_else(|| PathBuf::from("<stdout>"), Path::to_path_buf);
     let io = |source| RecordsError::Io { path: label.clone(), source };
     let writer: Box<dyn std::io::Write> = match out {
-        Some(path) => Box::new(std::io::BufWriter::new(std::fs::File::create(path).map_err(io)?)),
+        Some(path) => {
+            create_parent(path).map_err(io)?;
+            Box::new(std::io::BufWriter::new(std::fs::File::create(path).map_err(io)?))
+        }
         None => Box::new(std::io::stdout().lock()),
     };
     if csv {
@@ -545,5 +554,20 @@ mod tests {
         let empty = dir.path().join("empty.json");
         std::fs::write(&empty, "[]").unwrap();
         assert!(matches!(read_pairs(&empty), Err(RecordsError::Empty { .. })));
+    }
+
+    #[test]
+    fn pair_lists_are_written_into_new_folders_and_read_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let scene = crate::datasets::dtu::bundled_rig(49).unwrap();
+        let pairs = crate::pairs::generate(&scene, &crate::pairs::PairOptions::default()).unwrap();
+        for (name, csv) in [("p.json", false), ("p.csv", true)] {
+            let out = dir.path().join("new/folder").join(name);
+            write_pairs(Some(&out), &pairs, csv).unwrap();
+            let back = read_pairs(&out).unwrap();
+            assert_eq!(back.len(), pairs.len());
+            assert_eq!(back[3].q, Some(pairs[3].q));
+            assert_eq!(back[3].id_b.as_deref(), Some(pairs[3].id_b.as_str()));
+        }
     }
 }

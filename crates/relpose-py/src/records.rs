@@ -27,10 +27,20 @@ fn to_list<'py, T: serde::Serialize>(py: Python<'py>, items: &[T]) -> PyResult<B
     json_to_py(py, &value)?.cast_into::<PyList>().map_err(|_| raise("RecordsError", "records are not a list".into()))
 }
 
-/// Reads a pair list (JSON array, or CSV by the ``.csv`` extension) as a list of dicts.
+/// Reads a pair list (JSON array, or CSV by the ``.csv`` extension) as a list of dicts. With
+/// ``images_dir``, relative image paths are resolved against it as ``relpose infer --images``
+/// does (the core's ``estimate::resolve_image``).
 #[pyfunction]
-fn read_pairs<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyList>> {
-    let pairs = py.detach(|| records::read_pairs(&path)).map_err(records_err)?;
+#[pyo3(signature = (path, images_dir=None))]
+fn read_pairs<'py>(py: Python<'py>, path: PathBuf, images_dir: Option<PathBuf>) -> PyResult<Bound<'py, PyList>> {
+    let mut pairs = py.detach(|| records::read_pairs(&path)).map_err(records_err)?;
+    if let Some(dir) = images_dir {
+        for pair in &mut pairs {
+            for image in [&mut pair.image_a, &mut pair.image_b].into_iter().flatten() {
+                *image = relpose_core::estimate::resolve_image(&dir, image).to_string_lossy().into_owned();
+            }
+        }
+    }
     to_list(py, &pairs)
 }
 

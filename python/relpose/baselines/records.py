@@ -43,14 +43,11 @@ def read_pairs(path: str | Path) -> list[Pair]:
     """A pair list (JSON array written by ``relpose pairs``, or its CSV), read by the core;
     relative image paths are taken relative to the list's folder."""
     path = Path(path)
-    pairs = list(_relpose.read_pairs(path))
+    pairs = list(_relpose.read_pairs(path, images_dir=path.resolve().parent))
     for i, p in enumerate(pairs):
         missing = [k for k in ("id_a", "id_b", "k_a", "k_b", "size_a", "size_b") if p.get(k) is None]
         if missing:
             raise ValueError(f"{path}: pair {i} lacks {', '.join(missing)}")
-        for key in ("image_a", "image_b"):
-            if p.get(key) is not None and not Path(p[key]).is_absolute():
-                p[key] = str((path.parent / p[key]).resolve())
     return pairs
 
 

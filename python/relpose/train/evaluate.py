@@ -116,7 +116,7 @@ def synth_sets(sources: Sequence[SynthSource], seed: int, count: int, render: tu
     return sets
 
 
-def pair_list_set(name: str, pairs: Sequence[dict[str, Any]], base: Path | None = None) -> EvalSet:
+def pair_list_set(name: str, pairs: Sequence[dict[str, Any]]) -> EvalSet:
     """An evaluation set from a pair list (docs/FORMATS.md), images loaded by the core."""
     paths: dict[str, int] = {}
     images: list[np.ndarray] = []
@@ -125,10 +125,7 @@ def pair_list_set(name: str, pairs: Sequence[dict[str, Any]], base: Path | None 
     ib: list[int] = []
     for p in pairs:
         for key, kkey, dst in (("image_a", "k_a", ia), ("image_b", "k_b", ib)):
-            path = Path(p[key])
-            if base is not None and not path.is_absolute():
-                path = base / path
-            sp = str(path)
+            sp = str(p[key])
             if sp not in paths:
                 paths[sp] = len(images)
                 images.append(np.asarray(_relpose.load_image(sp)))
@@ -308,7 +305,7 @@ def main(argv: list[str] | None = None) -> int:
         sets += synth_sets(sources, seed, a.synth_pairs, render, a.textureless_share, int(train_info.get("supersample", 1)))  # type: ignore[arg-type]
     for f in a.pairs:
         path = Path(f)
-        sets.append(pair_list_set(path.stem, json.loads(path.read_text()), path.parent))
+        sets.append(pair_list_set(path.stem, _relpose.read_pairs(path, images_dir=path.parent)))
     for d in a.scene:
         folder, _, overlap = d.partition("@")
         sets.append(scene_set(Path(folder), float(overlap) if overlap else a.min_overlap))
