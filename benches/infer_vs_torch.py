@@ -172,6 +172,8 @@ def main() -> None:
     import onnxruntime as ort
     from make_tiny_model import random_siamese, write_model
 
+    from relpose import metrics
+
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--images", type=Path, default=Path(os.environ.get("RELPOSE_DATA", "/work/shared/data")) / "dtu_scan24_384" / "images")
@@ -221,9 +223,9 @@ def main() -> None:
     t_rust = np.array([r["t"] for r in recs])
     qn = q_torch / np.linalg.norm(q_torch, axis=1, keepdims=True)
     tn = t_torch / np.linalg.norm(t_torch, axis=1, keepdims=True)
-    # Angles between the two engines' outputs (q and -q are the same rotation).
-    d_rot = np.degrees(2 * np.arccos(np.clip(np.abs((qn * q_rust).sum(axis=1)), 0, 1)))
-    d_dir = np.degrees(np.arccos(np.clip((tn * t_rust).sum(axis=1), -1, 1)))
+    # Angles between the two engines' outputs (the core's metrics; q and -q are the same rotation).
+    d_rot = metrics.rotation_errors_deg(qn.astype(np.float64), q_rust)
+    d_dir = metrics.translation_angle_errors_deg(tn.astype(np.float64), t_rust)
     # PyTorch end to end in a fresh process, as relpose is measured: interpreter start,
     # imports, loading the saved network, the run, writing the estimates.
     net_path = work / "torch_net.pt"
@@ -324,8 +326,8 @@ def main() -> None:
                 walls8.append(w8)
             r8 = json.loads(out8.read_text())
             q8, t8 = np.array([r["q"] for r in r8]), np.array([r["t"] for r in r8])
-            rot8 = np.degrees(2 * np.arccos(np.clip(np.abs((q8 * q_rust).sum(axis=1)), 0, 1)))
-            dir8 = np.degrees(np.arccos(np.clip((t8 * t_rust).sum(axis=1), -1, 1)))
+            rot8 = metrics.rotation_errors_deg(q8, q_rust)
+            dir8 = metrics.translation_angle_errors_deg(t8, t_rust)
             sess8 = ort.InferenceSession(str(int8_dir / "encoder.onnx"), so8, providers=["CPUExecutionProvider"])
             sess8.run(None, {"image": xn})
             t8_enc = best(lambda: sess8.run(None, {"image": xn}))

@@ -106,17 +106,19 @@ def quantize(model_dir: Path, out_dir: Path, images: list[Path], head: bool = Fa
         node.name = node.name or f"{node.op_type}_{i}"
     named = out_dir / "head.fp32-named.onnx"
     onnx.save(fp32_head, named)
-    quantize_static(
-        str(named),
-        str(out_dir / "head.onnx"),
-        _Embeddings(model_dir, images, meta),
-        nodes_to_exclude=output_layers(fp32_head),
-        quant_format=QuantFormat.QDQ,
-        per_channel=True,
-        activation_type=QuantType.QUInt8,
-        weight_type=QuantType.QInt8,
-    )
-    named.unlink()
+    try:
+        quantize_static(
+            str(named),
+            str(out_dir / "head.onnx"),
+            _Embeddings(model_dir, images, meta),
+            nodes_to_exclude=output_layers(fp32_head),
+            quant_format=QuantFormat.QDQ,
+            per_channel=True,
+            activation_type=QuantType.QUInt8,
+            weight_type=QuantType.QInt8,
+        )
+    finally:
+        named.unlink(missing_ok=True)
 
 
 def main() -> None:

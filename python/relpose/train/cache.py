@@ -148,33 +148,30 @@ class FeaturePool:
             return []
         return sorted(p for p in self.directory.glob("shard_*.npz") if not p.name.endswith(".tmp.npz"))
 
-    def _prune(self) -> None:
-        """Delete the shards older than the newest ones that already hold ``capacity`` pairs
-        (a resumed run refills from those only), so the cache folder does not grow forever."""
+    def _newest(self) -> tuple[list[Path], int]:
+        """The newest shards that together hold ``capacity`` pairs (all of them when fewer),
+        oldest first, and how many pairs they hold: what a resumed run refills from."""
+        chosen: list[Path] = []
         total = 0
-        shards = self._shards()
-        for k in range(len(shards) - 1, -1, -1):
+        for path in reversed(self._shards()):
             if total >= self.capacity:
-                for old in shards[: k + 1]:
-                    old.unlink(missing_ok=True)
-                return
-            with np.load(shards[k]) as z:
+                break
+            with np.load(path) as z:
                 total += len(z["q"])
+            chosen.insert(0, path)
+        return chosen, total
+
+    def _prune(self) -> None:
+        """Delete the shards older than :meth:`_newest`'s, so the cache folder does not grow
+        forever."""
+        kept = set(self._newest()[0])
+        for old in self._shards():
+            if old not in kept:
+                old.unlink(missing_ok=True)
 
     def load(self) -> int:
         """Refill from the shards on disk (newest ``capacity`` pairs); returns the pairs loaded."""
-        if self.directory is None:
-            return 0
-        shards = self._shards()
-        chosen: list[Path] = []
-        total = 0
-        for path in reversed(shards):
-            with np.load(path) as z:
-                n = len(z["q"])
-            chosen.insert(0, path)
-            total += n
-            if total >= self.capacity:
-                break
+        chosen, total = self._newest()
         for path in chosen:
             with np.load(path) as z:
                 self._put(torch.from_numpy(z["fa"]), torch.from_numpy(z["fb"]), torch.from_numpy(z["q"]), torch.from_numpy(z["t"]), torch.from_numpy(z["textured"]))

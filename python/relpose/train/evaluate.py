@@ -306,12 +306,9 @@ def main(argv: list[str] | None = None) -> int:
     for f in a.pairs:
         path = Path(f)
         sets.append(pair_list_set(path.stem, _relpose.read_pairs(path, images_dir=path.parent)))
-    for d in a.scene:
+    for d, every in [(d, 0) for d in a.scene] + [(d, a.heldout_every) for d in a.heldout_scene]:
         folder, _, overlap = d.partition("@")
-        sets.append(scene_set(Path(folder), float(overlap) if overlap else a.min_overlap))
-    for d in a.heldout_scene:
-        folder, _, overlap = d.partition("@")
-        sets.append(scene_set(Path(folder), float(overlap) if overlap else a.min_overlap, a.heldout_every))
+        sets.append(scene_set(Path(folder), float(overlap) if overlap else a.min_overlap, every))
     classical = [m for m in a.classical.split(",") if m]
     if classical:
         try:
