@@ -113,7 +113,9 @@ fn views_of_every_rig_agree_on_depth() {
         let sample = sampler.sample(index).unwrap();
         let (scene, _, _) = sampler.sample_scene(index).unwrap();
         let (agree, through) = depth_agreement(&sample, &scene.world, sampler.config().size);
-        assert!(agree > 0.4 && through < 0.01, "{what} sample {index}: {agree} agree, {through} seen through");
+        // A point of A may be hidden from B by an occluder (the lowest share measured on these
+        // samples is 0.68, DTU-49 sample 0), but B never sees through a surface.
+        assert!(agree > 0.6 && through < 0.01, "{what} sample {index}: {agree} agree, {through} seen through");
     };
     for rig in [RigChoice::Dtu49, RigChoice::Dtu64, RigChoice::Ring, RigChoice::Cap] {
         let sampler = SceneSampler::new(small_config().with_family(Family::Object).with_rig(rig)).unwrap();

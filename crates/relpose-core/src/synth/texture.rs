@@ -405,7 +405,7 @@ mod tests {
             let lum: Vec<f32> = base.iter().map(|c| f32::from(c[0]) + f32::from(c[1]) + f32::from(c[2])).collect();
             let mean = lum.iter().sum::<f32>() / lum.len() as f32;
             let var = lum.iter().map(|l| (l - mean).powi(2)).sum::<f32>() / lum.len() as f32;
-            assert!(var > 50.0, "variance {var}");
+            assert!(var > 1e-3 * 255.0 * 255.0, "variance {var}"); // 1e-3 in [0, 1] units
         }
     }
 
