@@ -139,6 +139,23 @@ def run_seconds(stderr: str) -> float:
     return float(m.group(1))
 
 
+def stages(stderr: str) -> str:
+    """The decoding / encoder / head seconds of `relpose infer --pairs`'s summary line."""
+    m = re.search(r"decoding ([0-9.]+) s, encoder ([0-9.]+) s, head ([0-9.]+) s", stderr)
+    return "?" if m is None else f"decoding {m.group(1)} s, encoder {m.group(2)} s, head {m.group(3)} s"
+
+
+def list_runs(cmd: list[str], repeats: int) -> tuple[list[float], list[float], list[str]]:
+    """Process wall seconds, run seconds and stage splits of ``repeats`` runs of ``cmd``."""
+    walls, runs, splits = [], [], []
+    for _ in range(repeats):
+        wall, err = run_relpose(cmd)
+        walls.append(wall)
+        runs.append(run_seconds(err))
+        splits.append(stages(err))
+    return walls, runs, splits
+
+
 def cpu_ghz() -> float:
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -210,12 +227,9 @@ def main() -> None:
 
     # 1. End to end, cached, both sides.
     out = work / "est.json"
-    rust_wall, rust_run = [], []
+    rust_wall, rust_run, rust_split = list_runs([*base, "--pairs", str(pair_list), "--out", str(out)], args.repeats)
     torch_s = []
     for _ in range(args.repeats):
-        wall, err = run_relpose([*base, "--pairs", str(pair_list), "--out", str(out)])
-        rust_wall.append(wall)
-        rust_run.append(run_seconds(err))
         s, q_torch, t_torch = torch_pairs(net, paths, pairs, args.batch)
         torch_s.append(s)
     recs = json.loads(out.read_text())
@@ -236,6 +250,7 @@ def main() -> None:
     tw = min(torch_wall)
     print("\n1. end to end, all pairs, Siamese cache on both sides (best of %d)" % args.repeats)
     print(f"   relpose infer --pairs : {len(pairs) / rw:8.1f} pairs/s  ({rw:.2f} s wall incl. process start and model load; {len(pairs) / rr:.1f} pairs/s in the run)")
+    print(f"   relpose run stages    : {'; '.join(rust_split)}")
     print(f"   PyTorch eager         : {len(pairs) / tw:8.1f} pairs/s  ({tw:.2f} s wall of a fresh process: start, import torch, load, run, write; {len(pairs) / ts:.1f} pairs/s in the run, {ts:.2f} s)")
     print(f"   ratio relpose / torch : {tw / rw:8.2f}x process against process, {ts / rr:.2f}x run against run ({ts / rw:.2f}x relpose's whole process against torch's run alone)")
     print(
@@ -294,6 +309,21 @@ def main() -> None:
     print(f"   embedded default model : {cold_default:.3f} s")
     print(f"   AlexNet-size model dir : {cold_alex:.3f} s (loads {sum(f.stat().st_size for f in model_dir.iterdir()) / 1e6:.0f} MB of ONNX)")
 
+    def session_s(path: Path, prepack: bool) -> float:
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = args.threads
+        so.add_session_config_entry("session.disable_prepacking", "0" if prepack else "1")
+        times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+            times.append(time.perf_counter() - t0)
+        return min(times)
+
+    head_mb = (model_dir / "head.onnx").stat().st_size / 1e6
+    print(f"   of which creating the {head_mb:.0f} MB head session (onnxruntime from Python, best of 3): "
+          f"{session_s(model_dir / 'head.onnx', True):.3f} s, {session_s(model_dir / 'head.onnx', False):.3f} s without weight prepacking")
+
     # 5. Peak memory at 1600x1200 with a dynamic-size model.
     if not args.skip_memory:
         big = work / "big.png"
@@ -319,11 +349,7 @@ def main() -> None:
             int8_dir = work / f"alexnet_int8_{int(with_head)}"
             quantize(model_dir, int8_dir, paths[:16], head=with_head)
             out8 = work / "est8.json"
-            runs8, walls8 = [], []
-            for _ in range(args.repeats):
-                w8, err = run_relpose([str(args.relpose), "infer", "--model", str(int8_dir), "--threads", str(args.threads), "--batch", str(args.batch), "--pairs", str(pair_list), "--out", str(out8)])
-                runs8.append(run_seconds(err))
-                walls8.append(w8)
+            walls8, runs8, _ = list_runs([str(args.relpose), "infer", "--model", str(int8_dir), "--threads", str(args.threads), "--batch", str(args.batch), "--pairs", str(pair_list), "--out", str(out8)], args.repeats)
             r8 = json.loads(out8.read_text())
             q8, t8 = np.array([r["q"] for r in r8]), np.array([r["t"] for r in r8])
             rot8 = metrics.rotation_errors_deg(q8, q_rust)
@@ -336,6 +362,19 @@ def main() -> None:
             print(f"   relpose infer --pairs run: {len(pairs) / min(runs8):.1f} pairs/s, {rr / min(runs8):.2f}x fp32, {ts / min(runs8):.2f}x torch fp32 run; process {tw / min(walls8):.2f}x torch fp32 process")
             print(f"   int8 vs fp32 estimates: rotation median {np.median(rot8):.2f} / max {rot8.max():.2f} deg, translation median {np.median(dir8):.2f} deg")
         print("   (random weights here; the accuracy check on the trained model is in benches/README.md)")
+
+        # 7. The shipped model and its int8 copy (encoder and head), calibrated on the synthetic
+        # demo scan so that no test image is used; accuracy: models/MODEL_CARD.md.
+        shipped = REPO / "models" / "default"
+        shipped8 = work / "default_int8"
+        calibration = sorted((REPO / "data" / "demo_scan" / "Rectified" / "scan1").glob("*.png"))[:32]
+        quantize(shipped, shipped8, calibration, head=True)
+        print("\n7. the shipped model (models/default) and its int8 copy, all pairs, run only")
+        for label, folder in (("fp32", shipped), ("int8", shipped8)):
+            cmd = [str(args.relpose), "infer", "--model", str(folder), "--threads", str(args.threads), "--pairs", str(pair_list), "--out", str(work / "est_shipped.json")]
+            _, runs_s, splits = list_runs(cmd, args.repeats)
+            cold = statistics.median(run_relpose([str(args.relpose), "infer", "--model", str(folder), a, b, "--threads", str(args.threads)])[0] for _ in range(5))
+            print(f"   {label}: runs {', '.join(f'{r:.2f}' for r in runs_s)} s ({'; '.join(splits)}); cold start {cold:.3f} s")
     print(f"\nload average at end: {os.getloadavg()[0]:.1f}")
 
 
