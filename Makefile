@@ -1,5 +1,5 @@
 # relpose: `make help` lists the targets.
-.PHONY: help setup setup-dev demo test test-rust test-python bench lint
+.PHONY: help setup setup-dev demo test test-rust test-python bench lint fmt
 
 REL := target/release/relpose
 PY := .venv/bin/python
@@ -27,5 +27,14 @@ test-python: ## pytest suite of the Python package, training and baselines
 bench: ## criterion benches of the core (pairs, synth, infer)
 	cargo bench -p relpose-core
 
-lint: ## clippy (warnings are errors) and the stub check
+lint: ## rustfmt, clippy (warnings are errors), ruff (lint and format) and the stub check
+	cargo fmt --all --check
 	cargo clippy --workspace --all-targets --locked -- -D warnings
+	$(PY) -m ruff check python tests benches
+	$(PY) -m ruff format --check python tests benches
+	$(PY) -m mypy.stubtest relpose._relpose
+
+fmt: ## rewrite Rust and Python sources in the house style (rustfmt.toml, pyproject's [tool.ruff])
+	cargo fmt --all
+	$(PY) -m ruff check --fix python tests benches
+	$(PY) -m ruff format python tests benches

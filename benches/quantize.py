@@ -27,14 +27,23 @@ class _Images(CalibrationDataReader):
         width, height = (int(v) for v in meta["relpose.input_size"].split("x"))
         kwargs = {
             "resize": meta["relpose.resize"],
-            "shorter": int(meta["relpose.resize_shorter"]) if "relpose.resize_shorter" in meta else None,
+            "shorter": int(meta["relpose.resize_shorter"])
+            if "relpose.resize_shorter" in meta
+            else None,
         }
         if "relpose.mean" in meta:
             kwargs["mean"] = tuple(float(v) for v in meta["relpose.mean"].split(","))
         if "relpose.std" in meta:
             kwargs["std"] = tuple(float(v) for v in meta["relpose.std"].split(","))
         self._batches = iter(
-            [{"image": _relpose.prepare_image(_relpose.load_image(p), width, height, **kwargs)[None]} for p in images]
+            [
+                {
+                    "image": _relpose.prepare_image(
+                        _relpose.load_image(p), width, height, **kwargs
+                    )[None]
+                }
+                for p in images
+            ]
         )
 
     def get_next(self) -> dict | None:
@@ -47,13 +56,20 @@ class _Embeddings(CalibrationDataReader):
     def __init__(self, model_dir: Path, images: list[Path], meta: dict[str, str]) -> None:
         import onnxruntime as ort
 
-        enc = ort.InferenceSession(str(model_dir / "encoder.onnx"), providers=["CPUExecutionProvider"])
+        enc = ort.InferenceSession(
+            str(model_dir / "encoder.onnx"), providers=["CPUExecutionProvider"]
+        )
         reader = _Images(images, meta)
         feats = []
         while (batch := reader.get_next()) is not None:
             feats.append(enc.run(None, batch)[0])
         self._batches = iter(
-            [{"embedding_a": feats[i], "embedding_b": feats[j]} for i in range(len(feats)) for j in (i + 1, i + 2) if j < len(feats)]
+            [
+                {"embedding_a": feats[i], "embedding_b": feats[j]}
+                for i in range(len(feats))
+                for j in (i + 1, i + 2)
+                if j < len(feats)
+            ]
         )
 
     def get_next(self) -> dict | None:
@@ -95,7 +111,9 @@ def quantize(model_dir: Path, out_dir: Path, images: list[Path], head: bool = Fa
         weight_type=QuantType.QInt8,
     )
     q = onnx.load(target)
-    meta["relpose.description"] = meta.get("relpose.description", "") + (" (int8 encoder and head)" if head else " (int8 encoder)")
+    meta["relpose.description"] = meta.get("relpose.description", "") + (
+        " (int8 encoder and head)" if head else " (int8 encoder)"
+    )
     onnx.helper.set_model_props(q, meta)
     onnx.save(q, target)
     if not head:
@@ -122,14 +140,20 @@ def quantize(model_dir: Path, out_dir: Path, images: list[Path], head: bool = Fa
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("model_dir", type=Path)
     parser.add_argument("out_dir", type=Path)
-    parser.add_argument("--calibration", type=Path, required=True, help="folder of calibration images")
+    parser.add_argument(
+        "--calibration", type=Path, required=True, help="folder of calibration images"
+    )
     parser.add_argument("--count", type=int, default=32)
     parser.add_argument("--head", action="store_true", help="quantise the head too")
     args = parser.parse_args()
-    images = sorted(p for p in args.calibration.iterdir() if p.suffix.lower() in {".png", ".jpg", ".jpeg"})[: args.count]
+    images = sorted(
+        p for p in args.calibration.iterdir() if p.suffix.lower() in {".png", ".jpg", ".jpeg"}
+    )[: args.count]
     quantize(args.model_dir, args.out_dir, images, head=args.head)
 
 

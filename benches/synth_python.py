@@ -34,7 +34,9 @@ def main() -> None:
     a = p.parse_args()
     w, h = (int(v) for v in a.size.split("x"))
     photos = synth.skimage_textures_dir()
-    print(f"{a.size}, batches of {a.count} pairs, best of {a.repeats}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")
+    print(
+        f"{a.size}, batches of {a.count} pairs, best of {a.repeats}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}"
+    )
     for family in ("object", "free", "mixed"):
         line = f"  {family:6s}: {rate(a.repeats, a.count, width=w, height=h, family=family):7.1f} images/s procedural"
         if photos is not None:

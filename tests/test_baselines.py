@@ -11,7 +11,14 @@ import numpy as np
 import pytest
 
 from relpose import datasets, metrics
-from relpose.baselines import Estimate, EvalSize, estimator, load_image, quaternion_from_matrix, resize_view
+from relpose.baselines import (
+    Estimate,
+    EvalSize,
+    estimator,
+    load_image,
+    quaternion_from_matrix,
+    resize_view,
+)
 from relpose.baselines.blind import image_blind
 from relpose.baselines.hybrid import HybridRule, combine, fit_rule
 from relpose.baselines.records import (
@@ -24,8 +31,8 @@ from relpose.baselines.records import (
     write_pairs,
 )
 
-# The real data beside the repository (conftest's SHARED), or where RELPOSE_SHARED_DATA says.
-SHARED = Path(os.environ.get("RELPOSE_SHARED_DATA") or Path(__file__).resolve().parent.parent.parent / "shared" / "data")
+# The small real sets shipped in the repository (conftest's DATA).
+DATA = Path(__file__).resolve().parent / "fixtures" / "data"
 
 
 def _texture(seed: int, size: int = 1024) -> np.ndarray:
@@ -39,7 +46,9 @@ def _texture(seed: int, size: int = 1024) -> np.ndarray:
     return (255 * tex).astype(np.uint8)
 
 
-def _render(r: np.ndarray, t: np.ndarray, k: np.ndarray, w: int, h: int, tex: np.ndarray) -> np.ndarray:
+def _render(
+    r: np.ndarray, t: np.ndarray, k: np.ndarray, w: int, h: int, tex: np.ndarray
+) -> np.ndarray:
     """A camera (x_cam = R x + t) viewing the textured ridge z = 4 + 0.5 |x| (texture on x, y)."""
     u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
     rays = np.linalg.solve(k, np.stack([u.ravel(), v.ravel(), np.ones(u.size)]))
@@ -88,8 +97,18 @@ def synthetic_pair() -> dict:
 
 
 # OpenCV's RANSAC has no final refinement; PoseLib refines on the inliers.
-@pytest.mark.parametrize(("name", "max_roe", "max_rte"), [("sift+5pt", 1.5, 6.0), ("sift+magsac", 1.5, 6.0), ("sift+poselib", 0.5, 1.5), ("orb+poselib", 0.5, 1.5)])
-def test_feature_methods_recover_a_known_relative_pose(synthetic_pair: dict, name: str, max_roe: float, max_rte: float) -> None:
+@pytest.mark.parametrize(
+    ("name", "max_roe", "max_rte"),
+    [
+        ("sift+5pt", 1.5, 6.0),
+        ("sift+magsac", 1.5, 6.0),
+        ("sift+poselib", 0.5, 1.5),
+        ("orb+poselib", 0.5, 1.5),
+    ],
+)
+def test_feature_methods_recover_a_known_relative_pose(
+    synthetic_pair: dict, name: str, max_roe: float, max_rte: float
+) -> None:
     s = synthetic_pair
     est = estimator(name).estimate(s["img_a"], s["img_b"], s["k"], s["k"])
     rec = record(name, s["pair"], est)
@@ -108,7 +127,9 @@ def test_resized_views_keep_the_pose_recoverable(synthetic_pair: dict) -> None:
     assert img_a.shape == (227, 227)
     assert k_a[0, 0] == pytest.approx(300.0 * 227 / 320)
     assert k_a[1, 2] == pytest.approx(227 / 240 * 120.0 - 0.5)
-    rec = record("sift+poselib", s["pair"], estimator("sift+poselib").estimate(img_a, img_b, k_a, k_b))
+    rec = record(
+        "sift+poselib", s["pair"], estimator("sift+poselib").estimate(img_a, img_b, k_a, k_b)
+    )
     assert rec["roe_deg"] < 2.0 and rec["rte_deg"] < 5.0, rec
 
 
@@ -124,19 +145,36 @@ def test_a_method_that_finds_nothing_fails_and_counts_as_180(synthetic_pair: dic
 
 def test_records_round_trip_through_json_and_csv(tmp_path: Path, synthetic_pair: dict) -> None:
     s = synthetic_pair
-    ok = record("sift+5pt", s["pair"], estimator("sift+5pt").estimate(s["img_a"], s["img_b"], s["k"], s["k"]))
+    ok = record(
+        "sift+5pt",
+        s["pair"],
+        estimator("sift+5pt").estimate(s["img_a"], s["img_b"], s["k"], s["k"]),
+    )
     bad = record("sift+5pt", s["pair"], Estimate.failure(3.5, inliers=0))
     write_estimates(tmp_path / "e.json", [ok, bad])
     assert read_estimates(tmp_path / "e.json") == [ok, bad]
     raw = json.loads((tmp_path / "e.json").read_text())
-    assert set(raw[0]) == {"method", "id_a", "id_b", "image_a", "image_b", "q", "t", "q_gt", "t_gt", "roe_deg", "rte_deg", "failed", "inliers", "time_ms"}
+    assert set(raw[0]) == {
+        "method",
+        "id_a",
+        "id_b",
+        "image_a",
+        "image_b",
+        "q",
+        "t",
+        "q_gt",
+        "t_gt",
+        "roe_deg",
+        "rte_deg",
+        "failed",
+        "inliers",
+        "time_ms",
+    }
     write_estimates_csv(tmp_path / "e.csv", [ok, bad])
     back = read_estimates_csv(tmp_path / "e.csv")
     assert back[1] == bad
     for key, value in ok.items():
-        if isinstance(value, list):
-            assert back[0][key] == pytest.approx(value)
-        elif isinstance(value, float):
+        if isinstance(value, (list, float)):
             assert back[0][key] == pytest.approx(value)
         else:
             assert back[0][key] == value
@@ -205,12 +243,12 @@ def test_one_to_many_matches_are_dropped_before_solving() -> None:
     np.testing.assert_array_equal(ub, [[7.0, 8.0], [2.0, 3.0]])
 
 
-DTU = SHARED / "dtu_scan24_384"
+DTU = DATA / "dtu_scan24_384"
 
 
 @pytest.fixture(scope="module")
 def dtu_pairs() -> list[dict]:
-    assert DTU.is_dir(), f"the real test data is missing: expected {DTU} (or set RELPOSE_SHARED_DATA)"
+    assert DTU.is_dir(), f"the test fixtures are missing: expected {DTU}"
     return datasets.load(DTU).pairs()
 
 
@@ -228,14 +266,41 @@ def test_orb_on_a_real_dtu_pair_gives_a_finite_pose_with_inliers(dtu_pairs: list
     assert rec["roe_deg"] < 10.0, rec
 
 
-def test_report_writes_curves_table_and_one_row_per_method_and_pair(tmp_path: Path, dtu_pairs: list[dict]) -> None:
+def test_report_writes_curves_table_and_one_row_per_method_and_pair(
+    tmp_path: Path, dtu_pairs: list[dict]
+) -> None:
     from relpose.report import main
 
     pairs_file = tmp_path / "pairs.json"
     write_pairs(pairs_file, dtu_pairs[:40])
     out = tmp_path / "report"
-    assert main(["--pairs", str(pairs_file), "--size", "227x227", "--methods", "orb+poselib", "--max-pairs", "4", "--out", str(out)]) == 0
-    for name in ("roe_curve.png", "roe_curve.svg", "rte_curve.png", "rte_curve.svg", "summary.md", "per_pair.csv", "estimates/orb+poselib.json", "estimates/image-blind.json"):
+    assert (
+        main(
+            [
+                "--pairs",
+                str(pairs_file),
+                "--size",
+                "227x227",
+                "--methods",
+                "orb+poselib",
+                "--max-pairs",
+                "4",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    for name in (
+        "roe_curve.png",
+        "roe_curve.svg",
+        "rte_curve.png",
+        "rte_curve.svg",
+        "summary.md",
+        "per_pair.csv",
+        "estimates/orb+poselib.json",
+        "estimates/image-blind.json",
+    ):
         assert (out / name).is_file(), name
     rows = read_estimates_csv(out / "per_pair.csv")
     assert len(rows) == 8 and {r["method"] for r in rows} == {"orb+poselib", "image-blind"}
@@ -256,7 +321,9 @@ def test_synthetic_pairs_on_disk_are_a_pair_list_with_exact_ground_truth(tmp_pat
         assert p["size_a"] == [96, 72]
         assert abs(np.linalg.norm(p["t"]) - 1.0) < 1e-9 and p["q"][0] >= 0.0
     # the same seed and index give the same scene, whatever the batch
-    again = write_synthetic_pairs(tmp_path / "again", seed=5, count=1, size=(96, 72), start=2, textureless_share=0.5)
+    again = write_synthetic_pairs(
+        tmp_path / "again", seed=5, count=1, size=(96, 72), start=2, textureless_share=0.5
+    )
     assert again[0]["q"] == pairs[2]["q"]
 
 
@@ -270,14 +337,45 @@ def test_report_hybrid_takes_each_pair_from_the_part_its_fitted_rule_names(tmp_p
 
     repo = Path(__file__).resolve().parent.parent
     cli = Path(os.environ.get("RELPOSE_CLI") or repo / "target" / "release" / "relpose")
-    assert cli.is_file(), f"build the CLI first: cargo build --release ({cli} is missing, or set RELPOSE_CLI)"
+    assert cli.is_file(), (
+        f"build the CLI first: cargo build --release ({cli} is missing, or set RELPOSE_CLI)"
+    )
     model = repo / "tests" / "fixtures" / "tiny_model"
     for split, seed in (("val", 11), ("test", 12)):
-        write_synthetic_pairs(tmp_path / split, seed=seed, count=6, size=(160, 120), textureless_share=0.5)
-        subprocess.run([cli, "eval", "--pairs", tmp_path / split / "pairs.json", "--model", model, "--out-dir", tmp_path / f"cnn_{split}"], check=True, capture_output=True)
+        write_synthetic_pairs(
+            tmp_path / split, seed=seed, count=6, size=(160, 120), textureless_share=0.5
+        )
+        subprocess.run(
+            [
+                cli,
+                "eval",
+                "--pairs",
+                tmp_path / split / "pairs.json",
+                "--model",
+                model,
+                "--out-dir",
+                tmp_path / f"cnn_{split}",
+            ],
+            check=True,
+            capture_output=True,
+        )
     out = tmp_path / "report"
-    args = ["--pairs", str(tmp_path / "test" / "pairs.json"), "--size", "full", "--methods", "orb+poselib", "--hybrid", "orb+poselib"]
-    args += ["--cnn-estimates", str(tmp_path / "cnn_test" / "estimates.json"), "--val-pairs", str(tmp_path / "val" / "pairs.json")]
+    args = [
+        "--pairs",
+        str(tmp_path / "test" / "pairs.json"),
+        "--size",
+        "full",
+        "--methods",
+        "orb+poselib",
+        "--hybrid",
+        "orb+poselib",
+    ]
+    args += [
+        "--cnn-estimates",
+        str(tmp_path / "cnn_test" / "estimates.json"),
+        "--val-pairs",
+        str(tmp_path / "val" / "pairs.json"),
+    ]
     args += ["--val-cnn-estimates", str(tmp_path / "cnn_val" / "estimates.json"), "--out", str(out)]
     assert main(args) == 0
     chosen = json.loads((out / "hybrid_rule.json").read_text())["chosen"]
@@ -288,7 +386,12 @@ def test_report_hybrid_takes_each_pair_from_the_part_its_fitted_rule_names(tmp_p
     assert len(hybrid) == len(classical) == len(cnn) == 6
     for h, c, m in zip(hybrid, classical, cnn, strict=True):
         source = c if rule.use_classical(to_estimate(c), to_estimate(m)) else m
-        assert (h["q"], h["t"], h["failed"], h["roe_deg"]) == (source["q"], source["t"], source["failed"], source["roe_deg"])
+        assert (h["q"], h["t"], h["failed"], h["roe_deg"]) == (
+            source["q"],
+            source["t"],
+            source["failed"],
+            source["roe_deg"],
+        )
         assert h["method"] == "hybrid"
     # the in-process Estimator gives the CLI's poses
     from relpose.report import run_cnn
@@ -296,7 +399,9 @@ def test_report_hybrid_takes_each_pair_from_the_part_its_fitted_rule_names(tmp_p
     in_process = run_cnn(model, read_pairs(tmp_path / "test" / "pairs.json"))
     for a, b in zip(in_process, cnn, strict=True):
         assert a["method"] == b["method"] == "cnn:tiny_model"
-        assert a["q"] == pytest.approx(b["q"], abs=1e-5) and a["t"] == pytest.approx(b["t"], abs=1e-5)
+        assert a["q"] == pytest.approx(b["q"], abs=1e-5) and a["t"] == pytest.approx(
+            b["t"], abs=1e-5
+        )
 
 
 def test_fit_rule_uses_the_rotation_check_only_when_it_clearly_helps() -> None:

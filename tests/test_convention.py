@@ -18,8 +18,8 @@ def project(view, x):
 
 
 @pytest.mark.parametrize("a,b", [(0, 1), (0, 10), (5, 30), (20, 48)])
-def test_opencv_five_point_agrees_with_relative_pose(shared, a, b):
-    rig = datasets.load_dtu_rig(shared / "dtu_calibration" / "cal18", positions=49)
+def test_opencv_five_point_agrees_with_relative_pose(data, a, b):
+    rig = datasets.load_dtu_rig(data / "dtu_calibration" / "cal18", positions=49)
     va, vb = rig[a], rig[b]
     rng = np.random.default_rng(a * 100 + b)
     # Points in front of both cameras, around the object 425-935 mm away.

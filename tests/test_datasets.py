@@ -1,4 +1,4 @@
-"""Dataset readers and pairs through the Python package, on the real data in ../shared."""
+"""Dataset readers and pairs through the Python package, on the real data in tests/fixtures/data."""
 
 import json
 import subprocess
@@ -10,8 +10,8 @@ from relpose import datasets
 from relpose.errors import DatasetError, DatasetNotFoundError, PairsError
 
 
-def test_dtu_rig_known_values(shared):
-    rig = datasets.load_dtu_rig(shared / "dtu_calibration" / "cal18", positions=49)
+def test_dtu_rig_known_values(data):
+    rig = datasets.load_dtu_rig(data / "dtu_calibration" / "cal18", positions=49)
     assert len(rig) == 49
     k = rig[0].K
     assert k[0, 0] == pytest.approx(2892.33, abs=0.01)
@@ -27,13 +27,15 @@ def test_dtu_rig_known_values(shared):
     np.testing.assert_allclose(bundled[0].K, k)
 
 
-def test_pairs_match_between_python_and_cli(shared, cli):
-    rig = datasets.load_dtu_rig(shared / "dtu_calibration" / "cal18", positions=49)
+def test_pairs_match_between_python_and_cli(data, cli):
+    rig = datasets.load_dtu_rig(data / "dtu_calibration" / "cal18", positions=49)
     assert len(rig.pairs(min_overlap=0.0)) == 1176
     py = rig.pairs()
     out = subprocess.run(
-        [cli, "pairs", "--rig", shared / "dtu_calibration" / "cal18", "--positions", "49"],
-        capture_output=True, check=True, text=True,
+        [cli, "pairs", "--rig", data / "dtu_calibration" / "cal18", "--positions", "49"],
+        capture_output=True,
+        check=True,
+        text=True,
     )
     assert py == json.loads(out.stdout)
     assert all(p["overlap"] >= datasets.DEFAULT_MIN_OVERLAP for p in py)
@@ -43,11 +45,11 @@ def test_pairs_match_between_python_and_cli(shared, cli):
         rig.pairs(near=1.0)
 
 
-def test_middlebury_and_detection(shared):
-    dino = datasets.load(shared / "dino_sparse_ring")
+def test_middlebury_and_detection(data):
+    dino = datasets.load(data / "dino_sparse_ring")
     assert dino.name == "dinoSR" and len(dino) == 16
     assert dino[0].image.name == "dinoSR0001.png"
-    scan = datasets.load_middlebury(shared / "dtu_scan24_384" / "scan24_par.txt")
+    scan = datasets.load_middlebury(data / "dtu_scan24_384" / "scan24_par.txt")
     assert (scan[0].width, scan[0].height) == (384, 384)
 
 
@@ -69,7 +71,11 @@ def test_read_pairs_resolves_relative_images_like_the_cli(tmp_path, cli):
     from relpose.baselines.records import read_pairs
 
     out = tmp_path / "lists" / "p.json"  # the folder does not exist yet: the CLI creates it
-    subprocess.run([str(cli), "pairs", "--rig", "--positions", "49", "--out", str(out)], check=True, capture_output=True)
+    subprocess.run(
+        [str(cli), "pairs", "--rig", "--positions", "49", "--out", str(out)],
+        check=True,
+        capture_output=True,
+    )
     pairs = json.loads(out.read_text())
     pairs[0]["image_a"], pairs[0]["image_b"] = "a.png", "/abs/b.png"
     out.write_text(json.dumps(pairs))

@@ -86,7 +86,7 @@ def test_errors(est: _relpose.Estimator, tmp_path: Path) -> None:
     with pytest.raises(FileNotFoundError):
         est.estimate(a, tmp_path / "missing.png")
     (tmp_path / "junk.png").write_bytes(b"junk")
-    with pytest.raises(errors.ImageError, match="junk.png"):
+    with pytest.raises(errors.ImageError, match=r"junk\.png"):
         est.estimate(a, tmp_path / "junk.png")
     assert est.estimate_batch([(a, tmp_path / "junk.png"), (a, a)], keep_going=True)[0] is None
     with pytest.raises(TypeError):

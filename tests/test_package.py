@@ -44,7 +44,7 @@ def test_input_kinds_agree(est):
     close(est.estimate(Image.open(A), Image.open(B)), ref)
     close(est.estimate(a.astype(np.float32) / 255, b.astype(np.float64) / 255), ref)
     # RGBA (alpha dropped) and non-contiguous views give the same result.
-    rgba = np.concatenate([a, np.full(a.shape[:2] + (1,), 255, np.uint8)], axis=2)
+    rgba = np.concatenate([a, np.full((*a.shape[:2], 1), 255, np.uint8)], axis=2)
     close(est.estimate(rgba, b), ref)
     wide = np.zeros((a.shape[0], a.shape[1] * 2, 3), np.uint8)
     wide[:, ::2] = a

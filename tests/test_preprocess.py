@@ -36,7 +36,9 @@ def test_normalisation_and_gray_input() -> None:
 def test_shorter_crop_offset() -> None:
     img = gradient(200, 100)
     centred = _relpose.prepare_image(img, 40, 30, resize="shorter-crop", shorter=50)
-    explicit = _relpose.prepare_image(img, 40, 30, resize="shorter-crop", shorter=50, crop_offset=(30, 10))
+    explicit = _relpose.prepare_image(
+        img, 40, 30, resize="shorter-crop", shorter=50, crop_offset=(30, 10)
+    )
     np.testing.assert_array_equal(centred, explicit)
     with pytest.raises(ValueError, match="does not fit"):
         _relpose.prepare_image(img, 40, 30, resize="shorter-crop", shorter=50, crop_offset=(61, 0))
@@ -53,7 +55,7 @@ def test_load_image_and_errors(tmp_path: Path) -> None:
     with pytest.raises(FileNotFoundError):
         _relpose.load_image(tmp_path / "missing.jpg")
     (tmp_path / "junk.jpg").write_bytes(b"junk")
-    with pytest.raises(ValueError, match="junk.jpg"):
+    with pytest.raises(ValueError, match=r"junk\.jpg"):
         _relpose.load_image(tmp_path / "junk.jpg")
     with pytest.raises(ValueError, match="shape"):
         _relpose.prepare_image(np.zeros((4, 4, 2), np.uint8), 4, 4)

@@ -32,7 +32,9 @@ def quat_from_matrix(r: np.ndarray) -> np.ndarray:
     tr = np.trace(m)
     if tr > 0:
         s = 2.0 * np.sqrt(tr + 1.0)
-        q = np.array([0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s])
+        q = np.array(
+            [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
+        )
     else:
         i = int(np.argmax(np.diag(m)))
         j, k = (i + 1) % 3, (i + 2) % 3
@@ -84,7 +86,9 @@ def estimate(image_a, image_b, k_a, k_b):
     nb = cv2.undistortPoints(xb.reshape(-1, 1, 2), k_b, None).reshape(-1, 2) * f
     cv2.setRNGSeed(0)
     try:
-        e, mask = cv2.findEssentialMat(na, nb, focal=f, pp=(0.0, 0.0), method=cv2.USAC_MAGSAC, prob=0.9999, threshold=1.0)
+        e, mask = cv2.findEssentialMat(
+            na, nb, focal=f, pp=(0.0, 0.0), method=cv2.USAC_MAGSAC, prob=0.9999, threshold=1.0
+        )
     except cv2.error:
         return None
     if e is None or e.shape != (3, 3):
@@ -93,13 +97,22 @@ def estimate(image_a, image_b, k_a, k_b):
     return quat_from_matrix(r), t.ravel()
 
 
-def success_rate(family: str, rig: str, textureless: float) -> tuple[float, list[tuple[float, float]], int]:
+def success_rate(
+    family: str, rig: str, textureless: float
+) -> tuple[float, list[tuple[float, float]], int]:
     """Share of well-posed pairs (rotation <= 40 deg, baseline >= 0.1 of the viewing
     distance) whose ROE and RTE are both under 2 degrees, over seeds 1-3."""
     errors: list[tuple[float, float]] = []
     for seed in (1, 2, 3):
         d = _relpose.synth_pairs(
-            seed, 0, 8, *SIZE, family=family, rig=rig, textureless_share=textureless, textures_dir=textures_dir()
+            seed,
+            0,
+            8,
+            *SIZE,
+            family=family,
+            rig=rig,
+            textureless_share=textureless,
+            textures_dir=textures_dir(),
         )
         for i in range(8):
             if d["rotation_deg"][i] > 40 or d["baseline"][i] < 0.1:
@@ -132,7 +145,10 @@ def test_arrays_follow_the_contract():
         assert roe_deg(quat_from_matrix(r), d["q"][i]) < 1e-5
         t = tb - r @ ta
         np.testing.assert_allclose(t / np.linalg.norm(t), d["t"][i], atol=1e-9)
-        assert abs(np.degrees(np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1))) - d["rotation_deg"][i]) < 1e-6
+        assert (
+            abs(np.degrees(np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1))) - d["rotation_deg"][i])
+            < 1e-6
+        )
 
 
 def test_samples_are_deterministic_in_seed_and_index():
@@ -157,7 +173,9 @@ def test_bad_arguments_raise():
         _relpose.synth_pairs(0, 0, 1, textures_dir="/nonexistent/folder")
 
 
-@pytest.mark.parametrize(("family", "rig"), [("object", "cap"), ("object", "dtu49"), ("free", "random")])
+@pytest.mark.parametrize(
+    ("family", "rig"), [("object", "cap"), ("object", "dtu49"), ("free", "random")]
+)
 def test_sift_recovers_textured_pairs_and_fails_on_textureless_ones(family: str, rig: str):
     textured, t_errors, n_textured = success_rate(family, rig, 0.0)
     assert n_textured >= 6, f"only {n_textured} well-posed pairs"
@@ -168,7 +186,9 @@ def test_sift_recovers_textured_pairs_and_fails_on_textureless_ones(family: str,
     assert median_roe < 2.0 and median_rte < 2.0, (median_roe, median_rte)
     # The same scenes without texture: the pipeline fails or degrades.
     flat, f_errors, _ = success_rate(family, rig, 1.0)
-    assert flat <= 0.15 and flat < textured - 0.35, f"{family}/{rig}: textureless {flat:.0%} vs textured {textured:.0%}"
+    assert flat <= 0.15 and flat < textured - 0.35, (
+        f"{family}/{rig}: textureless {flat:.0%} vs textured {textured:.0%}"
+    )
     assert float(np.median([e[1] for e in f_errors])) > 10.0
 
 

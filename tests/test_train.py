@@ -19,7 +19,9 @@ from relpose.train.models import InputTooSmallError, ModelConfig, build_model  #
 
 HAS_SYNTH = hasattr(_relpose, "synth_pairs")
 HAS_PREPROCESS = hasattr(_relpose, "prepare_image")
-needs_synth = pytest.mark.skipif(not (HAS_SYNTH and HAS_PREPROCESS), reason="core built without synth/preprocess bindings")
+needs_synth = pytest.mark.skipif(
+    not (HAS_SYNTH and HAS_PREPROCESS), reason="core built without synth/preprocess bindings"
+)
 
 
 @pytest.fixture(autouse=True)
@@ -43,19 +45,41 @@ def test_spp_pools_max_over_bins_per_axis() -> None:
     y = spp(x)[0]
     # level 1: global max; level 2: rows window 3 stride 2 -> [0:3], [2:5]; cols window 4 stride 3 -> [0:4], [3:7]
     assert y[0] == 34
-    assert y[1:].tolist() == [x[0, 0, 0:3, 0:4].max(), x[0, 0, 0:3, 3:7].max(), x[0, 0, 2:5, 0:4].max(), x[0, 0, 2:5, 3:7].max()]
+    assert y[1:].tolist() == [
+        x[0, 0, 0:3, 0:4].max(),
+        x[0, 0, 0:3, 3:7].max(),
+        x[0, 0, 2:5, 0:4].max(),
+        x[0, 0, 2:5, 3:7].max(),
+    ]
 
 
 @pytest.mark.parametrize(
     ("branch", "shape"),
-    [("cnnA", (256, 6, 6)), ("cnnB", (256, 13, 13)), ("cnnAspp", (256 * 50,)), ("cnnBspp", (256 * 219,))],
+    [
+        ("cnnA", (256, 6, 6)),
+        ("cnnB", (256, 13, 13)),
+        ("cnnAspp", (256 * 50,)),
+        ("cnnBspp", (256 * 219,)),
+    ],
 )
 def test_paper_architectures(branch: str, shape: tuple[int, ...]) -> None:
     net = build_model(ModelConfig(branch=branch, head="linear", pretrained=False))
     assert net.encoder.embedding_shape == shape
     convs = net.encoder.branch.convs()
-    assert [tuple(c.weight.shape[:2]) for c in convs] == [(96, 3), (256, 96), (384, 256), (384, 384), (256, 384)]
-    assert [(c.kernel_size[0], c.stride[0], c.padding[0]) for c in convs] == [(11, 4, 0), (5, 1, 2), (3, 1, 1), (3, 1, 1), (3, 1, 1)]
+    assert [tuple(c.weight.shape[:2]) for c in convs] == [
+        (96, 3),
+        (256, 96),
+        (384, 256),
+        (384, 384),
+        (256, 384),
+    ]
+    assert [(c.kernel_size[0], c.stride[0], c.padding[0]) for c in convs] == [
+        (11, 4, 0),
+        (5, 1, 2),
+        (3, 1, 1),
+        (3, 1, 1),
+        (3, 1, 1),
+    ]
     x = torch.randn(2, 3, 227, 227)
     q, t = net(x, x.flip(0))
     assert q.shape == (2, 4) and t.shape == (2, 3)
@@ -64,7 +88,9 @@ def test_paper_architectures(branch: str, shape: tuple[int, ...]) -> None:
 
 
 def test_spp_model_takes_any_size_and_rejects_tiny_inputs() -> None:
-    net = build_model(ModelConfig(branch="cnnBspp", head="linear", pretrained=False, dynamic_input=True)).eval()
+    net = build_model(
+        ModelConfig(branch="cnnBspp", head="linear", pretrained=False, dynamic_input=True)
+    ).eval()
     with torch.no_grad():
         a = net.encoder(torch.randn(1, 3, 227, 227))
         b = net.encoder(torch.randn(1, 3, 260, 331))
@@ -78,18 +104,34 @@ def _interaction(net: models.SiamesePoseNet) -> float:
     g = torch.Generator().manual_seed(1)
     ea, ea2, eb, eb2 = (torch.rand(1, *net.encoder.embedding_shape, generator=g) for _ in range(4))
     with torch.no_grad():
-        terms = [torch.cat(net.head(x, y), dim=1) for x, y in ((ea, eb), (ea, eb2), (ea2, eb), (ea2, eb2))]
+        terms = [
+            torch.cat(net.head(x, y), dim=1)
+            for x, y in ((ea, eb), (ea, eb2), (ea2, eb), (ea2, eb2))
+        ]
     return float((terms[0] - terms[1] - terms[2] + terms[3]).abs().max())
 
 
 def test_paper_head_has_no_interaction_and_the_variants_do() -> None:
-    assert _interaction(build_model(ModelConfig(branch="cnnA", head="linear", pretrained=False))) < 1e-5
-    assert _interaction(build_model(ModelConfig(branch="cnnA", head="mlp", pretrained=False))) > 1e-4
-    assert _interaction(build_model(ModelConfig(branch="cnnB", head="corr", pretrained=False))) > 1e-4
+    assert (
+        _interaction(build_model(ModelConfig(branch="cnnA", head="linear", pretrained=False)))
+        < 1e-5
+    )
+    assert (
+        _interaction(build_model(ModelConfig(branch="cnnA", head="mlp", pretrained=False))) > 1e-4
+    )
+    assert (
+        _interaction(build_model(ModelConfig(branch="cnnB", head="corr", pretrained=False))) > 1e-4
+    )
 
 
 def test_alexnet_init_torchvision_plan(tmp_path: Path) -> None:
-    shapes = [(64, 3, 11, 11), (192, 64, 5, 5), (384, 192, 3, 3), (256, 384, 3, 3), (256, 256, 3, 3)]
+    shapes = [
+        (64, 3, 11, 11),
+        (192, 64, 5, 5),
+        (384, 192, 3, 3),
+        (256, 384, 3, 3),
+        (256, 256, 3, 3),
+    ]
     state = {}
     for i, s in zip((0, 3, 6, 8, 10), shapes):
         state[f"features.{i}.weight"] = torch.randn(s)
@@ -105,7 +147,13 @@ def test_alexnet_init_torchvision_plan(tmp_path: Path) -> None:
 
 
 def test_alexnet_init_grouped_caffe_weights_become_block_diagonal(tmp_path: Path) -> None:
-    shapes = [(96, 3, 11, 11), (256, 48, 5, 5), (384, 256, 3, 3), (384, 192, 3, 3), (256, 192, 3, 3)]
+    shapes = [
+        (96, 3, 11, 11),
+        (256, 48, 5, 5),
+        (384, 256, 3, 3),
+        (384, 192, 3, 3),
+        (256, 192, 3, 3),
+    ]
     arrays = {}
     for i, s in enumerate(shapes):
         arrays[f"conv{i + 1}_w"] = np.random.default_rng(i).standard_normal(s).astype(np.float32)
@@ -119,7 +167,9 @@ def test_alexnet_init_grouped_caffe_weights_become_block_diagonal(tmp_path: Path
     assert not w2[:128, 48:].any() and not w2[128:, :48].any()
     # the dense weight computes exactly the grouped convolution
     x = torch.randn(1, 96, 9, 9)
-    grouped = torch.nn.functional.conv2d(x, torch.from_numpy(arrays["conv2_w"]), padding=2, groups=2)
+    grouped = torch.nn.functional.conv2d(
+        x, torch.from_numpy(arrays["conv2_w"]), padding=2, groups=2
+    )
     dense = torch.nn.functional.conv2d(x, net.encoder.branch.conv2.weight, padding=2)
     assert torch.allclose(grouped, dense, atol=1e-4)
 
@@ -140,13 +190,18 @@ def test_effnet_lite0_branch_reproduces_imagenet_classification() -> None:
     for m in (branch, bn):
         m.eval()
     img = transform.resize(data.chelsea(), (224, 224)).astype(np.float32)
-    x = (torch.from_numpy(img).permute(2, 0, 1)[None] - torch.tensor(models.EFFNET_MEAN)[:, None, None]) / torch.tensor(models.EFFNET_STD)[:, None, None]
+    x = (
+        torch.from_numpy(img).permute(2, 0, 1)[None]
+        - torch.tensor(models.EFFNET_MEAN)[:, None, None]
+    ) / torch.tensor(models.EFFNET_STD)[:, None, None]
     with torch.no_grad():
         logits = fc(torch.nn.functional.relu6(bn(head(branch(x)))).mean((2, 3)))
     assert int(logits.argmax()) in range(281, 286)  # ImageNet's domestic cats
 
 
-@pytest.mark.skipif(not hasattr(_relpose, "input_policy_metadata"), reason="core built without preprocess bindings")
+@pytest.mark.skipif(
+    not hasattr(_relpose, "input_policy_metadata"), reason="core built without preprocess bindings"
+)
 def test_export_parity_spp_at_many_sizes(tmp_path: Path) -> None:
     cfg = ModelConfig(branch="cnnBspp", head="linear", pretrained=False, dynamic_input=True)
     net = build_model(cfg).eval()
@@ -158,11 +213,19 @@ def test_export_parity_spp_at_many_sizes(tmp_path: Path) -> None:
     assert read_metadata(out)["relpose.input_size"] == "dynamic"
 
 
-@pytest.mark.skipif(not hasattr(_relpose, "input_policy_metadata"), reason="core built without preprocess bindings")
+@pytest.mark.skipif(
+    not hasattr(_relpose, "input_policy_metadata"), reason="core built without preprocess bindings"
+)
 def test_export_parity_and_metadata_round_trip(tmp_path: Path) -> None:
     cfg = ModelConfig(branch="effnet16", head="corr", pretrained=False, reduce=16, hidden=64)
     net = build_model(cfg).eval()
-    out = export_model(net, tmp_path / "m", "a test model", "nothing", extra_metadata={"relpose.train_mean_t": "0,0,1"})
+    out = export_model(
+        net,
+        tmp_path / "m",
+        "a test model",
+        "nothing",
+        extra_metadata={"relpose.train_mean_t": "0,0,1"},
+    )
     assert check_parity(net, out)["max_abs_diff"] <= 1e-4
     meta = read_metadata(out)
     assert meta["relpose.format"] == "1"
@@ -177,13 +240,24 @@ def test_export_parity_and_metadata_round_trip(tmp_path: Path) -> None:
 
     enc = onnx.load(str(out / "encoder.onnx"))
     head = onnx.load(str(out / "head.onnx"))
-    assert [i.name for i in enc.graph.input] == ["image"] and [o.name for o in enc.graph.output] == ["embedding"]
+    assert [i.name for i in enc.graph.input] == ["image"] and [
+        o.name for o in enc.graph.output
+    ] == ["embedding"]
     assert [i.name for i in head.graph.input] == ["embedding_a", "embedding_b"]
     assert [o.name for o in head.graph.output] == ["q", "t"]
 
 
 def _tiny_config() -> ModelConfig:
-    return ModelConfig(branch="cnnB", head="mlp", plan="torchvision", input_width=67, input_height=67, reduce=8, hidden=32, pretrained=False)
+    return ModelConfig(
+        branch="cnnB",
+        head="mlp",
+        plan="torchvision",
+        input_width=67,
+        input_height=67,
+        reduce=8,
+        hidden=32,
+        pretrained=False,
+    )
 
 
 @needs_synth
@@ -194,7 +268,9 @@ def test_tiny_model_lowers_its_loss_on_synthetic_pairs(tmp_path: Path) -> None:
     from relpose.train.losses import pose_loss
     from relpose.train.train import input_spec
 
-    cfg = ModelConfig(branch="effnet16", head="corr", input_width=99, input_height=99, reduce=16, hidden=64)
+    cfg = ModelConfig(
+        branch="effnet16", head="corr", input_width=99, input_height=99, reduce=16, hidden=64
+    )
     net = build_model(cfg)
     stages = net.encoder.branch.stages
     raw = [(s, render_synth(s, 5, 0, 5, (132, 99), 0.3)) for s in DEFAULT_SOURCES]
@@ -226,7 +302,14 @@ def test_training_run_checkpoints_and_resumes(tmp_path: Path, cache_blocks: int)
     from relpose.train.train import TrainOptions, train
 
     run = tmp_path / "run"
-    opts = TrainOptions(batch_size=4, render_width=88, render_height=66, val_pairs_per_source=4, cache_blocks=cache_blocks, reuse=2)
+    opts = TrainOptions(
+        batch_size=4,
+        render_width=88,
+        render_height=66,
+        val_pairs_per_source=4,
+        cache_blocks=cache_blocks,
+        reuse=2,
+    )
     new_batches = 6 if cache_blocks == 0 else 3
     train(run, _tiny_config(), opts, max_steps=6, val_steps=3, progress=False)
     ck = torch.load(run / "last.pt", weights_only=False)
@@ -234,7 +317,10 @@ def test_training_run_checkpoints_and_resumes(tmp_path: Path, cache_blocks: int)
     assert sum(ck["stream"]["next_index"].values()) == 4 * new_batches
     train(run, _tiny_config(), opts, max_steps=9, val_steps=3, progress=False)
     ck = torch.load(run / "last.pt", weights_only=False)
-    assert ck["step"] == 9 and sum(ck["stream"]["next_index"].values()) == ck["pairs"] > 4 * new_batches
+    assert (
+        ck["step"] == 9
+        and sum(ck["stream"]["next_index"].values()) == ck["pairs"] > 4 * new_batches
+    )
     if cache_blocks:
         assert list((run / "cache").glob("shard_*.npz"))
     with (run / "log.csv").open() as f:
@@ -245,14 +331,11 @@ def test_training_run_checkpoints_and_resumes(tmp_path: Path, cache_blocks: int)
     assert json.loads((run / "config.json").read_text())["model"]["branch"] == "cnnB"
 
 
-
-
-def _shared_data(name: str) -> Path:
-    for base in Path(__file__).resolve().parents:
-        candidate = base / "shared" / "data" / name
-        if candidate.is_dir():
-            return candidate
-    pytest.skip(f"shared data {name} not found")
+def _fixture_data(name: str) -> Path:
+    """A small real set shipped in the repository (tests/fixtures/data)."""
+    candidate = Path(__file__).resolve().parent / "fixtures" / "data" / name
+    assert candidate.is_dir(), f"the test fixtures are missing: expected {candidate}"
+    return candidate
 
 
 @pytest.mark.skipif(not HAS_PREPROCESS, reason="core built without preprocess bindings")
@@ -261,13 +344,17 @@ def test_real_pairs_are_drawn_in_both_orders_and_preprocessed_by_the_core() -> N
     from relpose.train.data import RealPairs, to_batch
     from relpose.train.train import input_spec
 
-    real = RealPairs([_shared_data("dino_sparse_ring")], min_overlap=0.3)
+    real = RealPairs([_fixture_data("dino_sparse_ring")], min_overlap=0.3)
     truth = {(p["image_a"], p["image_b"]): RelativePose(p["q"], p["t"]) for p in real.pairs}
     rng = np.random.default_rng(0)
     d = real.draw(24, rng)
     reversed_count = 0
+
     def same(p: RelativePose, q: np.ndarray, t: np.ndarray) -> bool:
-        return metrics.rotation_error_deg(list(p.q), list(q)) < 1e-6 and metrics.translation_angle_error_deg(list(p.t), list(t)) < 1e-6
+        return (
+            metrics.rotation_error_deg(list(p.q), list(q)) < 1e-6
+            and metrics.translation_angle_error_deg(list(p.t), list(t)) < 1e-6
+        )
 
     for q, t in zip(d["q"], d["t"]):
         matches = [p for p in truth.values() if same(p, q, t)]
@@ -285,8 +372,22 @@ def test_real_pairs_are_drawn_in_both_orders_and_preprocessed_by_the_core() -> N
 def test_flags_given_override_a_resumed_run_even_at_their_default() -> None:
     from relpose.train.train import TrainOptions, explicit_overrides, parse_args
 
-    argv = ["--run", "r", "--lr", str(TrainOptions().lr), "--reuse=4", "--real-holdout-every", "2", "--threads", "1"]
-    assert explicit_overrides(parse_args(argv), argv) == {"lr": TrainOptions().lr, "reuse": 4, "real_holdout_every": 2}
+    argv = [
+        "--run",
+        "r",
+        "--lr",
+        str(TrainOptions().lr),
+        "--reuse=4",
+        "--real-holdout-every",
+        "2",
+        "--threads",
+        "1",
+    ]
+    assert explicit_overrides(parse_args(argv), argv) == {
+        "lr": TrainOptions().lr,
+        "reuse": 4,
+        "real_holdout_every": 2,
+    }
     assert explicit_overrides(parse_args(["--run", "r"]), ["--run", "r"]) == {}
 
 
@@ -296,12 +397,15 @@ def test_view_split_keeps_every_held_out_image_out_of_training() -> None:
     from relpose.train.data import RealPairs
     from relpose.train.evaluate import scene_set
 
-    scan = _shared_data("dtu_scan24_384")
+    scan = _fixture_data("dtu_scan24_384")
     real = RealPairs([scan], min_overlap=0.5, holdout_every=2)
     test = scene_set(scan, 0.5, holdout_every=2)
     trained = set(real.images)
     assert real.pairs and len(test) > 0
-    assert all(not held_out_view(p["index_a"], 2) and not held_out_view(p["index_b"], 2) for p in real.pairs)
+    assert all(
+        not held_out_view(p["index_a"], 2) and not held_out_view(p["index_b"], 2)
+        for p in real.pairs
+    )
     assert test.name == "scan24-heldout2" and len(test.images) == 25
     # no test image is a training image: compare pixels, not paths
     test_bytes = {im.tobytes() for im in test.images}

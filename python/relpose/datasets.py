@@ -19,18 +19,19 @@ from relpose._relpose import (
     load_middlebury,
     load_mvsnet,
 )
+
 __all__ = [
     "DEFAULT_MIN_OVERLAP",
-    "held_out_view",
-    "view_split",
     "Scene",
     "View",
+    "held_out_view",
     "load",
     "load_bundler",
     "load_dtu",
     "load_dtu_rig",
     "load_middlebury",
     "load_mvsnet",
+    "view_split",
 ]
 
 
@@ -51,4 +52,9 @@ def view_split(pairs: Iterable[Any], every: int, held_out: bool) -> list[Any]:
     """The pairs (dicts with ``index_a``/``index_b``) whose two views are both held out
     (``held_out=True``) or both kept for training (``held_out=False``); pairs across the split
     are in neither."""
-    return [p for p in pairs if held_out_view(int(p["index_a"]), every) == held_out and held_out_view(int(p["index_b"]), every) == held_out]
+    return [
+        p
+        for p in pairs
+        if held_out_view(int(p["index_a"]), every) == held_out
+        and held_out_view(int(p["index_b"]), every) == held_out
+    ]

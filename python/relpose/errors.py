@@ -50,15 +50,15 @@ class SynthError(RelposeError, ValueError):
 
 
 __all__ = [
-    "RelposeError",
     "DatasetError",
     "DatasetNotFoundError",
-    "RelposeFileNotFoundError",
     "GeometryError",
-    "MetricsError",
-    "PairsError",
     "ImageError",
-    "RecordsError",
+    "MetricsError",
     "ModelError",
+    "PairsError",
+    "RecordsError",
+    "RelposeError",
+    "RelposeFileNotFoundError",
     "SynthError",
 ]

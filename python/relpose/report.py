@@ -37,7 +37,15 @@ from typing import Any
 import numpy as np
 
 from relpose import datasets, metrics
-from relpose.baselines import METHODS, Estimate, EvalSize, Features, PairEstimator, load_image, resized_intrinsics
+from relpose.baselines import (
+    METHODS,
+    Estimate,
+    EvalSize,
+    Features,
+    PairEstimator,
+    load_image,
+    resized_intrinsics,
+)
 from relpose.baselines.blind import image_blind
 from relpose.baselines.hybrid import combine, fit_rule
 from relpose.baselines.records import (
@@ -68,7 +76,9 @@ class _Views:
     def get(self, pair: Pair, side: str) -> tuple[str, np.ndarray, np.ndarray]:
         path = pair.get(f"image_{side}")
         if path is None:
-            raise ValueError(f"pair {pair.get('id_a')}-{pair.get('id_b')} has no image_{side}; image methods need images")
+            raise ValueError(
+                f"pair {pair.get('id_a')}-{pair.get('id_b')} has no image_{side}; image methods need images"
+            )
         image = self._images.get(path)
         if image is None:
             image = load_image(path)
@@ -82,7 +92,9 @@ class _Views:
         return path, image, k
 
 
-def run_method(name: str, pairs: Sequence[Pair], size: EvalSize, progress: bool = True) -> list[Record]:
+def run_method(
+    name: str, pairs: Sequence[Pair], size: EvalSize, progress: bool = True
+) -> list[Record]:
     """Records of a feature-based method on every pair (features computed once per image)."""
     method = PairEstimator(name)
     views = _Views(size)
@@ -102,7 +114,10 @@ def run_method(name: str, pairs: Sequence[Pair], size: EvalSize, progress: bool 
         fb, k_b = feats(pair, "b")
         out.append(record(name, pair, method.estimate_features(fa, fb, k_a, k_b)))
         if progress and (i + 1) % 50 == 0:
-            print(f"  {name}: {i + 1}/{len(pairs)} pairs, {time.perf_counter() - start:.0f} s", file=sys.stderr)
+            print(
+                f"  {name}: {i + 1}/{len(pairs)} pairs, {time.perf_counter() - start:.0f} s",
+                file=sys.stderr,
+            )
     return out
 
 
@@ -118,7 +133,11 @@ def run_cnn(model: Path | None, pairs: Sequence[Pair]) -> list[Record]:
     per_pair = (time.perf_counter() - start) * 1e3 / max(len(pairs), 1)
     out = []
     for pair, pose in zip(pairs, found, strict=True):
-        est = Estimate.failure(per_pair) if pose is None else Estimate(np.asarray(pose.q), np.asarray(pose.t), None, False, per_pair)
+        est = (
+            Estimate.failure(per_pair)
+            if pose is None
+            else Estimate(np.asarray(pose.q), np.asarray(pose.t), None, False, per_pair)
+        )
         out.append(record(name, pair, est))
     return out
 
@@ -127,11 +146,15 @@ def _matched(records: Sequence[Record], pairs: Sequence[Pair], source: str) -> l
     """The records of ``source`` in the order of ``pairs``; every pair must have one."""
     keys = [pair_key(p) for p in pairs]
     if len(set(keys)) != len(keys):
-        raise ValueError("the pair list has pairs that share view ids and image names; estimates cannot be matched to them")
+        raise ValueError(
+            "the pair list has pairs that share view ids and image names; estimates cannot be matched to them"
+        )
     by_key = {pair_key(r): r for r in records}
     missing = [pair_key(p) for p in pairs if pair_key(p) not in by_key]
     if missing:
-        raise ValueError(f"{source} has no estimate for {len(missing)} of {len(pairs)} pairs, e.g. {missing[0]}")
+        raise ValueError(
+            f"{source} has no estimate for {len(missing)} of {len(pairs)} pairs, e.g. {missing[0]}"
+        )
     return [by_key[pair_key(p)] for p in pairs]
 
 
@@ -181,7 +204,9 @@ def _markdown(summaries: Sequence[dict[str, Any]], title: str, notes: Sequence[s
         cells = [s["method"], str(s["pairs"]), str(s["failures"])]
         for key in ("roe", "rte"):
             m = s[key]
-            cells += [f"{m['median_deg']:.2f}", f"{m['mean_deg']:.2f}"] + [f"{100 * _share(m, t):.0f}%" for t in (5, 10, 20, 30)]
+            cells += [f"{m['median_deg']:.2f}", f"{m['mean_deg']:.2f}"] + [
+                f"{100 * _share(m, t):.0f}%" for t in (5, 10, 20, 30)
+            ]
         cells.append(f"{s['time_ms_mean']:.1f}")
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
@@ -204,11 +229,25 @@ def _plot(groups: dict[str, list[Record]], key: str, label: str, title: str, pat
         if name == "image-blind":
             ax.plot(xs, ys, label=name, linewidth=1.6, linestyle="--", color="grey")
         elif name.startswith("hybrid"):
-            ax.plot(xs, ys, label=name, linewidth=2.6, color="black" if name == "hybrid" or name.endswith("sift+poselib") else "darkgoldenrod")
+            ax.plot(
+                xs,
+                ys,
+                label=name,
+                linewidth=2.6,
+                color="black"
+                if name == "hybrid" or name.endswith("sift+poselib")
+                else "darkgoldenrod",
+            )
         elif name.startswith("cnn"):
             ax.plot(xs, ys, label=name, linewidth=2.2, linestyle="-.", color="crimson")
         else:
-            ax.plot(xs, ys, label=name, linewidth=1.3, color=colours[(2 * features) % 20 if features < 10 else (2 * features + 1) % 20])
+            ax.plot(
+                xs,
+                ys,
+                label=name,
+                linewidth=1.3,
+                color=colours[(2 * features) % 20 if features < 10 else (2 * features + 1) % 20],
+            )
             features += 1
     ax.set_xlim(0, 180)
     ax.set_ylim(0, 1.0)
@@ -219,7 +258,9 @@ def _plot(groups: dict[str, list[Record]], key: str, label: str, title: str, pat
     ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     for ext in ("png", "svg"):
-        fig.savefig(path.with_suffix(f".{ext}"), dpi=120, metadata={"Date": None} if ext == "svg" else None)
+        fig.savefig(
+            path.with_suffix(f".{ext}"), dpi=120, metadata={"Date": None} if ext == "svg" else None
+        )
     plt.close(fig)
 
 
@@ -227,7 +268,9 @@ def _file_name(method: str) -> str:
     return method.replace(":", "_").replace("/", "_")
 
 
-def write_report(out: Path, groups: dict[str, list[Record]], title: str, notes: Sequence[str]) -> str:
+def write_report(
+    out: Path, groups: dict[str, list[Record]], title: str, notes: Sequence[str]
+) -> str:
     """Writes estimates, CSV, summary and curves of every method under ``out``; returns the table."""
     out.mkdir(parents=True, exist_ok=True)
     for name, records in groups.items():
@@ -250,16 +293,50 @@ def _subsample(pairs: list[Pair], max_pairs: int | None, seed: int) -> list[Pair
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m relpose.report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m relpose.report",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--pairs", type=Path, action="append", help="pair list (JSON, `relpose pairs` output); repeatable: the lists are joined")
-    src.add_argument("--dataset", type=Path, help="dataset folder (any format `relpose.datasets.load` reads); pairs by frustum overlap")
-    p.add_argument("--min-overlap", type=float, help="with --dataset: minimum frustum overlap (default: the core's)")
-    p.add_argument("--near", type=float, help="with --dataset: near depth of the frusta (with --far; default: the dataset's)")
+    src.add_argument(
+        "--pairs",
+        type=Path,
+        action="append",
+        help="pair list (JSON, `relpose pairs` output); repeatable: the lists are joined",
+    )
+    src.add_argument(
+        "--dataset",
+        type=Path,
+        help="dataset folder (any format `relpose.datasets.load` reads); pairs by frustum overlap",
+    )
+    p.add_argument(
+        "--min-overlap",
+        type=float,
+        help="with --dataset: minimum frustum overlap (default: the core's)",
+    )
+    p.add_argument(
+        "--near",
+        type=float,
+        help="with --dataset: near depth of the frusta (with --far; default: the dataset's)",
+    )
     p.add_argument("--far", type=float, help="with --dataset: far depth of the frusta")
-    p.add_argument("--heldout-every", type=int, default=0, help="with --dataset: only pairs between every K-th view, the views a `python -m relpose.train --real-holdout-every K` run left out")
-    p.add_argument("--size", default="227x227", help="evaluation image size: WxH (squash, as the paper) or 'full'")
-    p.add_argument("--methods", default="orb+5pt,sift+5pt", help=f"comma-separated feature methods, from: {', '.join(METHODS)}")
+    p.add_argument(
+        "--heldout-every",
+        type=int,
+        default=0,
+        help="with --dataset: only pairs between every K-th view, the views a `python -m relpose.train --real-holdout-every K` run left out",
+    )
+    p.add_argument(
+        "--size",
+        default="227x227",
+        help="evaluation image size: WxH (squash, as the paper) or 'full'",
+    )
+    p.add_argument(
+        "--methods",
+        default="orb+5pt,sift+5pt",
+        help=f"comma-separated feature methods, from: {', '.join(METHODS)}",
+    )
     p.add_argument(
         "--estimates",
         type=Path,
@@ -268,26 +345,56 @@ def _parser() -> argparse.ArgumentParser:
         help="estimates file or folder of them to overlay (`relpose eval` output, or a previous report's estimates/ at the "
         "same size; a method found there is not rerun); repeatable, joined",
     )
-    p.add_argument("--blind-train-pairs", type=Path, help="pair list whose mean translation is the image-blind prior (default: for each pair, the other pairs of its scene)")
+    p.add_argument(
+        "--blind-train-pairs",
+        type=Path,
+        help="pair list whose mean translation is the image-blind prior (default: for each pair, the other pairs of its scene)",
+    )
     p.add_argument(
         "--hybrid",
         help="classical method(s), comma-separated, each combined with the CNN into a hybrid (`hybrid`, or `hybrid:<method>` "
         "for several); needs --val-pairs and --cnn-model or --cnn-estimates + --val-cnn-estimates",
     )
-    p.add_argument("--cnn-estimates", type=Path, action="append", default=[], help="CNN estimates on --pairs (`relpose eval` output); repeatable, joined")
+    p.add_argument(
+        "--cnn-estimates",
+        type=Path,
+        action="append",
+        default=[],
+        help="CNN estimates on --pairs (`relpose eval` output); repeatable, joined",
+    )
     p.add_argument(
         "--cnn-model",
         help="run the CNN in-process on --pairs (and --val-pairs): a model folder, or 'default' for the embedded model; "
         "instead of --cnn-estimates / --val-cnn-estimates",
     )
     p.add_argument("--val-pairs", type=Path, help="validation pair list for the hybrid's rule")
-    p.add_argument("--val-cnn-estimates", type=Path, action="append", default=[], help="CNN estimates on --val-pairs; repeatable, joined")
-    p.add_argument("--val-estimates", type=Path, action="append", default=[], help="estimates files or folders holding the classical method on --val-pairs (default: run it)")
-    p.add_argument("--max-pairs", type=int, help="evaluate a seeded random subsample of this many pairs")
+    p.add_argument(
+        "--val-cnn-estimates",
+        type=Path,
+        action="append",
+        default=[],
+        help="CNN estimates on --val-pairs; repeatable, joined",
+    )
+    p.add_argument(
+        "--val-estimates",
+        type=Path,
+        action="append",
+        default=[],
+        help="estimates files or folders holding the classical method on --val-pairs (default: run it)",
+    )
+    p.add_argument(
+        "--max-pairs", type=int, help="evaluate a seeded random subsample of this many pairs"
+    )
     p.add_argument("--max-val-pairs", type=int, help="subsample the validation pairs likewise")
     p.add_argument("--seed", type=int, default=0, help="subsampling seed")
-    p.add_argument("--by-scene", action="store_true", help="also a table and curves per scene of the pair list (e.g. synth-textured / synth-textureless)")
-    p.add_argument("--title", help="figure and table title (default: the pair list's name and the size)")
+    p.add_argument(
+        "--by-scene",
+        action="store_true",
+        help="also a table and curves per scene of the pair list (e.g. synth-textured / synth-textureless)",
+    )
+    p.add_argument(
+        "--title", help="figure and table title (default: the pair list's name and the size)"
+    )
     p.add_argument("--out", required=True, type=Path, help="output folder")
     return p
 
@@ -322,7 +429,9 @@ def _read_all(paths: Sequence[Path]) -> tuple[list[Record], dict[str, list[str]]
     return records, files
 
 
-def _loaded(paths: Sequence[Path], pairs: Sequence[Pair], notes: list[str], wanted: Sequence[str]) -> dict[str, list[Record]]:
+def _loaded(
+    paths: Sequence[Path], pairs: Sequence[Pair], notes: list[str], wanted: Sequence[str]
+) -> dict[str, list[Record]]:
     """The methods in the estimates ``paths``: those in ``wanted`` must cover every pair; the
     others join only where they do (e.g. a CNN file), and are skipped with a note otherwise."""
     records, files = _read_all(paths)
@@ -348,7 +457,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     size = EvalSize(args.size)
     if args.dataset is not None:
-        scene = datasets.load(args.dataset.resolve())  # absolute image paths in the written pairs.json
+        scene = datasets.load(
+            args.dataset.resolve()
+        )  # absolute image paths in the written pairs.json
         kwargs: dict[str, Any] = {"near": args.near, "far": args.far}
         if args.min_overlap is not None:
             kwargs["min_overlap"] = args.min_overlap
@@ -366,12 +477,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise SystemExit(f"no pairs in {source}")
     no_truth = [p for p in all_pairs if p.get("q") is None or p.get("t") is None]
     if no_truth:
-        raise SystemExit(f"the report needs ground truth; {len(no_truth)} pairs of {source} have no q/t, e.g. {pair_key(no_truth[0])}")
+        raise SystemExit(
+            f"the report needs ground truth; {len(no_truth)} pairs of {source} have no q/t, e.g. {pair_key(no_truth[0])}"
+        )
     pairs = _subsample(all_pairs, args.max_pairs, args.seed)
-    write_pairs(args.out / "pairs.json", pairs)  # the evaluated pairs, e.g. for `relpose eval --pairs`
+    write_pairs(
+        args.out / "pairs.json", pairs
+    )  # the evaluated pairs, e.g. for `relpose eval --pairs`
     title = args.title or f"{name} at {size}"
     notes = [
-        f"{len(pairs)} of {len(all_pairs)} pairs from `{source}`" + (f" (seeded subsample, seed {args.seed})" if args.max_pairs else "") + f", images at {size}.",
+        f"{len(pairs)} of {len(all_pairs)} pairs from `{source}`"
+        + (f" (seeded subsample, seed {args.seed})" if args.max_pairs else "")
+        + f", images at {size}.",
         "Failures count as 180 degrees in every column; time per pair is wall time on one pair from scratch (both images' features, matching, solving).",
         f"Made {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC on {platform.machine()} ({platform.processor() or 'cpu'}), "
         f"command: `python -m relpose.report {' '.join(sys.argv[1:] if argv is None else argv)}`",
@@ -401,7 +518,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         val_pairs, cnn_val = _validation(args, pairs, cnn_run)
         for classical in hybrids:
             name = "hybrid" if len(hybrids) == 1 else f"hybrid:{classical}"
-            groups[name], rule_note = _hybrid(args, name, classical, pairs, size, groups[classical], cnn_run, val_pairs, cnn_val)
+            groups[name], rule_note = _hybrid(
+                args, name, classical, pairs, size, groups[classical], cnn_run, val_pairs, cnn_val
+            )
             notes.append(rule_note)
     train = read_pairs(args.blind_train_pairs) if args.blind_train_pairs else None
     groups["image-blind"] = _blind_records(pairs, train)
@@ -431,20 +550,33 @@ def _model_dir(spec: str) -> Path | None:
     return None if spec == "default" else Path(spec)
 
 
-def _validation(args: argparse.Namespace, pairs: Sequence[Pair], cnn_run: list[Record] | None) -> tuple[list[Pair], list[Record]]:
+def _validation(
+    args: argparse.Namespace, pairs: Sequence[Pair], cnn_run: list[Record] | None
+) -> tuple[list[Pair], list[Record]]:
     """The validation pairs (disjoint from the test pairs) and the CNN's records on them."""
-    if not (args.val_pairs and (cnn_run is not None or (args.cnn_estimates and args.val_cnn_estimates))):
-        raise SystemExit("--hybrid needs --val-pairs and either --cnn-model or --cnn-estimates and --val-cnn-estimates")
+    if not (
+        args.val_pairs and (cnn_run is not None or (args.cnn_estimates and args.val_cnn_estimates))
+    ):
+        raise SystemExit(
+            "--hybrid needs --val-pairs and either --cnn-model or --cnn-estimates and --val-cnn-estimates"
+        )
     val_pairs = _subsample(read_pairs(args.val_pairs), args.max_val_pairs, args.seed)
     test_keys = {pair_key(p) for p in pairs}
     shared = [pair_key(p) for p in val_pairs if pair_key(p) in test_keys]
     if shared:
-        raise SystemExit(f"the validation pairs must not include test pairs; {len(shared)} do, e.g. {shared[0]}")
+        raise SystemExit(
+            f"the validation pairs must not include test pairs; {len(shared)} do, e.g. {shared[0]}"
+        )
     if cnn_run is not None:
         cnn_val = run_cnn(_model_dir(args.cnn_model), val_pairs)
-        write_estimates(args.out / "validation" / f"{_file_name(cnn_val[0]['method'])}.json", cnn_val)
+        write_estimates(
+            args.out / "validation" / f"{_file_name(cnn_val[0]['method'])}.json", cnn_val
+        )
     else:
-        cnn_val = _rescored(_matched(_single_method(args.val_cnn_estimates), val_pairs, "--val-cnn-estimates"), val_pairs)
+        cnn_val = _rescored(
+            _matched(_single_method(args.val_cnn_estimates), val_pairs, "--val-cnn-estimates"),
+            val_pairs,
+        )
     return val_pairs, cnn_val
 
 
@@ -475,15 +607,25 @@ def _hybrid(
         _errors(classical_val, "roe_deg"),
         _errors(cnn_val, "roe_deg"),
     )
-    cnn_test = cnn_run if cnn_run is not None else _matched(_single_method(args.cnn_estimates), pairs, "--cnn-estimates")
+    cnn_test = (
+        cnn_run
+        if cnn_run is not None
+        else _matched(_single_method(args.cnn_estimates), pairs, "--cnn-estimates")
+    )
     cnn_name = cnn_test[0]["method"]
-    out = [record(name, p, combine(fit.rule, to_estimate(c), to_estimate(m))) for p, c, m in zip(pairs, classical, cnn_test, strict=True)]
+    out = [
+        record(name, p, combine(fit.rule, to_estimate(c), to_estimate(m)))
+        for p, c, m in zip(pairs, classical, cnn_test, strict=True)
+    ]
     note = (
         f"{name} = {hybrid} + {cnn_name}; rule fitted on {len(val_pairs)} validation pairs from `{args.val_pairs}` "
         f"(share of ROE <= 10 deg there {100 * fit.share_under_10:.0f}%, median {fit.median_roe_deg:.2f} deg): {fit.rule}."
     )
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / ("hybrid_rule.json" if name == "hybrid" else f"hybrid_rule_{_file_name(hybrid)}.json")).write_text(
+    (
+        args.out
+        / ("hybrid_rule.json" if name == "hybrid" else f"hybrid_rule_{_file_name(hybrid)}.json")
+    ).write_text(
         json.dumps(
             {
                 "classical": hybrid,
@@ -491,7 +633,10 @@ def _hybrid(
                 "validation_pairs": str(args.val_pairs),
                 "validation_share_under_10": fit.share_under_10,
                 "validation_median_roe_deg": fit.median_roe_deg,
-                "chosen": {"min_inliers": fit.rule.min_inliers, "max_disagreement_deg": fit.rule.max_disagreement_deg},
+                "chosen": {
+                    "min_inliers": fit.rule.min_inliers,
+                    "max_disagreement_deg": fit.rule.max_disagreement_deg,
+                },
                 "tried": fit.table,
             },
             indent=1,
@@ -504,7 +649,9 @@ def _hybrid(
 def _single_method(paths: Sequence[Path]) -> list[Record]:
     groups = _methods_in(_read_all(paths)[0])
     if len(groups) != 1:
-        raise SystemExit(f"{', '.join(map(str, paths))} should hold one method's estimates, they hold {', '.join(groups) or 'none'}")
+        raise SystemExit(
+            f"{', '.join(map(str, paths))} should hold one method's estimates, they hold {', '.join(groups) or 'none'}"
+        )
     return next(iter(groups.values()))
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from relpose._relpose import synth_pairs
 
-__all__ = ["synth_pairs", "skimage_textures_dir"]
+__all__ = ["skimage_textures_dir", "synth_pairs"]
 
 
 def skimage_textures_dir() -> str:

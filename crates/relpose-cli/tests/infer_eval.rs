@@ -28,7 +28,11 @@ fn scene(dir: &Path, n: usize) -> PathBuf {
     std::fs::create_dir_all(&images).unwrap();
     for k in 0..n {
         let img = image::RgbImage::from_fn(120 + 10 * k as u32, 80, |x, y| {
-            image::Rgb([((x * 3 + k as u32 * 50) % 256) as u8, ((y * 2) % 256) as u8, (k * 30) as u8])
+            image::Rgb([
+                ((x * 3 + k as u32 * 50) % 256) as u8,
+                ((y * 2) % 256) as u8,
+                (k * 30) as u8,
+            ])
         });
         img.save(images.join(format!("{k:03}.png"))).unwrap();
     }
@@ -56,14 +60,25 @@ fn infer_two_images_text_and_json() {
     scene(dir.path(), 2);
     let a = dir.path().join("images/000.png");
     let b = dir.path().join("images/001.png");
-    let o = relpose().arg("infer").arg(&a).arg(&b).arg("--model").arg(tiny_model()).output().unwrap();
+    let o =
+        relpose().arg("infer").arg(&a).arg(&b).arg("--model").arg(tiny_model()).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let text = stdout(&o);
     assert!(
-        text.contains("q (w, x, y, z):") && text.contains("t (unit):") && text.contains("rotation angle:"),
+        text.contains("q (w, x, y, z):")
+            && text.contains("t (unit):")
+            && text.contains("rotation angle:"),
         "{text}"
     );
-    let o = relpose().arg("infer").arg(&a).arg(&b).arg("--json").arg("--model").arg(tiny_model()).output().unwrap();
+    let o = relpose()
+        .arg("infer")
+        .arg(&a)
+        .arg(&b)
+        .arg("--json")
+        .arg("--model")
+        .arg(tiny_model())
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let q: Vec<f64> = serde_json::from_value(v["q"].clone()).unwrap();
@@ -96,7 +111,11 @@ fn infer_pair_list_writes_records() {
         assert!(stderr(&o).contains("10 pairs over 5 images"), "{}", stderr(&o));
         let records = relpose_core::records::read_estimates(&out).unwrap();
         assert_eq!(records.len(), 10);
-        assert!(records.iter().all(|r| !r.failed && r.roe_deg.is_some() && r.method == "cnn:tiny_model"));
+        assert!(
+            records
+                .iter()
+                .all(|r| !r.failed && r.roe_deg.is_some() && r.method == "cnn:tiny_model")
+        );
     }
     // --images overrides the list's folder.
     let moved = tempfile::tempdir().unwrap();
@@ -125,7 +144,8 @@ fn eval_writes_summary_and_curves_with_compare() {
         .iter()
         .enumerate()
         .map(|(i, p)| {
-            let pose = (i != 0).then(|| relpose_core::RelativePose::from_raw(p.q.unwrap(), p.t.unwrap()).unwrap());
+            let pose = (i != 0)
+                .then(|| relpose_core::RelativePose::from_raw(p.q.unwrap(), p.t.unwrap()).unwrap());
             relpose_core::records::EstimateRecord::new("oracle", p, pose.as_ref(), 1.0)
         })
         .collect();
@@ -146,7 +166,10 @@ fn eval_writes_summary_and_curves_with_compare() {
     assert!(o.status.success(), "{}", stderr(&o));
     let text = stdout(&o);
     assert!(
-        text.contains("ROE") && text.contains("RTE") && text.contains("oracle") && text.contains("cnn:tiny_model"),
+        text.contains("ROE")
+            && text.contains("RTE")
+            && text.contains("oracle")
+            && text.contains("cnn:tiny_model"),
         "{text}"
     );
     for f in ["estimates.json", "summary.json", "roe.svg", "roe.png", "rte.svg", "rte.png"] {
@@ -178,7 +201,14 @@ fn failures_are_one_sentence_and_nonzero() {
     let a = dir.path().join("images/000.png");
     let b = dir.path().join("images/001.png");
     // Missing model folder.
-    let o = relpose().arg("infer").arg(&a).arg(&b).arg("--model").arg(dir.path().join("none")).output().unwrap();
+    let o = relpose()
+        .arg("infer")
+        .arg(&a)
+        .arg(&b)
+        .arg("--model")
+        .arg(dir.path().join("none"))
+        .output()
+        .unwrap();
     one_line_failure(&o, "does not exist");
     // Non-ONNX file.
     let junk = dir.path().join("junk_model");
@@ -192,7 +222,13 @@ fn failures_are_one_sentence_and_nonzero() {
     let o = relpose().arg("infer").arg(&a).arg(&b).arg("--model").arg(&bad).output().unwrap();
     one_line_failure(&o, "input `image` should be float32 [N, 3, 60, 80]");
     // Missing runtime.
-    let o = relpose().arg("infer").arg(&a).arg(&b).env("ORT_DYLIB_PATH", dir.path().join("nolib.so")).output().unwrap();
+    let o = relpose()
+        .arg("infer")
+        .arg(&a)
+        .arg(&b)
+        .env("ORT_DYLIB_PATH", dir.path().join("nolib.so"))
+        .output()
+        .unwrap();
     one_line_failure(&o, "pip install onnxruntime==1.31.1");
     // Empty pair list.
     let empty = dir.path().join("empty.json");
@@ -203,7 +239,13 @@ fn failures_are_one_sentence_and_nonzero() {
     one_line_failure(&o, "the list is empty");
     // An unreadable image stops the run, or is skipped with --keep-going.
     std::fs::write(dir.path().join("images/001.png"), b"broken").unwrap();
-    let o = relpose().args(["infer", "--pairs"]).arg(&list).arg("--model").arg(tiny_model()).output().unwrap();
+    let o = relpose()
+        .args(["infer", "--pairs"])
+        .arg(&list)
+        .arg("--model")
+        .arg(tiny_model())
+        .output()
+        .unwrap();
     one_line_failure(&o, "001.png");
     let o = relpose()
         .args(["eval", "--keep-going", "--pairs"])
@@ -216,7 +258,8 @@ fn failures_are_one_sentence_and_nonzero() {
         .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("skipped 1 unreadable image"), "{}", stderr(&o));
-    let recs = relpose_core::records::read_estimates(&dir.path().join("ev/estimates.json")).unwrap();
+    let recs =
+        relpose_core::records::read_estimates(&dir.path().join("ev/estimates.json")).unwrap();
     assert_eq!(recs.iter().filter(|r| r.failed).count(), 2);
     assert!(recs.iter().filter(|r| r.failed).all(|r| r.roe_or_failure() == Some(180.0)));
 }

@@ -4,21 +4,34 @@
 use std::path::PathBuf;
 use std::process::Command;
 
-fn shared() -> PathBuf {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data");
-    assert!(p.is_dir(), "real test data missing at {}", p.display());
+/// The small real sets copied into the repository (`tests/fixtures/data`).
+fn test_data() -> PathBuf {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/data");
+    assert!(p.is_dir(), "test fixtures missing at {}", p.display());
     p
 }
 
 fn relpose(args: &[&str]) -> (bool, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_relpose")).args(args).output().unwrap();
-    (out.status.success(), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
 }
 
 #[test]
 fn dtu_rig_pairs_as_json() {
-    let rig = shared().join("dtu_calibration/cal18");
-    let (ok, out, err) = relpose(&["pairs", "--rig", rig.to_str().unwrap(), "--positions", "49", "--min-overlap", "0"]);
+    let rig = test_data().join("dtu_calibration/cal18");
+    let (ok, out, err) = relpose(&[
+        "pairs",
+        "--rig",
+        rig.to_str().unwrap(),
+        "--positions",
+        "49",
+        "--min-overlap",
+        "0",
+    ]);
     assert!(ok, "{err}");
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     let pairs = v.as_array().unwrap();
@@ -30,7 +43,8 @@ fn dtu_rig_pairs_as_json() {
     assert!((t.iter().map(|x| x * x).sum::<f64>() - 1.0).abs() < 1e-9);
     assert!(p["q"][0].as_f64().unwrap() >= 0.0);
     // The rig shipped with relpose gives the same pairs.
-    let (ok, bundled, err) = relpose(&["pairs", "--rig", "--positions", "49", "--min-overlap", "0"]);
+    let (ok, bundled, err) =
+        relpose(&["pairs", "--rig", "--positions", "49", "--min-overlap", "0"]);
     assert!(ok, "{err}");
     assert_eq!(bundled.replace("dtu-rig-49", ""), out.replace("dtu-rig-49", ""));
 }
@@ -39,8 +53,15 @@ fn dtu_rig_pairs_as_json() {
 fn middlebury_pairs_as_csv_to_file() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("pairs.csv");
-    let par = shared().join("dtu_scan24_384/scan24_par.txt");
-    let (ok, _, err) = relpose(&["pairs", par.to_str().unwrap(), "--format", "csv", "--out", out.to_str().unwrap()]);
+    let par = test_data().join("dtu_scan24_384/scan24_par.txt");
+    let (ok, _, err) = relpose(&[
+        "pairs",
+        par.to_str().unwrap(),
+        "--format",
+        "csv",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(ok, "{err}");
     let text = std::fs::read_to_string(&out).unwrap();
     let mut lines = text.lines();
@@ -69,7 +90,7 @@ fn bad_inputs_give_one_sentence_and_exit_code() {
     let (ok, _, err) = relpose(&["pairs", "--middlebury", "/nonexistent/x_par.txt"]);
     assert!(!ok && err.contains("/nonexistent/x_par.txt"), "{err}");
     // Invalid threshold.
-    let rig = shared().join("dtu_calibration/cal18");
+    let rig = test_data().join("dtu_calibration/cal18");
     let (ok, _, err) = relpose(&["pairs", "--rig", rig.to_str().unwrap(), "--min-overlap", "2"]);
     assert!(!ok && err.contains("not in [0, 1]"), "{err}");
 }
@@ -79,7 +100,18 @@ fn csv_pair_lists_are_read_back_by_eval() {
     // The CSV that `relpose pairs` writes is the CSV that `relpose eval` reads.
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("pairs.csv");
-    let (ok, _, err) = relpose(&["pairs", "--rig", "--positions", "5", "--min-overlap", "0", "--format", "csv", "--out", out.to_str().unwrap()]);
+    let (ok, _, err) = relpose(&[
+        "pairs",
+        "--rig",
+        "--positions",
+        "5",
+        "--min-overlap",
+        "0",
+        "--format",
+        "csv",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(ok, "{err}");
     let back = relpose_core::records::read_pairs(&out).unwrap();
     assert_eq!(back.len(), 10);
@@ -89,7 +121,8 @@ fn csv_pair_lists_are_read_back_by_eval() {
 
 #[test]
 fn demo_scan_is_found_without_naming_the_light() {
-    let scan = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/demo_scan/Rectified/scan1");
+    let scan =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/demo_scan/Rectified/scan1");
     let (ok, out, err) = relpose(&["pairs", scan.to_str().unwrap()]);
     assert!(ok, "{err}");
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();

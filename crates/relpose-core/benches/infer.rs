@@ -13,7 +13,9 @@ use relpose_core::model::{Model, ModelOptions};
 use relpose_core::preprocess::{self, InputPolicy, RgbImage};
 
 fn textured(w: u32, h: u32) -> RgbImage {
-    RgbImage::from_fn(w, h, |x, y| Rgb([(x ^ y) as u8, (x.wrapping_mul(7) + y) as u8, (y.wrapping_mul(3)) as u8]))
+    RgbImage::from_fn(w, h, |x, y| {
+        Rgb([(x ^ y) as u8, (x.wrapping_mul(7) + y) as u8, (y.wrapping_mul(3)) as u8])
+    })
 }
 
 fn bench_preprocess(c: &mut Criterion) {
@@ -21,12 +23,25 @@ fn bench_preprocess(c: &mut Criterion) {
     group.measurement_time(Duration::from_secs(3)).sample_size(20);
     for (w, h) in [(384u32, 384u32), (1600, 1200)] {
         let img = textured(w, h);
-        group.bench_with_input(BenchmarkId::from_parameter(format!("squash_{w}x{h}")), &img, |b, img| {
-            b.iter(|| preprocess::prepare(black_box(img), &InputPolicy::squash(227, 227)).unwrap())
-        });
-        group.bench_with_input(BenchmarkId::from_parameter(format!("shorter_crop_{w}x{h}")), &img, |b, img| {
-            b.iter(|| preprocess::prepare(black_box(img), &InputPolicy::shorter_crop(227, 227, 256)).unwrap())
-        });
+        group.bench_with_input(
+            BenchmarkId::from_parameter(format!("squash_{w}x{h}")),
+            &img,
+            |b, img| {
+                b.iter(|| {
+                    preprocess::prepare(black_box(img), &InputPolicy::squash(227, 227)).unwrap()
+                })
+            },
+        );
+        group.bench_with_input(
+            BenchmarkId::from_parameter(format!("shorter_crop_{w}x{h}")),
+            &img,
+            |b, img| {
+                b.iter(|| {
+                    preprocess::prepare(black_box(img), &InputPolicy::shorter_crop(227, 227, 256))
+                        .unwrap()
+                })
+            },
+        );
     }
     group.finish();
 }
@@ -41,7 +56,8 @@ fn bench_pairs(c: &mut Criterion) {
             p
         })
         .collect();
-    let pairs: Vec<(usize, usize)> = (0..n as usize).flat_map(|a| (a + 1..n as usize).map(move |b| (a, b))).collect();
+    let pairs: Vec<(usize, usize)> =
+        (0..n as usize).flat_map(|a| (a + 1..n as usize).map(move |b| (a, b))).collect();
     let model = Model::embedded_default(&ModelOptions::default()).unwrap();
     let mut group = c.benchmark_group("all_pairs_12_images");
     group.measurement_time(Duration::from_secs(5)).sample_size(10);

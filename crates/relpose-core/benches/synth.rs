@@ -13,8 +13,12 @@ fn bench_synth(c: &mut Criterion) {
     group.sample_size(10);
     const PAIRS: usize = 32;
     group.throughput(Throughput::Elements(2 * PAIRS as u64));
-    for (name, family) in [("object", Family::Object), ("free", Family::Free), ("mixed", Family::Mixed)] {
-        let Ok(sampler) = SceneSampler::new(SynthConfig::default().with_family(family).with_size(ImageSize::new(227, 227))) else {
+    for (name, family) in
+        [("object", Family::Object), ("free", Family::Free), ("mixed", Family::Mixed)]
+    {
+        let Ok(sampler) = SceneSampler::new(
+            SynthConfig::default().with_family(family).with_size(ImageSize::new(227, 227)),
+        ) else {
             continue;
         };
         let mut start = 0u64;

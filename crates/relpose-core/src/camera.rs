@@ -70,11 +70,17 @@ pub fn check_intrinsics(k: &Matrix3<f64>) -> Result<(), CameraError> {
     }
     if k[(0, 0)] <= 0.0 || k[(1, 1)] <= 0.0 {
         return Err(CameraError::InvalidIntrinsics {
-            reason: format!("focal lengths must be positive, got fx {} fy {}", k[(0, 0)], k[(1, 1)]),
+            reason: format!(
+                "focal lengths must be positive, got fx {} fy {}",
+                k[(0, 0)],
+                k[(1, 1)]
+            ),
         });
     }
     if (k[(2, 2)] - 1.0).abs() > 1e-9 {
-        return Err(CameraError::InvalidIntrinsics { reason: format!("K[2][2] is {}, expected 1", k[(2, 2)]) });
+        return Err(CameraError::InvalidIntrinsics {
+            reason: format!("K[2][2] is {}, expected 1", k[(2, 2)]),
+        });
     }
     Ok(())
 }
@@ -138,7 +144,10 @@ impl Camera {
                 r.row_mut(i).neg_mut();
             }
         }
-        let t = k.lu().solve(&p.column(3).into_owned()).ok_or(CameraError::SingularProjection { det })?;
+        let t = k
+            .lu()
+            .solve(&p.column(3).into_owned())
+            .ok_or(CameraError::SingularProjection { det })?;
         let s = k[(2, 2)];
         k /= s;
         k[(1, 0)] = 0.0;
@@ -208,7 +217,10 @@ mod tests {
 
     fn sample_camera() -> Camera {
         let k = Matrix3::new(800.0, 0.5, 320.0, 0.0, 780.0, 240.0, 0.0, 0.0, 1.0);
-        let pose = Pose::new(UnitQuaternion::from_euler_angles(0.2, -0.4, 1.0), Vector3::new(0.1, -0.2, 3.0));
+        let pose = Pose::new(
+            UnitQuaternion::from_euler_angles(0.2, -0.4, 1.0),
+            Vector3::new(0.1, -0.2, 3.0),
+        );
         Camera::new(k, pose).unwrap()
     }
 
@@ -232,7 +244,10 @@ mod tests {
         let row0 = p.row(0).into_owned();
         p.set_row(1, &(row0 * 2.0));
         assert!(matches!(Camera::from_projection(&p), Err(CameraError::SingularProjection { .. })));
-        assert!(matches!(Camera::from_projection(&Matrix3x4::zeros()), Err(CameraError::SingularProjection { .. })));
+        assert!(matches!(
+            Camera::from_projection(&Matrix3x4::zeros()),
+            Err(CameraError::SingularProjection { .. })
+        ));
     }
 
     #[test]

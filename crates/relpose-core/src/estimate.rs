@@ -109,7 +109,10 @@ pub fn run_pair_list(
                     job_of_pair.push(None);
                     continue;
                 }
-                return Err(EstimateError::NoImage { pair: i, side: if a.is_none() { "image_a" } else { "image_b" } });
+                return Err(EstimateError::NoImage {
+                    pair: i,
+                    side: if a.is_none() { "image_a" } else { "image_b" },
+                });
             }
         };
         let mut index = |image: &str| {
@@ -140,5 +143,10 @@ pub fn run_pair_list(
             EstimateRecord::new(&options.method, pair, pose, per_pair_ms)
         })
         .collect();
-    Ok(PairListRun { records, image_failures: run.image_failures, pairs_without_images, stats: run.stats })
+    Ok(PairListRun {
+        records,
+        image_failures: run.image_failures,
+        pairs_without_images,
+        stats: run.stats,
+    })
 }

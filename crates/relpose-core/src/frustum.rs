@@ -114,7 +114,11 @@ impl ConvexPolyhedron {
 
 /// Orders points lying on a plane by angle around their centroid; `None` if fewer than 3
 /// distinct points remain.
-fn order_on_plane(points: &[Vector3<f64>], normal: &Vector3<f64>, eps: f64) -> Option<Vec<Vector3<f64>>> {
+fn order_on_plane(
+    points: &[Vector3<f64>],
+    normal: &Vector3<f64>,
+    eps: f64,
+) -> Option<Vec<Vector3<f64>>> {
     let mut unique: Vec<Vector3<f64>> = Vec::with_capacity(points.len());
     for p in points {
         if !unique.iter().any(|q| (q - p).norm() <= eps * 10.0) {
@@ -150,7 +154,12 @@ impl Frustum {
     /// The image extends from pixel edge (-0.5, -0.5) to (w - 0.5, h - 0.5).
     pub fn new(camera: &Camera, size: ImageSize, range: DepthRange) -> Self {
         let (w, h) = (f64::from(size.width) - 0.5, f64::from(size.height) - 0.5);
-        let pixels = [Vector2::new(-0.5, -0.5), Vector2::new(w, -0.5), Vector2::new(w, h), Vector2::new(-0.5, h)];
+        let pixels = [
+            Vector2::new(-0.5, -0.5),
+            Vector2::new(w, -0.5),
+            Vector2::new(w, h),
+            Vector2::new(-0.5, h),
+        ];
         let mut corners = [Vector3::zeros(); 8];
         for (i, p) in pixels.iter().enumerate() {
             corners[i] = camera.unproject(p, range.near);
@@ -223,7 +232,8 @@ mod tests {
 
     fn camera(center: Vector3<f64>, yaw: f64) -> Camera {
         let k = Matrix3::new(100.0, 0.0, 99.5, 0.0, 100.0, 49.5, 0.0, 0.0, 1.0);
-        Camera::new(k, Pose::from_center(UnitQuaternion::from_euler_angles(0.0, yaw, 0.0), &center)).unwrap()
+        Camera::new(k, Pose::from_center(UnitQuaternion::from_euler_angles(0.0, yaw, 0.0), &center))
+            .unwrap()
     }
 
     const SIZE: ImageSize = ImageSize::new(200, 100);

@@ -26,6 +26,6 @@ pub mod records;
 pub mod synth;
 
 pub use camera::{Camera, ImageSize};
-pub use nalgebra;
 pub use error::{Error, Result};
+pub use nalgebra;
 pub use pose::{Pose, RelativePose};

@@ -114,7 +114,9 @@ fn validated_sorted(errors: &[f64]) -> Result<Vec<f64>, MetricsError> {
     if errors.is_empty() {
         return Err(MetricsError::Empty);
     }
-    if let Some((index, &value)) = errors.iter().enumerate().find(|(_, e)| !(e.is_finite() && **e >= 0.0)) {
+    if let Some((index, &value)) =
+        errors.iter().enumerate().find(|(_, e)| !(e.is_finite() && **e >= 0.0))
+    {
         return Err(MetricsError::InvalidError { index, value });
     }
     let mut sorted = errors.to_vec();
@@ -177,7 +179,11 @@ pub struct CurvePoint {
 
 /// The normalised cumulative histogram of the paper's figures: for bin edges
 /// `step, 2 step, ..., max_deg`, the share of errors at or under each edge.
-pub fn cumulative_curve(errors: &[f64], step_deg: f64, max_deg: f64) -> Result<Vec<CurvePoint>, MetricsError> {
+pub fn cumulative_curve(
+    errors: &[f64],
+    step_deg: f64,
+    max_deg: f64,
+) -> Result<Vec<CurvePoint>, MetricsError> {
     let sorted = validated_sorted(errors)?;
     let step = if step_deg.is_finite() && step_deg > 0.0 { step_deg } else { 1.0 };
     let bins = (max_deg / step).ceil().max(1.0) as usize;
@@ -205,8 +211,16 @@ mod tests {
     fn rotation_error_known_values() {
         let id = [1.0, 0.0, 0.0, 0.0];
         assert_eq!(rotation_error_deg(id, id).unwrap(), 0.0);
-        assert_relative_eq!(rotation_error_deg(id, q([0.0, 0.0, 0.5f64.to_radians()])).unwrap(), 0.5, epsilon = 1e-10);
-        assert_relative_eq!(rotation_error_deg(id, [0.0, 1.0, 0.0, 0.0]).unwrap(), 180.0, epsilon = 1e-12);
+        assert_relative_eq!(
+            rotation_error_deg(id, q([0.0, 0.0, 0.5f64.to_radians()])).unwrap(),
+            0.5,
+            epsilon = 1e-10
+        );
+        assert_relative_eq!(
+            rotation_error_deg(id, [0.0, 1.0, 0.0, 0.0]).unwrap(),
+            180.0,
+            epsilon = 1e-12
+        );
         // Tiny angles stay accurate where acos would round to zero.
         let tiny = rotation_error_deg(id, q([1e-9, 0.0, 0.0])).unwrap();
         assert_relative_eq!(tiny, 1e-9f64.to_degrees(), max_relative = 1e-6);
@@ -220,8 +234,14 @@ mod tests {
     #[test]
     fn translation_error_known_values() {
         assert_eq!(translation_angle_error_deg([1.0, 0.0, 0.0], [2.0, 0.0, 0.0]).unwrap(), 0.0);
-        assert_relative_eq!(translation_angle_error_deg([1.0, 0.0, 0.0], [0.0, 1.0, 0.0]).unwrap(), 90.0);
-        assert_relative_eq!(translation_angle_error_deg([1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]).unwrap(), 180.0);
+        assert_relative_eq!(
+            translation_angle_error_deg([1.0, 0.0, 0.0], [0.0, 1.0, 0.0]).unwrap(),
+            90.0
+        );
+        assert_relative_eq!(
+            translation_angle_error_deg([1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]).unwrap(),
+            180.0
+        );
         let tiny = translation_angle_error_deg([1.0, 0.0, 0.0], [1.0, 1e-10, 0.0]).unwrap();
         assert_relative_eq!(tiny, 1e-10f64.to_degrees(), max_relative = 1e-6);
         assert!(translation_angle_error_deg([0.0; 3], [1.0, 0.0, 0.0]).is_err());
@@ -238,7 +258,10 @@ mod tests {
         assert_eq!(s.share_under(30.0), Some(5.0 / 6.0));
         assert_eq!(s.max_deg, 180.0);
         assert_eq!(ErrorSummary::from_errors(&[]), Err(MetricsError::Empty));
-        assert!(matches!(ErrorSummary::from_errors(&[1.0, f64::NAN]), Err(MetricsError::InvalidError { index: 1, .. })));
+        assert!(matches!(
+            ErrorSummary::from_errors(&[1.0, f64::NAN]),
+            Err(MetricsError::InvalidError { index: 1, .. })
+        ));
     }
 
     #[test]

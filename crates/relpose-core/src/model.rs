@@ -38,7 +38,8 @@ pub const KEY_DESCRIPTION: &str = "relpose.description";
 static DEFAULT_ENCODER: &[u8] =
     include_bytes!(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/default/encoder.onnx"));
 /// The default model's head, embedded in the binary.
-static DEFAULT_HEAD: &[u8] = include_bytes!(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/default/head.onnx"));
+static DEFAULT_HEAD: &[u8] =
+    include_bytes!(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/default/head.onnx"));
 
 /// Why a model could not be loaded or run.
 #[derive(Debug, thiserror::Error)]
@@ -285,7 +286,10 @@ pub struct Model {
 
 impl std::fmt::Debug for Model {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Model").field("info", &self.info).field("embedding_shape", &self.embedding_shape).finish()
+        f.debug_struct("Model")
+            .field("info", &self.info)
+            .field("embedding_shape", &self.embedding_shape)
+            .finish()
     }
 }
 
@@ -316,12 +320,25 @@ impl Model {
     }
 
     /// A model from the bytes of its two ONNX files.
-    pub fn from_bytes(encoder: &[u8], head: &[u8], options: &ModelOptions) -> Result<Self, ModelError> {
-        Self::from_parts(encoder, head, Path::new("<embedded>"), "embedded default".to_owned(), options)
+    pub fn from_bytes(
+        encoder: &[u8],
+        head: &[u8],
+        options: &ModelOptions,
+    ) -> Result<Self, ModelError> {
+        Self::from_parts(
+            encoder,
+            head,
+            Path::new("<embedded>"),
+            "embedded default".to_owned(),
+            options,
+        )
     }
 
     /// Loads `path` (a model folder) or the embedded default when `None`.
-    pub fn load_or_default(path: Option<&Path>, options: &ModelOptions) -> Result<Self, ModelError> {
+    pub fn load_or_default(
+        path: Option<&Path>,
+        options: &ModelOptions,
+    ) -> Result<Self, ModelError> {
         match path {
             Some(p) => Self::load(p, options),
             None => Self::embedded_default(options),
@@ -348,7 +365,12 @@ impl Model {
         let metadata = read_metadata(&encoder, &enc_path)?;
         match metadata.get(KEY_FORMAT).map(|s| s.trim()) {
             Some(FORMAT_VERSION) => {}
-            other => return Err(ModelError::FormatVersion { path: enc_path, got: other.map(str::to_owned) }),
+            other => {
+                return Err(ModelError::FormatVersion {
+                    path: enc_path,
+                    got: other.map(str::to_owned),
+                });
+            }
         }
         let policy = InputPolicy::from_metadata(&metadata)
             .map_err(|source| ModelError::Metadata { path: enc_path.clone(), source })?;
@@ -409,12 +431,14 @@ impl Model {
             batch.extend_from_slice(&image.data);
         }
         let shape = [n as i64, 3, i64::from(size.height), i64::from(size.width)];
-        let input = Tensor::from_array((shape, batch))
-            .map_err(|source| ModelError::Runtime { context: "building the encoder input".into(), source })?;
+        let input = Tensor::from_array((shape, batch)).map_err(|source| ModelError::Runtime {
+            context: "building the encoder input".into(),
+            source,
+        })?;
         let mut session = self.encoder.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        let outputs = session
-            .run(ort::inputs!["image" => input])
-            .map_err(|source| ModelError::Runtime { context: "running the encoder".into(), source })?;
+        let outputs = session.run(ort::inputs!["image" => input]).map_err(|source| {
+            ModelError::Runtime { context: "running the encoder".into(), source }
+        })?;
         let (out_shape, data) = outputs
             .get("embedding")
             .ok_or_else(|| ModelError::OutputShape {
@@ -424,7 +448,10 @@ impl Model {
                 expected: "an output".into(),
             })?
             .try_extract_tensor::<f32>()
-            .map_err(|source| ModelError::Runtime { context: "reading the encoder output".into(), source })?;
+            .map_err(|source| ModelError::Runtime {
+                context: "reading the encoder output".into(),
+                source,
+            })?;
         let dims: Vec<i64> = out_shape.iter().copied().collect();
         if dims.first() != Some(&(n as i64)) || data.len() % n != 0 || data.is_empty() {
             return Err(ModelError::OutputShape {
@@ -461,8 +488,10 @@ impl Model {
         }
         let shape = self.head_input_shape(n, len);
         let make = |data: Vec<f32>| {
-            Tensor::from_array((shape.clone(), data))
-                .map_err(|source| ModelError::Runtime { context: "building the head input".into(), source })
+            Tensor::from_array((shape.clone(), data)).map_err(|source| ModelError::Runtime {
+                context: "building the head input".into(),
+                source,
+            })
         };
         let (ta, tb) = (make(a)?, make(b)?);
         let mut session = self.head.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
@@ -479,7 +508,10 @@ impl Model {
                     expected: "an output".into(),
                 })?
                 .try_extract_tensor::<f32>()
-                .map_err(|source| ModelError::Runtime { context: format!("reading the head output {name}"), source })?;
+                .map_err(|source| ModelError::Runtime {
+                    context: format!("reading the head output {name}"),
+                    source,
+                })?;
             let dims: Vec<i64> = shape.iter().copied().collect();
             if dims != [n as i64, width as i64] {
                 return Err(ModelError::OutputShape {
@@ -545,7 +577,8 @@ impl Model {
         let mut used: Vec<usize> = pairs.iter().flat_map(|&(a, b)| [a, b]).collect();
         used.sort_unstable();
         used.dedup();
-        let mut stats = RunStats { images_encoded: 0, encoder_runs: 0, head_runs: 0, ..RunStats::default() };
+        let mut stats =
+            RunStats { images_encoded: 0, encoder_runs: 0, head_runs: 0, ..RunStats::default() };
         let mut embeddings: Vec<Option<Embedding>> = vec![None; images.len()];
         let mut failures = Vec::new();
         let total_steps = used.len() + pairs.len();
@@ -554,17 +587,28 @@ impl Model {
             let t0 = Instant::now();
             let prepared: Vec<(usize, Result<ChwImage, PreprocessError>)> = chunk
                 .par_iter()
-                .map(|&i| (i, images[i].load().and_then(|img| preprocess::prepare(&img, &self.info.policy))))
+                .map(|&i| {
+                    (
+                        i,
+                        images[i]
+                            .load()
+                            .and_then(|img| preprocess::prepare(&img, &self.info.policy)),
+                    )
+                })
                 .collect();
             stats.decode_s += t0.elapsed().as_secs_f64();
             let mut ok: Vec<(usize, ChwImage)> = Vec::with_capacity(prepared.len());
             for (i, result) in prepared {
                 match result {
                     Ok(chw) => ok.push((i, chw)),
-                    Err(source) if keep_going => {
-                        failures.push(ImageFailure { index: i, label: images[i].label(), error: source })
+                    Err(source) if keep_going => failures.push(ImageFailure {
+                        index: i,
+                        label: images[i].label(),
+                        error: source,
+                    }),
+                    Err(source) => {
+                        return Err(ModelError::Image { label: images[i].label(), source });
                     }
-                    Err(source) => return Err(ModelError::Image { label: images[i].label(), source }),
                 }
             }
             let t1 = Instant::now();
@@ -640,8 +684,11 @@ impl Model {
                     return Err(ModelError::PairIndex { pair: i, index, count: images.len() });
                 }
             }
-            let load =
-                |k: usize| images[k].load().map_err(|source| ModelError::Image { label: images[k].label(), source });
+            let load = |k: usize| {
+                images[k]
+                    .load()
+                    .map_err(|source| ModelError::Image { label: images[k].label(), source })
+            };
             let (ia, ib) = rayon::join(|| load(a), || load(b));
             let pose = self.estimate(&ia?, &ib?).map_err(|e| match e {
                 ModelError::Degenerate { source, .. } => ModelError::Degenerate { pair: i, source },
@@ -654,7 +701,11 @@ impl Model {
 
     fn embedding_len(&self) -> Option<usize> {
         let dims = &self.embedding_shape;
-        if dims.iter().all(|&d| d > 0) { Some(dims.iter().map(|&d| d as usize).product()) } else { None }
+        if dims.iter().all(|&d| d > 0) {
+            Some(dims.iter().map(|&d| d as usize).product())
+        } else {
+            None
+        }
     }
 
     fn head_input_shape(&self, n: usize, len: usize) -> Vec<i64> {
@@ -796,7 +847,9 @@ fn session(
     path: &Path,
     options: &ModelOptions,
 ) -> Result<Session, ModelError> {
-    let threads = options.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from));
+    let threads = options
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from));
     let ctx = |what: &str| format!("configuring the session for {} ({what})", path.display());
     let builder = Session::builder(env)
         .map_err(|source| ModelError::Runtime { context: ctx("builder"), source })?
@@ -807,20 +860,25 @@ fn session(
         .with_inter_threads(1)
         .map_err(|e| ModelError::Runtime { context: ctx("threads"), source: e.into() })?;
     let mut builder = builder;
-    builder.commit_from_memory(bytes).map_err(|source| ModelError::InvalidOnnx { path: path.to_path_buf(), source })
+    builder
+        .commit_from_memory(bytes)
+        .map_err(|source| ModelError::InvalidOnnx { path: path.to_path_buf(), source })
 }
 
 fn read_metadata(session: &Session, path: &Path) -> Result<HashMap<String, String>, ModelError> {
     let ctx = || format!("reading the metadata of {}", path.display());
-    let meta = session.metadata().map_err(|source| ModelError::Runtime { context: ctx(), source })?;
-    let keys = meta.custom_keys().map_err(|source| ModelError::Runtime { context: ctx(), source })?;
+    let meta =
+        session.metadata().map_err(|source| ModelError::Runtime { context: ctx(), source })?;
+    let keys =
+        meta.custom_keys().map_err(|source| ModelError::Runtime { context: ctx(), source })?;
     Ok(keys.into_iter().filter_map(|k| meta.custom(&k).map(|v| (k, v))).collect())
 }
 
 fn describe(t: &ValueType) -> String {
     match t {
         ValueType::Tensor { ty, shape, .. } => {
-            let dims: Vec<String> = shape.iter().map(|d| if *d < 0 { "?".to_owned() } else { d.to_string() }).collect();
+            let dims: Vec<String> =
+                shape.iter().map(|d| if *d < 0 { "?".to_owned() } else { d.to_string() }).collect();
             format!("{} [{}]", format!("{ty:?}").to_lowercase(), dims.join(", "))
         }
         other => format!("{other:?}"),
@@ -858,15 +916,21 @@ fn check_signatures(
     // Encoder: one input `image` float32 [N, 3, H, W].
     let inputs = encoder.inputs();
     if inputs.len() != 1 || inputs[0].name() != "image" {
-        return Err(sig(enc_path, "the inputs".into(), "one input named `image`".into(), names(inputs)));
+        return Err(sig(
+            enc_path,
+            "the inputs".into(),
+            "one input named `image`".into(),
+            names(inputs),
+        ));
     }
     let image = &inputs[0];
     let expected_image = match policy.size {
         Some(s) => format!("float32 [N, 3, {}, {}] (relpose.input_size is {s})", s.height, s.width),
         None => "float32 [N, 3, H, W]".to_owned(),
     };
-    let dims = tensor_f32_dims(image.dtype())
-        .ok_or_else(|| sig(enc_path, "input `image`".into(), expected_image.clone(), describe(image.dtype())))?;
+    let dims = tensor_f32_dims(image.dtype()).ok_or_else(|| {
+        sig(enc_path, "input `image`".into(), expected_image.clone(), describe(image.dtype()))
+    })?;
     let size_ok = match policy.size {
         Some(s) => {
             dims.len() == 4
@@ -881,11 +945,22 @@ fn check_signatures(
     }
     let outputs = encoder.outputs();
     let Some(embedding) = outputs.iter().find(|o| o.name() == "embedding") else {
-        return Err(sig(enc_path, "the outputs".into(), "an output named `embedding`".into(), names(outputs)));
+        return Err(sig(
+            enc_path,
+            "the outputs".into(),
+            "an output named `embedding`".into(),
+            names(outputs),
+        ));
     };
-    let emb_dims = tensor_f32_dims(embedding.dtype()).filter(|d| d.len() >= 2).ok_or_else(|| {
-        sig(enc_path, "output `embedding`".into(), "float32 [N, ...]".into(), describe(embedding.dtype()))
-    })?;
+    let emb_dims =
+        tensor_f32_dims(embedding.dtype()).filter(|d| d.len() >= 2).ok_or_else(|| {
+            sig(
+                enc_path,
+                "output `embedding`".into(),
+                "float32 [N, ...]".into(),
+                describe(embedding.dtype()),
+            )
+        })?;
     let emb_rest: Vec<i64> = emb_dims[1..].to_vec();
 
     // Head: inputs `embedding_a`, `embedding_b` shaped as the embedding; outputs q [N, 4], t [N, 3].
@@ -893,18 +968,28 @@ fn check_signatures(
     let mut head_names: Vec<&str> = hin.iter().map(|o| o.name()).collect();
     head_names.sort_unstable();
     if head_names != ["embedding_a", "embedding_b"] {
-        return Err(sig(head_path, "the inputs".into(), "`embedding_a` and `embedding_b`".into(), names(hin)));
+        return Err(sig(
+            head_path,
+            "the inputs".into(),
+            "`embedding_a` and `embedding_b`".into(),
+            names(hin),
+        ));
     }
     let mut known_rest = emb_rest.clone();
     for input in hin {
-        let d = tensor_f32_dims(input.dtype()).filter(|d| d.len() == emb_dims.len()).ok_or_else(|| {
-            sig(
-                head_path,
-                format!("input `{}`", input.name()),
-                format!("float32 shaped as the encoder's embedding {}", describe(embedding.dtype())),
-                describe(input.dtype()),
-            )
-        })?;
+        let d = tensor_f32_dims(input.dtype()).filter(|d| d.len() == emb_dims.len()).ok_or_else(
+            || {
+                sig(
+                    head_path,
+                    format!("input `{}`", input.name()),
+                    format!(
+                        "float32 shaped as the encoder's embedding {}",
+                        describe(embedding.dtype())
+                    ),
+                    describe(input.dtype()),
+                )
+            },
+        )?;
         for (k, (&h, e)) in d[1..].iter().zip(known_rest.iter_mut()).enumerate() {
             if h >= 0 && *e >= 0 && h != *e {
                 return Err(sig(
@@ -922,9 +1007,15 @@ fn check_signatures(
     let hout = head.outputs();
     for (name, width) in [("q", 4), ("t", 3)] {
         let Some(o) = hout.iter().find(|o| o.name() == name) else {
-            return Err(sig(head_path, "the outputs".into(), "outputs named `q` and `t`".into(), names(hout)));
+            return Err(sig(
+                head_path,
+                "the outputs".into(),
+                "outputs named `q` and `t`".into(),
+                names(hout),
+            ));
         };
-        let ok = tensor_f32_dims(o.dtype()).is_some_and(|d| d.len() == 2 && (d[1] == width || d[1] < 0));
+        let ok =
+            tensor_f32_dims(o.dtype()).is_some_and(|d| d.len() == 2 && (d[1] == width || d[1] < 0));
         if !ok {
             return Err(sig(
                 head_path,

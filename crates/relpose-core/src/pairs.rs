@@ -192,9 +192,14 @@ pub fn generate(scene: &Scene, options: &PairOptions) -> Result<Vec<Pair>, Pairs
         return Err(PairsError::TooFewViews(scene.name.clone()));
     }
     let ranges = depth_ranges(scene, options)?;
-    let frusta: Vec<Frustum> =
-        scene.views.par_iter().zip(&ranges).map(|(v, r)| Frustum::new(&v.camera, v.image_size, *r)).collect();
-    let index_pairs: Vec<(usize, usize)> = (0..n).flat_map(|a| (a + 1..n).map(move |b| (a, b))).collect();
+    let frusta: Vec<Frustum> = scene
+        .views
+        .par_iter()
+        .zip(&ranges)
+        .map(|(v, r)| Frustum::new(&v.camera, v.image_size, *r))
+        .collect();
+    let index_pairs: Vec<(usize, usize)> =
+        (0..n).flat_map(|a| (a + 1..n).map(move |b| (a, b))).collect();
     let records: Vec<Option<Pair>> = index_pairs
         .par_iter()
         .map(|&(a, b)| {
@@ -244,11 +249,11 @@ pub fn pair_record(scene: &Scene, a: usize, b: usize, overlap: f64) -> Result<Pa
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::datasets::{dtu, test_util::shared_data};
+    use crate::datasets::{dtu, test_util::test_data};
 
     #[test]
     fn every_dtu49_pair_intersects() {
-        let rig = dtu::load_rig(&shared_data().join("dtu_calibration/cal18"), 49).unwrap();
+        let rig = dtu::load_rig(&test_data().join("dtu_calibration/cal18"), 49).unwrap();
         let all = generate(&rig, &PairOptions::default().with_min_overlap(0.0)).unwrap();
         assert_eq!(all.len(), 1176);
         let default = generate(&rig, &PairOptions::default()).unwrap();
@@ -256,7 +261,8 @@ mod tests {
         assert!(default.iter().all(|p| p.overlap >= DEFAULT_MIN_OVERLAP && p.index_a < p.index_b));
         // Records agree with the relative pose of the cameras.
         let p = &all[0];
-        let rel = RelativePose::between(&rig.views[0].camera.pose, &rig.views[1].camera.pose).unwrap();
+        let rel =
+            RelativePose::between(&rig.views[0].camera.pose, &rig.views[1].camera.pose).unwrap();
         assert_eq!(p.q, rel.q_wxyz());
         assert!((p.baseline - 120.0).abs() < 40.0);
         assert_eq!(p.k_a[0], rig.views[0].camera.k[(0, 0)]);
@@ -265,7 +271,9 @@ mod tests {
 
     #[test]
     fn depth_range_is_estimated_for_rings() {
-        let scene = crate::datasets::middlebury::load(&shared_data().join("dino_sparse_ring/dinoSR_par.txt")).unwrap();
+        let scene =
+            crate::datasets::middlebury::load(&test_data().join("dino_sparse_ring/dinoSR_par.txt"))
+                .unwrap();
         let ranges = depth_ranges(&scene, &PairOptions::default()).unwrap();
         assert!(ranges.iter().all(|r| r.near > 0.1 && r.far < 2.0), "{ranges:?}");
         let pairs = generate(&scene, &PairOptions::default().with_min_overlap(0.0)).unwrap();
@@ -274,11 +282,17 @@ mod tests {
 
     #[test]
     fn bad_options_are_rejected() {
-        let rig = dtu::load_rig(&shared_data().join("dtu_calibration/cal18"), 3).unwrap();
-        assert_eq!(generate(&rig, &PairOptions::default().with_min_overlap(1.5)), Err(PairsError::InvalidMinOverlap(1.5)));
+        let rig = dtu::load_rig(&test_data().join("dtu_calibration/cal18"), 3).unwrap();
+        assert_eq!(
+            generate(&rig, &PairOptions::default().with_min_overlap(1.5)),
+            Err(PairsError::InvalidMinOverlap(1.5))
+        );
         let bad = PairOptions::default().with_depth_range(DepthRange { near: 5.0, far: 1.0 });
         assert!(matches!(generate(&rig, &bad), Err(PairsError::InvalidDepthRange { .. })));
         let one = Scene { name: "one".into(), views: rig.views[..1].to_vec() };
-        assert_eq!(generate(&one, &PairOptions::default()), Err(PairsError::TooFewViews("one".into())));
+        assert_eq!(
+            generate(&one, &PairOptions::default()),
+            Err(PairsError::TooFewViews("one".into()))
+        );
     }
 }

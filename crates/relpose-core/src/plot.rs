@@ -89,7 +89,8 @@ const SIZE: (u32, u32) = (800, 560);
 
 fn register_font() -> Result<(), PlotError> {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
-    let ok = *REGISTERED.get_or_init(|| plotters::style::register_font(FONT_NAME, FontStyle::Normal, FONT).is_ok());
+    let ok = *REGISTERED
+        .get_or_init(|| plotters::style::register_font(FONT_NAME, FontStyle::Normal, FONT).is_ok());
     if ok { Ok(()) } else { Err(PlotError::Font) }
 }
 
@@ -105,7 +106,10 @@ const COLOURS: [RGBColor; 8] = [
     RGBColor(127, 127, 127),
 ];
 
-fn draw<DB: DrawingBackend>(root: DrawingArea<DB, plotters::coord::Shift>, plot: &CumulativePlot) -> Result<(), String>
+fn draw<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    plot: &CumulativePlot,
+) -> Result<(), String>
 where
     DB::ErrorType: 'static,
 {
@@ -131,13 +135,19 @@ where
         .map_err(|e| e.to_string())?;
     for (i, curve) in plot.curves.iter().enumerate() {
         let colour = COLOURS[i % COLOURS.len()];
-        let points: Vec<(f64, f64)> =
-            curve.points.iter().filter(|p| p.error_deg <= max).map(|p| (p.error_deg, p.share)).collect();
+        let points: Vec<(f64, f64)> = curve
+            .points
+            .iter()
+            .filter(|p| p.error_deg <= max)
+            .map(|p| (p.error_deg, p.share))
+            .collect();
         chart
             .draw_series(LineSeries::new(points, colour.stroke_width(2)))
             .map_err(|e| e.to_string())?
             .label(curve.label.as_str())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+            });
     }
     chart
         .configure_series_labels()
@@ -171,10 +181,11 @@ pub fn write_png(plot: &CumulativePlot, path: &Path) -> Result<(), PlotError> {
         let root = BitMapBackend::with_buffer(&mut buffer, SIZE).into_drawing_area();
         draw(root, plot).map_err(|reason| PlotError::Draw { path: path.to_path_buf(), reason })?;
     }
-    let image = image::RgbImage::from_raw(SIZE.0, SIZE.1, buffer).ok_or_else(|| PlotError::Draw {
-        path: path.to_path_buf(),
-        reason: "bitmap buffer has the wrong size".into(),
-    })?;
+    let image =
+        image::RgbImage::from_raw(SIZE.0, SIZE.1, buffer).ok_or_else(|| PlotError::Draw {
+            path: path.to_path_buf(),
+            reason: "bitmap buffer has the wrong size".into(),
+        })?;
     image.save(path).map_err(|source| PlotError::Write { path: path.to_path_buf(), source })
 }
 

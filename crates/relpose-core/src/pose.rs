@@ -86,7 +86,9 @@ pub fn rotation_from_matrix(m: &Matrix3<f64>) -> Result<Rotation3<f64>, Geometry
     check_finite("rotation matrix", m.as_slice())?;
     let orthogonality_error = (m.transpose() * m - Matrix3::identity()).norm();
     let det = m.determinant();
-    if orthogonality_error > ROTATION_TOLERANCE.sqrt() || (det - 1.0).abs() > ROTATION_TOLERANCE.sqrt() {
+    if orthogonality_error > ROTATION_TOLERANCE.sqrt()
+        || (det - 1.0).abs() > ROTATION_TOLERANCE.sqrt()
+    {
         return Err(GeometryError::NotARotation { orthogonality_error, det });
     }
     // Re-orthonormalise to remove the small error that text files carry.
@@ -207,7 +209,10 @@ pub struct RelativePose {
 
 impl RelativePose {
     /// A relative pose from a rotation and a (not necessarily unit) translation.
-    pub fn new(rotation: UnitQuaternion<f64>, translation: &Vector3<f64>) -> Result<Self, GeometryError> {
+    pub fn new(
+        rotation: UnitQuaternion<f64>,
+        translation: &Vector3<f64>,
+    ) -> Result<Self, GeometryError> {
         Ok(Self {
             rotation: canonical(rotation),
             direction: unit_direction([translation.x, translation.y, translation.z])?,
@@ -259,7 +264,10 @@ impl RelativePose {
     /// The pose from camera 2 to camera 1: `(R^T, -R^T t)`, still with unit t.
     pub fn inverse(&self) -> Self {
         let r_inv = self.rotation.inverse();
-        Self { rotation: canonical(r_inv), direction: Unit::new_unchecked(-(r_inv * self.direction.into_inner())) }
+        Self {
+            rotation: canonical(r_inv),
+            direction: Unit::new_unchecked(-(r_inv * self.direction.into_inner())),
+        }
     }
 
     /// `self ∘ other` (first `other`, 1 -> 2, then `self`, 2 -> 3), treating both unit
@@ -279,19 +287,26 @@ mod tests {
     use proptest::prelude::*;
 
     fn arb_pose() -> impl Strategy<Value = Pose> {
-        (
-            prop::array::uniform3(-3.0f64..3.0),
-            prop::array::uniform3(-10.0f64..10.0),
+        (prop::array::uniform3(-3.0f64..3.0), prop::array::uniform3(-10.0f64..10.0)).prop_map(
+            |(axis_angle, t)| {
+                Pose::new(
+                    UnitQuaternion::from_scaled_axis(Vector3::from(axis_angle)),
+                    Vector3::from(t),
+                )
+            },
         )
-            .prop_map(|(axis_angle, t)| {
-                Pose::new(UnitQuaternion::from_scaled_axis(Vector3::from(axis_angle)), Vector3::from(t))
-            })
     }
 
     #[test]
     fn relative_pose_matches_the_convention() {
-        let p1 = Pose::new(UnitQuaternion::from_euler_angles(0.1, -0.2, 0.3), Vector3::new(1.0, 2.0, 3.0));
-        let p2 = Pose::new(UnitQuaternion::from_euler_angles(-0.3, 0.2, 0.05), Vector3::new(-1.0, 0.5, 2.0));
+        let p1 = Pose::new(
+            UnitQuaternion::from_euler_angles(0.1, -0.2, 0.3),
+            Vector3::new(1.0, 2.0, 3.0),
+        );
+        let p2 = Pose::new(
+            UnitQuaternion::from_euler_angles(-0.3, 0.2, 0.05),
+            Vector3::new(-1.0, 0.5, 2.0),
+        );
         let rel = p1.relative_to(&p2);
         let r_expected = p2.rotation_matrix() * p1.rotation_matrix().transpose();
         let t_expected = p2.translation - r_expected * p1.translation;
@@ -327,7 +342,10 @@ mod tests {
 
     #[test]
     fn coincident_centres_have_no_direction() {
-        let p = Pose::new(UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3), Vector3::new(1.0, 0.0, 0.0));
+        let p = Pose::new(
+            UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3),
+            Vector3::new(1.0, 0.0, 0.0),
+        );
         assert!(RelativePose::between(&p, &p).is_err());
     }
 

@@ -58,7 +58,9 @@ pub enum PreprocessError {
         source: image::ImageError,
     },
     /// A pixel buffer does not match its stated size.
-    #[error("pixel buffer has {got} bytes, expected {expected} for {size} with {channels} channels")]
+    #[error(
+        "pixel buffer has {got} bytes, expected {expected} for {size} with {channels} channels"
+    )]
     BufferSize {
         /// The stated size.
         size: ImageSize,
@@ -209,14 +211,18 @@ impl InputPolicy {
     /// `relpose.resize` are required.
     pub fn from_metadata(metadata: &HashMap<String, String>) -> Result<Self, PreprocessError> {
         let get = |key: &'static str| metadata.get(key).map(|s| s.trim());
-        let size_text = get(KEY_INPUT_SIZE).ok_or(PreprocessError::MissingKey { key: KEY_INPUT_SIZE })?;
+        let size_text =
+            get(KEY_INPUT_SIZE).ok_or(PreprocessError::MissingKey { key: KEY_INPUT_SIZE })?;
         let size = parse_size(size_text)?;
         let resize_text = get(KEY_RESIZE).ok_or(PreprocessError::MissingKey { key: KEY_RESIZE })?;
         let resize = match resize_text {
             "squash" => ResizeMode::Squash,
             "shorter-crop" => {
-                let text = get(KEY_RESIZE_SHORTER).ok_or(PreprocessError::MissingKey { key: KEY_RESIZE_SHORTER })?;
-                let shorter = text.parse::<u32>().map_err(|e| invalid(KEY_RESIZE_SHORTER, text, &e.to_string()))?;
+                let text = get(KEY_RESIZE_SHORTER)
+                    .ok_or(PreprocessError::MissingKey { key: KEY_RESIZE_SHORTER })?;
+                let shorter = text
+                    .parse::<u32>()
+                    .map_err(|e| invalid(KEY_RESIZE_SHORTER, text, &e.to_string()))?;
                 ResizeMode::ShorterCrop { shorter }
             }
             other => return Err(invalid(KEY_RESIZE, other, "expected `squash` or `shorter-crop`")),
@@ -237,7 +243,10 @@ impl InputPolicy {
     /// The metadata entries describing this policy, as written into `encoder.onnx`.
     pub fn to_metadata(&self) -> Vec<(String, String)> {
         let mut out = vec![
-            (KEY_INPUT_SIZE.to_owned(), self.size.map_or_else(|| "dynamic".to_owned(), |s| s.to_string())),
+            (
+                KEY_INPUT_SIZE.to_owned(),
+                self.size.map_or_else(|| "dynamic".to_owned(), |s| s.to_string()),
+            ),
             (
                 KEY_RESIZE.to_owned(),
                 match self.resize {
@@ -282,7 +291,10 @@ impl InputPolicy {
     pub fn centre_crop_offset(&self, size: ImageSize) -> CropOffset {
         let resized = self.resized_size(size);
         let out = self.output_size(size);
-        CropOffset { x: resized.width.saturating_sub(out.width) / 2, y: resized.height.saturating_sub(out.height) / 2 }
+        CropOffset {
+            x: resized.width.saturating_sub(out.width) / 2,
+            y: resized.height.saturating_sub(out.height) / 2,
+        }
     }
 }
 
@@ -311,7 +323,11 @@ fn parse_size(text: &str) -> Result<Option<ImageSize>, PreprocessError> {
 fn parse3(key: &'static str, text: &str) -> Result<[f32; 3], PreprocessError> {
     let values: Vec<&str> = text.split(',').map(str::trim).collect();
     if values.len() != 3 {
-        return Err(invalid(key, text, &format!("expected 3 comma-separated numbers, got {}", values.len())));
+        return Err(invalid(
+            key,
+            text,
+            &format!("expected 3 comma-separated numbers, got {}", values.len()),
+        ));
     }
     let mut out = [0.0f32; 3];
     for (o, v) in out.iter_mut().zip(&values) {
@@ -351,7 +367,8 @@ impl ChwImage {
 /// Reads and decodes an image file (JPEG or PNG; grayscale, RGBA and 16-bit are converted) to
 /// 8-bit RGB. The format is detected from the content, not the extension.
 pub fn load_rgb(path: &Path) -> Result<RgbImage, PreprocessError> {
-    let bytes = std::fs::read(path).map_err(|source| PreprocessError::Read { path: path.to_path_buf(), source })?;
+    let bytes = std::fs::read(path)
+        .map_err(|source| PreprocessError::Read { path: path.to_path_buf(), source })?;
     decode_rgb_named(&bytes, path)
 }
 
@@ -374,7 +391,11 @@ fn decode_rgb_named(bytes: &[u8], path: &Path) -> Result<RgbImage, PreprocessErr
 
 /// Builds an RGB image from an interleaved 8-bit buffer of `channels` per pixel, row-major
 /// (HWC): 1 (gray), 3 (RGB) or 4 (RGBA, alpha dropped).
-pub fn rgb_from_interleaved(size: ImageSize, channels: usize, data: &[u8]) -> Result<RgbImage, PreprocessError> {
+pub fn rgb_from_interleaved(
+    size: ImageSize,
+    channels: usize,
+    data: &[u8],
+) -> Result<RgbImage, PreprocessError> {
     let pixels = size.width as usize * size.height as usize;
     let expected = pixels * channels;
     if !matches!(channels, 1 | 3 | 4) || data.len() != expected {
@@ -401,7 +422,11 @@ pub fn prepare(image: &RgbImage, policy: &InputPolicy) -> Result<ChwImage, Prepr
 
 /// As [`prepare`], with an explicit crop offset in resized pixels (training's random crops).
 /// With `squash` the resized image is the crop, so only the offset (0, 0) fits.
-pub fn prepare_at(image: &RgbImage, policy: &InputPolicy, offset: CropOffset) -> Result<ChwImage, PreprocessError> {
+pub fn prepare_at(
+    image: &RgbImage,
+    policy: &InputPolicy,
+    offset: CropOffset,
+) -> Result<ChwImage, PreprocessError> {
     policy.validate()?;
     let size = ImageSize::new(image.width(), image.height());
     if size.width == 0 || size.height == 0 {
@@ -422,19 +447,32 @@ pub fn prepare_at(image: &RgbImage, policy: &InputPolicy, offset: CropOffset) ->
         // the source window is the crop mapped back through the per-axis scale.
         let sx = f64::from(size.width) / f64::from(resized.width);
         let sy = f64::from(size.height) / f64::from(resized.height);
-        let window =
-            (f64::from(offset.x) * sx, f64::from(offset.y) * sy, f64::from(out.width) * sx, f64::from(out.height) * sy);
+        let window = (
+            f64::from(offset.x) * sx,
+            f64::from(offset.y) * sy,
+            f64::from(out.width) * sx,
+            f64::from(out.height) * sy,
+        );
         std::borrow::Cow::Owned(resize_window(image, window, out)?)
     };
     Ok(normalise(&pixels, out, &policy.mean, &policy.std))
 }
 
-fn resize_window(image: &RgbImage, window: (f64, f64, f64, f64), out: ImageSize) -> Result<Vec<u8>, PreprocessError> {
+fn resize_window(
+    image: &RgbImage,
+    window: (f64, f64, f64, f64),
+    out: ImageSize,
+) -> Result<Vec<u8>, PreprocessError> {
     let from = ImageSize::new(image.width(), image.height());
     let fail = |reason: String| PreprocessError::Resize { from, to: out, reason };
     // fast_image_resize's source view borrows mutably only for typed access: copy-free read.
-    let src = fast_image_resize::images::ImageRef::new(image.width(), image.height(), image.as_raw(), PixelType::U8x3)
-        .map_err(|e| fail(e.to_string()))?;
+    let src = fast_image_resize::images::ImageRef::new(
+        image.width(),
+        image.height(),
+        image.as_raw(),
+        PixelType::U8x3,
+    )
+    .map_err(|e| fail(e.to_string()))?;
     let mut dst = FirImage::new(out.width, out.height, PixelType::U8x3);
     let options = ResizeOptions::new()
         .resize_alg(ResizeAlg::Convolution(FilterType::Bilinear))
@@ -466,7 +504,9 @@ mod tests {
 
     /// A non-square test image whose red encodes x and green encodes y.
     fn gradient(w: u32, h: u32) -> RgbImage {
-        RgbImage::from_fn(w, h, |x, y| Rgb([(x * 255 / (w - 1)) as u8, (y * 255 / (h - 1)) as u8, 77]))
+        RgbImage::from_fn(w, h, |x, y| {
+            Rgb([(x * 255 / (w - 1)) as u8, (y * 255 / (h - 1)) as u8, 77])
+        })
     }
 
     fn identity_norm(p: InputPolicy) -> InputPolicy {
@@ -504,7 +544,10 @@ mod tests {
         let img = gradient(200, 100);
         let policy = identity_norm(InputPolicy::shorter_crop(40, 30, 50));
         assert_eq!(policy.resized_size(ImageSize::new(200, 100)), ImageSize::new(100, 50));
-        assert_eq!(policy.centre_crop_offset(ImageSize::new(200, 100)), CropOffset { x: 30, y: 10 });
+        assert_eq!(
+            policy.centre_crop_offset(ImageSize::new(200, 100)),
+            CropOffset { x: 30, y: 10 }
+        );
         let centred = prepare(&img, &policy).unwrap();
         assert_eq!(centred.size, ImageSize::new(40, 30));
         // The centre crop's middle column is the image's middle: red about 0.5.
@@ -542,7 +585,8 @@ mod tests {
     #[test]
     fn squash_rejects_nonzero_offset() {
         let img = gradient(50, 40);
-        let err = prepare_at(&img, &InputPolicy::squash(20, 20), CropOffset { x: 1, y: 0 }).unwrap_err();
+        let err =
+            prepare_at(&img, &InputPolicy::squash(20, 20), CropOffset { x: 1, y: 0 }).unwrap_err();
         assert!(matches!(err, PreprocessError::CropOutside { .. }));
     }
 
@@ -561,7 +605,12 @@ mod tests {
     #[test]
     fn downscaling_is_antialiased() {
         // A one-pixel checkerboard averages to mid-grey, not to aliasing stripes.
-        let img = RgbImage::from_fn(100, 60, |x, y| if (x + y) % 2 == 0 { Rgb([255; 3]) } else { Rgb([0; 3]) });
+        let img =
+            RgbImage::from_fn(
+                100,
+                60,
+                |x, y| if (x + y) % 2 == 0 { Rgb([255; 3]) } else { Rgb([0; 3]) },
+            );
         let out = prepare(&img, &identity_norm(InputPolicy::squash(10, 6))).unwrap();
         for v in &out.data {
             assert!((v - 0.5).abs() < 0.05, "{v}");
@@ -578,12 +627,14 @@ mod tests {
         assert_eq!((rgb.width(), rgb.height()), (6, 4));
         assert_eq!(rgb.get_pixel(5, 3).0, [100, 100, 100]);
 
-        let rgba: ImageBuffer<Rgba<u8>, Vec<u8>> = ImageBuffer::from_pixel(3, 5, Rgba([10, 20, 30, 40]));
+        let rgba: ImageBuffer<Rgba<u8>, Vec<u8>> =
+            ImageBuffer::from_pixel(3, 5, Rgba([10, 20, 30, 40]));
         let p = dir.path().join("rgba.png");
         rgba.save(&p).unwrap();
         assert_eq!(load_rgb(&p).unwrap().get_pixel(2, 4).0, [10, 20, 30]);
 
-        let deep: ImageBuffer<Rgb<u16>, Vec<u16>> = ImageBuffer::from_pixel(4, 2, Rgb([65535, 0, 32896]));
+        let deep: ImageBuffer<Rgb<u16>, Vec<u16>> =
+            ImageBuffer::from_pixel(4, 2, Rgb([65535, 0, 32896]));
         let p = dir.path().join("deep.png");
         deep.save(&p).unwrap();
         assert_eq!(load_rgb(&p).unwrap().get_pixel(3, 1).0, [255, 0, 128]);
@@ -614,7 +665,10 @@ mod tests {
         assert_eq!(gray.get_pixel(2, 1).0, [6, 6, 6]);
         let rgba: Vec<u8> = (0..24).collect();
         assert_eq!(rgb_from_interleaved(size, 4, &rgba).unwrap().get_pixel(1, 0).0, [4, 5, 6]);
-        assert!(matches!(rgb_from_interleaved(size, 3, &[0; 17]), Err(PreprocessError::BufferSize { .. })));
+        assert!(matches!(
+            rgb_from_interleaved(size, 3, &[0; 17]),
+            Err(PreprocessError::BufferSize { .. })
+        ));
         assert!(rgb_from_interleaved(size, 2, &[0; 12]).is_err());
     }
 
@@ -644,12 +698,22 @@ mod tests {
             (meta(&[(KEY_INPUT_SIZE, "0x5"), (KEY_RESIZE, "squash")]), KEY_INPUT_SIZE),
             (meta(&[(KEY_INPUT_SIZE, "227x227")]), KEY_RESIZE),
             (meta(&[(KEY_INPUT_SIZE, "227x227"), (KEY_RESIZE, "stretch")]), KEY_RESIZE),
-            (meta(&[(KEY_INPUT_SIZE, "227x227"), (KEY_RESIZE, "shorter-crop")]), KEY_RESIZE_SHORTER),
             (
-                meta(&[(KEY_INPUT_SIZE, "227x227"), (KEY_RESIZE, "shorter-crop"), (KEY_RESIZE_SHORTER, "100")]),
+                meta(&[(KEY_INPUT_SIZE, "227x227"), (KEY_RESIZE, "shorter-crop")]),
                 KEY_RESIZE_SHORTER,
             ),
-            (meta(&[(KEY_INPUT_SIZE, "8x8"), (KEY_RESIZE, "squash"), (KEY_MEAN, "0.5,0.5")]), KEY_MEAN),
+            (
+                meta(&[
+                    (KEY_INPUT_SIZE, "227x227"),
+                    (KEY_RESIZE, "shorter-crop"),
+                    (KEY_RESIZE_SHORTER, "100"),
+                ]),
+                KEY_RESIZE_SHORTER,
+            ),
+            (
+                meta(&[(KEY_INPUT_SIZE, "8x8"), (KEY_RESIZE, "squash"), (KEY_MEAN, "0.5,0.5")]),
+                KEY_MEAN,
+            ),
             (meta(&[(KEY_INPUT_SIZE, "8x8"), (KEY_RESIZE, "squash"), (KEY_STD, "1,0,1")]), KEY_STD),
         ];
         for (m, key) in cases {

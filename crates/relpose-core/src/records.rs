@@ -159,7 +159,12 @@ pub struct EstimateRecord {
 impl EstimateRecord {
     /// The record of `method`'s estimate (or failure, `None`) on `pair`, with errors when the
     /// pair has a ground truth.
-    pub fn new(method: &str, pair: &PairRecord, estimate: Option<&RelativePose>, time_ms: f64) -> Self {
+    pub fn new(
+        method: &str,
+        pair: &PairRecord,
+        estimate: Option<&RelativePose>,
+        time_ms: f64,
+    ) -> Self {
         let (q, t) = match estimate {
             Some(p) => (Some(p.q_wxyz()), Some(p.t())),
             None => (None, None),
@@ -206,7 +211,8 @@ fn is_csv(path: &Path) -> bool {
 }
 
 fn read_text(path: &Path) -> Result<String, RecordsError> {
-    std::fs::read_to_string(path).map_err(|source| RecordsError::Io { path: path.to_path_buf(), source })
+    std::fs::read_to_string(path)
+        .map_err(|source| RecordsError::Io { path: path.to_path_buf(), source })
 }
 
 /// Reads a pair list (JSON array, or CSV by extension). An empty list is an error.
@@ -250,8 +256,8 @@ pub fn write_estimates(path: &Path, records: &[EstimateRecord]) -> Result<(), Re
     let io = |source| RecordsError::Io { path: path.to_path_buf(), source };
     create_parent(path).map_err(io)?;
     if is_csv(path) {
-        let mut w =
-            csv::Writer::from_path(path).map_err(|source| RecordsError::Csv { path: path.to_path_buf(), source })?;
+        let mut w = csv::Writer::from_path(path)
+            .map_err(|source| RecordsError::Csv { path: path.to_path_buf(), source })?;
         let csv_err = |source| RecordsError::Csv { path: path.to_path_buf(), source };
         w.write_record(ESTIMATE_COLUMNS).map_err(csv_err)?;
         for r in records {
@@ -268,19 +274,31 @@ pub fn write_estimates(path: &Path, records: &[EstimateRecord]) -> Result<(), Re
 
 /// The columns of the pair-list CSV, in order (vectors flattened as the reader expects).
 pub fn pair_columns() -> Vec<String> {
-    let mut c: Vec<String> =
-        ["scene", "index_a", "index_b", "id_a", "id_b", "image_a", "image_b", "size_a_w", "size_a_h", "size_b_w", "size_b_h"]
-            .map(String::from)
-            .to_vec();
+    let mut c: Vec<String> = [
+        "scene", "index_a", "index_b", "id_a", "id_b", "image_a", "image_b", "size_a_w",
+        "size_a_h", "size_b_w", "size_b_h",
+    ]
+    .map(String::from)
+    .to_vec();
     c.extend((0..9).map(|i| format!("k_a_{i}")));
     c.extend((0..9).map(|i| format!("k_b_{i}")));
-    c.extend(["q_w", "q_x", "q_y", "q_z", "t_x", "t_y", "t_z", "overlap", "baseline", "axis_angle_deg"].map(String::from));
+    c.extend(
+        ["q_w", "q_x", "q_y", "q_z", "t_x", "t_y", "t_z", "overlap", "baseline", "axis_angle_deg"]
+            .map(String::from),
+    );
     c
 }
 
 fn pair_row(r: &crate::pairs::Pair) -> Vec<String> {
-    let path = |p: &Option<PathBuf>| p.as_ref().map_or_else(String::new, |p| p.display().to_string());
-    let mut row = vec![r.scene.clone(), r.index_a.to_string(), r.index_b.to_string(), r.id_a.clone(), r.id_b.clone()];
+    let path =
+        |p: &Option<PathBuf>| p.as_ref().map_or_else(String::new, |p| p.display().to_string());
+    let mut row = vec![
+        r.scene.clone(),
+        r.index_a.to_string(),
+        r.index_b.to_string(),
+        r.id_a.clone(),
+        r.id_b.clone(),
+    ];
     row.extend([path(&r.image_a), path(&r.image_b)]);
     row.extend(r.size_a.iter().chain(&r.size_b).map(u32::to_string));
     row.extend(r.k_a.iter().chain(&r.k_b).chain(&r.q).chain(&r.t).map(f64::to_string));
@@ -290,7 +308,11 @@ fn pair_row(r: &crate::pairs::Pair) -> Vec<String> {
 
 /// Writes a generated pair list as JSON or CSV to `out` (a file, its parent folders created,
 /// or standard output when `None`), in the format [`read_pairs`] reads back.
-pub fn write_pairs(out: Option<&Path>, pairs: &[crate::pairs::Pair], csv: bool) -> Result<(), RecordsError> {
+pub fn write_pairs(
+    out: Option<&Path>,
+    pairs: &[crate::pairs::Pair],
+    csv: bool,
+) -> Result<(), RecordsError> {
     let label = out.map_or_else(|| PathBuf::from("<stdout>"), Path::to_path_buf);
     let io = |source| RecordsError::Io { path: label.clone(), source };
     let writer: Box<dyn std::io::Write> = match out {
@@ -310,15 +332,17 @@ pub fn write_pairs(out: Option<&Path>, pairs: &[crate::pairs::Pair], csv: bool) 
         w.flush().map_err(io)
     } else {
         let mut w = writer;
-        serde_json::to_writer_pretty(&mut w, pairs).map_err(|source| RecordsError::Json { path: label.clone(), source })?;
+        serde_json::to_writer_pretty(&mut w, pairs)
+            .map_err(|source| RecordsError::Json { path: label.clone(), source })?;
         writeln!(w).and_then(|()| w.flush()).map_err(io)
     }
 }
 
 /// The columns of the estimates CSV, in order (as `relpose.baselines.records` writes them).
 pub const ESTIMATE_COLUMNS: [&str; 24] = [
-    "method", "id_a", "id_b", "image_a", "image_b", "q_w", "q_x", "q_y", "q_z", "t_x", "t_y", "t_z", "q_gt_w",
-    "q_gt_x", "q_gt_y", "q_gt_z", "t_gt_x", "t_gt_y", "t_gt_z", "roe_deg", "rte_deg", "failed", "inliers", "time_ms",
+    "method", "id_a", "id_b", "image_a", "image_b", "q_w", "q_x", "q_y", "q_z", "t_x", "t_y",
+    "t_z", "q_gt_w", "q_gt_x", "q_gt_y", "q_gt_z", "t_gt_x", "t_gt_y", "t_gt_z", "roe_deg",
+    "rte_deg", "failed", "inliers", "time_ms",
 ];
 
 fn opt<T: ToString>(v: &Option<T>) -> String {
@@ -333,12 +357,19 @@ fn vec_cells<const N: usize>(v: &Option<[f64; N]>) -> Vec<String> {
 }
 
 fn estimate_row(r: &EstimateRecord) -> Vec<String> {
-    let mut row = vec![r.method.clone(), opt(&r.id_a), opt(&r.id_b), opt(&r.image_a), opt(&r.image_b)];
+    let mut row =
+        vec![r.method.clone(), opt(&r.id_a), opt(&r.id_b), opt(&r.image_a), opt(&r.image_b)];
     row.extend(vec_cells(&r.q));
     row.extend(vec_cells(&r.t));
     row.extend(vec_cells(&r.q_gt));
     row.extend(vec_cells(&r.t_gt));
-    row.extend([opt(&r.roe_deg), opt(&r.rte_deg), r.failed.to_string(), opt(&r.inliers), r.time_ms.to_string()]);
+    row.extend([
+        opt(&r.roe_deg),
+        opt(&r.rte_deg),
+        r.failed.to_string(),
+        opt(&r.inliers),
+        r.time_ms.to_string(),
+    ]);
     row
 }
 
@@ -360,7 +391,11 @@ impl Row<'_> {
         self.cell(column).map(str::to_owned)
     }
 
-    fn parse<T: std::str::FromStr>(&self, column: &str, expected: &'static str) -> Result<Option<T>, RecordsError> {
+    fn parse<T: std::str::FromStr>(
+        &self,
+        column: &str,
+        expected: &'static str,
+    ) -> Result<Option<T>, RecordsError> {
         match self.cell(column) {
             None => Ok(None),
             Some(v) => v.parse::<T>().map(Some).map_err(|_| RecordsError::Cell {
@@ -415,7 +450,8 @@ fn read_pairs_csv(path: &Path) -> Result<Vec<PairRecord>, RecordsError> {
                 .or(r.parse::<u32>(&format!("size_{side}_1"), "an integer")?);
             Ok(w.zip(h).map(|(w, h)| [w, h]))
         };
-        let k = |side: &str| r.vector(std::array::from_fn::<String, 9, _>(|i| format!("k_{side}_{i}")));
+        let k =
+            |side: &str| r.vector(std::array::from_fn::<String, 9, _>(|i| format!("k_{side}_{i}")));
         Ok(PairRecord {
             scene: r.string("scene"),
             index_a: r.parse("index_a", "an integer")?,
@@ -439,8 +475,9 @@ fn read_pairs_csv(path: &Path) -> Result<Vec<PairRecord>, RecordsError> {
 
 fn read_estimates_csv(path: &Path) -> Result<Vec<EstimateRecord>, RecordsError> {
     each_csv_row(path, |r| {
-        let method =
-            r.string("method").ok_or(RecordsError::MissingColumn { path: path.to_path_buf(), column: "method" })?;
+        let method = r
+            .string("method")
+            .ok_or(RecordsError::MissingColumn { path: path.to_path_buf(), column: "method" })?;
         let failed = match r.cell("failed") {
             Some(v) if v.eq_ignore_ascii_case("true") || v == "1" => true,
             Some(v) if v.eq_ignore_ascii_case("false") || v == "0" => false,
@@ -453,7 +490,12 @@ fn read_estimates_csv(path: &Path) -> Result<Vec<EstimateRecord>, RecordsError> 
                     expected: "true or false",
                 });
             }
-            None => return Err(RecordsError::MissingColumn { path: path.to_path_buf(), column: "failed" }),
+            None => {
+                return Err(RecordsError::MissingColumn {
+                    path: path.to_path_buf(),
+                    column: "failed",
+                });
+            }
         };
         Ok(EstimateRecord {
             method,
@@ -517,8 +559,10 @@ mod tests {
             &Vector3::new(0.2, 1.0, 0.1),
         )
         .unwrap();
-        let records =
-            vec![EstimateRecord::new("m", &pair(), Some(&est), 2.5), EstimateRecord::new("m", &pair(), None, 1.0)];
+        let records = vec![
+            EstimateRecord::new("m", &pair(), Some(&est), 2.5),
+            EstimateRecord::new("m", &pair(), None, 1.0),
+        ];
         for name in ["e.json", "e.csv"] {
             let p = dir.path().join(name);
             write_estimates(&p, &records).unwrap();

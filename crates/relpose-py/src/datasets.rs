@@ -71,7 +71,13 @@ impl PyView {
         self.inner.depth_range.map(|r| (r.near, r.far))
     }
     fn __repr__(&self) -> String {
-        format!("View(id={:?}, {}x{}, image={:?})", self.inner.id, self.inner.image_size.width, self.inner.image_size.height, self.inner.image)
+        format!(
+            "View(id={:?}, {}x{}, image={:?})",
+            self.inner.id,
+            self.inner.image_size.width,
+            self.inner.image_size.height,
+            self.inner.image
+        )
     }
 }
 
@@ -100,7 +106,9 @@ impl PyScene {
         let n = self.inner.views.len() as isize;
         let i = if index < 0 { index + n } else { index };
         if !(0..n).contains(&i) {
-            return Err(pyo3::exceptions::PyIndexError::new_err(format!("view index {index} out of range for {n} views")));
+            return Err(pyo3::exceptions::PyIndexError::new_err(format!(
+                "view index {index} out of range for {n} views"
+            )));
         }
         Ok(PyView { inner: self.inner.views[i as usize].clone() })
     }
@@ -112,18 +120,31 @@ impl PyScene {
     /// dicts in the "Pair list" format of docs/FORMATS.md. ``near``/``far`` override the
     /// dataset's depth range.
     #[pyo3(signature = (min_overlap = pairs::DEFAULT_MIN_OVERLAP, near = None, far = None))]
-    fn pairs<'py>(&self, py: Python<'py>, min_overlap: f64, near: Option<f64>, far: Option<f64>) -> PyResult<Bound<'py, PyList>> {
+    fn pairs<'py>(
+        &self,
+        py: Python<'py>,
+        min_overlap: f64,
+        near: Option<f64>,
+        far: Option<f64>,
+    ) -> PyResult<Bound<'py, PyList>> {
         let mut options = PairOptions::default().with_min_overlap(min_overlap);
         match (near, far) {
             (Some(near), Some(far)) => options = options.with_depth_range(DepthRange { near, far }),
             (None, None) => {}
-            _ => return Err(pyo3::exceptions::PyValueError::new_err("give both near and far, or neither")),
+            _ => {
+                return Err(pyo3::exceptions::PyValueError::new_err(
+                    "give both near and far, or neither",
+                ));
+            }
         }
         let records = py.detach(|| pairs::generate(&self.inner, &options)).map_err(to_pyerr)?;
-        let value = serde_json::to_value(&records).map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(e.to_string()))?;
+        let value = serde_json::to_value(&records)
+            .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(e.to_string()))?;
         match json_to_py(py, &value)?.cast_into::<PyList>() {
             Ok(list) => Ok(list),
-            Err(_) => Err(pyo3::exceptions::PyRuntimeError::new_err("pair records did not serialise to a list")),
+            Err(_) => Err(pyo3::exceptions::PyRuntimeError::new_err(
+                "pair records did not serialise to a list",
+            )),
         }
     }
 }
@@ -153,7 +174,10 @@ pub fn json_to_py<'py>(py: Python<'py>, v: &serde_json::Value) -> PyResult<Bound
     })
 }
 
-fn wrap(py: Python<'_>, f: impl FnOnce() -> Result<Scene, datasets::DatasetError> + Send) -> PyResult<PyScene> {
+fn wrap(
+    py: Python<'_>,
+    f: impl FnOnce() -> Result<Scene, datasets::DatasetError> + Send,
+) -> PyResult<PyScene> {
     py.detach(f).map(|inner| PyScene { inner }).map_err(to_pyerr)
 }
 
@@ -167,7 +191,12 @@ fn load(py: Python<'_>, path: PathBuf) -> PyResult<PyScene> {
 /// ``light`` is 0-6 or "max" (default: max if present, else 3, else any other).
 #[pyfunction]
 #[pyo3(signature = (scan, calib = None, light = None))]
-fn load_dtu(py: Python<'_>, scan: PathBuf, calib: Option<PathBuf>, light: Option<&str>) -> PyResult<PyScene> {
+fn load_dtu(
+    py: Python<'_>,
+    scan: PathBuf,
+    calib: Option<PathBuf>,
+    light: Option<&str>,
+) -> PyResult<PyScene> {
     let light: Option<dtu::Light> =
         light.map(str::parse).transpose().map_err(pyo3::exceptions::PyValueError::new_err)?;
     wrap(py, || dtu::load_scan(&scan, calib.as_deref(), light))

@@ -13,12 +13,16 @@ use relpose_core::datasets::DatasetError;
 /// The `relpose.errors` class name for a core error.
 fn class_name(e: &Error) -> &'static str {
     match e {
-        Error::Dataset(DatasetError::Io { source, .. }) if source.kind() == std::io::ErrorKind::NotFound => {
+        Error::Dataset(DatasetError::Io { source, .. })
+            if source.kind() == std::io::ErrorKind::NotFound =>
+        {
             "DatasetNotFoundError"
         }
         Error::Dataset(DatasetError::Missing { .. }) => "DatasetNotFoundError",
         Error::Dataset(_) => "DatasetError",
-        Error::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => "RelposeFileNotFoundError",
+        Error::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
+            "RelposeFileNotFoundError"
+        }
         Error::Geometry(_) | Error::Camera(_) => "GeometryError",
         Error::Metrics(_) => "MetricsError",
         Error::Pairs(_) => "PairsError",

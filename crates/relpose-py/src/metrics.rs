@@ -22,7 +22,10 @@ fn translation_angle_error_deg(t_est: [f64; 3], t_gt: [f64; 3]) -> PyResult<f64>
 fn rows<const N: usize>(a: &PyReadonlyArray2<'_, f64>, what: &str) -> PyResult<Vec<[f64; N]>> {
     let view = a.as_array();
     if view.ncols() != N {
-        return Err(pyo3::exceptions::PyValueError::new_err(format!("{what} must have {N} columns, got {}", view.ncols())));
+        return Err(pyo3::exceptions::PyValueError::new_err(format!(
+            "{what} must have {N} columns, got {}",
+            view.ncols()
+        )));
     }
     Ok(view.rows().into_iter().map(|r| std::array::from_fn(|i| r[i])).collect())
 }
@@ -36,9 +39,18 @@ fn rotation_errors_deg<'py>(
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let (a, b) = (rows::<4>(&q_est, "q_est")?, rows::<4>(&q_gt, "q_gt")?);
     if a.len() != b.len() {
-        return Err(pyo3::exceptions::PyValueError::new_err(format!("{} estimates but {} ground truths", a.len(), b.len())));
+        return Err(pyo3::exceptions::PyValueError::new_err(format!(
+            "{} estimates but {} ground truths",
+            a.len(),
+            b.len()
+        )));
     }
-    let e = a.iter().zip(&b).map(|(x, y)| metrics::rotation_error_deg(*x, *y)).collect::<Result<Vec<_>, _>>().map_err(to_pyerr)?;
+    let e = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| metrics::rotation_error_deg(*x, *y))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(to_pyerr)?;
     Ok(PyArray1::from_vec(py, e))
 }
 
@@ -51,7 +63,11 @@ fn translation_angle_errors_deg<'py>(
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let (a, b) = (rows::<3>(&t_est, "t_est")?, rows::<3>(&t_gt, "t_gt")?);
     if a.len() != b.len() {
-        return Err(pyo3::exceptions::PyValueError::new_err(format!("{} estimates but {} ground truths", a.len(), b.len())));
+        return Err(pyo3::exceptions::PyValueError::new_err(format!(
+            "{} estimates but {} ground truths",
+            a.len(),
+            b.len()
+        )));
     }
     let e = a
         .iter()
@@ -65,7 +81,10 @@ fn translation_angle_errors_deg<'py>(
 /// Summary of errors in degrees: count, median, mean, p25, p75, p90, max and the shares
 /// under 5/10/20/30 degrees (keys ``under_5`` ...). Failures must already be 180.
 #[pyfunction]
-fn summary<'py>(py: Python<'py>, errors: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyDict>> {
+fn summary<'py>(
+    py: Python<'py>,
+    errors: PyReadonlyArray1<'py, f64>,
+) -> PyResult<Bound<'py, PyDict>> {
     let s = metrics::ErrorSummary::from_errors(errors.as_slice()?).map_err(to_pyerr)?;
     let d = PyDict::new(py);
     d.set_item("count", s.count)?;

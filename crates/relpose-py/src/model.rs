@@ -22,9 +22,9 @@ use crate::preprocess::{chw_to_numpy, image_from_py, to_py_err as preprocess_err
 fn model_err(e: ModelError) -> PyErr {
     let message = e.to_string();
     let class = match &e {
-        ModelError::ModelNotFound { .. } | ModelError::MissingFile { .. } | ModelError::NotAFolder { .. } => {
-            "RelposeFileNotFoundError"
-        }
+        ModelError::ModelNotFound { .. }
+        | ModelError::MissingFile { .. }
+        | ModelError::NotAFolder { .. } => "RelposeFileNotFoundError",
         ModelError::Image { source: PreprocessError::Read { source, .. }, .. }
             if source.kind() == std::io::ErrorKind::NotFound =>
         {
@@ -87,8 +87,12 @@ fn embedding_from(array: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<Embeddin
     let data: Vec<f32> = view.iter().copied().collect();
     match shape.as_slice() {
         [_] => Ok(vec![Embedding(data)]),
-        [n, d] if *n > 0 && *d > 0 => Ok(data.chunks_exact(*d).map(|c| Embedding(c.to_vec())).collect()),
-        _ => Err(PyValueError::new_err(format!("{what} must have shape (D,) or (N, D), got {shape:?}"))),
+        [n, d] if *n > 0 && *d > 0 => {
+            Ok(data.chunks_exact(*d).map(|c| Embedding(c.to_vec())).collect())
+        }
+        _ => Err(PyValueError::new_err(format!(
+            "{what} must have shape (D,) or (N, D), got {shape:?}"
+        ))),
     }
 }
 
@@ -116,7 +120,9 @@ impl Estimator {
         if let Some(r) = runtime {
             options = options.with_runtime_library(r);
         }
-        let model = py.detach(move || Model::load_or_default(model.as_deref(), &options)).map_err(model_err)?;
+        let model = py
+            .detach(move || Model::load_or_default(model.as_deref(), &options))
+            .map_err(model_err)?;
         Ok(Self { model })
     }
 
@@ -138,18 +144,31 @@ impl Estimator {
     }
 
     /// The image as the model sees it: float32 (3, H, W).
-    fn prepare<'py>(&self, py: Python<'py>, image: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray3<f32>>> {
+    fn prepare<'py>(
+        &self,
+        py: Python<'py>,
+        image: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray3<f32>>> {
         let input = extract_input(image)?;
-        let chw = py.detach(|| input.load().and_then(|img| self.model.prepare(&img))).map_err(preprocess_err)?;
+        let chw = py
+            .detach(|| input.load().and_then(|img| self.model.prepare(&img)))
+            .map_err(preprocess_err)?;
         chw_to_numpy(py, chw)
     }
 
     /// The relative pose from image `a` to image `b` (paths or uint8 arrays).
-    fn estimate(&self, py: Python<'_>, a: &Bound<'_, PyAny>, b: &Bound<'_, PyAny>) -> PyResult<PyRelativePose> {
+    fn estimate(
+        &self,
+        py: Python<'_>,
+        a: &Bound<'_, PyAny>,
+        b: &Bound<'_, PyAny>,
+    ) -> PyResult<PyRelativePose> {
         let (a, b) = (extract_input(a)?, extract_input(b)?);
         let pose = py
             .detach(|| {
-                let load = |i: &Input| i.load().map_err(|source| ModelError::Image { label: i.label(), source });
+                let load = |i: &Input| {
+                    i.load().map_err(|source| ModelError::Image { label: i.label(), source })
+                };
                 let (ia, ib) = rayon::join(|| load(&a), || load(&b));
                 self.model.estimate(&ia?, &ib?)
             })
@@ -186,7 +205,9 @@ impl Estimator {
         for (a, b) in &pairs {
             jobs.push((index(a)?, index(b)?));
         }
-        let run = py.detach(|| self.model.estimate_pairs(&inputs, &jobs, keep_going, &|_| {})).map_err(model_err)?;
+        let run = py
+            .detach(|| self.model.estimate_pairs(&inputs, &jobs, keep_going, &|_| {}))
+            .map_err(model_err)?;
         Ok(run
             .estimates
             .into_iter()
@@ -198,13 +219,21 @@ impl Estimator {
     }
 
     /// The embedding of one image: float32 (D,).
-    fn embed<'py>(&self, py: Python<'py>, image: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f32>>> {
+    fn embed<'py>(
+        &self,
+        py: Python<'py>,
+        image: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
         let input = extract_input(image)?;
         let emb = py
             .detach(|| {
-                let img = input.load().map_err(|source| ModelError::Image { label: input.label(), source })?;
-                let chw =
-                    self.model.prepare(&img).map_err(|source| ModelError::Image { label: input.label(), source })?;
+                let img = input
+                    .load()
+                    .map_err(|source| ModelError::Image { label: input.label(), source })?;
+                let chw = self
+                    .model
+                    .prepare(&img)
+                    .map_err(|source| ModelError::Image { label: input.label(), source })?;
                 self.model.encode(&[&chw])
             })
             .map_err(model_err)?;
@@ -213,7 +242,11 @@ impl Estimator {
     }
 
     /// The embeddings of several images in batched encoder runs: float32 (N, D).
-    fn embed_batch<'py>(&self, py: Python<'py>, images: Vec<Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    fn embed_batch<'py>(
+        &self,
+        py: Python<'py>,
+        images: Vec<Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let inputs: Vec<Input> = images.iter().map(extract_input).collect::<PyResult<_>>()?;
         let batch = self.model.batch_size();
         let embeddings = py
@@ -243,12 +276,22 @@ impl Estimator {
 
     /// The relative pose from embeddings: `a`, `b` float32 (D,) give one RelativePose;
     /// (N, D) give a list of N.
-    fn estimate_embedded(&self, py: Python<'_>, a: &Bound<'_, PyAny>, b: &Bound<'_, PyAny>) -> PyResult<Py<PyAny>> {
-        let single = a.extract::<PyReadonlyArrayDyn<'_, f32>>().map(|x| x.ndim() == 1).unwrap_or(false);
+    fn estimate_embedded(
+        &self,
+        py: Python<'_>,
+        a: &Bound<'_, PyAny>,
+        b: &Bound<'_, PyAny>,
+    ) -> PyResult<Py<PyAny>> {
+        let single =
+            a.extract::<PyReadonlyArrayDyn<'_, f32>>().map(|x| x.ndim() == 1).unwrap_or(false);
         let ea = embedding_from(a, "a")?;
         let eb = embedding_from(b, "b")?;
         if ea.len() != eb.len() {
-            return Err(PyValueError::new_err(format!("a has {} embeddings, b has {}", ea.len(), eb.len())));
+            return Err(PyValueError::new_err(format!(
+                "a has {} embeddings, b has {}",
+                ea.len(),
+                eb.len()
+            )));
         }
         let pairs: Vec<(&Embedding, &Embedding)> = ea.iter().zip(&eb).collect();
         let batch = self.model.batch_size() * 8;
@@ -257,13 +300,17 @@ impl Estimator {
                 let mut out = Vec::with_capacity(pairs.len());
                 for (k, chunk) in pairs.chunks(batch).enumerate() {
                     for (i, p) in self.model.head(chunk)?.into_iter().enumerate() {
-                        out.push(p.map_err(|source| ModelError::Degenerate { pair: k * batch + i, source })?);
+                        out.push(p.map_err(|source| ModelError::Degenerate {
+                            pair: k * batch + i,
+                            source,
+                        })?);
                     }
                 }
                 Ok(out)
             })
             .map_err(model_err)?;
-        let mut results: Vec<PyRelativePose> = poses.into_iter().map(|pose| PyRelativePose { inner: pose }).collect();
+        let mut results: Vec<PyRelativePose> =
+            poses.into_iter().map(|pose| PyRelativePose { inner: pose }).collect();
         if single {
             Ok(Py::new(py, results.remove(0))?.into_any())
         } else {

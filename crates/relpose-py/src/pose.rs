@@ -46,8 +46,10 @@ impl PyRelativePose {
     /// The relative pose between two world-to-camera poses given as (R1, t1), (R2, t2).
     #[staticmethod]
     fn between(r1: Vec<Vec<f64>>, t1: [f64; 3], r2: Vec<Vec<f64>>, t2: [f64; 3]) -> PyResult<Self> {
-        let p1 = relpose_core::Pose::from_rt(&matrix_from_rows(r1)?, &Vector3::from(t1)).map_err(to_pyerr)?;
-        let p2 = relpose_core::Pose::from_rt(&matrix_from_rows(r2)?, &Vector3::from(t2)).map_err(to_pyerr)?;
+        let p1 = relpose_core::Pose::from_rt(&matrix_from_rows(r1)?, &Vector3::from(t1))
+            .map_err(to_pyerr)?;
+        let p2 = relpose_core::Pose::from_rt(&matrix_from_rows(r2)?, &Vector3::from(t2))
+            .map_err(to_pyerr)?;
         RelativePose::between(&p1, &p2).map(|inner| Self { inner }).map_err(to_pyerr)
     }
 
@@ -97,7 +99,14 @@ impl PyRelativePose {
         let t = self.inner.t();
         format!(
             "RelativePose(q=[{:.6}, {:.6}, {:.6}, {:.6}], t=[{:.6}, {:.6}, {:.6}], rotation_deg={:.3})",
-            q[0], q[1], q[2], q[3], t[0], t[1], t[2], self.inner.rotation_angle_deg()
+            q[0],
+            q[1],
+            q[2],
+            q[3],
+            t[0],
+            t[1],
+            t[2],
+            self.inner.rotation_angle_deg()
         )
     }
 

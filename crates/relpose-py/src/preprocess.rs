@@ -8,7 +8,8 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use relpose_core::ImageSize;
 use relpose_core::preprocess::{
-    self, CropOffset, IMAGENET_MEAN, IMAGENET_STD, InputPolicy, PreprocessError, ResizeMode, RgbImage,
+    self, CropOffset, IMAGENET_MEAN, IMAGENET_STD, InputPolicy, PreprocessError, ResizeMode,
+    RgbImage,
 };
 
 /// Maps a preprocessing error to the matching `relpose.errors` exception.
@@ -34,12 +35,18 @@ pub fn policy_from_args(
     let resize = match (resize, shorter) {
         ("squash", None) => ResizeMode::Squash,
         ("squash", Some(_)) => {
-            return Err(PyValueError::new_err("`shorter` is only used with resize=\"shorter-crop\""));
+            return Err(PyValueError::new_err(
+                "`shorter` is only used with resize=\"shorter-crop\"",
+            ));
         }
         ("shorter-crop", Some(shorter)) => ResizeMode::ShorterCrop { shorter },
-        ("shorter-crop", None) => return Err(PyValueError::new_err("resize=\"shorter-crop\" needs `shorter`")),
+        ("shorter-crop", None) => {
+            return Err(PyValueError::new_err("resize=\"shorter-crop\" needs `shorter`"));
+        }
         (other, _) => {
-            return Err(PyValueError::new_err(format!("resize must be \"squash\" or \"shorter-crop\", got {other:?}")));
+            return Err(PyValueError::new_err(format!(
+                "resize must be \"squash\" or \"shorter-crop\", got {other:?}"
+            )));
         }
     };
     let policy = InputPolicy { size: Some(ImageSize::new(width, height)), resize, mean, std };
@@ -68,7 +75,10 @@ fn rgb_from_bytes(shape: &[usize], bytes: &[u8]) -> PyResult<RgbImage> {
         }
     };
     let too_big = || PyValueError::new_err(format!("image of shape {shape:?} is too large"));
-    let size = ImageSize::new(u32::try_from(w).map_err(|_| too_big())?, u32::try_from(h).map_err(|_| too_big())?);
+    let size = ImageSize::new(
+        u32::try_from(w).map_err(|_| too_big())?,
+        u32::try_from(h).map_err(|_| too_big())?,
+    );
     preprocess::rgb_from_interleaved(size, channels, bytes).map_err(to_py_err)
 }
 
@@ -150,19 +160,27 @@ fn prepare_image<'py>(
 }
 
 /// Converts a prepared image to a (3, H, W) float32 array.
-pub fn chw_to_numpy(py: Python<'_>, chw: preprocess::ChwImage) -> PyResult<Bound<'_, PyArray3<f32>>> {
+pub fn chw_to_numpy(
+    py: Python<'_>,
+    chw: preprocess::ChwImage,
+) -> PyResult<Bound<'_, PyArray3<f32>>> {
     let shape = (3, chw.size.height as usize, chw.size.width as usize);
-    let array = Array3::from_shape_vec(shape, chw.data).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let array = Array3::from_shape_vec(shape, chw.data)
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
     Ok(array.into_pyarray(py))
 }
 
 /// Reads an image file (JPEG or PNG; grayscale, RGBA and 16-bit are converted) as uint8 RGB of
 /// shape (H, W, 3).
 #[pyfunction]
-fn load_image<'py>(py: Python<'py>, path: std::path::PathBuf) -> PyResult<Bound<'py, PyArray3<u8>>> {
+fn load_image<'py>(
+    py: Python<'py>,
+    path: std::path::PathBuf,
+) -> PyResult<Bound<'py, PyArray3<u8>>> {
     let rgb = py.detach(move || preprocess::load_rgb(&path)).map_err(to_py_err)?;
     let shape = (rgb.height() as usize, rgb.width() as usize, 3);
-    let array = Array3::from_shape_vec(shape, rgb.into_raw()).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let array = Array3::from_shape_vec(shape, rgb.into_raw())
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
     Ok(array.into_pyarray(py))
 }
 

@@ -15,7 +15,9 @@ use crate::errors::raise;
 
 fn records_err(e: records::RecordsError) -> PyErr {
     match &e {
-        records::RecordsError::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
+        records::RecordsError::Io { source, .. }
+            if source.kind() == std::io::ErrorKind::NotFound =>
+        {
             raise("RelposeFileNotFoundError", e.to_string())
         }
         _ => raise("RecordsError", e.to_string()),
@@ -24,7 +26,9 @@ fn records_err(e: records::RecordsError) -> PyErr {
 
 fn to_list<'py, T: serde::Serialize>(py: Python<'py>, items: &[T]) -> PyResult<Bound<'py, PyList>> {
     let value = serde_json::to_value(items).map_err(|e| raise("RecordsError", e.to_string()))?;
-    json_to_py(py, &value)?.cast_into::<PyList>().map_err(|_| raise("RecordsError", "records are not a list".into()))
+    json_to_py(py, &value)?
+        .cast_into::<PyList>()
+        .map_err(|_| raise("RecordsError", "records are not a list".into()))
 }
 
 /// Reads a pair list (JSON array, or CSV by the ``.csv`` extension) as a list of dicts. With
@@ -32,12 +36,18 @@ fn to_list<'py, T: serde::Serialize>(py: Python<'py>, items: &[T]) -> PyResult<B
 /// does (the core's ``estimate::resolve_image``).
 #[pyfunction]
 #[pyo3(signature = (path, images_dir=None))]
-fn read_pairs<'py>(py: Python<'py>, path: PathBuf, images_dir: Option<PathBuf>) -> PyResult<Bound<'py, PyList>> {
+fn read_pairs<'py>(
+    py: Python<'py>,
+    path: PathBuf,
+    images_dir: Option<PathBuf>,
+) -> PyResult<Bound<'py, PyList>> {
     let mut pairs = py.detach(|| records::read_pairs(&path)).map_err(records_err)?;
     if let Some(dir) = images_dir {
         for pair in &mut pairs {
             for image in [&mut pair.image_a, &mut pair.image_b].into_iter().flatten() {
-                *image = relpose_core::estimate::resolve_image(&dir, image).to_string_lossy().into_owned();
+                *image = relpose_core::estimate::resolve_image(&dir, image)
+                    .to_string_lossy()
+                    .into_owned();
             }
         }
     }
@@ -56,8 +66,8 @@ fn read_estimates<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, Py
 #[pyfunction]
 fn write_estimates(py: Python<'_>, path: PathBuf, records: &Bound<'_, PyAny>) -> PyResult<()> {
     let text: String = py.import("json")?.call_method1("dumps", (records,))?.extract()?;
-    let parsed: Vec<EstimateRecord> =
-        serde_json::from_str(&text).map_err(|e| raise("RecordsError", format!("estimate records: {e}")))?;
+    let parsed: Vec<EstimateRecord> = serde_json::from_str(&text)
+        .map_err(|e| raise("RecordsError", format!("estimate records: {e}")))?;
     py.detach(|| records::write_estimates(&path, &parsed)).map_err(records_err)
 }
 
@@ -72,7 +82,10 @@ fn resized_intrinsics<'py>(
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let v = k.as_array();
     if v.shape() != [3, 3] {
-        return Err(pyo3::exceptions::PyValueError::new_err(format!("K must be 3x3, got {:?}", v.shape())));
+        return Err(pyo3::exceptions::PyValueError::new_err(format!(
+            "K must be 3x3, got {:?}",
+            v.shape()
+        )));
     }
     if size_from.0 == 0 || size_from.1 == 0 || size_to.0 == 0 || size_to.1 == 0 {
         return Err(pyo3::exceptions::PyValueError::new_err("image sizes must be positive"));

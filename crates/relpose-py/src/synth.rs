@@ -9,14 +9,22 @@ use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyRuntimeError, PyValueEr
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use relpose_core::ImageSize;
-use relpose_core::synth::{Family, PairSample, RigChoice, SceneSampler, SynthConfig, SynthError, TextureBank};
+use relpose_core::synth::{
+    Family, PairSample, RigChoice, SceneSampler, SynthConfig, SynthError, TextureBank,
+};
 
 /// Maps a synth error to the matching Python exception.
 fn to_py_err(e: SynthError) -> PyErr {
     match &e {
-        SynthError::TextureDir { path, .. } if !path.exists() => PyFileNotFoundError::new_err(e.to_string()),
-        SynthError::Texture { .. } | SynthError::TextureDir { .. } => PyOSError::new_err(e.to_string()),
-        SynthError::Config { .. } | SynthError::UnknownName { .. } => PyValueError::new_err(e.to_string()),
+        SynthError::TextureDir { path, .. } if !path.exists() => {
+            PyFileNotFoundError::new_err(e.to_string())
+        }
+        SynthError::Texture { .. } | SynthError::TextureDir { .. } => {
+            PyOSError::new_err(e.to_string())
+        }
+        SynthError::Config { .. } | SynthError::UnknownName { .. } => {
+            PyValueError::new_err(e.to_string())
+        }
         _ => PyRuntimeError::new_err(e.to_string()),
     }
 }
@@ -29,7 +37,10 @@ static BANK: Mutex<Option<(BankKey, Arc<TextureBank>)>> = Mutex::new(None);
 fn sampler_for(config: SynthConfig) -> Result<SceneSampler, SynthError> {
     config.validate()?;
     let key: BankKey = (config.textures_dir.clone(), config.procedural_textures, config.bank_seed);
-    let cached = BANK.lock().ok().and_then(|g| g.as_ref().filter(|(k, _)| *k == key).map(|(_, b)| Arc::clone(b)));
+    let cached = BANK
+        .lock()
+        .ok()
+        .and_then(|g| g.as_ref().filter(|(k, _)| *k == key).map(|(_, b)| Arc::clone(b)));
     if let Some(bank) = cached {
         return SceneSampler::with_bank(config, bank);
     }
@@ -193,7 +204,8 @@ fn synth_pairs<'py>(
     d.set_item("baseline_m", PyArray1::from_vec(py, flat.baseline_m))?;
     d.set_item("rotation_deg", PyArray1::from_vec(py, flat.rotation_deg))?;
     d.set_item("index", PyArray1::from_vec(py, flat.index))?;
-    let families: Vec<&str> = flat.rig.iter().map(|r| if *r == "free" { "free" } else { "object" }).collect();
+    let families: Vec<&str> =
+        flat.rig.iter().map(|r| if *r == "free" { "free" } else { "object" }).collect();
     d.set_item("rig", flat.rig)?;
     d.set_item("family", families)?;
     Ok(d)

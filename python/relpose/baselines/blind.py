@@ -33,4 +33,6 @@ def mean_direction(pairs: Sequence[Pair]) -> np.ndarray:
 
 def image_blind(train_pairs: Sequence[Pair]) -> Estimate:
     """The image-blind estimate for any pair, given the training pairs."""
-    return Estimate(q=IDENTITY_Q.copy(), t=mean_direction(train_pairs), inliers=None, failed=False, time_ms=0.0)
+    return Estimate(
+        q=IDENTITY_Q.copy(), t=mean_direction(train_pairs), inliers=None, failed=False, time_ms=0.0
+    )

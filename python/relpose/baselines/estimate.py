@@ -36,7 +36,11 @@ class Estimate:
 
 def quaternion_from_matrix(r: np.ndarray) -> np.ndarray:
     """The unit quaternion (w, x, y, z), ``w >= 0``, of a rotation matrix (the core's conversion)."""
-    return np.asarray(RelativePose.from_rt(np.asarray(r, dtype=np.float64).reshape(3, 3).tolist(), [0.0, 0.0, 1.0]).q)
+    return np.asarray(
+        RelativePose.from_rt(
+            np.asarray(r, dtype=np.float64).reshape(3, 3).tolist(), [0.0, 0.0, 1.0]
+        ).q
+    )
 
 
 def pose_to_estimate(r: np.ndarray, t: np.ndarray, inliers: int | None, time_ms: float) -> Estimate:
@@ -45,7 +49,12 @@ def pose_to_estimate(r: np.ndarray, t: np.ndarray, inliers: int | None, time_ms:
     Fails (rather than raising) when R is not a rotation, t is zero or anything is non-finite.
     """
     try:
-        pose = RelativePose.from_rt(np.asarray(r, dtype=np.float64).reshape(3, 3).tolist(), [float(v) for v in np.asarray(t).reshape(3)])
+        pose = RelativePose.from_rt(
+            np.asarray(r, dtype=np.float64).reshape(3, 3).tolist(),
+            [float(v) for v in np.asarray(t).reshape(3)],
+        )
     except GeometryError:
         return Estimate.failure(time_ms, inliers)
-    return Estimate(q=np.asarray(pose.q), t=np.asarray(pose.t), inliers=inliers, failed=False, time_ms=time_ms)
+    return Estimate(
+        q=np.asarray(pose.q), t=np.asarray(pose.t), inliers=inliers, failed=False, time_ms=time_ms
+    )

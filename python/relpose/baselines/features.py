@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import cv2
 import numpy as np
@@ -72,19 +72,25 @@ class OpenCvDetector:
         """Ratio-test matches from a to b."""
         start = time.perf_counter()
         if len(fa) < 2 or len(fb) < 2 or fa.descriptors is None or fb.descriptors is None:
-            return MatchedPoints(np.zeros((0, 2)), np.zeros((0, 2)), (time.perf_counter() - start) * 1e3)
+            return MatchedPoints(
+                np.zeros((0, 2)), np.zeros((0, 2)), (time.perf_counter() - start) * 1e3
+            )
         matcher = cv2.BFMatcher(self._norm)
         knn = matcher.knnMatch(fa.descriptors, fb.descriptors, k=2)
         good = [m[0] for m in knn if len(m) == 2 and m[0].distance < self.ratio * m[1].distance]
         ia = np.array([m.queryIdx for m in good], dtype=np.int64)
         ib = np.array([m.trainIdx for m in good], dtype=np.int64)
-        return MatchedPoints(fa.keypoints[ia].reshape(-1, 2), fb.keypoints[ib].reshape(-1, 2), (time.perf_counter() - start) * 1e3)
+        return MatchedPoints(
+            fa.keypoints[ia].reshape(-1, 2),
+            fb.keypoints[ib].reshape(-1, 2),
+            (time.perf_counter() - start) * 1e3,
+        )
 
 
 class XFeatDetector:
     """XFeat sparse keypoints (CPU), matched by mutual nearest neighbours or LighterGlue."""
 
-    _shared: dict[str, Any] = {}
+    _shared: ClassVar[dict[str, Any]] = {}
 
     def __init__(self, matcher: str = "mnn", top_k: int = 4096, min_conf: float = 0.1) -> None:
         if matcher not in ("mnn", "lighterglue"):
@@ -123,7 +129,11 @@ class XFeatDetector:
         import torch
 
         start = time.perf_counter()
-        rgb = cv2.cvtColor(image, cv2.COLOR_GRAY2RGB) if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+        rgb = (
+            cv2.cvtColor(image, cv2.COLOR_GRAY2RGB)
+            if image.ndim == 2
+            else cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+        )
         x = torch.from_numpy(rgb).permute(2, 0, 1)[None].float() / 255.0
         out = self._xfeat.detectAndCompute(x, top_k=self.top_k)[0]
         h, w = image.shape[:2]
@@ -134,9 +144,13 @@ class XFeatDetector:
         """Mutual-nearest or LighterGlue matches from a to b."""
         start = time.perf_counter()
         if len(fa) < 2 or len(fb) < 2:
-            return MatchedPoints(np.zeros((0, 2)), np.zeros((0, 2)), (time.perf_counter() - start) * 1e3)
+            return MatchedPoints(
+                np.zeros((0, 2)), np.zeros((0, 2)), (time.perf_counter() - start) * 1e3
+            )
         if self.matcher == "mnn":
-            ia, ib = self._xfeat.match(fa.descriptors["descriptors"], fb.descriptors["descriptors"], min_cossim=-1)
+            ia, ib = self._xfeat.match(
+                fa.descriptors["descriptors"], fb.descriptors["descriptors"], min_cossim=-1
+            )
             pa = fa.keypoints[ia.cpu().numpy()]
             pb = fb.keypoints[ib.cpu().numpy()]
         else:
@@ -148,5 +162,3 @@ class XFeatDetector:
             np.asarray(pb, dtype=np.float64).reshape(-1, 2),
             (time.perf_counter() - start) * 1e3,
         )
-
-

@@ -18,7 +18,15 @@ import numpy as np
 from relpose import metrics
 from relpose.baselines.estimate import Estimate
 
-__all__ = ["INLIER_GRID", "DISAGREEMENT_GRID", "MIN_CHECK_GAIN", "FitResult", "HybridRule", "combine", "fit_rule"]
+__all__ = [
+    "DISAGREEMENT_GRID",
+    "INLIER_GRID",
+    "MIN_CHECK_GAIN",
+    "FitResult",
+    "HybridRule",
+    "combine",
+    "fit_rule",
+]
 
 INLIER_GRID = (0, 10, 15, 20, 30, 40, 50, 75, 100, 150, 200, 300, 500, 1_000_000)
 """Inlier thresholds :func:`fit_rule` tries (the last one means "always the CNN")."""
@@ -41,10 +49,17 @@ class HybridRule:
             return False
         if self.max_disagreement_deg is None or cnn.failed or cnn.q is None:
             return True
-        return float(metrics.rotation_error_deg(list(classical.q), list(cnn.q))) <= self.max_disagreement_deg
+        return (
+            float(metrics.rotation_error_deg(list(classical.q), list(cnn.q)))
+            <= self.max_disagreement_deg
+        )
 
     def __str__(self) -> str:
-        check = "" if self.max_disagreement_deg is None else f", rotation within {self.max_disagreement_deg:g} deg of the CNN"
+        check = (
+            ""
+            if self.max_disagreement_deg is None
+            else f", rotation within {self.max_disagreement_deg:g} deg of the CNN"
+        )
         return f"classical if inliers >= {self.min_inliers}{check}, else CNN"
 
 
@@ -94,18 +109,31 @@ def fit_rule(
     rule without one by ``min_check_gain`` in that share."""
     n = len(classical)
     if n == 0 or not (len(cnn) == len(classical_roe) == len(cnn_roe) == n):
-        raise ValueError(f"fit_rule needs equally many non-zero validation estimates, got {n}, {len(cnn)}, {len(classical_roe)}, {len(cnn_roe)}")
+        raise ValueError(
+            f"fit_rule needs equally many non-zero validation estimates, got {n}, {len(cnn)}, {len(classical_roe)}, {len(cnn_roe)}"
+        )
     table = []
     Best = tuple[tuple[float, float, float, int], HybridRule, float, float]
     best: dict[bool, Best] = {}
     for k, limit in enumerate(disagreement_grid):
         for min_inliers in inlier_grid:
             rule = HybridRule(min_inliers, limit)
-            roe = [classical_roe[i] if rule.use_classical(classical[i], cnn[i]) else cnn_roe[i] for i in range(n)]
+            roe = [
+                classical_roe[i] if rule.use_classical(classical[i], cnn[i]) else cnn_roe[i]
+                for i in range(n)
+            ]
             share = sum(1 for e in roe if e <= 10.0) / n
             median = _median(roe)
             mean = float(np.mean(roe))
-            table.append({"min_inliers": min_inliers, "max_disagreement_deg": limit, "share_under_10": share, "median_roe_deg": median, "mean_roe_deg": mean})
+            table.append(
+                {
+                    "min_inliers": min_inliers,
+                    "max_disagreement_deg": limit,
+                    "share_under_10": share,
+                    "median_roe_deg": median,
+                    "mean_roe_deg": mean,
+                }
+            )
             score = (share, -median, -mean, -k)
             checked = limit is not None
             if checked not in best or score > best[checked][0]:
@@ -115,4 +143,6 @@ def fit_rule(
     chosen = best.get(False)
     if chosen is None or (True in best and best[True][2] >= chosen[2] + min_check_gain):
         chosen = best[True]
-    return FitResult(rule=chosen[1], share_under_10=chosen[2], median_roe_deg=chosen[3], table=table)
+    return FitResult(
+        rule=chosen[1], share_under_10=chosen[2], median_roe_deg=chosen[3], table=table
+    )

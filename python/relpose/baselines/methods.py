@@ -53,24 +53,45 @@ class PairEstimator:
         """Features of one image (cacheable per image)."""
         return self.detector.detect(image)
 
-    def estimate_features(self, fa: Features, fb: Features, k_a: np.ndarray, k_b: np.ndarray) -> Estimate:
+    def estimate_features(
+        self, fa: Features, fb: Features, k_a: np.ndarray, k_b: np.ndarray
+    ) -> Estimate:
         """The pose from two images' features."""
         matched = self.detector.match(fa, fb)
         start = time.perf_counter()
         k_a = np.asarray(k_a, dtype=np.float64).reshape(3, 3)
         k_b = np.asarray(k_b, dtype=np.float64).reshape(3, 3)
         if self.solver == "poselib":
-            found = solve_poselib(matched.points_a, matched.points_b, k_a, k_b, fa.image_size, fb.image_size, self.threshold_px, self.seed)
+            found = solve_poselib(
+                matched.points_a,
+                matched.points_b,
+                k_a,
+                k_b,
+                fa.image_size,
+                fb.image_size,
+                self.threshold_px,
+                self.seed,
+            )
         else:
             method = cv2.RANSAC if self.solver == "5pt" else cv2.USAC_MAGSAC
-            found = solve_opencv(matched.points_a, matched.points_b, k_a, k_b, method, self.threshold_px, seed=self.seed)
+            found = solve_opencv(
+                matched.points_a,
+                matched.points_b,
+                k_a,
+                k_b,
+                method,
+                self.threshold_px,
+                seed=self.seed,
+            )
         elapsed = fa.time_ms + fb.time_ms + matched.time_ms + (time.perf_counter() - start) * 1e3
         if found is None:
             return Estimate.failure(elapsed, inliers=0)
         r, t, inliers = found
         return pose_to_estimate(r, t, inliers, elapsed)
 
-    def estimate(self, image_a: np.ndarray, image_b: np.ndarray, k_a: np.ndarray, k_b: np.ndarray) -> Estimate:
+    def estimate(
+        self, image_a: np.ndarray, image_b: np.ndarray, k_a: np.ndarray, k_b: np.ndarray
+    ) -> Estimate:
         """The relative pose a -> b of two images with intrinsics ``k_a``, ``k_b`` (3x3)."""
         return self.estimate_features(self.detect(image_a), self.detect(image_b), k_a, k_b)
 

@@ -45,7 +45,9 @@ def read_pairs(path: str | Path) -> list[Pair]:
     path = Path(path)
     pairs = list(_relpose.read_pairs(path, images_dir=path.resolve().parent))
     for i, p in enumerate(pairs):
-        missing = [k for k in ("id_a", "id_b", "k_a", "k_b", "size_a", "size_b") if p.get(k) is None]
+        missing = [
+            k for k in ("id_a", "id_b", "k_a", "k_b", "size_a", "size_b") if p.get(k) is None
+        ]
         if missing:
             raise ValueError(f"{path}: pair {i} lacks {', '.join(missing)}")
     return pairs
@@ -54,7 +56,9 @@ def read_pairs(path: str | Path) -> list[Pair]:
 def pair_key(entry: Pair) -> tuple[Any, ...]:
     """What identifies a pair across a pair list and estimate files: the view ids and the
     images' file names (so relative and absolute paths to the same image agree)."""
-    images = tuple(None if entry.get(k) is None else Path(str(entry[k])).name for k in ("image_a", "image_b"))
+    images = tuple(
+        None if entry.get(k) is None else Path(str(entry[k])).name for k in ("image_a", "image_b")
+    )
     return (str(entry.get("id_a")), str(entry.get("id_b")), *images)
 
 

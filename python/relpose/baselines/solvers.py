@@ -11,7 +11,9 @@ import poselib
 __all__ = ["solve_opencv", "solve_poselib", "unique_correspondences"]
 
 
-def unique_correspondences(points_a: np.ndarray, points_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def unique_correspondences(
+    points_a: np.ndarray, points_b: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """The correspondences whose point in a and point in b are each used once (first kept).
 
     SIFT returns one keypoint per dominant orientation, so one location can match two
@@ -52,12 +54,16 @@ def solve_opencv(
     focal = float(np.mean([k_a[0, 0], k_a[1, 1], k_b[0, 0], k_b[1, 1]]))
     cv2.setRNGSeed(seed)
     try:
-        e, mask = cv2.findEssentialMat(na, nb, np.eye(3), method=method, prob=confidence, threshold=threshold_px / focal)
+        e, mask = cv2.findEssentialMat(
+            na, nb, np.eye(3), method=method, prob=confidence, threshold=threshold_px / focal
+        )
         if e is None or mask is None or e.shape[0] < 3:
             return None
         best: tuple[np.ndarray, np.ndarray, int] | None = None
         for i in range(e.shape[0] // 3):  # the five-point solver may return several solutions
-            count, r, t, _ = cv2.recoverPose(e[3 * i : 3 * i + 3], na, nb, np.eye(3), mask=mask.copy())
+            count, r, t, _ = cv2.recoverPose(
+                e[3 * i : 3 * i + 3], na, nb, np.eye(3), mask=mask.copy()
+            )
             if count > 0 and (best is None or count > best[2]):
                 best = (r, t.reshape(3), int(count))
     except cv2.error:
@@ -67,7 +73,12 @@ def solve_opencv(
 
 
 def _poselib_camera(k: np.ndarray, size: tuple[int, int]) -> dict[str, Any]:
-    return {"model": "PINHOLE", "width": size[0], "height": size[1], "params": [k[0, 0], k[1, 1], k[0, 2], k[1, 2]]}
+    return {
+        "model": "PINHOLE",
+        "width": size[0],
+        "height": size[1],
+        "params": [k[0, 0], k[1, 1], k[0, 2], k[1, 2]],
+    }
 
 
 def solve_poselib(
@@ -96,12 +107,14 @@ def solve_poselib(
         points_b,
         _poselib_camera(k_a, size_a),
         _poselib_camera(k_b, size_b),
-        {"max_epipolar_error": max_epipolar_error_px, "seed": seed, "max_iterations": max_iterations},
+        {
+            "max_epipolar_error": max_epipolar_error_px,
+            "seed": seed,
+            "max_iterations": max_iterations,
+        },
         {},
     )
     inliers = int(info.get("num_inliers", 0))
     if inliers < 5:
         return None
     return np.asarray(pose.R), np.asarray(pose.t), inliers
-
-

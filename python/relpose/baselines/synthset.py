@@ -20,7 +20,6 @@ import numpy as np
 
 from relpose.baselines.records import Pair, write_pairs
 from relpose.baselines.views import EvalSize
-
 from relpose.synth import skimage_textures_dir, synth_pairs
 
 __all__ = ["main", "write_synthetic_pairs"]
@@ -58,7 +57,9 @@ def write_synthetic_pairs(
         names = []
         for side in ("a", "b"):
             path = images / f"{index:06d}_{side}.png"
-            cv2.imwrite(str(path), cv2.cvtColor(np.asarray(d[f"image_{side}"][i]), cv2.COLOR_RGB2BGR))
+            cv2.imwrite(
+                str(path), cv2.cvtColor(np.asarray(d[f"image_{side}"][i]), cv2.COLOR_RGB2BGR)
+            )
             names.append(path)
         pose_a, pose_b = np.asarray(d["pose_a"][i]), np.asarray(d["pose_b"][i])
         c_a = -pose_a[:, :3].T @ pose_a[:, 3]
@@ -80,7 +81,9 @@ def write_synthetic_pairs(
                 "t": np.asarray(d["t"][i]).tolist(),
                 "overlap": 1.0,
                 "baseline": float(np.linalg.norm(c_a - c_b)),
-                "axis_angle_deg": float(np.degrees(np.arccos(np.clip(pose_a[2, :3] @ pose_b[2, :3], -1.0, 1.0)))),
+                "axis_angle_deg": float(
+                    np.degrees(np.arccos(np.clip(pose_a[2, :3] @ pose_b[2, :3], -1.0, 1.0)))
+                ),
             }
         )
     write_pairs(out / "pairs.json", pairs)
@@ -89,22 +92,34 @@ def write_synthetic_pairs(
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line entry point."""
-    p = argparse.ArgumentParser(prog="python -m relpose.baselines.synthset", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--seed", type=int, required=True, help="scene stream (use one training never saw)")
+    p = argparse.ArgumentParser(
+        prog="python -m relpose.baselines.synthset",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--seed", type=int, required=True, help="scene stream (use one training never saw)"
+    )
     p.add_argument("--start", type=int, default=0, help="first sample index")
     p.add_argument("--count", type=int, required=True, help="number of pairs")
     p.add_argument("--size", default="640x480", help="rendered image size WxH")
     p.add_argument("--family", default="mixed", help="object, free or mixed")
     p.add_argument("--rig", default="random", help="dtu49, dtu64, ring, cap or random")
-    p.add_argument("--textureless-share", type=float, default=0.3, help="share of textureless scenes")
+    p.add_argument(
+        "--textureless-share", type=float, default=0.3, help="share of textureless scenes"
+    )
     p.add_argument("--out", type=Path, required=True, help="output folder")
     a = p.parse_args(argv)
     size = EvalSize(a.size).size
     if size is None:
         p.error("--size must be WxH")
-    pairs = write_synthetic_pairs(a.out, a.seed, a.count, size, a.start, a.family, a.rig, a.textureless_share)
+    pairs = write_synthetic_pairs(
+        a.out, a.seed, a.count, size, a.start, a.family, a.rig, a.textureless_share
+    )
     textured = sum(1 for x in pairs if x["scene"] == "synth-textured")
-    print(f"wrote {len(pairs)} pairs ({textured} textured, {len(pairs) - textured} textureless) to {a.out}")
+    print(
+        f"wrote {len(pairs)} pairs ({textured} textured, {len(pairs) - textured} textureless) to {a.out}"
+    )
     return 0
 
 

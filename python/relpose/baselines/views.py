@@ -12,13 +12,17 @@ from relpose import _relpose
 __all__ = ["EvalSize", "load_image", "resize_view", "resized_intrinsics"]
 
 
-def resized_intrinsics(k: np.ndarray, size_from: tuple[int, int], size_to: tuple[int, int]) -> np.ndarray:
+def resized_intrinsics(
+    k: np.ndarray, size_from: tuple[int, int], size_to: tuple[int, int]
+) -> np.ndarray:
     """K for an image squashed from ``size_from`` to ``size_to`` (both (width, height)).
 
     The core's ``Camera::resized`` convention, ``u' = s (u + 0.5) - 0.5`` per axis, computed
     by the core.
     """
-    return _relpose.resized_intrinsics(np.asarray(k, dtype=np.float64).reshape(3, 3), tuple(size_from), tuple(size_to))
+    return _relpose.resized_intrinsics(
+        np.asarray(k, dtype=np.float64).reshape(3, 3), tuple(size_from), tuple(size_to)
+    )
 
 
 class EvalSize:
@@ -32,7 +36,9 @@ class EvalSize:
         try:
             w, h = (int(v) for v in spec.lower().split("x"))
         except ValueError as err:
-            raise ValueError(f"image size must be 'full' or WxH like 227x227, got {spec!r}") from err
+            raise ValueError(
+                f"image size must be 'full' or WxH like 227x227, got {spec!r}"
+            ) from err
         if w <= 0 or h <= 0:
             raise ValueError(f"image size must be positive, got {spec!r}")
         self.size = (w, h)
@@ -47,13 +53,17 @@ class EvalSize:
         return resize_view(image, k, *self.size)
 
 
-def resize_view(image: np.ndarray, k: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+def resize_view(
+    image: np.ndarray, k: np.ndarray, width: int, height: int
+) -> tuple[np.ndarray, np.ndarray]:
     """The image squashed (per axis) to ``width x height`` and its intrinsics."""
     h, w = image.shape[:2]
     if (w, h) == (width, height):
         return image, np.asarray(k, dtype=np.float64).reshape(3, 3)
     shrinking = width * height < w * h
-    resized = cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR)
+    resized = cv2.resize(
+        image, (width, height), interpolation=cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR
+    )
     return resized, resized_intrinsics(k, (w, h), (width, height))
 
 

@@ -33,7 +33,15 @@ class OnnxTrunk:
     """The frozen trunk run by onnxruntime (several times faster than PyTorch on CPU for the
     depthwise convolutions of EfficientNet), checked against PyTorch when built."""
 
-    def __init__(self, model: SiamesePoseNet, stop: int, path: Path, threads: int = 2, check: torch.Tensor | None = None, tolerance: float = 1e-3) -> None:
+    def __init__(
+        self,
+        model: SiamesePoseNet,
+        stop: int,
+        path: Path,
+        threads: int = 2,
+        check: torch.Tensor | None = None,
+        tolerance: float = 1e-3,
+    ) -> None:
         import warnings
 
         import onnxruntime as ort
@@ -46,8 +54,14 @@ class OnnxTrunk:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             torch.onnx.export(
-                wrapper, (example,), str(path), input_names=["image"], output_names=["features"],
-                dynamic_axes={"image": {0: "batch"}, "features": {0: "batch"}}, opset_version=17, dynamo=False,
+                wrapper,
+                (example,),
+                str(path),
+                input_names=["image"],
+                output_names=["features"],
+                dynamic_axes={"image": {0: "batch"}, "features": {0: "batch"}},
+                opset_version=17,
+                dynamo=False,
             )
         model.train(was)
         opts = ort.SessionOptions()
@@ -60,10 +74,16 @@ class OnnxTrunk:
                 ref = wrapper(check.float()).numpy()
                 model.train(was)
             got = self(check)
-            diff = float(np.abs(got.float().numpy() - ref).max()) if got.dtype == torch.float16 else float(np.abs(got.numpy() - ref).max())
+            diff = (
+                float(np.abs(got.float().numpy() - ref).max())
+                if got.dtype == torch.float16
+                else float(np.abs(got.numpy() - ref).max())
+            )
             scale = float(np.abs(ref).max())
             if diff > tolerance * max(scale, 1.0):
-                raise AssertionError(f"onnxruntime trunk differs from PyTorch by {diff} (scale {scale})")
+                raise AssertionError(
+                    f"onnxruntime trunk differs from PyTorch by {diff} (scale {scale})"
+                )
 
     def __call__(self, images: torch.Tensor) -> torch.Tensor:
         out = self.session.run(None, {"image": np.ascontiguousarray(images.float().numpy())})[0]
@@ -73,7 +93,15 @@ class OnnxTrunk:
 class FeaturePool:
     """Most recent ``capacity`` pairs as trunk features after ``stop`` branch stages."""
 
-    def __init__(self, model: SiamesePoseNet, stop: int, capacity: int, directory: Path | None, shard_pairs: int = 256, runtime: OnnxTrunk | None = None) -> None:
+    def __init__(
+        self,
+        model: SiamesePoseNet,
+        stop: int,
+        capacity: int,
+        directory: Path | None,
+        shard_pairs: int = 256,
+        runtime: OnnxTrunk | None = None,
+    ) -> None:
         self.model = model
         self.runtime = runtime
         self.stop = stop
@@ -95,25 +123,50 @@ class FeaturePool:
     def features(self, images: torch.Tensor, batch: int = 32) -> torch.Tensor:
         """Trunk features of preprocessed images (float16)."""
         if self.runtime is not None:
-            return torch.cat([self.runtime(images[i : i + batch]).half() for i in range(0, len(images), batch)])
+            return torch.cat(
+                [self.runtime(images[i : i + batch]).half() for i in range(0, len(images), batch)]
+            )
         was = self.model.training
         self.model.eval()
-        out = [self.model.encoder.trunk(images[i : i + batch].float(), self.stop).half() for i in range(0, len(images), batch)]
+        out = [
+            self.model.encoder.trunk(images[i : i + batch].float(), self.stop).half()
+            for i in range(0, len(images), batch)
+        ]
         self.model.train(was)
         return torch.cat(out)
 
     def to_features(self, batch: PairBatch) -> PairBatch:
         """The same pairs with images replaced by trunk features."""
-        return PairBatch(self.features(batch.image_a), self.features(batch.image_b), batch.q, batch.t, batch.textured, batch.source)
+        return PairBatch(
+            self.features(batch.image_a),
+            self.features(batch.image_b),
+            batch.q,
+            batch.t,
+            batch.textured,
+            batch.source,
+        )
 
-    def _put(self, fa: torch.Tensor, fb: torch.Tensor, q: torch.Tensor, t: torch.Tensor, tex: torch.Tensor) -> None:
+    def _put(
+        self,
+        fa: torch.Tensor,
+        fb: torch.Tensor,
+        q: torch.Tensor,
+        t: torch.Tensor,
+        tex: torch.Tensor,
+    ) -> None:
         if self._fa is None:
             self._fa = torch.zeros(self.capacity, *fa.shape[1:], dtype=torch.float16)
             self._fb = torch.zeros(self.capacity, *fb.shape[1:], dtype=torch.float16)
         assert self._fb is not None
         for i in range(len(q)):
             j = self._next
-            self._fa[j], self._fb[j], self._q[j], self._t[j], self._tex[j] = fa[i], fb[i], q[i], t[i], tex[i]
+            self._fa[j], self._fb[j], self._q[j], self._t[j], self._tex[j] = (
+                fa[i],
+                fb[i],
+                q[i],
+                t[i],
+                tex[i],
+            )
             self._next = (j + 1) % self.capacity
             self.size = min(self.size + 1, self.capacity)
 
@@ -123,7 +176,13 @@ class FeaturePool:
         self._put(f.image_a, f.image_b, f.q, f.t, f.textured)
         if self.directory is not None:
             self._pending.append(
-                {"fa": f.image_a.numpy(), "fb": f.image_b.numpy(), "q": f.q.numpy(), "t": f.t.numpy(), "textured": f.textured.numpy()}
+                {
+                    "fa": f.image_a.numpy(),
+                    "fb": f.image_b.numpy(),
+                    "q": f.q.numpy(),
+                    "t": f.t.numpy(),
+                    "textured": f.textured.numpy(),
+                }
             )
             if sum(len(p["q"]) for p in self._pending) >= self.shard_pairs:
                 self.flush()
@@ -146,7 +205,9 @@ class FeaturePool:
         """Shard files, oldest first."""
         if self.directory is None:
             return []
-        return sorted(p for p in self.directory.glob("shard_*.npz") if not p.name.endswith(".tmp.npz"))
+        return sorted(
+            p for p in self.directory.glob("shard_*.npz") if not p.name.endswith(".tmp.npz")
+        )
 
     def _newest(self) -> tuple[list[Path], int]:
         """The newest shards that together hold ``capacity`` pairs (all of them when fewer),
@@ -174,7 +235,13 @@ class FeaturePool:
         chosen, total = self._newest()
         for path in chosen:
             with np.load(path) as z:
-                self._put(torch.from_numpy(z["fa"]), torch.from_numpy(z["fb"]), torch.from_numpy(z["q"]), torch.from_numpy(z["t"]), torch.from_numpy(z["textured"]))
+                self._put(
+                    torch.from_numpy(z["fa"]),
+                    torch.from_numpy(z["fb"]),
+                    torch.from_numpy(z["q"]),
+                    torch.from_numpy(z["t"]),
+                    torch.from_numpy(z["textured"]),
+                )
         return min(total, self.capacity)
 
     def sample(self, n: int, rng: np.random.Generator) -> PairBatch:
@@ -182,4 +249,11 @@ class FeaturePool:
         if self.size == 0 or self._fa is None or self._fb is None:
             raise RuntimeError("the feature pool is empty")
         idx = torch.from_numpy(rng.integers(0, self.size, size=n))
-        return PairBatch(self._fa[idx].float(), self._fb[idx].float(), self._q[idx], self._t[idx], self._tex[idx], [])
+        return PairBatch(
+            self._fa[idx].float(),
+            self._fb[idx].float(),
+            self._q[idx],
+            self._t[idx],
+            self._tex[idx],
+            [],
+        )

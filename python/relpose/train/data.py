@@ -29,7 +29,12 @@ class InputSpec:
     mean: tuple[float, float, float] = (0.485, 0.456, 0.406)
     std: tuple[float, float, float] = (0.229, 0.224, 0.225)
 
-    def prepare(self, image: np.ndarray, resize: str | None = None, crop_offset: tuple[int, int] | None = None) -> np.ndarray:
+    def prepare(
+        self,
+        image: np.ndarray,
+        resize: str | None = None,
+        crop_offset: tuple[int, int] | None = None,
+    ) -> np.ndarray:
         """One HxWx3 uint8 image -> float32 (3, H, W), through the Rust core."""
         mode = resize or self.resize
         shorter = self.shorter if mode == "shorter-crop" else None
@@ -162,13 +167,17 @@ def to_batch(
     )
 
 
-def _random_crop_offset(shape: tuple[int, ...], spec: InputSpec, rng: np.random.Generator) -> tuple[int, int]:
+def _random_crop_offset(
+    shape: tuple[int, ...], spec: InputSpec, rng: np.random.Generator
+) -> tuple[int, int]:
     """A crop offset (x, y) inside the shorter-side-resized image."""
     h, w = shape[0], shape[1]
     shorter = spec.shorter or min(spec.width, spec.height)
     scale = shorter / min(h, w)
     rw, rh = round(w * scale), round(h * scale)
-    return int(rng.integers(0, max(rw - spec.width, 0) + 1)), int(rng.integers(0, max(rh - spec.height, 0) + 1))
+    return int(rng.integers(0, max(rw - spec.width, 0) + 1)), int(
+        rng.integers(0, max(rh - spec.height, 0) + 1)
+    )
 
 
 class RealPairs:
@@ -179,7 +188,13 @@ class RealPairs:
     pairs that touch a held-out view (:func:`relpose.datasets.held_out_view`) are left out.
     """
 
-    def __init__(self, dirs: Sequence[str | Path], min_overlap: float = 0.5, weight: float = 0.2, holdout_every: int = 0) -> None:
+    def __init__(
+        self,
+        dirs: Sequence[str | Path],
+        min_overlap: float = 0.5,
+        weight: float = 0.2,
+        holdout_every: int = 0,
+    ) -> None:
         from relpose import datasets
 
         self.weight = weight
@@ -189,7 +204,9 @@ class RealPairs:
         for d in dirs:
             scene = datasets.load(Path(d))
             self.names.append(scene.name)
-            for p in datasets.view_split(scene.pairs(min_overlap=min_overlap), holdout_every, held_out=False):
+            for p in datasets.view_split(
+                scene.pairs(min_overlap=min_overlap), holdout_every, held_out=False
+            ):
                 for key in ("image_a", "image_b"):
                     if p[key] not in self.images:
                         self.images[p[key]] = np.asarray(_relpose.load_image(p[key]))
@@ -217,7 +234,13 @@ class RealPairs:
             ims_b.append(b)
             qs.append(q)
             ts.append(t)
-        return {"image_a": np.stack(ims_a), "image_b": np.stack(ims_b), "q": np.stack(qs), "t": np.stack(ts), "textured": np.ones(count, dtype=bool)}
+        return {
+            "image_a": np.stack(ims_a),
+            "image_b": np.stack(ims_b),
+            "q": np.stack(qs),
+            "t": np.stack(ts),
+            "textured": np.ones(count, dtype=bool),
+        }
 
 
 @dataclass
@@ -264,7 +287,9 @@ class SynthStream:
         self.state = state or StreamState()
         for s in self.sources:
             self.state.next_index.setdefault(s.name, 0)
-        self._queue: queue.Queue[tuple[PairBatch, StreamState] | BaseException] = queue.Queue(maxsize=prefetch)
+        self._queue: queue.Queue[tuple[PairBatch, StreamState] | BaseException] = queue.Queue(
+            maxsize=prefetch
+        )
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.consumed = StreamState(dict(self.state.next_index), self.state.draws)
@@ -284,7 +309,20 @@ class SynthStream:
                 continue
             source = self.sources[int(rng.choice(len(self.sources), p=weights))]
             start = state.next_index[source.name]
-            raw.append((source, render_synth(source, self.seed, start, n, self.render_size, self.textureless_share, self.supersample)))
+            raw.append(
+                (
+                    source,
+                    render_synth(
+                        source,
+                        self.seed,
+                        start,
+                        n,
+                        self.render_size,
+                        self.textureless_share,
+                        self.supersample,
+                    ),
+                )
+            )
             state.next_index[source.name] = start + n
             remaining -= n
         return to_batch(raw, self.spec, rng, self.augment)
@@ -333,7 +371,10 @@ def validation_set(
     supersample: int = 1,
 ) -> PairBatch:
     """Held-out synthetic pairs: another seed than training's, so other scenes; no augmentation."""
-    raw = [(s, render_synth(s, seed, 0, pairs_per_source, render_size, textureless_share, supersample)) for s in sources]
+    raw = [
+        (s, render_synth(s, seed, 0, pairs_per_source, render_size, textureless_share, supersample))
+        for s in sources
+    ]
     return to_batch(raw, spec)
 
 
@@ -341,10 +382,19 @@ def iter_batches(batch: PairBatch, size: int) -> Iterator[PairBatch]:
     """Consecutive slices of ``batch`` of at most ``size`` pairs."""
     for i in range(0, len(batch), size):
         sl = slice(i, i + size)
-        yield PairBatch(batch.image_a[sl], batch.image_b[sl], batch.q[sl], batch.t[sl], batch.textured[sl], batch.source[sl])
+        yield PairBatch(
+            batch.image_a[sl],
+            batch.image_b[sl],
+            batch.q[sl],
+            batch.t[sl],
+            batch.textured[sl],
+            batch.source[sl],
+        )
 
 
-def mean_translation_direction(raw: dict[str, Any] | None = None, t: np.ndarray | None = None) -> np.ndarray:
+def mean_translation_direction(
+    raw: dict[str, Any] | None = None, t: np.ndarray | None = None
+) -> np.ndarray:
     """Unit mean of translation directions (the image-blind baseline's translation)."""
     arr = np.asarray(t if t is not None else raw["t"] if raw is not None else [], dtype=np.float64)
     m = arr.mean(axis=0)

@@ -48,8 +48,12 @@ class OnnxModel:
         self.metadata = {p.key: p.value for p in meta}
         opts = ort.SessionOptions()
         opts.log_severity_level = 3
-        self.encoder = ort.InferenceSession(str(self.dir / "encoder.onnx"), opts, providers=["CPUExecutionProvider"])
-        self.head = ort.InferenceSession(str(self.dir / "head.onnx"), opts, providers=["CPUExecutionProvider"])
+        self.encoder = ort.InferenceSession(
+            str(self.dir / "encoder.onnx"), opts, providers=["CPUExecutionProvider"]
+        )
+        self.head = ort.InferenceSession(
+            str(self.dir / "head.onnx"), opts, providers=["CPUExecutionProvider"]
+        )
         size = self.metadata.get("relpose.input_size", "227x227")
         w, h = (int(v) for v in size.split("x"))
         shorter = self.metadata.get("relpose.resize_shorter")
@@ -99,7 +103,14 @@ class EvalSet:
         return len(self.index_a)
 
 
-def synth_sets(sources: Sequence[SynthSource], seed: int, count: int, render: tuple[int, int], textureless_share: float, supersample: int = 1) -> list[EvalSet]:
+def synth_sets(
+    sources: Sequence[SynthSource],
+    seed: int,
+    count: int,
+    render: tuple[int, int],
+    textureless_share: float,
+    supersample: int = 1,
+) -> list[EvalSet]:
     """Held-out synthetic pairs per source, split into textured and textureless sets."""
     sets = []
     for s in sources:
@@ -111,8 +122,20 @@ def synth_sets(sources: Sequence[SynthSource], seed: int, count: int, render: tu
                 continue
             images = [d["image_a"][i] for i in idx] + [d["image_b"][i] for i in idx]
             n = len(idx)
-            k = [np.asarray(d["k_a"][i]).reshape(3, 3) for i in idx] + [np.asarray(d["k_b"][i]).reshape(3, 3) for i in idx]
-            sets.append(EvalSet(f"synth-{s.name}-{label}", images, list(range(n)), list(range(n, 2 * n)), np.asarray(d["q"])[idx], np.asarray(d["t"])[idx], k))
+            k = [np.asarray(d["k_a"][i]).reshape(3, 3) for i in idx] + [
+                np.asarray(d["k_b"][i]).reshape(3, 3) for i in idx
+            ]
+            sets.append(
+                EvalSet(
+                    f"synth-{s.name}-{label}",
+                    images,
+                    list(range(n)),
+                    list(range(n, 2 * n)),
+                    np.asarray(d["q"])[idx],
+                    np.asarray(d["t"])[idx],
+                    k,
+                )
+            )
     return sets
 
 
@@ -149,7 +172,10 @@ def scene_set(path: Path, min_overlap: float, holdout_every: int = 0) -> EvalSet
         pairs = datasets.view_split(pairs, holdout_every, held_out=True)
         name = f"{name}-heldout{holdout_every}"
     if not pairs:
-        raise ValueError(f"{path}: no pairs with frustum overlap >= {min_overlap}" + (f" between held-out views (every {holdout_every})" if holdout_every else ""))
+        raise ValueError(
+            f"{path}: no pairs with frustum overlap >= {min_overlap}"
+            + (f" between held-out views (every {holdout_every})" if holdout_every else "")
+        )
     return pair_list_set(name, pairs)
 
 
@@ -171,12 +197,28 @@ class Row:
         return {k: v for k, v in self.__dict__.items() if k not in ("roe", "rte")}
 
 
-def _row(set_name: str, method: str, q: np.ndarray, t: np.ndarray, s: EvalSet, failed: np.ndarray | None = None) -> Row:
+def _row(
+    set_name: str,
+    method: str,
+    q: np.ndarray,
+    t: np.ndarray,
+    s: EvalSet,
+    failed: np.ndarray | None = None,
+) -> Row:
     roe, rte = pose_errors_deg(q, t, s.q, s.t)
     if failed is not None:
         roe = np.where(failed, 180.0, roe)
         rte = np.where(failed, 180.0, rte)
-    return Row(set_name, method, len(s), float(np.median(roe)), float(np.median(rte)), int(failed.sum()) if failed is not None else 0, roe.tolist(), rte.tolist())
+    return Row(
+        set_name,
+        method,
+        len(s),
+        float(np.median(roe)),
+        float(np.median(rte)),
+        int(failed.sum()) if failed is not None else 0,
+        roe.tolist(),
+        rte.tolist(),
+    )
 
 
 def run_cnn(model: OnnxModel, s: EvalSet) -> tuple[np.ndarray, np.ndarray, float]:
@@ -188,7 +230,9 @@ def run_cnn(model: OnnxModel, s: EvalSet) -> tuple[np.ndarray, np.ndarray, float
     return q, t, ms
 
 
-def run_classical(name: str, s: EvalSet, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def run_classical(
+    name: str, s: EvalSet, size: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A ``relpose.baselines`` method at image size ``size`` (images resized, K adjusted)."""
     from relpose.baselines.methods import estimator
     from relpose.baselines.views import resize_view
@@ -222,25 +266,36 @@ def evaluate(
         q, t, ms = run_cnn(model, s)
         r = _row(s.name, f"cnn:{model.metadata.get('relpose.arch', '?')}", q, t, s)
         rows.append(r)
-        log(f"{s.name}: {r.method} ROE {r.roe_med:.2f} RTE {r.rte_med:.2f} ({len(s)} pairs, {ms:.1f} ms/pair)")
+        log(
+            f"{s.name}: {r.method} ROE {r.roe_med:.2f} RTE {r.rte_med:.2f} ({len(s)} pairs, {ms:.1f} ms/pair)"
+        )
         if blind_t is not None:
             n = len(s)
-            rb = _row(s.name, "image-blind", np.tile(IDENTITY_Q, (n, 1)), np.tile(blind_t, (n, 1)), s)
+            rb = _row(
+                s.name, "image-blind", np.tile(IDENTITY_Q, (n, 1)), np.tile(blind_t, (n, 1)), s
+            )
             rows.append(rb)
             log(f"{s.name}: image-blind ROE {rb.roe_med:.2f} RTE {rb.rte_med:.2f}")
         for name in classical:
             cq, ct, failed = run_classical(name, s, classical_size)
             rc = _row(s.name, f"{name}@{classical_size[0]}x{classical_size[1]}", cq, ct, s, failed)
             rows.append(rc)
-            log(f"{s.name}: {rc.method} ROE {rc.roe_med:.2f} RTE {rc.rte_med:.2f} ({rc.failed} failed)")
+            log(
+                f"{s.name}: {rc.method} ROE {rc.roe_med:.2f} RTE {rc.rte_med:.2f} ({rc.failed} failed)"
+            )
     return rows
 
 
 def markdown_table(rows: Sequence[Row]) -> str:
     """Rows as a Markdown table."""
-    lines = ["| set | method | pairs | median ROE (deg) | median RTE (deg) | failed |", "| --- | --- | ---: | ---: | ---: | ---: |"]
+    lines = [
+        "| set | method | pairs | median ROE (deg) | median RTE (deg) | failed |",
+        "| --- | --- | ---: | ---: | ---: | ---: |",
+    ]
     for r in rows:
-        lines.append(f"| {r.set} | {r.method} | {r.pairs} | {r.roe_med:.2f} | {r.rte_med:.2f} | {r.failed} |")
+        lines.append(
+            f"| {r.set} | {r.method} | {r.pairs} | {r.roe_med:.2f} | {r.rte_med:.2f} | {r.failed} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -273,27 +328,55 @@ def plot_cdf(rows: Sequence[Row], path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m relpose.train.evaluate``."""
-    p = argparse.ArgumentParser(prog="python -m relpose.train.evaluate", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m relpose.train.evaluate",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--model", required=True, help="model folder (encoder.onnx + head.onnx)")
     p.add_argument("--out", default=None, help="folder for summary.json/.md, estimates and cdf.png")
-    p.add_argument("--synth-pairs", type=int, default=100, help="held-out synthetic pairs per source (0: none)")
-    p.add_argument("--sources", default=None, help="synthetic sources (default: the model's training mix)")
-    p.add_argument("--render-size", default=None, help="WxH of the synthetic renders (default: training's)")
+    p.add_argument(
+        "--synth-pairs", type=int, default=100, help="held-out synthetic pairs per source (0: none)"
+    )
+    p.add_argument(
+        "--sources", default=None, help="synthetic sources (default: the model's training mix)"
+    )
+    p.add_argument(
+        "--render-size", default=None, help="WxH of the synthetic renders (default: training's)"
+    )
     p.add_argument("--textureless-share", type=float, default=0.5)
-    p.add_argument("--seed", type=int, default=None, help="training seed (the test seed is derived from it)")
+    p.add_argument(
+        "--seed", type=int, default=None, help="training seed (the test seed is derived from it)"
+    )
     p.add_argument("--pairs", action="append", default=[], help="pair-list JSON (repeatable)")
-    p.add_argument("--scene", action="append", default=[], help="dataset folder, optionally DIR@MIN_OVERLAP (repeatable)")
-    p.add_argument("--min-overlap", type=float, default=0.5, help="frustum overlap of --scene pairs without @")
-    p.add_argument("--heldout-scene", action="append", default=[], help="like --scene, but only pairs between the views a --real-holdout-every K training left out (repeatable)")
+    p.add_argument(
+        "--scene",
+        action="append",
+        default=[],
+        help="dataset folder, optionally DIR@MIN_OVERLAP (repeatable)",
+    )
+    p.add_argument(
+        "--min-overlap", type=float, default=0.5, help="frustum overlap of --scene pairs without @"
+    )
+    p.add_argument(
+        "--heldout-scene",
+        action="append",
+        default=[],
+        help="like --scene, but only pairs between the views a --real-holdout-every K training left out (repeatable)",
+    )
     p.add_argument("--heldout-every", type=int, default=2, help="K of --heldout-scene")
-    p.add_argument("--classical", default="orb+5pt,sift+5pt", help="relpose.baselines methods ('' for none)")
+    p.add_argument(
+        "--classical", default="orb+5pt,sift+5pt", help="relpose.baselines methods ('' for none)"
+    )
     p.add_argument("--classical-size", default="227x227")
     a = p.parse_args(argv)
 
     model = OnnxModel(a.model)
     meta = model.metadata
     train_info = json.loads(meta.get("relpose.train_options", "{}"))
-    sources = parse_sources(a.sources or train_info.get("sources", "object:dtu49,object:ring,free:random"))
+    sources = parse_sources(
+        a.sources or train_info.get("sources", "object:dtu49,object:ring,free:random")
+    )
     render = (
         tuple(int(v) for v in a.render_size.lower().split("x"))
         if a.render_size
@@ -302,7 +385,14 @@ def main(argv: list[str] | None = None) -> int:
     seed = (a.seed if a.seed is not None else int(train_info.get("seed", 0))) + TEST_SEED_OFFSET
     sets: list[EvalSet] = []
     if a.synth_pairs > 0:
-        sets += synth_sets(sources, seed, a.synth_pairs, render, a.textureless_share, int(train_info.get("supersample", 1)))  # type: ignore[arg-type]
+        sets += synth_sets(
+            sources,
+            seed,
+            a.synth_pairs,
+            render,
+            a.textureless_share,
+            int(train_info.get("supersample", 1)),
+        )  # type: ignore[arg-type]
     for f in a.pairs:
         path = Path(f)
         sets.append(pair_list_set(path.stem, _relpose.read_pairs(path, images_dir=path.parent)))
@@ -325,7 +415,9 @@ def main(argv: list[str] | None = None) -> int:
         out.mkdir(parents=True, exist_ok=True)
         (out / "summary.json").write_text(json.dumps([r.summary() for r in rows], indent=2))
         (out / "summary.md").write_text(table)
-        (out / "errors.json").write_text(json.dumps([{**r.summary(), "roe": r.roe, "rte": r.rte} for r in rows]))
+        (out / "errors.json").write_text(
+            json.dumps([{**r.summary(), "roe": r.roe, "rte": r.rte} for r in rows])
+        )
         plot_cdf(rows, out / "cdf.png")
     return 0 if all(math.isfinite(r.roe_med) for r in rows) else 1
 

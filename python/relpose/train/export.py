@@ -38,7 +38,9 @@ class _Head(nn.Module):
         super().__init__()
         self.head = model.head
 
-    def forward(self, embedding_a: torch.Tensor, embedding_b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(
+        self, embedding_a: torch.Tensor, embedding_b: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         q, t = self.head(embedding_a, embedding_b)
         return q, t
 
@@ -48,7 +50,12 @@ def model_metadata(config: ModelConfig, description: str, training_data: str) ->
     meta = {
         str(k): str(v)
         for k, v in _relpose.input_policy_metadata(
-            config.input_width, config.input_height, "squash", None, list(config.mean), list(config.std)
+            config.input_width,
+            config.input_height,
+            "squash",
+            None,
+            list(config.mean),
+            list(config.std),
         ).items()
     }
     if config.dynamic_input:
@@ -79,7 +86,14 @@ def config_from_metadata(meta: dict[str, str]) -> ModelConfig:
     return ModelConfig.from_dict(json.loads(meta["relpose.train_config"]))
 
 
-def _export(module: nn.Module, args: tuple[torch.Tensor, ...], path: Path, inputs: list[str], outputs: list[str], axes: dict[str, dict[int, str]]) -> None:
+def _export(
+    module: nn.Module,
+    args: tuple[torch.Tensor, ...],
+    path: Path,
+    inputs: list[str],
+    outputs: list[str],
+    axes: dict[str, dict[int, str]],
+) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         torch.onnx.export(
@@ -131,7 +145,14 @@ def export_model(
     image = torch.zeros(2, 3, cfg.input_height, cfg.input_width)
     img_axes = {0: "batch", 2: "height", 3: "width"} if cfg.dynamic_input else {0: "batch"}
     enc_path, head_path = out / "encoder.onnx", out / "head.onnx"
-    _export(model.encoder, (image,), enc_path, ["image"], ["embedding"], {"image": img_axes, "embedding": {0: "batch"}})
+    _export(
+        model.encoder,
+        (image,),
+        enc_path,
+        ["image"],
+        ["embedding"],
+        {"image": img_axes, "embedding": {0: "batch"}},
+    )
     with torch.no_grad():
         emb = model.encoder(image)
     _export(
@@ -140,7 +161,12 @@ def export_model(
         head_path,
         ["embedding_a", "embedding_b"],
         ["q", "t"],
-        {"embedding_a": {0: "batch"}, "embedding_b": {0: "batch"}, "q": {0: "batch"}, "t": {0: "batch"}},
+        {
+            "embedding_a": {0: "batch"},
+            "embedding_b": {0: "batch"},
+            "q": {0: "batch"},
+            "t": {0: "batch"},
+        },
     )
     if fp16:
         _to_fp16_weights(enc_path)
@@ -177,8 +203,12 @@ def check_parity(
         sizes = DYNAMIC_CHECK_SIZES if cfg.dynamic_input else ((cfg.input_width, cfg.input_height),)
     opts = ort.SessionOptions()
     opts.log_severity_level = 3
-    enc = ort.InferenceSession(str(Path(model_dir) / "encoder.onnx"), opts, providers=["CPUExecutionProvider"])
-    head = ort.InferenceSession(str(Path(model_dir) / "head.onnx"), opts, providers=["CPUExecutionProvider"])
+    enc = ort.InferenceSession(
+        str(Path(model_dir) / "encoder.onnx"), opts, providers=["CPUExecutionProvider"]
+    )
+    head = ort.InferenceSession(
+        str(Path(model_dir) / "head.onnx"), opts, providers=["CPUExecutionProvider"]
+    )
     g = torch.Generator().manual_seed(seed)
     report: dict[str, Any] = {"sizes": [], "max_abs_diff": 0.0}
     for w, h in sizes:
@@ -188,7 +218,9 @@ def check_parity(
             q, t = model.head(e[:1], e[1:])
         e_ort = enc.run(None, {"image": x.numpy()})[0]
         if e_ort.shape != tuple(e.shape):
-            raise AssertionError(f"at {w}x{h}: onnxruntime embedding {e_ort.shape}, PyTorch {tuple(e.shape)}")
+            raise AssertionError(
+                f"at {w}x{h}: onnxruntime embedding {e_ort.shape}, PyTorch {tuple(e.shape)}"
+            )
         q_ort, t_ort = head.run(None, {"embedding_a": e_ort[:1], "embedding_b": e_ort[1:]})
         diffs = {
             "embedding": float(np.abs(e_ort - e.numpy()).max()),
@@ -199,7 +231,9 @@ def check_parity(
         report["sizes"].append({"width": w, "height": h, **diffs})
         report["max_abs_diff"] = max(report["max_abs_diff"], worst)
         if worst > tolerance:
-            raise AssertionError(f"at {w}x{h}: onnxruntime differs from PyTorch by {diffs} (> {tolerance})")
+            raise AssertionError(
+                f"at {w}x{h}: onnxruntime differs from PyTorch by {diffs} (> {tolerance})"
+            )
     return report
 
 
@@ -207,12 +241,23 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m relpose.train.export``."""
     from relpose.train.train import load_checkpoint, model_from_checkpoint
 
-    p = argparse.ArgumentParser(prog="python -m relpose.train.export", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m relpose.train.export",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--checkpoint", required=True, help="best.pt or last.pt of a run")
     p.add_argument("--out", required=True, help="model folder to write")
-    p.add_argument("--description", default=None, help="relpose.description (default: from the run)")
+    p.add_argument(
+        "--description", default=None, help="relpose.description (default: from the run)"
+    )
     p.add_argument("--fp16", action="store_true", help="store weights as float16 (halves the size)")
-    p.add_argument("--tolerance", type=float, default=None, help="parity tolerance (default 1e-4, 2e-2 with --fp16)")
+    p.add_argument(
+        "--tolerance",
+        type=float,
+        default=None,
+        help="parity tolerance (default 1e-4, 2e-2 with --fp16)",
+    )
     a = p.parse_args(argv)
     ck = load_checkpoint(a.checkpoint)
     model = model_from_checkpoint(a.checkpoint)
@@ -221,12 +266,18 @@ def main(argv: list[str] | None = None) -> int:
     if opts.get("real"):
         training_data += f"; real: {opts['real']} (share {opts.get('real_share')}"
         every = int(opts.get("real_holdout_every", 0))
-        training_data += f", every {every}-th view from the first held out)" if every else ", all views)"
+        training_data += (
+            f", every {every}-th view from the first held out)" if every else ", all views)"
+        )
     description = a.description or (
         f"{model.config.arch} trained {ck['step']} steps ({ck['pairs']} pairs, {ck['elapsed_s'] / 3600:.1f} h CPU) on {training_data}"
     )
     t_sum = np.asarray(ck["t_sum"], dtype=np.float64)
-    extra = {"relpose.train_options": json.dumps(opts, sort_keys=True), "relpose.train_steps": str(ck["step"]), "relpose.train_pairs": str(ck["pairs"])}
+    extra = {
+        "relpose.train_options": json.dumps(opts, sort_keys=True),
+        "relpose.train_steps": str(ck["step"]),
+        "relpose.train_pairs": str(ck["pairs"]),
+    }
     if np.linalg.norm(t_sum) > 0:
         mean_t = t_sum / np.linalg.norm(t_sum)
         extra["relpose.train_mean_t"] = ",".join(f"{v:.6f}" for v in mean_t)

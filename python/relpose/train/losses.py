@@ -15,13 +15,20 @@ def pose_loss(
 
     ``q`` has w >= 0 and ``|t| = 1``; the predictions are the network's (normalised) outputs.
     """
-    return (torch.linalg.vector_norm(t_hat - t, dim=1) + beta * torch.linalg.vector_norm(q_hat - q, dim=1)).mean()
+    return (
+        torch.linalg.vector_norm(t_hat - t, dim=1)
+        + beta * torch.linalg.vector_norm(q_hat - q, dim=1)
+    ).mean()
 
 
 def pose_errors_deg(
     q_est: np.ndarray, t_est: np.ndarray, q_gt: np.ndarray, t_gt: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per-pair ROE and RTE in degrees, computed by the core's metrics."""
-    roe = metrics.rotation_errors_deg(np.asarray(q_est, dtype=np.float64), np.asarray(q_gt, dtype=np.float64))
-    rte = metrics.translation_angle_errors_deg(np.asarray(t_est, dtype=np.float64), np.asarray(t_gt, dtype=np.float64))
+    roe = metrics.rotation_errors_deg(
+        np.asarray(q_est, dtype=np.float64), np.asarray(q_gt, dtype=np.float64)
+    )
+    rte = metrics.translation_angle_errors_deg(
+        np.asarray(t_est, dtype=np.float64), np.asarray(t_gt, dtype=np.float64)
+    )
     return np.asarray(roe), np.asarray(rte)

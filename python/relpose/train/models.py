@@ -84,7 +84,9 @@ class ModelConfig:
         if self.head not in HEADS:
             raise ValueError(f"unknown head {self.head!r}; expected one of {HEADS}")
         if self.plan not in CHANNEL_PLANS:
-            raise ValueError(f"unknown channel plan {self.plan!r}; expected one of {tuple(CHANNEL_PLANS)}")
+            raise ValueError(
+                f"unknown channel plan {self.plan!r}; expected one of {tuple(CHANNEL_PLANS)}"
+            )
         if self.dynamic_input and self.branch not in SPP_LEVELS:
             raise ValueError(f"only SPP branches accept any input size, not {self.branch!r}")
         if self.dynamic_input and self.head == "corr":
@@ -254,12 +256,18 @@ def load_alexnet_init(branch: AlexBranch, path: str | Path) -> list[str]:
         if len(pairs) == 5:
             break
     if len(pairs) < 5:
-        raise ValueError(f"{path}: found {len(pairs)} convolution weights, expected 5 (AlexNet conv1..conv5)")
+        raise ValueError(
+            f"{path}: found {len(pairs)} convolution weights, expected 5 (AlexNet conv1..conv5)"
+        )
     used = []
     for conv, (wk, bk) in zip(branch.convs(), pairs):
         w = state[wk].float()
         expected = tuple(conv.weight.shape)
-        if w.shape[0] == expected[0] and w.shape[2:] == expected[2:] and w.shape[1] * 2 == expected[1]:
+        if (
+            w.shape[0] == expected[0]
+            and w.shape[2:] == expected[2:]
+            and w.shape[1] * 2 == expected[1]
+        ):
             w = _ungroup(w, 2)
         if tuple(w.shape) != expected:
             raise ValueError(
@@ -271,7 +279,9 @@ def load_alexnet_init(branch: AlexBranch, path: str | Path) -> list[str]:
             if bk is not None and conv.bias is not None:
                 b = state[bk].float()
                 if tuple(b.shape) != tuple(conv.bias.shape):
-                    raise ValueError(f"{path}: bias {bk} has shape {tuple(b.shape)}, expected {tuple(conv.bias.shape)}")
+                    raise ValueError(
+                        f"{path}: bias {bk} has shape {tuple(b.shape)}, expected {tuple(conv.bias.shape)}"
+                    )
                 conv.bias.copy_(b)
         used += [wk] + ([bk] if bk else [])
     return used
@@ -314,7 +324,9 @@ class MBConv(nn.Module):
         if self.has_expand:
             self._expand_conv = nn.Conv2d(cin, mid, 1, bias=False)
             self._bn0 = nn.BatchNorm2d(mid, eps=_BN_EPS)
-        self._depthwise_conv = nn.Conv2d(mid, mid, kernel, stride=stride, padding=kernel // 2, groups=mid, bias=False)
+        self._depthwise_conv = nn.Conv2d(
+            mid, mid, kernel, stride=stride, padding=kernel // 2, groups=mid, bias=False
+        )
         self._bn1 = nn.BatchNorm2d(mid, eps=_BN_EPS)
         self._project_conv = nn.Conv2d(mid, cout, 1, bias=False)
         self._bn2 = nn.BatchNorm2d(cout, eps=_BN_EPS)
@@ -386,7 +398,9 @@ def load_effnet_weights(branch: nn.Module, path: str | Path | None = None) -> in
         raise ValueError(f"{path}: missing {len(missing)} weights, e.g. {missing[:3]}")
     for k, v in own.items():
         if tuple(state[k].shape) != tuple(v.shape):
-            raise ValueError(f"{path}: {k} has shape {tuple(state[k].shape)}, expected {tuple(v.shape)}")
+            raise ValueError(
+                f"{path}: {k} has shape {tuple(state[k].shape)}, expected {tuple(v.shape)}"
+            )
     branch.load_state_dict({k: state[k] for k in own})
     return len(own)
 
@@ -411,10 +425,14 @@ class Encoder(nn.Module):
         super().__init__()
         self.config = config
         if config.branch in PAPER_ARCHS:
-            self.branch: nn.Module = AlexBranch(config.plan, pool5=config.branch in ("cnnA", "cnnAspp"))
+            self.branch: nn.Module = AlexBranch(
+                config.plan, pool5=config.branch in ("cnnA", "cnnAspp")
+            )
         else:
             self.branch = EffNetLite0Branch(16 if config.branch == "effnet16" else 32)
-        self.spp = SpatialPyramidPool(SPP_LEVELS[config.branch]) if config.branch in SPP_LEVELS else None
+        self.spp = (
+            SpatialPyramidPool(SPP_LEVELS[config.branch]) if config.branch in SPP_LEVELS else None
+        )
         c, h, w = _feature_shape(self.branch, config.input_width, config.input_height)
         if self.spp is not None:
             spp_bin(h, max(self.spp.levels))
@@ -435,10 +453,16 @@ class Encoder(nn.Module):
         return self.branch(image, 0, stop)
 
     def _check_size(self, image: torch.Tensor) -> None:
-        if not torch.jit.is_tracing() and not torch.onnx.is_in_onnx_export() and not self.config.dynamic_input:
+        if (
+            not torch.jit.is_tracing()
+            and not torch.onnx.is_in_onnx_export()
+            and not self.config.dynamic_input
+        ):
             expected = (self.config.input_height, self.config.input_width)
             if tuple(image.shape[-2:]) != expected:
-                raise ValueError(f"the encoder takes {expected[1]}x{expected[0]} images, got {image.shape[-1]}x{image.shape[-2]}")
+                raise ValueError(
+                    f"the encoder takes {expected[1]}x{expected[0]} images, got {image.shape[-1]}x{image.shape[-2]}"
+                )
 
     def forward(self, image: torch.Tensor, start: int = 0) -> torch.Tensor:
         """Embedding of images (``start`` 0) or of trunk features after ``start`` stages."""
@@ -506,7 +530,7 @@ class CorrelationHead(nn.Module):
         _init_pose_output(self.out)
 
     def forward(self, a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        n, c, h, w = a.shape
+        n, _, h, w = a.shape
         corr = torch.bmm(a.flatten(2).transpose(1, 2), b.flatten(2))  # [N, hw_a, hw_b]
         corr = corr.reshape(n, h * w, h, w)
         x = F.relu(self.conv1(corr))
@@ -539,23 +563,31 @@ class SiamesePoseNet(nn.Module):
             self.head = MlpHead(features, config.hidden)
         else:
             if len(shape) != 3:
-                raise ValueError(f"the corr head needs a feature map, the {config.branch} encoder gives a vector")
+                raise ValueError(
+                    f"the corr head needs a feature map, the {config.branch} encoder gives a vector"
+                )
             self.head = CorrelationHead(*shape, hidden=config.hidden)
         if init is not None:
             if not isinstance(self.encoder.branch, AlexBranch):
-                raise ValueError("--init loads AlexNet weights; it applies to cnnA/cnnB/cnnAspp/cnnBspp only")
+                raise ValueError(
+                    "--init loads AlexNet weights; it applies to cnnA/cnnB/cnnAspp/cnnBspp only"
+                )
             load_alexnet_init(self.encoder.branch, init)
         elif config.pretrained and isinstance(self.encoder.branch, EffNetLite0Branch):
             load_effnet_weights(self.encoder.branch)
 
-    def raw(self, image_a: torch.Tensor, image_b: torch.Tensor, start: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    def raw(
+        self, image_a: torch.Tensor, image_b: torch.Tensor, start: int = 0
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """Raw head outputs for a batch of pairs (both images in one encoder pass); with
         ``start`` > 0 the inputs are trunk features after that many branch stages."""
         n = image_a.shape[0]
         e = self.encoder(torch.cat([image_a, image_b], dim=0), start)
         return self.head(e[:n], e[n:])
 
-    def forward(self, image_a: torch.Tensor, image_b: torch.Tensor, start: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(
+        self, image_a: torch.Tensor, image_b: torch.Tensor, start: int = 0
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         q, t = self.raw(image_a, image_b, start)
         return normalise_pose(q, t)
 

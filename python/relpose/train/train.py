@@ -17,9 +17,9 @@ import os
 import signal
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -94,7 +94,9 @@ class TrainOptions:
 
 def input_spec(config: ModelConfig) -> InputSpec:
     """The input policy of a model (what export writes into the metadata)."""
-    return InputSpec(config.input_width, config.input_height, "squash", None, config.mean, config.std)
+    return InputSpec(
+        config.input_width, config.input_height, "squash", None, config.mean, config.std
+    )
 
 
 def freeze(model: SiamesePoseNet, blocks: int) -> None:
@@ -123,7 +125,9 @@ def set_train_mode(model: SiamesePoseNet, freeze_bn: bool) -> None:
 
 
 @torch.no_grad()
-def evaluate_batch(model: SiamesePoseNet, val: PairBatch, beta: float, batch_size: int = 32, start: int = 0) -> dict[str, float]:
+def evaluate_batch(
+    model: SiamesePoseNet, val: PairBatch, beta: float, batch_size: int = 32, start: int = 0
+) -> dict[str, float]:
     """Validation loss and median ROE/RTE (all, textured, textureless) on held-out pairs
     (images, or trunk features after ``start`` branch stages)."""
     model.eval()
@@ -135,7 +139,11 @@ def evaluate_batch(model: SiamesePoseNet, val: PairBatch, beta: float, batch_siz
         ts.append(t.numpy())
     roe, rte = pose_errors_deg(np.concatenate(qs), np.concatenate(ts), val.q.numpy(), val.t.numpy())
     tex = val.textured.numpy()
-    out = {"val_loss": sum(losses) / len(val), "val_roe_med": float(np.median(roe)), "val_rte_med": float(np.median(rte))}
+    out = {
+        "val_loss": sum(losses) / len(val),
+        "val_roe_med": float(np.median(roe)),
+        "val_rte_med": float(np.median(rte)),
+    }
     for name, mask in (("textured", tex), ("textureless", ~tex)):
         out[f"val_roe_med_{name}"] = float(np.median(roe[mask])) if mask.any() else math.nan
         out[f"val_rte_med_{name}"] = float(np.median(rte[mask])) if mask.any() else math.nan
@@ -189,7 +197,12 @@ def plot_curves(log_path: Path, out_path: Path) -> None:
     axes[0].set_xlabel("step")
     axes[0].set_ylabel("loss")
     axes[0].legend()
-    for name in ("val_roe_med", "val_rte_med", "val_roe_med_textureless", "val_rte_med_textureless"):
+    for name in (
+        "val_roe_med",
+        "val_rte_med",
+        "val_roe_med_textureless",
+        "val_rte_med_textureless",
+    ):
         axes[1].plot(*col(name), label=name)
     axes[1].set_xlabel("step")
     axes[1].set_ylabel("median error (deg)")
@@ -227,13 +240,20 @@ def train(
         ck = load_checkpoint(last_path)
         saved_config = ModelConfig.from_dict(ck["config"])
         if saved_config != config:
-            print(f"resuming {run}: using the saved model config {saved_config.arch}", file=sys.stderr)
+            print(
+                f"resuming {run}: using the saved model config {saved_config.arch}", file=sys.stderr
+            )
         config = saved_config
         options = TrainOptions(**{**ck["options"], **(overrides or {})})
         if overrides:
             print(f"resuming {run} with {overrides}", file=sys.stderr)
     torch.manual_seed(options.seed)
-    model = build_model(ModelConfig.from_dict({**config.to_dict(), "pretrained": config.pretrained and not resumed}), init=None if resumed else init)
+    model = build_model(
+        ModelConfig.from_dict(
+            {**config.to_dict(), "pretrained": config.pretrained and not resumed}
+        ),
+        init=None if resumed else init,
+    )
     model.config = config
     freeze(model, max(options.freeze_blocks, options.cache_blocks))
     params = [p for p in model.parameters() if p.requires_grad]
@@ -250,22 +270,56 @@ def train(
         t_sum = np.asarray(ck["t_sum"], dtype=np.float64)
         state = StreamState(dict(ck["stream"]["next_index"]), int(ck["stream"]["draws"]))
         torch.set_rng_state(ck["torch_rng"])
-    (run / "config.json").write_text(json.dumps({"model": config.to_dict(), "options": options.to_dict()}, indent=2))
+    (run / "config.json").write_text(
+        json.dumps({"model": config.to_dict(), "options": options.to_dict()}, indent=2)
+    )
 
     spec = input_spec(config)
     sources: tuple[SynthSource, ...] = parse_sources(options.sources)
     render = (options.render_width, options.render_height)
-    val = validation_set(sources, spec, options.val_pairs_per_source, options.seed + VAL_SEED_OFFSET, render, options.textureless_share, options.supersample)
-    real = RealPairs([d for d in options.real.split(",") if d], options.real_min_overlap, options.real_share, options.real_holdout_every) if options.real else None
-    stream = SynthStream(sources, spec, options.batch_size, options.seed, render, options.textureless_share, augment=options.augment, state=state, real=real, supersample=options.supersample)
+    val = validation_set(
+        sources,
+        spec,
+        options.val_pairs_per_source,
+        options.seed + VAL_SEED_OFFSET,
+        render,
+        options.textureless_share,
+        options.supersample,
+    )
+    real = (
+        RealPairs(
+            [d for d in options.real.split(",") if d],
+            options.real_min_overlap,
+            options.real_share,
+            options.real_holdout_every,
+        )
+        if options.real
+        else None
+    )
+    stream = SynthStream(
+        sources,
+        spec,
+        options.batch_size,
+        options.seed,
+        render,
+        options.textureless_share,
+        augment=options.augment,
+        state=state,
+        real=real,
+        supersample=options.supersample,
+    )
     start_stage = options.cache_blocks
     pool: FeaturePool | None = None
     if start_stage > 0:
         runtime = None
         if options.trunk_runtime == "onnxruntime":
-            runtime = OnnxTrunk(model, start_stage, run / "trunk.onnx", threads, check=val.image_a[:4])
+            runtime = OnnxTrunk(
+                model, start_stage, run / "trunk.onnx", threads, check=val.image_a[:4]
+            )
         elif options.trunk_runtime != "torch":
-            raise ValueError(f"trunk runtime must be onnxruntime or torch, got {options.trunk_runtime!r}")
+            raise ValueError(
+                f"trunk runtime must be onnxruntime or torch, got {options.trunk_runtime!r}"
+            )
         pool = FeaturePool(model, start_stage, options.pool_pairs, run / "cache", runtime=runtime)
         loaded = pool.load()
         if loaded:
@@ -295,7 +349,11 @@ def train(
     def _on_signal(signum: int, _frame: Any) -> None:
         stop["flag"] = True
 
-    old_handlers = {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGINT)} if _main_thread() else {}
+    old_handlers = (
+        {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+        if _main_thread()
+        else {}
+    )
 
     def checkpoint(path: Path) -> None:
         _atomic_save(
@@ -309,7 +367,10 @@ def train(
                 "elapsed_s": elapsed,
                 "best_score": best,
                 "t_sum": t_sum.tolist(),
-                "stream": {"next_index": stream.consumed.next_index, "draws": stream.consumed.draws},
+                "stream": {
+                    "next_index": stream.consumed.next_index,
+                    "draws": stream.consumed.draws,
+                },
                 "torch_rng": torch.get_rng_state(),
             },
             path,
@@ -319,7 +380,13 @@ def train(
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=max_steps, initial=step, unit="step", mininterval=5 if sys.stderr.isatty() else 60, dynamic_ncols=True)
+        bar = tqdm(
+            total=max_steps,
+            initial=step,
+            unit="step",
+            mininterval=5 if sys.stderr.isatty() else 60,
+            dynamic_ncols=True,
+        )
     start_wall = time.monotonic()
     elapsed_base = elapsed
     last_ck = last_val = start_wall
@@ -345,18 +412,28 @@ def train(
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(loss=f"{loss_value:.3f}", refresh=False)
-            done = (max_steps is not None and step >= max_steps) or (
-                max_minutes is not None and now - start_wall >= max_minutes * 60
-            ) or stop["flag"]
+            done = (
+                (max_steps is not None and step >= max_steps)
+                or (max_minutes is not None and now - start_wall >= max_minutes * 60)
+                or stop["flag"]
+            )
             due_val = (val_steps is not None and step % val_steps == 0) or (
                 val_steps is None and now - last_val >= val_minutes * 60
             )
             if due_val or done:
                 elapsed = elapsed_base + (now - start_wall)
                 rate = window_pairs / max(now - window_t, 1e-9)
-                record = {"step": step, "pairs": pairs, "elapsed_s": round(elapsed, 1), "pairs_per_s": round(rate, 2), "train_loss": window_loss / max(window_n, 1)}
+                record = {
+                    "step": step,
+                    "pairs": pairs,
+                    "elapsed_s": round(elapsed, 1),
+                    "pairs_per_s": round(rate, 2),
+                    "train_loss": window_loss / max(window_n, 1),
+                }
                 record.update(evaluate_batch(model, val, options.beta, start=start_stage))
-                writer.writerow({k: (f"{v:.5g}" if isinstance(v, float) else v) for k, v in record.items()})
+                writer.writerow(
+                    {k: (f"{v:.5g}" if isinstance(v, float) else v) for k, v in record.items()}
+                )
                 log_file.flush()
                 score = record["val_roe_med"] + record["val_rte_med"]
                 if score < best:
@@ -397,50 +474,140 @@ def _main_thread() -> bool:
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """Command-line options of ``python -m relpose.train``."""
     d, o = ModelConfig(), TrainOptions()
-    p = argparse.ArgumentParser(prog="python -m relpose.train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m relpose.train",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--run", required=True, help="run folder (resumed if it holds last.pt)")
-    p.add_argument("--branch", default=d.branch, help="cnnA, cnnB, cnnAspp, cnnBspp, effnet16, effnet32")
+    p.add_argument(
+        "--branch", default=d.branch, help="cnnA, cnnB, cnnAspp, cnnBspp, effnet16, effnet32"
+    )
     p.add_argument("--head", default=d.head, help="linear (the paper's), mlp, corr")
     p.add_argument("--plan", default=d.plan, help="AlexNet channel plan: paper or torchvision")
-    p.add_argument("--init", default=None, help="local AlexNet weights (state dict or .npz) for the AlexNet branches")
+    p.add_argument(
+        "--init",
+        default=None,
+        help="local AlexNet weights (state dict or .npz) for the AlexNet branches",
+    )
     p.add_argument("--width", type=int, default=d.input_width, help="network input width")
     p.add_argument("--height", type=int, default=d.input_height, help="network input height")
-    p.add_argument("--reduce", type=int, default=d.reduce, help="channels after the per-image 1x1 reduction (mlp, corr)")
-    p.add_argument("--hidden", type=int, default=d.hidden, help="hidden units of the mlp/corr heads")
+    p.add_argument(
+        "--reduce",
+        type=int,
+        default=d.reduce,
+        help="channels after the per-image 1x1 reduction (mlp, corr)",
+    )
+    p.add_argument(
+        "--hidden", type=int, default=d.hidden, help="hidden units of the mlp/corr heads"
+    )
     p.add_argument("--no-pretrained", action="store_true", help="random EfficientNet weights")
-    p.add_argument("--dynamic-input", action="store_true", help="SPP models: export for any input size")
+    p.add_argument(
+        "--dynamic-input", action="store_true", help="SPP models: export for any input size"
+    )
     p.add_argument("--batch-size", type=int, default=o.batch_size)
     p.add_argument("--lr", type=float, default=o.lr)
     p.add_argument("--weight-decay", type=float, default=o.weight_decay)
     p.add_argument("--beta", type=float, default=o.beta, help="weight of the rotation term")
     p.add_argument("--seed", type=int, default=o.seed)
     p.add_argument("--sources", default=o.sources, help="synthetic mix family:rig:weight,...")
-    p.add_argument("--render-size", default=f"{o.render_width}x{o.render_height}", help="WxH the scenes are rendered at")
+    p.add_argument(
+        "--render-size",
+        default=f"{o.render_width}x{o.render_height}",
+        help="WxH the scenes are rendered at",
+    )
     p.add_argument("--textureless-share", type=float, default=o.textureless_share)
-    p.add_argument("--supersample", type=int, default=o.supersample, help="rays per pixel per axis of the renderer")
-    p.add_argument("--no-augment", action="store_true", help="squash only, no random shorter-side crops")
-    p.add_argument("--val-pairs", type=int, default=o.val_pairs_per_source, help="validation pairs per source")
-    p.add_argument("--freeze-blocks", type=int, default=o.freeze_blocks, help="frozen leading blocks of the branch")
-    p.add_argument("--train-bn", action="store_true", help="update batch-norm statistics (default: frozen)")
-    p.add_argument("--cache-blocks", type=int, default=o.cache_blocks, help="freeze and cache the first N branch stages (0: off)")
-    p.add_argument("--pool-pairs", type=int, default=o.pool_pairs, help="cached pairs kept (with --cache-blocks)")
-    p.add_argument("--reuse", type=int, default=o.reuse, help="steps per newly rendered batch (with --cache-blocks)")
-    p.add_argument("--real", default="", help="comma-separated real scene folders to train on too (fine-tuning)")
-    p.add_argument("--real-share", type=float, default=o.real_share, help="share of batch chunks drawn from --real")
+    p.add_argument(
+        "--supersample",
+        type=int,
+        default=o.supersample,
+        help="rays per pixel per axis of the renderer",
+    )
+    p.add_argument(
+        "--no-augment", action="store_true", help="squash only, no random shorter-side crops"
+    )
+    p.add_argument(
+        "--val-pairs", type=int, default=o.val_pairs_per_source, help="validation pairs per source"
+    )
+    p.add_argument(
+        "--freeze-blocks",
+        type=int,
+        default=o.freeze_blocks,
+        help="frozen leading blocks of the branch",
+    )
+    p.add_argument(
+        "--train-bn", action="store_true", help="update batch-norm statistics (default: frozen)"
+    )
+    p.add_argument(
+        "--cache-blocks",
+        type=int,
+        default=o.cache_blocks,
+        help="freeze and cache the first N branch stages (0: off)",
+    )
+    p.add_argument(
+        "--pool-pairs",
+        type=int,
+        default=o.pool_pairs,
+        help="cached pairs kept (with --cache-blocks)",
+    )
+    p.add_argument(
+        "--reuse",
+        type=int,
+        default=o.reuse,
+        help="steps per newly rendered batch (with --cache-blocks)",
+    )
+    p.add_argument(
+        "--real",
+        default="",
+        help="comma-separated real scene folders to train on too (fine-tuning)",
+    )
+    p.add_argument(
+        "--real-share",
+        type=float,
+        default=o.real_share,
+        help="share of batch chunks drawn from --real",
+    )
     p.add_argument("--real-min-overlap", type=float, default=o.real_min_overlap)
-    p.add_argument("--real-holdout-every", type=int, default=o.real_holdout_every, help="hold out every K-th view of the --real scenes (pairs touching one are not trained on; evaluate with --heldout-every K)")
-    p.add_argument("--trunk-runtime", default=o.trunk_runtime, help="what runs the cached trunk: onnxruntime or torch")
+    p.add_argument(
+        "--real-holdout-every",
+        type=int,
+        default=o.real_holdout_every,
+        help="hold out every K-th view of the --real scenes (pairs touching one are not trained on; evaluate with --heldout-every K)",
+    )
+    p.add_argument(
+        "--trunk-runtime",
+        default=o.trunk_runtime,
+        help="what runs the cached trunk: onnxruntime or torch",
+    )
     p.add_argument("--steps", type=int, default=None, help="stop after this many steps in total")
-    p.add_argument("--minutes", type=float, default=None, help="stop after this many minutes in this session")
+    p.add_argument(
+        "--minutes", type=float, default=None, help="stop after this many minutes in this session"
+    )
     p.add_argument("--checkpoint-minutes", type=float, default=5.0)
     p.add_argument("--val-minutes", type=float, default=10.0)
-    p.add_argument("--val-steps", type=int, default=None, help="validate every N steps instead of every --val-minutes")
+    p.add_argument(
+        "--val-steps",
+        type=int,
+        default=None,
+        help="validate every N steps instead of every --val-minutes",
+    )
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
     p.add_argument("--no-progress", action="store_true")
     return p.parse_args(argv)
 
 
-RESUME_OVERRIDES = ("lr", "weight_decay", "beta", "batch_size", "reuse", "real", "real_share", "pool_pairs", "real_holdout_every", "real_min_overlap")
+RESUME_OVERRIDES = (
+    "lr",
+    "weight_decay",
+    "beta",
+    "batch_size",
+    "reuse",
+    "real",
+    "real_share",
+    "pool_pairs",
+    "real_holdout_every",
+    "real_min_overlap",
+)
 """Training options a resumed run takes from the command line instead of its saved options."""
 
 

@@ -64,7 +64,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let pairs = records::read_pairs(&args.pairs).context("reading the pair list")?;
     let with_gt = pairs.iter().filter(|p| p.q.is_some() && p.t.is_some()).count();
     if with_gt == 0 {
-        bail!("{} has no ground truth (q and t), so there is nothing to evaluate against", args.pairs.display());
+        bail!(
+            "{} has no ground truth (q and t), so there is nothing to evaluate against",
+            args.pairs.display()
+        );
     }
     let model = args.model.load()?;
     let options = PairListOptions {
@@ -82,8 +85,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut methods = vec![MethodErrors::from_records(&options.method, &ours)];
     let mut compared: Vec<EstimateRecord> = Vec::new();
     for file in &args.compare {
-        compared
-            .extend(records::read_estimates(file).with_context(|| format!("reading --compare {}", file.display()))?);
+        compared.extend(
+            records::read_estimates(file)
+                .with_context(|| format!("reading --compare {}", file.display()))?,
+        );
     }
     let mut names: Vec<String> = Vec::new();
     for r in &compared {
@@ -101,41 +106,63 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         methods.push(m);
     }
 
-    std::fs::create_dir_all(&args.out_dir).with_context(|| format!("creating {}", args.out_dir.display()))?;
+    std::fs::create_dir_all(&args.out_dir)
+        .with_context(|| format!("creating {}", args.out_dir.display()))?;
     let estimates = args.out_dir.join("estimates.json");
     records::write_estimates(&estimates, &run.records).context("writing the estimates")?;
 
     let mut summary = Vec::new();
     for m in &methods {
-        let roe = ErrorSummary::from_errors(&m.roe).with_context(|| format!("summarising the ROE of {}", m.method))?;
-        let rte = ErrorSummary::from_errors(&m.rte).with_context(|| format!("summarising the RTE of {}", m.method))?;
+        let roe = ErrorSummary::from_errors(&m.roe)
+            .with_context(|| format!("summarising the ROE of {}", m.method))?;
+        let rte = ErrorSummary::from_errors(&m.rte)
+            .with_context(|| format!("summarising the RTE of {}", m.method))?;
         summary.push((m.method.clone(), roe, rte));
     }
     let summary_json: Vec<serde_json::Value> = summary
         .iter()
         .map(|(method, roe, rte)| serde_json::json!({"method": method, "roe": roe, "rte": rte}))
         .collect();
-    std::fs::write(args.out_dir.join("summary.json"), serde_json::to_string_pretty(&summary_json)? + "\n")
-        .context("writing summary.json")?;
+    std::fs::write(
+        args.out_dir.join("summary.json"),
+        serde_json::to_string_pretty(&summary_json)? + "\n",
+    )
+    .context("writing summary.json")?;
     for (name, title, axis, pick) in [
         ("roe", "Rotation error (ROE)", "ROE (degrees)", 0usize),
         ("rte", "Translation direction error (RTE)", "RTE (degrees)", 1),
     ] {
         let curves = methods
             .iter()
-            .map(|m| Curve::from_errors(&m.method, if pick == 0 { &m.roe } else { &m.rte }, args.max_deg))
+            .map(|m| {
+                Curve::from_errors(&m.method, if pick == 0 { &m.roe } else { &m.rte }, args.max_deg)
+            })
             .collect::<Result<Vec<_>, _>>()?;
-        let figure = CumulativePlot { title: title.into(), x_label: axis.into(), max_deg: args.max_deg, curves };
+        let figure = CumulativePlot {
+            title: title.into(),
+            x_label: axis.into(),
+            max_deg: args.max_deg,
+            curves,
+        };
         write_figure(&figure, &args.out_dir, name)?;
     }
 
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary_json)?);
     } else {
-        println!("{} pairs ({} with ground truth), model {}", pairs.len(), with_gt, model.info().source);
+        println!(
+            "{} pairs ({} with ground truth), model {}",
+            pairs.len(),
+            with_gt,
+            model.info().source
+        );
         print_table("ROE", summary.iter().map(|(m, roe, _)| (m.as_str(), roe)));
         print_table("RTE", summary.iter().map(|(m, _, rte)| (m.as_str(), rte)));
-        println!("wrote {} and roe/rte .svg/.png in {}", estimates.display(), args.out_dir.display());
+        println!(
+            "wrote {} and roe/rte .svg/.png in {}",
+            estimates.display(),
+            args.out_dir.display()
+        );
     }
     Ok(())
 }
@@ -153,7 +180,9 @@ fn print_table<'a>(what: &str, rows: impl Iterator<Item = (&'a str, &'a ErrorSum
         "pairs", "median", "mean", "<5", "<10", "<20", "<30"
     );
     for (method, s) in rows {
-        let share = |t: f64| s.share_under(t).map_or_else(|| "-".to_owned(), |v| format!("{:.1}%", 100.0 * v));
+        let share = |t: f64| {
+            s.share_under(t).map_or_else(|| "-".to_owned(), |v| format!("{:.1}%", 100.0 * v))
+        };
         println!(
             "{method:<24} {:>6} {:>8.2}° {:>8.2}° {:>6} {:>6} {:>6} {:>6}",
             s.count,

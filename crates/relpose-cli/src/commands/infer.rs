@@ -12,8 +12,10 @@ use super::model_args::{ModelArgs, images_dir, progress_bar, report_skipped, upd
 
 /// Arguments of `relpose infer`.
 #[derive(clap::Args, Debug)]
-#[command(after_help = "Examples:\n  relpose infer a.jpg b.jpg\n  relpose infer a.jpg b.jpg --json\n  \
-    relpose infer --pairs pairs.json --images DIR --out estimates.csv")]
+#[command(
+    after_help = "Examples:\n  relpose infer a.jpg b.jpg\n  relpose infer a.jpg b.jpg --json\n  \
+    relpose infer --pairs pairs.json --images DIR --out estimates.csv"
+)]
 pub struct Args {
     /// The two images (first, second): the pose maps camera a to camera b.
     #[arg(num_args = 0..=2, value_name = "IMAGE")]
@@ -100,7 +102,9 @@ fn run_list(args: &Args, list: &std::path::Path) -> anyhow::Result<()> {
         s.head_s
     );
     match &args.out {
-        Some(out) => records::write_estimates(out, &run.records).context("writing the estimates")?,
+        Some(out) => {
+            records::write_estimates(out, &run.records).context("writing the estimates")?
+        }
         None => println!("{}", serde_json::to_string_pretty(&run.records)?),
     }
     Ok(())

@@ -33,7 +33,8 @@ impl ModelArgs {
             options = options.with_runtime_library(r);
         }
         match &self.model {
-            Some(dir) => Model::load(dir, &options).with_context(|| format!("loading model {}", dir.display())),
+            Some(dir) => Model::load(dir, &options)
+                .with_context(|| format!("loading model {}", dir.display())),
             None => Model::embedded_default(&options).context("loading the embedded default model"),
         }
     }
@@ -43,8 +44,10 @@ impl ModelArgs {
         match &self.model {
             None => "cnn:default".to_owned(),
             Some(dir) => {
-                let name =
-                    dir.canonicalize().ok().and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()));
+                let name = dir
+                    .canonicalize()
+                    .ok()
+                    .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()));
                 format!("cnn:{}", name.unwrap_or_else(|| dir.display().to_string()))
             }
         }
@@ -54,9 +57,11 @@ impl ModelArgs {
 /// A progress bar on stderr (hidden when stderr is not a terminal).
 pub fn progress_bar(message: &str) -> indicatif::ProgressBar {
     let bar = indicatif::ProgressBar::new(0);
-    let style = indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} ({per_sec}, eta {eta})")
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-        .progress_chars("=> ");
+    let style = indicatif::ProgressStyle::with_template(
+        "{msg} [{bar:40}] {pos}/{len} ({per_sec}, eta {eta})",
+    )
+    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+    .progress_chars("=> ");
     bar.set_style(style);
     bar.set_message(message.to_owned());
     bar
@@ -79,7 +84,10 @@ pub fn images_dir(images: Option<&Path>, list: &Path) -> PathBuf {
 /// Prints what `--keep-going` skipped to stderr.
 pub fn report_skipped(run: &relpose_core::estimate::PairListRun) {
     if !run.image_failures.is_empty() {
-        eprintln!("skipped {} unreadable image(s); their pairs are recorded as failed:", run.image_failures.len());
+        eprintln!(
+            "skipped {} unreadable image(s); their pairs are recorded as failed:",
+            run.image_failures.len()
+        );
         for f in &run.image_failures {
             eprintln!("  {}", f.error);
         }

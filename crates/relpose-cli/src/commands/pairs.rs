@@ -69,15 +69,19 @@ fn load_scene(args: &Args) -> Result<Scene> {
             .with_context(|| format!("reading DTU scan {}", dir.display()))?
     } else if let Some(rig) = &args.rig {
         match rig {
-            Some(dir) => dtu::load_rig(dir, args.positions).with_context(|| format!("reading DTU rig {}", dir.display()))?,
+            Some(dir) => dtu::load_rig(dir, args.positions)
+                .with_context(|| format!("reading DTU rig {}", dir.display()))?,
             None => dtu::bundled_rig(args.positions).context("reading the bundled DTU rig")?,
         }
     } else if let Some(dir) = &args.mvsnet {
-        datasets::mvsnet::load(dir).with_context(|| format!("reading MVSNet folder {}", dir.display()))?
+        datasets::mvsnet::load(dir)
+            .with_context(|| format!("reading MVSNet folder {}", dir.display()))?
     } else if let Some(file) = &args.middlebury {
-        datasets::middlebury::load(file).with_context(|| format!("reading Middlebury file {}", file.display()))?
+        datasets::middlebury::load(file)
+            .with_context(|| format!("reading Middlebury file {}", file.display()))?
     } else if let Some(dir) = &args.bundler {
-        datasets::bundler::load(dir).with_context(|| format!("reading Bundler folder {}", dir.display()))?
+        datasets::bundler::load(dir)
+            .with_context(|| format!("reading Bundler folder {}", dir.display()))?
     } else if let Some(path) = &args.path {
         datasets::load(path).with_context(|| format!("reading {}", path.display()))?
     } else {
@@ -92,7 +96,10 @@ pub fn run(args: Args) -> Result<()> {
     // Absolute image paths, so that the list works from any folder.
     for view in &mut scene.views {
         if let Some(image) = &view.image {
-            view.image = Some(std::fs::canonicalize(image).with_context(|| format!("resolving {}", image.display()))?);
+            view.image = Some(
+                std::fs::canonicalize(image)
+                    .with_context(|| format!("resolving {}", image.display()))?,
+            );
         }
     }
     let mut options = PairOptions::default().with_min_overlap(args.min_overlap);

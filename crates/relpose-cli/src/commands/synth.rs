@@ -12,7 +12,9 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use relpose_core::ImageSize;
 use relpose_core::datasets::dtu::{CALIBRATION_SIZE, Light};
-use relpose_core::synth::{Family, RigChoice, RigKind, SceneSampler, SynthConfig, contact_sheet, write_png};
+use relpose_core::synth::{
+    Family, RigChoice, RigKind, SceneSampler, SynthConfig, contact_sheet, write_png,
+};
 
 /// Arguments of `relpose synth`.
 #[derive(clap::Args)]
@@ -57,7 +59,9 @@ pub struct Args {
 }
 
 fn parse_size(s: &str) -> Result<ImageSize, String> {
-    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("size must look like 400x300, got '{s}'"))?;
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("size must look like 400x300, got '{s}'"))?;
     let w: u32 = w.trim().parse().map_err(|_| format!("width '{w}' is not a positive integer"))?;
     let h: u32 = h.trim().parse().map_err(|_| format!("height '{h}' is not a positive integer"))?;
     if w == 0 || h == 0 {
@@ -98,7 +102,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 }
 
 /// Renders a scan of rig `rig` and writes it in the DTU layout; returns the view count.
-pub fn write_scan(sampler: &SceneSampler, rig: RigKind, out: &Path, scan: u32, light: Light) -> anyhow::Result<usize> {
+pub fn write_scan(
+    sampler: &SceneSampler,
+    rig: RigKind,
+    out: &Path,
+    scan: u32,
+    light: Light,
+) -> anyhow::Result<usize> {
     let calib = out.join("Calibration").join("cal18");
     let images = out.join("Rectified").join(format!("scan{scan}"));
     for dir in [&calib, &images] {
@@ -115,7 +125,8 @@ pub fn write_scan(sampler: &SceneSampler, rig: RigKind, out: &Path, scan: u32, l
             let _ = writeln!(text, "{}", row.join(" "));
         }
         let pos_file = calib.join(format!("pos_{position:03}.txt"));
-        std::fs::write(&pos_file, text).with_context(|| format!("writing {}", pos_file.display()))?;
+        std::fs::write(&pos_file, text)
+            .with_context(|| format!("writing {}", pos_file.display()))?;
         let png = images.join(light.file_name(position));
         write_png(image, &png)?;
     }
@@ -132,8 +143,18 @@ pub fn write_contact_sheet(
 ) -> anyhow::Result<()> {
     let pairs = pairs.max(1);
     let mut samples = Vec::new();
-    for (family, rig) in [(Family::Object, RigChoice::Dtu49), (Family::Object, RigChoice::Ring), (Family::Object, RigChoice::Cap), (Family::Free, RigChoice::Random)] {
-        let textured = config.clone().with_family(family).with_rig(rig).with_textureless_share(0.0).with_size(ImageSize::new(200, 150));
+    for (family, rig) in [
+        (Family::Object, RigChoice::Dtu49),
+        (Family::Object, RigChoice::Ring),
+        (Family::Object, RigChoice::Cap),
+        (Family::Free, RigChoice::Random),
+    ] {
+        let textured = config
+            .clone()
+            .with_family(family)
+            .with_rig(rig)
+            .with_textureless_share(0.0)
+            .with_size(ImageSize::new(200, 150));
         let sampler = SceneSampler::with_bank(textured.clone(), bank.clone())?;
         samples.extend(sampler.batch(0, pairs.saturating_sub(1).max(1))?);
         if pairs > 1 {
@@ -153,12 +174,16 @@ mod tests {
     #[test]
     fn scans_round_trip_through_the_dtu_reader() {
         let dir = tempfile::tempdir().unwrap();
-        let config = SynthConfig::default().with_size(ImageSize::new(120, 90)).with_procedural_textures(4).with_noise(false);
+        let config = SynthConfig::default()
+            .with_size(ImageSize::new(120, 90))
+            .with_procedural_textures(4)
+            .with_noise(false);
         let sampler = SceneSampler::new(config).unwrap();
         for (rig, n) in [(RigKind::Dtu49, 49), (RigKind::Ring, 49), (RigKind::Free, 49)] {
             let out = dir.path().join(rig.as_str());
             assert_eq!(write_scan(&sampler, rig, &out, 7, Light::Index(3)).unwrap(), n);
-            let loaded = dtu::load_scan(&out.join("Rectified/scan7"), None, Some(Light::Index(3))).unwrap();
+            let loaded =
+                dtu::load_scan(&out.join("Rectified/scan7"), None, Some(Light::Index(3))).unwrap();
             assert_eq!(loaded.views.len(), n);
             let scene = sampler.scan(rig, 7).unwrap();
             for (view, shot) in loaded.views.iter().zip(&scene.shots) {
@@ -168,11 +193,15 @@ mod tests {
                 assert!(dk < 1e-6 * expected.k[(0, 0)], "{rig:?}: K differs by {dk}");
                 assert!(view.camera.pose.rotation.angle_to(&expected.pose.rotation) < 1e-9);
                 let dc = (view.camera.center() - expected.center()).norm();
-                assert!(dc < 1e-6 * expected.center().norm().max(1.0), "{rig:?}: centre differs by {dc}");
+                assert!(
+                    dc < 1e-6 * expected.center().norm().max(1.0),
+                    "{rig:?}: centre differs by {dc}"
+                );
             }
             // The images are the rendered ones.
             let rendered = sampler.render_scan(&scene, 7).unwrap();
-            let first = image::open(out.join("Rectified/scan7/rect_001_3_r5000.png")).unwrap().to_rgb8();
+            let first =
+                image::open(out.join("Rectified/scan7/rect_001_3_r5000.png")).unwrap().to_rgb8();
             assert_eq!(first, rendered[0].0);
         }
     }
@@ -182,7 +211,9 @@ mod tests {
         let demo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/demo_scan");
         let rig = relpose_core::synth::rig::dtu_rig().unwrap();
         for scan in ["scan1", "scan2"] {
-            let loaded = dtu::load_scan(&demo.join("Rectified").join(scan), None, Some(Light::Index(3))).unwrap();
+            let loaded =
+                dtu::load_scan(&demo.join("Rectified").join(scan), None, Some(Light::Index(3)))
+                    .unwrap();
             assert_eq!(loaded.views.len(), 49);
             for (view, cam) in loaded.views.iter().zip(&rig.cameras) {
                 assert_eq!(view.image_size, ImageSize::new(400, 300));

@@ -26,7 +26,10 @@ struct BundleCamera {
 
 /// The bundle file of a folder: `gt_bundle.out`, else `bundle.out`, else `bundle/bundle.out`.
 pub fn find_bundle(dir: &Path) -> Option<PathBuf> {
-    ["gt_bundle.out", "bundle.out", "bundle/bundle.out"].iter().map(|n| dir.join(n)).find(|p| p.is_file())
+    ["gt_bundle.out", "bundle.out", "bundle/bundle.out"]
+        .iter()
+        .map(|n| dir.join(n))
+        .find(|p| p.is_file())
 }
 
 /// Loads a Bundler / 1DSfM folder.
@@ -52,12 +55,16 @@ pub fn load(dir: &Path) -> Result<Scene, DatasetError> {
         .map(|(i, l)| (i + 1, l.trim()))
         .filter(|(_, l)| !l.is_empty() && !l.starts_with('#'));
     let mut next_row = |n: usize, what: &str| -> Result<(usize, Vec<f64>), DatasetError> {
-        let (no, line) = rows
-            .next()
-            .ok_or_else(|| DatasetError::parse(&bundle_path, 0, format!("ends early, expected {what}")))?;
+        let (no, line) = rows.next().ok_or_else(|| {
+            DatasetError::parse(&bundle_path, 0, format!("ends early, expected {what}"))
+        })?;
         let v = parse_numbers(&bundle_path, no, line)?;
         if n != 0 && v.len() != n {
-            return Err(DatasetError::parse(&bundle_path, no, format!("has {} numbers, expected {n} ({what})", v.len())));
+            return Err(DatasetError::parse(
+                &bundle_path,
+                no,
+                format!("has {} numbers, expected {n} ({what})", v.len()),
+            ));
         }
         Ok((no, v))
     };
@@ -67,7 +74,11 @@ pub fn load(dir: &Path) -> Result<Scene, DatasetError> {
         return Err(DatasetError::parse(
             &bundle_path,
             header_line,
-            format!("has {n_cams} cameras but {} lists {} images", list_path.display(), images.len()),
+            format!(
+                "has {n_cams} cameras but {} lists {} images",
+                list_path.display(),
+                images.len()
+            ),
         ));
     }
     let mut cams = Vec::with_capacity(n_cams);
@@ -85,7 +96,10 @@ pub fn load(dir: &Path) -> Result<Scene, DatasetError> {
             let d = Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0));
             let r_b = Matrix3::from_row_slice(&r);
             let t_b = Vector3::new(t[0], t[1], t[2]);
-            Some(Pose::from_rt(&(d * r_b), &(d * t_b)).map_err(|e| DatasetError::camera(&bundle_path, line, e))?)
+            Some(
+                Pose::from_rt(&(d * r_b), &(d * t_b))
+                    .map_err(|e| DatasetError::camera(&bundle_path, line, e))?,
+            )
         };
         cams.push(BundleCamera { focal: fk[0], pose, line });
     }
@@ -97,7 +111,11 @@ pub fn load(dir: &Path) -> Result<Scene, DatasetError> {
         let (no, views) = next_row(0, "a point's view list")?;
         let n = views.first().copied().unwrap_or(0.0) as usize;
         if views.len() != 1 + 4 * n {
-            return Err(DatasetError::parse(&bundle_path, no, format!("view list announces {n} views but has {} numbers", views.len())));
+            return Err(DatasetError::parse(
+                &bundle_path,
+                no,
+                format!("view list announces {n} views but has {} numbers", views.len()),
+            ));
         }
         let xw = Vector3::new(x[0], x[1], x[2]);
         for v in views[1..].chunks(4) {
@@ -108,7 +126,11 @@ pub fn load(dir: &Path) -> Result<Scene, DatasetError> {
                     depths[cam].push(z);
                 }
             } else if cam >= n_cams {
-                return Err(DatasetError::parse(&bundle_path, no, format!("names camera {cam} of {n_cams}")));
+                return Err(DatasetError::parse(
+                    &bundle_path,
+                    no,
+                    format!("names camera {cam} of {n_cams}"),
+                ));
             }
         }
     }
@@ -116,29 +138,40 @@ pub fn load(dir: &Path) -> Result<Scene, DatasetError> {
     for (i, ((list_line, name), cam)) in images.iter().zip(&cams).enumerate() {
         let Some(pose) = cam.pose else { continue };
         if !(cam.focal > 0.0) {
-            return Err(DatasetError::parse(&bundle_path, cam.line, format!("camera {i} has focal {}", cam.focal)));
+            return Err(DatasetError::parse(
+                &bundle_path,
+                cam.line,
+                format!("camera {i} has focal {}", cam.focal),
+            ));
         }
         let image = dir.join(name);
         let image_size = image_size_of(&image).map_err(|e| match e {
             DatasetError::Image { message, .. } => DatasetError::parse(
                 &list_path,
                 *list_line,
-                format!("image {} cannot be read ({message}); Bundler needs it for the principal point", image.display()),
+                format!(
+                    "image {} cannot be read ({message}); Bundler needs it for the principal point",
+                    image.display()
+                ),
             ),
             other => other,
         })?;
         let cx = f64::from(image_size.width) / 2.0 - 0.5;
         let cy = f64::from(image_size.height) / 2.0 - 0.5;
         let k = Matrix3::new(cam.focal, 0.0, cx, 0.0, cam.focal, cy, 0.0, 0.0, 1.0);
-        let camera = Camera::new(k, pose).map_err(|e| DatasetError::camera(&bundle_path, cam.line, e))?;
+        let camera =
+            Camera::new(k, pose).map_err(|e| DatasetError::camera(&bundle_path, cam.line, e))?;
         let depth_range = depth_range_of(&mut depths[i]);
-        let id = Path::new(name).file_stem().map_or_else(|| name.clone(), |s| s.to_string_lossy().into_owned());
+        let id = Path::new(name)
+            .file_stem()
+            .map_or_else(|| name.clone(), |s| s.to_string_lossy().into_owned());
         views.push(View { id, image: Some(image), camera, image_size, depth_range });
     }
     if views.is_empty() {
         return Err(DatasetError::parse(&bundle_path, header_line, "has no reconstructed camera"));
     }
-    let name = dir.file_name().map_or_else(|| "bundler".to_string(), |n| n.to_string_lossy().into_owned());
+    let name =
+        dir.file_name().map_or_else(|| "bundler".to_string(), |n| n.to_string_lossy().into_owned());
     Ok(Scene { name, views })
 }
 
@@ -166,12 +199,29 @@ mod tests {
             .map(|i| {
                 let rot = UnitQuaternion::from_euler_angles(0.05 * i as f64, -0.1 * i as f64, 0.02);
                 let center = Vector3::new(i as f64 * 0.5, 0.1, -5.0);
-                let k = Matrix3::new(f, 0.0, w as f64 / 2.0 - 0.5, 0.0, f, h as f64 / 2.0 - 0.5, 0.0, 0.0, 1.0);
+                let k = Matrix3::new(
+                    f,
+                    0.0,
+                    w as f64 / 2.0 - 0.5,
+                    0.0,
+                    f,
+                    h as f64 / 2.0 - 0.5,
+                    0.0,
+                    0.0,
+                    1.0,
+                );
                 Camera::new(k, Pose::from_center(rot, &center)).unwrap()
             })
             .collect();
-        let points: Vec<Vector3<f64>> =
-            (0..20).map(|i| Vector3::new((i % 5) as f64 * 0.3 - 0.6, (i / 5) as f64 * 0.3 - 0.45, (i % 3) as f64 * 0.2)).collect();
+        let points: Vec<Vector3<f64>> = (0..20)
+            .map(|i| {
+                Vector3::new(
+                    (i % 5) as f64 * 0.3 - 0.6,
+                    (i / 5) as f64 * 0.3 - 0.45,
+                    (i % 3) as f64 * 0.2,
+                )
+            })
+            .collect();
         let d = Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0));
         let mut out = format!("# Bundle file v0.3\n{} {}\n", 4, points.len());
         for (i, c) in cams.iter().enumerate() {
@@ -229,7 +279,12 @@ mod tests {
         let d = tempfile::tempdir().unwrap();
         write_scene(d.path(), 5);
         let msg = load(d.path()).unwrap_err().to_string();
-        assert!(msg.contains("gt_bundle.out:2") && msg.contains("4 cameras") && msg.contains("5 images"), "{msg}");
+        assert!(
+            msg.contains("gt_bundle.out:2")
+                && msg.contains("4 cameras")
+                && msg.contains("5 images"),
+            "{msg}"
+        );
     }
 
     #[test]

@@ -8,7 +8,10 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::Matrix3x4;
 
-use super::{DatasetError, DepthRange, Scene, View, fit_to_image, image_size_of, numbered_lines, parse_numbers, read_text};
+use super::{
+    DatasetError, DepthRange, Scene, View, fit_to_image, image_size_of, numbered_lines,
+    parse_numbers, read_text,
+};
 use crate::camera::{Camera, ImageSize};
 
 /// The image size the DTU calibration is made for.
@@ -63,7 +66,11 @@ pub fn parse_projection(path: &Path, text: &str) -> Result<Matrix3x4<f64>, Datas
     for (line_no, line) in numbered_lines(text) {
         let numbers = parse_numbers(path, line_no, line)?;
         if numbers.len() != 4 {
-            return Err(DatasetError::parse(path, line_no, format!("has {} numbers, expected 4", numbers.len())));
+            return Err(DatasetError::parse(
+                path,
+                line_no,
+                format!("has {} numbers, expected 4", numbers.len()),
+            ));
         }
         values.extend(numbers);
         last_line = line_no;
@@ -90,17 +97,20 @@ macro_rules! bundled {
 
 /// The DTU robot's 64 calibration files (`cal18`), shipped with relpose.
 const BUNDLED: [&str; 64] = bundled!(
-    "001", "002", "003", "004", "005", "006", "007", "008", "009", "010", "011", "012", "013", "014", "015", "016",
-    "017", "018", "019", "020", "021", "022", "023", "024", "025", "026", "027", "028", "029", "030", "031", "032",
-    "033", "034", "035", "036", "037", "038", "039", "040", "041", "042", "043", "044", "045", "046", "047", "048",
-    "049", "050", "051", "052", "053", "054", "055", "056", "057", "058", "059", "060", "061", "062", "063", "064"
+    "001", "002", "003", "004", "005", "006", "007", "008", "009", "010", "011", "012", "013",
+    "014", "015", "016", "017", "018", "019", "020", "021", "022", "023", "024", "025", "026",
+    "027", "028", "029", "030", "031", "032", "033", "034", "035", "036", "037", "038", "039",
+    "040", "041", "042", "043", "044", "045", "046", "047", "048", "049", "050", "051", "052",
+    "053", "054", "055", "056", "057", "058", "059", "060", "061", "062", "063", "064"
 );
 
 /// The real DTU rig (positions `1..=positions`, at most 64) from the calibration shipped
 /// with relpose, for 1600x1200 images.
 pub fn bundled_rig(positions: usize) -> Result<Scene, DatasetError> {
     if positions == 0 || positions > BUNDLED.len() {
-        return Err(DatasetError::Missing { message: format!("the DTU rig has 1 to 64 positions, not {positions}") });
+        return Err(DatasetError::Missing {
+            message: format!("the DTU rig has 1 to 64 positions, not {positions}"),
+        });
     }
     let views = BUNDLED[..positions]
         .iter()
@@ -111,7 +121,8 @@ pub fn bundled_rig(positions: usize) -> Result<Scene, DatasetError> {
             Ok(View {
                 id: format!("{:03}", i + 1),
                 image: None,
-                camera: Camera::from_projection(&p).map_err(|e| DatasetError::camera(&label, 1, e))?,
+                camera: Camera::from_projection(&p)
+                    .map_err(|e| DatasetError::camera(&label, 1, e))?,
                 image_size: CALIBRATION_SIZE,
                 depth_range: Some(DEPTH_RANGE),
             })
@@ -128,7 +139,9 @@ pub fn position_file(calibration_dir: &Path, position: usize) -> PathBuf {
 /// Loads the rig alone (no images): positions `1..=positions` from a `cal18` folder.
 pub fn load_rig(calibration_dir: &Path, positions: usize) -> Result<Scene, DatasetError> {
     if positions == 0 {
-        return Err(DatasetError::Missing { message: "the rig needs at least one position".into() });
+        return Err(DatasetError::Missing {
+            message: "the rig needs at least one position".into(),
+        });
     }
     let views = (1..=positions)
         .map(|pos| {
@@ -177,9 +190,14 @@ pub fn default_calibration_dir(scan_dir: &Path) -> PathBuf {
 ///
 /// The calibration is `calibration_dir` or, by default, two levels up. Cameras are rescaled
 /// when an image is not 1600x1200.
-pub fn load_scan(scan_dir: &Path, calibration_dir: Option<&Path>, light: Option<Light>) -> Result<Scene, DatasetError> {
+pub fn load_scan(
+    scan_dir: &Path,
+    calibration_dir: Option<&Path>,
+    light: Option<Light>,
+) -> Result<Scene, DatasetError> {
     let light = light.or_else(|| detect_light(scan_dir)).unwrap_or_default();
-    let calib = calibration_dir.map_or_else(|| default_calibration_dir(scan_dir), Path::to_path_buf);
+    let calib =
+        calibration_dir.map_or_else(|| default_calibration_dir(scan_dir), Path::to_path_buf);
     if !calib.is_dir() {
         return Err(DatasetError::Missing {
             message: format!(
@@ -195,7 +213,8 @@ pub fn load_scan(scan_dir: &Path, calibration_dir: Option<&Path>, light: Option<
             continue;
         }
         let size = image_size_of(&image)?;
-        let camera = fit_to_image(read_camera(&position_file(&calib, pos))?, CALIBRATION_SIZE, size);
+        let camera =
+            fit_to_image(read_camera(&position_file(&calib, pos))?, CALIBRATION_SIZE, size);
         views.push(View {
             id: format!("{pos:03}"),
             image: Some(image),
@@ -206,22 +225,28 @@ pub fn load_scan(scan_dir: &Path, calibration_dir: Option<&Path>, light: Option<
     }
     if views.is_empty() {
         return Err(DatasetError::Missing {
-            message: format!("{} has no DTU images named like {}", scan_dir.display(), light.file_name(1)),
+            message: format!(
+                "{} has no DTU images named like {}",
+                scan_dir.display(),
+                light.file_name(1)
+            ),
         });
     }
-    let name = scan_dir.file_name().map_or_else(|| "dtu".to_string(), |n| n.to_string_lossy().into_owned());
+    let name = scan_dir
+        .file_name()
+        .map_or_else(|| "dtu".to_string(), |n| n.to_string_lossy().into_owned());
     Ok(Scene { name, views })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::datasets::test_util::shared_data;
+    use crate::datasets::test_util::test_data;
     use approx::assert_relative_eq;
 
     #[test]
     fn pos_001_decomposes_to_known_intrinsics() {
-        let cam = read_camera(&shared_data().join("dtu_calibration/cal18/pos_001.txt")).unwrap();
+        let cam = read_camera(&test_data().join("dtu_calibration/cal18/pos_001.txt")).unwrap();
         assert_relative_eq!(cam.k[(0, 0)], 2892.33, epsilon = 0.01);
         assert_relative_eq!(cam.k[(1, 1)], 2883.18, epsilon = 0.01);
         assert_relative_eq!(cam.k[(0, 2)], 823.205, epsilon = 0.001);
@@ -233,11 +258,11 @@ mod tests {
 
     #[test]
     fn rig_has_64_positions_about_120_mm_apart() {
-        let rig = load_rig(&shared_data().join("dtu_calibration/cal18"), 64).unwrap();
+        let rig = load_rig(&test_data().join("dtu_calibration/cal18"), 64).unwrap();
         assert_eq!(rig.views.len(), 64);
         let d = (rig.views[0].camera.center() - rig.views[1].camera.center()).norm();
         assert!((80.0..160.0).contains(&d), "neighbour distance {d}");
-        assert!(load_rig(&shared_data().join("dtu_calibration/cal18"), 65).is_err());
+        assert!(load_rig(&test_data().join("dtu_calibration/cal18"), 65).is_err());
     }
 
     #[test]
@@ -262,17 +287,22 @@ mod tests {
     #[test]
     fn empty_scan_folder_is_an_error() {
         let dir = tempfile::tempdir().unwrap();
-        let msg = load_scan(dir.path(), Some(&shared_data().join("dtu_calibration/cal18")), None)
+        let msg = load_scan(dir.path(), Some(&test_data().join("dtu_calibration/cal18")), None)
             .unwrap_err()
             .to_string();
         assert!(msg.contains("no DTU images"), "{msg}");
-        assert!(load_scan(dir.path(), None, Some(Light::Max)).unwrap_err().to_string().contains("--calib"));
+        assert!(
+            load_scan(dir.path(), None, Some(Light::Max))
+                .unwrap_err()
+                .to_string()
+                .contains("--calib")
+        );
     }
 
     #[test]
     fn bundled_rig_equals_the_shared_calibration() {
         let shipped = bundled_rig(64).unwrap();
-        let read = load_rig(&shared_data().join("dtu_calibration/cal18"), 64).unwrap();
+        let read = load_rig(&test_data().join("dtu_calibration/cal18"), 64).unwrap();
         assert_eq!(shipped.views, read.views);
         assert!(bundled_rig(65).is_err() && bundled_rig(0).is_err());
     }

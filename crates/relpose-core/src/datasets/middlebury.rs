@@ -28,12 +28,12 @@ pub fn find_par_file(dir: &Path) -> Option<PathBuf> {
 pub fn load(par_file: &Path) -> Result<Scene, DatasetError> {
     let text = read_text(par_file)?;
     let mut lines = numbered_lines(&text);
-    let (first_no, first) = lines
-        .next()
-        .ok_or_else(|| DatasetError::parse(par_file, 0, "is empty, expected the number of images on line 1"))?;
-    let count: usize = first
-        .parse()
-        .map_err(|_| DatasetError::parse(par_file, first_no, format!("'{first}' is not an image count")))?;
+    let (first_no, first) = lines.next().ok_or_else(|| {
+        DatasetError::parse(par_file, 0, "is empty, expected the number of images on line 1")
+    })?;
+    let count: usize = first.parse().map_err(|_| {
+        DatasetError::parse(par_file, first_no, format!("'{first}' is not an image count"))
+    })?;
     let dir = par_file.parent().unwrap_or(Path::new("."));
     let mut views = Vec::with_capacity(count);
     for (line_no, line) in lines {
@@ -52,13 +52,16 @@ pub fn load(par_file: &Path) -> Result<Scene, DatasetError> {
         let r = Matrix3::from_row_slice(&v[9..18]);
         let t = Vector3::new(v[18], v[19], v[20]);
         let pose = Pose::from_rt(&r, &t).map_err(|e| DatasetError::camera(par_file, line_no, e))?;
-        let camera = Camera::new(k, pose).map_err(|e| DatasetError::camera(par_file, line_no, e))?;
+        let camera =
+            Camera::new(k, pose).map_err(|e| DatasetError::camera(par_file, line_no, e))?;
         let image = [dir.join(name), dir.join("images").join(name)]
             .into_iter()
             .find(|p| p.is_file())
             .unwrap_or_else(|| dir.join(name));
         let image_size = image_size_of(&image)?;
-        let id = Path::new(name).file_stem().map_or_else(|| name.to_string(), |s| s.to_string_lossy().into_owned());
+        let id = Path::new(name)
+            .file_stem()
+            .map_or_else(|| name.to_string(), |s| s.to_string_lossy().into_owned());
         views.push(View { id, image: Some(image), camera, image_size, depth_range: None });
     }
     if views.len() != count {
@@ -77,11 +80,11 @@ pub fn load(par_file: &Path) -> Result<Scene, DatasetError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::datasets::test_util::shared_data;
+    use crate::datasets::test_util::test_data;
 
     #[test]
     fn dino_ring_loads() {
-        let scene = load(&shared_data().join("dino_sparse_ring/dinoSR_par.txt")).unwrap();
+        let scene = load(&test_data().join("dino_sparse_ring/dinoSR_par.txt")).unwrap();
         assert_eq!(scene.views.len(), 16);
         assert_eq!(scene.name, "dinoSR");
         assert_eq!(scene.views[0].image_size, crate::ImageSize::new(640, 480));
@@ -91,9 +94,10 @@ mod tests {
     #[test]
     fn scan24_cameras_match_the_dtu_rig() {
         // Image k of the 384x384 copy is DTU position k+1, cropped and resized.
-        let scene = load(&shared_data().join("dtu_scan24_384/scan24_par.txt")).unwrap();
+        let scene = load(&test_data().join("dtu_scan24_384/scan24_par.txt")).unwrap();
         assert_eq!(scene.views.len(), 49);
-        let rig = crate::datasets::dtu::load_rig(&shared_data().join("dtu_calibration/cal18"), 49).unwrap();
+        let rig =
+            crate::datasets::dtu::load_rig(&test_data().join("dtu_calibration/cal18"), 49).unwrap();
         for (a, b) in scene.views.iter().zip(&rig.views) {
             let d = (a.camera.center() - b.camera.center()).norm();
             assert!(d < 1e-3 * b.camera.center().norm().max(1.0), "centre differs by {d}");

@@ -121,12 +121,16 @@ pub(crate) fn read_text(path: &Path) -> Result<String, DatasetError> {
 }
 
 /// Parses whitespace-separated numbers of one line; errors name the token.
-pub(crate) fn parse_numbers(path: &Path, line_no: usize, line: &str) -> Result<Vec<f64>, DatasetError> {
+pub(crate) fn parse_numbers(
+    path: &Path,
+    line_no: usize,
+    line: &str,
+) -> Result<Vec<f64>, DatasetError> {
     line.split_whitespace()
         .map(|tok| {
-            let v: f64 = tok
-                .parse()
-                .map_err(|_| DatasetError::parse(path, line_no, format!("'{tok}' is not a number")))?;
+            let v: f64 = tok.parse().map_err(|_| {
+                DatasetError::parse(path, line_no, format!("'{tok}' is not a number"))
+            })?;
             if v.is_finite() {
                 Ok(v)
             } else {
@@ -171,7 +175,9 @@ pub fn detect(path: &Path) -> Result<Layout, DatasetError> {
         });
     }
     if !path.is_dir() {
-        return Err(DatasetError::Missing { message: format!("{} does not exist", path.display()) });
+        return Err(DatasetError::Missing {
+            message: format!("{} does not exist", path.display()),
+        });
     }
     if path.join("cams").is_dir() {
         return Ok(Layout::MvsNet);
@@ -208,10 +214,11 @@ pub fn load(path: &Path) -> Result<Scene, DatasetError> {
 pub(crate) mod test_util {
     use std::path::PathBuf;
 
-    /// `../shared/data` beside the repository (the real data the tests run on).
-    pub fn shared_data() -> PathBuf {
-        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data");
-        assert!(p.is_dir(), "the real test data is missing: expected {}", p.display());
+    /// The real data the tests run on: copies of the small real sets (DTU calibration, the
+    /// dino sparse ring, DTU scan 24 at 384x384) in the repository's `tests/fixtures/data`.
+    pub fn test_data() -> PathBuf {
+        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/data");
+        assert!(p.is_dir(), "the test fixtures are missing: expected {}", p.display());
         p
     }
 }

@@ -9,7 +9,9 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3, Matrix4};
 
-use super::{DatasetError, DepthRange, Scene, View, image_size_of, numbered_lines, parse_numbers, read_text};
+use super::{
+    DatasetError, DepthRange, Scene, View, image_size_of, numbered_lines, parse_numbers, read_text,
+};
 use crate::camera::Camera;
 use crate::pose::Pose;
 
@@ -29,12 +31,16 @@ pub fn read_cam(path: &Path) -> Result<(Camera, Option<DepthRange>), DatasetErro
     let rows = |start: usize, n: usize, width: usize| -> Result<Vec<f64>, DatasetError> {
         let mut out = Vec::with_capacity(n * width);
         for i in 0..n {
-            let (no, line) = *lines
-                .get(start + i)
-                .ok_or_else(|| DatasetError::parse(path, lines.last().map_or(0, |l| l.0), "ends too early"))?;
+            let (no, line) = *lines.get(start + i).ok_or_else(|| {
+                DatasetError::parse(path, lines.last().map_or(0, |l| l.0), "ends too early")
+            })?;
             let v = parse_numbers(path, no, line)?;
             if v.len() != width {
-                return Err(DatasetError::parse(path, no, format!("has {} numbers, expected {width}", v.len())));
+                return Err(DatasetError::parse(
+                    path,
+                    no,
+                    format!("has {} numbers, expected {width}", v.len()),
+                ));
             }
             out.extend(v);
         }
@@ -53,8 +59,12 @@ pub fn read_cam(path: &Path) -> Result<(Camera, Option<DepthRange>), DatasetErro
             let v = parse_numbers(path, no, line)?;
             let range = match v.as_slice() {
                 [min, b] if b > min => DepthRange { near: *min, far: *b },
-                [min, interval] => DepthRange { near: *min, far: min + interval * (DEFAULT_DEPTH_PLANES - 1.0) },
-                [min, interval, num] => DepthRange { near: *min, far: min + interval * (num - 1.0) },
+                [min, interval] => {
+                    DepthRange { near: *min, far: min + interval * (DEFAULT_DEPTH_PLANES - 1.0) }
+                }
+                [min, interval, num] => {
+                    DepthRange { near: *min, far: min + interval * (num - 1.0) }
+                }
                 [min, _, _, max] => DepthRange { near: *min, far: *max },
                 _ => {
                     return Err(DatasetError::parse(
@@ -65,7 +75,11 @@ pub fn read_cam(path: &Path) -> Result<(Camera, Option<DepthRange>), DatasetErro
                 }
             };
             if !(range.near > 0.0 && range.far > range.near) {
-                return Err(DatasetError::parse(path, no, format!("depth range {:?} is empty or not positive", range)));
+                return Err(DatasetError::parse(
+                    path,
+                    no,
+                    format!("depth range {:?} is empty or not positive", range),
+                ));
             }
             Some(range)
         }
@@ -89,21 +103,34 @@ pub fn read_pair_file(path: &Path) -> Result<Vec<PairFileEntry>, DatasetError> {
     let text = read_text(path)?;
     let mut lines = numbered_lines(&text);
     let (no, first) = lines.next().ok_or_else(|| DatasetError::parse(path, 0, "is empty"))?;
-    let count: usize = first.parse().map_err(|_| DatasetError::parse(path, no, format!("'{first}' is not a count")))?;
+    let count: usize = first
+        .parse()
+        .map_err(|_| DatasetError::parse(path, no, format!("'{first}' is not a count")))?;
     let mut out = Vec::with_capacity(count);
     while let Some((no, ref_line)) = lines.next() {
-        let reference: usize =
-            ref_line.parse().map_err(|_| DatasetError::parse(path, no, format!("'{ref_line}' is not a view id")))?;
-        let (no, line) = lines.next().ok_or_else(|| DatasetError::parse(path, no, "ends before the neighbour list"))?;
+        let reference: usize = ref_line
+            .parse()
+            .map_err(|_| DatasetError::parse(path, no, format!("'{ref_line}' is not a view id")))?;
+        let (no, line) = lines
+            .next()
+            .ok_or_else(|| DatasetError::parse(path, no, "ends before the neighbour list"))?;
         let v = parse_numbers(path, no, line)?;
         let n = v.first().copied().unwrap_or(0.0) as usize;
         if v.len() != 1 + 2 * n {
-            return Err(DatasetError::parse(path, no, format!("announces {n} neighbours but has {} numbers", v.len())));
+            return Err(DatasetError::parse(
+                path,
+                no,
+                format!("announces {n} neighbours but has {} numbers", v.len()),
+            ));
         }
         out.push((reference, v[1..].chunks(2).map(|c| (c[0] as usize, c[1])).collect()));
     }
     if out.len() != count {
-        return Err(DatasetError::parse(path, 1, format!("announces {count} views but lists {}", out.len())));
+        return Err(DatasetError::parse(
+            path,
+            1,
+            format!("announces {count} views but lists {}", out.len()),
+        ));
     }
     Ok(out)
 }
@@ -119,14 +146,22 @@ pub fn load(dir: &Path) -> Result<Scene, DatasetError> {
         .collect();
     files.sort();
     if files.is_empty() {
-        return Err(DatasetError::Missing { message: format!("{} has no *_cam.txt files", cams.display()) });
+        return Err(DatasetError::Missing {
+            message: format!("{} has no *_cam.txt files", cams.display()),
+        });
     }
     let mut views = Vec::with_capacity(files.len());
     for f in files {
-        let id = f.file_name().map_or_else(String::new, |n| n.to_string_lossy().trim_end_matches("_cam.txt").to_string());
+        let id = f.file_name().map_or_else(String::new, |n| {
+            n.to_string_lossy().trim_end_matches("_cam.txt").to_string()
+        });
         let (camera, depth_range) = read_cam(&f)?;
         let image = image_for(dir, &id).ok_or_else(|| DatasetError::Missing {
-            message: format!("no image for camera {} in {}", f.display(), dir.join("images").display()),
+            message: format!(
+                "no image for camera {} in {}",
+                f.display(),
+                dir.join("images").display()
+            ),
         })?;
         let image_size = image_size_of(&image)?;
         views.push(View { id, image: Some(image), camera, image_size, depth_range });
@@ -135,12 +170,20 @@ pub fn load(dir: &Path) -> Result<Scene, DatasetError> {
     if pair_file.is_file() {
         // Validate it: a broken pair.txt is reported, not ignored.
         for (reference, neighbours) in read_pair_file(&pair_file)? {
-            if let Some(bad) = std::iter::once(reference).chain(neighbours.iter().map(|n| n.0)).find(|&i| i >= views.len()) {
-                return Err(DatasetError::parse(&pair_file, 0, format!("names view {bad}, but there are {} cameras", views.len())));
+            if let Some(bad) = std::iter::once(reference)
+                .chain(neighbours.iter().map(|n| n.0))
+                .find(|&i| i >= views.len())
+            {
+                return Err(DatasetError::parse(
+                    &pair_file,
+                    0,
+                    format!("names view {bad}, but there are {} cameras", views.len()),
+                ));
             }
         }
     }
-    let name = dir.file_name().map_or_else(|| "mvsnet".to_string(), |n| n.to_string_lossy().into_owned());
+    let name =
+        dir.file_name().map_or_else(|| "mvsnet".to_string(), |n| n.to_string_lossy().into_owned());
     Ok(Scene { name, views })
 }
 
@@ -172,7 +215,10 @@ mod tests {
         std::fs::write(d.path().join("pair.txt"), "2\n0\n1 1 10.0\n1\n1 0 10.0\n").unwrap();
         let scene = load(d.path()).unwrap();
         assert_eq!(scene.views.len(), 2);
-        assert_eq!(scene.views[0].depth_range, Some(DepthRange { near: 425.0, far: 425.0 + 2.5 * 191.0 }));
+        assert_eq!(
+            scene.views[0].depth_range,
+            Some(DepthRange { near: 425.0, far: 425.0 + 2.5 * 191.0 })
+        );
         assert_eq!(scene.views[1].depth_range, Some(DepthRange { near: 1.0, far: 3.0 }));
         assert_eq!(scene.views[0].image_size, crate::ImageSize::new(64, 48));
         std::fs::write(d.path().join("pair.txt"), "2\n0\n1 5 10.0\n1\n1 0 10.0\n").unwrap();
@@ -185,7 +231,11 @@ mod tests {
     fn bad_camera_files_are_reported() {
         let d = tempfile::tempdir().unwrap();
         let p = d.path().join("x_cam.txt");
-        std::fs::write(&p, "extrinsic\n1 0 0 0\n0 1 0\n0 0 1 0\n0 0 0 1\nintrinsic\n1 0 0\n0 1 0\n0 0 1\n").unwrap();
+        std::fs::write(
+            &p,
+            "extrinsic\n1 0 0 0\n0 1 0\n0 0 1 0\n0 0 0 1\nintrinsic\n1 0 0\n0 1 0\n0 0 1\n",
+        )
+        .unwrap();
         let msg = read_cam(&p).unwrap_err().to_string();
         assert!(msg.contains("x_cam.txt:3") && msg.contains("3 numbers, expected 4"), "{msg}");
         std::fs::write(&p, "intrinsic\n1 0 0\n0 1 0\n0 0 1\n").unwrap();

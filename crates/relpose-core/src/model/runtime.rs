@@ -44,12 +44,16 @@ pub(crate) fn runtime(explicit: Option<&Path>) -> Result<&'static Runtime, Model
     for path in &candidates {
         match ort::init_from(path) {
             Ok(builder) => {
-                let environment = builder.with_name("relpose").with_telemetry(false).build().map_err(|source| {
-                    ModelError::Runtime {
-                        context: format!("creating the ONNX Runtime environment from {}", path.display()),
-                        source,
-                    }
-                })?;
+                let environment =
+                    builder.with_name("relpose").with_telemetry(false).build().map_err(
+                        |source| ModelError::Runtime {
+                            context: format!(
+                                "creating the ONNX Runtime environment from {}",
+                                path.display()
+                            ),
+                            source,
+                        },
+                    )?;
                 return Ok(RUNTIME.get_or_init(|| Runtime { environment, library: path.clone() }));
             }
             Err(source) => {
@@ -62,7 +66,10 @@ pub(crate) fn runtime(explicit: Option<&Path>) -> Result<&'static Runtime, Model
             }
         }
     }
-    Err(ModelError::RuntimeNotFound { tried: candidates, last_error: last_error.map(|e| e.to_string()) })
+    Err(ModelError::RuntimeNotFound {
+        tried: candidates,
+        last_error: last_error.map(|e| e.to_string()),
+    })
 }
 
 /// The library files to try, in order.
@@ -83,7 +90,11 @@ fn candidates(explicit: Option<&Path>) -> Result<Vec<PathBuf>, ModelError> {
         }
     }
     // Last: the bare name, found through LD_LIBRARY_PATH and the loader's cache.
-    out.push(PathBuf::from(format!("{}onnxruntime{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX)));
+    out.push(PathBuf::from(format!(
+        "{}onnxruntime{}",
+        std::env::consts::DLL_PREFIX,
+        std::env::consts::DLL_SUFFIX
+    )));
     Ok(out)
 }
 
@@ -99,7 +110,8 @@ const SYSTEM_DIRS: &[&str] = &[
 /// A path given explicitly: the file itself, or the library inside a folder.
 fn resolve_given(path: &Path, what: &'static str) -> Result<PathBuf, ModelError> {
     if path.is_dir() {
-        return library_in(path).ok_or_else(|| ModelError::RuntimeMissingAt { path: path.to_path_buf(), what });
+        return library_in(path)
+            .ok_or_else(|| ModelError::RuntimeMissingAt { path: path.to_path_buf(), what });
     }
     if path.exists() {
         Ok(path.to_path_buf())
@@ -119,7 +131,9 @@ pub(crate) fn library_in(dir: &Path) -> Option<PathBuf> {
         .filter(|p| {
             p.file_name().and_then(|n| n.to_str()).is_some_and(|name| {
                 let rest = name.strip_prefix(&prefix);
-                rest.is_some_and(|r| r.starts_with(suffix) || (r.starts_with('.') && r.ends_with(suffix)))
+                rest.is_some_and(|r| {
+                    r.starts_with(suffix) || (r.starts_with('.') && r.ends_with(suffix))
+                })
             })
         })
         .filter(|p| p.is_file())
@@ -139,7 +153,11 @@ fn python_package_library() -> Option<PathBuf> {
     // from (a development checkout keeps its `.venv` there while the binary sits in a shared
     // target folder).
     let built_from = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let starts = [std::env::current_exe().ok(), std::env::current_dir().ok(), built_from.canonicalize().ok()];
+    let starts = [
+        std::env::current_exe().ok(),
+        std::env::current_dir().ok(),
+        built_from.canonicalize().ok(),
+    ];
     for start in starts.iter().flatten() {
         for dir in start.ancestors() {
             let venv = dir.join(".venv");
@@ -250,13 +268,22 @@ mod tests {
         std::fs::create_dir_all(other.join("onnxruntime/capi")).unwrap();
         std::fs::create_dir_all(&site).unwrap();
         std::fs::write(other.join("onnxruntime/capi/libonnxruntime.so.1.31.1"), b"").unwrap();
-        std::fs::write(site.join("extra.pth"), format!("# comment\nimport sys\n{}\n", other.display())).unwrap();
-        assert_eq!(package_library_in_site(&site).unwrap(), other.join("onnxruntime/capi/libonnxruntime.so.1.31.1"));
+        std::fs::write(
+            site.join("extra.pth"),
+            format!("# comment\nimport sys\n{}\n", other.display()),
+        )
+        .unwrap();
+        assert_eq!(
+            package_library_in_site(&site).unwrap(),
+            other.join("onnxruntime/capi/libonnxruntime.so.1.31.1")
+        );
     }
 
     #[test]
     fn explicit_missing_path_is_an_error() {
-        let err = resolve_given(Path::new("/nonexistent/libonnxruntime.so"), "the given runtime path").unwrap_err();
+        let err =
+            resolve_given(Path::new("/nonexistent/libonnxruntime.so"), "the given runtime path")
+                .unwrap_err();
         assert!(err.to_string().contains("pip install onnxruntime"), "{err}");
     }
 }

@@ -9,7 +9,11 @@ fn fixtures() -> PathBuf {
 }
 
 fn tiny() -> Model {
-    Model::load(&fixtures().join("tiny_model"), &ModelOptions::default().with_threads(1).with_batch_size(3)).unwrap()
+    Model::load(
+        &fixtures().join("tiny_model"),
+        &ModelOptions::default().with_threads(1).with_batch_size(3),
+    )
+    .unwrap()
 }
 
 /// Non-square images with different content.
@@ -18,7 +22,11 @@ fn images(dir: &Path, n: usize) -> Vec<PathBuf> {
         .map(|k| {
             let (w, h) = (90 + 13 * k as u32, 50 + 7 * k as u32);
             let img = RgbImage::from_fn(w, h, |x, y| {
-                Rgb([((x * (k as u32 + 3)) % 256) as u8, ((y * 5 + k as u32 * 40) % 256) as u8, ((x + y) % 256) as u8])
+                Rgb([
+                    ((x * (k as u32 + 3)) % 256) as u8,
+                    ((y * 5 + k as u32 * 40) % 256) as u8,
+                    ((x + y) % 256) as u8,
+                ])
             });
             let path = dir.join(format!("img{k}.png"));
             img.save(&path).unwrap();
@@ -100,7 +108,8 @@ fn batched_encoding_matches_single() {
     let m = tiny();
     let dir = tempfile::tempdir().unwrap();
     let paths = images(dir.path(), 3);
-    let prepared: Vec<ChwImage> = paths.iter().map(|p| m.prepare(&preprocess::load_rgb(p).unwrap()).unwrap()).collect();
+    let prepared: Vec<ChwImage> =
+        paths.iter().map(|p| m.prepare(&preprocess::load_rgb(p).unwrap()).unwrap()).collect();
     let batch = m.encode(&prepared.iter().collect::<Vec<_>>()).unwrap();
     for (p, e) in prepared.iter().zip(&batch) {
         let single = m.encode(&[p]).unwrap();
@@ -144,7 +153,10 @@ fn wrong_sized_input_is_rejected() {
     let chw = preprocess::prepare(&RgbImage::new(10, 10), &InputPolicy::squash(32, 32)).unwrap();
     assert!(matches!(m.encode(&[&chw]), Err(ModelError::InputSize { .. })));
     let short = Embedding(vec![0.0; 5]);
-    assert!(matches!(m.head(&[(&short, &short)]), Err(ModelError::EmbeddingSize { expected: 16, got: 5 })));
+    assert!(matches!(
+        m.head(&[(&short, &short)]),
+        Err(ModelError::EmbeddingSize { expected: 16, got: 5 })
+    ));
 }
 
 #[test]

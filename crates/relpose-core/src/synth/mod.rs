@@ -122,7 +122,11 @@ impl std::str::FromStr for Family {
             "object" => Ok(Self::Object),
             "free" => Ok(Self::Free),
             "mixed" => Ok(Self::Mixed),
-            _ => Err(SynthError::UnknownName { what: "family", name: s.into(), expected: "object, free, mixed" }),
+            _ => Err(SynthError::UnknownName {
+                what: "family",
+                name: s.into(),
+                expected: "object, free, mixed",
+            }),
         }
     }
 }
@@ -152,7 +156,11 @@ impl std::str::FromStr for RigChoice {
             "ring" => Ok(Self::Ring),
             "cap" => Ok(Self::Cap),
             "random" => Ok(Self::Random),
-            _ => Err(SynthError::UnknownName { what: "rig", name: s.into(), expected: "dtu49, dtu64, ring, cap, random" }),
+            _ => Err(SynthError::UnknownName {
+                what: "rig",
+                name: s.into(),
+                expected: "dtu49, dtu64, ring, cap, random",
+            }),
         }
     }
 }
@@ -199,7 +207,11 @@ impl std::str::FromStr for RigKind {
             "ring" => Ok(Self::Ring),
             "cap" => Ok(Self::Cap),
             "free" => Ok(Self::Free),
-            _ => Err(SynthError::UnknownName { what: "rig", name: s.into(), expected: "dtu49, dtu64, ring, cap, free" }),
+            _ => Err(SynthError::UnknownName {
+                what: "rig",
+                name: s.into(),
+                expected: "dtu49, dtu64, ring, cap, free",
+            }),
         }
     }
 }
@@ -304,19 +316,39 @@ impl SynthConfig {
     /// Checks every value.
     pub fn validate(&self) -> Result<(), SynthError> {
         if self.size.width == 0 || self.size.height == 0 {
-            return Err(SynthError::Config { name: "size", value: self.size.to_string(), reason: "width and height must be positive" });
+            return Err(SynthError::Config {
+                name: "size",
+                value: self.size.to_string(),
+                reason: "width and height must be positive",
+            });
         }
         if !(0.0..=1.0).contains(&self.textureless_share) {
-            return Err(SynthError::Config { name: "textureless_share", value: self.textureless_share.to_string(), reason: "must be in [0, 1]" });
+            return Err(SynthError::Config {
+                name: "textureless_share",
+                value: self.textureless_share.to_string(),
+                reason: "must be in [0, 1]",
+            });
         }
         if !(0.0..=1.0).contains(&self.photo_share) {
-            return Err(SynthError::Config { name: "photo_share", value: self.photo_share.to_string(), reason: "must be in [0, 1]" });
+            return Err(SynthError::Config {
+                name: "photo_share",
+                value: self.photo_share.to_string(),
+                reason: "must be in [0, 1]",
+            });
         }
         if !(1..=8).contains(&self.supersample) {
-            return Err(SynthError::Config { name: "supersample", value: self.supersample.to_string(), reason: "must be 1-8" });
+            return Err(SynthError::Config {
+                name: "supersample",
+                value: self.supersample.to_string(),
+                reason: "must be 1-8",
+            });
         }
         if self.procedural_textures == 0 && self.textures_dir.is_none() {
-            return Err(SynthError::Config { name: "procedural_textures", value: "0".into(), reason: "needs at least one texture when no textures_dir is given" });
+            return Err(SynthError::Config {
+                name: "procedural_textures",
+                value: "0".into(),
+                reason: "needs at least one texture when no textures_dir is given",
+            });
         }
         Ok(())
     }
@@ -391,7 +423,11 @@ impl SceneSampler {
     /// A sampler; builds the texture bank (procedural textures and the folder's photos).
     pub fn new(config: SynthConfig) -> Result<Self, SynthError> {
         config.validate()?;
-        let bank = TextureBank::new(config.bank_seed, config.procedural_textures, config.textures_dir.as_deref())?;
+        let bank = TextureBank::new(
+            config.bank_seed,
+            config.procedural_textures,
+            config.textures_dir.as_deref(),
+        )?;
         Ok(Self { config, bank: Arc::new(bank) })
     }
 
@@ -400,7 +436,11 @@ impl SceneSampler {
     pub fn with_bank(config: SynthConfig, bank: Arc<TextureBank>) -> Result<Self, SynthError> {
         config.validate()?;
         if bank.textures.is_empty() {
-            return Err(SynthError::Config { name: "bank", value: "0 textures".into(), reason: "needs at least one texture" });
+            return Err(SynthError::Config {
+                name: "bank",
+                value: "0 textures".into(),
+                reason: "needs at least one texture",
+            });
         }
         Ok(Self { config, bank })
     }
@@ -448,16 +488,34 @@ impl SceneSampler {
     /// the ring has `views` cameras around the full circle).
     fn build(&self, rng: &mut Rng, rig: RigKind, views: usize) -> Result<SynthScene, SynthError> {
         let textured = !rng.chance(self.config.textureless_share);
-        let single_albedo = (!textured && rng.chance(0.5)).then(|| [0, 1, 2].map(|_| rng.range(0.35, 0.85) as f32));
-        let look = Appearance { bank: &self.bank, textured, photo_share: self.config.photo_share, single_albedo };
+        let single_albedo =
+            (!textured && rng.chance(0.5)).then(|| [0, 1, 2].map(|_| rng.range(0.35, 0.85) as f32));
+        let look = Appearance {
+            bank: &self.bank,
+            textured,
+            photo_share: self.config.photo_share,
+            single_albedo,
+        };
         let (world, shots, target) = match rig {
             RigKind::Dtu49 | RigKind::Dtu64 => {
                 let dtu = rig::dtu_rig()?;
                 let n = if rig == RigKind::Dtu49 { 49 } else { 64 };
                 let radius = rng.range(90.0, 150.0);
                 let target = dtu.target + rng.unit_vector() * (radius * 0.1);
-                let world = world::object_world(rng, &look, &target, &dtu.up, &dtu.towards_cameras, radius, true, 1e-3);
-                let shots = dtu.cameras[..n].iter().map(|&camera| Shot { camera, size: crate::datasets::dtu::CALIBRATION_SIZE }).collect();
+                let world = world::object_world(
+                    rng,
+                    &look,
+                    &target,
+                    &dtu.up,
+                    &dtu.towards_cameras,
+                    radius,
+                    true,
+                    1e-3,
+                );
+                let shots = dtu.cameras[..n]
+                    .iter()
+                    .map(|&camera| Shot { camera, size: crate::datasets::dtu::CALIBRATION_SIZE })
+                    .collect();
                 (world, shots, target)
             }
             RigKind::Ring => {
@@ -465,7 +523,8 @@ impl SceneSampler {
                 let target = Vector3::zeros();
                 let radius = rng.range(60.0, 150.0);
                 let towards = Vector3::new(1.0, 0.0, 0.5).normalize();
-                let world = world::object_world(rng, &look, &target, &up, &towards, radius, false, 1e-3);
+                let world =
+                    world::object_world(rng, &look, &target, &up, &towards, radius, false, 1e-3);
                 let shots = rig::ring(rng, &target, &up, radius, views.max(2))?;
                 (world, shots, target)
             }
@@ -475,7 +534,8 @@ impl SceneSampler {
                 let radius = rng.range(60.0, 150.0);
                 let az = rng.range(0.0, std::f64::consts::TAU);
                 let towards = Vector3::new(az.cos(), az.sin(), 0.6).normalize();
-                let world = world::object_world(rng, &look, &target, &up, &towards, radius, true, 1e-3);
+                let world =
+                    world::object_world(rng, &look, &target, &up, &towards, radius, true, 1e-3);
                 let spread = if views <= 2 { rng.range(0.1, 0.7) } else { 0.6 };
                 let shots = rig::cap(rng, &target, &up, &towards, radius, views.max(2), spread)?;
                 (world, shots, target)
@@ -495,7 +555,11 @@ impl SceneSampler {
                 }
                 match result {
                     Some(r) => r,
-                    None => return Err(last.unwrap_or(SynthError::Rig { message: "free-motion rig failed".into() })),
+                    None => {
+                        return Err(last.unwrap_or(SynthError::Rig {
+                            message: "free-motion rig failed".into(),
+                        }));
+                    }
                 }
             }
         };
@@ -505,7 +569,15 @@ impl SceneSampler {
         let exposure = (rng.log_range(0.55, 1.0) / f64::from(typical)) as f32;
         let gamma = rng.range(0.8, 1.3) as f32;
         let noise_sigma = if self.config.noise { rng.range(0.0, 4.0) as f32 } else { 0.0 };
-        Ok(SynthScene { world, shots, target, rig, textured, exposure: (wb.map(|c| c * exposure), gamma), noise_sigma })
+        Ok(SynthScene {
+            world,
+            shots,
+            target,
+            rig,
+            textured,
+            exposure: (wb.map(|c| c * exposure), gamma),
+            noise_sigma,
+        })
     }
 
     fn render_options(&self, scene: &SynthScene, rng: &mut Rng) -> RenderOptions {
@@ -521,7 +593,12 @@ impl SceneSampler {
 
     /// Renders one view of a scene at the output size; returns the image and the camera for
     /// that size.
-    pub fn render_view(&self, scene: &SynthScene, view: usize, rng: &mut Rng) -> Result<(RgbImage, Camera), SynthError> {
+    pub fn render_view(
+        &self,
+        scene: &SynthScene,
+        view: usize,
+        rng: &mut Rng,
+    ) -> Result<(RgbImage, Camera), SynthError> {
         let shot = scene.shots.get(view).ok_or_else(|| SynthError::Config {
             name: "view",
             value: view.to_string(),
@@ -545,7 +622,8 @@ impl SceneSampler {
                 Err(e) => return Err(e),
             }
         }
-        Err(last_error.unwrap_or(SynthError::Rig { message: format!("sample {index} could not be drawn") }))
+        Err(last_error
+            .unwrap_or(SynthError::Rig { message: format!("sample {index} could not be drawn") }))
     }
 
     fn sample_scene_with(&self, rng: &mut Rng) -> Result<(SynthScene, usize, usize), SynthError> {
@@ -558,7 +636,9 @@ impl SceneSampler {
                 // Any other position whose viewing direction is within 45 degrees of A's.
                 let a = rng.below(n);
                 let dir = |i: usize| (scene.shots[i].camera.center() - scene.target).normalize();
-                let near: Vec<usize> = (0..n).filter(|&i| i != a && dir(i).dot(&dir(a)) > 45f64.to_radians().cos()).collect();
+                let near: Vec<usize> = (0..n)
+                    .filter(|&i| i != a && dir(i).dot(&dir(a)) > 45f64.to_radians().cos())
+                    .collect();
                 let b = match rng.pick(&near) {
                     Some(&b) => b,
                     None => (a + 1) % n,
@@ -613,11 +693,18 @@ impl SceneSampler {
     }
 
     /// Renders every view of a scan scene at the output size, in parallel.
-    pub fn render_scan(&self, scene: &SynthScene, index: u64) -> Result<Vec<(RgbImage, Camera)>, SynthError> {
+    pub fn render_scan(
+        &self,
+        scene: &SynthScene,
+        index: u64,
+    ) -> Result<Vec<(RgbImage, Camera)>, SynthError> {
         (0..scene.shots.len())
             .into_par_iter()
             .map(|view| {
-                let mut rng = Rng::new(self.config.seed ^ 0x5CA7, STREAM_SCAN ^ index ^ ((view as u64) << 32));
+                let mut rng = Rng::new(
+                    self.config.seed ^ 0x5CA7,
+                    STREAM_SCAN ^ index ^ ((view as u64) << 32),
+                );
                 self.render_view(scene, view, &mut rng)
             })
             .collect()
@@ -631,7 +718,11 @@ pub fn write_png(image: &RgbImage, path: &Path) -> Result<(), SynthError> {
     use image::codecs::png::{CompressionType, FilterType, PngEncoder};
     let err = |message: String| SynthError::Write { path: path.to_path_buf(), message };
     let file = std::fs::File::create(path).map_err(|e| err(e.to_string()))?;
-    let encoder = PngEncoder::new_with_quality(std::io::BufWriter::new(file), CompressionType::Best, FilterType::Adaptive);
+    let encoder = PngEncoder::new_with_quality(
+        std::io::BufWriter::new(file),
+        CompressionType::Best,
+        FilterType::Adaptive,
+    );
     encoder
         .write_image(image.as_raw(), image.width(), image.height(), image::ExtendedColorType::Rgb8)
         .map_err(|e| err(e.to_string()))
@@ -642,7 +733,10 @@ pub fn write_png(image: &RgbImage, path: &Path) -> Result<(), SynthError> {
 pub fn check_textures_dir(dir: &Path) -> Result<usize, SynthError> {
     let files = texture::image_files(dir)?;
     if files.is_empty() {
-        return Err(SynthError::TextureDir { path: dir.to_path_buf(), message: "holds no .png/.jpg image".into() });
+        return Err(SynthError::TextureDir {
+            path: dir.to_path_buf(),
+            message: "holds no .png/.jpg image".into(),
+        });
     }
     Ok(files.len())
 }

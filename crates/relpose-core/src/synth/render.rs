@@ -112,7 +112,12 @@ impl RayCamera {
 
     /// The pixel box `(x0, y0, x1, y1)` (inclusive, clamped) a shape may cover, or `None`
     /// when it is wholly behind the camera or outside the image.
-    fn screen_box(&self, shape: &Shape, w: usize, h: usize) -> Option<(usize, usize, usize, usize)> {
+    fn screen_box(
+        &self,
+        shape: &Shape,
+        w: usize,
+        h: usize,
+    ) -> Option<(usize, usize, usize, usize)> {
         let full = Some((0, 0, w.saturating_sub(1), h.saturating_sub(1)));
         let (c, r) = shape.bounding_sphere();
         let cc = self.to_camera(&c);
@@ -158,7 +163,13 @@ fn trace_id(world: &World, ray: &Ray, list: &[u32]) -> Option<(usize, Hit)> {
 /// Linear colour of a ray's hit (or the background); `pixel_angle` is the angular size
 /// of the area the ray stands for, for texture filtering.
 #[inline]
-fn shade(world: &World, bank: &TextureBank, ray: &Ray, hit: Option<(usize, Hit)>, pixel_angle: f32) -> [f32; 3] {
+fn shade(
+    world: &World,
+    bank: &TextureBank,
+    ray: &Ray,
+    hit: Option<(usize, Hit)>,
+    pixel_angle: f32,
+) -> [f32; 3] {
     let Some((i, hit)) = hit else {
         return world.background;
     };
@@ -182,7 +193,9 @@ fn shade(world: &World, bank: &TextureBank, ray: &Ray, hit: Option<(usize, Hit)>
             // repeats exactly across a surface (repeats would make matching ambiguous).
             let cell_u = fast_floor(u * (1.0 / TEXTURE_SIZE as f32));
             let cell_v = fast_floor(v * (1.0 / TEXTURE_SIZE as f32));
-            let h = hash64((u64::from(cell_u as u32) << 32) ^ u64::from(cell_v as u32) ^ ((i as u64) << 52));
+            let h = hash64(
+                (u64::from(cell_u as u32) << 32) ^ u64::from(cell_v as u32) ^ ((i as u64) << 52),
+            );
             u += (h & 0xFFFF) as f32 * (TEXTURE_SIZE as f32 / 65536.0);
             v += ((h >> 16) & 0xFFFF) as f32 * (TEXTURE_SIZE as f32 / 65536.0);
             let footprint = hit.s * d_len * pixel_angle / cos_view.max(0.3) * m.texels_per_unit;
@@ -206,7 +219,13 @@ const TONE_MAX: f32 = 1.5;
 /// different surface or face than one of its four neighbours (silhouettes, creases) is then
 /// rendered again with `supersample x supersample` rays (box filter). With
 /// `RenderOptions::supersample == 1` no pixel is supersampled.
-pub fn render(world: &World, bank: &TextureBank, camera: &Camera, size: ImageSize, opts: &RenderOptions) -> RgbImage {
+pub fn render(
+    world: &World,
+    bank: &TextureBank,
+    camera: &Camera,
+    size: ImageSize,
+    opts: &RenderOptions,
+) -> RgbImage {
     let (w, h) = (size.width as usize, size.height as usize);
     let cam = RayCamera::new(camera);
     let tiles = Tiles::new(world, &cam, w, h);
@@ -218,14 +237,16 @@ pub fn render(world: &World, bank: &TextureBank, camera: &Camera, size: ImageSiz
     // Pass 1: pixel centres.
     let mut ids = vec![MISS; w * h];
     let mut colour = vec![[0.0f32; 3]; w * h];
-    ids.par_chunks_mut(w.max(1)).zip(colour.par_chunks_mut(w.max(1))).enumerate().for_each(|(y, (id_row, c_row))| {
-        for x in 0..w {
-            let ray = cam.ray(x as f32, y as f32);
-            let hit = trace_id(world, &ray, tiles.at(x, y));
-            id_row[x] = hit.map_or(MISS, |(i, h)| ((i as u32) << 3) | u32::from(h.part));
-            c_row[x] = shade(world, bank, &ray, hit, pixel_angle);
-        }
-    });
+    ids.par_chunks_mut(w.max(1)).zip(colour.par_chunks_mut(w.max(1))).enumerate().for_each(
+        |(y, (id_row, c_row))| {
+            for x in 0..w {
+                let ray = cam.ray(x as f32, y as f32);
+                let hit = trace_id(world, &ray, tiles.at(x, y));
+                id_row[x] = hit.map_or(MISS, |(i, h)| ((i as u32) << 3) | u32::from(h.part));
+                c_row[x] = shade(world, bank, &ray, hit, pixel_angle);
+            }
+        },
+    );
     // Pass 2: supersample the pixels on an edge.
     if ss > 1 {
         colour.par_chunks_mut(w.max(1)).enumerate().for_each(|(y, c_row)| {
@@ -274,7 +295,10 @@ pub fn render(world: &World, bank: &TextureBank, camera: &Camera, size: ImageSiz
                 let mut value = tone[c][idx];
                 if opts.noise_sigma > 0.0 {
                     // Sum of two uniforms: a cheap bell-shaped noise of the given sigma.
-                    let r = hash64(opts.noise_seed ^ ((pixel * 3 + c) as u64).wrapping_mul(0xD1B5_4A32_D192_ED03));
+                    let r = hash64(
+                        opts.noise_seed
+                            ^ ((pixel * 3 + c) as u64).wrapping_mul(0xD1B5_4A32_D192_ED03),
+                    );
                     let a = (r & 0xFFFF) as f32 / 65536.0;
                     let b = ((r >> 16) & 0xFFFF) as f32 / 65536.0;
                     value += (a + b - 1.0) * opts.noise_sigma * 2.449_49;
@@ -283,7 +307,8 @@ pub fn render(world: &World, bank: &TextureBank, camera: &Camera, size: ImageSiz
             }
         }
     });
-    RgbImage::from_raw(size.width, size.height, buf).unwrap_or_else(|| RgbImage::new(size.width, size.height))
+    RgbImage::from_raw(size.width, size.height, buf)
+        .unwrap_or_else(|| RgbImage::new(size.width, size.height))
 }
 
 /// The depth (camera z) of the nearest surface at every pixel centre, row-major; infinite

@@ -48,7 +48,8 @@ pub struct DtuRig {
 }
 
 fn build_dtu_rig() -> Result<DtuRig, SynthError> {
-    let scene = crate::datasets::dtu::bundled_rig(64).map_err(|e| SynthError::Rig { message: e.to_string() })?;
+    let scene = crate::datasets::dtu::bundled_rig(64)
+        .map_err(|e| SynthError::Rig { message: e.to_string() })?;
     let target = crate::pairs::common_focus(&scene.views)
         .ok_or(SynthError::Rig { message: "DTU optical axes are parallel".into() })?;
     let cameras: Vec<Camera> = scene.views.into_iter().map(|v| v.camera).collect();
@@ -86,7 +87,12 @@ pub fn dtu_rig() -> Result<&'static DtuRig, SynthError> {
 
 /// The pose of a camera at `centre` looking at `target`, image y pointing along `-up`
 /// as far as possible, then rolled by `roll` radians about the optical axis.
-pub fn look_at(centre: &Vector3<f64>, target: &Vector3<f64>, up: &Vector3<f64>, roll: f64) -> Result<Pose, SynthError> {
+pub fn look_at(
+    centre: &Vector3<f64>,
+    target: &Vector3<f64>,
+    up: &Vector3<f64>,
+    roll: f64,
+) -> Result<Pose, SynthError> {
     let z = target - centre;
     if z.norm() < 1e-12 {
         return Err(SynthError::Rig { message: "camera centre coincides with its target".into() });
@@ -131,7 +137,8 @@ pub fn random_size(rng: &mut Rng) -> ImageSize {
 
 /// A random roll: mostly small, sometimes a quarter or half turn (the dino ring has both).
 pub fn random_roll(rng: &mut Rng, big_share: f64, jitter_deg: f64) -> f64 {
-    let base: f64 = if rng.chance(big_share) { *rng.pick(&[90.0, 180.0, -90.0]).unwrap_or(&0.0) } else { 0.0 };
+    let base: f64 =
+        if rng.chance(big_share) { *rng.pick(&[90.0, 180.0, -90.0]).unwrap_or(&0.0) } else { 0.0 };
     (base + rng.range(-jitter_deg, jitter_deg)).to_radians()
 }
 
@@ -143,20 +150,28 @@ fn shot(pose: Pose, k: Matrix3<f64>, size: ImageSize) -> Result<Shot, SynthError
 /// The Middlebury-like ring: `count` cameras on a horizontal circle around `target` at
 /// elevation 10-40 degrees, focal 5.2x the width of 640x480 images, with one rig roll of
 /// 0, 90, 180 or -90 degrees (plus jitter). `radius` is the object group's radius.
-pub fn ring(rng: &mut Rng, target: &Vector3<f64>, up: &Vector3<f64>, radius: f64, count: usize) -> Result<Vec<Shot>, SynthError> {
+pub fn ring(
+    rng: &mut Rng,
+    target: &Vector3<f64>,
+    up: &Vector3<f64>,
+    radius: f64,
+    count: usize,
+) -> Result<Vec<Shot>, SynthError> {
     let size = ImageSize::new(640, 480);
     let focal = 5.2 * 640.0 * rng.range(0.95, 1.05);
     let half_fov = (240.0 / focal).atan();
     let distance = radius / half_fov.tan() * rng.range(1.0, 1.4);
     let elevation = rng.range(10.0f64, 40.0).to_radians();
-    let roll = if rng.chance(0.5) { 0.0 } else { *rng.pick(&[90.0f64, 180.0, -90.0]).unwrap_or(&0.0) };
+    let roll =
+        if rng.chance(0.5) { 0.0 } else { *rng.pick(&[90.0f64, 180.0, -90.0]).unwrap_or(&0.0) };
     let start = rng.range(0.0, std::f64::consts::TAU);
     let frame_x = up.cross(&Vector3::new(up.y, up.z, up.x)).normalize();
     let frame_y = up.cross(&frame_x);
     (0..count)
         .map(|i| {
             let a = start + std::f64::consts::TAU * i as f64 / count as f64;
-            let dir = (frame_x * a.cos() + frame_y * a.sin()) * elevation.cos() + up * elevation.sin();
+            let dir =
+                (frame_x * a.cos() + frame_y * a.sin()) * elevation.cos() + up * elevation.sin();
             let centre = target + dir * distance;
             let jitter = rng.range(-3.0, 3.0);
             let pose = look_at(&centre, target, up, (roll + jitter).to_radians())?;
@@ -193,7 +208,8 @@ pub fn cap(
             let dir = (base * az.cos() + side * az.sin()) * el.cos() + up * el.sin();
             let centre = target + dir * distance;
             let aim = target + rng.unit_vector() * (radius * rng.range(0.0, 0.3));
-            let pose = look_at(&centre, &aim, up, rig_roll + rng.range(-12.0f64, 12.0).to_radians())?;
+            let pose =
+                look_at(&centre, &aim, up, rig_roll + rng.range(-12.0f64, 12.0).to_radians())?;
             shot(pose, intrinsics(rng, size, focal, 0.01), size)
         })
         .collect()
@@ -232,7 +248,11 @@ fn clear(world: &World, p: &Vector3<f64>, margin: f64) -> bool {
 fn random_free_centre(rng: &mut Rng, world: &World, space: &FreeSpace) -> Vector3<f64> {
     let mut p = Vector3::zeros();
     for _ in 0..50 {
-        p = Vector3::new(rng.range(space.min.x, space.max.x), rng.range(space.min.y, space.max.y), rng.range(space.min.z, space.max.z));
+        p = Vector3::new(
+            rng.range(space.min.x, space.max.x),
+            rng.range(space.min.y, space.max.y),
+            rng.range(space.min.z, space.max.z),
+        );
         if clear(world, &p, 0.2) {
             break;
         }
@@ -244,7 +264,12 @@ fn random_free_centre(rng: &mut Rng, world: &World, space: &FreeSpace) -> Vector
 /// looks along a random direction, the others are moved by baselines from a few percent
 /// to 80 % of the viewing distance and turned freely (the point anywhere in their view).
 /// Returns the cameras and the common point.
-pub fn free(rng: &mut Rng, world: &World, space: &FreeSpace, count: usize) -> Result<(Vec<Shot>, Vector3<f64>), SynthError> {
+pub fn free(
+    rng: &mut Rng,
+    world: &World,
+    space: &FreeSpace,
+    count: usize,
+) -> Result<(Vec<Shot>, Vector3<f64>), SynthError> {
     let size = random_size(rng);
     let focal = f64::from(size.width.max(size.height)) * rng.log_range(0.5, 1.5);
     let half_fov = (f64::from(size.width.min(size.height)) / 2.0 / focal).atan();
@@ -253,7 +278,8 @@ pub fn free(rng: &mut Rng, world: &World, space: &FreeSpace, count: usize) -> Re
         let first = random_free_centre(rng, world, space);
         let heading = rng.range(0.0, std::f64::consts::TAU);
         let pitch = rng.range(-25.0f64, 15.0).to_radians();
-        let dir = Vector3::new(heading.cos() * pitch.cos(), heading.sin() * pitch.cos(), pitch.sin());
+        let dir =
+            Vector3::new(heading.cos() * pitch.cos(), heading.sin() * pitch.cos(), pitch.sin());
         let Some(target) = first_hit(world, &first, &dir) else { continue };
         let distance = (target - first).norm();
         // Look at something at least 1.5 m away: a view filled by one nearby box is a
@@ -299,7 +325,11 @@ pub fn free(rng: &mut Rng, world: &World, space: &FreeSpace, count: usize) -> Re
             return Ok((shots, target));
         }
     }
-    Err(SynthError::Rig { message: format!("no {count} free-motion cameras seeing a common point were found in 30 tries") })
+    Err(SynthError::Rig {
+        message: format!(
+            "no {count} free-motion cameras seeing a common point were found in 30 tries"
+        ),
+    })
 }
 
 #[cfg(test)]

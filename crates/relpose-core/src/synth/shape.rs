@@ -111,7 +111,9 @@ impl Shape {
     /// A sphere bounding the shape (centre, radius).
     pub fn bounding_sphere(&self) -> (V3, f32) {
         match *self {
-            Shape::Quad { center, half, .. } => (center, (half[0] * half[0] + half[1] * half[1]).sqrt()),
+            Shape::Quad { center, half, .. } => {
+                (center, (half[0] * half[0] + half[1] * half[1]).sqrt())
+            }
             Shape::Sphere { center, radius, .. } => (center, radius),
             Shape::Cuboid { center, half, .. } => {
                 (center, (half[0] * half[0] + half[1] * half[1] + half[2] * half[2]).sqrt())
@@ -125,9 +127,15 @@ impl Shape {
     /// Eight points whose convex hull contains the shape.
     pub fn hull_corners(&self) -> [V3; 8] {
         let (center, ex, ey, ez) = match *self {
-            Shape::Quad { center, frame, half } => (center, frame.x * half[0], frame.y * half[1], V3::zeros()),
-            Shape::Sphere { center, radius, .. } => (center, V3::x() * radius, V3::y() * radius, V3::z() * radius),
-            Shape::Cuboid { center, frame, half } => (center, frame.x * half[0], frame.y * half[1], frame.z * half[2]),
+            Shape::Quad { center, frame, half } => {
+                (center, frame.x * half[0], frame.y * half[1], V3::zeros())
+            }
+            Shape::Sphere { center, radius, .. } => {
+                (center, V3::x() * radius, V3::y() * radius, V3::z() * radius)
+            }
+            Shape::Cuboid { center, frame, half } => {
+                (center, frame.x * half[0], frame.y * half[1], frame.z * half[2])
+            }
             Shape::Cylinder { center, frame, radius, half_height } => {
                 (center, frame.x * radius, frame.y * radius, frame.z * half_height)
             }
@@ -213,7 +221,8 @@ impl Shape {
                     }
                 }
                 // Entering hit when the ray starts outside, else the exit (inside a room).
-                let (s, axis) = if axis_near != usize::MAX { (s_near, axis_near) } else { (s_far, axis_far) };
+                let (s, axis) =
+                    if axis_near != usize::MAX { (s_near, axis_near) } else { (s_far, axis_far) };
                 if axis == usize::MAX || !(s > s_min && s < s_max) {
                     return None;
                 }
@@ -246,7 +255,12 @@ impl Shape {
                                     let px = o.x + d.x * s;
                                     let py = o.y + d.y * s;
                                     let normal = (frame.x * px + frame.y * py) / radius;
-                                    best = Some(Hit { s, normal, uv: [py.atan2(px) * radius, z], part: 0 });
+                                    best = Some(Hit {
+                                        s,
+                                        normal,
+                                        uv: [py.atan2(px) * radius, z],
+                                        part: 0,
+                                    });
                                     s_best = s;
                                     break;
                                 }
@@ -263,7 +277,12 @@ impl Shape {
                             let py = o.y + d.y * s;
                             if px * px + py * py <= radius * radius {
                                 let part = if zc > 0.0 { 2 } else { 1 };
-                                best = Some(Hit { s, normal: frame.z, uv: [px, py + 4.0 * radius], part });
+                                best = Some(Hit {
+                                    s,
+                                    normal: frame.z,
+                                    uv: [px, py + 4.0 * radius],
+                                    part,
+                                });
                                 s_best = s;
                             }
                         }

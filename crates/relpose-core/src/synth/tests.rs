@@ -16,10 +16,20 @@ fn known_world() -> World {
     let frame = Frame::from_z(V3::z(), 0.0);
     World {
         surfaces: vec![
-            Surface { shape: Shape::Quad { center: V3::new(0.0, 0.0, 10.0), frame, half: [50.0, 50.0] }, material: Material::flat([0.1, 0.1, 0.8]) },
-            Surface { shape: Shape::Sphere { center: V3::new(-1.0, 0.0, 6.0), radius: 1.0, frame }, material: Material::flat([0.9, 0.1, 0.1]) },
             Surface {
-                shape: Shape::Cuboid { center: V3::new(1.5, 0.5, 7.0), frame, half: [0.6, 0.6, 0.6] },
+                shape: Shape::Quad { center: V3::new(0.0, 0.0, 10.0), frame, half: [50.0, 50.0] },
+                material: Material::flat([0.1, 0.1, 0.8]),
+            },
+            Surface {
+                shape: Shape::Sphere { center: V3::new(-1.0, 0.0, 6.0), radius: 1.0, frame },
+                material: Material::flat([0.9, 0.1, 0.1]),
+            },
+            Surface {
+                shape: Shape::Cuboid {
+                    center: V3::new(1.5, 0.5, 7.0),
+                    frame,
+                    half: [0.6, 0.6, 0.6],
+                },
                 material: Material::flat([0.1, 0.9, 0.1]),
             },
         ],
@@ -38,12 +48,19 @@ fn known_points_project_to_their_colour_and_depth() {
     let size = ImageSize::new(160, 120);
     for (yaw, roll) in [(0.0, 0.0), (0.15, 0.5), (-0.1, std::f64::consts::FRAC_PI_2)] {
         // A camera at the origin looking along +z, turned a little; K anisotropic (squashed).
-        let rot = UnitQuaternion::from_euler_angles(0.0, yaw, 0.0) * UnitQuaternion::from_euler_angles(0.0, 0.0, roll);
+        let rot = UnitQuaternion::from_euler_angles(0.0, yaw, 0.0)
+            * UnitQuaternion::from_euler_angles(0.0, 0.0, roll);
         let pose = Pose::from_center(rot.inverse(), &Vector3::new(0.2, -0.1, 0.0));
         let k = nalgebra::Matrix3::new(150.0, 0.0, 81.3, 0.0, 110.0, 58.7, 0.0, 0.0, 1.0);
         let camera = Camera::new(k, pose).unwrap();
         let world = known_world();
-        let image = render(&world, &bank, &camera, size, &RenderOptions { supersample: 3, ..RenderOptions::default() });
+        let image = render(
+            &world,
+            &bank,
+            &camera,
+            size,
+            &RenderOptions { supersample: 3, ..RenderOptions::default() },
+        );
         let depth = render_depth(&world, &camera, size);
         let cases = [
             (Vector3::new(-1.0, 0.0, 5.0), [0.9, 0.1, 0.1]), // front of the sphere
@@ -56,7 +73,10 @@ fn known_points_project_to_their_colour_and_depth() {
             assert!(x < size.width && y < size.height, "{uv} outside");
             let px = image.get_pixel(x, y).0;
             for c in 0..3 {
-                assert!((f64::from(px[c]) / 255.0 - colour[c]).abs() < 0.02, "pixel {px:?} for {colour:?} at {uv}");
+                assert!(
+                    (f64::from(px[c]) / 255.0 - colour[c]).abs() < 0.02,
+                    "pixel {px:?} for {colour:?} at {uv}"
+                );
             }
             // The depth at the nearest pixel centre is that of the point, up to the change of
             // depth over half a pixel on these surfaces.
@@ -65,7 +85,10 @@ fn known_points_project_to_their_colour_and_depth() {
             assert!((d - z).abs() < 0.05 * z, "depth {d} vs {z}");
             // Unprojecting the pixel at its rendered depth lands on the surface.
             let back = camera.unproject(&Vector2::new(f64::from(x), f64::from(y)), d);
-            assert!((camera.project(&back).unwrap() - Vector2::new(f64::from(x), f64::from(y))).norm() < 1e-6);
+            assert!(
+                (camera.project(&back).unwrap() - Vector2::new(f64::from(x), f64::from(y))).norm()
+                    < 1e-6
+            );
         }
     }
 }
@@ -115,10 +138,14 @@ fn views_of_every_rig_agree_on_depth() {
         let (agree, through) = depth_agreement(&sample, &scene.world, sampler.config().size);
         // A point of A may be hidden from B by an occluder (the lowest share measured on these
         // samples is 0.68, DTU-49 sample 0), but B never sees through a surface.
-        assert!(agree > 0.6 && through < 0.01, "{what} sample {index}: {agree} agree, {through} seen through");
+        assert!(
+            agree > 0.6 && through < 0.01,
+            "{what} sample {index}: {agree} agree, {through} seen through"
+        );
     };
     for rig in [RigChoice::Dtu49, RigChoice::Dtu64, RigChoice::Ring, RigChoice::Cap] {
-        let sampler = SceneSampler::new(small_config().with_family(Family::Object).with_rig(rig)).unwrap();
+        let sampler =
+            SceneSampler::new(small_config().with_family(Family::Object).with_rig(rig)).unwrap();
         for index in 0..4 {
             check(&sampler, index, &format!("{rig:?}"));
         }
@@ -145,7 +172,12 @@ fn relative_pose_and_intrinsics_are_consistent() {
         assert!((sample.tag.rotation_deg - sample.relative.rotation_angle_deg()).abs() < 1e-12);
         assert!(sample.tag.baseline > 0.0 && sample.tag.baseline_m > 0.0);
         for cam in [sample.camera_a, sample.camera_b] {
-            assert!(cam.k[(0, 2)] > 0.0 && cam.k[(0, 2)] < 96.0 && cam.k[(1, 2)] > 0.0 && cam.k[(1, 2)] < 72.0);
+            assert!(
+                cam.k[(0, 2)] > 0.0
+                    && cam.k[(0, 2)] < 96.0
+                    && cam.k[(1, 2)] > 0.0
+                    && cam.k[(1, 2)] < 72.0
+            );
         }
         assert_eq!(sample.image_a.dimensions(), (96, 72));
     }
@@ -171,8 +203,14 @@ fn samples_are_deterministic_and_batches_match_singles() {
 
 #[test]
 fn textureless_share_is_respected_and_textureless_images_are_smooth() {
-    let sampler = SceneSampler::new(small_config().with_family(Family::Object).with_textureless_share(1.0).with_noise(false)).unwrap();
-    let textured = SceneSampler::new(small_config().with_family(Family::Object).with_textureless_share(0.0).with_noise(false)).unwrap();
+    let sampler = SceneSampler::new(
+        small_config().with_family(Family::Object).with_textureless_share(1.0).with_noise(false),
+    )
+    .unwrap();
+    let textured = SceneSampler::new(
+        small_config().with_family(Family::Object).with_textureless_share(0.0).with_noise(false),
+    )
+    .unwrap();
     let energy = |img: &RgbImage| -> f64 {
         let (w, h) = img.dimensions();
         let mut e = 0.0;

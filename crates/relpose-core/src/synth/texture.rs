@@ -80,7 +80,10 @@ impl Texture {
         }
         let levels = float_levels
             .into_iter()
-            .map(|(size, texels)| Level { size, texels: texels.into_iter().map(quantise).collect() })
+            .map(|(size, texels)| Level {
+                size,
+                texels: texels.into_iter().map(quantise).collect(),
+            })
             .collect();
         Self { levels }
     }
@@ -108,7 +111,11 @@ impl Texture {
         let (wa, wb, wc, wd) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy);
         let mut out = [0.0f32; 3];
         for i in 0..3 {
-            out[i] = (wa * f32::from(a[i]) + wb * f32::from(b[i]) + wc * f32::from(c[i]) + wd * f32::from(d[i])) * (1.0 / 255.0);
+            out[i] = (wa * f32::from(a[i])
+                + wb * f32::from(b[i])
+                + wc * f32::from(c[i])
+                + wd * f32::from(d[i]))
+                * (1.0 / 255.0);
         }
         out
     }
@@ -132,7 +139,9 @@ impl Texture {
 
     /// The mean albedo (the top mip level).
     pub fn mean(&self) -> [f32; 3] {
-        self.levels.last().map_or([0.5; 3], |l| [0, 1, 2].map(|c| f32::from(l.texels[0][c]) / 255.0))
+        self.levels
+            .last()
+            .map_or([0.5; 3], |l| [0, 1, 2].map(|c| f32::from(l.texels[0][c]) / 255.0))
     }
 }
 
@@ -187,7 +196,14 @@ fn value_noise(seed: u64, period: usize, x: f32, y: f32) -> f32 {
 }
 
 /// Fractal (fBm) tileable noise in about [0, 1].
-fn fractal_noise(seed: u64, base_period: usize, octaves: usize, persistence: f32, x: f32, y: f32) -> f32 {
+fn fractal_noise(
+    seed: u64,
+    base_period: usize,
+    octaves: usize,
+    persistence: f32,
+    x: f32,
+    y: f32,
+) -> f32 {
     let mut amp = 1.0;
     let mut total = 0.0;
     let mut norm = 0.0;
@@ -252,7 +268,12 @@ fn procedural(kind: TextureKind, rng: &mut Rng) -> Texture {
         TextureKind::Patches => {
             let count = 8 + rng.below(40);
             let sites: Vec<([f32; 2], [f32; 3])> = (0..count)
-                .map(|_| ([rng.range(0.0, n as f64) as f32, rng.range(0.0, n as f64) as f32], random_colour(rng)))
+                .map(|_| {
+                    (
+                        [rng.range(0.0, n as f64) as f32, rng.range(0.0, n as f64) as f32],
+                        random_colour(rng),
+                    )
+                })
                 .collect();
             let nf = n as f32;
             for (i, t) in texels.iter_mut().enumerate() {
@@ -280,7 +301,8 @@ fn procedural(kind: TextureKind, rng: &mut Rng) -> Texture {
 
 /// A photograph: centre square crop, resized to the texture size, treated as albedo.
 fn photo(path: &Path) -> Result<Texture, SynthError> {
-    let img = image::open(path).map_err(|e| SynthError::Texture { path: path.to_path_buf(), message: e.to_string() })?;
+    let img = image::open(path)
+        .map_err(|e| SynthError::Texture { path: path.to_path_buf(), message: e.to_string() })?;
     let rgb = img.to_rgb8();
     let (w, h) = rgb.dimensions();
     let side = w.min(h);
@@ -290,7 +312,8 @@ fn photo(path: &Path) -> Result<Texture, SynthError> {
             message: format!("image is {w}x{h}, too small to use as a texture (needs 16x16)"),
         });
     }
-    let crop = image::imageops::crop_imm(&rgb, (w - side) / 2, (h - side) / 2, side, side).to_image();
+    let crop =
+        image::imageops::crop_imm(&rgb, (w - side) / 2, (h - side) / 2, side, side).to_image();
     let n = TEXTURE_SIZE as u32;
     let small = image::imageops::resize(&crop, n, n, image::imageops::FilterType::Triangle);
     let texels = small.pixels().map(|p| p.0.map(|c| f32::from(c) / 255.0)).collect();
@@ -299,7 +322,8 @@ fn photo(path: &Path) -> Result<Texture, SynthError> {
 
 /// The image files of a folder (png, jpg, jpeg, bmp, tif), sorted by name.
 pub fn image_files(dir: &Path) -> Result<Vec<PathBuf>, SynthError> {
-    let entries = std::fs::read_dir(dir).map_err(|e| SynthError::TextureDir { path: dir.to_path_buf(), message: e.to_string() })?;
+    let entries = std::fs::read_dir(dir)
+        .map_err(|e| SynthError::TextureDir { path: dir.to_path_buf(), message: e.to_string() })?;
     let mut files: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
@@ -326,7 +350,11 @@ impl TextureBank {
     /// `procedural` procedural textures (an equal share of each kind) from `seed`, plus
     /// the photographs in `photo_dir` (files that cannot be decoded are an error; a folder
     /// without any image is an error).
-    pub fn new(seed: u64, procedural_count: usize, photo_dir: Option<&Path>) -> Result<Self, SynthError> {
+    pub fn new(
+        seed: u64,
+        procedural_count: usize,
+        photo_dir: Option<&Path>,
+    ) -> Result<Self, SynthError> {
         // Periodic patterns (stripes, checkers) are ambiguous to match: 2 of 7.
         let kinds = [
             TextureKind::Noise,
@@ -365,12 +393,22 @@ impl TextureBank {
 
     /// Indices of the photographs.
     pub fn photos(&self) -> Vec<usize> {
-        self.kinds.iter().enumerate().filter(|(_, k)| **k == TextureKind::Photo).map(|(i, _)| i).collect()
+        self.kinds
+            .iter()
+            .enumerate()
+            .filter(|(_, k)| **k == TextureKind::Photo)
+            .map(|(i, _)| i)
+            .collect()
     }
 
     /// Indices of the procedural textures.
     pub fn procedural(&self) -> Vec<usize> {
-        self.kinds.iter().enumerate().filter(|(_, k)| **k != TextureKind::Photo).map(|(i, _)| i).collect()
+        self.kinds
+            .iter()
+            .enumerate()
+            .filter(|(_, k)| **k != TextureKind::Photo)
+            .map(|(i, _)| i)
+            .collect()
     }
 }
 
@@ -385,7 +423,8 @@ mod tests {
         for t in &bank.textures {
             assert_eq!(t.levels.len(), 9);
             let base = &t.levels[0].texels;
-            let mean: f32 = base.iter().map(|c| f32::from(c[0]) / 255.0).sum::<f32>() / base.len() as f32;
+            let mean: f32 =
+                base.iter().map(|c| f32::from(c[0]) / 255.0).sum::<f32>() / base.len() as f32;
             assert!((mean - t.mean()[0]).abs() < 2.0 / 255.0);
             for (u, v, f) in [(0.0, 0.0, 1.0), (-17.3, 900.2, 3.0), (12.5, 7.5, 1000.0)] {
                 let c = t.sample(u, v, f);
@@ -402,7 +441,8 @@ mod tests {
         let bank = TextureBank::new(11, 8, None).unwrap();
         for t in &bank.textures {
             let base = &t.levels[0].texels;
-            let lum: Vec<f32> = base.iter().map(|c| f32::from(c[0]) + f32::from(c[1]) + f32::from(c[2])).collect();
+            let lum: Vec<f32> =
+                base.iter().map(|c| f32::from(c[0]) + f32::from(c[1]) + f32::from(c[2])).collect();
             let mean = lum.iter().sum::<f32>() / lum.len() as f32;
             let var = lum.iter().map(|l| (l - mean).powi(2)).sum::<f32>() / lum.len() as f32;
             assert!(var > 1e-3 * 255.0 * 255.0, "variance {var}"); // 1e-3 in [0, 1] units

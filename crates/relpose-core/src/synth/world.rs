@@ -3,9 +3,9 @@
 
 use nalgebra::Vector3;
 
+use super::rng::Rng;
 use super::shape::{Frame, Hit, Ray, Shape, V3};
 use super::texture::{TEXTURE_SIZE, TextureBank};
-use super::rng::Rng;
 
 /// How a surface looks.
 #[derive(Debug, Clone, Copy)]
@@ -25,7 +25,13 @@ pub struct Material {
 impl Material {
     /// A textureless surface of one albedo.
     pub fn flat(albedo: [f32; 3]) -> Self {
-        Self { texture: None, texels_per_unit: 1.0, rotation: [1.0, 0.0], offset: [0.0, 0.0], tint: albedo }
+        Self {
+            texture: None,
+            texels_per_unit: 1.0,
+            rotation: [1.0, 0.0],
+            offset: [0.0, 0.0],
+            tint: albedo,
+        }
     }
 }
 
@@ -157,7 +163,8 @@ fn axis_frame(axis: &Vector3<f64>, angle: f64) -> Frame {
 /// A random light from above, from the side the cameras are on.
 fn random_light(rng: &mut Rng, up: &Vector3<f64>, towards_viewer: &Vector3<f64>) -> (V3, f32, f32) {
     let side = rng.unit_vector();
-    let dir = (up * rng.range(0.4, 1.2) + towards_viewer * rng.range(0.0, 0.8) + side * 0.6).normalize();
+    let dir =
+        (up * rng.range(0.4, 1.2) + towards_viewer * rng.range(0.0, 0.8) + side * 0.6).normalize();
     (v3(&dir), rng.range(0.5, 0.95) as f32, rng.range(0.2, 0.5) as f32)
 }
 
@@ -184,24 +191,43 @@ fn add_objects(
         let spin = rng.range(0.0, std::f64::consts::TAU);
         let shape = match rng.below(4) {
             0 => {
-                let half = [s * rng.range(0.3, 0.6), s * rng.range(0.3, 0.6), s * rng.range(0.2, 0.9)];
-                Shape::Cuboid { center: v3(&(foot + up * half[2])), frame: axis_frame(up, spin), half: half.map(|h| h as f32) }
+                let half =
+                    [s * rng.range(0.3, 0.6), s * rng.range(0.3, 0.6), s * rng.range(0.2, 0.9)];
+                Shape::Cuboid {
+                    center: v3(&(foot + up * half[2])),
+                    frame: axis_frame(up, spin),
+                    half: half.map(|h| h as f32),
+                }
             }
             1 => {
                 let radius = s * rng.range(0.25, 0.5);
-                Shape::Sphere { center: v3(&(foot + up * radius)), radius: radius as f32, frame: axis_frame(&rng.unit_vector(), spin) }
+                Shape::Sphere {
+                    center: v3(&(foot + up * radius)),
+                    radius: radius as f32,
+                    frame: axis_frame(&rng.unit_vector(), spin),
+                }
             }
             2 => {
                 let radius = s * rng.range(0.15, 0.4);
                 let half_height = s * rng.range(0.2, 0.8);
-                Shape::Cylinder { center: v3(&(foot + up * half_height)), frame: axis_frame(up, spin), radius: radius as f32, half_height: half_height as f32 }
+                Shape::Cylinder {
+                    center: v3(&(foot + up * half_height)),
+                    frame: axis_frame(up, spin),
+                    radius: radius as f32,
+                    half_height: half_height as f32,
+                }
             }
             _ => {
                 // A cylinder lying on its side.
                 let radius = s * rng.range(0.12, 0.3);
                 let half_height = s * rng.range(0.3, 0.7);
                 let axis = ex * spin.cos() + ey * spin.sin();
-                Shape::Cylinder { center: v3(&(foot + up * radius)), frame: axis_frame(&axis, 0.0), radius: radius as f32, half_height: half_height as f32 }
+                Shape::Cylinder {
+                    center: v3(&(foot + up * radius)),
+                    frame: axis_frame(&axis, 0.0),
+                    radius: radius as f32,
+                    half_height: half_height as f32,
+                }
             }
         };
         let (_, extent) = shape.bounding_sphere();
@@ -233,7 +259,11 @@ pub fn object_world(
     let table_centre = target - up * table_drop;
     let table_frame = wall_frame(&up, &towards_cameras.cross(&up));
     surfaces.push(Surface {
-        shape: Shape::Quad { center: v3(&table_centre), frame: table_frame, half: [(12.0 * radius) as f32, (12.0 * radius) as f32] },
+        shape: Shape::Quad {
+            center: v3(&table_centre),
+            frame: table_frame,
+            half: [(12.0 * radius) as f32, (12.0 * radius) as f32],
+        },
         material: random_material(rng, look, radius * 4.0),
     });
     // Back wall behind the group, facing the cameras, and sometimes side walls.
@@ -247,12 +277,25 @@ pub fn object_world(
         let wall_height = radius * 12.0;
         let wall_centre = table_centre - back * wall_distance + up * (wall_height * 0.5);
         surfaces.push(Surface {
-            shape: Shape::Quad { center: v3(&wall_centre), frame: wall_frame(&back, &up), half: [(12.0 * radius) as f32, (wall_height * 0.5) as f32] },
+            shape: Shape::Quad {
+                center: v3(&wall_centre),
+                frame: wall_frame(&back, &up),
+                half: [(12.0 * radius) as f32, (wall_height * 0.5) as f32],
+            },
             material: random_material(rng, look, radius * 5.0),
         });
     }
     let count = 3 + rng.below(6);
-    add_objects(rng, look, &mut surfaces, &table_centre, &up, radius * 0.85, (radius * 0.35, radius * 0.9), count);
+    add_objects(
+        rng,
+        look,
+        &mut surfaces,
+        &table_centre,
+        &up,
+        radius * 0.85,
+        (radius * 0.35, radius * 0.9),
+        count,
+    );
     let (light_dir, light, ambient) = random_light(rng, &up, towards_cameras);
     let grey = rng.range(0.02, 0.3) as f32;
     World { surfaces, light_dir, light, ambient, background: [grey; 3], up, metres_per_unit }
@@ -277,30 +320,74 @@ pub fn free_world(rng: &mut Rng, look: &Appearance<'_>) -> (World, FreeSpace) {
     if rng.chance(0.6) {
         let (sx, sy, sz) = (rng.range(4.0, 10.0), rng.range(4.0, 10.0), rng.range(2.5, 4.0));
         let faces: [(Vector3<f64>, Vector3<f64>, [f64; 2]); 6] = [
-            (Vector3::new(0.0, 0.0, 1.0), Vector3::new(sx / 2.0, sy / 2.0, 0.0), [sx / 2.0, sy / 2.0]),
-            (Vector3::new(0.0, 0.0, -1.0), Vector3::new(sx / 2.0, sy / 2.0, sz), [sx / 2.0, sy / 2.0]),
-            (Vector3::new(1.0, 0.0, 0.0), Vector3::new(0.0, sy / 2.0, sz / 2.0), [sy / 2.0, sz / 2.0]),
-            (Vector3::new(-1.0, 0.0, 0.0), Vector3::new(sx, sy / 2.0, sz / 2.0), [sy / 2.0, sz / 2.0]),
-            (Vector3::new(0.0, 1.0, 0.0), Vector3::new(sx / 2.0, 0.0, sz / 2.0), [sx / 2.0, sz / 2.0]),
-            (Vector3::new(0.0, -1.0, 0.0), Vector3::new(sx / 2.0, sy, sz / 2.0), [sx / 2.0, sz / 2.0]),
+            (
+                Vector3::new(0.0, 0.0, 1.0),
+                Vector3::new(sx / 2.0, sy / 2.0, 0.0),
+                [sx / 2.0, sy / 2.0],
+            ),
+            (
+                Vector3::new(0.0, 0.0, -1.0),
+                Vector3::new(sx / 2.0, sy / 2.0, sz),
+                [sx / 2.0, sy / 2.0],
+            ),
+            (
+                Vector3::new(1.0, 0.0, 0.0),
+                Vector3::new(0.0, sy / 2.0, sz / 2.0),
+                [sy / 2.0, sz / 2.0],
+            ),
+            (
+                Vector3::new(-1.0, 0.0, 0.0),
+                Vector3::new(sx, sy / 2.0, sz / 2.0),
+                [sy / 2.0, sz / 2.0],
+            ),
+            (
+                Vector3::new(0.0, 1.0, 0.0),
+                Vector3::new(sx / 2.0, 0.0, sz / 2.0),
+                [sx / 2.0, sz / 2.0],
+            ),
+            (
+                Vector3::new(0.0, -1.0, 0.0),
+                Vector3::new(sx / 2.0, sy, sz / 2.0),
+                [sx / 2.0, sz / 2.0],
+            ),
         ];
         for (normal, centre, half) in faces {
             let along = if normal.z.abs() > 0.5 { Vector3::y() } else { up };
             let frame = wall_frame(&normal, &along);
             surfaces.push(Surface {
-                shape: Shape::Quad { center: v3(&centre), frame, half: [half[0] as f32 + 1e-3, half[1] as f32 + 1e-3] },
+                shape: Shape::Quad {
+                    center: v3(&centre),
+                    frame,
+                    half: [half[0] as f32 + 1e-3, half[1] as f32 + 1e-3],
+                },
                 material: random_material(rng, look, 1.5),
             });
         }
         let count = 3 + rng.below(8);
-        add_objects(rng, look, &mut surfaces, &Vector3::new(sx / 2.0, sy / 2.0, 0.0), &up, 0.45 * sx.min(sy), (0.3, 1.1), count);
-        space = FreeSpace { min: Vector3::new(0.4, 0.4, 0.6), max: Vector3::new(sx - 0.4, sy - 0.4, (sz - 0.4).min(2.2)) };
+        add_objects(
+            rng,
+            look,
+            &mut surfaces,
+            &Vector3::new(sx / 2.0, sy / 2.0, 0.0),
+            &up,
+            0.45 * sx.min(sy),
+            (0.3, 1.1),
+            count,
+        );
+        space = FreeSpace {
+            min: Vector3::new(0.4, 0.4, 0.6),
+            max: Vector3::new(sx - 0.4, sy - 0.4, (sz - 0.4).min(2.2)),
+        };
         background = [0.0; 3];
     } else {
         let road = rng.range(6.0, 14.0);
         let length = 80.0;
         surfaces.push(Surface {
-            shape: Shape::Quad { center: V3::zeros(), frame: wall_frame(&up, &Vector3::y()), half: [60.0, length as f32] },
+            shape: Shape::Quad {
+                center: V3::zeros(),
+                frame: wall_frame(&up, &Vector3::y()),
+                half: [60.0, length as f32],
+            },
             material: random_material(rng, look, 2.0),
         });
         for sign in [-1.0, 1.0] {
@@ -310,9 +397,17 @@ pub fn free_world(rng: &mut Rng, look: &Appearance<'_>) -> (World, FreeSpace) {
                 let depth = rng.range(5.0, 12.0);
                 let height = rng.range(3.0, 20.0);
                 let setback = rng.range(0.0, 3.0);
-                let centre = Vector3::new(sign * (road / 2.0 + setback + depth / 2.0), y + width / 2.0, height / 2.0);
+                let centre = Vector3::new(
+                    sign * (road / 2.0 + setback + depth / 2.0),
+                    y + width / 2.0,
+                    height / 2.0,
+                );
                 surfaces.push(Surface {
-                    shape: Shape::Cuboid { center: v3(&centre), frame: Frame { x: V3::x(), y: V3::y(), z: V3::z() }, half: [(depth / 2.0) as f32, (width / 2.0) as f32, (height / 2.0) as f32] },
+                    shape: Shape::Cuboid {
+                        center: v3(&centre),
+                        frame: Frame { x: V3::x(), y: V3::y(), z: V3::z() },
+                        half: [(depth / 2.0) as f32, (width / 2.0) as f32, (height / 2.0) as f32],
+                    },
                     material: random_material(rng, look, 3.0),
                 });
                 y += width + rng.range(0.0, 3.0);
@@ -321,11 +416,15 @@ pub fn free_world(rng: &mut Rng, look: &Appearance<'_>) -> (World, FreeSpace) {
         let count = 4 + rng.below(10);
         for _ in 0..count {
             let mut objects = Vec::new();
-            let foot = Vector3::new(rng.range(-road / 2.0, road / 2.0), rng.range(-30.0, 30.0), 0.0);
+            let foot =
+                Vector3::new(rng.range(-road / 2.0, road / 2.0), rng.range(-30.0, 30.0), 0.0);
             add_objects(rng, look, &mut objects, &foot, &up, 0.5, (0.4, 2.0), 1);
             surfaces.extend(objects);
         }
-        space = FreeSpace { min: Vector3::new(-road / 2.0 + 0.8, -25.0, 1.0), max: Vector3::new(road / 2.0 - 0.8, 25.0, 2.5) };
+        space = FreeSpace {
+            min: Vector3::new(-road / 2.0 + 0.8, -25.0, 1.0),
+            max: Vector3::new(road / 2.0 - 0.8, 25.0, 2.5),
+        };
         let sky = rng.range(0.5, 0.95) as f32;
         background = [sky * 0.85, sky * 0.92, sky];
     }
