@@ -1,8 +1,9 @@
 # relpose: `make help` lists the targets.
-.PHONY: help setup setup-dev demo test test-rust test-python bench lint fmt
+.PHONY: help setup setup-dev demo test test-rust test-python bench lint fmt fuzz
 
 REL := target/release/relpose
 PY := .venv/bin/python
+FUZZ_SECONDS ?= 60
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-12s %s\n", $$1, $$2}'
@@ -23,6 +24,9 @@ test-rust: ## Rust unit, property and CLI end-to-end tests
 
 test-python: ## pytest suite of the Python package, training and baselines
 	$(PY) -m pytest -q tests
+
+fuzz: ## every parser and the image decoder under mutated real inputs, FUZZ_SECONDS (60) per target
+	RELPOSE_FUZZ_SECONDS=$(FUZZ_SECONDS) cargo test --release -p relpose-core --test fuzz --locked -- --test-threads 2
 
 bench: ## criterion benches of the core (pairs, synth, infer)
 	cargo bench -p relpose-core
