@@ -1,8 +1,11 @@
 """Dataset readers and frustum-overlap pairs, implemented by the Rust core.
 
 Every reader returns a :class:`Scene` of :class:`View` objects whose cameras follow the
-project convention (world -> camera ``x_cam = R x_world + t``, OpenCV axes). Pairs come
-from ``scene.pairs(min_overlap=...)`` as dicts in the pair-list format of docs/FORMATS.md.
+project convention (world -> camera ``x_cam = R x_world + t``, OpenCV axes). :func:`load`
+detects the layout: MVSNet, Bundler/1DSfM, Strecha (``images/`` + ``gt_dense_cameras/``),
+Middlebury ``*_par.txt`` and DTU. Pairs come from ``scene.pairs(min_overlap=...)`` as dicts in
+the pair-list format of docs/FORMATS.md; pairs whose two views share their camera centre have no
+translation direction and are left out with a ``UserWarning`` that counts them.
 """
 
 from collections.abc import Iterable

@@ -130,3 +130,100 @@ fn demo_scan_is_found_without_naming_the_light() {
     assert!(v[0]["image_a"].as_str().unwrap().ends_with("rect_001_3_r5000.png"));
     assert_eq!(v[0]["size_a"], serde_json::json!([400, 300]));
 }
+
+/// The larger real data beside the repository (`../shared/data`, or `RELPOSE_SHARED_DATA`).
+fn shared_data(sub: &str) -> Option<PathBuf> {
+    let root = std::env::var_os("RELPOSE_SHARED_DATA").map_or_else(
+        || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"),
+        PathBuf::from,
+    );
+    let p = root.join(sub);
+    if p.exists() {
+        Some(p)
+    } else {
+        eprintln!("skipped: {} is absent (set RELPOSE_SHARED_DATA)", p.display());
+        None
+    }
+}
+
+#[test]
+fn depth_ranges_that_break_the_frusta_are_rejected() {
+    // far 1e150 kept all 1176 pairs with overlap NaN; 1e308 and inf silently dropped them all.
+    for far in ["1e150", "1e308", "inf", "NaN"] {
+        let (ok, out, err) = relpose(&["pairs", "--rig", "--near", "1", "--far", far]);
+        assert!(!ok && out.is_empty(), "{far}: {out}");
+        assert!(err.contains("--near/--far") && err.contains("invalid"), "{far}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+    }
+    let (ok, _, err) = relpose(&["pairs", "--rig", "--near", "0", "--far", "10"]);
+    assert!(!ok && err.contains("0 < near < far"), "{err}");
+    // A wide but sane range works, with finite overlaps.
+    let (ok, out, err) = relpose(&["pairs", "--rig", "--near", "100", "--far", "1e6"]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(
+        v.as_array().unwrap().iter().all(|p| p["overlap"].as_f64().is_some_and(f64::is_finite))
+    );
+}
+
+#[test]
+fn pairs_without_baseline_are_counted_not_fatal() {
+    // A view listed twice (the same camera centre), as dino0002 and dino0049 of the dino set.
+    let dir = tempfile::tempdir().unwrap();
+    let ring = test_data().join("dino_sparse_ring");
+    let text = std::fs::read_to_string(ring.join("dinoSR_par.txt")).unwrap();
+    let mut lines: Vec<String> = text.lines().skip(1).take(3).map(String::from).collect();
+    lines.push(lines[0].clone());
+    let absolute: Vec<String> =
+        lines.iter().map(|l| format!("{}{}", ring.display(), "/".to_owned() + l)).collect();
+    let par = dir.path().join("twice_par.txt");
+    std::fs::write(&par, format!("4\n{}\n", absolute.join("\n"))).unwrap();
+    let (ok, out, err) = relpose(&["pairs", par.to_str().unwrap(), "--min-overlap", "0"]);
+    assert!(ok, "{err}");
+    assert!(err.contains("left out 1 pair") && err.contains("dinoSR0001-dinoSR0001"), "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let kept: Vec<(u64, u64)> = v
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| (p["index_a"].as_u64().unwrap(), p["index_b"].as_u64().unwrap()))
+        .collect();
+    assert!(!kept.contains(&(0, 3)) && !kept.is_empty(), "{kept:?}");
+}
+
+#[test]
+fn real_dino_pairs_despite_shared_centres() {
+    let Some(par) = shared_data("middlebury_dino/dino_par.txt") else { return };
+    let (ok, out, err) = relpose(&["pairs", par.to_str().unwrap()]);
+    assert!(ok, "{err}");
+    assert!(err.contains("left out") && err.contains("dino0002-dino0049"), "{err}");
+    assert!(
+        serde_json::from_str::<serde_json::Value>(&out).unwrap().as_array().unwrap().len() > 100
+    );
+}
+
+#[test]
+fn strecha_scenes_give_pairs() {
+    let (ok, out, err) = relpose(&["pairs", test_data().join("strecha_mini").to_str().unwrap()]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v.as_array().unwrap().len(), 3, "{out}");
+    assert_eq!(v[0]["size_a"], serde_json::json!([384, 256]));
+    let Some(fountain) = shared_data("strecha/fountain-P11") else { return };
+    let (ok, out, err) = relpose(&["pairs", fountain.to_str().unwrap()]);
+    assert!(ok, "{err}");
+    assert!(err.contains("11 views"), "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(v.as_array().unwrap().len() >= 10, "{err}");
+}
+
+#[test]
+fn huge_image_counts_are_errors_not_aborts() {
+    let dir = tempfile::tempdir().unwrap();
+    let par = dir.path().join("x_par.txt");
+    std::fs::write(&par, "1000000000000000\na.png 1 0 0 0 1 0 0 0 1 1 0 0 0 1 0 0 0 1 0 0 0\n")
+        .unwrap();
+    let (ok, _, err) = relpose(&["pairs", par.to_str().unwrap()]);
+    assert!(!ok && err.contains("announces 1000000000000000 images but 1 lines follow"), "{err}");
+    assert!(!err.contains("panicked") && !err.contains("memory allocation"), "{err}");
+}

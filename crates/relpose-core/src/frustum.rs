@@ -45,18 +45,33 @@ impl ConvexPolyhedron {
     }
 
     /// The volume (0 for an empty or flat polyhedron).
+    ///
+    /// Computed in coordinates scaled by the polyhedron's extent and scaled back once, so that
+    /// no intermediate product overflows: the result is infinite only when the volume itself
+    /// exceeds `f64::MAX` (and NaN only for non-finite vertices).
     pub fn volume(&self) -> f64 {
+        let s = self.scale();
+        if !(s > 0.0) {
+            return if s.is_nan() { f64::NAN } else { 0.0 };
+        }
+        self.volume_in_units(s) * s * s * s
+    }
+
+    /// The volume in units of `unit` (a length): `volume / unit^3`, without overflow for
+    /// polyhedra whose extent is of the order of `unit`.
+    pub fn volume_in_units(&self, unit: f64) -> f64 {
         if self.faces.len() < 4 {
             return 0.0;
         }
         let o = self.interior_point();
+        let scaled = |v: &Vector3<f64>| (v - o) / unit;
         self.faces
             .iter()
             .map(|face| {
-                let a = face[0] - o;
+                let a = scaled(&face[0]);
                 face.windows(2)
                     .skip(1)
-                    .map(|w| a.dot(&(w[0] - o).cross(&(w[1] - o))).abs() / 6.0)
+                    .map(|w| a.dot(&scaled(&w[0]).cross(&scaled(&w[1]))).abs() / 6.0)
                     .sum::<f64>()
             })
             .sum()
@@ -67,10 +82,15 @@ impl ConvexPolyhedron {
         let mut lo = Vector3::repeat(f64::INFINITY);
         let mut hi = Vector3::repeat(f64::NEG_INFINITY);
         for v in self.faces.iter().flatten() {
+            if !v.iter().all(|x| x.is_finite()) {
+                return f64::NAN;
+            }
             lo = lo.inf(v);
             hi = hi.sup(v);
         }
-        (hi - lo).max().max(0.0)
+        // Half-differences: the extent of coordinates near f64::MAX does not overflow.
+        let half = (hi * 0.5 - lo * 0.5).max();
+        if half > 0.0 { 2.0 * half } else { 0.0 }
     }
 
     /// The part of the polyhedron inside a half-space.
@@ -137,6 +157,12 @@ fn order_on_plane(
     Some(with_angle.into_iter().map(|(_, p)| p).collect())
 }
 
+/// `v / |v|`, computed as `w / |w|` with `w = v / max |v_i|` so that it does not overflow.
+fn direction(v: &Vector3<f64>) -> Vector3<f64> {
+    let w = v / v.amax();
+    w / w.norm()
+}
+
 /// A camera's truncated view frustum.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Frustum {
@@ -178,7 +204,9 @@ impl Frustum {
         let planes: Vec<HalfSpace> = faces
             .iter()
             .map(|f| {
-                let mut n = (f[1] - f[0]).cross(&(f[3] - f[0])).normalize();
+                // Edges scaled to unit size before the cross product, which would overflow
+                // for edges longer than about 1e154.
+                let mut n = direction(&direction(&(f[1] - f[0])).cross(&direction(&(f[3] - f[0]))));
                 if n.dot(&(centre - f[0])) > 0.0 {
                     n = -n;
                 }
@@ -194,6 +222,16 @@ impl Frustum {
         self.polyhedron.volume()
     }
 
+    /// The volume over the cube of the frustum's extent (largest coordinate range): about 0.1
+    /// to 1 for real cameras, 0 (or rounding noise) for a flat one, NaN for non-finite corners.
+    pub fn relative_volume(&self) -> f64 {
+        let s = self.polyhedron.scale();
+        if !(s > 0.0 && s.is_finite()) {
+            return if s == 0.0 { 0.0 } else { f64::NAN };
+        }
+        self.polyhedron.volume_in_units(s)
+    }
+
     /// Whether a point lies inside (or on) the frustum.
     pub fn contains(&self, x: &Vector3<f64>) -> bool {
         let eps = 1e-9 * self.polyhedron.scale();
@@ -207,13 +245,29 @@ impl Frustum {
         })
     }
 
-    /// The intersection volume over the smaller frustum's volume, in [0, 1].
+    /// The intersection volume over the smaller frustum's volume, in [0, 1]; NaN when a
+    /// frustum has non-finite corners (callers must check, see `pairs::generate`).
+    ///
+    /// The three volumes are computed in units of the larger frustum's extent, so that the
+    /// ratio does not overflow however far the frusta reach.
     pub fn overlap(&self, other: &Frustum) -> f64 {
-        let smaller = self.volume().min(other.volume());
+        let (sa, sb) = (self.polyhedron.scale(), other.polyhedron.scale());
+        let unit = sa.max(sb);
+        if !(sa.is_finite() && sb.is_finite()) {
+            return f64::NAN;
+        }
+        if !(unit > 0.0) {
+            return 0.0;
+        }
+        let smaller =
+            self.polyhedron.volume_in_units(unit).min(other.polyhedron.volume_in_units(unit));
+        if smaller.is_nan() {
+            return f64::NAN;
+        }
         if smaller <= 0.0 {
             return 0.0;
         }
-        (self.intersection(other).volume() / smaller).clamp(0.0, 1.0)
+        (self.intersection(other).volume_in_units(unit) / smaller).clamp(0.0, 1.0)
     }
 
     /// Whether the two frusta share a region of positive volume.
@@ -248,6 +302,10 @@ mod tests {
         assert!(f.contains(&Vector3::new(0.0, 0.0, 2.0)));
         assert!(!f.contains(&Vector3::new(0.0, 0.0, 0.5)));
         assert!(!f.contains(&Vector3::new(0.0, 2.0, 2.0)));
+        // Extent 6 (x from -3 to 3 at depth 3).
+        assert_relative_eq!(f.relative_volume(), f.volume() / 216.0, max_relative = 1e-12);
+        let flat = Frustum::new(&camera(Vector3::zeros(), 0.0), ImageSize::new(0, 100), RANGE);
+        assert!(flat.relative_volume() < 1e-12, "{}", flat.relative_volume());
     }
 
     #[test]
@@ -273,6 +331,31 @@ mod tests {
         let inter = |z: f64| 2.0 * z * z * z / 3.0 - s * z * z / 2.0;
         let expected = (inter(3.0) - inter(1.0)) / a.volume();
         assert_relative_eq!(a.overlap(&b), expected, max_relative = 1e-9);
+    }
+
+    #[test]
+    fn huge_depths_neither_overflow_nor_pass_as_nan() {
+        // Far 1e150: the volume exceeds f64::MAX, but the overlap is still a ratio in [0, 1].
+        let huge = DepthRange { near: 1.0, far: 1e150 };
+        let a = Frustum::new(&camera(Vector3::zeros(), 0.0), SIZE, huge);
+        assert_eq!(a.volume(), f64::INFINITY);
+        assert_relative_eq!(a.overlap(&a), 1.0, epsilon = 1e-9);
+        let b = Frustum::new(&camera(Vector3::new(1.0, 0.0, 0.0), 0.0), SIZE, huge);
+        let o = a.overlap(&b);
+        assert!(o > 0.99 && o <= 1.0, "{o}");
+        // Far 1e200: the volume in scaled units still fits (the scale is the extent).
+        let far = DepthRange { near: 1.0, far: 1e200 };
+        let c = Frustum::new(&camera(Vector3::zeros(), 0.0), SIZE, far);
+        assert_relative_eq!(c.overlap(&c), 1.0, epsilon = 1e-9);
+        // Far 1e308: corners overflow to infinity; the overlap says so with NaN (never 0).
+        let inf = DepthRange { near: 1.0, far: 1e308 };
+        let d = Frustum::new(&camera(Vector3::zeros(), 0.0), SIZE, inf);
+        assert!(d.volume().is_nan() || d.volume().is_infinite());
+        assert!(d.overlap(&a).is_nan() && a.overlap(&d).is_nan());
+        // A moderate frustum's volume is unchanged by the scaling.
+        let f = Frustum::new(&camera(Vector3::new(1e6, -3e6, 2e6), 0.3), SIZE, RANGE);
+        let pyramid = |d: f64| (2.0 * d) * (1.0 * d) * d / 3.0;
+        assert_relative_eq!(f.volume(), pyramid(3.0) - pyramid(1.0), max_relative = 1e-6);
     }
 
     proptest! {

@@ -23,6 +23,16 @@ pub enum MetricsError {
     /// A summary or curve was asked of no errors.
     #[error("no errors to summarise")]
     Empty,
+    /// The bins of a cumulative curve are not usable.
+    #[error("cumulative curve with step {step_deg} and maximum {max_deg} degrees: {reason}")]
+    InvalidCurve {
+        /// The bin width asked for.
+        step_deg: f64,
+        /// The largest error asked for.
+        max_deg: f64,
+        /// What is wrong.
+        reason: String,
+    },
     /// An error value was negative or not finite.
     #[error("error value {value} at index {index} is not an angle in [0, 180]")]
     InvalidError {
@@ -34,28 +44,25 @@ pub enum MetricsError {
 }
 
 fn norm(v: &[f64]) -> f64 {
-    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+    crate::pose::safe_norm(v)
 }
 
-fn checked(what: &'static str, v: &[f64]) -> Result<f64, MetricsError> {
-    let n = norm(v);
-    if v.iter().all(|x| x.is_finite()) && n > 0.0 {
-        Ok(n)
-    } else {
-        Err(MetricsError::InvalidInput { what, values: v.to_vec() })
-    }
+/// The input normalised by the core's one normalisation ([`crate::pose::normalized`]).
+fn unit<const N: usize>(what: &'static str, v: [f64; N]) -> Result<[f64; N], MetricsError> {
+    crate::pose::normalized(what, v)
+        .map_err(|_| MetricsError::InvalidInput { what, values: v.to_vec() })
 }
 
 /// ROE: the angle of the rotation between two quaternions (w, x, y, z), in degrees.
 ///
 /// Equal to `2 acos(|<q_est, q_gt>|)` for unit inputs, computed as
 /// `2 atan2(|imag(q_est^-1 q_gt)|, |real(q_est^-1 q_gt)|)` so that it stays accurate near
-/// 0 and 180 degrees. Inputs are normalised first; the sign of either is irrelevant.
+/// 0 and 180 degrees. Inputs are normalised first (scaled before squaring, so any finite
+/// quaternion of length at least [`crate::pose::MIN_NORM`] works); the sign of either is
+/// irrelevant. A zero or non-finite input is an error, never a score.
 pub fn rotation_error_deg(q_est: [f64; 4], q_gt: [f64; 4]) -> Result<f64, MetricsError> {
-    let na = checked("estimated quaternion", &q_est)?;
-    let nb = checked("ground-truth quaternion", &q_gt)?;
-    let a = q_est.map(|x| x / na);
-    let b = q_gt.map(|x| x / nb);
+    let a = unit("estimated quaternion", q_est)?;
+    let b = unit("ground-truth quaternion", q_gt)?;
     // conj(a) * b
     let (aw, ax, ay, az) = (a[0], -a[1], -a[2], -a[3]);
     let (bw, bx, by, bz) = (b[0], b[1], b[2], b[3]);
@@ -69,12 +76,11 @@ pub fn rotation_error_deg(q_est: [f64; 4], q_gt: [f64; 4]) -> Result<f64, Metric
 
 /// RTE: the angle between two translation directions, in degrees (`acos(<t_est, t_gt>)`).
 ///
-/// Inputs are normalised first; computed as `atan2(|a x b|, a . b)` for accuracy at 0 and 180.
+/// Inputs are normalised first as in [`rotation_error_deg`]; computed as
+/// `atan2(|a x b|, a . b)` for accuracy at 0 and 180.
 pub fn translation_angle_error_deg(t_est: [f64; 3], t_gt: [f64; 3]) -> Result<f64, MetricsError> {
-    let na = checked("estimated translation", &t_est)?;
-    let nb = checked("ground-truth translation", &t_gt)?;
-    let a = t_est.map(|x| x / na);
-    let b = t_gt.map(|x| x / nb);
+    let a = unit("estimated translation", t_est)?;
+    let b = unit("ground-truth translation", t_gt)?;
     let cross = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
     let dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
     Ok(norm(&cross).atan2(dot).to_degrees())
@@ -177,19 +183,39 @@ pub struct CurvePoint {
     pub share: f64,
 }
 
+/// The most bins [`cumulative_curve`] makes.
+pub const MAX_CURVE_BINS: usize = 100_000;
+
+/// Checks the bins of a cumulative curve: `step_deg` and `max_deg` finite and positive, at
+/// most [`MAX_CURVE_BINS`] bins. Returns the number of bins.
+pub fn curve_bins(step_deg: f64, max_deg: f64) -> Result<usize, MetricsError> {
+    let invalid = |reason: String| MetricsError::InvalidCurve { step_deg, max_deg, reason };
+    if !(step_deg.is_finite() && step_deg > 0.0) {
+        return Err(invalid("the step must be a finite number > 0".into()));
+    }
+    if !(max_deg.is_finite() && max_deg > 0.0) {
+        return Err(invalid("the maximum must be a finite number > 0".into()));
+    }
+    let bins = (max_deg / step_deg).ceil();
+    if !(bins <= MAX_CURVE_BINS as f64) {
+        return Err(invalid(format!("{bins} bins exceed the {MAX_CURVE_BINS} supported")));
+    }
+    Ok((bins as usize).max(1))
+}
+
 /// The normalised cumulative histogram of the paper's figures: for bin edges
-/// `step, 2 step, ..., max_deg`, the share of errors at or under each edge.
+/// `0, step, 2 step, ..., max_deg`, the share of errors at or under each edge. The bins are
+/// checked by [`curve_bins`].
 pub fn cumulative_curve(
     errors: &[f64],
     step_deg: f64,
     max_deg: f64,
 ) -> Result<Vec<CurvePoint>, MetricsError> {
+    let bins = curve_bins(step_deg, max_deg)?;
     let sorted = validated_sorted(errors)?;
-    let step = if step_deg.is_finite() && step_deg > 0.0 { step_deg } else { 1.0 };
-    let bins = (max_deg / step).ceil().max(1.0) as usize;
     Ok((0..=bins)
         .map(|i| {
-            let edge = (i as f64 * step).min(max_deg.max(step));
+            let edge = (i as f64 * step_deg).min(max_deg);
             CurvePoint { error_deg: edge, share: share_at_most(&sorted, edge) }
         })
         .collect())
@@ -229,6 +255,26 @@ mod tests {
         assert!(rotation_error_deg(a, a.map(|x| -x)).unwrap() < 1e-12);
         assert!(rotation_error_deg([0.0; 4], id).is_err());
         assert!(rotation_error_deg([f64::NAN, 0.0, 0.0, 0.0], id).is_err());
+    }
+
+    #[test]
+    fn huge_inputs_are_scaled_not_overflowed() {
+        let id = [1.0, 0.0, 0.0, 0.0];
+        // |q|^2 overflows for these; the angle is 90 degrees, not 0.
+        assert_relative_eq!(rotation_error_deg(id, [1e200, 1e200, 0.0, 0.0]).unwrap(), 90.0);
+        assert_relative_eq!(rotation_error_deg([1e308, 1e308, 0.0, 0.0], id).unwrap(), 90.0);
+        // The same angle between these two, whatever the scale of the truth.
+        let est = q([0.0, 0.0, 0.1]);
+        let truth = rotation_error_deg(est, [1.0, 1.0, 0.0, 0.0]).unwrap();
+        assert_relative_eq!(rotation_error_deg(est, [1e308, 1e308, 0.0, 0.0]).unwrap(), truth);
+        assert!((truth - 90.0).abs() < 5.0, "{truth}");
+        assert_relative_eq!(
+            translation_angle_error_deg([1e300, 0.0, 0.0], [0.0, 1e300, 1e-300]).unwrap(),
+            90.0
+        );
+        // Zero ground truth is an error naming it.
+        let e = rotation_error_deg(id, [0.0; 4]).unwrap_err();
+        assert!(e.to_string().contains("ground-truth quaternion"), "{e}");
     }
 
     #[test]
@@ -272,6 +318,32 @@ mod tests {
         assert_eq!(c[1].share, 0.25);
         assert_eq!(c[2].share, 0.75);
         assert_eq!(c[10].share, 1.0);
+        // The last edge is max_deg even when the step does not divide it.
+        let c = cumulative_curve(&[0.5], 0.3, 1.0).unwrap();
+        assert_eq!(c.len(), 5);
+        assert_eq!(c[4].error_deg, 1.0);
+    }
+
+    #[test]
+    fn curve_bins_are_validated() {
+        let e = [1.0, 2.0];
+        for (step, max) in [
+            (0.5, f64::INFINITY),
+            (0.5, f64::NAN),
+            (0.5, 0.0),
+            (0.5, -1.0),
+            (0.0, 10.0),
+            (-1.0, 10.0),
+            (f64::NAN, 10.0),
+            (1e-300, 180.0),
+            (0.001, 1e300),
+        ] {
+            let r = cumulative_curve(&e, step, max);
+            assert!(matches!(r, Err(MetricsError::InvalidCurve { .. })), "{step} {max}: {r:?}");
+        }
+        assert_eq!(curve_bins(0.5, 180.0), Ok(360));
+        assert_eq!(curve_bins(1.0, MAX_CURVE_BINS as f64), Ok(MAX_CURVE_BINS));
+        assert!(curve_bins(1.0, MAX_CURVE_BINS as f64 + 1.0).is_err());
     }
 
     proptest! {

@@ -24,13 +24,40 @@ pub enum PairsError {
         /// The view.
         id: String,
     },
-    /// A depth range is empty or not positive.
-    #[error("depth range near {near} far {far} is invalid: need 0 < near < far")]
+    /// A depth range is not usable (see [`DepthRange::check`]).
+    #[error("depth range near {near} far {far} of {what} is invalid: {reason}")]
     InvalidDepthRange {
+        /// Whose range: `--near/--far` or a view.
+        what: String,
         /// Near depth.
         near: f64,
         /// Far depth.
         far: f64,
+        /// Which condition failed.
+        reason: String,
+    },
+    /// A view's frustum has no finite, positive volume (a degenerate camera or image size).
+    #[error(
+        "view {id}: its frustum has volume {volume} (need a finite positive volume; check the \
+         camera's focal length, the image size {size} and the depth range)"
+    )]
+    DegenerateFrustum {
+        /// The view.
+        id: String,
+        /// The volume computed.
+        volume: f64,
+        /// The view's image size.
+        size: ImageSize,
+    },
+    /// The overlap of two frusta could not be computed as a finite number.
+    #[error("views {a} and {b}: frustum overlap is {overlap}, not a number in [0, 1]")]
+    NonFiniteOverlap {
+        /// First view.
+        a: String,
+        /// Second view.
+        b: String,
+        /// The value computed.
+        overlap: f64,
     },
     /// The threshold is not in [0, 1].
     #[error("minimum overlap {0} is not in [0, 1]")]
@@ -158,12 +185,19 @@ pub fn common_focus(views: &[View]) -> Option<Vector3<f64>> {
 }
 
 /// A depth range for every view: the override, the dataset's, or one estimated from the
-/// common focus of the cameras (half to one and a half times its depth in each camera).
+/// common focus of the cameras (half to one and a half times its depth in each camera). Every
+/// range is checked with [`DepthRange::check`].
 pub fn depth_ranges(scene: &Scene, options: &PairOptions) -> Result<Vec<DepthRange>, PairsError> {
+    let checked = |r: DepthRange, what: &dyn Fn() -> String| {
+        r.check().map(|()| r).map_err(|reason| PairsError::InvalidDepthRange {
+            what: what(),
+            near: r.near,
+            far: r.far,
+            reason,
+        })
+    };
     if let Some(r) = options.depth_range {
-        if !(r.near > 0.0 && r.far > r.near && r.far.is_finite()) {
-            return Err(PairsError::InvalidDepthRange { near: r.near, far: r.far });
-        }
+        let r = checked(r, &|| "--near/--far".to_string())?;
         return Ok(vec![r; scene.views.len()]);
     }
     let focus = common_focus(&scene.views);
@@ -171,19 +205,79 @@ pub fn depth_ranges(scene: &Scene, options: &PairOptions) -> Result<Vec<DepthRan
         .views
         .iter()
         .map(|v| {
+            let what = || format!("view {}", v.id);
             if let Some(r) = v.depth_range {
-                return Ok(r);
+                return checked(r, &what);
             }
             let z = focus.map(|f| v.camera.pose.apply(&f).z).filter(|z| *z > 0.0);
-            z.map(|z| DepthRange { near: 0.5 * z, far: 1.5 * z })
-                .ok_or_else(|| PairsError::NoDepthRange { id: v.id.clone() })
+            let r = z
+                .map(|z| DepthRange { near: 0.5 * z, far: 1.5 * z })
+                .ok_or_else(|| PairsError::NoDepthRange { id: v.id.clone() })?;
+            checked(r, &|| format!("view {} (from the cameras' common focus)", v.id))
         })
         .collect()
 }
 
+/// The pairs [`generate`] found, and those it had to leave out.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PairSet {
+    /// The pairs, in index order.
+    pub pairs: Vec<Pair>,
+    /// Pairs `(index_a, index_b)` that overlap enough but whose cameras share their centre
+    /// (no baseline, so no translation direction): left out of `pairs`.
+    pub no_baseline: Vec<(usize, usize)>,
+}
+
+impl PairSet {
+    /// One sentence on the pairs left out for lack of a baseline (naming the first few by
+    /// their view ids), or `None` when there are none.
+    pub fn no_baseline_note(&self, scene: &Scene) -> Option<String> {
+        if self.no_baseline.is_empty() {
+            return None;
+        }
+        const SHOWN: usize = 5;
+        let names: Vec<String> = self
+            .no_baseline
+            .iter()
+            .take(SHOWN)
+            .map(|&(a, b)| format!("{}-{}", scene.views[a].id, scene.views[b].id))
+            .collect();
+        let more = self.no_baseline.len().saturating_sub(SHOWN);
+        Some(format!(
+            "{}: left out {} pair{} whose views share their camera centre (no baseline, so no \
+             translation direction): {}{}",
+            scene.name,
+            self.no_baseline.len(),
+            if self.no_baseline.len() == 1 { "" } else { "s" },
+            names.join(", "),
+            if more > 0 { format!(" and {more} more") } else { String::new() }
+        ))
+    }
+}
+
+/// Frusta whose volume is below this fraction of their extent cubed are flat: an image of
+/// no width or height, or a camera whose corners overflowed (real ones are about 0.01 to 1).
+pub const MIN_RELATIVE_VOLUME: f64 = 1e-12;
+
+/// Baselines below this fraction of the scene's extent count as none: the translation
+/// direction of two (nearly) coincident centres is rounding noise.
+pub const MIN_RELATIVE_BASELINE: f64 = 1e-9;
+
+/// The largest distance of a camera centre from their mean (at least the smallest positive
+/// number, so that a relative threshold stays meaningful).
+fn scene_extent(views: &[View]) -> f64 {
+    let n = views.len().max(1) as f64;
+    let mean = views.iter().map(|v| v.camera.center()).sum::<Vector3<f64>>() / n;
+    views.iter().map(|v| (v.camera.center() - mean).norm()).fold(f64::MIN_POSITIVE, f64::max)
+}
+
 /// All pairs `(a, b)`, `a < b`, whose frusta overlap by at least `options.min_overlap`,
-/// computed in parallel, in index order.
-pub fn generate(scene: &Scene, options: &PairOptions) -> Result<Vec<Pair>, PairsError> {
+/// computed in parallel, in index order. Pairs of views that share a camera centre have no
+/// translation direction: they are left out and listed in [`PairSet::no_baseline`].
+///
+/// Errors on invalid options or depth ranges, and on a frustum or overlap that is not finite
+/// (a degenerate camera), so that no pair is silently kept or dropped for a NaN.
+pub fn generate(scene: &Scene, options: &PairOptions) -> Result<PairSet, PairsError> {
     if !(0.0..=1.0).contains(&options.min_overlap) {
         return Err(PairsError::InvalidMinOverlap(options.min_overlap));
     }
@@ -196,21 +290,52 @@ pub fn generate(scene: &Scene, options: &PairOptions) -> Result<Vec<Pair>, Pairs
         .views
         .par_iter()
         .zip(&ranges)
-        .map(|(v, r)| Frustum::new(&v.camera, v.image_size, *r))
-        .collect();
+        .map(|(v, r)| {
+            let f = Frustum::new(&v.camera, v.image_size, *r);
+            let volume = f.volume();
+            if volume.is_finite() && f.relative_volume() > MIN_RELATIVE_VOLUME {
+                Ok(f)
+            } else {
+                Err(PairsError::DegenerateFrustum { id: v.id.clone(), volume, size: v.image_size })
+            }
+        })
+        .collect::<Result<_, _>>()?;
+    let min_baseline = MIN_RELATIVE_BASELINE * scene_extent(&scene.views);
     let index_pairs: Vec<(usize, usize)> =
         (0..n).flat_map(|a| (a + 1..n).map(move |b| (a, b))).collect();
-    let records: Vec<Option<Pair>> = index_pairs
+    let outcomes: Vec<Option<Result<Pair, (usize, usize)>>> = index_pairs
         .par_iter()
         .map(|&(a, b)| {
             let overlap = frusta[a].overlap(&frusta[b]);
+            if !(0.0..=1.0).contains(&overlap) {
+                return Err(PairsError::NonFiniteOverlap {
+                    a: scene.views[a].id.clone(),
+                    b: scene.views[b].id.clone(),
+                    overlap,
+                });
+            }
             if overlap <= 0.0 || overlap < options.min_overlap {
                 return Ok(None);
             }
-            pair_record(scene, a, b, overlap).map(Some)
+            let (ca, cb) = (scene.views[a].camera.center(), scene.views[b].camera.center());
+            if (ca - cb).norm() <= min_baseline {
+                return Ok(Some(Err((a, b))));
+            }
+            match pair_record(scene, a, b, overlap) {
+                Ok(p) => Ok(Some(Ok(p))),
+                Err(PairsError::Degenerate { .. }) => Ok(Some(Err((a, b)))),
+                Err(e) => Err(e),
+            }
         })
         .collect::<Result<_, PairsError>>()?;
-    Ok(records.into_iter().flatten().collect())
+    let mut set = PairSet { pairs: Vec::new(), no_baseline: Vec::new() };
+    for outcome in outcomes.into_iter().flatten() {
+        match outcome {
+            Ok(p) => set.pairs.push(p),
+            Err(ab) => set.no_baseline.push(ab),
+        }
+    }
+    Ok(set)
 }
 
 fn row_major(k: &nalgebra::Matrix3<f64>) -> [f64; 9] {
@@ -254,9 +379,9 @@ mod tests {
     #[test]
     fn every_dtu49_pair_intersects() {
         let rig = dtu::load_rig(&test_data().join("dtu_calibration/cal18"), 49).unwrap();
-        let all = generate(&rig, &PairOptions::default().with_min_overlap(0.0)).unwrap();
+        let all = generate(&rig, &PairOptions::default().with_min_overlap(0.0)).unwrap().pairs;
         assert_eq!(all.len(), 1176);
-        let default = generate(&rig, &PairOptions::default()).unwrap();
+        let default = generate(&rig, &PairOptions::default()).unwrap().pairs;
         assert!(default.len() < all.len() && !default.is_empty());
         assert!(default.iter().all(|p| p.overlap >= DEFAULT_MIN_OVERLAP && p.index_a < p.index_b));
         // Records agree with the relative pose of the cameras.
@@ -277,7 +402,7 @@ mod tests {
         let ranges = depth_ranges(&scene, &PairOptions::default()).unwrap();
         assert!(ranges.iter().all(|r| r.near > 0.1 && r.far < 2.0), "{ranges:?}");
         let pairs = generate(&scene, &PairOptions::default().with_min_overlap(0.0)).unwrap();
-        assert!(!pairs.is_empty());
+        assert!(!pairs.pairs.is_empty());
     }
 
     #[test]
@@ -294,5 +419,99 @@ mod tests {
             generate(&one, &PairOptions::default()),
             Err(PairsError::TooFewViews("one".into()))
         );
+    }
+
+    #[test]
+    fn depth_ranges_that_overflow_the_frusta_are_rejected() {
+        // far 1e150 made every overlap NaN (and NaN passed the threshold); 1e308 and inf made
+        // every frustum degenerate, silently dropping all pairs.
+        let rig = dtu::bundled_rig(49).unwrap();
+        for (near, far) in [
+            (1.0, 1e150),
+            (1.0, 1e308),
+            (1.0, f64::INFINITY),
+            (f64::NAN, 10.0),
+            (0.0, 10.0),
+            (1e-300, 1.0),
+            (1e-3, 1e7),
+        ] {
+            let options = PairOptions::default()
+                .with_min_overlap(0.0)
+                .with_depth_range(DepthRange { near, far });
+            let err = generate(&rig, &options).unwrap_err();
+            assert!(matches!(err, PairsError::InvalidDepthRange { .. }), "{near} {far}: {err}");
+            assert!(err.to_string().contains("--near/--far"), "{err}");
+        }
+        // The largest accepted range still gives finite overlaps for all pairs.
+        let options = PairOptions::default()
+            .with_min_overlap(0.0)
+            .with_depth_range(DepthRange { near: 1.0, far: 1.0 * DepthRange::MAX_DEPTH_RATIO });
+        let set = generate(&rig, &options).unwrap();
+        assert_eq!(set.pairs.len(), 1176);
+        assert!(set.pairs.iter().all(|p| p.overlap.is_finite() && p.overlap > 0.0));
+        // A dataset's own range is checked too, naming the view.
+        let mut scene = rig.clone();
+        scene.views[4].depth_range = Some(DepthRange { near: 425.0, far: 1e300 });
+        let err = generate(&scene, &PairOptions::default()).unwrap_err().to_string();
+        assert!(err.contains("view 005"), "{err}");
+    }
+
+    #[test]
+    fn degenerate_cameras_are_errors_not_silent_drops() {
+        let mut scene = dtu::bundled_rig(5).unwrap();
+        // A focal length so small that the frustum's corners overflow.
+        scene.views[2].camera.k[(0, 0)] = 1e-300;
+        let err = generate(&scene, &PairOptions::default()).unwrap_err();
+        assert!(
+            matches!(err, PairsError::DegenerateFrustum { ref id, .. } if id == "003"),
+            "{err}"
+        );
+        let mut scene = dtu::bundled_rig(5).unwrap();
+        scene.views[1].image_size = ImageSize::new(0, 1200);
+        let err = generate(&scene, &PairOptions::default()).unwrap_err();
+        assert!(
+            matches!(err, PairsError::DegenerateFrustum { ref id, .. } if id == "002"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn pairs_without_baseline_are_left_out_and_counted() {
+        // Views 1 and 3 share their centre (view 3 is view 1 rolled by 180 degrees), as
+        // dino0002 and dino0049 of Middlebury's dino do.
+        let mut scene = dtu::bundled_rig(4).unwrap();
+        let roll = nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, std::f64::consts::PI);
+        let c = scene.views[1].camera.center();
+        let rotation = roll * scene.views[1].camera.pose.rotation;
+        scene.views[3].camera.pose = crate::pose::Pose::from_center(rotation, &c);
+        let set = generate(&scene, &PairOptions::default().with_min_overlap(0.0)).unwrap();
+        assert_eq!(set.no_baseline, vec![(1, 3)]);
+        assert_eq!(set.pairs.len(), 5);
+        assert!(!set.pairs.iter().any(|p| (p.index_a, p.index_b) == (1, 3)));
+        let note = set.no_baseline_note(&scene).unwrap();
+        assert!(note.contains("left out 1 pair ") && note.contains("002-004"), "{note}");
+        assert_eq!(
+            generate(&dtu::bundled_rig(4).unwrap(), &PairOptions::default())
+                .unwrap()
+                .no_baseline_note(&scene),
+            None
+        );
+    }
+
+    #[test]
+    fn real_dino_with_shared_centres_gives_pairs() {
+        let Some(par) = crate::datasets::test_util::shared_data("middlebury_dino/dino_par.txt")
+        else {
+            return;
+        };
+        let scene = crate::datasets::middlebury::load(&par).unwrap();
+        let set = generate(&scene, &PairOptions::default()).unwrap();
+        assert!(set.pairs.len() > 1000, "{}", set.pairs.len());
+        let ids: Vec<(String, String)> = set
+            .no_baseline
+            .iter()
+            .map(|&(a, b)| (scene.views[a].id.clone(), scene.views[b].id.clone()))
+            .collect();
+        assert!(ids.contains(&("dino0002".into(), "dino0049".into())), "{ids:?}");
     }
 }

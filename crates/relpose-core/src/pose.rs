@@ -49,25 +49,49 @@ fn check_finite(what: &'static str, values: &[f64]) -> Result<(), GeometryError>
     }
 }
 
+/// Vectors shorter than this cannot be normalised (their direction is rounding noise).
+pub const MIN_NORM: f64 = 1e-12;
+
+/// The Euclidean norm without overflow or underflow: `m |v / m|` with `m = max |v_i|`.
+pub fn safe_norm(values: &[f64]) -> f64 {
+    let m = values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    if m == 0.0 || !m.is_finite() {
+        return m;
+    }
+    m * values.iter().map(|v| (v / m) * (v / m)).sum::<f64>().sqrt()
+}
+
+/// `raw / |raw|`: scaled before squaring, so that any finite vector of length at least
+/// [`MIN_NORM`] is normalised exactly (`[1e308, 1e308, 0]` too). Errors on a non-finite
+/// component or a shorter vector. The one normalisation every quaternion and translation
+/// direction of relpose goes through (metrics, records, network outputs).
+pub fn normalized<const N: usize>(
+    what: &'static str,
+    raw: [f64; N],
+) -> Result<[f64; N], GeometryError> {
+    check_finite(what, &raw)?;
+    let norm = safe_norm(&raw);
+    if !(norm >= MIN_NORM) {
+        return Err(GeometryError::ZeroLength { what, values: raw.to_vec() });
+    }
+    let m = raw.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let scaled = raw.map(|v| v / m);
+    let n = safe_norm(&scaled);
+    Ok(scaled.map(|v| v / n))
+}
+
 /// Normalises a raw 4-vector (w, x, y, z) to a unit quaternion with `w >= 0`.
 ///
 /// This is how network outputs become rotations. Errors on non-finite or zero input.
 pub fn unit_quaternion_from_wxyz(raw: [f64; 4]) -> Result<UnitQuaternion<f64>, GeometryError> {
-    check_finite("quaternion", &raw)?;
-    let q = Quaternion::new(raw[0], raw[1], raw[2], raw[3]);
-    let norm = q.norm();
-    if norm < 1e-12 {
-        return Err(GeometryError::ZeroLength { what: "quaternion", values: raw.to_vec() });
-    }
-    Ok(canonical(UnitQuaternion::new_unchecked(q / norm)))
+    let q = normalized("quaternion", raw)?;
+    Ok(canonical(UnitQuaternion::new_unchecked(Quaternion::new(q[0], q[1], q[2], q[3]))))
 }
 
 /// Normalises a raw 3-vector to a unit direction. Errors on non-finite or zero input.
 pub fn unit_direction(raw: [f64; 3]) -> Result<Unit<Vector3<f64>>, GeometryError> {
-    check_finite("translation direction", &raw)?;
-    let v = Vector3::from(raw);
-    Unit::try_new(v, 1e-12)
-        .ok_or(GeometryError::ZeroLength { what: "translation direction", values: raw.to_vec() })
+    let v = normalized("translation direction", raw)?;
+    Ok(Unit::new_unchecked(Vector3::from(v)))
 }
 
 /// Flips the sign of a unit quaternion so that `w >= 0` (both signs are the same rotation).
@@ -331,6 +355,25 @@ mod tests {
             Err(GeometryError::NonFinite { .. })
         ));
         assert!(RelativePose::from_raw([1.0, 0.0, 0.0, 0.0], [0.0; 3]).is_err());
+    }
+
+    #[test]
+    fn huge_and_tiny_inputs_normalise_without_overflow() {
+        // Squaring 1e308 overflows; scaling first keeps the direction.
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let q = unit_quaternion_from_wxyz([1e308, 1e308, 0.0, 0.0]).unwrap();
+        assert_relative_eq!(wxyz(&q)[0], h, epsilon = 1e-15);
+        assert_relative_eq!(wxyz(&q)[1], h, epsilon = 1e-15);
+        assert_relative_eq!(q.angle().to_degrees(), 90.0, epsilon = 1e-9);
+        let t = unit_direction([-1e200, 0.0, 1e200]).unwrap();
+        assert_relative_eq!(t.into_inner(), Vector3::new(-h, 0.0, h), epsilon = 1e-15);
+        let small = normalized("v", [3e-10, 4e-10]).unwrap();
+        assert_relative_eq!(small[0], 0.6, epsilon = 1e-15);
+        assert_relative_eq!(small[1], 0.8, epsilon = 1e-15);
+        assert!(matches!(normalized("v", [1e-13, 0.0]), Err(GeometryError::ZeroLength { .. })));
+        assert!(normalized("v", [f64::INFINITY, 0.0]).is_err());
+        assert_eq!(safe_norm(&[1e300, 1e300]), 1e300 * 2f64.sqrt());
+        assert_eq!(safe_norm(&[0.0, 0.0]), 0.0);
     }
 
     #[test]

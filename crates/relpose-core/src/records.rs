@@ -43,12 +43,12 @@ pub enum RecordsError {
         source: csv::Error,
     },
     /// A CSV cell could not be parsed.
-    #[error("{}: row {row}, column {column}: {value:?} is not {expected}", .path.display())]
+    #[error("{}:{line}: column {column}: {value:?} is not {expected}", .path.display())]
     Cell {
         /// The file.
         path: PathBuf,
-        /// 1-based data row.
-        row: usize,
+        /// 1-based line of the file.
+        line: u64,
         /// The column name.
         column: String,
         /// The cell.
@@ -61,8 +61,19 @@ pub enum RecordsError {
     MissingColumn {
         /// The file.
         path: PathBuf,
-        /// The column.
-        column: &'static str,
+        /// The column (and, for part of a vector, which of its columns are there).
+        column: String,
+    },
+    /// A record is malformed or holds invalid values (a short CSV row, a zero quaternion, a
+    /// non-finite number, an error outside [0, 180]).
+    #[error("{}: {location}: {message}", .path.display())]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// Where: `line N` (CSV) or `entry N` (JSON, 1-based, with the view ids).
+        location: String,
+        /// What is wrong.
+        message: String,
     },
     /// The file holds no records.
     #[error("{}: the list is empty", .path.display())]
@@ -158,7 +169,7 @@ pub struct EstimateRecord {
 
 impl EstimateRecord {
     /// The record of `method`'s estimate (or failure, `None`) on `pair`, with errors when the
-    /// pair has a ground truth.
+    /// pair has a ground truth (a valid one, as [`read_pairs`] guarantees).
     pub fn new(
         method: &str,
         pair: &PairRecord,
@@ -169,10 +180,13 @@ impl EstimateRecord {
             Some(p) => (Some(p.q_wxyz()), Some(p.t())),
             None => (None, None),
         };
+        // An estimate is always a valid pose, so an error here is an invalid ground truth:
+        // it is left unscored (never scored as a failure), and writing the record refuses it
+        // ([`write_estimates`] checks every record). [`read_pairs`] rejects such pairs.
         let (roe_deg, rte_deg) = match (pair.q, pair.t, q, t) {
             (Some(qg), Some(tg), Some(q), Some(t)) => (
-                Some(metrics::rotation_error_deg(q, qg).unwrap_or(FAILURE_ERROR_DEG)),
-                Some(metrics::translation_angle_error_deg(t, tg).unwrap_or(FAILURE_ERROR_DEG)),
+                metrics::rotation_error_deg(q, qg).ok(),
+                metrics::translation_angle_error_deg(t, tg).ok(),
             ),
             (Some(_), Some(_), _, _) => (Some(FAILURE_ERROR_DEG), Some(FAILURE_ERROR_DEG)),
             _ => (None, None),
@@ -210,18 +224,121 @@ fn is_csv(path: &Path) -> bool {
     path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"))
 }
 
+/// The largest pair list or estimates file read.
+pub const MAX_RECORDS_BYTES: u64 = crate::datasets::MAX_TEXT_BYTES;
+
 fn read_text(path: &Path) -> Result<String, RecordsError> {
-    std::fs::read_to_string(path)
+    crate::datasets::read_to_string_limited(path, MAX_RECORDS_BYTES)
         .map_err(|source| RecordsError::Io { path: path.to_path_buf(), source })
 }
 
-/// Reads a pair list (JSON array, or CSV by extension). An empty list is an error.
+/// Checks a vector that must be normalisable (a rotation or a direction).
+fn check_unit<const N: usize>(
+    field: &str,
+    what: &'static str,
+    v: &Option<[f64; N]>,
+) -> Result<(), String> {
+    match v {
+        Some(v) => crate::pose::normalized(what, *v)
+            .map(|_| ())
+            .map_err(|e| format!("{field} is not a valid {what}: {e}")),
+        None => Ok(()),
+    }
+}
+
+fn check_finite(field: &str, values: &[f64]) -> Result<(), String> {
+    match values.iter().find(|v| !v.is_finite()) {
+        Some(v) => Err(format!("{field} has the non-finite value {v}")),
+        None => Ok(()),
+    }
+}
+
+fn check_angle(field: &str, v: Option<f64>) -> Result<(), String> {
+    match v {
+        Some(v) if !(0.0..=FAILURE_ERROR_DEG).contains(&v) => {
+            Err(format!("{field} {v} is not an angle in [0, 180]"))
+        }
+        _ => Ok(()),
+    }
+}
+
+impl PairRecord {
+    /// Checks the values a pair list may hold: the ground truth `q` (a nonzero quaternion)
+    /// and `t` (a nonzero direction), finite intrinsics, positive sizes, an overlap in [0, 1],
+    /// a finite non-negative baseline and axis angle. The error says which field is wrong.
+    pub fn check(&self) -> Result<(), String> {
+        check_unit("q", "quaternion", &self.q)?;
+        check_unit("t", "translation direction", &self.t)?;
+        for (field, k) in [("k_a", &self.k_a), ("k_b", &self.k_b)] {
+            check_finite(field, k.as_ref().map_or(&[][..], |k| &k[..]))?;
+        }
+        for (field, size) in [("size_a", self.size_a), ("size_b", self.size_b)] {
+            if let Some([w, h]) = size.filter(|[w, h]| *w == 0 || *h == 0) {
+                return Err(format!("{field} [{w}, {h}] is not a positive image size"));
+            }
+        }
+        if let Some(o) = self.overlap.filter(|o| !(0.0..=1.0).contains(o)) {
+            return Err(format!("overlap {o} is not in [0, 1]"));
+        }
+        if let Some(b) = self.baseline.filter(|b| !(b.is_finite() && *b >= 0.0)) {
+            return Err(format!("baseline {b} is not a finite distance"));
+        }
+        check_angle("axis_angle_deg", self.axis_angle_deg)
+    }
+}
+
+impl EstimateRecord {
+    /// Checks a record: estimate and ground truth normalisable where given, errors in
+    /// [0, 180], a finite non-negative time, an estimate unless `failed`, and errors where
+    /// the ground truth is known. The error says which field is wrong.
+    pub fn check(&self) -> Result<(), String> {
+        check_unit("q", "quaternion", &self.q)?;
+        check_unit("t", "translation direction", &self.t)?;
+        check_unit("q_gt", "quaternion", &self.q_gt)?;
+        check_unit("t_gt", "translation direction", &self.t_gt)?;
+        check_angle("roe_deg", self.roe_deg)?;
+        check_angle("rte_deg", self.rte_deg)?;
+        if !(self.time_ms.is_finite() && self.time_ms >= 0.0) {
+            return Err(format!("time_ms {} is not a finite duration", self.time_ms));
+        }
+        if !self.failed && (self.q.is_none() || self.t.is_none()) {
+            return Err("failed is false but q or t is null".into());
+        }
+        if !self.failed
+            && self.q_gt.is_some()
+            && self.t_gt.is_some()
+            && (self.roe_deg.is_none() || self.rte_deg.is_none())
+        {
+            return Err("has q_gt and t_gt but roe_deg or rte_deg is null".into());
+        }
+        Ok(())
+    }
+}
+
+/// Where JSON entry `i` (0-based) is, for errors: `entry N (id_a-id_b)`.
+fn entry_location(i: usize, id_a: &Option<String>, id_b: &Option<String>) -> String {
+    match (id_a, id_b) {
+        (Some(a), Some(b)) => format!("entry {} ({a}-{b})", i + 1),
+        _ => format!("entry {}", i + 1),
+    }
+}
+
+/// Reads a pair list (JSON array, or CSV by extension). An empty list is an error, and so is
+/// an entry that [`PairRecord::check`] refuses (named by its CSV line or JSON entry).
 pub fn read_pairs(path: &Path) -> Result<Vec<PairRecord>, RecordsError> {
     let pairs = if is_csv(path) {
         read_pairs_csv(path)?
     } else {
-        serde_json::from_str(&read_text(path)?)
-            .map_err(|source| RecordsError::Json { path: path.to_path_buf(), source })?
+        let pairs: Vec<PairRecord> = serde_json::from_str(&read_text(path)?)
+            .map_err(|source| RecordsError::Json { path: path.to_path_buf(), source })?;
+        for (i, p) in pairs.iter().enumerate() {
+            p.check().map_err(|message| RecordsError::Invalid {
+                path: path.to_path_buf(),
+                location: entry_location(i, &p.id_a, &p.id_b),
+                message,
+            })?;
+        }
+        pairs
     };
     if pairs.is_empty() {
         return Err(RecordsError::Empty { path: path.to_path_buf() });
@@ -229,18 +346,33 @@ pub fn read_pairs(path: &Path) -> Result<Vec<PairRecord>, RecordsError> {
     Ok(pairs)
 }
 
-/// Reads estimate records (JSON array, or CSV by extension).
+/// Reads estimate records (JSON array, or CSV by extension); each must pass
+/// [`EstimateRecord::check`].
 pub fn read_estimates(path: &Path) -> Result<Vec<EstimateRecord>, RecordsError> {
     let records = if is_csv(path) {
         read_estimates_csv(path)?
     } else {
-        serde_json::from_str(&read_text(path)?)
-            .map_err(|source| RecordsError::Json { path: path.to_path_buf(), source })?
+        let records: Vec<EstimateRecord> = serde_json::from_str(&read_text(path)?)
+            .map_err(|source| RecordsError::Json { path: path.to_path_buf(), source })?;
+        check_estimates(path, &records)?;
+        records
     };
     if records.is_empty() {
         return Err(RecordsError::Empty { path: path.to_path_buf() });
     }
     Ok(records)
+}
+
+/// Checks every record with [`EstimateRecord::check`], naming the first bad one.
+fn check_estimates(path: &Path, records: &[EstimateRecord]) -> Result<(), RecordsError> {
+    for (i, r) in records.iter().enumerate() {
+        r.check().map_err(|message| RecordsError::Invalid {
+            path: path.to_path_buf(),
+            location: entry_location(i, &r.id_a, &r.id_b),
+            message,
+        })?;
+    }
+    Ok(())
 }
 
 /// Creates the folders above `path` that do not exist yet.
@@ -251,8 +383,11 @@ fn create_parent(path: &Path) -> std::io::Result<()> {
     }
 }
 
-/// Writes estimate records (JSON array, or CSV by extension).
+/// Writes estimate records (JSON array, or CSV by extension). Records that
+/// [`EstimateRecord::check`] refuses are an error (nothing is written), so that no NaN is
+/// written as null and no invalid ground truth as a score.
 pub fn write_estimates(path: &Path, records: &[EstimateRecord]) -> Result<(), RecordsError> {
+    check_estimates(path, records)?;
     let io = |source| RecordsError::Io { path: path.to_path_buf(), source };
     create_parent(path).map_err(io)?;
     if is_csv(path) {
@@ -376,19 +511,41 @@ fn estimate_row(r: &EstimateRecord) -> Vec<String> {
 /// A CSV row with named access.
 struct Row<'a> {
     path: &'a Path,
-    row: usize,
+    line: u64,
     headers: &'a csv::StringRecord,
     record: csv::StringRecord,
 }
 
 impl Row<'_> {
+    fn column(&self, column: &str) -> Option<usize> {
+        self.headers.iter().position(|h| h.trim() == column)
+    }
+
     fn cell(&self, column: &str) -> Option<&str> {
-        let i = self.headers.iter().position(|h| h.trim() == column)?;
+        let i = self.column(column)?;
         self.record.get(i).map(str::trim).filter(|s| !s.is_empty())
     }
 
     fn string(&self, column: &str) -> Option<String> {
         self.cell(column).map(str::to_owned)
+    }
+
+    fn invalid(&self, message: String) -> RecordsError {
+        RecordsError::Invalid {
+            path: self.path.to_path_buf(),
+            location: format!("line {}", self.line),
+            message,
+        }
+    }
+
+    fn cell_error(&self, column: &str, value: &str, expected: &'static str) -> RecordsError {
+        RecordsError::Cell {
+            path: self.path.to_path_buf(),
+            line: self.line,
+            column: column.to_owned(),
+            value: value.to_owned(),
+            expected,
+        }
     }
 
     fn parse<T: std::str::FromStr>(
@@ -398,23 +555,53 @@ impl Row<'_> {
     ) -> Result<Option<T>, RecordsError> {
         match self.cell(column) {
             None => Ok(None),
-            Some(v) => v.parse::<T>().map(Some).map_err(|_| RecordsError::Cell {
-                path: self.path.to_path_buf(),
-                row: self.row,
-                column: column.to_owned(),
-                value: v.to_owned(),
-                expected,
-            }),
+            Some(v) => v.parse::<T>().map(Some).map_err(|_| self.cell_error(column, v, expected)),
         }
     }
 
+    /// A number cell: must be finite ("nan" and "inf" parse as numbers but are no values).
+    fn number(&self, column: &str) -> Result<Option<f64>, RecordsError> {
+        match self.parse::<f64>(column, "a finite number")? {
+            Some(v) if !v.is_finite() => Err(self.cell_error(
+                column,
+                self.cell(column).unwrap_or_default(),
+                "a finite number",
+            )),
+            v => Ok(v),
+        }
+    }
+
+    /// A vector flattened into columns: all cells set, or all empty (null). Part of the
+    /// columns in the header, or part of the cells set, is an error.
     fn vector<const N: usize>(&self, names: [String; N]) -> Result<Option<[f64; N]>, RecordsError> {
+        let present = names.iter().filter(|n| self.column(n).is_some()).count();
+        if present == 0 {
+            return Ok(None);
+        }
+        if present < N {
+            let missing: Vec<&str> =
+                names.iter().filter(|n| self.column(n).is_none()).map(String::as_str).collect();
+            return Err(RecordsError::MissingColumn {
+                path: self.path.to_path_buf(),
+                column: format!(
+                    "{} (the header has the other columns of {})",
+                    missing.join(", "),
+                    names.join(",")
+                ),
+            });
+        }
+        let values = names.iter().map(|n| self.number(n)).collect::<Result<Vec<_>, _>>()?;
+        if values.iter().all(Option::is_none) {
+            return Ok(None);
+        }
         let mut out = [0.0; N];
-        for (o, name) in out.iter_mut().zip(&names) {
-            match self.parse::<f64>(name, "a number")? {
-                Some(v) => *o = v,
-                None => return Ok(None),
-            }
+        for ((o, v), name) in out.iter_mut().zip(&values).zip(&names) {
+            *o = v.ok_or_else(|| {
+                self.invalid(format!(
+                    "{name} is empty but other columns of {} are set",
+                    names.join(",")
+                ))
+            })?;
         }
         Ok(Some(out))
     }
@@ -425,11 +612,21 @@ fn each_csv_row<T>(
     mut f: impl FnMut(&Row<'_>) -> Result<T, RecordsError>,
 ) -> Result<Vec<T>, RecordsError> {
     let csv_err = |source| RecordsError::Csv { path: path.to_path_buf(), source };
-    let mut reader = csv::ReaderBuilder::new().flexible(true).from_path(path).map_err(csv_err)?;
+    let text = read_text(path)?;
+    let mut reader = csv::ReaderBuilder::new().flexible(true).from_reader(text.as_bytes());
     let headers = reader.headers().map_err(csv_err)?.clone();
     let mut out = Vec::new();
-    for (i, record) in reader.records().enumerate() {
-        let row = Row { path, row: i + 1, headers: &headers, record: record.map_err(csv_err)? };
+    for record in reader.records() {
+        let record = record.map_err(csv_err)?;
+        let line = record.position().map_or(0, csv::Position::line);
+        let row = Row { path, line, headers: &headers, record };
+        if row.record.len() != headers.len() {
+            return Err(row.invalid(format!(
+                "has {} cells but the header has {} columns",
+                row.record.len(),
+                headers.len()
+            )));
+        }
         out.push(f(&row)?);
     }
     Ok(out)
@@ -448,11 +645,15 @@ fn read_pairs_csv(path: &Path) -> Result<Vec<PairRecord>, RecordsError> {
             let h = r
                 .parse::<u32>(&format!("size_{side}_h"), "an integer")?
                 .or(r.parse::<u32>(&format!("size_{side}_1"), "an integer")?);
-            Ok(w.zip(h).map(|(w, h)| [w, h]))
+            match (w, h) {
+                (Some(w), Some(h)) => Ok(Some([w, h])),
+                (None, None) => Ok(None),
+                _ => Err(r.invalid(format!("size_{side} has a width or a height but not both"))),
+            }
         };
         let k =
             |side: &str| r.vector(std::array::from_fn::<String, 9, _>(|i| format!("k_{side}_{i}")));
-        Ok(PairRecord {
+        let pair = PairRecord {
             scene: r.string("scene"),
             index_a: r.parse("index_a", "an integer")?,
             index_b: r.parse("index_b", "an integer")?,
@@ -466,38 +667,38 @@ fn read_pairs_csv(path: &Path) -> Result<Vec<PairRecord>, RecordsError> {
             k_b: k("b")?,
             q: r.vector(names("q", ["w", "x", "y", "z"]))?,
             t: r.vector(names("t", ["x", "y", "z"]))?,
-            overlap: r.parse("overlap", "a number")?,
-            baseline: r.parse("baseline", "a number")?,
-            axis_angle_deg: r.parse("axis_angle_deg", "a number")?,
-        })
+            overlap: r.number("overlap")?,
+            baseline: r.number("baseline")?,
+            axis_angle_deg: r.number("axis_angle_deg")?,
+        };
+        pair.check().map_err(|message| r.invalid(message))?;
+        Ok(pair)
     })
 }
 
 fn read_estimates_csv(path: &Path) -> Result<Vec<EstimateRecord>, RecordsError> {
     each_csv_row(path, |r| {
-        let method = r
-            .string("method")
-            .ok_or(RecordsError::MissingColumn { path: path.to_path_buf(), column: "method" })?;
+        let method = r.string("method").ok_or_else(|| match r.column("method") {
+            Some(_) => r.invalid("the method is empty".into()),
+            None => {
+                RecordsError::MissingColumn { path: path.to_path_buf(), column: "method".into() }
+            }
+        })?;
         let failed = match r.cell("failed") {
             Some(v) if v.eq_ignore_ascii_case("true") || v == "1" => true,
             Some(v) if v.eq_ignore_ascii_case("false") || v == "0" => false,
-            Some(v) => {
-                return Err(RecordsError::Cell {
-                    path: path.to_path_buf(),
-                    row: r.row,
-                    column: "failed".into(),
-                    value: v.to_owned(),
-                    expected: "true or false",
-                });
+            Some(v) => return Err(r.cell_error("failed", v, "true or false")),
+            None if r.column("failed").is_some() => {
+                return Err(r.invalid("failed is empty, expected true or false".into()));
             }
             None => {
                 return Err(RecordsError::MissingColumn {
                     path: path.to_path_buf(),
-                    column: "failed",
+                    column: "failed".into(),
                 });
             }
         };
-        Ok(EstimateRecord {
+        let record = EstimateRecord {
             method,
             id_a: r.string("id_a"),
             id_b: r.string("id_b"),
@@ -507,12 +708,14 @@ fn read_estimates_csv(path: &Path) -> Result<Vec<EstimateRecord>, RecordsError> 
             t: r.vector(names("t", ["x", "y", "z"]))?,
             q_gt: r.vector(names("q_gt", ["w", "x", "y", "z"]))?,
             t_gt: r.vector(names("t_gt", ["x", "y", "z"]))?,
-            roe_deg: r.parse("roe_deg", "a number")?,
-            rte_deg: r.parse("rte_deg", "a number")?,
+            roe_deg: r.number("roe_deg")?,
+            rte_deg: r.number("rte_deg")?,
             failed,
             inliers: r.parse("inliers", "an integer")?,
-            time_ms: r.parse("time_ms", "a number")?.unwrap_or(0.0),
-        })
+            time_ms: r.number("time_ms")?.unwrap_or(0.0),
+        };
+        record.check().map_err(|message| r.invalid(message))?;
+        Ok(record)
     })
 }
 
@@ -592,19 +795,167 @@ mod tests {
         let p = read_pairs(&csv).unwrap();
         assert_eq!(p[0].q, Some([1.0, 0.0, 0.0, 0.0]));
         assert_eq!(p[1].q, None);
-        std::fs::write(&csv, "image_a,image_b,q_w\na.png,b.png,x\n").unwrap();
+        std::fs::write(&csv, "image_a,image_b,q_w,q_x,q_y,q_z\na.png,b.png,x,0,0,0\n").unwrap();
         let err = read_pairs(&csv).unwrap_err();
-        assert!(err.to_string().contains("row 1, column q_w"), "{err}");
+        assert!(err.to_string().contains("p.csv:2: column q_w"), "{err}");
         let empty = dir.path().join("empty.json");
         std::fs::write(&empty, "[]").unwrap();
         assert!(matches!(read_pairs(&empty), Err(RecordsError::Empty { .. })));
+    }
+
+    const HEADER: &str = "image_a,image_b,q_w,q_x,q_y,q_z,t_x,t_y,t_z";
+
+    fn csv_error(dir: &Path, text: &str) -> String {
+        let p = dir.join("p.csv");
+        std::fs::write(&p, text).unwrap();
+        read_pairs(&p).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn non_finite_and_partial_csv_cells_are_rejected_with_the_line() {
+        let d = tempfile::tempdir().unwrap();
+        let good = "a.png,b.png,1,0,0,0,0,0,1";
+        for bad in ["nan", "NaN", "inf", "-inf", "1e999"] {
+            let text = format!("{HEADER}\n{good}\nc.png,d.png,1,0,{bad},0,0,0,1\n");
+            let msg = csv_error(d.path(), &text);
+            assert!(msg.contains("p.csv:3: column q_y") && msg.contains("finite"), "{bad}: {msg}");
+        }
+        // A header without q_z: the ground truth is not silently dropped.
+        let msg = csv_error(d.path(), "image_a,image_b,q_w,q_x,q_y,t_x,t_y,t_z\na,b,1,0,0,0,0,1\n");
+        assert!(msg.contains("no column q_z"), "{msg}");
+        // A short row loses nothing silently either.
+        let msg = csv_error(d.path(), &format!("{HEADER}\n{good}\na.png,b.png,1,0,0,0\n"));
+        assert!(
+            msg.contains("p.csv: line 3") && msg.contains("6 cells") && msg.contains("9"),
+            "{msg}"
+        );
+        // Part of a vector set.
+        let msg = csv_error(d.path(), &format!("{HEADER}\na.png,b.png,1,0,0,,0,0,1\n"));
+        assert!(msg.contains("line 2") && msg.contains("q_z is empty"), "{msg}");
+        // Invalid ground truth: zero quaternion, zero direction.
+        let msg = csv_error(d.path(), &format!("{HEADER}\na.png,b.png,0,0,0,0,0,0,1\n"));
+        assert!(msg.contains("line 2") && msg.contains("q is not a valid quaternion"), "{msg}");
+        let msg = csv_error(d.path(), &format!("{HEADER}\na.png,b.png,1,0,0,0,0,0,0\n"));
+        assert!(msg.contains("line 2") && msg.contains("t is not a valid"), "{msg}");
+        let msg = csv_error(d.path(), "image_a,image_b,size_a_w\na.png,b.png,10\n");
+        assert!(msg.contains("line 2") && msg.contains("size_a"), "{msg}");
+        // Huge but valid values are read (the metrics normalise them safely).
+        let p = d.path().join("p.csv");
+        std::fs::write(&p, format!("{HEADER}\na.png,b.png,1e308,1e308,0,0,0,0,1\n")).unwrap();
+        assert_eq!(read_pairs(&p).unwrap()[0].q, Some([1e308, 1e308, 0.0, 0.0]));
+    }
+
+    #[test]
+    fn invalid_json_ground_truth_is_rejected_with_the_entry() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("p.json");
+        let entry = |q: &str, t: &str| {
+            format!(
+                r#"{{"id_a":"001","id_b":"002","image_a":"a.png","image_b":"b.png","q":{q},"t":{t}}}"#
+            )
+        };
+        let write =
+            |entries: &[String]| std::fs::write(&p, format!("[{}]", entries.join(","))).unwrap();
+        write(&[entry("[1,0,0,0]", "[0,0,1]"), entry("[0,0,0,0]", "[0,0,1]")]);
+        let msg = read_pairs(&p).unwrap_err().to_string();
+        assert!(
+            msg.contains("entry 2 (001-002)") && msg.contains("q is not a valid quaternion"),
+            "{msg}"
+        );
+        write(&[entry("[1,0,0,0]", "[0,0,0]")]);
+        assert!(read_pairs(&p).unwrap_err().to_string().contains("t is not a valid"));
+        // JSON cannot spell NaN or infinity; a number beyond f64 is an error too.
+        for bad in ["NaN", "1e999", "Infinity"] {
+            write(&[entry(&format!("[1,0,{bad},0]"), "[0,0,1]")]);
+            assert!(read_pairs(&p).is_err(), "{bad}");
+        }
+        std::fs::write(&p, r#"[{"overlap": 1.5}]"#).unwrap();
+        assert!(read_pairs(&p).unwrap_err().to_string().contains("overlap 1.5"));
+    }
+
+    #[test]
+    fn invalid_ground_truth_is_never_scored() {
+        let est = RelativePose::new(
+            UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.1, 0.0)),
+            &Vector3::new(0.0, 1.0, 0.0),
+        )
+        .unwrap();
+        // Zero quaternion: neither 180 nor any other score, and writing refuses it.
+        let zero = PairRecord { q: Some([0.0; 4]), ..pair() };
+        let r = EstimateRecord::new("m", &zero, Some(&est), 1.0);
+        assert_eq!((r.roe_deg, r.failed), (None, false));
+        let d = tempfile::tempdir().unwrap();
+        let err = write_estimates(&d.path().join("e.json"), &[r]).unwrap_err().to_string();
+        assert!(err.contains("entry 1 (001-002)") && err.contains("q_gt"), "{err}");
+        assert!(!d.path().join("e.json").exists());
+        // Huge quaternion: scored with its true angle (the estimate's 5.7 degrees), not 0.
+        let huge = PairRecord { q: Some([1e308, 0.0, 0.0, 0.0]), ..pair() };
+        let r = EstimateRecord::new("m", &huge, Some(&est), 1.0);
+        assert!((r.roe_deg.unwrap() - 0.1f64.to_degrees()).abs() < 1e-9, "{:?}", r.roe_deg);
+        let huge90 = PairRecord { q: Some([1e308, 1e308, 0.0, 0.0]), ..pair() };
+        let r = EstimateRecord::new("m", &huge90, Some(&est), 1.0);
+        let expected = metrics::rotation_error_deg(est.q_wxyz(), [1.0, 1.0, 0.0, 0.0]).unwrap();
+        assert!((r.roe_deg.unwrap() - expected).abs() < 1e-9 && expected > 80.0);
+    }
+
+    #[test]
+    fn estimates_with_non_finite_values_are_neither_written_nor_read() {
+        let d = tempfile::tempdir().unwrap();
+        let est =
+            RelativePose::new(UnitQuaternion::identity(), &Vector3::new(0.0, 0.0, 1.0)).unwrap();
+        let good = EstimateRecord::new("m", &pair(), Some(&est), 1.0);
+        for (name, bad) in [
+            ("time", EstimateRecord { time_ms: f64::NAN, ..good.clone() }),
+            ("roe", EstimateRecord { roe_deg: Some(f64::INFINITY), ..good.clone() }),
+            ("q", EstimateRecord { q: Some([f64::NAN, 0.0, 0.0, 1.0]), ..good.clone() }),
+            ("no errors", EstimateRecord { roe_deg: None, ..good.clone() }),
+            ("no q", EstimateRecord { q: None, ..good.clone() }),
+        ] {
+            for file in ["e.json", "e.csv"] {
+                let p = d.path().join(file);
+                assert!(
+                    write_estimates(&p, &[good.clone(), bad.clone()]).is_err(),
+                    "{name} {file}"
+                );
+                assert!(!p.exists(), "{name} {file}");
+            }
+        }
+        // Hand-made files with such values are refused on reading, with the line (CSV).
+        let p = d.path().join("e.csv");
+        let row = "m,001,002,a.png,b.png,1,0,0,0,0,0,1,1,0,0,0,1,0,0,0,nan,false,,1";
+        std::fs::write(&p, format!("{}\n{row}\n", ESTIMATE_COLUMNS.join(","))).unwrap();
+        let msg = read_estimates(&p).unwrap_err().to_string();
+        assert!(msg.contains("e.csv:2: column rte_deg"), "{msg}");
+        std::fs::write(
+            &p,
+            format!("{}\n{}\n", ESTIMATE_COLUMNS.join(","), row.replace("nan", "90")),
+        )
+        .unwrap();
+        assert_eq!(read_estimates(&p).unwrap()[0].rte_deg, Some(90.0));
+        let p = d.path().join("e.json");
+        let mut v = serde_json::to_value([&good]).unwrap();
+        v[0]["roe_deg"] = serde_json::json!(200.0);
+        std::fs::write(&p, v.to_string()).unwrap();
+        let msg = read_estimates(&p).unwrap_err().to_string();
+        assert!(msg.contains("entry 1") && msg.contains("roe_deg 200"), "{msg}");
+    }
+
+    #[test]
+    fn oversized_files_are_refused_without_reading_them_whole() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("big.json");
+        let f = std::fs::File::create(&p).unwrap();
+        f.set_len(MAX_RECORDS_BYTES + 1).unwrap();
+        let msg = read_pairs(&p).unwrap_err().to_string();
+        assert!(msg.contains("larger than"), "{msg}");
     }
 
     #[test]
     fn pair_lists_are_written_into_new_folders_and_read_back() {
         let dir = tempfile::tempdir().unwrap();
         let scene = crate::datasets::dtu::bundled_rig(49).unwrap();
-        let pairs = crate::pairs::generate(&scene, &crate::pairs::PairOptions::default()).unwrap();
+        let pairs =
+            crate::pairs::generate(&scene, &crate::pairs::PairOptions::default()).unwrap().pairs;
         for (name, csv) in [("p.json", false), ("p.csv", true)] {
             let out = dir.path().join("new/folder").join(name);
             write_pairs(Some(&out), &pairs, csv).unwrap();

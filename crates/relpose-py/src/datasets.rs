@@ -118,7 +118,8 @@ impl PyScene {
 
     /// The pairs whose truncated frusta overlap by at least ``min_overlap``, as a list of
     /// dicts in the "Pair list" format of docs/FORMATS.md. ``near``/``far`` override the
-    /// dataset's depth range.
+    /// dataset's depth range. Pairs whose views share their camera centre (no translation
+    /// direction) are left out with a ``UserWarning`` that counts them.
     #[pyo3(signature = (min_overlap = pairs::DEFAULT_MIN_OVERLAP, near = None, far = None))]
     fn pairs<'py>(
         &self,
@@ -137,8 +138,12 @@ impl PyScene {
                 ));
             }
         }
-        let records = py.detach(|| pairs::generate(&self.inner, &options)).map_err(to_pyerr)?;
-        let value = serde_json::to_value(&records)
+        let set = py.detach(|| pairs::generate(&self.inner, &options)).map_err(to_pyerr)?;
+        if let Some(note) = set.no_baseline_note(&self.inner) {
+            let warning = py.get_type::<pyo3::exceptions::PyUserWarning>();
+            PyErr::warn(py, warning.as_any(), &std::ffi::CString::new(note)?, 1)?;
+        }
+        let value = serde_json::to_value(&set.pairs)
             .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(e.to_string()))?;
         match json_to_py(py, &value)?.cast_into::<PyList>() {
             Ok(list) => Ok(list),

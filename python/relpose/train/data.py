@@ -185,7 +185,10 @@ class RealPairs:
 
     A source of training pairs beside the synthetic ones (``--real DIR``); draws are random
     (seeded by the stream), each pair in both orders equally often. With ``holdout_every`` K,
-    pairs that touch a held-out view (:func:`relpose.datasets.held_out_view`) are left out.
+    pairs that touch a held-out view (:func:`relpose.datasets.held_out_view`) are left out, and
+    so are pairs without a baseline (two views with one camera centre have no translation
+    direction to learn: the core leaves them out of ``scene.pairs`` with a warning that counts
+    them), so one such pair no longer stops a whole scene.
     """
 
     def __init__(

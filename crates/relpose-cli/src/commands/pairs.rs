@@ -50,6 +50,7 @@ pub struct Args {
     #[arg(long, default_value_t = pairs::DEFAULT_MIN_OVERLAP)]
     min_overlap: f64,
     /// Near plane of every frustum (dataset units), overriding the dataset's depth range.
+    /// Accepted: 1e-9 <= near < far <= 1e12 with far / near <= 1e9.
     #[arg(long, requires = "far")]
     near: Option<f64>,
     /// Far plane of every frustum (dataset units).
@@ -106,14 +107,17 @@ pub fn run(args: Args) -> Result<()> {
     if let (Some(near), Some(far)) = (args.near, args.far) {
         options = options.with_depth_range(DepthRange { near, far });
     }
-    let records = pairs::generate(&scene, &options).context("computing pairs")?;
+    let set = pairs::generate(&scene, &options).context("computing pairs")?;
+    if let Some(note) = set.no_baseline_note(&scene) {
+        eprintln!("note: {note}");
+    }
     eprintln!(
         "{}: {} views, {} pairs with overlap >= {}",
         scene.name,
         scene.views.len(),
-        records.len(),
+        set.pairs.len(),
         args.min_overlap
     );
-    relpose_core::records::write_pairs(args.out.as_deref(), &records, args.format == Format::Csv)
+    relpose_core::records::write_pairs(args.out.as_deref(), &set.pairs, args.format == Format::Csv)
         .context("writing the pair list")
 }

@@ -11,7 +11,9 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::{DatasetError, DepthRange, Scene, View, image_size_of, parse_numbers, read_text};
+use super::{
+    DatasetError, DepthRange, Scene, View, as_count, image_size_of, parse_numbers, read_text,
+};
 use crate::camera::Camera;
 use crate::pose::Pose;
 
@@ -69,7 +71,21 @@ pub fn load(dir: &Path) -> Result<Scene, DatasetError> {
         Ok((no, v))
     };
     let (header_line, header) = next_row(2, "camera and point counts")?;
-    let (n_cams, n_points) = (header[0] as usize, header[1] as usize);
+    let n_cams = as_count(&bundle_path, header_line, header[0], images.len(), "camera count")
+        .map_err(|_| {
+            DatasetError::parse(
+                &bundle_path,
+                header_line,
+                format!(
+                    "has {} cameras but {} lists {} images",
+                    header[0],
+                    list_path.display(),
+                    images.len()
+                ),
+            )
+        })?;
+    // Points are read one by one until the file ends: the count sizes nothing.
+    let n_points = as_count(&bundle_path, header_line, header[1], usize::MAX, "point count")?;
     if n_cams != images.len() {
         return Err(DatasetError::parse(
             &bundle_path,
@@ -109,7 +125,13 @@ pub fn load(dir: &Path) -> Result<Scene, DatasetError> {
         let (_, x) = next_row(3, "a point position")?;
         next_row(3, "a point colour")?;
         let (no, views) = next_row(0, "a point's view list")?;
-        let n = views.first().copied().unwrap_or(0.0) as usize;
+        let n = as_count(
+            &bundle_path,
+            no,
+            views.first().copied().unwrap_or(-1.0),
+            views.len(),
+            "view count",
+        )?;
         if views.len() != 1 + 4 * n {
             return Err(DatasetError::parse(
                 &bundle_path,
@@ -119,7 +141,7 @@ pub fn load(dir: &Path) -> Result<Scene, DatasetError> {
         }
         let xw = Vector3::new(x[0], x[1], x[2]);
         for v in views[1..].chunks(4) {
-            let cam = v[0] as usize;
+            let cam = as_count(&bundle_path, no, v[0], usize::MAX, "camera index")?;
             if let Some(pose) = cams.get(cam).and_then(|c| c.pose.as_ref()) {
                 let z = pose.apply(&xw).z;
                 if z > 0.0 {
@@ -285,6 +307,37 @@ mod tests {
                 && msg.contains("5 images"),
             "{msg}"
         );
+    }
+
+    #[test]
+    fn counts_and_indices_must_be_integers_that_fit_the_file() {
+        let d = tempfile::tempdir().unwrap();
+        write_scene(d.path(), 4);
+        let path = d.path().join("gt_bundle.out");
+        let good = std::fs::read_to_string(&path).unwrap();
+        let err = |text: String| {
+            std::fs::write(&path, text).unwrap();
+            load(d.path()).unwrap_err().to_string()
+        };
+        // Header counts: huge, negative, fractional.
+        let msg = err(good.replacen("4 20\n", "1e15 20\n", 1));
+        assert!(
+            msg.contains("gt_bundle.out:2") && msg.contains("1000000000000000 cameras"),
+            "{msg}"
+        );
+        let msg = err(good.replacen("4 20\n", "4 -20\n", 1));
+        assert!(msg.contains("gt_bundle.out:2") && msg.contains("point count -20"), "{msg}");
+        let msg = err(good.replacen("4 20\n", "4 1e300\n", 1));
+        assert!(msg.contains("point count 1e300"), "{msg}");
+        let msg = err(good.replacen("4 20\n", "4 21\n", 1));
+        assert!(msg.contains("ends early"), "{msg}");
+        // A view list whose count would overflow 1 + 4 n, and a fractional camera index.
+        let msg = err(good.replacen("3 0 0 0 0 2", "1e300 0 0 0 0 2", 1));
+        assert!(msg.contains("view count 1e300"), "{msg}");
+        let msg = err(good.replacen("3 0 0 0 0 2", "3 0.5 0 0 0 2", 1));
+        assert!(msg.contains("camera index 0.5"), "{msg}");
+        std::fs::write(&path, good).unwrap();
+        assert_eq!(load(d.path()).unwrap().views.len(), 3);
     }
 
     #[test]

@@ -10,7 +10,7 @@ use nalgebra::Matrix3x4;
 
 use super::{
     DatasetError, DepthRange, Scene, View, fit_to_image, image_size_of, numbered_lines,
-    parse_numbers, read_text,
+    parse_numbers,
 };
 use crate::camera::{Camera, ImageSize};
 
@@ -56,7 +56,7 @@ impl Light {
 
 /// Reads one `pos_XXX.txt` projection matrix (12 numbers in 3 rows).
 pub fn read_projection(path: &Path) -> Result<Matrix3x4<f64>, DatasetError> {
-    parse_projection(path, &read_text(path)?)
+    parse_projection(path, &super::read_camera_text(path)?)
 }
 
 /// Parses the text of a `pos_XXX.txt` file; `path` names it in errors.

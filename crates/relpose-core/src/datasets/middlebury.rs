@@ -34,9 +34,18 @@ pub fn load(par_file: &Path) -> Result<Scene, DatasetError> {
     let count: usize = first.parse().map_err(|_| {
         DatasetError::parse(par_file, first_no, format!("'{first}' is not an image count"))
     })?;
+    // The count is checked against the file before anything is sized by it.
+    let camera_lines: Vec<(usize, &str)> = lines.collect();
+    if camera_lines.len() != count {
+        return Err(DatasetError::parse(
+            par_file,
+            first_no,
+            format!("announces {count} images but {} lines follow", camera_lines.len()),
+        ));
+    }
     let dir = par_file.parent().unwrap_or(Path::new("."));
-    let mut views = Vec::with_capacity(count);
-    for (line_no, line) in lines {
+    let mut views = Vec::with_capacity(camera_lines.len());
+    for (line_no, line) in camera_lines {
         let (name, rest) = line
             .split_once(char::is_whitespace)
             .ok_or_else(|| DatasetError::parse(par_file, line_no, "has a name but no numbers"))?;
@@ -63,13 +72,6 @@ pub fn load(par_file: &Path) -> Result<Scene, DatasetError> {
             .file_stem()
             .map_or_else(|| name.to_string(), |s| s.to_string_lossy().into_owned());
         views.push(View { id, image: Some(image), camera, image_size, depth_range: None });
-    }
-    if views.len() != count {
-        return Err(DatasetError::parse(
-            par_file,
-            first_no,
-            format!("announces {count} images but {} follow", views.len()),
-        ));
     }
     let name = par_file
         .file_name()
@@ -108,7 +110,7 @@ mod tests {
     fn malformed_files_are_reported() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("x_par.txt");
-        std::fs::write(&p, "2\na.png 1 0 0 0 1 0 0 0 1 1 0 0 0 1 0 0 0 1 0 0\n").unwrap();
+        std::fs::write(&p, "1\na.png 1 0 0 0 1 0 0 0 1 1 0 0 0 1 0 0 0 1 0 0\n").unwrap();
         let msg = load(&p).unwrap_err().to_string();
         assert!(msg.contains("x_par.txt:2") && msg.contains("20 numbers"), "{msg}");
         std::fs::write(&p, "").unwrap();
@@ -117,5 +119,27 @@ mod tests {
         assert!(load(&p).unwrap_err().to_string().contains("'two'"));
         std::fs::write(&p, "1\na.png 1 0 0 0 1 0 0 0 1 1 0 0 0 1 0 0 0 -1 0 0 0\n").unwrap();
         assert!(load(&p).unwrap_err().to_string().contains("not a rotation"));
+    }
+
+    #[test]
+    fn image_counts_are_checked_against_the_file() {
+        // A count of 1e15 used to size an allocation and abort the process.
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("x_par.txt");
+        let line = "a.png 1 0 0 0 1 0 0 0 1 1 0 0 0 1 0 0 0 1 0 0 0\n";
+        for (count, follow) in [("1000000000000000", 1), ("18446744073709551615", 1), ("2", 1)] {
+            std::fs::write(&p, format!("{count}\n{line}")).unwrap();
+            let msg = load(&p).unwrap_err().to_string();
+            assert!(
+                msg.contains("x_par.txt:1")
+                    && msg.contains(&format!("announces {count} images but {follow} lines")),
+                "{msg}"
+            );
+        }
+        for bad in ["-1", "1e15", "99999999999999999999999"] {
+            std::fs::write(&p, format!("{bad}\n{line}")).unwrap();
+            let msg = load(&p).unwrap_err().to_string();
+            assert!(msg.contains("is not an image count"), "{bad}: {msg}");
+        }
     }
 }

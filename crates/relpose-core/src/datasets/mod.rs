@@ -6,6 +6,7 @@ pub mod bundler;
 pub mod dtu;
 pub mod middlebury;
 pub mod mvsnet;
+pub mod strecha;
 
 use std::path::{Path, PathBuf};
 
@@ -76,12 +77,54 @@ impl DatasetError {
 }
 
 /// The depth range in which a camera sees the scene (distances along the camera's z axis).
+///
+/// A usable range is finite with `MIN_DEPTH <= near < far <= MAX_DEPTH` and
+/// `far <= MAX_DEPTH_RATIO * near` (see [`DepthRange::check`]); the bounds keep every frustum's
+/// corners and volume finite and its clipping tolerances meaningful, for scenes in any unit
+/// from micrometres to thousands of kilometres.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct DepthRange {
     /// Nearest depth.
     pub near: f64,
     /// Farthest depth.
     pub far: f64,
+}
+
+impl DepthRange {
+    /// The smallest near depth accepted, in dataset units.
+    pub const MIN_DEPTH: f64 = 1e-9;
+    /// The largest far depth accepted, in dataset units.
+    pub const MAX_DEPTH: f64 = 1e12;
+    /// The largest far / near ratio accepted.
+    pub const MAX_DEPTH_RATIO: f64 = 1e9;
+
+    /// Checks that the range is usable: finite, `0 < near < far`, within
+    /// [`MIN_DEPTH`](Self::MIN_DEPTH) .. [`MAX_DEPTH`](Self::MAX_DEPTH) and with
+    /// `far / near <= MAX_DEPTH_RATIO`. The error says which condition failed.
+    pub fn check(&self) -> Result<(), String> {
+        let (near, far) = (self.near, self.far);
+        if !(near.is_finite() && far.is_finite()) {
+            return Err(format!("near {near} and far {far} must be finite"));
+        }
+        if !(near > 0.0 && far > near) {
+            return Err(format!("need 0 < near < far, got near {near} far {far}"));
+        }
+        if near < Self::MIN_DEPTH || far > Self::MAX_DEPTH {
+            return Err(format!(
+                "near {near} far {far} is outside the supported {:e} .. {:e} (dataset units)",
+                Self::MIN_DEPTH,
+                Self::MAX_DEPTH
+            ));
+        }
+        if far > Self::MAX_DEPTH_RATIO * near {
+            return Err(format!(
+                "far / near = {:.3e} exceeds {:e}; give a tighter range",
+                far / near,
+                Self::MAX_DEPTH_RATIO
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// One calibrated view of a scene.
@@ -115,9 +158,67 @@ pub fn image_size_of(path: &Path) -> Result<ImageSize, DatasetError> {
     Ok(ImageSize::new(width, height))
 }
 
-/// Reads a whole text file.
+/// The largest text file a dataset reader reads (pair lists, bundle files, camera files).
+pub const MAX_TEXT_BYTES: u64 = 512 << 20;
+
+/// Reads a whole UTF-8 text file of at most `limit` bytes; a larger file (or an endless one,
+/// such as a device) is an `InvalidData` error that says so, read no further than the limit.
+pub fn read_to_string_limited(path: &Path, limit: u64) -> std::io::Result<String> {
+    use std::io::Read as _;
+    let file = std::fs::File::open(path)?;
+    let mut bytes = Vec::new();
+    file.take(limit.saturating_add(1)).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > limit {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("the file is larger than the {limit} bytes relpose reads"),
+        ));
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("not UTF-8 text (byte {})", e.utf8_error().valid_up_to()),
+        )
+    })
+}
+
+/// Reads a whole text file (at most [`MAX_TEXT_BYTES`]).
 pub(crate) fn read_text(path: &Path) -> Result<String, DatasetError> {
-    std::fs::read_to_string(path).map_err(|e| DatasetError::io(path, e))
+    read_to_string_limited(path, MAX_TEXT_BYTES).map_err(|e| DatasetError::io(path, e))
+}
+
+/// The largest camera file read (one camera: a few hundred bytes).
+pub const MAX_CAMERA_FILE_BYTES: u64 = 1 << 20;
+
+/// Reads a one-camera text file (at most [`MAX_CAMERA_FILE_BYTES`]).
+pub(crate) fn read_camera_text(path: &Path) -> Result<String, DatasetError> {
+    read_to_string_limited(path, MAX_CAMERA_FILE_BYTES).map_err(|e| DatasetError::io(path, e))
+}
+
+/// Parses a count or index: a non-negative integer token (no sign, no fraction, no exponent).
+pub(crate) fn parse_count(path: &Path, line_no: usize, tok: &str) -> Result<usize, DatasetError> {
+    tok.parse::<usize>().map_err(|_| {
+        DatasetError::parse(path, line_no, format!("'{tok}' is not a non-negative integer"))
+    })
+}
+
+/// A count or index given as a number of a numeric row: must be a non-negative integer no
+/// larger than `max` (so that no count read from a file sizes anything by itself).
+pub(crate) fn as_count(
+    path: &Path,
+    line_no: usize,
+    value: f64,
+    max: usize,
+    what: &str,
+) -> Result<usize, DatasetError> {
+    if !(value >= 0.0 && value.fract() == 0.0 && value <= max as f64) {
+        return Err(DatasetError::parse(
+            path,
+            line_no,
+            format!("{what} {value:?} is not an integer in 0..={max}"),
+        ));
+    }
+    Ok(value as usize)
 }
 
 /// Parses whitespace-separated numbers of one line; errors name the token.
@@ -162,6 +263,8 @@ pub enum Layout {
     Middlebury(PathBuf),
     /// Bundler v0.3 / 1DSfM (`list.txt` + `bundle.out`).
     Bundler,
+    /// Strecha et al.'s benchmark (`images/`, `gt_dense_cameras/*.camera`).
+    Strecha,
 }
 
 /// Detects the layout of a folder (or a Middlebury `*_par.txt` file).
@@ -185,6 +288,9 @@ pub fn detect(path: &Path) -> Result<Layout, DatasetError> {
     if path.join("list.txt").is_file() {
         return Ok(Layout::Bundler);
     }
+    if strecha::looks_like_scene(path) {
+        return Ok(Layout::Strecha);
+    }
     if let Some(par) = middlebury::find_par_file(path) {
         return Ok(Layout::Middlebury(par));
     }
@@ -193,8 +299,9 @@ pub fn detect(path: &Path) -> Result<Layout, DatasetError> {
     }
     Err(DatasetError::Missing {
         message: format!(
-            "{} holds no dataset: looked for cams/ (MVSNet), list.txt (Bundler/1DSfM), a *_par.txt \
-             (Middlebury) and rect_XXX_*.png images (DTU)",
+            "{} holds no dataset: looked for cams/ (MVSNet), list.txt (Bundler/1DSfM), \
+             gt_dense_cameras/ (Strecha), a *_par.txt (Middlebury) and rect_XXX_*.png images \
+             (DTU)",
             path.display()
         ),
     })
@@ -207,6 +314,7 @@ pub fn load(path: &Path) -> Result<Scene, DatasetError> {
         Layout::MvsNet => mvsnet::load(path),
         Layout::Middlebury(par) => middlebury::load(&par),
         Layout::Bundler => bundler::load(path),
+        Layout::Strecha => strecha::load(path),
     }
 }
 
@@ -220,5 +328,21 @@ pub(crate) mod test_util {
         let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/data");
         assert!(p.is_dir(), "the test fixtures are missing: expected {}", p.display());
         p
+    }
+
+    /// The larger real data beside the repository (`../shared/data`, or where
+    /// `RELPOSE_SHARED_DATA` says), if `sub` exists there; tests skip without it.
+    pub fn shared_data(sub: &str) -> Option<PathBuf> {
+        let root = std::env::var_os("RELPOSE_SHARED_DATA").map_or_else(
+            || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"),
+            PathBuf::from,
+        );
+        let p = root.join(sub);
+        if p.exists() {
+            Some(p)
+        } else {
+            eprintln!("skipped: {} is absent (set RELPOSE_SHARED_DATA)", p.display());
+            None
+        }
     }
 }

@@ -20,7 +20,7 @@ pub const DEFAULT_DEPTH_PLANES: f64 = 192.0;
 
 /// One camera file: the camera and its depth range.
 pub fn read_cam(path: &Path) -> Result<(Camera, Option<DepthRange>), DatasetError> {
-    let text = read_text(path)?;
+    let text = super::read_camera_text(path)?;
     let lines: Vec<(usize, &str)> = numbered_lines(&text).collect();
     let find = |key: &str| {
         lines
@@ -74,11 +74,11 @@ pub fn read_cam(path: &Path) -> Result<(Camera, Option<DepthRange>), DatasetErro
                     ));
                 }
             };
-            if !(range.near > 0.0 && range.far > range.near) {
+            if let Err(reason) = range.check() {
                 return Err(DatasetError::parse(
                     path,
                     no,
-                    format!("depth range {:?} is empty or not positive", range),
+                    format!("depth range {} .. {}: {reason}", range.near, range.far),
                 ));
             }
             Some(range)
@@ -102,33 +102,40 @@ pub type PairFileEntry = (usize, Vec<(usize, f64)>);
 pub fn read_pair_file(path: &Path) -> Result<Vec<PairFileEntry>, DatasetError> {
     let text = read_text(path)?;
     let mut lines = numbered_lines(&text);
-    let (no, first) = lines.next().ok_or_else(|| DatasetError::parse(path, 0, "is empty"))?;
+    let (first_no, first) = lines.next().ok_or_else(|| DatasetError::parse(path, 0, "is empty"))?;
     let count: usize = first
         .parse()
-        .map_err(|_| DatasetError::parse(path, no, format!("'{first}' is not a count")))?;
-    let mut out = Vec::with_capacity(count);
+        .map_err(|_| DatasetError::parse(path, first_no, format!("'{first}' is not a count")))?;
+    // Nothing is sized by the count: it is checked against the entries that follow.
+    let mut out = Vec::new();
     while let Some((no, ref_line)) = lines.next() {
-        let reference: usize = ref_line
-            .parse()
-            .map_err(|_| DatasetError::parse(path, no, format!("'{ref_line}' is not a view id")))?;
+        let reference = super::parse_count(path, no, ref_line)?;
         let (no, line) = lines
             .next()
             .ok_or_else(|| DatasetError::parse(path, no, "ends before the neighbour list"))?;
-        let v = parse_numbers(path, no, line)?;
-        let n = v.first().copied().unwrap_or(0.0) as usize;
-        if v.len() != 1 + 2 * n {
+        let tokens: Vec<&str> = line.split_whitespace().collect();
+        let n = super::parse_count(path, no, tokens.first().copied().unwrap_or(""))?;
+        if Some(tokens.len()) != n.checked_mul(2).and_then(|m| m.checked_add(1)) {
             return Err(DatasetError::parse(
                 path,
                 no,
-                format!("announces {n} neighbours but has {} numbers", v.len()),
+                format!("announces {n} neighbours but has {} numbers", tokens.len()),
             ));
         }
-        out.push((reference, v[1..].chunks(2).map(|c| (c[0] as usize, c[1])).collect()));
+        let neighbours = tokens[1..]
+            .chunks(2)
+            .map(|c| {
+                let id = super::parse_count(path, no, c[0])?;
+                let score = parse_numbers(path, no, c[1])?[0];
+                Ok((id, score))
+            })
+            .collect::<Result<Vec<_>, DatasetError>>()?;
+        out.push((reference, neighbours));
     }
     if out.len() != count {
         return Err(DatasetError::parse(
             path,
-            1,
+            first_no,
             format!("announces {count} views but lists {}", out.len()),
         ));
     }
@@ -225,6 +232,55 @@ mod tests {
         assert!(load(d.path()).unwrap_err().to_string().contains("names view 5"));
         std::fs::write(d.path().join("pair.txt"), "2\n0\n2 1 10.0\n1\n1 0 10.0\n").unwrap();
         assert!(load(d.path()).unwrap_err().to_string().contains("announces 2 neighbours"));
+    }
+
+    #[test]
+    fn pair_file_counts_are_checked_against_the_file() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("pair.txt");
+        let err = |text: &str| {
+            std::fs::write(&p, text).unwrap();
+            read_pair_file(&p).unwrap_err().to_string()
+        };
+        // A count of 1e15 used to size an allocation and abort the process.
+        let msg = err("1000000000000000\n0\n1 1 10.0\n");
+        assert!(
+            msg.contains("pair.txt:1")
+                && msg.contains("announces 1000000000000000 views but lists 1"),
+            "{msg}"
+        );
+        // Neighbour counts whose 2n + 1 overflows, negative and fractional ids.
+        let msg = err("1\n0\n18446744073709551615 1 10.0\n");
+        assert!(
+            msg.contains("pair.txt:3") && msg.contains("announces 18446744073709551615 neighbours"),
+            "{msg}"
+        );
+        let msg = err("1\n0\n1e300 1 10.0\n");
+        assert!(msg.contains("pair.txt:3") && msg.contains("'1e300'"), "{msg}");
+        let msg = err("1\n-1\n1 1 10.0\n");
+        assert!(msg.contains("pair.txt:2") && msg.contains("'-1'"), "{msg}");
+        let msg = err("1\n0\n1 1.5 10.0\n");
+        assert!(msg.contains("pair.txt:3") && msg.contains("'1.5'"), "{msg}");
+        let msg = err("1\n0\n1 1 nan\n");
+        assert!(msg.contains("pair.txt:3") && msg.contains("not a finite number"), "{msg}");
+        std::fs::write(&p, "2\n0\n1 1 10.0\n1\n1 0 9.5\n").unwrap();
+        assert_eq!(read_pair_file(&p).unwrap(), vec![(0, vec![(1, 10.0)]), (1, vec![(0, 9.5)])]);
+    }
+
+    #[test]
+    fn unusable_depth_ranges_are_reported() {
+        let d = tempfile::tempdir().unwrap();
+        std::fs::create_dir_all(d.path().join("cams")).unwrap();
+        for (depth, why) in [
+            ("425 1e300 192", "outside"),
+            ("-1 2.5", "0 < near < far"),
+            ("1 -0.5", "0 < near < far"),
+            ("1e-12 1", "outside"),
+        ] {
+            write_cam(d.path(), "00000000", depth);
+            let msg = read_cam(&d.path().join("cams/00000000_cam.txt")).unwrap_err().to_string();
+            assert!(msg.contains("_cam.txt:12") && msg.contains(why), "{depth}: {msg}");
+        }
     }
 
     #[test]
