@@ -1,5 +1,6 @@
 //! The `relpose` command line: each subcommand parses its arguments, calls the core and
-//! formats the result. Errors reach the user as one sentence and exit code 1.
+//! formats the result. Errors reach the user as one sentence and exit code 1; Ctrl-C during
+//! a long run exits 130 having written nothing; a closed output pipe ends the run quietly.
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used, clippy::panic))]
 
@@ -38,6 +39,12 @@ fn main() -> std::process::ExitCode {
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
+        // The reader of our output has quit (`relpose ... | head`): nothing more to say.
+        Err(e) if commands::is_broken_pipe(&e) => std::process::ExitCode::SUCCESS,
+        Err(e) if commands::interrupt::is_interrupted(&e) => {
+            eprintln!("interrupted: stopped before the next batch; nothing was written");
+            std::process::ExitCode::from(commands::interrupt::EXIT_INTERRUPTED)
+        }
         Err(e) => {
             eprintln!("error: {}", commands::one_sentence(&e));
             std::process::ExitCode::FAILURE

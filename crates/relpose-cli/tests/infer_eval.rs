@@ -3,56 +3,9 @@
 //! ORT_DYLIB_PATH, the onnxruntime package of `python3`, system paths).
 #![allow(clippy::unwrap_used)]
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn relpose() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_relpose"))
-}
-
-fn tiny_model() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/tiny_model")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn stdout(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-/// Writes `n` non-square PNGs and a pair list over all pairs with made-up ground truth.
-fn scene(dir: &Path, n: usize) -> PathBuf {
-    let images = dir.join("images");
-    std::fs::create_dir_all(&images).unwrap();
-    for k in 0..n {
-        let img = image::RgbImage::from_fn(120 + 10 * k as u32, 80, |x, y| {
-            image::Rgb([
-                ((x * 3 + k as u32 * 50) % 256) as u8,
-                ((y * 2) % 256) as u8,
-                (k * 30) as u8,
-            ])
-        });
-        img.save(images.join(format!("{k:03}.png"))).unwrap();
-    }
-    let mut pairs = Vec::new();
-    for a in 0..n {
-        for b in a + 1..n {
-            let angle = 0.05 * (b - a) as f64;
-            pairs.push(serde_json::json!({
-                "scene": "synthetic", "index_a": a, "index_b": b,
-                "id_a": format!("{a:03}"), "id_b": format!("{b:03}"),
-                "image_a": format!("images/{a:03}.png"), "image_b": format!("images/{b:03}.png"),
-                "size_a": [120 + 10 * a, 80], "size_b": [120 + 10 * b, 80],
-                "q": [(angle / 2.0).cos(), 0.0, (angle / 2.0).sin(), 0.0], "t": [1.0, 0.0, 0.0],
-            }));
-        }
-    }
-    let list = dir.join("pairs.json");
-    std::fs::write(&list, serde_json::to_string(&pairs).unwrap()).unwrap();
-    list
-}
+use common::{one_line_failure, relpose, scene, stderr, stdout, tiny_model};
 
 #[test]
 fn infer_two_images_text_and_json() {
@@ -184,14 +137,6 @@ fn eval_writes_summary_and_curves_with_compare() {
     assert!(oracle["roe"]["median_deg"].as_f64().unwrap() < 1e-6);
     assert!((oracle["roe"]["mean_deg"].as_f64().unwrap() - 30.0).abs() < 1e-6);
     assert!(std::fs::read_to_string(out.join("roe.svg")).unwrap().contains("oracle"));
-}
-
-fn one_line_failure(o: &Output, needle: &str) {
-    assert!(!o.status.success());
-    let err = stderr(o);
-    assert_eq!(err.trim().lines().count(), 1, "{err}");
-    assert!(err.starts_with("error: ") && err.contains(needle), "expected {needle:?} in {err}");
-    assert!(!err.contains("panicked"), "{err}");
 }
 
 #[test]

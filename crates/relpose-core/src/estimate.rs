@@ -3,8 +3,15 @@
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
-use crate::model::{ImageFailure, Model, ModelError, PairOutcome, Progress, RunStats};
+use image::RgbImage;
+
+use crate::model::{
+    ImageFailure, ImageSource, Model, ModelError, PairFailure, PairOutcome, Progress, RunStats,
+};
+use crate::preprocess::PreprocessError;
 use crate::records::{EstimateRecord, PairRecord};
 
 /// Why a pair list could not be run.
@@ -25,7 +32,45 @@ pub enum EstimateError {
     /// The model failed.
     #[error(transparent)]
     Model(#[from] ModelError),
+    /// The run was cancelled (its [`Cancel`] was set); nothing was returned.
+    #[error("cancelled")]
+    Cancelled,
 }
+
+/// A cancellation flag shared with whoever may stop a run (a Ctrl-C handler): once set, the
+/// run stops before its next batch of images or pair and returns [`EstimateError::Cancelled`].
+#[derive(Debug, Clone, Default)]
+pub struct Cancel(Arc<AtomicBool>);
+
+impl Cancel {
+    /// A flag that is not set.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// A flag shared with `flag` (as a signal handler registers it).
+    pub fn from_flag(flag: Arc<AtomicBool>) -> Self {
+        Self(flag)
+    }
+
+    /// Sets the flag.
+    pub fn cancel(&self) {
+        self.0.store(true, Ordering::SeqCst);
+    }
+
+    /// Whether the flag is set.
+    pub fn is_cancelled(&self) -> bool {
+        self.0.load(Ordering::SeqCst)
+    }
+}
+
+impl PartialEq for Cancel {
+    fn eq(&self, other: &Self) -> bool {
+        Arc::ptr_eq(&self.0, &other.0)
+    }
+}
+
+impl Eq for Cancel {}
 
 /// How a pair list is run.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -37,8 +82,33 @@ pub struct PairListOptions {
     /// Skip unreadable images (their pairs are recorded as failed) instead of stopping.
     pub keep_going: bool,
     /// Use the Siamese cache (the default). `false` encodes both images of every pair anew,
-    /// for benchmarks; it stops at the first unreadable image whatever `keep_going` says.
+    /// for benchmarks.
     pub cache: bool,
+    /// Stops the run early when set.
+    pub cancel: Cancel,
+}
+
+/// An image path that reads as an error once the run is cancelled, so that the cached run
+/// stops before its next batch of images.
+struct Cancellable<'a> {
+    path: &'a PathBuf,
+    cancel: &'a Cancel,
+}
+
+impl ImageSource for Cancellable<'_> {
+    fn load(&self) -> Result<RgbImage, PreprocessError> {
+        if self.cancel.is_cancelled() {
+            return Err(PreprocessError::Read {
+                path: self.path.clone(),
+                source: std::io::Error::from(std::io::ErrorKind::Interrupted),
+            });
+        }
+        self.path.load()
+    }
+
+    fn label(&self) -> String {
+        self.path.label()
+    }
 }
 
 /// A run over a pair list.
@@ -54,28 +124,55 @@ pub struct PairListRun {
     pub stats: RunStats,
 }
 
-/// The uncached run: every pair encodes both its images.
+/// The uncached run: every pair encodes both its images. With `keep_going` an unreadable
+/// image fails the pairs that use it; a degenerate output fails its pair as in the cached run.
 fn naive_run(
     model: &Model,
     images: &[PathBuf],
     jobs: &[(usize, usize)],
+    options: &PairListOptions,
     progress: &(dyn Fn(Progress) + Sync),
-) -> Result<crate::model::PairRun, ModelError> {
+) -> Result<crate::model::PairRun, EstimateError> {
     let started = std::time::Instant::now();
     let mut estimates = Vec::with_capacity(jobs.len());
-    for (k, job) in jobs.chunks(1).enumerate() {
-        let poses = model.estimate_pairs_naive(images, job)?;
-        estimates.extend(poses.into_iter().map(PairOutcome::Estimated));
+    let mut image_failures: Vec<ImageFailure> = Vec::new();
+    let mut encoded = 0;
+    for (k, &(a, b)) in jobs.iter().enumerate() {
+        if options.cancel.is_cancelled() {
+            return Err(EstimateError::Cancelled);
+        }
+        if let Some(failed) =
+            [a, b].into_iter().find(|i| image_failures.iter().any(|f| f.index == *i))
+        {
+            estimates.push(PairOutcome::Failed(PairFailure::Image { index: failed }));
+        } else {
+            match model.estimate_pairs_naive(images, &[(a, b)]) {
+                Ok(poses) => {
+                    encoded += 2;
+                    estimates.extend(poses.into_iter().map(PairOutcome::Estimated));
+                }
+                Err(ModelError::Degenerate { source, .. }) => {
+                    encoded += 2;
+                    estimates.push(PairOutcome::Failed(PairFailure::Degenerate(source)));
+                }
+                Err(ModelError::Image { label, source }) if options.keep_going => {
+                    let index = if label == images[a].label() { a } else { b };
+                    image_failures.push(ImageFailure { index, label, error: source });
+                    estimates.push(PairOutcome::Failed(PairFailure::Image { index }));
+                }
+                Err(e) => return Err(e.into()),
+            }
+        }
         progress(Progress { done: k + 1, total: jobs.len() });
     }
     let stats = RunStats {
-        images_encoded: 2 * jobs.len(),
-        encoder_runs: jobs.len(),
-        head_runs: jobs.len(),
+        images_encoded: encoded,
+        encoder_runs: encoded / 2,
+        head_runs: encoded / 2,
         total_s: started.elapsed().as_secs_f64(),
         ..RunStats::default()
     };
-    Ok(crate::model::PairRun { estimates, image_failures: Vec::new(), stats })
+    Ok(crate::model::PairRun { estimates, image_failures, stats })
 }
 
 /// Resolves an image path of a pair list against `images_dir`.
@@ -127,9 +224,15 @@ pub fn run_pair_list(
         jobs.push((ia, ib));
     }
     let run = if options.cache {
-        model.estimate_pairs(&images, &jobs, options.keep_going, progress)?
+        let sources: Vec<Cancellable<'_>> =
+            images.iter().map(|path| Cancellable { path, cancel: &options.cancel }).collect();
+        let run = model.estimate_pairs(&sources, &jobs, options.keep_going, progress);
+        if options.cancel.is_cancelled() {
+            return Err(EstimateError::Cancelled);
+        }
+        run?
     } else {
-        naive_run(model, &images, &jobs, progress)?
+        naive_run(model, &images, &jobs, options, progress)?
     };
     let per_pair_ms = run.stats.total_s * 1e3 / pairs.len() as f64;
     let records = pairs
@@ -149,4 +252,110 @@ pub fn run_pair_list(
         pairs_without_images,
         stats: run.stats,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::ModelOptions;
+
+    fn tiny() -> Model {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/tiny_model");
+        Model::load(&dir, &ModelOptions::default().with_threads(1).with_batch_size(2)).unwrap()
+    }
+
+    /// `n` images in `dir` (the last one unreadable when `broken`) and all their pairs.
+    fn list(dir: &Path, n: usize, broken: bool) -> Vec<PairRecord> {
+        for k in 0..n {
+            let path = dir.join(format!("{k}.png"));
+            if broken && k == n - 1 {
+                std::fs::write(&path, b"not a png").unwrap();
+            } else {
+                RgbImage::from_fn(70 + 9 * k as u32, 50, |x, y| {
+                    image::Rgb([(x * 7 % 256) as u8, ((y + 30 * k as u32) % 256) as u8, 90])
+                })
+                .save(&path)
+                .unwrap();
+            }
+        }
+        let mut pairs = Vec::new();
+        for a in 0..n {
+            for b in a + 1..n {
+                pairs.push(PairRecord {
+                    image_a: Some(format!("{a}.png")),
+                    image_b: Some(format!("{b}.png")),
+                    ..PairRecord::default()
+                });
+            }
+        }
+        pairs
+    }
+
+    fn options(dir: &Path, keep_going: bool, cache: bool) -> PairListOptions {
+        PairListOptions {
+            method: "cnn:tiny".into(),
+            images_dir: dir.to_path_buf(),
+            keep_going,
+            cache,
+            cancel: Cancel::new(),
+        }
+    }
+
+    #[test]
+    fn keep_going_works_without_the_cache_too() {
+        let m = tiny();
+        let dir = tempfile::tempdir().unwrap();
+        let pairs = list(dir.path(), 4, true);
+        let failed =
+            |run: &PairListRun| -> Vec<bool> { run.records.iter().map(|r| r.failed).collect() };
+        let cached = run_pair_list(&m, &pairs, &options(dir.path(), true, true), &|_| {}).unwrap();
+        let naive = run_pair_list(&m, &pairs, &options(dir.path(), true, false), &|_| {}).unwrap();
+        // Pairs (0,3), (1,3), (2,3) use the broken image 3.
+        assert_eq!(failed(&cached), [false, false, true, false, true, true]);
+        assert_eq!(failed(&naive), failed(&cached));
+        assert_eq!(naive.image_failures.len(), 1);
+        assert!(naive.image_failures[0].label.ends_with("3.png"));
+        for (n, c) in naive.records.iter().zip(&cached.records) {
+            match (n.q, c.q) {
+                (Some(a), Some(b)) => assert!(a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-5)),
+                (a, b) => assert_eq!(a, b),
+            }
+        }
+        // Without keep_going both stop at the broken image.
+        for cache in [true, false] {
+            let err =
+                run_pair_list(&m, &pairs, &options(dir.path(), false, cache), &|_| {}).unwrap_err();
+            assert!(err.to_string().contains("3.png"), "{err}");
+        }
+    }
+
+    #[test]
+    fn a_cancelled_run_stops_at_the_next_batch() {
+        let m = tiny();
+        let dir = tempfile::tempdir().unwrap();
+        let pairs = list(dir.path(), 6, false);
+        for (cache, keep_going) in [(true, false), (true, true), (false, false), (false, true)] {
+            let opts = options(dir.path(), keep_going, cache);
+            let steps = std::sync::Mutex::new(Vec::new());
+            // Cancel after the first progress report (first batch of images, or first pair).
+            let err = run_pair_list(&m, &pairs, &opts, &|p| {
+                steps.lock().unwrap().push(p.done);
+                opts.cancel.cancel();
+            })
+            .unwrap_err();
+            assert!(matches!(err, EstimateError::Cancelled), "{err}");
+            let steps = steps.into_inner().unwrap();
+            // It stops at once; only the cached run with keep_going still reports its remaining
+            // (now failing, so not encoded) batches.
+            if !(cache && keep_going) {
+                assert_eq!(steps.len(), 1, "cache {cache}, keep_going {keep_going}: {steps:?}");
+            }
+        }
+        // A flag set before the run stops it before any work.
+        let opts = options(dir.path(), false, true);
+        opts.cancel.cancel();
+        let err =
+            run_pair_list(&m, &pairs, &opts, &|_| panic!("no progress expected")).unwrap_err();
+        assert!(matches!(err, EstimateError::Cancelled));
+    }
 }

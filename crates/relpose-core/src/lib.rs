@@ -11,7 +11,9 @@
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used, clippy::panic))]
 
+pub mod atomic;
 pub mod camera;
+pub mod compare;
 pub mod datasets;
 pub mod error;
 pub mod estimate;

@@ -4,8 +4,11 @@
 //! Text is drawn with a font embedded in the crate (a DejaVu Sans subset, see
 //! `assets/fonts/LICENSE-DejaVu.txt`), so plotting needs no system font libraries.
 
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
+
+use image::ImageEncoder as _;
 
 use plotters::prelude::*;
 use plotters::style::FontStyle;
@@ -35,21 +38,28 @@ pub enum PlotError {
     #[error("the embedded plot font is invalid")]
     Font,
     /// Drawing failed.
-    #[error("drawing {}: {reason}", .path.display())]
+    #[error("drawing the {format} figure: {reason}")]
     Draw {
-        /// The output file.
-        path: PathBuf,
+        /// `SVG` or `PNG`.
+        format: &'static str,
         /// The backend's message.
         reason: String,
+    },
+    /// The PNG could not be encoded.
+    #[error("encoding the PNG figure: {source}")]
+    Encode {
+        /// The encoder's error.
+        #[source]
+        source: image::ImageError,
     },
     /// The file could not be written.
     #[error("writing {}: {source}", .path.display())]
     Write {
         /// The output file.
         path: PathBuf,
-        /// The encoder's error.
+        /// The I/O error.
         #[source]
-        source: image::ImageError,
+        source: std::io::Error,
     },
 }
 
@@ -160,18 +170,22 @@ where
     root.present().map_err(|e| e.to_string())
 }
 
-/// Writes the plot as SVG.
-pub fn write_svg(plot: &CumulativePlot, path: &Path) -> Result<(), PlotError> {
+/// The plot as an SVG document.
+pub fn render_svg(plot: &CumulativePlot) -> Result<String, PlotError> {
     if plot.curves.is_empty() {
         return Err(PlotError::NoCurves);
     }
     register_font()?;
-    let root = SVGBackend::new(path, SIZE).into_drawing_area();
-    draw(root, plot).map_err(|reason| PlotError::Draw { path: path.to_path_buf(), reason })
+    let mut text = String::new();
+    {
+        let root = SVGBackend::with_string(&mut text, SIZE).into_drawing_area();
+        draw(root, plot).map_err(|reason| PlotError::Draw { format: "SVG", reason })?;
+    }
+    Ok(text)
 }
 
-/// Writes the plot as PNG.
-pub fn write_png(plot: &CumulativePlot, path: &Path) -> Result<(), PlotError> {
+/// The plot as PNG file bytes.
+pub fn render_png(plot: &CumulativePlot) -> Result<Vec<u8>, PlotError> {
     if plot.curves.is_empty() {
         return Err(PlotError::NoCurves);
     }
@@ -179,14 +193,29 @@ pub fn write_png(plot: &CumulativePlot, path: &Path) -> Result<(), PlotError> {
     let mut buffer = vec![0u8; SIZE.0 as usize * SIZE.1 as usize * 3];
     {
         let root = BitMapBackend::with_buffer(&mut buffer, SIZE).into_drawing_area();
-        draw(root, plot).map_err(|reason| PlotError::Draw { path: path.to_path_buf(), reason })?;
+        draw(root, plot).map_err(|reason| PlotError::Draw { format: "PNG", reason })?;
     }
-    let image =
-        image::RgbImage::from_raw(SIZE.0, SIZE.1, buffer).ok_or_else(|| PlotError::Draw {
-            path: path.to_path_buf(),
-            reason: "bitmap buffer has the wrong size".into(),
-        })?;
-    image.save(path).map_err(|source| PlotError::Write { path: path.to_path_buf(), source })
+    let mut png = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut png)
+        .write_image(&buffer, SIZE.0, SIZE.1, image::ExtendedColorType::Rgb8)
+        .map_err(|source| PlotError::Encode { source })?;
+    Ok(png)
+}
+
+/// Writes `bytes` to `path` atomically ([`crate::atomic`]).
+pub fn write_file(path: &Path, bytes: &[u8]) -> Result<(), PlotError> {
+    crate::atomic::write_atomic(path, |w| w.write_all(bytes))
+        .map_err(|source| PlotError::Write { path: path.to_path_buf(), source })
+}
+
+/// Writes the plot as SVG, atomically.
+pub fn write_svg(plot: &CumulativePlot, path: &Path) -> Result<(), PlotError> {
+    write_file(path, render_svg(plot)?.as_bytes())
+}
+
+/// Writes the plot as PNG, atomically.
+pub fn write_png(plot: &CumulativePlot, path: &Path) -> Result<(), PlotError> {
+    write_file(path, &render_png(plot)?)
 }
 
 #[cfg(test)]
@@ -220,6 +249,25 @@ mod tests {
         // Something other than the white background was drawn, in both curve colours.
         let has = |c: RGBColor| img.pixels().any(|p| p.0 == [c.0, c.1, c.2]);
         assert!(has(COLOURS[0]) && has(COLOURS[1]));
+    }
+
+    #[test]
+    fn figures_are_replaced_whole_not_rewritten_in_place() {
+        use std::io::Read as _;
+        let dir = tempfile::tempdir().unwrap();
+        for (name, png) in [("roe.svg", false), ("roe.png", true)] {
+            let path = dir.path().join(name);
+            std::fs::write(&path, "old figure").unwrap();
+            // A reader of the old file (a viewer, a copy in progress) keeps seeing it whole.
+            let mut reader = std::fs::File::open(&path).unwrap();
+            if png { write_png(&plot(), &path) } else { write_svg(&plot(), &path) }.unwrap();
+            let mut old = String::new();
+            reader.read_to_string(&mut old).unwrap();
+            assert_eq!(old, "old figure");
+            assert_ne!(std::fs::read(&path).unwrap(), b"old figure");
+        }
+        // No temporary file stays behind.
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
     }
 
     #[test]

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::atomic::AtomicFile;
 use crate::metrics::{self, FAILURE_ERROR_DEG};
 use crate::pose::RelativePose;
 
@@ -243,33 +244,25 @@ pub fn read_estimates(path: &Path) -> Result<Vec<EstimateRecord>, RecordsError> 
     Ok(records)
 }
 
-/// Creates the folders above `path` that do not exist yet.
-fn create_parent(path: &Path) -> std::io::Result<()> {
-    match path.parent().filter(|p| !p.as_os_str().is_empty()) {
-        Some(parent) => std::fs::create_dir_all(parent),
-        None => Ok(()),
-    }
-}
-
-/// Writes estimate records (JSON array, or CSV by extension).
+/// Writes estimate records (JSON array, or CSV by extension), atomically: the file is
+/// replaced only once complete ([`crate::atomic`]); its parent folders are created.
 pub fn write_estimates(path: &Path, records: &[EstimateRecord]) -> Result<(), RecordsError> {
     let io = |source| RecordsError::Io { path: path.to_path_buf(), source };
-    create_parent(path).map_err(io)?;
+    let mut file = AtomicFile::create(path).map_err(io)?;
     if is_csv(path) {
-        let mut w = csv::Writer::from_path(path)
-            .map_err(|source| RecordsError::Csv { path: path.to_path_buf(), source })?;
+        let mut w = csv::Writer::from_writer(&mut file);
         let csv_err = |source| RecordsError::Csv { path: path.to_path_buf(), source };
         w.write_record(ESTIMATE_COLUMNS).map_err(csv_err)?;
         for r in records {
             w.write_record(estimate_row(r)).map_err(csv_err)?;
         }
         w.flush().map_err(io)?;
-        Ok(())
     } else {
-        let text = serde_json::to_string_pretty(records)
+        serde_json::to_writer_pretty(&mut file, records)
             .map_err(|source| RecordsError::Json { path: path.to_path_buf(), source })?;
-        std::fs::write(path, text + "\n").map_err(io)
+        writeln!(file).map_err(io)?;
     }
+    file.commit().map_err(io)
 }
 
 /// The columns of the pair-list CSV, in order (vectors flattened as the reader expects).
@@ -306,8 +299,8 @@ fn pair_row(r: &crate::pairs::Pair) -> Vec<String> {
     row
 }
 
-/// Writes a generated pair list as JSON or CSV to `out` (a file, its parent folders created,
-/// or standard output when `None`), in the format [`read_pairs`] reads back.
+/// Writes a generated pair list as JSON or CSV to `out` (a file, written atomically with its
+/// parent folders created, or standard output when `None`), in the format [`read_pairs`] reads back.
 pub fn write_pairs(
     out: Option<&Path>,
     pairs: &[crate::pairs::Pair],
@@ -315,12 +308,11 @@ pub fn write_pairs(
 ) -> Result<(), RecordsError> {
     let label = out.map_or_else(|| PathBuf::from("<stdout>"), Path::to_path_buf);
     let io = |source| RecordsError::Io { path: label.clone(), source };
-    let writer: Box<dyn std::io::Write> = match out {
-        Some(path) => {
-            create_parent(path).map_err(io)?;
-            Box::new(std::io::BufWriter::new(std::fs::File::create(path).map_err(io)?))
-        }
-        None => Box::new(std::io::stdout().lock()),
+    let mut file = out.map(AtomicFile::create).transpose().map_err(io)?;
+    let mut stdout = std::io::stdout().lock();
+    let writer: &mut dyn std::io::Write = match &mut file {
+        Some(f) => f,
+        None => &mut stdout,
     };
     if csv {
         let mut w = csv::Writer::from_writer(writer);
@@ -329,12 +321,15 @@ pub fn write_pairs(
         for r in pairs {
             w.write_record(pair_row(r)).map_err(csv_err)?;
         }
-        w.flush().map_err(io)
+        w.flush().map_err(io)?;
     } else {
-        let mut w = writer;
-        serde_json::to_writer_pretty(&mut w, pairs)
+        serde_json::to_writer_pretty(&mut *writer, pairs)
             .map_err(|source| RecordsError::Json { path: label.clone(), source })?;
-        writeln!(w).and_then(|()| w.flush()).map_err(io)
+        writeln!(writer).and_then(|()| writer.flush()).map_err(io)?;
+    }
+    match file {
+        Some(f) => f.commit().map_err(io),
+        None => Ok(()),
     }
 }
 

@@ -1,15 +1,35 @@
 //! `relpose eval`: run a model on a pair list with ground truth, summarise ROE and RTE, and
 //! draw the paper's cumulative error curves (optionally with other methods' records).
+//!
+//! Everything that can be checked is checked before the model runs (the curves' range, the
+//! `--compare` files and whether they are for this pair list, the output folder), and every
+//! output is computed before the first one is written, each written atomically.
 
+use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
+use relpose_core::compare::{self, MethodOnList};
 use relpose_core::estimate::{PairListOptions, run_pair_list};
 use relpose_core::metrics::ErrorSummary;
 use relpose_core::plot::{self, CumulativePlot, Curve};
-use relpose_core::records::{self, EstimateRecord};
+use relpose_core::records::{self, EstimateRecord, PairRecord};
 
 use super::model_args::{ModelArgs, images_dir, progress_bar, report_skipped, update};
+use super::{interrupt, outputs, print};
+
+/// The range `--max-deg` accepts: at least one 0.5-degree bin, at most the largest error.
+const MAX_DEG_RANGE: (f64, f64) = (0.5, 180.0);
+
+/// Parses `--max-deg`: a finite number of degrees in [`MAX_DEG_RANGE`].
+fn parse_max_deg(s: &str) -> Result<f64, String> {
+    let v: f64 = s.trim().parse().map_err(|_| format!("{s:?} is not a number"))?;
+    let (lo, hi) = MAX_DEG_RANGE;
+    if !(v >= lo && v <= hi) {
+        return Err(format!("{s} is not between {lo} and {hi} degrees"));
+    }
+    Ok(v)
+}
 
 /// Arguments of `relpose eval`.
 #[derive(clap::Args, Debug)]
@@ -25,11 +45,13 @@ pub struct Args {
     /// Folder for estimates.json, summary.json and the roe/rte curves (.svg, .png).
     #[arg(long, value_name = "DIR", default_value = "eval")]
     out_dir: PathBuf,
-    /// Other methods' estimate records (JSON or CSV) to overlay on the curves; repeatable.
+    /// Other methods' estimate records (JSON or CSV) on the same pair list, to overlay on the
+    /// curves; repeatable. Records are matched to the list's pairs by view ids and image file
+    /// names; records for other pairs are counted and left out.
     #[arg(long, value_name = "FILE")]
     compare: Vec<PathBuf>,
-    /// Largest error on the curves' x axis, degrees.
-    #[arg(long, default_value_t = 90.0)]
+    /// Largest error on the curves' x axis, degrees (0.5 to 180).
+    #[arg(long, default_value_t = 90.0, value_parser = parse_max_deg)]
     max_deg: f64,
     /// Skip unreadable images (their pairs count as failures, 180 degrees) instead of stopping.
     #[arg(long)]
@@ -52,11 +74,65 @@ struct MethodErrors {
 }
 
 impl MethodErrors {
-    fn from_records(method: &str, records: &[&EstimateRecord]) -> Self {
-        let roe = records.iter().filter_map(|r| r.roe_or_failure()).collect();
-        let rte = records.iter().filter_map(|r| r.rte_or_failure()).collect();
+    fn from_records(method: &str, records: &[EstimateRecord]) -> Self {
+        let roe = records.iter().filter_map(EstimateRecord::roe_or_failure).collect();
+        let rte = records.iter().filter_map(EstimateRecord::rte_or_failure).collect();
         Self { method: method.to_owned(), roe, rte }
     }
+}
+
+/// The output files, in the order they are written.
+const OUTPUTS: [&str; 6] =
+    ["estimates.json", "summary.json", "roe.svg", "roe.png", "rte.svg", "rte.png"];
+
+/// Reads the `--compare` files and puts their methods on the pair list, saying on stderr how
+/// many pairs each covers; a method that covers none is an error (another list's records).
+fn read_compared(args: &Args, pairs: &[PairRecord]) -> anyhow::Result<Vec<MethodOnList>> {
+    let mut all: Vec<EstimateRecord> = Vec::new();
+    for file in &args.compare {
+        all.extend(
+            records::read_estimates(file)
+                .with_context(|| format!("reading --compare {}", file.display()))?,
+        );
+    }
+    let mut methods: Vec<MethodOnList> = Vec::new();
+    for m in compare::records_on_list(pairs, &all) {
+        let given = m.records.len() + m.unmatched;
+        if m.records.is_empty() {
+            bail!(
+                "--compare: none of the {given} records of {} is for a pair of {} (matched by \
+                 view ids, image file names and ground truth); are they from another pair list?",
+                m.method,
+                args.pairs.display()
+            );
+        }
+        if !m.records.iter().any(|r| r.roe_or_failure().is_some()) {
+            eprintln!("note: {} in --compare covers no pair with ground truth; left out", m.method);
+            continue;
+        }
+        let mut note = format!(
+            "compare: {} has records for {} of the {} pairs",
+            m.method,
+            m.records.len(),
+            pairs.len()
+        );
+        if m.unmatched > 0 {
+            write!(note, "; {} of its {given} records are for other pairs, left out", m.unmatched)?;
+        }
+        eprintln!("{note}");
+        methods.push(m);
+    }
+    Ok(methods)
+}
+
+/// Refuses outputs that are inputs, or that cannot be written.
+fn check_outputs(args: &Args) -> anyhow::Result<()> {
+    let mut inputs: Vec<(&str, &Path)> = vec![("pair list", args.pairs.as_path())];
+    inputs.extend(args.compare.iter().map(|c| ("--compare file", c.as_path())));
+    for name in OUTPUTS {
+        outputs::check("--out-dir", &args.out_dir.join(name), &inputs)?;
+    }
+    Ok(())
 }
 
 /// Runs `relpose eval`.
@@ -69,48 +145,28 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.pairs.display()
         );
     }
+    let compared = read_compared(&args, &pairs)?;
+    check_outputs(&args)?;
+    let cancel = interrupt::cancel_on_ctrl_c()?;
     let model = args.model.load()?;
     let options = PairListOptions {
         method: args.model.method(),
         images_dir: images_dir(args.images_dir.as_deref(), &args.pairs),
         keep_going: args.keep_going,
         cache: !args.no_cache,
+        cancel: cancel.clone(),
     };
     let bar = progress_bar("eval");
-    let run = run_pair_list(&model, &pairs, &options, &|p| update(&bar, p))?;
+    let run = run_pair_list(&model, &pairs, &options, &|p| update(&bar, p));
     bar.finish_and_clear();
+    let run = run?;
+    interrupt::check(&cancel)?;
     report_skipped(&run);
 
-    let ours: Vec<&EstimateRecord> = run.records.iter().collect();
-    let mut methods = vec![MethodErrors::from_records(&options.method, &ours)];
-    let mut compared: Vec<EstimateRecord> = Vec::new();
-    for file in &args.compare {
-        compared.extend(
-            records::read_estimates(file)
-                .with_context(|| format!("reading --compare {}", file.display()))?,
-        );
-    }
-    let mut names: Vec<String> = Vec::new();
-    for r in &compared {
-        if !names.contains(&r.method) {
-            names.push(r.method.clone());
-        }
-    }
-    for name in names {
-        let recs: Vec<&EstimateRecord> = compared.iter().filter(|r| r.method == name).collect();
-        let m = MethodErrors::from_records(&name, &recs);
-        if m.roe.is_empty() {
-            eprintln!("note: {name} in --compare has no ground-truth errors; left out");
-            continue;
-        }
-        methods.push(m);
-    }
+    let mut methods = vec![MethodErrors::from_records(&options.method, &run.records)];
+    methods.extend(compared.iter().map(|m| MethodErrors::from_records(&m.method, &m.records)));
 
-    std::fs::create_dir_all(&args.out_dir)
-        .with_context(|| format!("creating {}", args.out_dir.display()))?;
-    let estimates = args.out_dir.join("estimates.json");
-    records::write_estimates(&estimates, &run.records).context("writing the estimates")?;
-
+    // Everything is computed before anything is written.
     let mut summary = Vec::new();
     for m in &methods {
         let roe = ErrorSummary::from_errors(&m.roe)
@@ -123,11 +179,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .iter()
         .map(|(method, roe, rte)| serde_json::json!({"method": method, "roe": roe, "rte": rte}))
         .collect();
-    std::fs::write(
-        args.out_dir.join("summary.json"),
-        serde_json::to_string_pretty(&summary_json)? + "\n",
-    )
-    .context("writing summary.json")?;
+    let summary_text = serde_json::to_string_pretty(&summary_json)? + "\n";
+    let mut figures: Vec<(String, Vec<u8>)> = Vec::new();
     for (name, title, axis, pick) in [
         ("roe", "Rotation error (ROE)", "ROE (degrees)", 0usize),
         ("rte", "Translation direction error (RTE)", "RTE (degrees)", 1),
@@ -144,46 +197,58 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             max_deg: args.max_deg,
             curves,
         };
-        write_figure(&figure, &args.out_dir, name)?;
+        figures.push((format!("{name}.svg"), plot::render_svg(&figure)?.into_bytes()));
+        figures.push((format!("{name}.png"), plot::render_png(&figure)?));
+    }
+    interrupt::check(&cancel)?;
+
+    let estimates = args.out_dir.join("estimates.json");
+    records::write_estimates(&estimates, &run.records).context("writing the estimates")?;
+    plot::write_file(&args.out_dir.join("summary.json"), summary_text.as_bytes())
+        .context("writing summary.json")?;
+    for (name, bytes) in &figures {
+        plot::write_file(&args.out_dir.join(name), bytes)?;
     }
 
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&summary_json)?);
-    } else {
-        println!(
-            "{} pairs ({} with ground truth), model {}",
-            pairs.len(),
-            with_gt,
-            model.info().source
-        );
-        print_table("ROE", summary.iter().map(|(m, roe, _)| (m.as_str(), roe)));
-        print_table("RTE", summary.iter().map(|(m, _, rte)| (m.as_str(), rte)));
-        println!(
-            "wrote {} and roe/rte .svg/.png in {}",
-            estimates.display(),
-            args.out_dir.display()
-        );
+        return print(&summary_text);
     }
-    Ok(())
+    let mut text = String::new();
+    writeln!(
+        text,
+        "{} pairs ({} with ground truth), model {}",
+        pairs.len(),
+        with_gt,
+        model.info().source
+    )?;
+    table(&mut text, "ROE", summary.iter().map(|(m, roe, _)| (m.as_str(), roe)))?;
+    table(&mut text, "RTE", summary.iter().map(|(m, _, rte)| (m.as_str(), rte)))?;
+    writeln!(
+        text,
+        "wrote {} and roe/rte .svg/.png in {}",
+        estimates.display(),
+        args.out_dir.display()
+    )?;
+    print(&text)
 }
 
-fn write_figure(figure: &CumulativePlot, dir: &Path, name: &str) -> anyhow::Result<()> {
-    plot::write_svg(figure, &dir.join(format!("{name}.svg")))?;
-    plot::write_png(figure, &dir.join(format!("{name}.png")))?;
-    Ok(())
-}
-
-fn print_table<'a>(what: &str, rows: impl Iterator<Item = (&'a str, &'a ErrorSummary)>) {
-    println!();
-    println!(
+fn table<'a>(
+    text: &mut String,
+    what: &str,
+    rows: impl Iterator<Item = (&'a str, &'a ErrorSummary)>,
+) -> std::fmt::Result {
+    writeln!(text)?;
+    writeln!(
+        text,
         "{what:<24} {:>6} {:>9} {:>9} {:>6} {:>6} {:>6} {:>6}",
         "pairs", "median", "mean", "<5", "<10", "<20", "<30"
-    );
+    )?;
     for (method, s) in rows {
         let share = |t: f64| {
             s.share_under(t).map_or_else(|| "-".to_owned(), |v| format!("{:.1}%", 100.0 * v))
         };
-        println!(
+        writeln!(
+            text,
             "{method:<24} {:>6} {:>8.2}° {:>8.2}° {:>6} {:>6} {:>6} {:>6}",
             s.count,
             s.median_deg,
@@ -192,6 +257,7 @@ fn print_table<'a>(what: &str, rows: impl Iterator<Item = (&'a str, &'a ErrorSum
             share(10.0),
             share(20.0),
             share(30.0)
-        );
+        )?;
     }
+    Ok(())
 }

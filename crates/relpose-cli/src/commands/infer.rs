@@ -1,19 +1,22 @@
 //! `relpose infer`: the relative pose of two images, or of every pair in a pair list.
 
-use std::path::PathBuf;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, bail};
-use relpose_core::estimate::{PairListOptions, run_pair_list};
+use relpose_core::estimate::{PairListOptions, resolve_image, run_pair_list};
 use relpose_core::preprocess;
-use relpose_core::records;
+use relpose_core::records::{self, EstimateRecord, PairRecord};
 
 use super::model_args::{ModelArgs, images_dir, progress_bar, report_skipped, update};
+use super::{interrupt, outputs, print};
 
 /// Arguments of `relpose infer`.
 #[derive(clap::Args, Debug)]
 #[command(
     after_help = "Examples:\n  relpose infer a.jpg b.jpg\n  relpose infer a.jpg b.jpg --json\n  \
+    relpose infer a.jpg b.jpg --out estimate.json\n  \
     relpose infer --pairs pairs.json --images DIR --out estimates.csv"
 )]
 pub struct Args {
@@ -21,22 +24,26 @@ pub struct Args {
     #[arg(num_args = 0..=2, value_name = "IMAGE")]
     images: Vec<PathBuf>,
     /// A pair list (JSON or CSV, docs/FORMATS.md) to run instead of two images.
-    #[arg(long, value_name = "FILE", conflicts_with = "images")]
+    // Not `conflicts_with = "images"`: clap then lets `requires = "pairs"` pass whenever the
+    // images are given (clap-rs/clap#4520); the conflict is checked in `run`.
+    #[arg(long, value_name = "FILE")]
     pairs: Option<PathBuf>,
     /// Folder relative image paths of the pair list are relative to (default: the list's folder).
     #[arg(long = "images", value_name = "DIR", requires = "pairs")]
     images_dir: Option<PathBuf>,
-    /// Where to write the estimate records (.csv or .json); default: JSON on stdout.
-    #[arg(long, short, value_name = "FILE", requires = "pairs")]
+    /// Where to write the estimate records (.csv or .json, written whole or not at all); with
+    /// --pairs the default is JSON on stdout; with two images the record is written in
+    /// addition to the printed pose.
+    #[arg(long, short, value_name = "FILE")]
     out: Option<PathBuf>,
     /// Print JSON instead of text (two images).
     #[arg(long)]
     json: bool,
     /// Skip unreadable images (their pairs are recorded as failed) instead of stopping.
-    #[arg(long)]
+    #[arg(long, requires = "pairs")]
     keep_going: bool,
     /// Encode both images of every pair anew instead of each distinct image once (for benchmarks).
-    #[arg(long)]
+    #[arg(long, requires = "pairs")]
     no_cache: bool,
     #[command(flatten)]
     model: ModelArgs,
@@ -44,22 +51,49 @@ pub struct Args {
 
 /// Runs `relpose infer`.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.pairs.is_some() && !args.images.is_empty() {
+        use clap::CommandFactory as _;
+        let (kind, message) = (
+            clap::error::ErrorKind::ArgumentConflict,
+            "the argument '--pairs <FILE>' cannot be used with '[IMAGE]...'",
+        );
+        let mut cli = crate::Cli::command();
+        cli.build();
+        match cli.find_subcommand_mut("infer") {
+            Some(infer) => infer.error(kind, message).exit(),
+            None => cli.error(kind, message).exit(),
+        }
+    }
     if let Some(list) = &args.pairs {
         return run_list(&args, list);
     }
     let [a, b] = args.images.as_slice() else {
         bail!("give two images (relpose infer a.jpg b.jpg) or a pair list (--pairs FILE)");
     };
+    if let Some(out) = &args.out {
+        outputs::check("--out", out, &[("first image", a), ("second image", b)])?;
+    }
     let started = Instant::now();
     let model = args.model.load()?;
     let (ia, ib) = rayon::join(|| preprocess::load_rgb(a), || preprocess::load_rgb(b));
     let (ia, ib) = (ia?, ib?);
     let pose = model.estimate(&ia, &ib).context("estimating the relative pose")?;
     let time_ms = started.elapsed().as_secs_f64() * 1e3;
+    let method = args.model.method();
+    if let Some(out) = &args.out {
+        let pair = PairRecord {
+            image_a: Some(a.display().to_string()),
+            image_b: Some(b.display().to_string()),
+            ..PairRecord::default()
+        };
+        let record = EstimateRecord::new(&method, &pair, Some(&pose), time_ms);
+        records::write_estimates(out, &[record]).context("writing the estimate")?;
+    }
     let (q, t) = (pose.q_wxyz(), pose.t());
+    let mut text = String::new();
     if args.json {
         let out = serde_json::json!({
-            "method": args.model.method(),
+            "method": method,
             "image_a": a.display().to_string(),
             "image_b": b.display().to_string(),
             "q": q,
@@ -67,27 +101,49 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "rotation_angle_deg": pose.rotation_angle_deg(),
             "time_ms": time_ms,
         });
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        text = serde_json::to_string_pretty(&out)? + "\n";
     } else {
-        println!("q (w, x, y, z): {:.6} {:.6} {:.6} {:.6}", q[0], q[1], q[2], q[3]);
-        println!("t (unit):       {:.6} {:.6} {:.6}", t[0], t[1], t[2]);
-        println!("rotation angle: {:.3} deg", pose.rotation_angle_deg());
+        writeln!(text, "q (w, x, y, z): {:.6} {:.6} {:.6} {:.6}", q[0], q[1], q[2], q[3])?;
+        writeln!(text, "t (unit):       {:.6} {:.6} {:.6}", t[0], t[1], t[2])?;
+        writeln!(text, "rotation angle: {:.3} deg", pose.rotation_angle_deg())?;
     }
-    Ok(())
+    print(&text)
 }
 
-fn run_list(args: &Args, list: &std::path::Path) -> anyhow::Result<()> {
+/// Refuses an `--out` that is the pair list or one of its images, or that cannot be written.
+fn check_out(out: &Path, list: &Path, pairs: &[PairRecord], dir: &Path) -> anyhow::Result<()> {
+    let mut inputs: Vec<(&str, PathBuf)> = vec![("pair list", list.to_path_buf())];
+    if out.exists() {
+        for p in pairs {
+            for image in [&p.image_a, &p.image_b].into_iter().flatten() {
+                inputs.push(("image", resolve_image(dir, image)));
+            }
+        }
+    }
+    let inputs: Vec<(&str, &Path)> = inputs.iter().map(|(w, p)| (*w, p.as_path())).collect();
+    outputs::check("--out", out, &inputs)
+}
+
+fn run_list(args: &Args, list: &Path) -> anyhow::Result<()> {
     let pairs = records::read_pairs(list).context("reading the pair list")?;
+    let dir = images_dir(args.images_dir.as_deref(), list);
+    if let Some(out) = &args.out {
+        check_out(out, list, &pairs, &dir)?;
+    }
+    let cancel = interrupt::cancel_on_ctrl_c()?;
     let model = args.model.load()?;
     let options = PairListOptions {
         method: args.model.method(),
-        images_dir: images_dir(args.images_dir.as_deref(), list),
+        images_dir: dir,
         keep_going: args.keep_going,
         cache: !args.no_cache,
+        cancel: cancel.clone(),
     };
     let bar = progress_bar("infer");
-    let run = run_pair_list(&model, &pairs, &options, &|p| update(&bar, p))?;
+    let run = run_pair_list(&model, &pairs, &options, &|p| update(&bar, p));
     bar.finish_and_clear();
+    let run = run?;
+    interrupt::check(&cancel)?;
     report_skipped(&run);
     let s = run.stats;
     eprintln!(
@@ -102,10 +158,7 @@ fn run_list(args: &Args, list: &std::path::Path) -> anyhow::Result<()> {
         s.head_s
     );
     match &args.out {
-        Some(out) => {
-            records::write_estimates(out, &run.records).context("writing the estimates")?
-        }
-        None => println!("{}", serde_json::to_string_pretty(&run.records)?),
+        Some(out) => records::write_estimates(out, &run.records).context("writing the estimates"),
+        None => print(&(serde_json::to_string_pretty(&run.records)? + "\n")),
     }
-    Ok(())
 }

@@ -92,6 +92,14 @@ fn load_scene(args: &Args) -> Result<Scene> {
 
 /// Runs `relpose pairs`.
 pub fn run(args: Args) -> Result<()> {
+    if let Some(out) = &args.out {
+        let inputs: Vec<(&str, &std::path::Path)> = [&args.path, &args.middlebury]
+            .into_iter()
+            .flatten()
+            .map(|p| ("input", p.as_path()))
+            .collect();
+        super::outputs::check("--out", out, &inputs)?;
+    }
     let mut scene = load_scene(&args)?;
     // Absolute image paths, so that the list works from any folder.
     for view in &mut scene.views {

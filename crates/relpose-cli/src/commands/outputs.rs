@@ -1,0 +1,23 @@
+//! Checks on output files before any long work: an output must not be one of the inputs,
+//! and must be writable (its folder exists or can be made, and takes a new file).
+
+use std::path::Path;
+
+use anyhow::{Context as _, bail};
+use relpose_core::atomic;
+
+/// Refuses `out` (named `flag` on the command line) if it is one of `inputs` (what, path)
+/// under any spelling, or cannot be written.
+pub fn check(flag: &str, out: &Path, inputs: &[(&str, &Path)]) -> anyhow::Result<()> {
+    for (what, input) in inputs {
+        if atomic::same_file(out, input) {
+            bail!(
+                "{flag} {} is the {what} {}: writing it would destroy the input; choose another file",
+                out.display(),
+                input.display()
+            );
+        }
+    }
+    atomic::check_writable(out)
+        .with_context(|| format!("{flag} {} cannot be written", out.display()))
+}
