@@ -1,7 +1,7 @@
 //! End-to-end tests of what the CLI writes and when: no flag silently ignored, arguments and
 //! outputs checked before the work, outputs replaced whole, a closed pipe and Ctrl-C handled.
 //! They use the tiny fixture model and need ONNX Runtime (as `infer_eval.rs`).
-#![allow(clippy::unwrap_used)]
+#![allow(clippy::unwrap_used, clippy::panic)]
 
 mod common;
 

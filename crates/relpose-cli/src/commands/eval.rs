@@ -130,7 +130,7 @@ fn check_outputs(args: &Args) -> anyhow::Result<()> {
     let mut inputs: Vec<(&str, &Path)> = vec![("pair list", args.pairs.as_path())];
     inputs.extend(args.compare.iter().map(|c| ("--compare file", c.as_path())));
     for name in OUTPUTS {
-        outputs::check("--out-dir", &args.out_dir.join(name), &inputs)?;
+        outputs::check("--out-dir output", &args.out_dir.join(name), &inputs)?;
     }
     Ok(())
 }
@@ -145,8 +145,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.pairs.display()
         );
     }
-    let compared = read_compared(&args, &pairs)?;
     check_outputs(&args)?;
+    let compared = read_compared(&args, &pairs)?;
     let cancel = interrupt::cancel_on_ctrl_c()?;
     let model = args.model.load()?;
     let options = PairListOptions {
