@@ -13,9 +13,16 @@ __all__ = [
     "Estimator",
     "RelativePose",
     "Scene",
+    "TwoViewEstimate",
     "View",
     "__version__",
     "cumulative_curve",
+    "decompose_essential",
+    "eight_point",
+    "essential_from_pose",
+    "estimate_relative_pose",
+    "estimate_shared_focal_relative_pose",
+    "five_point",
     "input_policy_metadata",
     "load",
     "load_bundler",
@@ -30,6 +37,8 @@ __all__ = [
     "resized_intrinsics",
     "rotation_error_deg",
     "rotation_errors_deg",
+    "seven_point",
+    "shared_focal_from_fundamental",
     "summary",
     "synth_pairs",
     "translation_angle_error_deg",
@@ -174,3 +183,67 @@ def synth_pairs(
     noise: bool = True,
     photo_share: float = 0.5,
 ) -> dict[str, Any]: ...
+
+# Two-view geometry (relpose.geometry).
+_Points = npt.ArrayLike
+
+@final
+class TwoViewEstimate:
+    @property
+    def pose(self) -> RelativePose: ...
+    @property
+    def inliers(self) -> npt.NDArray[np.bool_]: ...
+    @property
+    def num_inliers(self) -> int: ...
+    @property
+    def stats(self) -> dict[str, Any]: ...
+    @property
+    def degeneracy(self) -> str: ...
+    @property
+    def source(self) -> str: ...
+    @property
+    def focal(self) -> float | None: ...
+
+def estimate_relative_pose(
+    x1: _Points,
+    x2: _Points,
+    K1: _Points,
+    K2: _Points,
+    threshold: float = 1.0,
+    prior: RelativePose | None = None,
+    seed: int = 0,
+    scores: _Points | None = None,
+    prior_sigma_deg: float = 10.0,
+    prior_weight: float = 1.0,
+    prior_filter_sigmas: float = 3.0,
+    max_iterations: int = 100000,
+    min_iterations: int = 1000,
+    success_probability: float = 0.9999,
+    local_optimisation: bool = True,
+    refine: bool = True,
+    loss: str = "cauchy",
+    loss_scale: float = 1.0,
+    check_degeneracy: bool = True,
+) -> TwoViewEstimate: ...
+def estimate_shared_focal_relative_pose(
+    x1: _Points,
+    x2: _Points,
+    pp1: tuple[float, float] = (0.0, 0.0),
+    pp2: tuple[float, float] = (0.0, 0.0),
+    threshold: float = 1.0,
+    seed: int = 0,
+    scores: _Points | None = None,
+    max_iterations: int = 100000,
+    min_iterations: int = 1000,
+    success_probability: float = 0.9999,
+    local_optimisation: bool = True,
+    refine: bool = True,
+    loss: str = "cauchy",
+    loss_scale: float = 1.0,
+) -> TwoViewEstimate: ...
+def five_point(x1: _Points, x2: _Points) -> list[_F64]: ...
+def eight_point(x1: _Points, x2: _Points) -> _F64 | None: ...
+def seven_point(x1: _Points, x2: _Points) -> list[_F64]: ...
+def shared_focal_from_fundamental(F: _Points) -> float | None: ...
+def decompose_essential(E: _Points) -> list[tuple[_F64, _F64]]: ...
+def essential_from_pose(pose: RelativePose) -> _F64: ...

@@ -9,6 +9,9 @@ pub enum Error {
     /// A geometric quantity was degenerate or not finite.
     #[error(transparent)]
     Geometry(#[from] crate::pose::GeometryError),
+    /// Two-view geometry could not be estimated.
+    #[error(transparent)]
+    Solve(#[from] crate::geometry::SolveError),
     /// A camera could not be built.
     #[error(transparent)]
     Camera(#[from] crate::camera::CameraError),

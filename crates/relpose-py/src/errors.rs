@@ -23,7 +23,7 @@ fn class_name(e: &Error) -> &'static str {
         Error::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
             "RelposeFileNotFoundError"
         }
-        Error::Geometry(_) | Error::Camera(_) => "GeometryError",
+        Error::Geometry(_) | Error::Camera(_) | Error::Solve(_) => "GeometryError",
         Error::Metrics(_) => "MetricsError",
         Error::Pairs(_) => "PairsError",
         Error::Preprocess(_) => "ImageError",

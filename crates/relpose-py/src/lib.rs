@@ -5,6 +5,7 @@ use pyo3::prelude::*;
 
 mod datasets;
 mod errors;
+mod geometry;
 mod metrics;
 mod model;
 mod pose;
@@ -17,6 +18,7 @@ mod synth;
 fn _relpose(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     datasets::register(m)?;
+    geometry::register(m)?;
     metrics::register(m)?;
     model::register(m)?;
     pose::register(m)?;

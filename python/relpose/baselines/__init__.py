@@ -11,7 +11,8 @@ Methods are named ``detector+solver``:
   nearest neighbours), ``xfeat-lg`` (XFeat + LighterGlue);
 - solvers: ``5pt`` (``cv2.findEssentialMat`` with RANSAC, then ``cv2.recoverPose``), ``magsac``
   (the same with ``cv2.USAC_MAGSAC``), ``poselib`` (PoseLib LO-RANSAC five-point with
-  non-linear refinement).
+  non-linear refinement), ``relpose`` (the core's own LO-RANSAC five-point solver with robust
+  refinement, :func:`relpose.geometry.estimate_relative_pose`, on the same matches).
 
 SURF is not offered: the installed OpenCV is built without the non-free ``xfeatures2d``.
 Images are ``uint8`` arrays, ``H x W`` (grey) or ``H x W x 3`` (BGR, as ``cv2.imread`` gives),
@@ -23,7 +24,7 @@ in the size the intrinsics are for; :func:`resize_view` gives another size and i
 from relpose.baselines.estimate import Estimate, pose_to_estimate, quaternion_from_matrix
 from relpose.baselines.features import Features, MatchedPoints, OpenCvDetector, XFeatDetector
 from relpose.baselines.methods import DETECTORS, METHODS, SOLVERS, PairEstimator, estimator
-from relpose.baselines.solvers import solve_opencv, solve_poselib
+from relpose.baselines.solvers import solve_opencv, solve_poselib, solve_relpose
 from relpose.baselines.views import EvalSize, load_image, resize_view, resized_intrinsics
 
 __all__ = [
@@ -45,4 +46,5 @@ __all__ = [
     "resized_intrinsics",
     "solve_opencv",
     "solve_poselib",
+    "solve_relpose",
 ]

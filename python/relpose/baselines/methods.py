@@ -11,7 +11,7 @@ import numpy as np
 
 from relpose.baselines.estimate import Estimate, pose_to_estimate
 from relpose.baselines.features import Features, OpenCvDetector, XFeatDetector
-from relpose.baselines.solvers import solve_opencv, solve_poselib
+from relpose.baselines.solvers import solve_opencv, solve_poselib, solve_relpose
 
 __all__ = ["DETECTORS", "METHODS", "SOLVERS", "PairEstimator", "estimator"]
 
@@ -24,7 +24,7 @@ DETECTORS: dict[str, Callable[[], Any]] = {
 }
 """Feature detector + matcher factories by name."""
 
-SOLVERS = ("5pt", "magsac", "poselib")
+SOLVERS = ("5pt", "magsac", "poselib", "relpose")
 """Robust relative-pose solvers by name."""
 
 METHODS = tuple(f"{d}+{s}" for d in DETECTORS for s in SOLVERS)
@@ -71,6 +71,10 @@ class PairEstimator:
                 fb.image_size,
                 self.threshold_px,
                 self.seed,
+            )
+        elif self.solver == "relpose":
+            found = solve_relpose(
+                matched.points_a, matched.points_b, k_a, k_b, self.threshold_px, self.seed
             )
         else:
             method = cv2.RANSAC if self.solver == "5pt" else cv2.USAC_MAGSAC

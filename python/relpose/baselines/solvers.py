@@ -8,7 +8,10 @@ import cv2
 import numpy as np
 import poselib
 
-__all__ = ["solve_opencv", "solve_poselib", "unique_correspondences"]
+from relpose import geometry
+from relpose.errors import GeometryError
+
+__all__ = ["solve_opencv", "solve_poselib", "solve_relpose", "unique_correspondences"]
 
 
 def unique_correspondences(
@@ -118,3 +121,38 @@ def solve_poselib(
     if inliers < 5:
         return None
     return np.asarray(pose.R), np.asarray(pose.t), inliers
+
+
+def solve_relpose(
+    points_a: np.ndarray,
+    points_b: np.ndarray,
+    k_a: np.ndarray,
+    k_b: np.ndarray,
+    max_epipolar_error_px: float = 1.0,
+    seed: int = 0,
+    max_iterations: int = 10_000,
+) -> tuple[np.ndarray, np.ndarray, int] | None:
+    """The core's LO-RANSAC five-point relative pose with robust refinement
+    (:func:`relpose.geometry.estimate_relative_pose`), or ``None``.
+
+    Same input handling as :func:`solve_poselib` (duplicates removed, the same threshold and
+    iteration cap), so the two compare on identical correspondences.
+    """
+    points_a, points_b = unique_correspondences(points_a, points_b)
+    if points_a.shape[0] < 5:
+        return None
+    try:
+        est = geometry.estimate_relative_pose(
+            points_a,
+            points_b,
+            k_a,
+            k_b,
+            threshold=max_epipolar_error_px,
+            seed=seed,
+            max_iterations=max_iterations,
+        )
+    except GeometryError:
+        return None  # degenerate matches (e.g. all on one point) or no supported model
+    if est.num_inliers < 5:
+        return None
+    return np.asarray(est.pose.R), np.asarray(est.pose.t), int(est.num_inliers)

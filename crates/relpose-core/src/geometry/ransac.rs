@@ -1,0 +1,776 @@
+//! Robust relative pose in the manner of PoseLib's `estimate_relative_pose`: LO-RANSAC
+//! (Chum et al. 2003) with MSAC scoring of the truncated Sampson error in pixels, local
+//! optimisation of each new best hypothesis, adaptive stopping, PROSAC ordering (Chum and
+//! Matas 2005) when matches carry a score, a seed for determinism, and a final robust
+//! refinement on the inliers. An optional [`PosePrior`] filters, penalises and, when too
+//! few matches remain, becomes the starting point.
+
+use std::time::Instant;
+
+use nalgebra::{Matrix3, Vector2, Vector3};
+
+use super::essential::{self, essential_from_pose};
+use super::focal;
+use super::homography::{self, transfer_error_sq};
+use super::prior::PosePrior;
+use super::refine::{self, RefineOptions, RefineStats, RobustLoss};
+use super::{
+    Correspondences, PixelScale, SolveError, check_points, sampson_parts, to_relative_pose,
+};
+use crate::RelativePose;
+use crate::synth::rng::Rng;
+
+/// Options of the robust estimators (defaults follow PoseLib's `RansacOptions`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RansacOptions {
+    /// Inlier threshold on the Sampson error, pixels.
+    pub max_epipolar_error: f64,
+    /// At most this many samples.
+    pub max_iterations: usize,
+    /// At least this many samples.
+    pub min_iterations: usize,
+    /// Wanted probability of drawing one all-inlier sample.
+    pub success_probability: f64,
+    /// The adaptive sample count is multiplied by this (PoseLib's `dyn_num_trials_mult`).
+    pub iterations_multiplier: f64,
+    /// Seed of the sampler (same seed, same input: same result).
+    pub seed: u64,
+    /// Locally optimise each new best hypothesis.
+    pub local_optimisation: bool,
+    /// Levenberg-Marquardt iterations of one local optimisation.
+    pub lo_iterations: usize,
+    /// Use PROSAC ordering when scores are given.
+    pub progressive_sampling: bool,
+    /// Refine the best model on its inliers at the end.
+    pub final_refinement: bool,
+    /// The final refinement's options (loss scale in pixels).
+    pub refine: RefineOptions,
+    /// Run the homography / pure-rotation guard on the result.
+    pub check_degeneracy: bool,
+    /// With a prior: fewer RANSAC inliers than this and the prior is refined instead.
+    pub min_inliers: usize,
+}
+
+impl Default for RansacOptions {
+    fn default() -> Self {
+        Self {
+            max_epipolar_error: 1.0,
+            max_iterations: 100_000,
+            min_iterations: 1000,
+            success_probability: 0.9999,
+            iterations_multiplier: 3.0,
+            seed: 0,
+            local_optimisation: true,
+            lo_iterations: 25,
+            progressive_sampling: true,
+            final_refinement: true,
+            refine: RefineOptions::default(),
+            check_degeneracy: true,
+            min_inliers: 5,
+        }
+    }
+}
+
+impl RansacOptions {
+    fn check(&self) -> Result<(), SolveError> {
+        let bad = |name, value: f64, reason| Err(SolveError::InvalidOption { name, value, reason });
+        if !(self.max_epipolar_error > 0.0) || !self.max_epipolar_error.is_finite() {
+            return bad(
+                "max_epipolar_error",
+                self.max_epipolar_error,
+                "must be a positive number of pixels",
+            );
+        }
+        if !(self.success_probability > 0.0 && self.success_probability < 1.0) {
+            return bad("success_probability", self.success_probability, "must be in (0, 1)");
+        }
+        if !(self.iterations_multiplier > 0.0) || !self.iterations_multiplier.is_finite() {
+            return bad("iterations_multiplier", self.iterations_multiplier, "must be positive");
+        }
+        if self.max_iterations == 0 {
+            return bad("max_iterations", 0.0, "must be at least 1");
+        }
+        Ok(())
+    }
+}
+
+/// What the homography guard concluded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Degeneracy {
+    /// The inliers need the epipolar geometry: the pose is well determined.
+    None,
+    /// A homography explains the inliers but they have parallax: a dominant plane. The
+    /// five-point pose is still valid (it has no planar degeneracy).
+    Planar,
+    /// The rotation alone explains the inliers: a pure rotation or a tiny baseline; the
+    /// translation direction is not determined by the matches.
+    PureRotation,
+    /// The guard did not run (disabled or too few inliers).
+    NotChecked,
+}
+
+impl Degeneracy {
+    /// A short name ("none", "planar", "pure_rotation", "not_checked").
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Planar => "planar",
+            Self::PureRotation => "pure_rotation",
+            Self::NotChecked => "not_checked",
+        }
+    }
+}
+
+/// Where the returned pose came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PoseSource {
+    /// RANSAC (and refinement) on the matches.
+    Ransac,
+    /// Too few matches for RANSAC: the prior refined on the matches it kept.
+    PriorRefined,
+    /// No match was usable: the prior itself.
+    Prior,
+}
+
+impl PoseSource {
+    /// A short name ("ransac", "prior_refined", "prior").
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Ransac => "ransac",
+            Self::PriorRefined => "prior_refined",
+            Self::Prior => "prior",
+        }
+    }
+}
+
+/// Statistics of one robust estimation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RansacStats {
+    /// Samples drawn.
+    pub iterations: usize,
+    /// Inliers of the returned pose (all correspondences, threshold `max_epipolar_error`).
+    pub num_inliers: usize,
+    /// `num_inliers` over the number of correspondences.
+    pub inlier_ratio: f64,
+    /// Local optimisations plus final refinements run.
+    pub refinements: usize,
+    /// MSAC score of the returned pose (pixels squared, prior penalty included).
+    pub model_score: f64,
+    /// Wall time, seconds.
+    pub time_s: f64,
+    /// Correspondences given.
+    pub num_correspondences: usize,
+    /// Correspondences left after the prior's filter (all without a prior).
+    pub num_after_prior_filter: usize,
+    /// The final refinement.
+    pub refine: RefineStats,
+    /// Share of inliers a homography explains (NaN when not checked).
+    pub homography_inlier_ratio: f64,
+    /// Share of inliers the rotation alone explains (NaN when not checked).
+    pub rotation_only_ratio: f64,
+    /// Median rotation-compensated parallax of the inliers, degrees (NaN when not checked).
+    pub median_parallax_deg: f64,
+}
+
+impl RansacStats {
+    fn new(n: usize) -> Self {
+        Self {
+            iterations: 0,
+            num_inliers: 0,
+            inlier_ratio: 0.0,
+            refinements: 0,
+            model_score: f64::INFINITY,
+            time_s: 0.0,
+            num_correspondences: n,
+            num_after_prior_filter: n,
+            refine: RefineStats::default(),
+            homography_inlier_ratio: f64::NAN,
+            rotation_only_ratio: f64::NAN,
+            median_parallax_deg: f64::NAN,
+        }
+    }
+}
+
+/// The result of [`estimate_relative_pose`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct PoseEstimate {
+    /// The relative pose (camera 1 to camera 2, unit t).
+    pub pose: RelativePose,
+    /// Whether each correspondence is an inlier of `pose`.
+    pub inliers: Vec<bool>,
+    /// Statistics.
+    pub stats: RansacStats,
+    /// What the homography guard found.
+    pub degeneracy: Degeneracy,
+    /// Where the pose came from.
+    pub source: PoseSource,
+}
+
+/// The result of [`estimate_shared_focal_relative_pose`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct FocalPoseEstimate {
+    /// The relative pose (camera 1 to camera 2, unit t).
+    pub pose: RelativePose,
+    /// The shared focal length, pixels.
+    pub focal: f64,
+    /// Whether each correspondence is an inlier.
+    pub inliers: Vec<bool>,
+    /// Statistics.
+    pub stats: RansacStats,
+}
+
+/// Draws minimal samples: uniformly, or PROSAC-style from a growing prefix of the matches
+/// sorted by decreasing score.
+struct Sampler {
+    rng: Rng,
+    n: usize,
+    m: usize,
+    order: Option<Vec<usize>>,
+    t: usize,
+    subset: usize,
+    t_n: f64,
+    t_n_prime: f64,
+}
+
+impl Sampler {
+    fn new(seed: u64, n: usize, m: usize, scores: Option<&[f64]>) -> Self {
+        let order = scores.map(|s| {
+            let mut o: Vec<usize> = (0..n).collect();
+            o.sort_by(|&a, &b| s[b].total_cmp(&s[a]).then(a.cmp(&b)));
+            o
+        });
+        // T_N = 200000 samples for the whole set; T_m for the first m.
+        let mut t_n = 200_000.0;
+        for i in 0..m {
+            t_n *= (m - i) as f64 / (n - i) as f64;
+        }
+        Self { rng: Rng::new(seed, 0x5a4d), n, m, order, t: 0, subset: m, t_n, t_n_prime: 1.0 }
+    }
+
+    fn distinct_below(&mut self, limit: usize, out: &mut [usize], start: usize) {
+        let mut k = start;
+        while k < out.len() {
+            let c = self.rng.below(limit);
+            if !out[..k].contains(&c) {
+                out[k] = c;
+                k += 1;
+            }
+        }
+    }
+
+    fn sample(&mut self, out: &mut [usize]) {
+        debug_assert_eq!(out.len(), self.m);
+        if self.order.is_none() {
+            self.distinct_below(self.n, out, 0);
+            return;
+        }
+        self.t += 1;
+        while (self.t as f64) > self.t_n_prime && self.subset < self.n {
+            let next = self.t_n * (self.subset + 1) as f64 / (self.subset + 1 - self.m) as f64;
+            self.t_n_prime += (next - self.t_n).ceil().max(1.0);
+            self.t_n = next;
+            self.subset += 1;
+        }
+        if self.t_n_prime < self.t as f64 || self.subset >= self.n {
+            self.distinct_below(self.subset, out, 0);
+        } else {
+            out[0] = self.subset - 1;
+            // The rest from the first subset - 1.
+            let mut k = 1;
+            while k < out.len() {
+                let c = self.rng.below(self.subset - 1);
+                if !out[..k].contains(&c) {
+                    out[k] = c;
+                    k += 1;
+                }
+            }
+        }
+        if let Some(o) = &self.order {
+            for v in out.iter_mut() {
+                *v = o[*v];
+            }
+        }
+    }
+}
+
+/// MSAC score (sum of truncated squared Sampson errors, pixels^2) starting from `base`;
+/// stops early once above `bail` (the score is then a lower bound).
+#[inline]
+fn msac_score(
+    e: &Matrix3<f64>,
+    y1: &[Vector3<f64>],
+    y2: &[Vector3<f64>],
+    s1: &PixelScale,
+    s2: &PixelScale,
+    tau2: f64,
+    base: f64,
+    bail: f64,
+) -> (f64, usize) {
+    let mut score = base;
+    let mut inliers = 0;
+    for (chunk1, chunk2) in y1.chunks(64).zip(y2.chunks(64)) {
+        for (a, b) in chunk1.iter().zip(chunk2) {
+            let (c, _, _, d) = sampson_parts(e, a, b, s1, s2);
+            let r2 = if d > 0.0 { c * c / d } else { 0.0 };
+            if r2 < tau2 {
+                score += r2;
+                inliers += 1;
+            } else {
+                score += tau2;
+            }
+        }
+        if score > bail {
+            return (score, inliers);
+        }
+    }
+    (score, inliers)
+}
+
+fn inlier_indices(
+    e: &Matrix3<f64>,
+    y1: &[Vector3<f64>],
+    y2: &[Vector3<f64>],
+    s1: &PixelScale,
+    s2: &PixelScale,
+    tau2: f64,
+) -> Vec<usize> {
+    (0..y1.len())
+        .filter(|&i| {
+            let (c, _, _, d) = sampson_parts(e, &y1[i], &y2[i], s1, s2);
+            (if d > 0.0 { c * c / d } else { 0.0 }) < tau2
+        })
+        .collect()
+}
+
+fn adaptive_iterations(inliers: usize, n: usize, m: usize, opts: &RansacOptions) -> usize {
+    let w = inliers as f64 / n as f64;
+    if w >= 0.9999 {
+        return opts.min_iterations;
+    }
+    if w <= 1e-4 {
+        return opts.max_iterations;
+    }
+    let miss = 1.0 - w.powi(m as i32);
+    let k = (1.0 - opts.success_probability).ln() / miss.ln() * opts.iterations_multiplier;
+    if k.is_finite() { (k.ceil() as usize).min(opts.max_iterations) } else { opts.max_iterations }
+}
+
+fn check_scores(scores: Option<&[f64]>, n: usize) -> Result<(), SolveError> {
+    if let Some(s) = scores {
+        if s.len() != n {
+            return Err(SolveError::LengthMismatch { what: "scores and points", a: s.len(), b: n });
+        }
+        if let Some(i) = s.iter().position(|v| !v.is_finite()) {
+            return Err(SolveError::NonFinite { what: "score", index: i, values: vec![s[i]] });
+        }
+    }
+    Ok(())
+}
+
+/// A calibrated hypothesis: pose and its essential matrix.
+#[derive(Clone, Copy)]
+struct Hypothesis {
+    r: Matrix3<f64>,
+    t: Vector3<f64>,
+    score: f64,
+}
+
+/// The robust relative pose of pixel correspondences `x1[i] <-> x2[i]` between two
+/// calibrated views (intrinsics `k1`, `k2`).
+///
+/// `scores` (higher is better, e.g. a matcher's confidence) switch the sampler to PROSAC;
+/// `prior` filters matches, penalises hypotheses and takes over when too few inliers remain
+/// (see [`PosePrior`]). Errors, as one sentence each, on fewer than five correspondences
+/// (without a prior), non-finite values, identical points, or an invalid K.
+pub fn estimate_relative_pose(
+    x1: &[Vector2<f64>],
+    x2: &[Vector2<f64>],
+    k1: &Matrix3<f64>,
+    k2: &Matrix3<f64>,
+    scores: Option<&[f64]>,
+    prior: Option<&PosePrior>,
+    opts: &RansacOptions,
+) -> Result<PoseEstimate, SolveError> {
+    let start = Instant::now();
+    opts.check()?;
+    if let Some(p) = prior {
+        p.check()?;
+    }
+    check_points(x1, x2, if prior.is_some() { 0 } else { 5 })?;
+    check_scores(scores, x1.len())?;
+    let k1i = super::check_intrinsics("K1", k1)?;
+    let k2i = super::check_intrinsics("K2", k2)?;
+    let norm = |ki: &Matrix3<f64>, p: &Vector2<f64>| {
+        let y = ki * Vector3::new(p.x, p.y, 1.0);
+        y / y.z
+    };
+    let corr = Correspondences {
+        y1: x1.iter().map(|p| norm(&k1i, p)).collect(),
+        y2: x2.iter().map(|p| norm(&k2i, p)).collect(),
+        s1: PixelScale::from_intrinsics(k1),
+        s2: PixelScale::from_intrinsics(k2),
+    };
+    let n_all = corr.len();
+    let tau = opts.max_epipolar_error;
+    let tau2 = tau * tau;
+    let mut stats = RansacStats::new(n_all);
+
+    // (a) The prior's filter.
+    let active: Vec<usize> = match prior {
+        Some(p) => p.filter(&corr.y1, &corr.y2, tau / corr.mean_focal()),
+        None => (0..n_all).collect(),
+    };
+    stats.num_after_prior_filter = active.len();
+    let y1: Vec<Vector3<f64>> = active.iter().map(|&i| corr.y1[i]).collect();
+    let y2: Vec<Vector3<f64>> = active.iter().map(|&i| corr.y2[i]).collect();
+    let sub_scores: Option<Vec<f64>> = scores
+        .filter(|_| opts.progressive_sampling)
+        .map(|s| active.iter().map(|&i| s[i]).collect());
+    let (s1, s2) = (corr.s1, corr.s2);
+    let n = y1.len();
+    let prior_term = prior.and_then(|p| p.term(tau));
+    let penalty = |r: &Matrix3<f64>, t: &Vector3<f64>| prior.map_or(0.0, |p| p.penalty(r, t, tau));
+
+    let finish = |r: Matrix3<f64>,
+                  t: Vector3<f64>,
+                  mut stats: RansacStats,
+                  source: PoseSource|
+     -> Result<PoseEstimate, SolveError> {
+        let e = essential_from_pose(&r, &t);
+        let inl = inlier_indices(&e, &corr.y1, &corr.y2, &s1, &s2, tau2);
+        let mut mask = vec![false; n_all];
+        for &i in &inl {
+            mask[i] = true;
+        }
+        stats.num_inliers = inl.len();
+        stats.inlier_ratio = inl.len() as f64 / n_all as f64;
+        stats.model_score =
+            msac_score(&e, &corr.y1, &corr.y2, &s1, &s2, tau2, penalty(&r, &t), f64::INFINITY).0;
+        let mut degeneracy = Degeneracy::NotChecked;
+        if opts.check_degeneracy && inl.len() >= 8 {
+            let check = homography::check_homography(
+                &corr.y1, &corr.y2, &s2, &inl, &r, tau, 200, opts.seed,
+            );
+            let rot_only = inl
+                .iter()
+                .filter(|&&i| transfer_error_sq(&r, &corr.y1[i], &corr.y2[i], &s2) < tau2)
+                .count() as f64
+                / inl.len() as f64;
+            stats.homography_inlier_ratio = check.homography_inlier_ratio;
+            stats.median_parallax_deg = check.median_parallax_deg;
+            stats.rotation_only_ratio = rot_only;
+            degeneracy = if rot_only >= 0.9 {
+                Degeneracy::PureRotation
+            } else if check.homography_inlier_ratio >= 0.9 {
+                Degeneracy::Planar
+            } else {
+                Degeneracy::None
+            };
+        }
+        let pose = to_relative_pose(&r, &t)
+            .ok_or(SolveError::NoModel { inliers: inl.len(), total: n_all })?;
+        stats.time_s = start.elapsed().as_secs_f64();
+        Ok(PoseEstimate { pose, inliers: mask, stats, degeneracy, source })
+    };
+
+    // (c) Too few matches for RANSAC: the prior, refined where possible.
+    let from_prior = |p: &PosePrior, stats: RansacStats| -> Result<PoseEstimate, SolveError> {
+        let (r0, t0) = (p.r(), p.t());
+        if active.is_empty() {
+            return finish(r0, t0, stats, PoseSource::Prior);
+        }
+        let term = p.term(tau).or_else(|| PosePrior { weight: 1.0, ..*p }.term(tau));
+        let idx: Vec<usize> = (0..n).collect();
+        let (r, t, rs) =
+            refine::refine_relative_pose(&r0, &t0, &y1, &y2, s1, s2, &idx, term, &opts.refine);
+        let mut stats = stats;
+        stats.refine = rs;
+        stats.refinements += 1;
+        finish(r, t, stats, PoseSource::PriorRefined)
+    };
+
+    if n < 5 {
+        return match prior {
+            Some(p) => from_prior(p, stats),
+            None => Err(SolveError::TooFewCorrespondences { got: n, need: 5 }),
+        };
+    }
+
+    let mut sampler = Sampler::new(opts.seed, n, 5, sub_scores.as_deref());
+    let mut best: Option<Hypothesis> = None;
+    let mut best_inliers = 0usize;
+    let mut dynamic_max = opts.max_iterations;
+    let mut sample = [0usize; 5];
+    let lo_opts = RefineOptions {
+        loss: RobustLoss::Truncated { scale: tau },
+        max_iterations: opts.lo_iterations,
+        ..RefineOptions::default()
+    };
+    while stats.iterations < opts.max_iterations {
+        if stats.iterations >= opts.min_iterations && stats.iterations >= dynamic_max {
+            break;
+        }
+        stats.iterations += 1;
+        sampler.sample(&mut sample);
+        let a: [Vector3<f64>; 5] = std::array::from_fn(|k| y1[sample[k]]);
+        let b: [Vector3<f64>; 5] = std::array::from_fn(|k| y2[sample[k]]);
+        let mut improved: Option<Hypothesis> = None;
+        for e in essential::five_point(&a, &b) {
+            for (r, t) in essential::poses_in_front(&e, &a, &b) {
+                let base = penalty(&r, &t);
+                let bail = best.map_or(f64::INFINITY, |h| h.score);
+                let bail = improved.map_or(bail, |h: Hypothesis| h.score.min(bail));
+                let (score, inl) =
+                    msac_score(&essential_from_pose(&r, &t), &y1, &y2, &s1, &s2, tau2, base, bail);
+                if score < bail {
+                    improved = Some(Hypothesis { r, t, score });
+                    best_inliers = inl;
+                }
+            }
+        }
+        let Some(mut h) = improved else {
+            continue;
+        };
+        if opts.local_optimisation {
+            for round in 0..3 {
+                let e = essential_from_pose(&h.r, &h.t);
+                let inl = inlier_indices(&e, &y1, &y2, &s1, &s2, tau2);
+                if inl.len() < 6 {
+                    break;
+                }
+                stats.refinements += 1;
+                let mut cands = Vec::with_capacity(2);
+                let (r, t, _) = refine::refine_relative_pose(
+                    &h.r, &h.t, &y1, &y2, s1, s2, &inl, prior_term, &lo_opts,
+                );
+                cands.push((r, t));
+                if round == 0 && inl.len() >= 16 {
+                    let (a8, b8): (Vec<Vector3<f64>>, Vec<Vector3<f64>>) =
+                        inl.iter().map(|&i| (y1[i], y2[i])).unzip();
+                    if let Some(((r8, t8), _)) = essential::eight_point(&a8, &b8, None)
+                        .and_then(|e8| essential::best_factorisation(&e8, &a8, &b8))
+                    {
+                        cands.push((r8, t8));
+                    }
+                }
+                let before = h.score;
+                for (r, t) in cands {
+                    let (score, inl) = msac_score(
+                        &essential_from_pose(&r, &t),
+                        &y1,
+                        &y2,
+                        &s1,
+                        &s2,
+                        tau2,
+                        penalty(&r, &t),
+                        h.score,
+                    );
+                    if score < h.score {
+                        h = Hypothesis { r, t, score };
+                        best_inliers = inl;
+                    }
+                }
+                if h.score >= before * (1.0 - 1e-6) {
+                    break;
+                }
+            }
+        }
+        best = Some(h);
+        dynamic_max = adaptive_iterations(best_inliers, n, 5, opts);
+    }
+
+    let Some(h) = best else {
+        return match prior {
+            Some(p) => from_prior(p, stats),
+            None => Err(SolveError::NoModel { inliers: 0, total: n_all }),
+        };
+    };
+    if best_inliers < opts.min_inliers.max(5) {
+        if let Some(p) = prior {
+            return from_prior(p, stats);
+        }
+    }
+    let (mut r, mut t) = (h.r, h.t);
+    if opts.final_refinement {
+        let mut previous: Vec<usize> = Vec::new();
+        for _ in 0..2 {
+            let inl = inlier_indices(&essential_from_pose(&r, &t), &y1, &y2, &s1, &s2, tau2);
+            if inl.len() < 5 || inl == previous {
+                break;
+            }
+            let (r2, t2, rs) = refine::refine_relative_pose(
+                &r,
+                &t,
+                &y1,
+                &y2,
+                s1,
+                s2,
+                &inl,
+                prior_term,
+                &opts.refine,
+            );
+            stats.refinements += 1;
+            stats.refine = rs;
+            (r, t) = (r2, t2);
+            previous = inl;
+        }
+    }
+    finish(r, t, stats, PoseSource::Ransac)
+}
+
+/// The robust relative pose and shared focal length of two views from one camera whose
+/// intrinsics are unknown but for the principal points `pp1`, `pp2` (pixels; the image
+/// centres are a good guess) and square pixels: seven-point samples, the focal length
+/// from each fundamental matrix, MSAC on the Sampson error in pixels, local optimisation
+/// and a final refinement of (R, t, f).
+///
+/// The focal length is not determined when the optical axes meet (a fixating pair); the
+/// estimate is then poor.
+pub fn estimate_shared_focal_relative_pose(
+    x1: &[Vector2<f64>],
+    x2: &[Vector2<f64>],
+    pp1: &Vector2<f64>,
+    pp2: &Vector2<f64>,
+    scores: Option<&[f64]>,
+    opts: &RansacOptions,
+) -> Result<FocalPoseEstimate, SolveError> {
+    let start = Instant::now();
+    opts.check()?;
+    check_points(x1, x2, 7)?;
+    check_scores(scores, x1.len())?;
+    for (what, p) in [("principal point 1", pp1), ("principal point 2", pp2)] {
+        if !p.x.is_finite() || !p.y.is_finite() {
+            return Err(SolveError::NonFinite { what, index: 0, values: vec![p.x, p.y] });
+        }
+    }
+    let n = x1.len();
+    let mut scale = 0.0;
+    for (p, c) in x1.iter().map(|p| (p, pp1)).chain(x2.iter().map(|p| (p, pp2))) {
+        scale += (p - c).norm();
+    }
+    scale /= (2 * n) as f64;
+    if !(scale > 1e-9) {
+        scale = 1.0;
+    }
+    let c1: Vec<Vector3<f64>> = x1
+        .iter()
+        .map(|p| Vector3::new((p.x - pp1.x) / scale, (p.y - pp1.y) / scale, 1.0))
+        .collect();
+    let c2: Vec<Vector3<f64>> = x2
+        .iter()
+        .map(|p| Vector3::new((p.x - pp2.x) / scale, (p.y - pp2.y) / scale, 1.0))
+        .collect();
+    let tau = opts.max_epipolar_error / scale;
+    let tau2 = tau * tau;
+    let unit = PixelScale::isotropic(1.0);
+    let mut stats = RansacStats::new(n);
+    let fmat = |r: &Matrix3<f64>, t: &Vector3<f64>, f: f64| {
+        let ki = Matrix3::new(1.0 / f, 0.0, 0.0, 0.0, 1.0 / f, 0.0, 0.0, 0.0, 1.0);
+        ki * essential_from_pose(r, t) * ki
+    };
+    let mut sampler = Sampler::new(opts.seed, n, 7, scores.filter(|_| opts.progressive_sampling));
+    let mut best: Option<(Hypothesis, f64)> = None;
+    let mut best_inliers = 0usize;
+    let mut dynamic_max = opts.max_iterations;
+    let mut sample = [0usize; 7];
+    let lo_opts = RefineOptions {
+        loss: RobustLoss::Truncated { scale: tau },
+        max_iterations: opts.lo_iterations,
+        ..RefineOptions::default()
+    };
+    while stats.iterations < opts.max_iterations {
+        if stats.iterations >= opts.min_iterations && stats.iterations >= dynamic_max {
+            break;
+        }
+        stats.iterations += 1;
+        sampler.sample(&mut sample);
+        let a: [Vector3<f64>; 7] = std::array::from_fn(|k| c1[sample[k]]);
+        let b: [Vector3<f64>; 7] = std::array::from_fn(|k| c2[sample[k]]);
+        let mut improved: Option<(Hypothesis, f64)> = None;
+        for fm in focal::seven_point(&a, &b) {
+            let Some(f) = focal::shared_focal_from_fundamental(&fm) else {
+                continue;
+            };
+            if !(0.05..=50.0).contains(&f) {
+                continue;
+            }
+            let k = Matrix3::new(f, 0.0, 0.0, 0.0, f, 0.0, 0.0, 0.0, 1.0);
+            let e = k * fm * k;
+            let ya: Vec<Vector3<f64>> =
+                a.iter().map(|p| Vector3::new(p.x / f, p.y / f, 1.0)).collect();
+            let yb: Vec<Vector3<f64>> =
+                b.iter().map(|p| Vector3::new(p.x / f, p.y / f, 1.0)).collect();
+            let Some(((r, t), count)) = essential::best_factorisation(&e, &ya, &yb) else {
+                continue;
+            };
+            if count < 7 {
+                continue;
+            }
+            let bail = best.map_or(f64::INFINITY, |(h, _)| h.score);
+            let bail = improved.map_or(bail, |(h, _)| h.score.min(bail));
+            let (score, inl) =
+                msac_score(&fmat(&r, &t, f), &c1, &c2, &unit, &unit, tau2, 0.0, bail);
+            if score < bail {
+                improved = Some((Hypothesis { r, t, score }, f));
+                best_inliers = inl;
+            }
+        }
+        let Some((mut h, mut f)) = improved else {
+            continue;
+        };
+        if opts.local_optimisation {
+            for _ in 0..3 {
+                let inl = inlier_indices(&fmat(&h.r, &h.t, f), &c1, &c2, &unit, &unit, tau2);
+                if inl.len() < 8 {
+                    break;
+                }
+                stats.refinements += 1;
+                let (r, t, f2, _) =
+                    refine::refine_shared_focal(&h.r, &h.t, f, &c1, &c2, &inl, &lo_opts);
+                let (score, inl) =
+                    msac_score(&fmat(&r, &t, f2), &c1, &c2, &unit, &unit, tau2, 0.0, h.score);
+                if score < h.score * (1.0 - 1e-6) {
+                    h = Hypothesis { r, t, score };
+                    f = f2;
+                    best_inliers = inl;
+                } else {
+                    break;
+                }
+            }
+        }
+        best = Some((h, f));
+        dynamic_max = adaptive_iterations(best_inliers, n, 7, opts);
+    }
+    let Some((h, mut f)) = best else {
+        return Err(SolveError::NoModel { inliers: 0, total: n });
+    };
+    let (mut r, mut t) = (h.r, h.t);
+    if opts.final_refinement {
+        let ropts = RefineOptions { loss: opts.refine.loss.scaled(1.0 / scale), ..opts.refine };
+        let inl = inlier_indices(&fmat(&r, &t, f), &c1, &c2, &unit, &unit, tau2);
+        if inl.len() >= 7 {
+            let (r2, t2, f2, rs) = refine::refine_shared_focal(&r, &t, f, &c1, &c2, &inl, &ropts);
+            stats.refinements += 1;
+            stats.refine = rs;
+            (r, t, f) = (r2, t2, f2);
+        }
+    }
+    let fm = fmat(&r, &t, f);
+    let inl = inlier_indices(&fm, &c1, &c2, &unit, &unit, tau2);
+    let mut mask = vec![false; n];
+    for &i in &inl {
+        mask[i] = true;
+    }
+    stats.num_inliers = inl.len();
+    stats.inlier_ratio = inl.len() as f64 / n as f64;
+    // In pixels squared.
+    stats.model_score =
+        msac_score(&fm, &c1, &c2, &unit, &unit, tau2, 0.0, f64::INFINITY).0 * scale * scale;
+    let pose =
+        to_relative_pose(&r, &t).ok_or(SolveError::NoModel { inliers: inl.len(), total: n })?;
+    stats.time_s = start.elapsed().as_secs_f64();
+    Ok(FocalPoseEstimate { pose, focal: f * scale, inliers: mask, stats })
+}
+
+#[cfg(test)]
+mod tests;
