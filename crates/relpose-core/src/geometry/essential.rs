@@ -8,6 +8,9 @@ use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
 use super::poly;
 
+/// A rotation and a unit translation `(R, t)`.
+pub type Motion = (Matrix3<f64>, Vector3<f64>);
+
 /// The cross-product matrix `[v]_x` (`[v]_x w = v x w`).
 #[inline]
 pub fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
@@ -29,9 +32,7 @@ pub(crate) fn null_space<const K: usize, const M: usize>(rows: &[[f64; 9]; K]) -
         let norm = (k..9).map(|i| a[k][i] * a[k][i]).sum::<f64>().sqrt();
         let alpha = if a[k][k] > 0.0 { -norm } else { norm };
         let mut v = [0.0f64; 9];
-        for i in k..9 {
-            v[i] = a[k][i];
-        }
+        v[k..9].copy_from_slice(&a[k][k..9]);
         v[k] -= alpha;
         let vn = (k..9).map(|i| v[i] * v[i]).sum::<f64>().sqrt();
         if vn > 0.0 {
@@ -158,10 +159,12 @@ fn padd(a: &[f64], b: &[f64]) -> Vec<f64> {
 
 /// Every essential matrix (up to 10, unit Frobenius norm) consistent with five
 /// correspondences `x2^T E x1 = 0` (Nistér 2004: a 10 x 20 elimination, a degree-10
-/// polynomial in z solved with Sturm sequences, x and y from a 3 x 3 null vector).
+/// polynomial in z solved with Sturm sequences, x and y from a 3 x 3 null vector, then two
+/// Gauss-Newton steps on the ten cubic constraints).
 ///
 /// The points are bearing vectors or normalised image points (any non-zero scale). Fewer
 /// than ten matrices come back when roots are complex; none for degenerate samples.
+#[allow(clippy::needless_range_loop)] // (i, j) index several 3 x 3 tables at once
 pub fn five_point(x1: &[Vector3<f64>; 5], x2: &[Vector3<f64>; 5]) -> Vec<Matrix3<f64>> {
     let rows: [[f64; 9]; 5] = std::array::from_fn(|i| constraint_row(&x1[i], &x2[i]));
     let basis: [[f64; 9]; 4] = null_space::<5, 4>(&rows);
@@ -497,7 +500,7 @@ pub fn best_factorisation(
     e: &Matrix3<f64>,
     x1: &[Vector3<f64>],
     x2: &[Vector3<f64>],
-) -> Option<((Matrix3<f64>, Vector3<f64>), usize)> {
+) -> Option<(Motion, usize)> {
     let candidates = decompose_essential(e)?;
     candidates
         .into_iter()

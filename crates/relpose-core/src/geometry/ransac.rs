@@ -296,6 +296,7 @@ impl Sampler {
 /// MSAC score (sum of truncated squared Sampson errors, pixels^2) starting from `base`;
 /// stops early once above `bail` (the score is then a lower bound).
 #[inline]
+#[allow(clippy::too_many_arguments)]
 fn msac_score(
     e: &Matrix3<f64>,
     y1: &[Vector3<f64>],
@@ -585,10 +586,10 @@ pub fn estimate_relative_pose(
             None => Err(SolveError::NoModel { inliers: 0, total: n_all }),
         };
     };
-    if best_inliers < opts.min_inliers.max(5) {
-        if let Some(p) = prior {
-            return from_prior(p, stats);
-        }
+    if best_inliers < opts.min_inliers.max(5)
+        && let Some(p) = prior
+    {
+        return from_prior(p, stats);
     }
     let (mut r, mut t) = (h.r, h.t);
     if opts.final_refinement {
