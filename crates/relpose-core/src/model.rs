@@ -10,6 +10,7 @@
 mod runtime;
 
 use std::collections::HashMap;
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::time::Instant;
@@ -60,6 +61,22 @@ pub enum ModelError {
         path: PathBuf,
         /// Where the path came from.
         what: &'static str,
+    },
+    /// The caller stopped a run (see [`Model::estimate_pairs_until`]).
+    #[error("interrupted after {done} of {total} steps")]
+    Interrupted {
+        /// Images encoded plus pairs estimated when it stopped.
+        done: usize,
+        /// All steps of the run.
+        total: usize,
+    },
+    /// An explicit runtime library was asked for after another one was loaded.
+    #[error("ONNX Runtime is already loaded from {} in this process, so {} cannot be used (one process holds one runtime; start a new process to use another)", .loaded.display(), .asked.display())]
+    RuntimeConflict {
+        /// The library loaded.
+        loaded: PathBuf,
+        /// The library asked for.
+        asked: PathBuf,
     },
     /// A runtime library exists but could not be loaded.
     #[error("loading ONNX Runtime from {}: {source}; {INSTALL_HINT}", .path.display())]
@@ -216,7 +233,12 @@ fn describe_tried(tried: &[PathBuf], last: Option<&str>) -> String {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ModelOptions {
     /// The ONNX Runtime library (file or folder); `None` searches (see [`runtime`](self)).
+    /// It must exist, and must be the library already loaded if one is.
     pub runtime_library: Option<PathBuf>,
+    /// The host's runtime (file or folder): the Python binding passes the `onnxruntime`
+    /// package of the running interpreter. Tried after `ORT_DYLIB_PATH`, before the search;
+    /// unlike `runtime_library` it gives way to a library already loaded.
+    pub host_runtime_library: Option<PathBuf>,
     /// Threads ONNX Runtime uses inside each run; `None` uses all cores.
     pub threads: Option<usize>,
     /// Images per encoder run (and pairs per head run is 8 times that).
@@ -225,7 +247,7 @@ pub struct ModelOptions {
 
 impl Default for ModelOptions {
     fn default() -> Self {
-        Self { runtime_library: None, threads: None, batch_size: 16 }
+        Self { runtime_library: None, host_runtime_library: None, threads: None, batch_size: 16 }
     }
 }
 
@@ -243,6 +265,11 @@ impl ModelOptions {
     /// These options with an explicit runtime library.
     pub fn with_runtime_library(self, path: impl Into<PathBuf>) -> Self {
         Self { runtime_library: Some(path.into()), ..self }
+    }
+
+    /// These options with the host's runtime library (see [`ModelOptions::host_runtime_library`]).
+    pub fn with_host_runtime_library(self, path: impl Into<PathBuf>) -> Self {
+        Self { host_runtime_library: Some(path.into()), ..self }
     }
 }
 
@@ -311,7 +338,7 @@ impl Model {
         };
         let encoder = read("encoder.onnx")?;
         let head = read("head.onnx")?;
-        Self::from_parts(&encoder, &head, dir, dir.display().to_string(), options)
+        Self::from_parts(&encoder, &head, dir, Some(dir), dir.display().to_string(), options)
     }
 
     /// The default model embedded in the binary.
@@ -329,6 +356,7 @@ impl Model {
             encoder,
             head,
             Path::new("<embedded>"),
+            None,
             "embedded default".to_owned(),
             options,
         )
@@ -349,17 +377,21 @@ impl Model {
         encoder: &[u8],
         head: &[u8],
         dir: &Path,
+        data_dir: Option<&Path>,
         source: String,
         options: &ModelOptions,
     ) -> Result<Self, ModelError> {
-        let rt = runtime::runtime(options.runtime_library.as_deref())?;
+        let rt = runtime::runtime(
+            options.runtime_library.as_deref(),
+            options.host_runtime_library.as_deref(),
+        )?;
         let enc_path = dir.join("encoder.onnx");
         let head_path = dir.join("head.onnx");
         // The two sessions are built concurrently: for large weights, session creation
         // (parsing, graph optimisation, weight prepacking) is most of a cold start.
         let (encoder, head) = rayon::join(
-            || session(&rt.environment, encoder, &enc_path, options),
-            || session(&rt.environment, head, &head_path, options),
+            || session(&rt.environment, encoder, &enc_path, data_dir, options),
+            || session(&rt.environment, head, &head_path, data_dir, options),
         );
         let (encoder, head) = (encoder?, head?);
         let metadata = read_metadata(&encoder, &enc_path)?;
@@ -566,6 +598,22 @@ impl Model {
         keep_going: bool,
         progress: &(dyn Fn(Progress) + Sync),
     ) -> Result<PairRun, ModelError> {
+        self.estimate_pairs_until(images, pairs, keep_going, &|p| {
+            progress(p);
+            ControlFlow::Continue(())
+        })
+    }
+
+    /// [`Model::estimate_pairs`] that its caller can stop: `progress` is called after every
+    /// encoder batch and every head batch, and returning `ControlFlow::Break` ends the run
+    /// there with [`ModelError::Interrupted`] (the Python binding checks for Ctrl-C so).
+    pub fn estimate_pairs_until<S: ImageSource>(
+        &self,
+        images: &[S],
+        pairs: &[(usize, usize)],
+        keep_going: bool,
+        progress: &(dyn Fn(Progress) -> ControlFlow<()> + Sync),
+    ) -> Result<PairRun, ModelError> {
         let started = Instant::now();
         for (i, &(a, b)) in pairs.iter().enumerate() {
             for index in [a, b] {
@@ -631,7 +679,9 @@ impl Model {
             }
             stats.encode_s += t1.elapsed().as_secs_f64();
             done += chunk.len();
-            progress(Progress { done, total: total_steps });
+            if progress(Progress { done, total: total_steps }).is_break() {
+                return Err(ModelError::Interrupted { done, total: total_steps });
+            }
         }
         let t2 = Instant::now();
         let mut estimates: Vec<PairOutcome> = Vec::with_capacity(pairs.len());
@@ -663,7 +713,9 @@ impl Model {
                 };
             }
             done += chunk.len();
-            progress(Progress { done, total: total_steps });
+            if progress(Progress { done, total: total_steps }).is_break() {
+                return Err(ModelError::Interrupted { done, total: total_steps });
+            }
         }
         stats.head_s = t2.elapsed().as_secs_f64();
         stats.total_s = started.elapsed().as_secs_f64();
@@ -841,10 +893,21 @@ pub struct PairRun {
     pub stats: RunStats,
 }
 
+/// Where nothing can exist: external data of a model given as bytes resolves under it.
+#[cfg(unix)]
+const NO_FOLDER: &str = "/dev/null";
+#[cfg(not(unix))]
+const NO_FOLDER: &str = "NUL";
+
+/// A session from the bytes of an ONNX file. Tensors stored outside the file ("external
+/// data") are read only from `data_dir` (the model folder; ONNX Runtime refuses absolute
+/// locations and ones that leave it): without this, a model given as bytes would read them
+/// from the working directory. Without a folder, no external data can be read.
 fn session(
     env: &ort::environment::Environment,
     bytes: &[u8],
     path: &Path,
+    data_dir: Option<&Path>,
     options: &ModelOptions,
 ) -> Result<Session, ModelError> {
     let threads = options
@@ -859,6 +922,13 @@ fn session(
         .map_err(|e| ModelError::Runtime { context: ctx("threads"), source: e.into() })?
         .with_inter_threads(1)
         .map_err(|e| ModelError::Runtime { context: ctx("threads"), source: e.into() })?;
+    let data_dir = data_dir
+        .and_then(|d| std::path::absolute(d).ok())
+        .and_then(|d| d.to_str().map(str::to_owned))
+        .unwrap_or_else(|| NO_FOLDER.to_owned());
+    let builder = builder
+        .with_config_entry("session.model_external_initializers_file_folder_path", &data_dir)
+        .map_err(|e| ModelError::Runtime { context: ctx("external data folder"), source: e.into() })?;
     let mut builder = builder;
     builder
         .commit_from_memory(bytes)
