@@ -928,7 +928,10 @@ fn session(
         .unwrap_or_else(|| NO_FOLDER.to_owned());
     let builder = builder
         .with_config_entry("session.model_external_initializers_file_folder_path", &data_dir)
-        .map_err(|e| ModelError::Runtime { context: ctx("external data folder"), source: e.into() })?;
+        .map_err(|e| ModelError::Runtime {
+            context: ctx("external data folder"),
+            source: e.into(),
+        })?;
     let mut builder = builder;
     builder
         .commit_from_memory(bytes)

@@ -275,7 +275,8 @@ fn python_dirs(lib: &Path, names: &[&str]) -> Vec<PathBuf> {
         .filter_map(|e| {
             let name = e.file_name().into_string().ok()?;
             let version = name.strip_prefix("python")?;
-            let parts: Vec<u32> = version.split('.').map(|p| p.parse().ok()).collect::<Option<_>>()?;
+            let parts: Vec<u32> =
+                version.split('.').map(|p| p.parse().ok()).collect::<Option<_>>()?;
             Some((parts, e.path()))
         })
         .collect();

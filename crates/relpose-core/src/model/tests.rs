@@ -195,3 +195,24 @@ fn loading_errors_are_typed_and_clear() {
     let err = Model::load(&bad.join("head_mismatch"), &opts).unwrap_err();
     assert!(matches!(err, ModelError::Signature { .. }), "{err}");
 }
+
+#[test]
+fn a_run_stops_when_its_progress_says_so() {
+    let m = tiny();
+    let dir = tempfile::tempdir().unwrap();
+    let paths = images(dir.path(), 7);
+    let pairs: Vec<(usize, usize)> = (0..6).map(|k| (k, k + 1)).collect();
+    let calls = std::sync::atomic::AtomicUsize::new(0);
+    let err = m
+        .estimate_pairs_until(&paths, &pairs, false, &|p| {
+            calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            if p.done >= 3 { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+        })
+        .unwrap_err();
+    // Batches of 3 images: the first report (3 of 7 + 6 steps) stops the run.
+    assert!(matches!(err, ModelError::Interrupted { done: 3, total: 13 }), "{err}");
+    assert_eq!(calls.load(std::sync::atomic::Ordering::Relaxed), 1);
+    let run =
+        m.estimate_pairs_until(&paths, &pairs, false, &|_| ControlFlow::Continue(())).unwrap();
+    assert_eq!(run.estimates.len(), 6);
+}
