@@ -9,6 +9,10 @@ class RelposeError(Exception):
     """Base class of every relpose error."""
 
 
+class CheckpointError(RelposeError, ValueError):
+    """A training checkpoint holds something other than plain data and tensors (refused unread)."""
+
+
 class DatasetError(RelposeError, ValueError):
     """A dataset file is malformed (the message names the file and line)."""
 
@@ -50,6 +54,7 @@ class SynthError(RelposeError, ValueError):
 
 
 __all__ = [
+    "CheckpointError",
     "DatasetError",
     "DatasetNotFoundError",
     "GeometryError",

@@ -2,15 +2,19 @@
 //! results are `RelativePose` objects. Arguments are converted to owned Rust values under the GIL; the
 //! work runs with the GIL released.
 
+use std::collections::HashMap;
+use std::ops::ControlFlow;
 use std::path::PathBuf;
+use std::sync::Mutex;
 
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use relpose_core::RelativePose;
-use relpose_core::model::{Embedding, ImageSource, Model, ModelError, ModelOptions, PairOutcome};
+use relpose_core::model::{
+    Embedding, ImageSource, Model, ModelError, ModelOptions, PairOutcome, Progress,
+};
 use relpose_core::preprocess::{self, PreprocessError, RgbImage};
 
 use crate::pose::PyRelativePose;
@@ -34,6 +38,13 @@ fn model_err(e: ModelError) -> PyErr {
         _ => "ModelError",
     };
     crate::errors::raise(class, message)
+}
+
+/// What `estimate_batch` shares an encoding by: a path by value, anything else by identity.
+#[derive(PartialEq, Eq, Hash)]
+enum InputKey {
+    Path(PathBuf),
+    Object(usize),
 }
 
 /// An image argument: a path (decoded in Rust) or an array already in memory.
@@ -111,14 +122,13 @@ impl Estimator {
         if let Some(t) = threads {
             options = options.with_threads(t);
         }
-        // Inside Python, the onnxruntime package of this interpreter is the natural runtime.
-        let runtime = match runtime {
-            Some(r) => Some(r),
-            None if std::env::var_os("ORT_DYLIB_PATH").is_none() => this_pythons_onnxruntime(py),
-            None => None,
-        };
         if let Some(r) = runtime {
             options = options.with_runtime_library(r);
+        }
+        // Inside Python, the onnxruntime package of this interpreter is the natural runtime
+        // (after an explicit one and ORT_DYLIB_PATH).
+        if let Some(host) = this_pythons_onnxruntime(py) {
+            options = options.with_host_runtime_library(host);
         }
         let model = py
             .detach(move || Model::load_or_default(model.as_deref(), &options))
@@ -126,7 +136,8 @@ impl Estimator {
         Ok(Self { model })
     }
 
-    /// Where the model came from, its architecture, description, input policy and metadata.
+    /// Where the model came from, its architecture, description, input policy, metadata and
+    /// the ONNX Runtime library loaded.
     #[getter]
     fn info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let info = self.model.info();
@@ -140,6 +151,7 @@ impl Estimator {
             meta.set_item(k, v)?;
         }
         d.set_item("metadata", meta)?;
+        d.set_item("runtime", relpose_core::model::loaded_library())?;
         Ok(d)
     }
 
@@ -187,28 +199,46 @@ impl Estimator {
         keep_going: bool,
     ) -> PyResult<Vec<Option<PyRelativePose>>> {
         let mut inputs: Vec<Input> = Vec::new();
-        let mut keys: Vec<String> = Vec::new();
+        // Paths are shared by value (the path itself, not its display string), arrays and
+        // images by identity (the objects live in `pairs` for the whole call).
+        let mut seen: HashMap<InputKey, usize> = HashMap::new();
         let mut index = |obj: &Bound<'_, PyAny>| -> PyResult<usize> {
-            // Paths are shared by value, arrays by identity.
             let key = match obj.extract::<PathBuf>() {
-                Ok(p) => format!("path:{}", p.display()),
-                Err(_) => format!("object:{}", obj.as_ptr() as usize),
+                Ok(p) => InputKey::Path(p),
+                Err(_) => InputKey::Object(obj.as_ptr() as usize),
             };
-            if let Some(i) = keys.iter().position(|k| *k == key) {
+            if let Some(&i) = seen.get(&key) {
                 return Ok(i);
             }
-            inputs.push(extract_input(obj)?);
-            keys.push(key);
+            inputs.push(match &key {
+                InputKey::Path(p) => Input::Path(p.clone()),
+                InputKey::Object(_) => extract_input(obj)?,
+            });
+            seen.insert(key, inputs.len() - 1);
             Ok(inputs.len() - 1)
         };
         let mut jobs = Vec::with_capacity(pairs.len());
         for (a, b) in &pairs {
             jobs.push((index(a)?, index(b)?));
         }
-        let run = py
-            .detach(|| self.model.estimate_pairs(&inputs, &jobs, keep_going, &|_| {}))
-            .map_err(model_err)?;
+        // Ctrl-C: the core reports progress after every encoder and head batch; each report
+        // takes the GIL for a moment to run Python's signal handlers.
+        let interrupt: Mutex<Option<PyErr>> = Mutex::new(None);
+        let check = |_: Progress| -> ControlFlow<()> {
+            Python::attach(|py| match py.check_signals() {
+                Ok(()) => ControlFlow::Continue(()),
+                Err(e) => {
+                    *interrupt.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(e);
+                    ControlFlow::Break(())
+                }
+            })
+        };
+        let run = py.detach(|| self.model.estimate_pairs_until(&inputs, &jobs, keep_going, &check));
+        if let Some(e) = interrupt.into_inner().unwrap_or_else(std::sync::PoisonError::into_inner) {
+            return Err(e);
+        }
         Ok(run
+            .map_err(model_err)?
             .estimates
             .into_iter()
             .map(|o| match o {
@@ -248,12 +278,12 @@ impl Estimator {
         images: Vec<Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let inputs: Vec<Input> = images.iter().map(extract_input).collect::<PyResult<_>>()?;
-        let batch = self.model.batch_size();
-        let embeddings = py
-            .detach(|| -> Result<Vec<Embedding>, ModelError> {
-                use rayon::prelude::*;
-                let mut out = Vec::with_capacity(inputs.len());
-                for chunk in inputs.chunks(batch) {
+        let mut embeddings = Vec::with_capacity(inputs.len());
+        for chunk in inputs.chunks(self.model.batch_size()) {
+            py.check_signals()?;
+            let encoded = py
+                .detach(|| -> Result<Vec<Embedding>, ModelError> {
+                    use rayon::prelude::*;
                     let prepared = chunk
                         .par_iter()
                         .map(|i| {
@@ -262,11 +292,11 @@ impl Estimator {
                                 .map_err(|source| ModelError::Image { label: i.label(), source })
                         })
                         .collect::<Result<Vec<_>, _>>()?;
-                    out.extend(self.model.encode(&prepared.iter().collect::<Vec<_>>())?);
-                }
-                Ok(out)
-            })
-            .map_err(model_err)?;
+                    self.model.encode(&prepared.iter().collect::<Vec<_>>())
+                })
+                .map_err(model_err)?;
+            embeddings.extend(encoded);
+        }
         let d = embeddings.first().map_or(0, |e| e.0.len());
         let flat: Vec<f32> = embeddings.into_iter().flat_map(|e| e.0).collect();
         let array = Array2::from_shape_vec((flat.len().checked_div(d).unwrap_or(0), d), flat)
@@ -295,24 +325,22 @@ impl Estimator {
         }
         let pairs: Vec<(&Embedding, &Embedding)> = ea.iter().zip(&eb).collect();
         let batch = self.model.batch_size() * 8;
-        let poses = py
-            .detach(|| -> Result<Vec<RelativePose>, ModelError> {
-                let mut out = Vec::with_capacity(pairs.len());
-                for (k, chunk) in pairs.chunks(batch).enumerate() {
-                    for (i, p) in self.model.head(chunk)?.into_iter().enumerate() {
-                        out.push(p.map_err(|source| ModelError::Degenerate {
-                            pair: k * batch + i,
-                            source,
-                        })?);
-                    }
-                }
-                Ok(out)
-            })
-            .map_err(model_err)?;
+        let mut poses = Vec::with_capacity(pairs.len());
+        for (k, chunk) in pairs.chunks(batch).enumerate() {
+            py.check_signals()?;
+            let outputs = py.detach(|| self.model.head(chunk)).map_err(model_err)?;
+            for (i, p) in outputs.into_iter().enumerate() {
+                poses.push(
+                    p.map_err(|source| ModelError::Degenerate { pair: k * batch + i, source })
+                        .map_err(model_err)?,
+                );
+            }
+        }
         let mut results: Vec<PyRelativePose> =
             poses.into_iter().map(|pose| PyRelativePose { inner: pose }).collect();
-        if single {
-            Ok(Py::new(py, results.remove(0))?.into_any())
+        if single && results.len() == 1 {
+            let one = results.pop().ok_or_else(|| PyValueError::new_err("no embedding"))?;
+            Ok(Py::new(py, one)?.into_any())
         } else {
             Ok(results.into_pyobject(py)?.into_any().unbind())
         }

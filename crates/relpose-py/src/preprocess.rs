@@ -103,7 +103,8 @@ where
 }
 
 /// An image from a Python object, if it is one: a uint8 array (H, W) / (H, W, C), a float
-/// array with values in [0, 1], or a PIL image (converted to RGB). `None` for anything else
+/// array with values in [0, 1], or a PIL image (converted to RGB as the core's decoder converts
+/// the same file). `None` for anything else
 /// (for example a path).
 pub fn image_from_py(obj: &Bound<'_, PyAny>) -> PyResult<Option<RgbImage>> {
     if let Ok(array) = obj.extract::<PyReadonlyArrayDyn<'_, u8>>() {
@@ -119,15 +120,79 @@ pub fn image_from_py(obj: &Bound<'_, PyAny>) -> PyResult<Option<RgbImage>> {
     if let Some((shape, bytes)) = floats {
         return rgb_from_bytes(&shape, &bytes).map(Some);
     }
-    let py = obj.py();
-    // PIL images (anything with `convert` and `size`, such as PIL.Image.Image).
+    // PIL images (anything with `convert`, `size` and `mode`, such as PIL.Image.Image).
     if obj.hasattr("convert")? && obj.hasattr("size")? && obj.hasattr("mode")? {
-        let rgb = obj.call_method1("convert", ("RGB",))?;
-        let array = py.import("numpy")?.call_method1("asarray", (rgb,))?;
-        let array = array.extract::<PyReadonlyArrayDyn<'_, u8>>()?;
-        return rgb_from_array(&array).map(Some);
+        return rgb_from_pil(obj).map(Some);
     }
     Ok(None)
+}
+
+/// PIL modes whose pixels numpy gives as 8-bit gray, RGB or RGBA, exactly as the core's
+/// decoder reads the same pixels from a file.
+const PIL_BYTE_MODES: &[&str] = &["L", "RGB", "RGBA"];
+/// PIL modes a PNG holds without loss: these go through an in-memory PNG and the core's
+/// decoder, so they convert exactly as the same file given as a path (16-bit gray is scaled
+/// to 8 bits, not clipped at 255 as PIL's `convert("RGB")` does).
+const PIL_PNG_MODES: &[&str] = &["1", "LA", "P", "I;16", "I;16B"];
+/// Integer gray modes that hold 16-bit images (older Pillow opens 16-bit PNGs as `I`): made
+/// `I;16` first, so they too convert as the file does.
+const PIL_WIDE_GRAY_MODES: &[&str] = &["I", "I;16L", "I;16N"];
+
+/// A PIL image as 8-bit RGB by the core's decoder rules (see [`PIL_PNG_MODES`]); modes no PNG
+/// holds (CMYK, YCbCr, LAB, HSV, F, ...) use PIL's own `convert("RGB")`.
+fn rgb_from_pil(obj: &Bound<'_, PyAny>) -> PyResult<RgbImage> {
+    let py = obj.py();
+    let numpy = py.import("numpy")?;
+    let mode: String = obj.getattr("mode")?.extract()?;
+    let mode = mode.as_str();
+    if PIL_BYTE_MODES.contains(&mode) {
+        let array = numpy.call_method1("asarray", (obj,))?;
+        if let Ok(array) = array.extract::<PyReadonlyArrayDyn<'_, u8>>() {
+            return rgb_from_array(&array);
+        }
+    }
+    if PIL_PNG_MODES.contains(&mode) {
+        return rgb_via_png(obj);
+    }
+    if PIL_WIDE_GRAY_MODES.contains(&mode) {
+        let array = numpy.call_method1("asarray", (obj,))?;
+        if array.getattr("size")?.extract::<usize>()? > 0 {
+            let lo: i64 = array.call_method0("min")?.extract()?;
+            let hi: i64 = array.call_method0("max")?.extract()?;
+            if lo < 0 || hi > 65535 {
+                return Err(crate::errors::raise(
+                    "ImageError",
+                    format!(
+                        "a PIL image of mode {mode} is read as 16-bit gray, so its values must \
+                         lie in [0, 65535]; found [{lo}, {hi}]"
+                    ),
+                ));
+            }
+        }
+        let wide = array.call_method1("astype", ("uint16",))?;
+        let image = py.import("PIL.Image")?.call_method1("fromarray", (wide,))?;
+        return rgb_via_png(&image);
+    }
+    let converted = if mode == "PA" {
+        obj.call_method1("convert", ("RGBA",))?
+    } else {
+        obj.call_method1("convert", ("RGB",))?
+    };
+    let array = numpy.call_method1("asarray", (converted,))?;
+    let array = array.extract::<PyReadonlyArrayDyn<'_, u8>>()?;
+    rgb_from_array(&array)
+}
+
+/// A PIL image written to an in-memory PNG and read back by the core's decoder.
+fn rgb_via_png(image: &Bound<'_, PyAny>) -> PyResult<RgbImage> {
+    let py = image.py();
+    let buffer = py.import("io")?.call_method0("BytesIO")?;
+    let kwargs = PyDict::new(py);
+    kwargs.set_item("format", "PNG")?;
+    kwargs.set_item("compress_level", 0)?;
+    image.call_method("save", (&buffer,), Some(&kwargs))?;
+    let bytes: Vec<u8> = buffer.call_method0("getvalue")?.extract()?;
+    py.detach(|| preprocess::decode_rgb(&bytes)).map_err(to_py_err)
 }
 
 /// Prepares an image for a model: resize (`squash`: whole image to width x height;

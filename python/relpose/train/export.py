@@ -239,6 +239,7 @@ def check_parity(
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m relpose.train.export``."""
+    from relpose.errors import CheckpointError
     from relpose.train.train import load_checkpoint, model_from_checkpoint
 
     p = argparse.ArgumentParser(
@@ -259,8 +260,12 @@ def main(argv: list[str] | None = None) -> int:
         help="parity tolerance (default 1e-4, 2e-2 with --fp16)",
     )
     a = p.parse_args(argv)
-    ck = load_checkpoint(a.checkpoint)
-    model = model_from_checkpoint(a.checkpoint)
+    try:
+        ck = load_checkpoint(a.checkpoint)
+    except CheckpointError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    model = model_from_checkpoint(ck)
     opts = ck["options"]
     training_data = f"synthetic {opts['sources']} rendered {opts['render_width']}x{opts['render_height']}, seed {opts['seed']}"
     if opts.get("real"):

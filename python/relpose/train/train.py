@@ -14,6 +14,7 @@ import csv
 import json
 import math
 import os
+import pickle
 import signal
 import sys
 import time
@@ -26,6 +27,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from relpose.errors import CheckpointError
 from relpose.train.cache import FeaturePool, OnnxTrunk
 from relpose.train.data import (
     DEFAULT_SOURCES,
@@ -150,20 +152,57 @@ def evaluate_batch(
     return out
 
 
+_PLAIN = (bool, int, float, str, type(None), torch.Tensor)
+
+
+def _check_plain(obj: Any, where: str = "checkpoint") -> None:
+    """Raise TypeError unless ``obj`` is made of dicts, lists, tuples, numbers, strings, None and
+    tensors only: what :func:`load_checkpoint` reads back (``torch.load(weights_only=True)``)."""
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            if not isinstance(k, (str, int)):
+                raise TypeError(f"{where} has a key of type {type(k).__name__}: {k!r}")
+            _check_plain(v, f"{where}[{k!r}]")
+    elif isinstance(obj, (list, tuple)):
+        for i, v in enumerate(obj):
+            _check_plain(v, f"{where}[{i}]")
+    elif not isinstance(obj, _PLAIN):
+        raise TypeError(
+            f"{where} is a {type(obj).__module__}.{type(obj).__name__}; checkpoints hold only "
+            "dicts, lists, numbers, strings and tensors"
+        )
+
+
 def _atomic_save(obj: Any, path: Path) -> None:
+    _check_plain(obj)
     tmp = path.with_suffix(".tmp")
     torch.save(obj, tmp)
     os.replace(tmp, path)
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """A checkpoint written by :func:`train` (model config, weights, optimiser, progress)."""
-    return torch.load(Path(path), map_location="cpu", weights_only=False)
+    """A checkpoint written by :func:`train` (model config, weights, optimiser, progress).
+
+    It is read with ``torch.load(weights_only=True)``: dicts, lists, numbers, strings and tensors
+    only. A pickle that names anything else (a class to build, a function to call: code that
+    would run on loading) is refused with :class:`relpose.errors.CheckpointError`, unrun."""
+    path = Path(path)
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError:
+        raise CheckpointError(
+            f"{path} was not loaded: a relpose checkpoint holds only plain data and tensors, and "
+            "this file holds something else (code that would run on loading) or is damaged"
+        ) from None
+    if not isinstance(ck, dict) or not {"config", "model"} <= ck.keys():
+        raise CheckpointError(f"{path} is not a relpose checkpoint (no config and model entries)")
+    return ck
 
 
-def model_from_checkpoint(path: str | Path) -> SiamesePoseNet:
-    """The model of a checkpoint, in eval mode."""
-    ck = load_checkpoint(path)
+def model_from_checkpoint(checkpoint: str | Path | dict[str, Any]) -> SiamesePoseNet:
+    """The model of a checkpoint (a path, or what :func:`load_checkpoint` returned), in eval
+    mode."""
+    ck = checkpoint if isinstance(checkpoint, dict) else load_checkpoint(checkpoint)
     config = ModelConfig.from_dict({**ck["config"], "pretrained": False})
     model = build_model(config)
     model.load_state_dict(ck["model"])
@@ -658,7 +697,19 @@ def main(argv: list[str] | None = None) -> int:
         real_holdout_every=a.real_holdout_every,
     )
     overrides = explicit_overrides(a, sys.argv[1:] if argv is None else argv)
-    record = train(
+    try:
+        record = _train_main(a, config, options, overrides)
+    except CheckpointError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    print(json.dumps(record))
+    return 0
+
+
+def _train_main(
+    a: argparse.Namespace, config: ModelConfig, options: TrainOptions, overrides: dict[str, Any]
+) -> dict[str, Any]:
+    return train(
         a.run,
         config,
         options,
@@ -672,5 +723,3 @@ def main(argv: list[str] | None = None) -> int:
         progress=not a.no_progress,
         overrides=overrides,
     )
-    print(json.dumps(record))
-    return 0
