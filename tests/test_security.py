@@ -161,3 +161,20 @@ def test_external_data_is_read_from_the_model_folder_only(
         shutil.copy(data, work / "outside.bin")
         with pytest.raises(errors.ModelError, match=r"encoder\.onnx"):
             _relpose.Estimator(folder, threads=1)
+
+
+def test_saving_a_checkpoint_follows_no_planted_link(tmp_path: Path) -> None:
+    from relpose.train.train import _atomic_save, load_checkpoint
+
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    run = tmp_path / "run"
+    run.mkdir()
+    # Someone who may write into the run folder links the names a save might use.
+    for name in ("last.tmp", "last.pt.tmp", ".last.pt.tmp"):
+        (run / name).symlink_to(victim)
+    _atomic_save({"config": {}, "model": {}, "step": 1}, run / "last.pt")
+    assert victim.read_text() == "precious"
+    assert load_checkpoint(run / "last.pt")["step"] == 1
+    assert not (run / "last.pt").is_symlink()
+    assert sorted(p.name for p in run.iterdir() if not p.is_symlink()) == ["last.pt"]

@@ -17,6 +17,7 @@ import os
 import pickle
 import signal
 import sys
+import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -174,10 +175,17 @@ def _check_plain(obj: Any, where: str = "checkpoint") -> None:
 
 
 def _atomic_save(obj: Any, path: Path) -> None:
+    """Write ``obj`` to ``path`` through a new, unpredictably named file beside it (created with
+    O_EXCL, so a link planted in a shared folder is never followed), renamed over ``path``."""
     _check_plain(obj)
-    tmp = path.with_suffix(".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(obj, f)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
