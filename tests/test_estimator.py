@@ -130,6 +130,9 @@ def test_a_pil_image_of_any_mode_reads_as_its_file(est: _relpose.Estimator, tmp_
 def test_a_wide_pil_image_outside_sixteen_bits_is_an_error(est: _relpose.Estimator) -> None:
     with pytest.raises(errors.ImageError, match=r"\[0, 65535\]"):
         est.prepare(Image.fromarray(np.full((8, 8), 70000, dtype=np.int32)))
+    for mode in ("RGB", "I;16", "I"):
+        with pytest.raises(errors.ImageError, match="zero side"):
+            est.prepare(Image.new(mode, (0, 3)))
 
 
 def test_batch_cache_keys_paths_by_their_bytes(est: _relpose.Estimator, tmp_path: Path) -> None:

@@ -186,6 +186,11 @@ fn rgb_from_pil(obj: &Bound<'_, PyAny>) -> PyResult<RgbImage> {
 /// A PIL image written to an in-memory PNG and read back by the core's decoder.
 fn rgb_via_png(image: &Bound<'_, PyAny>) -> PyResult<RgbImage> {
     let py = image.py();
+    let (width, height): (u32, u32) = image.getattr("size")?.extract()?;
+    if width == 0 || height == 0 {
+        // No PNG holds an empty image; the core reports the zero side when preparing it.
+        return Ok(RgbImage::new(width, height));
+    }
     let buffer = py.import("io")?.call_method0("BytesIO")?;
     let kwargs = PyDict::new(py);
     kwargs.set_item("format", "PNG")?;

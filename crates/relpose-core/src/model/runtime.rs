@@ -340,7 +340,7 @@ mod tests {
         std::fs::create_dir_all(venv.join("bin")).unwrap();
         assert!(installation_venvs(&venv.join("bin/relpose")).is_empty());
         std::fs::write(venv.join("pyvenv.cfg"), "home = /usr/bin\n").unwrap();
-        assert_eq!(installation_venvs(&venv.join("bin/relpose")), [venv.clone()]);
+        assert_eq!(installation_venvs(&venv.join("bin/relpose")), [venv]);
     }
 
     #[cfg(unix)]
