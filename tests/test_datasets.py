@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from relpose import _relpose, datasets
+from relpose import _relpose, datasets, metrics
 from relpose.errors import DatasetError, DatasetNotFoundError, PairsError
 
 
@@ -87,7 +87,9 @@ def test_read_pairs_resolves_relative_images_like_the_cli(tmp_path, cli):
     assert read_pairs(out)[0]["image_a"] == str((tmp_path / "lists" / "a.png").resolve())
 
 
-def _write_par(tmp_path: Path, views: list[tuple[np.ndarray, np.ndarray]], count: int | None = None):
+def _write_par(
+    tmp_path: Path, views: list[tuple[np.ndarray, np.ndarray]], count: int | None = None
+):
     """A Middlebury par file of views (R, t) with one 64x48 image each."""
     from PIL import Image
 
@@ -96,7 +98,8 @@ def _write_par(tmp_path: Path, views: list[tuple[np.ndarray, np.ndarray]], count
     for i, (r, t) in enumerate(views):
         name = f"v{i}.png"
         Image.fromarray(np.full((48, 64, 3), 40 * i, np.uint8)).save(tmp_path / name)
-        lines.append(" ".join([name, *map(repr, k), *map(repr, r.ravel()), *map(repr, t)]))
+        numbers = [*k, *r.ravel(), *t]
+        lines.append(" ".join([name, *(repr(float(x)) for x in numbers)]))
     par = tmp_path / "shared_par.txt"
     par.write_text("\n".join(lines) + "\n")
     return par
@@ -183,8 +186,10 @@ def test_strecha_fixture_loads_through_load(data):
     assert len(scene.pairs()) == 3
 
 
-def _sift_five_point(a: Path, b: Path, ka: np.ndarray, kb: np.ndarray) -> np.ndarray:
-    """R of x_b = R x_a + t by OpenCV SIFT, ratio test, five-point RANSAC, recoverPose."""
+def _sift_five_point(
+    a: Path, b: Path, ka: np.ndarray, kb: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(R, t) of x_b = R x_a + t by OpenCV SIFT, ratio test, five-point RANSAC, recoverPose."""
     import cv2
 
     ga, gb = (cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in (a, b))
@@ -195,27 +200,33 @@ def _sift_five_point(a: Path, b: Path, ka: np.ndarray, kb: np.ndarray) -> np.nda
     xa = cv2.undistortPoints(np.float64([pa[m.queryIdx].pt for m in good]), ka, None)
     xb = cv2.undistortPoints(np.float64([pb[m.trainIdx].pt for m in good]), kb, None)
     e, mask = cv2.findEssentialMat(xa, xb, np.eye(3), cv2.RANSAC, 0.999, 1e-3)
-    _, r, _, _ = cv2.recoverPose(e[:3], xa, xb, np.eye(3), mask=mask)
-    return r
+    _, r, t, _ = cv2.recoverPose(e[:3], xa, xb, np.eye(3), mask=mask)
+    return r, t.ravel()
 
 
 def test_strecha_poses_agree_with_sift_five_point(shared):
+    # The reader's relative poses of the 10 neighbouring pairs against OpenCV's estimate from
+    # the images alone: measured (2-core dev VM, 2026-12-15) ROE median 0.20, max 1.04 degrees;
+    # RTE median 0.59, max 2.6 degrees.
     scene = datasets.load(shared / "strecha" / "fountain-P11")
     assert len(scene) == 11
-    errors = []
+    roe, rte = [], []
     for i in range(len(scene) - 1):
         a, b = scene[i], scene[i + 1]
-        r = _sift_five_point(a.image, b.image, a.K, b.K)
-        gt = b.R @ a.R.T
-        cos = (np.trace(r.T @ gt) - 1) / 2
-        errors.append(np.degrees(np.arccos(np.clip(cos, -1, 1))))
-    assert np.median(errors) < 0.5, errors
-    assert max(errors) < 2.0, errors
+        r, t = _sift_five_point(a.image, b.image, a.K, b.K)
+        gt = _relpose.RelativePose.between(a.R, a.t, b.R, b.t)
+        roe.append(metrics.rotation_error_deg(_relpose.RelativePose.from_rt(r, t).q, gt.q))
+        rte.append(metrics.translation_angle_error_deg(t, gt.t))
+    assert np.median(roe) < 0.5 and max(roe) < 2.0, roe
+    assert np.median(rte) < 1.5, rte
 
 
 def test_strecha_pairs_from_the_cli(shared, cli):
     out = subprocess.run(
-        [cli, "pairs", shared / "strecha" / "fountain-P11"], capture_output=True, text=True, check=True
+        [cli, "pairs", shared / "strecha" / "fountain-P11"],
+        capture_output=True,
+        text=True,
+        check=True,
     )
     pairs = json.loads(out.stdout)
     assert len(pairs) >= 10 and "11 views" in out.stderr

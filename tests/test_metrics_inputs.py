@@ -28,7 +28,15 @@ def test_zero_or_non_finite_ground_truth_is_an_error_not_a_score():
 
 @pytest.mark.parametrize(
     ("step", "max_deg"),
-    [(0.5, np.inf), (0.5, np.nan), (0.5, 0.0), (0.5, -10.0), (0.0, 10.0), (np.inf, 10.0), (1e-300, 180.0)],
+    [
+        (0.5, np.inf),
+        (0.5, np.nan),
+        (0.5, 0.0),
+        (0.5, -10.0),
+        (0.0, 10.0),
+        (np.inf, 10.0),
+        (1e-300, 180.0),
+    ],
 )
 def test_cumulative_curve_bins_are_validated(step, max_deg):
     # max_deg = inf used to raise a PanicException out of the core.

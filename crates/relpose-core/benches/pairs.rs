@@ -13,7 +13,7 @@ fn bench_pairs(c: &mut Criterion) {
         let Ok(rig) = dtu::bundled_rig(positions) else { return };
         let options = PairOptions::default().with_min_overlap(0.0);
         group.bench_with_input(BenchmarkId::from_parameter(positions), &rig, |b, rig| {
-            b.iter(|| generate(black_box(rig), &options).map(|p| p.len()).unwrap_or(0))
+            b.iter(|| generate(black_box(rig), &options).map(|p| p.pairs.len()).unwrap_or(0))
         });
     }
     group.finish();

@@ -25,7 +25,7 @@ pub enum PairsError {
         id: String,
     },
     /// A depth range is not usable (see [`DepthRange::check`]).
-    #[error("depth range near {near} far {far} of {what} is invalid: {reason}")]
+    #[error("the depth range of {what} is invalid: {reason}")]
     InvalidDepthRange {
         /// Whose range: `--near/--far` or a view.
         what: String,
@@ -38,7 +38,7 @@ pub enum PairsError {
     },
     /// A view's frustum has no finite, positive volume (a degenerate camera or image size).
     #[error(
-        "view {id}: its frustum has volume {volume} (need a finite positive volume; check the \
+        "view {id}: its frustum has volume {volume:?} (need a finite positive volume; check the \
          camera's focal length, the image size {size} and the depth range)"
     )]
     DegenerateFrustum {

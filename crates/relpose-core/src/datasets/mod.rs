@@ -104,14 +104,14 @@ impl DepthRange {
     pub fn check(&self) -> Result<(), String> {
         let (near, far) = (self.near, self.far);
         if !(near.is_finite() && far.is_finite()) {
-            return Err(format!("near {near} and far {far} must be finite"));
+            return Err(format!("near {near:?} and far {far:?} must be finite"));
         }
         if !(near > 0.0 && far > near) {
-            return Err(format!("need 0 < near < far, got near {near} far {far}"));
+            return Err(format!("need 0 < near < far, got near {near:?} far {far:?}"));
         }
         if near < Self::MIN_DEPTH || far > Self::MAX_DEPTH {
             return Err(format!(
-                "near {near} far {far} is outside the supported {:e} .. {:e} (dataset units)",
+                "near {near:?} far {far:?} is outside the supported {:e} .. {:e} (dataset units)",
                 Self::MIN_DEPTH,
                 Self::MAX_DEPTH
             ));

@@ -78,7 +78,7 @@ pub fn read_cam(path: &Path) -> Result<(Camera, Option<DepthRange>), DatasetErro
                 return Err(DatasetError::parse(
                     path,
                     no,
-                    format!("depth range {} .. {}: {reason}", range.near, range.far),
+                    format!("depth range {:?} .. {:?}: {reason}", range.near, range.far),
                 ));
             }
             Some(range)
