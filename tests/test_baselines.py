@@ -96,7 +96,8 @@ def synthetic_pair() -> dict:
     }
 
 
-# OpenCV's RANSAC has no final refinement; PoseLib refines on the inliers.
+# OpenCV's RANSAC has no final refinement; PoseLib and the core's solver (relpose) refine on
+# the inliers.
 @pytest.mark.parametrize(
     ("name", "max_roe", "max_rte"),
     [
@@ -104,6 +105,8 @@ def synthetic_pair() -> dict:
         ("sift+magsac", 1.5, 6.0),
         ("sift+poselib", 0.5, 1.5),
         ("orb+poselib", 0.5, 1.5),
+        ("sift+relpose", 0.5, 1.5),
+        ("orb+relpose", 0.5, 1.5),
     ],
 )
 def test_feature_methods_recover_a_known_relative_pose(

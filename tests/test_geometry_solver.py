@@ -62,21 +62,20 @@ def make_scene(
         c2 = target + orbit @ (-target)
         r = random_rotation(rng, 0.1) @ orbit.T
     t = -r @ c2
-    x1, x2 = [], []
     k1_inv = np.linalg.inv(k1)
-    while len(x1) < n:
-        u = np.array([rng.uniform(0, WIDTH), rng.uniform(0, HEIGHT), 1.0])
-        p = k1_inv @ u * rng.uniform(depth - 2, depth + 2)
-        q = r @ p + t
-        if q[2] < 0.5:
-            continue
+    x1, x2 = np.empty((0, 2)), np.empty((0, 2))
+    while len(x1) < n:  # candidates in image 1 at random depths, kept where image 2 sees them
+        m = 2 * n + 16
+        u = np.column_stack([rng.uniform(0, WIDTH, m), rng.uniform(0, HEIGHT, m), np.ones(m)])
+        p = (k1_inv @ u.T) * rng.uniform(depth - 2, depth + 2, m)
+        q = r @ p + t[:, None]
         v = k2 @ q
-        v = v[:2] / v[2]
-        if not (0 <= v[0] < WIDTH and 0 <= v[1] < HEIGHT):
-            continue
-        x1.append(u[:2])
-        x2.append(v)
-    x1, x2 = np.array(x1), np.array(x2)
+        v = (v[:2] / v[2]).T
+        keep = (q[2] > 0.5) & (v[:, 0] >= 0) & (v[:, 0] < WIDTH) & (v[:, 1] >= 0)
+        keep &= v[:, 1] < HEIGHT
+        x1 = np.vstack([x1, u[keep, :2]])
+        x2 = np.vstack([x2, v[keep]])
+    x1, x2 = x1[:n], x2[:n]
     inlier = rng.random(n) >= outliers
     x2[~inlier] = rng.uniform([0, 0], [WIDTH, HEIGHT], size=(int((~inlier).sum()), 2))
     x1 = x1 + rng.normal(scale=noise_px, size=x1.shape)

@@ -159,7 +159,7 @@ fn padd(a: &[f64], b: &[f64]) -> Vec<f64> {
 
 /// Every essential matrix (up to 10, unit Frobenius norm) consistent with five
 /// correspondences `x2^T E x1 = 0` (Nistér 2004: a 10 x 20 elimination, a degree-10
-/// polynomial in z solved with Sturm sequences, x and y from a 3 x 3 null vector, then two
+/// polynomial in z solved with Sturm sequences, x and y from a 3 x 3 null vector, then up to four
 /// Gauss-Newton steps on the ten cubic constraints).
 ///
 /// The points are bearing vectors or normalised image points (any non-zero scale). Fewer
@@ -291,7 +291,8 @@ pub fn five_point(x1: &[Vector3<f64>; 5], x2: &[Vector3<f64>; 5]) -> Vec<Matrix3
 }
 
 /// Gauss-Newton polishing of a root (x, y, z) of the ten cubic constraints (rows of `m`,
-/// monomials in [`COLUMNS`] order): two steps, each kept only if it lowers the residual.
+/// monomials in [`COLUMNS`] order): up to four steps, each kept only if it lowers the
+/// residual.
 fn polish(m: &SMatrix<f64, 10, 20>, mut x: f64, mut y: f64, mut z: f64) -> (f64, f64, f64) {
     let residual = |x: f64, y: f64, z: f64| -> (nalgebra::SVector<f64, 10>, SMatrix<f64, 10, 3>) {
         let pw = |v: f64| [1.0, v, v * v, v * v * v];
@@ -313,7 +314,7 @@ fn polish(m: &SMatrix<f64, 10, 20>, mut x: f64, mut y: f64, mut z: f64) -> (f64,
         }
         (m * mono, m * d)
     };
-    for _ in 0..2 {
+    for _ in 0..4 {
         let (r, j) = residual(x, y, z);
         let Some(step) = (j.transpose() * j).cholesky().map(|c| c.solve(&(j.transpose() * r)))
         else {

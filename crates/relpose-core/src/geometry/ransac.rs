@@ -500,6 +500,7 @@ pub fn estimate_relative_pose(
     let mut sampler = Sampler::new(opts.seed, n, 5, sub_scores.as_deref());
     let mut best: Option<Hypothesis> = None;
     let mut best_inliers = 0usize;
+    let mut best_minimal = f64::INFINITY;
     let mut dynamic_max = opts.max_iterations;
     let mut sample = [0usize; 5];
     let lo_opts = RefineOptions {
@@ -515,23 +516,24 @@ pub fn estimate_relative_pose(
         sampler.sample(&mut sample);
         let a: [Vector3<f64>; 5] = std::array::from_fn(|k| y1[sample[k]]);
         let b: [Vector3<f64>; 5] = std::array::from_fn(|k| y2[sample[k]]);
-        let mut improved: Option<Hypothesis> = None;
+        let mut improved: Option<(Hypothesis, usize)> = None;
         for e in essential::five_point(&a, &b) {
             for (r, t) in essential::poses_in_front(&e, &a, &b) {
                 let base = penalty(&r, &t);
-                let bail = best.map_or(f64::INFINITY, |h| h.score);
-                let bail = improved.map_or(bail, |h: Hypothesis| h.score.min(bail));
+                let bail = improved.map_or(best_minimal, |(h, _)| h.score.min(best_minimal));
                 let (score, inl) =
                     msac_score(&essential_from_pose(&r, &t), &y1, &y2, &s1, &s2, tau2, base, bail);
                 if score < bail {
-                    improved = Some(Hypothesis { r, t, score });
-                    best_inliers = inl;
+                    improved = Some((Hypothesis { r, t, score }, inl));
                 }
             }
         }
-        let Some(mut h) = improved else {
+        let Some((mut h, mut h_inliers)) = improved else {
             continue;
         };
+        // As PoseLib: a minimal model is locally optimised whenever it beats the best
+        // *minimal* model so far (not the optimised best), so new basins keep being explored.
+        best_minimal = h.score;
         if opts.local_optimisation {
             for round in 0..3 {
                 let e = essential_from_pose(&h.r, &h.t);
@@ -568,7 +570,7 @@ pub fn estimate_relative_pose(
                     );
                     if score < h.score {
                         h = Hypothesis { r, t, score };
-                        best_inliers = inl;
+                        h_inliers = inl;
                     }
                 }
                 if h.score >= before * (1.0 - 1e-6) {
@@ -576,8 +578,11 @@ pub fn estimate_relative_pose(
                 }
             }
         }
-        best = Some(h);
-        dynamic_max = adaptive_iterations(best_inliers, n, 5, opts);
+        if best.is_none_or(|b| h.score < b.score) {
+            best = Some(h);
+            best_inliers = h_inliers;
+            dynamic_max = adaptive_iterations(best_inliers, n, 5, opts);
+        }
     }
 
     let Some(h) = best else {
