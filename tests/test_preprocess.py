@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from relpose import _relpose
+from relpose import _relpose, errors
 
 
 def gradient(w: int, h: int) -> np.ndarray:
@@ -66,3 +66,88 @@ def test_metadata_keys() -> None:
     assert meta["relpose.input_size"] == "224x160"
     assert meta["relpose.resize"] == "shorter-crop"
     assert meta["relpose.resize_shorter"] == "256"
+
+
+def test_every_size_prepares_with_both_policies() -> None:
+    """About 7 % of sizes (1296x968 and 968x1296 among them) were refused: the crop box
+    rounded past the image edge."""
+    rng = np.random.default_rng(14)
+    sizes = [(1296, 968), (968, 1296), *map(tuple, rng.integers(100, 4000, size=(30, 2)))]
+    for w, h in sizes:
+        img = np.zeros((h, w, 3), np.uint8)
+        out = _relpose.prepare_image(img, 227, 227)
+        assert out.shape == (3, 227, 227), (w, h)
+        out = _relpose.prepare_image(img, 224, 224, resize="shorter-crop", shorter=256)
+        assert out.shape == (3, 224, 224), (w, h)
+
+
+def real_image_files(tmp_path: Path, data: Path) -> list[Path]:
+    """The real DTU image as PNG, baseline JPEG and progressive JPEG."""
+    png = data / "dtu_scan24_384" / "dtu_scan24_000.png"
+    if not png.is_file():
+        png = Path(__file__).resolve().parent.parent / "data" / "example" / "dtu_scan24_000.png"
+    img = Image.open(png).convert("RGB")
+    img.save(tmp_path / "base.jpg", quality=90)
+    img.save(tmp_path / "progressive.jpg", quality=90, progressive=True)
+    return [png, tmp_path / "base.jpg", tmp_path / "progressive.jpg"]
+
+
+def test_truncated_files_are_errors_as_for_pil(tmp_path: Path, data: Path) -> None:
+    for whole in real_image_files(tmp_path, data):
+        bytes_ = whole.read_bytes()
+        full = _relpose.load_image(whole)
+        with Image.open(whole) as pil:
+            assert full.shape[:2] == pil.size[::-1]
+        # Cuts in the headers, early and late in the image data, and inside the end marker
+        # (PIL accepts a PNG whose IEND chunk alone is cut; relpose refuses any cut file).
+        for cut in (700, len(bytes_) // 3, len(bytes_) - 200, len(bytes_) - 2):
+            cut_path = tmp_path / f"cut_{cut}{whole.suffix}"
+            cut_path.write_bytes(bytes_[:cut])
+            if whole.suffix != ".png" or cut < len(bytes_) - 12:
+                with pytest.raises(OSError, match="truncated"), Image.open(cut_path) as pil:
+                    pil.load()  # PIL refuses it too
+            with pytest.raises(errors.ImageError, match="truncated"):
+                _relpose.load_image(cut_path)
+
+
+def test_sizes_beyond_the_limits_raise_before_allocating(tmp_path: Path) -> None:
+    img = np.zeros((10, 10, 3), np.uint8)
+    with pytest.raises(errors.ImageError, match="too large"):
+        _relpose.prepare_image(img, 100_000, 100_000)
+    # 300 MB of zeros, untouched (lazily mapped): refused from its shape alone.
+    with pytest.raises(errors.ImageError, match="65535 pixels a side"):
+        _relpose.prepare_image(np.zeros((1, 100_000_000, 3), np.uint8), 227, 227)
+    with pytest.raises(errors.ImageError, match="65535 pixels a side"):
+        _relpose.prepare_image(np.zeros((70_000, 1), np.uint8), 8, 8)
+    with pytest.raises(errors.ImageError, match="shorter"):
+        _relpose.prepare_image(img, 8, 8, resize="shorter-crop", shorter=100_000)
+    if Path("/dev/zero").exists():
+        with pytest.raises(errors.ImageError, match="not a PNG or JPEG"):
+            _relpose.load_image("/dev/zero")
+
+
+def test_hostile_arguments_raise_errors_not_panics(tmp_path: Path) -> None:
+    """pyo3's PanicException derives from BaseException: `pytest.raises(Exception)` does not
+    catch it, so a panic fails this test."""
+    img = np.zeros((30, 40, 3), np.uint8)
+    calls = [
+        lambda: _relpose.prepare_image(img, 0, 10),
+        lambda: _relpose.prepare_image(img, 65_536, 1),
+        lambda: _relpose.prepare_image(img, 2**32, 1),
+        lambda: _relpose.prepare_image(img, 8, 8, mean=(float("nan"), 0, 0)),
+        lambda: _relpose.prepare_image(img, 8, 8, std=(0, 1, 1)),
+        lambda: _relpose.prepare_image(img, 8, 8, crop_offset=(2**32 - 1, 2**32 - 1)),
+        lambda: _relpose.prepare_image(
+            img, 8, 8, resize="shorter-crop", shorter=8, crop_offset=(2**32 - 1, 0)
+        ),
+        lambda: _relpose.prepare_image(img, 8, 8, resize="shorter-crop", shorter=2**32 - 1),
+        lambda: _relpose.prepare_image(np.zeros((0, 5, 3), np.uint8), 8, 8),
+        lambda: _relpose.prepare_image(np.zeros((5, 5, 5), np.uint8), 8, 8),
+        lambda: _relpose.prepare_image(np.zeros((2, 2, 2, 3), np.uint8), 8, 8),
+        lambda: _relpose.load_image(tmp_path),
+        lambda: _relpose.input_policy_metadata(0, 0),
+        lambda: _relpose.input_policy_metadata(8, 8, resize="shorter-crop", shorter=0),
+    ]
+    for call in calls:
+        with pytest.raises(Exception):  # noqa: B017 - any error, as long as not a panic
+            call()

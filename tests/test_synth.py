@@ -212,3 +212,89 @@ def test_rendering_releases_the_gil():
     worker.join()
     # With the GIL held for the whole render this loop could not run at all meanwhile.
     assert ticks > 20, ticks
+
+
+def test_sizes_and_batches_beyond_the_limits_raise():
+    for width, height in [(100_000, 227), (20_000, 20_000)]:
+        with pytest.raises(ValueError, match="too large"):
+            _relpose.synth_pairs(0, 0, 1, width, height)
+    with pytest.raises(ValueError, match="fewer pairs"):
+        _relpose.synth_pairs(0, 0, 10**9, 227, 227)
+    with pytest.raises(ValueError, match="start"):
+        _relpose.synth_pairs(0, 2**64 - 1, 2, 32, 24)
+
+
+def test_hostile_arguments_raise_errors_not_panics():
+    """pyo3's PanicException derives from BaseException: `pytest.raises(Exception)` does not
+    catch it, so a panic fails this test."""
+    invalid = [
+        dict(width=65_536, height=1),
+        dict(supersample=0),
+        dict(supersample=100),
+        dict(photo_share=float("nan")),
+        dict(textureless_share=-1e-9),
+        dict(width=-1),
+        dict(start=2**64 - 1, count=2, width=8, height=6),
+        dict(count=-1),
+    ]
+    for kwargs in invalid:
+        with pytest.raises(Exception):  # noqa: B017 - any error, as long as not a panic
+            _relpose.synth_pairs(**{"seed": 0, "start": 0, "count": 1, **kwargs})
+    # The edges themselves work: a 1 x 65535 column, the last sample index.
+    d = _relpose.synth_pairs(0, 0, 1, 1, 65_535, supersample=1)
+    assert d["image_a"].shape == (1, 65_535, 1, 3)
+    d = _relpose.synth_pairs(0, 2**64 - 1, 1, 8, 6, family="free")
+    assert d["index"].dtype == np.uint64 and int(d["index"][0]) == 2**64 - 1
+
+
+def pose_of(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """K, R, t of a projection matrix P = K [R | t] (OpenCV's decomposition)."""
+    k, r, c, *_ = cv2.decomposeProjectionMatrix(p)
+    k = k / k[2, 2]
+    c = c[:3, 0] / c[3, 0]
+    return k, r, -r @ c
+
+
+def test_written_dtu_scans_work_with_opencv_as_they_are(cli, tmp_path):
+    """`relpose synth --out` writes P for the images it writes: OpenCV's five-point pose
+    from SIFT matches with those K is within a degree or two of the pose the files give.
+    (The matrices for DTU's 1600x1200 that were written before, used with these 400x300
+    images, gave median errors of 57 degrees (ROE) and 30 degrees (RTE).)"""
+    import subprocess
+
+    out = tmp_path / "scan"
+    subprocess.run(
+        [cli, "synth", "--out", out, "--rig", "dtu49", "--size", "400x300", "--seed", "2"],
+        check=True,
+        capture_output=True,
+    )
+    calib = out / "Calibration" / "cal18"
+    images = out / "Rectified" / "scan1"
+
+    def view(pos: int):
+        p = np.loadtxt(calib / f"pos_{pos:03}.txt")
+        assert p.shape == (3, 4)
+        img = cv2.cvtColor(
+            cv2.imread(str(images / f"rect_{pos:03}_3_r5000.png")), cv2.COLOR_BGR2RGB
+        )
+        assert img.shape == (300, 400, 3)
+        return (*pose_of(p), img)
+
+    errors = []
+    # Neighbours along the DTU rig's rows, 1 to 3 positions apart.
+    for a, b in [(1, 3), (5, 7), (12, 14), (20, 23), (25, 27), (30, 33), (40, 42), (45, 47)]:
+        ka, ra, ta, ia = view(a)
+        kb, rb, tb, ib = view(b)
+        # The principal point lies in the image written (it was near 800, 600 for 1600x1200).
+        assert 0 < ka[0, 2] < 400 and 0 < ka[1, 2] < 300, ka
+        r = rb @ ra.T
+        t = tb - r @ ta
+        est = estimate(ia, ib, ka, kb)
+        assert est is not None, (a, b)
+        errors.append(
+            (roe_deg(est[0], quat_from_matrix(r)), rte_deg(est[1], t / np.linalg.norm(t)))
+        )
+    # Measured (2026-12-15): medians 0.59 and 0.78 degrees; 6 of 8 pairs within 2 degrees.
+    roe, rte = np.median(np.array(errors), axis=0)
+    assert roe < 1.5 and rte < 2.0, errors
+    assert sum(1 for e in errors if e[0] < 2.0) >= 5, errors

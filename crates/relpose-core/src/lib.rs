@@ -16,6 +16,7 @@ pub mod datasets;
 pub mod error;
 pub mod estimate;
 pub mod frustum;
+pub mod io;
 pub mod metrics;
 pub mod model;
 pub mod pairs;

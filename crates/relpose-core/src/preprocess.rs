@@ -9,8 +9,21 @@
 //!
 //! Resizing uses `fast_image_resize` with a bilinear convolution filter whose support grows
 //! with the scale factor, so downscaling is antialiased (as PIL's `BILINEAR`).
+//!
+//! # Limits
+//!
+//! Every image (decoded from a file, given as pixels, prepared, or rendered by `synth`) has at
+//! most [`MAX_IMAGE_SIDE`] (65,535, JPEG's own limit) pixels a side and [`max_image_pixels`]
+//! pixels in all: [`DEFAULT_MAX_IMAGE_PIXELS`] (100 megapixels), or the environment variable
+//! `RELPOSE_MAX_IMAGE_PIXELS` where a user needs more. Image files are read with
+//! [`crate::io::max_file_bytes`] as their size limit. Larger inputs are a
+//! [`PreprocessError::TooLarge`] before anything big is allocated. The resizer's own
+//! temporary image is at most `sqrt(source pixels x output pixels)`, so within the same limit
+//! (see [`prepare_at`]). Truncated PNG and JPEG files are an error
+//! ([`PreprocessError::Truncated`]), not an image whose missing part is grey.
 
 use std::collections::HashMap;
+use std::io::Read as _;
 use std::path::{Path, PathBuf};
 
 use fast_image_resize::images::Image as FirImage;
@@ -29,6 +42,13 @@ pub const KEY_RESIZE_SHORTER: &str = "relpose.resize_shorter";
 pub const KEY_MEAN: &str = "relpose.mean";
 /// Metadata key of the per-channel standard deviation.
 pub const KEY_STD: &str = "relpose.std";
+
+/// The largest side of any image, in pixels (JPEG's own limit).
+pub const MAX_IMAGE_SIDE: u32 = 65_535;
+/// The default largest number of pixels of any image: 100 megapixels.
+pub const DEFAULT_MAX_IMAGE_PIXELS: u64 = 100_000_000;
+/// The environment variable that overrides [`DEFAULT_MAX_IMAGE_PIXELS`].
+pub const MAX_IMAGE_PIXELS_ENV: &str = "RELPOSE_MAX_IMAGE_PIXELS";
 
 /// ImageNet per-channel mean of RGB in [0, 1].
 pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
@@ -105,6 +125,47 @@ pub enum PreprocessError {
         /// What is wrong with it.
         reason: String,
     },
+    /// The file ends before the image data does (a cut download or copy).
+    #[error(
+        "image {path} is truncated: its {format} data ends after {bytes} bytes, before the \
+         end-of-image marker"
+    )]
+    Truncated {
+        /// The file (or `<memory>` for bytes).
+        path: PathBuf,
+        /// `PNG` or `JPEG`.
+        format: &'static str,
+        /// The length of the data.
+        bytes: usize,
+    },
+    /// The data is not a PNG or JPEG image.
+    #[error("{path} is not a PNG or JPEG image (it starts with bytes {head})")]
+    UnknownFormat {
+        /// The file (or `<memory>` for bytes).
+        path: PathBuf,
+        /// Its first bytes, in hex.
+        head: String,
+    },
+    /// An image or target size is beyond the limits (module documentation, "Limits").
+    #[error(
+        "{what} of {size} ({pixels} pixels) is too large: the limit is {side} pixels a side and \
+         {max_pixels} pixels in all (set {env} to allow more pixels)",
+        side = MAX_IMAGE_SIDE,
+        env = MAX_IMAGE_PIXELS_ENV
+    )]
+    TooLarge {
+        /// What is too large (`image path/x.png`, `input size`, ...).
+        what: String,
+        /// Its size.
+        size: ImageSize,
+        /// Its pixel count.
+        pixels: u64,
+        /// The pixel limit in force.
+        max_pixels: u64,
+    },
+    /// A limit's environment variable is invalid.
+    #[error("{0}")]
+    Limit(#[source] std::io::Error),
     /// The resizer failed (should not happen for valid sizes).
     #[error("resizing {from} to {to}: {reason}")]
     Resize {
@@ -176,16 +237,25 @@ impl InputPolicy {
         Self { mean, std, ..self }
     }
 
-    /// Checks sizes and normalisation values.
+    /// Checks sizes (positive, within the limits of the module documentation) and
+    /// normalisation values.
     pub fn validate(&self) -> Result<(), PreprocessError> {
-        if let Some(size) = self.size
-            && (size.width == 0 || size.height == 0)
-        {
-            return Err(PreprocessError::EmptyImage { size });
+        if let Some(size) = self.size {
+            if size.width == 0 || size.height == 0 {
+                return Err(PreprocessError::EmptyImage { size });
+            }
+            check_image_size(size, "input size")?;
         }
         if let ResizeMode::ShorterCrop { shorter } = self.resize {
             if shorter == 0 {
                 return Err(invalid(KEY_RESIZE_SHORTER, "0", "must be positive"));
+            }
+            if shorter > MAX_IMAGE_SIDE {
+                return Err(invalid(
+                    KEY_RESIZE_SHORTER,
+                    &shorter.to_string(),
+                    &format!("larger than the largest image side, {MAX_IMAGE_SIDE}"),
+                ));
             }
             if let Some(size) = self.size
                 && shorter < size.width.min(size.height)
@@ -364,12 +434,51 @@ impl ChwImage {
     }
 }
 
+/// The pixel limit in force: `RELPOSE_MAX_IMAGE_PIXELS` when set, else
+/// [`DEFAULT_MAX_IMAGE_PIXELS`].
+pub fn max_image_pixels() -> Result<u64, PreprocessError> {
+    crate::io::env_limit(MAX_IMAGE_PIXELS_ENV, DEFAULT_MAX_IMAGE_PIXELS)
+        .map_err(PreprocessError::Limit)
+}
+
+/// Checks that an image size is within the limits (module documentation, "Limits"); `what`
+/// names the image in the error.
+pub fn check_image_size(size: ImageSize, what: &str) -> Result<(), PreprocessError> {
+    let max_pixels = max_image_pixels()?;
+    let pixels = u64::from(size.width) * u64::from(size.height);
+    if size.width > MAX_IMAGE_SIDE || size.height > MAX_IMAGE_SIDE || pixels > max_pixels {
+        return Err(PreprocessError::TooLarge { what: what.to_owned(), size, pixels, max_pixels });
+    }
+    Ok(())
+}
+
 /// Reads and decodes an image file (JPEG or PNG; grayscale, RGBA and 16-bit are converted) to
-/// 8-bit RGB. The format is detected from the content, not the extension.
+/// 8-bit RGB. The format is detected from the content, not the extension. The file is read
+/// with [`crate::io::max_file_bytes`] as its limit, after its first bytes showed a PNG or
+/// JPEG signature (so `/dev/zero` fails at once); truncated files and images beyond the
+/// limits are errors.
 pub fn load_rgb(path: &Path) -> Result<RgbImage, PreprocessError> {
-    let bytes = std::fs::read(path)
-        .map_err(|source| PreprocessError::Read { path: path.to_path_buf(), source })?;
-    decode_rgb_named(&bytes, path)
+    let read_err = |source| PreprocessError::Read { path: path.to_path_buf(), source };
+    let max_bytes = crate::io::max_file_bytes().map_err(PreprocessError::Limit)?;
+    let mut file = std::fs::File::open(path).map_err(read_err)?;
+    let meta = file.metadata().map_err(read_err)?;
+    if meta.is_dir() {
+        return Err(read_err(std::io::Error::new(
+            std::io::ErrorKind::IsADirectory,
+            "is a folder, not an image file",
+        )));
+    }
+    let mut head = Vec::with_capacity(16);
+    (&mut file).take(16).read_to_end(&mut head).map_err(read_err)?;
+    image_format(&head, path)?;
+    let rest = crate::io::read_stream_limited(
+        file,
+        meta.is_file().then_some(meta.len()),
+        max_bytes.saturating_sub(head.len() as u64),
+    )
+    .map_err(read_err)?;
+    head.extend_from_slice(&rest);
+    decode_rgb_named(&head, path)
 }
 
 /// Decodes an encoded image (JPEG or PNG) from memory to 8-bit RGB.
@@ -377,16 +486,116 @@ pub fn decode_rgb(bytes: &[u8]) -> Result<RgbImage, PreprocessError> {
     decode_rgb_named(bytes, Path::new("<memory>"))
 }
 
+/// The format of encoded image data from its signature: PNG or JPEG, else an error.
+fn image_format(bytes: &[u8], path: &Path) -> Result<image::ImageFormat, PreprocessError> {
+    match image::guess_format(bytes) {
+        Ok(f @ (image::ImageFormat::Png | image::ImageFormat::Jpeg)) => Ok(f),
+        _ => Err(PreprocessError::UnknownFormat {
+            path: path.to_path_buf(),
+            head: bytes.iter().take(8).map(|b| format!("{b:02x}")).collect::<Vec<_>>().join(" "),
+        }),
+    }
+}
+
 fn decode_rgb_named(bytes: &[u8], path: &Path) -> Result<RgbImage, PreprocessError> {
-    let decoded = image::ImageReader::new(std::io::Cursor::new(bytes))
-        .with_guessed_format()
-        .map_err(|source| PreprocessError::Read { path: path.to_path_buf(), source })?
-        .decode()
-        .map_err(|source| PreprocessError::Decode { path: path.to_path_buf(), source })?;
+    let format = image_format(bytes, path)?;
+    let complete = match format {
+        image::ImageFormat::Png => png_is_complete(bytes),
+        _ => jpeg_is_complete(bytes),
+    };
+    if !complete {
+        let format = if format == image::ImageFormat::Png { "PNG" } else { "JPEG" };
+        return Err(PreprocessError::Truncated {
+            path: path.to_path_buf(),
+            format,
+            bytes: bytes.len(),
+        });
+    }
+    let decode_err = |source| PreprocessError::Decode { path: path.to_path_buf(), source };
+    let reader = || image::ImageReader::with_format(std::io::Cursor::new(bytes), format);
+    // The header first: sizes beyond the limits fail before the decoder allocates.
+    let (width, height) = reader().into_dimensions().map_err(decode_err)?;
+    let max_pixels = max_image_pixels()?;
+    check_image_size(ImageSize::new(width, height), &format!("image {}", path.display()))?;
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_IMAGE_SIDE);
+    limits.max_image_height = Some(MAX_IMAGE_SIDE);
+    // 16-bit RGBA is 8 bytes a pixel, plus the decoders' working memory.
+    limits.max_alloc = Some(max_pixels.saturating_mul(8).saturating_add(1 << 26));
+    let mut reader = reader();
+    reader.limits(limits);
+    let decoded = reader.decode().map_err(decode_err)?;
     Ok(match decoded {
         image::DynamicImage::ImageRgb8(rgb) => rgb,
         other => other.to_rgb8(),
     })
+}
+
+/// Whether PNG data holds its chunks up to `IEND` (data after it is allowed). The decoder
+/// checks each chunk's CRC and content; this only finds where the file was cut.
+fn png_is_complete(bytes: &[u8]) -> bool {
+    let mut pos = 8usize;
+    while let Some(header) = bytes.get(pos..pos + 8) {
+        let len = u32::from_be_bytes([header[0], header[1], header[2], header[3]]) as usize;
+        let end = pos.saturating_add(12).saturating_add(len);
+        if end > bytes.len() {
+            return false;
+        }
+        if &header[4..8] == b"IEND" {
+            return true;
+        }
+        pos = end;
+    }
+    false
+}
+
+/// Whether JPEG data holds its markers up to `EOI` (data after it is allowed): segments are
+/// skipped by their length, entropy-coded data up to the next marker (`FF` followed by
+/// anything but `00`, a restart marker or fill). Junk between segments is skipped as
+/// libjpeg does.
+fn jpeg_is_complete(bytes: &[u8]) -> bool {
+    let mut pos = 2usize; // after SOI
+    loop {
+        // The next marker: skip junk, then fill bytes.
+        while pos < bytes.len() && bytes[pos] != 0xFF {
+            pos += 1;
+        }
+        while pos < bytes.len() && bytes[pos] == 0xFF {
+            pos += 1;
+        }
+        let Some(&marker) = bytes.get(pos) else { return false };
+        pos += 1;
+        match marker {
+            0xD9 => return true,                   // EOI
+            0x00 | 0x01 | 0xD0..=0xD8 => continue, // stuffing, TEM, RSTn, SOI: no length
+            _ => {}
+        }
+        let Some(len) =
+            bytes.get(pos..pos + 2).map(|b| usize::from(u16::from_be_bytes([b[0], b[1]])))
+        else {
+            return false;
+        };
+        if len < 2 || pos + len > bytes.len() {
+            return false;
+        }
+        pos += len;
+        if marker == 0xDA {
+            // Start of scan: entropy-coded data up to the next real marker.
+            loop {
+                let Some(&b) = bytes.get(pos) else { return false };
+                if b != 0xFF {
+                    pos += 1;
+                    continue;
+                }
+                match bytes.get(pos + 1) {
+                    None => return false,
+                    Some(0x00 | 0xD0..=0xD7) => pos += 2,
+                    Some(0xFF) => pos += 1,
+                    Some(_) => break,
+                }
+            }
+        }
+    }
 }
 
 /// Builds an RGB image from an interleaved 8-bit buffer of `channels` per pixel, row-major
@@ -396,11 +605,12 @@ pub fn rgb_from_interleaved(
     channels: usize,
     data: &[u8],
 ) -> Result<RgbImage, PreprocessError> {
-    let pixels = size.width as usize * size.height as usize;
-    let expected = pixels * channels;
+    let expected =
+        (size.width as usize).saturating_mul(size.height as usize).saturating_mul(channels);
     if !matches!(channels, 1 | 3 | 4) || data.len() != expected {
         return Err(PreprocessError::BufferSize { size, channels, expected, got: data.len() });
     }
+    check_image_size(size, "image")?;
     let rgb: Vec<u8> = match channels {
         3 => data.to_vec(),
         1 => data.iter().flat_map(|&g| [g, g, g]).collect(),
@@ -422,6 +632,11 @@ pub fn prepare(image: &RgbImage, policy: &InputPolicy) -> Result<ChwImage, Prepr
 
 /// As [`prepare`], with an explicit crop offset in resized pixels (training's random crops).
 /// With `squash` the resized image is the crop, so only the offset (0, 0) fits.
+///
+/// The image and the output must be within the limits (module documentation). Memory: the
+/// output tensor, and one temporary image of the smaller of (source columns used) x (output
+/// rows) and (output columns) x (source rows), which is at most
+/// `sqrt(source pixels x output pixels)`, so within the pixel limit.
 pub fn prepare_at(
     image: &RgbImage,
     policy: &InputPolicy,
@@ -432,8 +647,10 @@ pub fn prepare_at(
     if size.width == 0 || size.height == 0 {
         return Err(PreprocessError::EmptyImage { size });
     }
+    check_image_size(size, "image")?;
     let resized = policy.resized_size(size);
     let out = policy.output_size(size);
+    check_image_size(out, "prepared image")?;
     if u64::from(offset.x) + u64::from(out.width) > u64::from(resized.width)
         || u64::from(offset.y) + u64::from(out.height) > u64::from(resized.height)
     {
@@ -445,17 +662,27 @@ pub fn prepare_at(
     } else {
         // Resize-then-crop equals resizing the matching source window straight to the output:
         // the source window is the crop mapped back through the per-axis scale.
-        let sx = f64::from(size.width) / f64::from(resized.width);
-        let sy = f64::from(size.height) / f64::from(resized.height);
-        let window = (
-            f64::from(offset.x) * sx,
-            f64::from(offset.y) * sy,
-            f64::from(out.width) * sx,
-            f64::from(out.height) * sy,
-        );
-        std::borrow::Cow::Owned(resize_window(image, window, out)?)
+        let (left, width) = source_span(offset.x, out.width, resized.width, size.width);
+        let (top, height) = source_span(offset.y, out.height, resized.height, size.height);
+        std::borrow::Cow::Owned(resize_window(image, (left, top, width, height), out)?)
     };
     Ok(normalise(&pixels, out, &policy.mean, &policy.std))
+}
+
+/// The source interval (start, length) of `len` resized pixels from `start`, when `source`
+/// pixels were resized to `resized`: never past the source's end, which the resizer refuses
+/// (a product such as `227 * (1296 / 227)` rounds to just above 1296).
+fn source_span(start: u32, len: u32, resized: u32, source: u32) -> (f64, f64) {
+    let (r, s) = (f64::from(resized), f64::from(source));
+    // Products first: integers below 2^53 are exact, so a span ending at `resized` ends at
+    // exactly `source`.
+    let a = (f64::from(start) * s / r).min(s);
+    let b = ((f64::from(start) + f64::from(len)) * s / r).min(s);
+    let mut width = b - a;
+    while a + width > s && width > 0.0 {
+        width = f64::from_bits(width.to_bits() - 1);
+    }
+    (a, width)
 }
 
 fn resize_window(
@@ -465,6 +692,7 @@ fn resize_window(
 ) -> Result<Vec<u8>, PreprocessError> {
     let from = ImageSize::new(image.width(), image.height());
     let fail = |reason: String| PreprocessError::Resize { from, to: out, reason };
+    let (left, top, width, height) = window;
     // fast_image_resize's source view borrows mutably only for typed access: copy-free read.
     let src = fast_image_resize::images::ImageRef::new(
         image.width(),
@@ -474,11 +702,36 @@ fn resize_window(
     )
     .map_err(|e| fail(e.to_string()))?;
     let mut dst = FirImage::new(out.width, out.height, PixelType::U8x3);
-    let options = ResizeOptions::new()
-        .resize_alg(ResizeAlg::Convolution(FilterType::Bilinear))
-        .crop(window.0, window.1, window.2, window.3);
-    Resizer::new().resize(&src, &mut dst, &options).map_err(|e| fail(e.to_string()))?;
+    let options = ResizeOptions::new().resize_alg(ResizeAlg::Convolution(FilterType::Bilinear));
+    let mut resizer = Resizer::new();
+    // For 8-bit images fast_image_resize runs the vertical pass first, through a temporary
+    // image of (source columns the filter reads) x (output rows): 7 GB for a 10,000,000 x 1
+    // image squashed to 227 x 227. Running the horizontal pass first instead needs
+    // (output columns) x (source rows). Take the smaller; the smaller of the two is at most
+    // sqrt(source pixels x output pixels).
+    if temp_pixels(from, width, out).0 <= temp_pixels(from, width, out).1 {
+        resizer
+            .resize(&src, &mut dst, &options.crop(left, top, width, height))
+            .map_err(|e| fail(e.to_string()))?;
+    } else {
+        let mut temp = FirImage::new(out.width, from.height, PixelType::U8x3);
+        resizer
+            .resize(&src, &mut temp, &options.crop(left, 0.0, width, f64::from(from.height)))
+            .map_err(|e| fail(e.to_string()))?;
+        resizer
+            .resize(&temp, &mut dst, &options.crop(0.0, top, f64::from(out.width), height))
+            .map_err(|e| fail(e.to_string()))?;
+    }
     Ok(dst.into_vec())
+}
+
+/// The resizer's temporary image in pixels when resizing `width` source columns of an image of
+/// `from` to `out`: (vertical pass first, as fast_image_resize does; horizontal pass first).
+fn temp_pixels(from: ImageSize, width: f64, out: ImageSize) -> (f64, f64) {
+    // The bilinear filter reads up to one (scaled) pixel beyond the window on each side.
+    let margin = 2.0 * (width / f64::from(out.width)).max(1.0) + 2.0;
+    let vertical_first = (width + margin).min(f64::from(from.width)) * f64::from(out.height);
+    (vertical_first, f64::from(out.width) * f64::from(from.height))
 }
 
 fn normalise(rgb: &[u8], size: ImageSize, mean: &[f32; 3], std: &[f32; 3]) -> ChwImage {
@@ -501,6 +754,8 @@ fn normalise(rgb: &[u8], size: ImageSize, mean: &[f32; 3], std: &[f32; 3]) -> Ch
 mod tests {
     use super::*;
     use image::{ImageBuffer, Luma, Rgb, Rgba};
+    use proptest::prelude::*;
+    use proptest::test_runner::TestCaseError;
 
     /// A non-square test image whose red encodes x and green encodes y.
     fn gradient(w: u32, h: u32) -> RgbImage {
@@ -647,6 +902,194 @@ mod tests {
     }
 
     #[test]
+    fn sizes_whose_window_rounds_past_the_edge_resize() {
+        // 1296 / 227 * 227 = 1296.0000000000002: the resizer refused such windows.
+        let img = gradient(1296, 968);
+        for (w, h) in [(1296, 968), (968, 1296)] {
+            let img = if w == 1296 { img.clone() } else { gradient(w, h) };
+            let out = prepare(&img, &InputPolicy::squash(227, 227)).unwrap();
+            assert_eq!(out.size, ImageSize::new(227, 227));
+        }
+        assert_eq!(source_span(0, 227, 227, 1296), (0.0, 1296.0));
+    }
+
+    fn check_prepares(w: u32, h: u32, policy: &InputPolicy) -> Result<(), TestCaseError> {
+        // A flat image: the crop arithmetic is what is tested, not the pixels.
+        let img = RgbImage::from_pixel(w, h, Rgb([9, 99, 199]));
+        let size = ImageSize::new(w, h);
+        let resized = policy.resized_size(size);
+        let out = policy.output_size(size);
+        let last = CropOffset { x: resized.width - out.width, y: resized.height - out.height };
+        for offset in [policy.centre_crop_offset(size), CropOffset::default(), last] {
+            let prepared = prepare_at(&img, policy, offset)
+                .map_err(|e| TestCaseError::fail(format!("{w}x{h} at {offset:?}: {e}")))?;
+            prop_assert_eq!(prepared.size, out);
+            let expect = (99.0 / 255.0 - IMAGENET_MEAN[1]) / IMAGENET_STD[1];
+            prop_assert!((prepared.at(1, 0, 0) - expect).abs() < 0.02);
+        }
+        Ok(())
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+        #[test]
+        fn every_size_prepares_with_both_policies(w in 100u32..4000, h in 100u32..4000) {
+            check_prepares(w, h, &InputPolicy::squash(227, 227))?;
+            check_prepares(w, h, &InputPolicy::shorter_crop(224, 224, 256))?;
+        }
+    }
+
+    #[test]
+    fn resizer_memory_is_bounded_by_the_smaller_pass_order() {
+        // 10,000,000 x 1 squashed to 227 x 227: vertical-first needs 2.27e9 pixels (7 GB).
+        let (from, out) = (ImageSize::new(10_000_000, 1), ImageSize::new(227, 227));
+        let (vertical, horizontal) = temp_pixels(from, 1e7, out);
+        assert!(vertical > 2e9 && horizontal < 300.0, "{vertical} {horizontal}");
+        // Whatever the shapes, the smaller is at most sqrt(source x output) pixels.
+        for (fw, fh, ow, oh) in [
+            (65_535, 1, 227, 227),
+            (1, 65_535, 227, 227),
+            (65_535, 1500, 227, 65_535),
+            (4000, 3000, 227, 227),
+        ] {
+            let (v, hz) =
+                temp_pixels(ImageSize::new(fw, fh), f64::from(fw), ImageSize::new(ow, oh));
+            let bound = (f64::from(fw) * f64::from(fh) * f64::from(ow) * f64::from(oh)).sqrt();
+            assert!(v.min(hz) <= bound * 1.1 + 1000.0, "{fw}x{fh} -> {ow}x{oh}: {v} {hz}");
+        }
+        // A wide image takes the horizontal-first path and gives the pixels of
+        // fast_image_resize's single call (up to the rounding of the intermediate image).
+        for img in [gradient(3000, 20), gradient(20, 3000)] {
+            let from = ImageSize::new(img.width(), img.height());
+            let out = ImageSize::new(60, 50);
+            let (v, hz) = temp_pixels(from, f64::from(from.width), out);
+            assert_eq!(v > hz, from.width == 3000);
+            let window = (0.0, 0.0, f64::from(from.width), f64::from(from.height));
+            let ours = resize_window(&img, window, out).unwrap();
+            let src = fast_image_resize::images::ImageRef::new(
+                from.width,
+                from.height,
+                img.as_raw(),
+                PixelType::U8x3,
+            )
+            .unwrap();
+            let mut single = FirImage::new(out.width, out.height, PixelType::U8x3);
+            let options =
+                ResizeOptions::new().resize_alg(ResizeAlg::Convolution(FilterType::Bilinear));
+            Resizer::new().resize(&src, &mut single, &options).unwrap();
+            for (i, (a, b)) in ours.iter().zip(single.buffer()).enumerate() {
+                assert!(a.abs_diff(*b) <= 1, "{from}: byte {i}: {a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn sizes_beyond_the_limits_are_errors() {
+        let tall = RgbImage::new(1, MAX_IMAGE_SIDE + 1);
+        let err = prepare(&tall, &InputPolicy::squash(8, 8)).unwrap_err();
+        assert!(matches!(err, PreprocessError::TooLarge { .. }), "{err}");
+        assert!(err.to_string().contains(MAX_IMAGE_PIXELS_ENV), "{err}");
+        let err = InputPolicy::squash(100_000, 100_000).validate().unwrap_err();
+        assert!(matches!(err, PreprocessError::TooLarge { .. }), "{err}");
+        assert!(InputPolicy::squash(20_000, 10_000).validate().is_err(), "2e8 pixels");
+        assert!(InputPolicy::shorter_crop(8, 8, 70_000).validate().is_err());
+        let err = rgb_from_interleaved(ImageSize::new(100_000_000, 1), 1, &[]).unwrap_err();
+        assert!(matches!(err, PreprocessError::BufferSize { .. }), "{err}");
+        let big = vec![0u8; 70_000];
+        let err = rgb_from_interleaved(ImageSize::new(70_000, 1), 1, &big).unwrap_err();
+        assert!(matches!(err, PreprocessError::TooLarge { .. }), "{err}");
+    }
+
+    /// A PNG of `width` x 1 black pixels, written row by row (small: it compresses well).
+    fn wide_png(path: &Path, width: u32) {
+        let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+        let encoder = image::codecs::png::PngEncoder::new_with_quality(
+            file,
+            image::codecs::png::CompressionType::Best,
+            image::codecs::png::FilterType::NoFilter,
+        );
+        use image::ImageEncoder;
+        encoder
+            .write_image(&vec![0u8; width as usize], width, 1, image::ExtendedColorType::L8)
+            .unwrap();
+    }
+
+    #[test]
+    fn huge_images_fail_before_decoding() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("wide.png");
+        wide_png(&p, 10_000_000);
+        assert!(std::fs::metadata(&p).unwrap().len() < 100_000, "a small file");
+        let err = load_rgb(&p).unwrap_err();
+        assert!(matches!(err, PreprocessError::TooLarge { .. }), "{err}");
+        assert!(
+            err.to_string().contains("wide.png") && err.to_string().contains("10000000x1"),
+            "{err}"
+        );
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn endless_input_is_not_an_image() {
+        let err = load_rgb(Path::new("/dev/zero")).unwrap_err();
+        assert!(matches!(err, PreprocessError::UnknownFormat { .. }), "{err}");
+        assert!(err.to_string().contains("00 00 00"), "{err}");
+        let err = load_rgb(Path::new("/")).unwrap_err();
+        assert!(matches!(err, PreprocessError::Read { .. }), "{err}");
+    }
+
+    /// The real DTU image of the repository, as PNG and as a 95 % JPEG.
+    fn real_files() -> Vec<(&'static str, Vec<u8>)> {
+        let png_path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/example/dtu_scan24_000.png");
+        let png = std::fs::read(&png_path).unwrap();
+        let rgb = decode_rgb(&png).unwrap();
+        let mut jpeg = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 95)
+            .encode_image(&rgb)
+            .unwrap();
+        let mut small_jpeg = Vec::new();
+        let small = image::imageops::resize(&rgb, 120, 90, image::imageops::FilterType::Triangle);
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut small_jpeg, 60)
+            .encode_image(&small)
+            .unwrap();
+        vec![("PNG", png), ("JPEG", jpeg), ("JPEG", small_jpeg)]
+    }
+
+    #[test]
+    fn truncated_files_are_errors_at_every_cut() {
+        for (format, bytes) in real_files() {
+            let whole = decode_rgb(&bytes).unwrap();
+            let n = bytes.len();
+            // Cuts inside headers, early and late image data, and just before the end marker.
+            for cut in [20, 200, 700, n / 3, n / 2, n - 100, n - 13, n - 2, n - 1] {
+                let err = decode_rgb(&bytes[..cut]).unwrap_err();
+                assert!(
+                    matches!(
+                        err,
+                        PreprocessError::Truncated { .. } | PreprocessError::Decode { .. }
+                    ),
+                    "{format} cut at {cut} of {n}: {err}"
+                );
+            }
+            // Bytes after the end marker are allowed (cameras append data there).
+            let mut trailing = bytes.clone();
+            trailing.extend_from_slice(b"trailer");
+            assert_eq!(decode_rgb(&trailing).unwrap(), whole, "{format}");
+            // Through a file, the error names it.
+            let dir = tempfile::tempdir().unwrap();
+            let p = dir.path().join("cut.img");
+            std::fs::write(&p, &bytes[..n / 2]).unwrap();
+            let err = load_rgb(&p).unwrap_err();
+            assert!(
+                err.to_string().contains("cut.img") && err.to_string().contains("truncated"),
+                "{err}"
+            );
+            assert!(err.to_string().contains(format), "{err}");
+        }
+    }
+
+    #[test]
     fn unreadable_files_are_typed_errors() {
         let dir = tempfile::tempdir().unwrap();
         let missing = dir.path().join("nope.jpg");
@@ -654,7 +1097,7 @@ mod tests {
         let junk = dir.path().join("junk.jpg");
         std::fs::write(&junk, b"not an image at all").unwrap();
         let err = load_rgb(&junk).unwrap_err();
-        assert!(matches!(err, PreprocessError::Decode { .. }), "{err}");
+        assert!(matches!(err, PreprocessError::UnknownFormat { .. }), "{err}");
         assert!(err.to_string().contains("junk.jpg"));
     }
 

@@ -211,7 +211,8 @@ fn is_csv(path: &Path) -> bool {
 }
 
 fn read_text(path: &Path) -> Result<String, RecordsError> {
-    std::fs::read_to_string(path)
+    crate::io::max_file_bytes()
+        .and_then(|max| crate::io::read_text_limited(path, max))
         .map_err(|source| RecordsError::Io { path: path.to_path_buf(), source })
 }
 

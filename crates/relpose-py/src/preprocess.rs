@@ -54,8 +54,26 @@ pub fn policy_from_args(
     Ok(policy)
 }
 
+/// Runs `f`, turning a panic (a bug: no input should cause one) into a `RelposeError` that
+/// says so, instead of pyo3's `PanicException`, which `except Exception` does not catch.
+pub fn catch_panic<T>(f: impl FnOnce() -> PyResult<T>) -> PyResult<T> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|payload| {
+        let what = payload
+            .downcast_ref::<&str>()
+            .map(|s| (*s).to_owned())
+            .or_else(|| payload.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "unknown panic".to_owned());
+        Err(crate::errors::raise(
+            "RelposeError",
+            format!("internal error in relpose (a bug, please report it): {what}"),
+        ))
+    })
+}
+
 /// Copies a uint8 array of shape (H, W), (H, W, 1), (H, W, 3) or (H, W, 4) into an RGB image.
+/// The shape is checked against the image limits before anything is copied.
 pub fn rgb_from_array(image: &PyReadonlyArrayDyn<'_, u8>) -> PyResult<RgbImage> {
+    image_shape(image.shape())?;
     let view = image.as_array();
     match view.as_slice() {
         Some(contiguous) => rgb_from_bytes(image.shape(), contiguous),
@@ -63,8 +81,8 @@ pub fn rgb_from_array(image: &PyReadonlyArrayDyn<'_, u8>) -> PyResult<RgbImage> 
     }
 }
 
-/// An RGB image from interleaved bytes of shape (H, W) or (H, W, C), C in 1, 3, 4.
-fn rgb_from_bytes(shape: &[usize], bytes: &[u8]) -> PyResult<RgbImage> {
+/// The size and channel count of an image array shape, within the image limits.
+fn image_shape(shape: &[usize]) -> PyResult<(ImageSize, usize)> {
     let (h, w, channels) = match shape {
         [h, w] => (*h, *w, 1),
         [h, w, c] if matches!(c, 1 | 3 | 4) => (*h, *w, *c),
@@ -74,11 +92,27 @@ fn rgb_from_bytes(shape: &[usize], bytes: &[u8]) -> PyResult<RgbImage> {
             )));
         }
     };
-    let too_big = || PyValueError::new_err(format!("image of shape {shape:?} is too large"));
+    let too_big = || {
+        crate::errors::raise(
+            "ImageError",
+            format!(
+                "image array of shape {shape:?} is too large: the limit is {} pixels a side",
+                preprocess::MAX_IMAGE_SIDE
+            ),
+        )
+    };
     let size = ImageSize::new(
         u32::try_from(w).map_err(|_| too_big())?,
         u32::try_from(h).map_err(|_| too_big())?,
     );
+    preprocess::check_image_size(size, &format!("image array of shape {shape:?}"))
+        .map_err(to_py_err)?;
+    Ok((size, channels))
+}
+
+/// An RGB image from interleaved bytes of shape (H, W) or (H, W, C), C in 1, 3, 4.
+fn rgb_from_bytes(shape: &[usize], bytes: &[u8]) -> PyResult<RgbImage> {
+    let (size, channels) = image_shape(shape)?;
     preprocess::rgb_from_interleaved(size, channels, bytes).map_err(to_py_err)
 }
 
@@ -87,6 +121,7 @@ fn float_to_u8<T>(image: &PyReadonlyArrayDyn<'_, T>) -> PyResult<(Vec<usize>, Ve
 where
     T: numpy::Element + Copy + Into<f64>,
 {
+    image_shape(image.shape())?;
     let view = image.as_array();
     let mut out = Vec::with_capacity(view.len());
     for v in view.iter() {
@@ -135,6 +170,10 @@ pub fn image_from_py(obj: &Bound<'_, PyAny>) -> PyResult<Option<RgbImage>> {
 /// `crop_offset=(x, y)` in resized pixels is given), then `(v / 255 - mean) / std` per RGB
 /// channel. `image` is uint8 of shape (H, W) or (H, W, C) with C in 1, 3, 4 (alpha dropped).
 /// Returns float32 of shape (3, height, width), C-contiguous.
+///
+/// Limits: the image and width x height have at most 65535 pixels a side and 100 megapixels
+/// in all (the environment variable RELPOSE_MAX_IMAGE_PIXELS raises the latter); beyond them
+/// ImageError (a ValueError) is raised before anything large is allocated.
 #[pyfunction]
 #[pyo3(signature = (image, width, height, resize = "squash", shorter = None, mean = IMAGENET_MEAN, std = IMAGENET_STD, crop_offset = None))]
 #[allow(clippy::too_many_arguments)]
@@ -149,14 +188,16 @@ fn prepare_image<'py>(
     std: [f32; 3],
     crop_offset: Option<(u32, u32)>,
 ) -> PyResult<Bound<'py, PyArray3<f32>>> {
-    let policy = policy_from_args(width, height, resize, shorter, mean, std)?;
-    let rgb = rgb_from_array(&image)?;
-    drop(image);
-    let prepared = py.detach(move || match crop_offset {
-        Some((x, y)) => preprocess::prepare_at(&rgb, &policy, CropOffset { x, y }),
-        None => preprocess::prepare(&rgb, &policy),
-    });
-    chw_to_numpy(py, prepared.map_err(to_py_err)?)
+    catch_panic(|| {
+        let policy = policy_from_args(width, height, resize, shorter, mean, std)?;
+        let rgb = rgb_from_array(&image)?;
+        drop(image);
+        let prepared = py.detach(move || match crop_offset {
+            Some((x, y)) => preprocess::prepare_at(&rgb, &policy, CropOffset { x, y }),
+            None => preprocess::prepare(&rgb, &policy),
+        });
+        chw_to_numpy(py, prepared.map_err(to_py_err)?)
+    })
 }
 
 /// Converts a prepared image to a (3, H, W) float32 array.
@@ -171,17 +212,21 @@ pub fn chw_to_numpy(
 }
 
 /// Reads an image file (JPEG or PNG; grayscale, RGBA and 16-bit are converted) as uint8 RGB of
-/// shape (H, W, 3).
+/// shape (H, W, 3). Raises ImageError for a truncated file, data that is not PNG or JPEG, an
+/// image beyond the limits of `prepare_image` or a file over 1 GiB (RELPOSE_MAX_FILE_BYTES
+/// raises it), RelposeFileNotFoundError for a missing file.
 #[pyfunction]
 fn load_image<'py>(
     py: Python<'py>,
     path: std::path::PathBuf,
 ) -> PyResult<Bound<'py, PyArray3<u8>>> {
-    let rgb = py.detach(move || preprocess::load_rgb(&path)).map_err(to_py_err)?;
-    let shape = (rgb.height() as usize, rgb.width() as usize, 3);
-    let array = Array3::from_shape_vec(shape, rgb.into_raw())
-        .map_err(|e| PyValueError::new_err(e.to_string()))?;
-    Ok(array.into_pyarray(py))
+    catch_panic(|| {
+        let rgb = py.detach(move || preprocess::load_rgb(&path)).map_err(to_py_err)?;
+        let shape = (rgb.height() as usize, rgb.width() as usize, 3);
+        let array = Array3::from_shape_vec(shape, rgb.into_raw())
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        Ok(array.into_pyarray(py))
+    })
 }
 
 /// The `relpose.*` metadata entries (docs/FORMATS.md) describing an input policy, for writing
@@ -197,12 +242,14 @@ fn input_policy_metadata<'py>(
     mean: [f32; 3],
     std: [f32; 3],
 ) -> PyResult<Bound<'py, PyDict>> {
-    let policy = policy_from_args(width, height, resize, shorter, mean, std)?;
-    let dict = PyDict::new(py);
-    for (k, v) in policy.to_metadata() {
-        dict.set_item(k, v)?;
-    }
-    Ok(dict)
+    catch_panic(|| {
+        let policy = policy_from_args(width, height, resize, shorter, mean, std)?;
+        let dict = PyDict::new(py);
+        for (k, v) in policy.to_metadata() {
+            dict.set_item(k, v)?;
+        }
+        Ok(dict)
+    })
 }
 
 /// Adds this module's functions to the extension module.

@@ -22,9 +22,10 @@ fn to_py_err(e: SynthError) -> PyErr {
         SynthError::Texture { .. } | SynthError::TextureDir { .. } => {
             PyOSError::new_err(e.to_string())
         }
-        SynthError::Config { .. } | SynthError::UnknownName { .. } => {
-            PyValueError::new_err(e.to_string())
-        }
+        SynthError::Config { .. }
+        | SynthError::UnknownName { .. }
+        | SynthError::Size(_)
+        | SynthError::BatchTooLarge { .. } => PyValueError::new_err(e.to_string()),
         _ => PyRuntimeError::new_err(e.to_string()),
     }
 }
@@ -65,7 +66,7 @@ struct Flat {
     baseline: Vec<f64>,
     baseline_m: Vec<f64>,
     rotation_deg: Vec<f64>,
-    index: Vec<i64>,
+    index: Vec<u64>,
     rig: Vec<&'static str>,
 }
 
@@ -111,7 +112,7 @@ fn flatten(samples: Vec<PairSample>) -> Flat {
         f.baseline.push(s.tag.baseline);
         f.baseline_m.push(s.tag.baseline_m);
         f.rotation_deg.push(s.tag.rotation_deg);
-        f.index.push(s.index as i64);
+        f.index.push(s.index);
         f.rig.push(s.tag.rig.as_str());
     }
     f
@@ -150,11 +151,16 @@ fn flatten(samples: Vec<PairSample>) -> Flat {
 ///   cameras look at.
 /// - ``baseline_m``: float64 (N,), centre distance in metres.
 /// - ``rotation_deg``: float64 (N,), relative rotation angle in degrees.
-/// - ``index``: int64 (N,), the sample indices.
+/// - ``index``: uint64 (N,), the sample indices.
 /// - ``rig``: list[str], one of ``dtu49``, ``dtu64``, ``ring``, ``cap``, ``free``.
 /// - ``family``: list[str], ``object`` or ``free``.
 ///
-/// Raises ValueError for bad settings, FileNotFoundError/OSError for a bad textures_dir.
+/// Limits: ``width`` x ``height`` at most 65535 a side and 100 megapixels in all (the
+/// environment variable ``RELPOSE_MAX_IMAGE_PIXELS`` raises the latter); the images of one
+/// call at most 4 GiB (``count * 2 * height * width * 3`` bytes: ask for fewer pairs per call).
+///
+/// Raises ValueError for bad settings or sizes beyond the limits, FileNotFoundError/OSError
+/// for a bad textures_dir.
 #[pyfunction]
 #[pyo3(signature = (seed, start, count, width = 227, height = 227, family = "mixed", rig = "random", textureless_share = 0.3, textures_dir = None, supersample = 2, noise = true, photo_share = 0.5))]
 #[allow(clippy::too_many_arguments)]
@@ -173,42 +179,44 @@ fn synth_pairs<'py>(
     noise: bool,
     photo_share: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let config = SynthConfig::default()
-        .with_seed(seed)
-        .with_size(ImageSize::new(width, height))
-        .with_family(family.parse::<Family>().map_err(to_py_err)?)
-        .with_rig(rig.parse::<RigChoice>().map_err(to_py_err)?)
-        .with_textureless_share(textureless_share)
-        .with_photo_share(photo_share)
-        .with_supersample(supersample)
-        .with_noise(noise)
-        .with_textures_dir(textures_dir);
-    let flat = py
-        .detach(move || -> Result<Flat, SynthError> {
-            let sampler = sampler_for(config)?;
-            Ok(flatten(sampler.batch(start, count)?))
-        })
-        .map_err(to_py_err)?;
-    let (n, h, w) = (count, height as usize, width as usize);
-    let d = PyDict::new(py);
-    d.set_item("image_a", PyArray1::from_vec(py, flat.image_a).reshape([n, h, w, 3])?)?;
-    d.set_item("image_b", PyArray1::from_vec(py, flat.image_b).reshape([n, h, w, 3])?)?;
-    d.set_item("q", PyArray1::from_vec(py, flat.q).reshape([n, 4])?)?;
-    d.set_item("t", PyArray1::from_vec(py, flat.t).reshape([n, 3])?)?;
-    d.set_item("k_a", PyArray1::from_vec(py, flat.k_a).reshape([n, 3, 3])?)?;
-    d.set_item("k_b", PyArray1::from_vec(py, flat.k_b).reshape([n, 3, 3])?)?;
-    d.set_item("pose_a", PyArray1::from_vec(py, flat.pose_a).reshape([n, 3, 4])?)?;
-    d.set_item("pose_b", PyArray1::from_vec(py, flat.pose_b).reshape([n, 3, 4])?)?;
-    d.set_item("textured", PyArray1::from_vec(py, flat.textured))?;
-    d.set_item("baseline", PyArray1::from_vec(py, flat.baseline))?;
-    d.set_item("baseline_m", PyArray1::from_vec(py, flat.baseline_m))?;
-    d.set_item("rotation_deg", PyArray1::from_vec(py, flat.rotation_deg))?;
-    d.set_item("index", PyArray1::from_vec(py, flat.index))?;
-    let families: Vec<&str> =
-        flat.rig.iter().map(|r| if *r == "free" { "free" } else { "object" }).collect();
-    d.set_item("rig", flat.rig)?;
-    d.set_item("family", families)?;
-    Ok(d)
+    crate::preprocess::catch_panic(|| {
+        let config = SynthConfig::default()
+            .with_seed(seed)
+            .with_size(ImageSize::new(width, height))
+            .with_family(family.parse::<Family>().map_err(to_py_err)?)
+            .with_rig(rig.parse::<RigChoice>().map_err(to_py_err)?)
+            .with_textureless_share(textureless_share)
+            .with_photo_share(photo_share)
+            .with_supersample(supersample)
+            .with_noise(noise)
+            .with_textures_dir(textures_dir);
+        let flat = py
+            .detach(move || -> Result<Flat, SynthError> {
+                let sampler = sampler_for(config)?;
+                Ok(flatten(sampler.batch(start, count)?))
+            })
+            .map_err(to_py_err)?;
+        let (n, h, w) = (count, height as usize, width as usize);
+        let d = PyDict::new(py);
+        d.set_item("image_a", PyArray1::from_vec(py, flat.image_a).reshape([n, h, w, 3])?)?;
+        d.set_item("image_b", PyArray1::from_vec(py, flat.image_b).reshape([n, h, w, 3])?)?;
+        d.set_item("q", PyArray1::from_vec(py, flat.q).reshape([n, 4])?)?;
+        d.set_item("t", PyArray1::from_vec(py, flat.t).reshape([n, 3])?)?;
+        d.set_item("k_a", PyArray1::from_vec(py, flat.k_a).reshape([n, 3, 3])?)?;
+        d.set_item("k_b", PyArray1::from_vec(py, flat.k_b).reshape([n, 3, 3])?)?;
+        d.set_item("pose_a", PyArray1::from_vec(py, flat.pose_a).reshape([n, 3, 4])?)?;
+        d.set_item("pose_b", PyArray1::from_vec(py, flat.pose_b).reshape([n, 3, 4])?)?;
+        d.set_item("textured", PyArray1::from_vec(py, flat.textured))?;
+        d.set_item("baseline", PyArray1::from_vec(py, flat.baseline))?;
+        d.set_item("baseline_m", PyArray1::from_vec(py, flat.baseline_m))?;
+        d.set_item("rotation_deg", PyArray1::from_vec(py, flat.rotation_deg))?;
+        d.set_item("index", PyArray1::from_vec(py, flat.index))?;
+        let families: Vec<&str> =
+            flat.rig.iter().map(|r| if *r == "free" { "free" } else { "object" }).collect();
+        d.set_item("rig", flat.rig)?;
+        d.set_item("family", families)?;
+        Ok(d)
+    })
 }
 
 /// Adds this module's functions and classes to the extension module.

@@ -14,12 +14,22 @@ pub struct ModelArgs {
     /// ONNX Runtime library file or folder (default: ORT_DYLIB_PATH, the onnxruntime Python package, system paths).
     #[arg(long, value_name = "PATH")]
     pub runtime: Option<PathBuf>,
-    /// Threads ONNX Runtime uses (default: all cores).
-    #[arg(long)]
+    /// Threads ONNX Runtime uses, 1-256 (default: all cores).
+    #[arg(long, value_parser = parse_threads)]
     pub threads: Option<usize>,
     /// Images per encoder run.
     #[arg(long, default_value_t = 16)]
     pub batch: usize,
+}
+
+/// The most threads `--threads` accepts.
+pub const MAX_THREADS: usize = 256;
+
+fn parse_threads(s: &str) -> Result<usize, String> {
+    match s.trim().parse::<usize>() {
+        Ok(n) if (1..=MAX_THREADS).contains(&n) => Ok(n),
+        _ => Err(format!("must be a whole number from 1 to {MAX_THREADS}, got '{s}'")),
+    }
 }
 
 impl ModelArgs {
@@ -94,5 +104,18 @@ pub fn report_skipped(run: &relpose_core::estimate::PairListRun) {
     }
     if !run.pairs_without_images.is_empty() {
         eprintln!("skipped {} pair(s) without image paths", run.pairs_without_images.len());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn threads_are_bounded() {
+        assert_eq!(parse_threads("8"), Ok(8));
+        assert!(parse_threads("0").is_err());
+        assert!(parse_threads("10000").unwrap_err().contains("1 to 256"));
+        assert!(parse_threads("many").is_err());
     }
 }

@@ -1,31 +1,39 @@
 //! `relpose synth`: writes a synthetic scan in the DTU native layout, and/or a contact
 //! sheet of sample pairs of each family.
 //!
-//! The scan is `OUT/Calibration/cal18/pos_XXX.txt` (one `P = K [R | t]` per view, for
-//! 1600x1200 images as in DTU; `datasets::dtu::load_scan` rescales it to the written image
-//! size, which gives back the rendering camera exactly) and
-//! `OUT/Rectified/scanN/rect_XXX_3_r5000.png`.
+//! The scan is `OUT/Calibration/cal18/pos_XXX.txt` (one `P = K [R | t]` per view, for the
+//! written images, so any tool can use them together), `OUT/Calibration/cal18/image_size.txt`
+//! (that size, which tells `datasets::dtu::load_scan` not to rescale from DTU's 1600x1200)
+//! and `OUT/Rectified/scanN/rect_XXX_3_r5000.png`.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use relpose_core::ImageSize;
-use relpose_core::datasets::dtu::{CALIBRATION_SIZE, Light};
+use relpose_core::datasets::dtu::{IMAGE_SIZE_FILE, Light};
 use relpose_core::synth::{
     Family, RigChoice, RigKind, SceneSampler, SynthConfig, contact_sheet, write_png,
 };
 
+/// The most pairs per family on a contact sheet.
+pub const MAX_SHEET_PAIRS: usize = 32;
+
 /// Arguments of `relpose synth`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Folder to write the scan to (DTU layout); optional with --contact-sheet.
+    /// Folder to write the scan to (DTU layout); optional with --contact-sheet. It must be
+    /// empty or new, unless --force.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Write into --out even when it holds files (files of the same names are replaced).
+    #[arg(long)]
+    force: bool,
     /// Camera rig of the scan: dtu49, dtu64, ring, cap or free.
     #[arg(long, default_value = "dtu49")]
     rig: String,
-    /// Image size WxH of the written images.
+    /// Image size WxH of the written images: at most 65535 a side and 100 megapixels in all
+    /// (RELPOSE_MAX_IMAGE_PIXELS overrides the latter).
     #[arg(long, default_value = "400x300", value_parser = parse_size)]
     size: ImageSize,
     /// Seed of the random scene.
@@ -47,14 +55,14 @@ pub struct Args {
     /// Add sensor noise.
     #[arg(long)]
     noise: bool,
-    /// Rays per pixel per axis on edges.
+    /// Rays per pixel per axis on edges, 1-8.
     #[arg(long, default_value_t = 2)]
     supersample: u32,
     /// Also write a contact sheet (PNG) of sample pairs of every family to this file.
     #[arg(long)]
     contact_sheet: Option<PathBuf>,
-    /// Pairs per family on the contact sheet.
-    #[arg(long, default_value_t = 4)]
+    /// Pairs per family on the contact sheet, 1-32.
+    #[arg(long, default_value_t = 4, value_parser = parse_sheet_pairs)]
     sheet_pairs: usize,
 }
 
@@ -70,10 +78,40 @@ fn parse_size(s: &str) -> Result<ImageSize, String> {
     Ok(ImageSize::new(w, h))
 }
 
+fn parse_sheet_pairs(s: &str) -> Result<usize, String> {
+    match s.trim().parse::<usize>() {
+        Ok(n) if (1..=MAX_SHEET_PAIRS).contains(&n) => Ok(n),
+        _ => Err(format!("must be a whole number from 1 to {MAX_SHEET_PAIRS}, got '{s}'")),
+    }
+}
+
+/// Refuses to write into a folder that holds anything, unless `force`.
+fn check_out_folder(out: &Path, force: bool) -> anyhow::Result<()> {
+    if out.exists() && !out.is_dir() {
+        bail!("--out {} is a file, not a folder", out.display());
+    }
+    if force || !out.is_dir() {
+        return Ok(());
+    }
+    let mut entries =
+        std::fs::read_dir(out).with_context(|| format!("reading the folder {}", out.display()))?;
+    if entries.next().is_some() {
+        bail!(
+            "--out {} is not empty: give an empty or new folder, or --force to write into it \
+             (files of the same names are replaced)",
+            out.display()
+        );
+    }
+    Ok(())
+}
+
 /// Runs `relpose synth`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     if args.out.is_none() && args.contact_sheet.is_none() {
         bail!("nothing to do: give --out DIR and/or --contact-sheet FILE.png");
+    }
+    if let Some(out) = &args.out {
+        check_out_folder(out, args.force)?;
     }
     let rig: RigKind = args.rig.parse()?;
     let config = SynthConfig::default()
@@ -101,7 +139,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Renders a scan of rig `rig` and writes it in the DTU layout; returns the view count.
+/// Renders a scan of rig `rig` and writes it in the DTU layout; returns the view count. Views
+/// are rendered and written one at a time (each render is parallel), so memory holds one.
 pub fn write_scan(
     sampler: &SceneSampler,
     rig: RigKind,
@@ -115,10 +154,21 @@ pub fn write_scan(
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     let scene = sampler.scan(rig, u64::from(scan)).context("building the scene")?;
-    let views = sampler.render_scan(&scene, u64::from(scan)).context("rendering the scan")?;
-    for (i, ((image, _), shot)) in views.iter().zip(&scene.shots).enumerate() {
-        let position = i + 1;
-        let p = shot.camera_for(CALIBRATION_SIZE).projection();
+    let size = sampler.config().size;
+    let size_file = calib.join(IMAGE_SIZE_FILE);
+    let size_text = format!(
+        "# relpose synth: the pos_XXX.txt matrices are for images of this width and height\n{} {}\n",
+        size.width, size.height
+    );
+    std::fs::write(&size_file, size_text)
+        .with_context(|| format!("writing {}", size_file.display()))?;
+    for view in 0..scene.shots.len() {
+        let (image, camera) = sampler
+            .render_scan_view(&scene, u64::from(scan), view)
+            .context("rendering the scan")?;
+        let position = view + 1;
+        // The camera the image was rendered with: P for the written image size.
+        let p = camera.projection();
         let mut text = String::new();
         for r in 0..3 {
             let row: Vec<String> = (0..4).map(|c| format!("{}", p[(r, c)])).collect();
@@ -128,9 +178,9 @@ pub fn write_scan(
         std::fs::write(&pos_file, text)
             .with_context(|| format!("writing {}", pos_file.display()))?;
         let png = images.join(light.file_name(position));
-        write_png(image, &png)?;
+        write_png(&image, &png)?;
     }
-    Ok(views.len())
+    Ok(scene.shots.len())
 }
 
 /// Writes a grid of `pairs` sample pairs of each family/rig (DTU-49, ring, cap, free; the
@@ -141,7 +191,9 @@ pub fn write_contact_sheet(
     path: &Path,
     pairs: usize,
 ) -> anyhow::Result<()> {
-    let pairs = pairs.max(1);
+    if !(1..=MAX_SHEET_PAIRS).contains(&pairs) {
+        bail!("a contact sheet has 1 to {MAX_SHEET_PAIRS} pairs per family, not {pairs}");
+    }
     let mut samples = Vec::new();
     for (family, rig) in [
         (Family::Object, RigChoice::Dtu49),
@@ -198,6 +250,15 @@ mod tests {
                     "{rig:?}: centre differs by {dc}"
                 );
             }
+            // The matrices are for the written images as they are: no rescaling needed.
+            let calib = out.join("Calibration/cal18");
+            assert_eq!(dtu::calibration_size(&calib).unwrap(), ImageSize::new(120, 90));
+            for (i, shot) in scene.shots.iter().enumerate() {
+                let raw = dtu::read_camera(&dtu::position_file(&calib, i + 1)).unwrap();
+                let expected = shot.camera_for(ImageSize::new(120, 90));
+                let dk = (raw.k - expected.k).abs().max();
+                assert!(dk < 1e-6 * expected.k[(0, 0)], "{rig:?}: pos file K differs by {dk}");
+            }
             // The images are the rendered ones.
             let rendered = sampler.render_scan(&scene, 7).unwrap();
             let first =
@@ -217,11 +278,30 @@ mod tests {
             assert_eq!(loaded.views.len(), 49);
             for (view, cam) in loaded.views.iter().zip(&rig.cameras) {
                 assert_eq!(view.image_size, ImageSize::new(400, 300));
-                let expected = cam.resized(CALIBRATION_SIZE, view.image_size);
+                let expected = cam.resized(dtu::CALIBRATION_SIZE, view.image_size);
                 assert!((view.camera.k - expected.k).abs().max() < 1e-6);
                 assert!(view.camera.pose.rotation.angle_to(&expected.pose.rotation) < 1e-9);
             }
         }
+    }
+
+    #[test]
+    fn out_folders_with_files_need_force() {
+        let dir = tempfile::tempdir().unwrap();
+        check_out_folder(&dir.path().join("new"), false).unwrap();
+        check_out_folder(dir.path(), false).unwrap();
+        std::fs::write(dir.path().join("keep.txt"), "mine").unwrap();
+        let err = check_out_folder(dir.path(), false).unwrap_err().to_string();
+        assert!(err.contains("not empty") && err.contains("--force"), "{err}");
+        check_out_folder(dir.path(), true).unwrap();
+        assert!(check_out_folder(&dir.path().join("keep.txt"), true).is_err());
+    }
+
+    #[test]
+    fn sheet_pairs_are_bounded() {
+        assert_eq!(parse_sheet_pairs("4"), Ok(4));
+        assert!(parse_sheet_pairs("0").is_err());
+        assert!(parse_sheet_pairs("1000000").unwrap_err().contains("1 to 32"));
     }
 
     #[test]

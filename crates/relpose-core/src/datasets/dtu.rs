@@ -17,6 +17,37 @@ use crate::camera::{Camera, ImageSize};
 /// The image size the DTU calibration is made for.
 pub const CALIBRATION_SIZE: ImageSize = ImageSize::new(1600, 1200);
 
+/// A file of a calibration folder naming the image size its projection matrices are for
+/// (`W H` on its first line that is not a `#` comment); without it, [`CALIBRATION_SIZE`].
+/// Real DTU has none; `relpose synth` writes one, as its matrices are for the images it
+/// writes, so that other tools can use them with those images as they are.
+pub const IMAGE_SIZE_FILE: &str = "image_size.txt";
+
+/// The image size a calibration folder's matrices are for: [`IMAGE_SIZE_FILE`] when present,
+/// else [`CALIBRATION_SIZE`].
+pub fn calibration_size(calibration_dir: &Path) -> Result<ImageSize, DatasetError> {
+    let path = calibration_dir.join(IMAGE_SIZE_FILE);
+    if !path.is_file() {
+        return Ok(CALIBRATION_SIZE);
+    }
+    let text = read_text(&path)?;
+    let (line_no, line) = numbered_lines(&text)
+        .find(|(_, l)| !l.starts_with('#'))
+        .ok_or_else(|| DatasetError::parse(&path, 1, "has no `WIDTH HEIGHT` line".to_string()))?;
+    match parse_numbers(&path, line_no, line)?.as_slice() {
+        &[w, h]
+            if w >= 1.0 && h >= 1.0 && w.fract() == 0.0 && h.fract() == 0.0 && w.max(h) < 1e6 =>
+        {
+            Ok(ImageSize::new(w as u32, h as u32))
+        }
+        _ => Err(DatasetError::parse(
+            &path,
+            line_no,
+            "expected two positive integers `WIDTH HEIGHT`".to_string(),
+        )),
+    }
+}
+
 /// The depth range of the DTU rig in millimetres: the object lies about 425-935 mm in front
 /// of every camera (the range MVSNet's DTU cameras use).
 pub const DEPTH_RANGE: DepthRange = DepthRange { near: 425.0, far: 935.0 };
@@ -143,13 +174,14 @@ pub fn load_rig(calibration_dir: &Path, positions: usize) -> Result<Scene, Datas
             message: "the rig needs at least one position".into(),
         });
     }
+    let size = calibration_size(calibration_dir)?;
     let views = (1..=positions)
         .map(|pos| {
             Ok(View {
                 id: format!("{pos:03}"),
                 image: None,
                 camera: read_camera(&position_file(calibration_dir, pos))?,
-                image_size: CALIBRATION_SIZE,
+                image_size: size,
                 depth_range: Some(DEPTH_RANGE),
             })
         })
@@ -189,7 +221,7 @@ pub fn default_calibration_dir(scan_dir: &Path) -> PathBuf {
 /// light given, the first one the folder has images for (max, then 3, then the others).
 ///
 /// The calibration is `calibration_dir` or, by default, two levels up. Cameras are rescaled
-/// when an image is not 1600x1200.
+/// when an image is not of the calibration's size ([`calibration_size`]: 1600x1200 for DTU).
 pub fn load_scan(
     scan_dir: &Path,
     calibration_dir: Option<&Path>,
@@ -206,6 +238,7 @@ pub fn load_scan(
             ),
         });
     }
+    let calibrated = calibration_size(&calib)?;
     let mut views = Vec::new();
     for pos in 1..=64 {
         let image = scan_dir.join(light.file_name(pos));
@@ -213,8 +246,7 @@ pub fn load_scan(
             continue;
         }
         let size = image_size_of(&image)?;
-        let camera =
-            fit_to_image(read_camera(&position_file(&calib, pos))?, CALIBRATION_SIZE, size);
+        let camera = fit_to_image(read_camera(&position_file(&calib, pos))?, calibrated, size);
         views.push(View {
             id: format!("{pos:03}"),
             image: Some(image),

@@ -93,6 +93,23 @@ pub enum SynthError {
     /// A pose was degenerate.
     #[error(transparent)]
     Geometry(#[from] GeometryError),
+    /// The output images are beyond the image size limits (`preprocess`, "Limits").
+    #[error("{0}")]
+    Size(#[source] crate::preprocess::PreprocessError),
+    /// A batch would hold more image bytes than [`MAX_BATCH_BYTES`].
+    #[error(
+        "a batch of {count} pairs at {size} holds {bytes} bytes of images, more than the limit \
+         of {max} bytes (4 GiB) for one call: ask for fewer pairs per call",
+        max = MAX_BATCH_BYTES
+    )]
+    BatchTooLarge {
+        /// Pairs asked for.
+        count: usize,
+        /// Image size.
+        size: ImageSize,
+        /// Bytes the two images of every pair would take.
+        bytes: u64,
+    },
     /// An image could not be written.
     #[error("cannot write {path}: {message}")]
     Write {
@@ -216,6 +233,10 @@ impl std::str::FromStr for RigKind {
     }
 }
 
+/// The most image bytes one [`SceneSampler::batch`] call returns (4 GiB): both RGB images of
+/// every pair.
+pub const MAX_BATCH_BYTES: u64 = 4 << 30;
+
 /// Settings of a [`SceneSampler`]; `Default` is seeded (seed 0) and renders 227x227.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SynthConfig {
@@ -313,7 +334,9 @@ impl SynthConfig {
         self
     }
 
-    /// Checks every value.
+    /// Checks every value. The image size must be within the image limits of
+    /// [`crate::preprocess`] (65,535 pixels a side, `RELPOSE_MAX_IMAGE_PIXELS` = 100
+    /// megapixels by default in all).
     pub fn validate(&self) -> Result<(), SynthError> {
         if self.size.width == 0 || self.size.height == 0 {
             return Err(SynthError::Config {
@@ -322,6 +345,8 @@ impl SynthConfig {
                 reason: "width and height must be positive",
             });
         }
+        crate::preprocess::check_image_size(self.size, "synth image size")
+            .map_err(SynthError::Size)?;
         if !(0.0..=1.0).contains(&self.textureless_share) {
             return Err(SynthError::Config {
                 name: "textureless_share",
@@ -675,8 +700,23 @@ impl SceneSampler {
         Ok(PairSample { index, image_a, image_b, camera_a, camera_b, relative, tag })
     }
 
-    /// Samples `start..start + count`, rendered in parallel, in index order.
+    /// Samples `start..start + count`, rendered in parallel, in index order. The images of a
+    /// batch may take at most [`MAX_BATCH_BYTES`]; the last index, `start + count - 1`, must not pass `u64::MAX`.
     pub fn batch(&self, start: u64, count: usize) -> Result<Vec<PairSample>, SynthError> {
+        let size = self.config.size;
+        let bytes = (count as u64)
+            .saturating_mul(2 * 3)
+            .saturating_mul(u64::from(size.width) * u64::from(size.height));
+        if bytes > MAX_BATCH_BYTES {
+            return Err(SynthError::BatchTooLarge { count, size, bytes });
+        }
+        if count > 0 && start.checked_add(count as u64 - 1).is_none() {
+            return Err(SynthError::Config {
+                name: "start",
+                value: start.to_string(),
+                reason: "start + count - 1 passes the largest sample index (2^64 - 1)",
+            });
+        }
         (0..count as u64).into_par_iter().map(|i| self.sample(start + i)).collect()
     }
 
@@ -692,7 +732,8 @@ impl SceneSampler {
         self.build(&mut rng, rig, views)
     }
 
-    /// Renders every view of a scan scene at the output size, in parallel.
+    /// Renders every view of a scan scene at the output size, in parallel (all images are
+    /// held at once: [`Self::render_scan_view`] renders one).
     pub fn render_scan(
         &self,
         scene: &SynthScene,
@@ -700,14 +741,21 @@ impl SceneSampler {
     ) -> Result<Vec<(RgbImage, Camera)>, SynthError> {
         (0..scene.shots.len())
             .into_par_iter()
-            .map(|view| {
-                let mut rng = Rng::new(
-                    self.config.seed ^ 0x5CA7,
-                    STREAM_SCAN ^ index ^ ((view as u64) << 32),
-                );
-                self.render_view(scene, view, &mut rng)
-            })
+            .map(|view| self.render_scan_view(scene, index, view))
             .collect()
+    }
+
+    /// Renders view `view` of scan scene `index` at the output size (the pixels
+    /// [`Self::render_scan`] gives for it).
+    pub fn render_scan_view(
+        &self,
+        scene: &SynthScene,
+        index: u64,
+        view: usize,
+    ) -> Result<(RgbImage, Camera), SynthError> {
+        let mut rng =
+            Rng::new(self.config.seed ^ 0x5CA7, STREAM_SCAN ^ index ^ ((view as u64) << 32));
+        self.render_view(scene, view, &mut rng)
     }
 }
 

@@ -301,9 +301,9 @@ fn procedural(kind: TextureKind, rng: &mut Rng) -> Texture {
 
 /// A photograph: centre square crop, resized to the texture size, treated as albedo.
 fn photo(path: &Path) -> Result<Texture, SynthError> {
-    let img = image::open(path)
+    // The preprocessing loader: bounded reading, size limits, truncation is an error.
+    let rgb = crate::preprocess::load_rgb(path)
         .map_err(|e| SynthError::Texture { path: path.to_path_buf(), message: e.to_string() })?;
-    let rgb = img.to_rgb8();
     let (w, h) = rgb.dimensions();
     let side = w.min(h);
     if side < 16 {
