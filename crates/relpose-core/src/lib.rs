@@ -19,6 +19,7 @@ pub mod error;
 pub mod estimate;
 pub mod frustum;
 pub mod geometry;
+pub mod io;
 pub mod metrics;
 pub mod model;
 pub mod pairs;
