@@ -36,6 +36,7 @@ def make_scene(
     """A two-view scene: camera 1 at the origin; camera 2 moved forward, sideways, or
     orbiting the scene by up to 90 degrees ("orbit", or "general": optical axes that do not
     meet, as focal recovery needs). Points are visible in both images."""
+
     def intrinsics() -> np.ndarray:
         f = rng.uniform(500, 1500)
         fy = f if shared_k else f * rng.uniform(0.98, 1.02)
@@ -80,8 +81,15 @@ def make_scene(
     x2[~inlier] = rng.uniform([0, 0], [WIDTH, HEIGHT], size=(int((~inlier).sum()), 2))
     x1 = x1 + rng.normal(scale=noise_px, size=x1.shape)
     x2 = x2 + rng.normal(scale=noise_px, size=x2.shape)
-    return {"x1": x1, "x2": x2, "k1": k1, "k2": k2, "R": r, "t": t / np.linalg.norm(t),
-            "inlier": inlier}
+    return {
+        "x1": x1,
+        "x2": x2,
+        "k1": k1,
+        "k2": k2,
+        "R": r,
+        "t": t / np.linalg.norm(t),
+        "inlier": inlier,
+    }
 
 
 def normalised(x: np.ndarray, k: np.ndarray) -> np.ndarray:
@@ -149,7 +157,7 @@ def test_eight_point_and_decomposition_on_exact_data():
 def test_seven_point_recovers_the_shared_focal_length():
     rng = np.random.default_rng(2)
     worst = 0.0
-    for trial in range(100):
+    for _trial in range(100):
         s = make_scene(rng, 7, "general", shared_k=True)
         k = s["k1"]
         scale = 1000.0
@@ -168,7 +176,7 @@ def test_seven_point_recovers_the_shared_focal_length():
 
 def test_shared_focal_estimation_gives_a_metric_pose():
     rng = np.random.default_rng(3)
-    for trial in range(4):
+    for _trial in range(4):
         s = make_scene(rng, 300, "general", 0.5, 0.3, shared_k=True)
         k = s["k1"]
         est = geometry.estimate_shared_focal_relative_pose(
@@ -181,12 +189,20 @@ def test_shared_focal_estimation_gives_a_metric_pose():
 
 def run_poselib(s: dict, max_iterations: int) -> tuple[np.ndarray, np.ndarray]:
     def cam(k):
-        return {"model": "PINHOLE", "width": WIDTH, "height": HEIGHT,
-                "params": [k[0, 0], k[1, 1], k[0, 2], k[1, 2]]}
+        return {
+            "model": "PINHOLE",
+            "width": WIDTH,
+            "height": HEIGHT,
+            "params": [k[0, 0], k[1, 1], k[0, 2], k[1, 2]],
+        }
 
     pose, _ = poselib.estimate_relative_pose(
-        s["x1"], s["x2"], cam(s["k1"]), cam(s["k2"]),
-        {"max_epipolar_error": 1.0, "max_iterations": max_iterations, "seed": 0}, {},
+        s["x1"],
+        s["x2"],
+        cam(s["k1"]),
+        cam(s["k2"]),
+        {"max_epipolar_error": 1.0, "max_iterations": max_iterations, "seed": 0},
+        {},
     )
     return np.asarray(pose.R), np.asarray(pose.t)
 
@@ -218,7 +234,9 @@ def test_as_accurate_as_poselib_on_identical_correspondences(outliers):
     med_ours, med_theirs = np.median(ours_a, axis=0), np.median(theirs_a, axis=0)
     ok_ours = int(np.sum((ours_a[:, 0] < 2) & (ours_a[:, 1] < 5)))
     ok_theirs = int(np.sum((theirs_a[:, 0] < 2) & (theirs_a[:, 1] < 5)))
-    report = f"ours median ROE/RTE {med_ours}, PoseLib {med_theirs}; success {ok_ours} vs {ok_theirs}"
+    report = (
+        f"ours median ROE/RTE {med_ours}, PoseLib {med_theirs}; success {ok_ours} vs {ok_theirs}"
+    )
     print(f"outliers {outliers}: {report}")
     assert ok_ours >= ok_theirs, report
     assert np.all(med_ours <= med_theirs * 1.05 + 1e-3), report
