@@ -26,7 +26,7 @@ test-python: ## pytest suite of the Python package, training and baselines
 	$(PY) -m pytest -q tests
 
 fuzz: ## every parser and the image decoder under mutated real inputs, FUZZ_SECONDS (60) per target
-	RELPOSE_FUZZ_SECONDS=$(FUZZ_SECONDS) cargo test --release -p relpose-core --test fuzz --locked -- --test-threads 2
+	RELPOSE_FUZZ_SECONDS=$(FUZZ_SECONDS) cargo test -p relpose-core --test fuzz --locked -- --test-threads 2
 
 bench: ## criterion benches of the core (pairs, synth, infer)
 	cargo bench -p relpose-core

@@ -1,5 +1,9 @@
 //! Fuzzing of every parser and of image decoding + preprocessing, on stable Rust.
 //!
+//! Targets: DTU `pos_XXX.txt`, Middlebury `*_par.txt`, MVSNet `*_cam.txt` and `pair.txt`,
+//! Bundler `bundle.out` and `list.txt`, Strecha `*.camera`, pair lists and estimate records in
+//! JSON and CSV, and image decoding + preprocessing.
+//!
 //! Each target mutates the real seed files in `fuzz/corpus/<target>/` (bit flips, byte edits,
 //! insertions, deletions, truncation, numbers replaced by extreme values, duplicated lines),
 //! writes the result where the reader expects its file and calls the public reader. A target
@@ -16,7 +20,7 @@ use std::time::{Duration, Instant};
 
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestError, TestRng, TestRunner};
-use relpose_core::datasets::{self, dtu, mvsnet};
+use relpose_core::datasets::{self, dtu, mvsnet, strecha};
 use relpose_core::pairs::{self, PairOptions};
 use relpose_core::preprocess::{self, InputPolicy};
 use relpose_core::records;
@@ -292,6 +296,25 @@ fn fuzz_bundler_list() {
     let list = dir.path().join("list.txt");
     fuzz("bundler_list", |bytes| {
         std::fs::write(&list, bytes).unwrap();
+        load_and_pair(dir.path());
+    });
+}
+
+#[test]
+fn fuzz_strecha_camera() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir_all(dir.path().join("gt_dense_cameras")).unwrap();
+    for name in ["0000.jpg", "0001.jpg"] {
+        let path = dir.path().join("images").join(name);
+        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+        image::RgbImage::from_pixel(48, 32, image::Rgb([90, 120, 150])).save(&path).unwrap();
+    }
+    let seeds = seeds("strecha_camera");
+    std::fs::write(dir.path().join("gt_dense_cameras/0001.jpg.camera"), &seeds[0]).unwrap();
+    let camera = dir.path().join("gt_dense_cameras/0000.jpg.camera");
+    fuzz("strecha_camera", |bytes| {
+        std::fs::write(&camera, bytes).unwrap();
+        let _ = strecha::read_camera(&camera);
         load_and_pair(dir.path());
     });
 }
