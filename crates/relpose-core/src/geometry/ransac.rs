@@ -537,16 +537,19 @@ pub fn estimate_relative_pose(
         if opts.local_optimisation {
             for round in 0..3 {
                 let e = essential_from_pose(&h.r, &h.t);
-                let inl = inlier_indices(&e, &y1, &y2, &s1, &s2, tau2);
-                if inl.len() < 6 {
+                // As PoseLib: the truncated-loss refinement runs over the matches within
+                // sqrt(5) thresholds, so that near-inliers can join.
+                let near = inlier_indices(&e, &y1, &y2, &s1, &s2, 5.0 * tau2);
+                if near.len() < 6 {
                     break;
                 }
                 stats.refinements += 1;
                 let mut cands = Vec::with_capacity(2);
                 let (r, t, _) = refine::refine_relative_pose(
-                    &h.r, &h.t, &y1, &y2, s1, s2, &inl, prior_term, &lo_opts,
+                    &h.r, &h.t, &y1, &y2, s1, s2, &near, prior_term, &lo_opts,
                 );
                 cands.push((r, t));
+                let inl = inlier_indices(&e, &y1, &y2, &s1, &s2, tau2);
                 if round == 0 && inl.len() >= 16 {
                     let (a8, b8): (Vec<Vector3<f64>>, Vec<Vector3<f64>>) =
                         inl.iter().map(|&i| (y1[i], y2[i])).unzip();
