@@ -368,6 +368,37 @@ fn check_scores(scores: Option<&[f64]>, n: usize) -> Result<(), SolveError> {
     Ok(())
 }
 
+/// Re-picks, among `(R, t)`, `(R, -t)` and the twisted pair, the factorisation of the same
+/// essential matrix with the most of the correspondences `idx` (at most 500 of them) in
+/// front of both cameras: the Sampson cost cannot tell them apart, so a refinement may wander
+/// from one to another. Ties keep `(R, t)`.
+fn fix_cheirality(
+    r: Matrix3<f64>,
+    t: Vector3<f64>,
+    y1: &[Vector3<f64>],
+    y2: &[Vector3<f64>],
+    idx: &[usize],
+) -> (Matrix3<f64>, Vector3<f64>) {
+    let twisted = (t * t.transpose() * 2.0 - Matrix3::identity()) * r;
+    let step = idx.len().div_ceil(500).max(1);
+    let count = |r: &Matrix3<f64>, t: &Vector3<f64>| {
+        idx.iter().step_by(step).filter(|&&i| essential::in_front(r, t, &y1[i], &y2[i])).count()
+    };
+    let mut best = ((r, t), count(&r, &t));
+    for cand in [(r, -t), (twisted, t), (twisted, -t)] {
+        let c = count(&cand.0, &cand.1);
+        if c > best.1 {
+            best = (cand, c);
+        }
+    }
+    best.0
+}
+
+/// Centred, scaled points divided by the focal length (normalised image points).
+fn at_focal(c: &[Vector3<f64>], f: f64) -> Vec<Vector3<f64>> {
+    c.iter().map(|p| Vector3::new(p.x / f, p.y / f, 1.0)).collect()
+}
+
 /// A calibrated hypothesis: pose and its essential matrix.
 #[derive(Clone, Copy)]
 struct Hypothesis {
@@ -548,6 +579,7 @@ pub fn estimate_relative_pose(
                 let (r, t, _) = refine::refine_relative_pose(
                     &h.r, &h.t, &y1, &y2, s1, s2, &near, prior_term, &lo_opts,
                 );
+                let (r, t) = fix_cheirality(r, t, &y1, &y2, &near);
                 cands.push((r, t));
                 let inl = inlier_indices(&e, &y1, &y2, &s1, &s2, tau2);
                 if round == 0 && inl.len() >= 16 {
@@ -620,7 +652,7 @@ pub fn estimate_relative_pose(
             );
             stats.refinements += 1;
             stats.refine = rs;
-            (r, t) = (r2, t2);
+            (r, t) = fix_cheirality(r2, t2, &y1, &y2, &inl);
             previous = inl;
         }
     }
@@ -736,6 +768,7 @@ pub fn estimate_shared_focal_relative_pose(
                 stats.refinements += 1;
                 let (r, t, f2, _) =
                     refine::refine_shared_focal(&h.r, &h.t, f, &c1, &c2, &inl, &lo_opts);
+                let (r, t) = fix_cheirality(r, t, &at_focal(&c1, f2), &at_focal(&c2, f2), &inl);
                 let (score, inl) =
                     msac_score(&fmat(&r, &t, f2), &c1, &c2, &unit, &unit, tau2, 0.0, h.score);
                 if score < h.score * (1.0 - 1e-6) {
@@ -761,7 +794,8 @@ pub fn estimate_shared_focal_relative_pose(
             let (r2, t2, f2, rs) = refine::refine_shared_focal(&r, &t, f, &c1, &c2, &inl, &ropts);
             stats.refinements += 1;
             stats.refine = rs;
-            (r, t, f) = (r2, t2, f2);
+            (r, t) = fix_cheirality(r2, t2, &at_focal(&c1, f2), &at_focal(&c2, f2), &inl);
+            f = f2;
         }
     }
     let fm = fmat(&r, &t, f);
