@@ -63,8 +63,12 @@ def errors(r: np.ndarray, t: np.ndarray, s: dict) -> tuple[float, float]:
 
 
 def run_poselib(s: dict, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    cam = {"model": "PINHOLE", "width": WIDTH, "height": HEIGHT,
-           "params": [s["k"][0, 0], s["k"][1, 1], s["k"][0, 2], s["k"][1, 2]]}
+    cam = {
+        "model": "PINHOLE",
+        "width": WIDTH,
+        "height": HEIGHT,
+        "params": [s["k"][0, 0], s["k"][1, 1], s["k"][0, 2], s["k"][1, 2]],
+    }
     pose, _ = poselib.estimate_relative_pose(
         s["x1"], s["x2"], cam, cam, {"max_epipolar_error": 1.0, "seed": seed}, {}
     )
@@ -72,7 +76,9 @@ def run_poselib(s: dict, seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def run_ours(s: dict, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    est = geometry.estimate_relative_pose(s["x1"], s["x2"], s["k"], s["k"], threshold=1.0, seed=seed)
+    est = geometry.estimate_relative_pose(
+        s["x1"], s["x2"], s["k"], s["k"], threshold=1.0, seed=seed
+    )
     return est.pose.R, est.pose.t
 
 
@@ -80,9 +86,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=10, help="scenes per case")
     args = parser.parse_args()
-    print(f"{platform.processor() or platform.machine()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
+    print(
+        f"{platform.processor() or platform.machine()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
+    )
     print(f"poselib {poselib.__version__}")
-    print("| matches | outliers | PoseLib ms | relpose ms | PoseLib / relpose | ROE med (P / r) | RTE med (P / r) |")
+    print(
+        "| matches | outliers | PoseLib ms | relpose ms | PoseLib / relpose | ROE med (P / r) | RTE med (P / r) |"
+    )
     print("| ---: | ---: | ---: | ---: | ---: | --- | --- |")
     for n, outliers in [(2000, 0.5), (500, 0.3), (5000, 0.5), (1000, 0.8)]:
         rng = np.random.default_rng(n + int(outliers * 100))

@@ -228,8 +228,8 @@ def estimate_relative_pose(
 def estimate_shared_focal_relative_pose(
     x1: _Points,
     x2: _Points,
-    pp1: tuple[float, float] = (0.0, 0.0),
-    pp2: tuple[float, float] = (0.0, 0.0),
+    pp1: tuple[float, float] = ...,
+    pp2: tuple[float, float] = ...,
     threshold: float = 1.0,
     seed: int = 0,
     scores: _Points | None = None,
