@@ -29,13 +29,10 @@ fn points2(a: &Points<'_>, what: &str) -> PyResult<Vec<Vector2<f64>>> {
 /// (N, 2) normalised points (z = 1 appended) or (N, 3) bearing vectors.
 fn points3(a: &Points<'_>, what: &str, n: Option<usize>) -> PyResult<Vec<Vector3<f64>>> {
     let v = a.as_array();
-    if let Some(n) = n {
-        if v.nrows() != n {
-            return Err(PyValueError::new_err(format!(
-                "{what} must have {n} rows, got {}",
-                v.nrows()
-            )));
-        }
+    if let Some(n) = n
+        && v.nrows() != n
+    {
+        return Err(PyValueError::new_err(format!("{what} must have {n} rows, got {}", v.nrows())));
     }
     match v.ncols() {
         2 => Ok(v.rows().into_iter().map(|r| Vector3::new(r[0], r[1], 1.0)).collect()),
