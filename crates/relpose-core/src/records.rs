@@ -229,7 +229,8 @@ fn is_csv(path: &Path) -> bool {
 pub const MAX_RECORDS_BYTES: u64 = crate::datasets::MAX_TEXT_BYTES;
 
 fn read_text(path: &Path) -> Result<String, RecordsError> {
-    crate::datasets::read_to_string_limited(path, MAX_RECORDS_BYTES)
+    crate::io::max_file_bytes()
+        .and_then(|max| crate::io::read_text_limited(path, max.min(MAX_RECORDS_BYTES)))
         .map_err(|source| RecordsError::Io { path: path.to_path_buf(), source })
 }
 
