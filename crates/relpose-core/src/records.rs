@@ -942,8 +942,9 @@ mod tests {
         let p = d.path().join("big.json");
         let f = std::fs::File::create(&p).unwrap();
         f.set_len(MAX_RECORDS_BYTES + 1).unwrap();
+        // A regular file over the limit fails on its size, before any byte is read.
         let msg = read_pairs(&p).unwrap_err().to_string();
-        assert!(msg.contains("larger than"), "{msg}");
+        assert!(msg.contains("bytes") && !msg.contains("NUL"), "{msg}");
     }
 
     #[test]
