@@ -20,13 +20,13 @@ demo: setup ## set up, then estimate the relative pose of the bundled image pair
 test: setup-dev test-rust test-python ## set up, then run every test (Rust and Python)
 
 test-rust: ## Rust unit, property and CLI end-to-end tests
-	cargo test --workspace --exclude relpose-py --locked
+	cargo test --workspace --exclude relpose-py --locked --release
 
 test-python: ## pytest suite of the Python package, training and baselines
 	$(PY) -m pytest -q tests
 
 fuzz: ## every parser and the image decoder under mutated real inputs, FUZZ_SECONDS (60) per target
-	RELPOSE_FUZZ_SECONDS=$(FUZZ_SECONDS) cargo test -p relpose-core --test fuzz --locked -- --test-threads 2
+	RELPOSE_FUZZ_SECONDS=$(FUZZ_SECONDS) cargo test -p relpose-core --test fuzz --locked --release -- --test-threads 2
 
 bench: ## criterion benches of the core (pairs, synth, infer)
 	cargo bench -p relpose-core
