@@ -164,8 +164,19 @@ fn padd(a: &[f64], b: &[f64]) -> Vec<f64> {
 ///
 /// The points are bearing vectors or normalised image points (any non-zero scale). Fewer
 /// than ten matrices come back when roots are complex; none for degenerate samples.
-#[allow(clippy::needless_range_loop)] // (i, j) index several 3 x 3 tables at once
 pub fn five_point(x1: &[Vector3<f64>; 5], x2: &[Vector3<f64>; 5]) -> Vec<Matrix3<f64>> {
+    five_point_with(x1, x2, true)
+}
+
+/// [`five_point`], with the Gauss-Newton polishing of each root optional: RANSAC skips it
+/// (its hypotheses come from noisy samples and are refined anyway; the polishing is about
+/// a third of the solver's time), the exact solver keeps it.
+#[allow(clippy::needless_range_loop)] // (i, j) index several 3 x 3 tables at once
+pub fn five_point_with(
+    x1: &[Vector3<f64>; 5],
+    x2: &[Vector3<f64>; 5],
+    polish_roots: bool,
+) -> Vec<Matrix3<f64>> {
     let rows: [[f64; 9]; 5] = std::array::from_fn(|i| constraint_row(&x1[i], &x2[i]));
     let basis: [[f64; 9]; 4] = null_space::<5, 4>(&rows);
     // E = x X + y Y + z Z + W, entry (i, j) is a linear polynomial.
@@ -276,7 +287,11 @@ pub fn five_point(x1: &[Vector3<f64>; 5], x2: &[Vector3<f64>; 5]) -> Vec<Matrix3
         if v.z.abs() <= 1e-14 * v.norm() || !v.iter().all(|c| c.is_finite()) {
             continue;
         }
-        let (x, y, z) = polish(&m, v.x / v.z, v.y / v.z, z);
+        let (x, y, z) = if polish_roots {
+            polish(&m, v.x / v.z, v.y / v.z, z)
+        } else {
+            (v.x / v.z, v.y / v.z, z)
+        };
         let mut ev = [0.0f64; 9];
         for (k, evk) in ev.iter_mut().enumerate() {
             *evk = x * basis[0][k] + y * basis[1][k] + z * basis[2][k] + basis[3][k];

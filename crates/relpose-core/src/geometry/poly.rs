@@ -31,77 +31,104 @@ fn trimmed(c: &[f64]) -> &[f64] {
     &c[..n]
 }
 
-/// The Sturm sequence of `p` (ascending coefficients, degree >= 1).
-fn sturm_sequence(p: &[f64]) -> Vec<Vec<f64>> {
-    let mut seq: Vec<Vec<f64>> = Vec::with_capacity(p.len());
-    seq.push(p.to_vec());
-    let d: Vec<f64> = p.iter().enumerate().skip(1).map(|(i, a)| a * i as f64).collect();
-    seq.push(d);
-    loop {
-        let n = seq.len();
-        let (a, b) = (&seq[n - 2], &seq[n - 1]);
-        if b.len() <= 1 {
-            break;
-        }
-        let mut r = a.clone();
-        let lead = b[b.len() - 1];
-        // Polynomial long division: r <- a mod b.
-        while r.len() >= b.len() {
-            let q = r[r.len() - 1] / lead;
-            let shift = r.len() - b.len();
-            for (i, bi) in b.iter().enumerate() {
-                r[shift + i] -= q * bi;
-            }
-            r.pop();
-        }
-        let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        let rmax = r.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        if rmax <= 1e-13 * scale {
-            break; // a multiple root: the sequence ends with gcd(p, p').
-        }
-        // Strip negligible leading terms so that the division stays well defined.
-        while r.len() > 1 && r[r.len() - 1].abs() <= 1e-13 * rmax {
-            r.pop();
-        }
-        seq.push(r.iter().map(|v| -v / rmax).collect());
-    }
-    seq
+/// A Sturm sequence stored flat (one allocation): polynomial `k` is
+/// `coef[k * stride..k * stride + lens[k]]`, ascending coefficients.
+struct Sturm {
+    coef: Vec<f64>,
+    stride: usize,
+    lens: Vec<usize>,
+    count: usize,
 }
 
-/// Sign changes of the Sturm sequence at `x`.
-fn sign_changes(seq: &[Vec<f64>], x: f64) -> usize {
-    let mut changes = 0;
-    let mut last = 0.0f64;
-    for p in seq {
-        let v = eval(p, x);
-        if v != 0.0 {
-            if last != 0.0 && (v > 0.0) != (last > 0.0) {
-                changes += 1;
-            }
-            last = v;
+impl Sturm {
+    /// The Sturm sequence of `p` (ascending coefficients, degree >= 1). Polynomial `k` has
+    /// at most `p.len() - k` coefficients, so `p.len()` slots of `p.len()` suffice.
+    fn new(p: &[f64]) -> Self {
+        let stride = p.len();
+        let mut coef = vec![0.0; stride * stride];
+        let mut lens = vec![0usize; stride];
+        coef[..stride].copy_from_slice(p);
+        lens[0] = stride;
+        for i in 1..stride {
+            coef[stride + i - 1] = p[i] * i as f64;
         }
+        lens[1] = stride - 1;
+        let mut count = 2;
+        while lens[count - 1] > 1 {
+            let (prev, rest) = coef.split_at_mut(count * stride);
+            let a = &prev[(count - 2) * stride..(count - 2) * stride + lens[count - 2]];
+            let b = &prev[(count - 1) * stride..(count - 1) * stride + lens[count - 1]];
+            // The remainder a mod b, computed in the next slot.
+            let r = &mut rest[..a.len()];
+            r.copy_from_slice(a);
+            let lead = b[b.len() - 1];
+            let mut len = a.len();
+            while len >= b.len() {
+                let q = r[len - 1] / lead;
+                let shift = len - b.len();
+                for (i, bi) in b.iter().enumerate() {
+                    r[shift + i] -= q * bi;
+                }
+                len -= 1;
+            }
+            let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let rmax = r[..len].iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            if rmax <= 1e-13 * scale {
+                break; // a multiple root: the sequence ends with gcd(p, p').
+            }
+            // Strip negligible leading terms so that the division stays well defined.
+            while len > 1 && r[len - 1].abs() <= 1e-13 * rmax {
+                len -= 1;
+            }
+            for v in &mut r[..len] {
+                *v = -*v / rmax;
+            }
+            lens[count] = len;
+            count += 1;
+        }
+        Self { coef, stride, lens, count }
     }
-    changes
-}
 
-/// Sign changes at +infinity or -infinity (signs of the leading coefficients).
-fn sign_changes_at_infinity(seq: &[Vec<f64>], positive: bool) -> usize {
-    let mut changes = 0;
-    let mut last = 0.0f64;
-    for p in seq {
-        let deg = p.len() - 1;
-        let mut v = p[deg];
-        if !positive && deg % 2 == 1 {
-            v = -v;
-        }
-        if v != 0.0 {
-            if last != 0.0 && (v > 0.0) != (last > 0.0) {
-                changes += 1;
-            }
-            last = v;
-        }
+    fn poly(&self, k: usize) -> &[f64] {
+        &self.coef[k * self.stride..k * self.stride + self.lens[k]]
     }
-    changes
+
+    /// Sign changes of the sequence at `x`.
+    fn sign_changes(&self, x: f64) -> usize {
+        let mut changes = 0;
+        let mut last = 0.0f64;
+        for k in 0..self.count {
+            let v = eval(self.poly(k), x);
+            if v != 0.0 {
+                if last != 0.0 && (v > 0.0) != (last > 0.0) {
+                    changes += 1;
+                }
+                last = v;
+            }
+        }
+        changes
+    }
+
+    /// Sign changes at +infinity or -infinity (signs of the leading coefficients).
+    fn sign_changes_at_infinity(&self, positive: bool) -> usize {
+        let mut changes = 0;
+        let mut last = 0.0f64;
+        for k in 0..self.count {
+            let p = self.poly(k);
+            let deg = p.len() - 1;
+            let mut v = p[deg];
+            if !positive && deg % 2 == 1 {
+                v = -v;
+            }
+            if v != 0.0 {
+                if last != 0.0 && (v > 0.0) != (last > 0.0) {
+                    changes += 1;
+                }
+                last = v;
+            }
+        }
+        changes
+    }
 }
 
 /// The root of `p` in `(lo, hi]` where `p` changes sign: Newton safeguarded by bisection
@@ -153,7 +180,7 @@ pub fn real_roots(c: &[f64]) -> Vec<f64> {
     if p.len() == 2 {
         return vec![-p[0] / p[1]];
     }
-    let seq = sturm_sequence(p);
+    let seq = Sturm::new(p);
     // Fujiwara's bound on the roots' magnitude: 2 max |a_(n-k) / a_n|^(1/k).
     let deg = p.len() - 1;
     let lead = p[deg];
@@ -167,13 +194,13 @@ pub fn real_roots(c: &[f64]) -> Vec<f64> {
         * (1.0 + 1e-12)
         + 1e-300;
     let total =
-        sign_changes_at_infinity(&seq, false).saturating_sub(sign_changes_at_infinity(&seq, true));
+        seq.sign_changes_at_infinity(false).saturating_sub(seq.sign_changes_at_infinity(true));
     let mut roots = Vec::with_capacity(total);
     if total == 0 {
         return roots;
     }
     // Intervals (lo, hi] with their sign-change counts.
-    let mut stack = vec![(-bound, bound, sign_changes(&seq, -bound), sign_changes(&seq, bound), 0)];
+    let mut stack = vec![(-bound, bound, seq.sign_changes(-bound), seq.sign_changes(bound), 0)];
     while let Some((lo, hi, vlo, vhi, depth)) = stack.pop() {
         let count = vlo.saturating_sub(vhi);
         if count == 0 {
@@ -191,7 +218,7 @@ pub fn real_roots(c: &[f64]) -> Vec<f64> {
             roots.push(mid); // a cluster (multiple) root
             continue;
         }
-        let vmid = sign_changes(&seq, mid);
+        let vmid = seq.sign_changes(mid);
         stack.push((lo, mid, vlo, vmid, depth + 1));
         stack.push((mid, hi, vmid, vhi, depth + 1));
     }

@@ -14,9 +14,7 @@ use super::focal;
 use super::homography::{self, transfer_error_sq};
 use super::prior::PosePrior;
 use super::refine::{self, RefineOptions, RefineStats, RobustLoss};
-use super::{
-    Correspondences, PixelScale, SolveError, check_points, sampson_parts, to_relative_pose,
-};
+use super::{Correspondences, PixelScale, SolveError, check_points, to_relative_pose};
 use crate::RelativePose;
 use crate::synth::rng::Rng;
 
@@ -293,27 +291,61 @@ impl Sampler {
     }
 }
 
-/// MSAC score (sum of truncated squared Sampson errors, pixels^2) starting from `base`;
-/// stops early once above `bail` (the score is then a lower bound).
+/// The pose whose cheirality an inlier must satisfy: a match within the threshold that
+/// triangulates behind either camera is scored as an outlier (as PoseLib does). Without it
+/// (fundamental matrices) only the epipolar error counts.
+type Cheirality<'a> = Option<(&'a Matrix3<f64>, &'a Vector3<f64>)>;
+
+/// Matches as the scorer reads them: pixel coordinates (`z = 1`) for the Sampson error
+/// under a fundamental matrix, and normalised image points for the cheirality of a pose.
+#[derive(Clone, Copy)]
+struct Matches<'a> {
+    px1: &'a [Vector3<f64>],
+    px2: &'a [Vector3<f64>],
+    y1: &'a [Vector3<f64>],
+    y2: &'a [Vector3<f64>],
+}
+
+/// The squared Sampson error, in pixels, of `b^T F a = 0` for pixel points with `z = 1`
+/// (the same value as [`super::sampson_sq`] on normalised points, in fewer operations).
 #[inline]
-#[allow(clippy::too_many_arguments)]
+fn sampson_px(f: &Matrix3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    let g0 = f.m11 * a.x + f.m12 * a.y + f.m13;
+    let g1 = f.m21 * a.x + f.m22 * a.y + f.m23;
+    let g2 = f.m31 * a.x + f.m32 * a.y + f.m33;
+    let h0 = f.m11 * b.x + f.m21 * b.y + f.m31;
+    let h1 = f.m12 * b.x + f.m22 * b.y + f.m32;
+    let c = b.x * g0 + b.y * g1 + g2;
+    let d = g0 * g0 + g1 * g1 + h0 * h0 + h1 * h1;
+    if d > 0.0 { c * c / d } else { 0.0 }
+}
+
+/// Whether match `i` with squared error `r2` counts as an inlier.
+#[inline]
+fn is_inlier(r2: f64, tau2: f64, pose: Cheirality<'_>, m: &Matches<'_>, i: usize) -> bool {
+    r2 < tau2 && pose.is_none_or(|(r, t)| essential::in_front(r, t, &m.y1[i], &m.y2[i]))
+}
+
+/// MSAC score (sum of truncated squared Sampson errors, pixels^2) of the fundamental matrix
+/// `f` starting from `base`; stops early once above `bail` (the score is then a lower bound).
+#[inline]
 fn msac_score(
-    e: &Matrix3<f64>,
-    y1: &[Vector3<f64>],
-    y2: &[Vector3<f64>],
-    s1: &PixelScale,
-    s2: &PixelScale,
+    f: &Matrix3<f64>,
+    pose: Cheirality<'_>,
+    m: &Matches<'_>,
     tau2: f64,
     base: f64,
     bail: f64,
 ) -> (f64, usize) {
     let mut score = base;
     let mut inliers = 0;
-    for (chunk1, chunk2) in y1.chunks(64).zip(y2.chunks(64)) {
-        for (a, b) in chunk1.iter().zip(chunk2) {
-            let (c, _, _, d) = sampson_parts(e, a, b, s1, s2);
-            let r2 = if d > 0.0 { c * c / d } else { 0.0 };
-            if r2 < tau2 {
+    let n = m.px1.len();
+    let mut start = 0;
+    while start < n {
+        let end = (start + 64).min(n);
+        for i in start..end {
+            let r2 = sampson_px(f, &m.px1[i], &m.px2[i]);
+            if is_inlier(r2, tau2, pose, m, i) {
                 score += r2;
                 inliers += 1;
             } else {
@@ -323,23 +355,19 @@ fn msac_score(
         if score > bail {
             return (score, inliers);
         }
+        start = end;
     }
     (score, inliers)
 }
 
 fn inlier_indices(
-    e: &Matrix3<f64>,
-    y1: &[Vector3<f64>],
-    y2: &[Vector3<f64>],
-    s1: &PixelScale,
-    s2: &PixelScale,
+    f: &Matrix3<f64>,
+    pose: Cheirality<'_>,
+    m: &Matches<'_>,
     tau2: f64,
 ) -> Vec<usize> {
-    (0..y1.len())
-        .filter(|&i| {
-            let (c, _, _, d) = sampson_parts(e, &y1[i], &y2[i], s1, s2);
-            (if d > 0.0 { c * c / d } else { 0.0 }) < tau2
-        })
+    (0..m.px1.len())
+        .filter(|&i| is_inlier(sampson_px(f, &m.px1[i], &m.px2[i]), tau2, pose, m, i))
         .collect()
 }
 
@@ -392,6 +420,20 @@ fn fix_cheirality(
         }
     }
     best.0
+}
+
+/// The rotation `R` minimising `sum |b2 - R b1|^2` over the bearing vectors of the matches
+/// `idx` (orthogonal Procrustes / Kabsch through the SVD of `sum b2 b1^T`).
+fn fit_rotation(y1: &[Vector3<f64>], y2: &[Vector3<f64>], idx: &[usize]) -> Option<Matrix3<f64>> {
+    let mut h = Matrix3::zeros();
+    for &i in idx {
+        h += y2[i].normalize() * y1[i].normalize().transpose();
+    }
+    let svd = h.svd(true, true);
+    let (u, v_t) = (svd.u?, svd.v_t?);
+    let d = (u * v_t).determinant().signum();
+    let r = u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * v_t;
+    r.iter().all(|v| v.is_finite()).then_some(r)
 }
 
 /// Centred, scaled points divided by the focal length (normalised image points).
@@ -460,6 +502,16 @@ pub fn estimate_relative_pose(
         .map(|s| active.iter().map(|&i| s[i]).collect());
     let (s1, s2) = (corr.s1, corr.s2);
     let n = y1.len();
+    let homogeneous = |p: &Vector2<f64>| Vector3::new(p.x, p.y, 1.0);
+    let px1_all: Vec<Vector3<f64>> = x1.iter().map(homogeneous).collect();
+    let px2_all: Vec<Vector3<f64>> = x2.iter().map(homogeneous).collect();
+    let px1: Vec<Vector3<f64>> = active.iter().map(|&i| px1_all[i]).collect();
+    let px2: Vec<Vector3<f64>> = active.iter().map(|&i| px2_all[i]).collect();
+    let all = Matches { px1: &px1_all, px2: &px2_all, y1: &corr.y1, y2: &corr.y2 };
+    let act = Matches { px1: &px1, px2: &px2, y1: &y1, y2: &y2 };
+    // The fundamental matrix of a pose: Sampson errors in pixels.
+    let k2it = k2i.transpose();
+    let fund = |r: &Matrix3<f64>, t: &Vector3<f64>| k2it * essential_from_pose(r, t) * k1i;
     let prior_term = prior.and_then(|p| p.term(tau));
     let penalty = |r: &Matrix3<f64>, t: &Vector3<f64>| prior.map_or(0.0, |p| p.penalty(r, t, tau));
 
@@ -468,26 +520,31 @@ pub fn estimate_relative_pose(
                   mut stats: RansacStats,
                   source: PoseSource|
      -> Result<PoseEstimate, SolveError> {
-        let e = essential_from_pose(&r, &t);
-        let inl = inlier_indices(&e, &corr.y1, &corr.y2, &s1, &s2, tau2);
-        let mut mask = vec![false; n_all];
-        for &i in &inl {
-            mask[i] = true;
-        }
-        stats.num_inliers = inl.len();
-        stats.inlier_ratio = inl.len() as f64 / n_all as f64;
+        let f = fund(&r, &t);
+        // The guard looks at every match the epipolar geometry explains, whatever its
+        // cheirality: under a pure rotation the translation, hence the cheirality, is
+        // arbitrary and would drop about half of the true matches.
+        let epipolar = inlier_indices(&f, None, &all, tau2);
+        let mut inl = inlier_indices(&f, Some((&r, &t)), &all, tau2);
         stats.model_score =
-            msac_score(&e, &corr.y1, &corr.y2, &s1, &s2, tau2, penalty(&r, &t), f64::INFINITY).0;
+            msac_score(&f, Some((&r, &t)), &all, tau2, penalty(&r, &t), f64::INFINITY).0;
         let mut degeneracy = Degeneracy::NotChecked;
-        if opts.check_degeneracy && inl.len() >= 8 {
+        let mut rotation = r;
+        if opts.check_degeneracy && epipolar.len() >= 8 {
             let check = homography::check_homography(
-                &corr.y1, &corr.y2, &s2, &inl, &r, tau, 200, opts.seed,
+                &corr.y1, &corr.y2, &s2, &epipolar, &r, tau, 200, opts.seed,
             );
-            let rot_only = inl
+            // The rotation that best explains the matches alone (not the pose's, which the
+            // translation may have bent): does it leave them within the threshold?
+            let r_rot = fit_rotation(&corr.y1, &corr.y2, &epipolar).unwrap_or(r);
+            let rot_only = epipolar
                 .iter()
-                .filter(|&&i| transfer_error_sq(&r, &corr.y1[i], &corr.y2[i], &s2) < tau2)
+                .filter(|&&i| transfer_error_sq(&r_rot, &corr.y1[i], &corr.y2[i], &s2) < tau2)
                 .count() as f64
-                / inl.len() as f64;
+                / epipolar.len() as f64;
+            if rot_only >= 0.9 {
+                rotation = r_rot;
+            }
             stats.homography_inlier_ratio = check.homography_inlier_ratio;
             stats.median_parallax_deg = check.median_parallax_deg;
             stats.rotation_only_ratio = rot_only;
@@ -499,6 +556,16 @@ pub fn estimate_relative_pose(
                 Degeneracy::None
             };
         }
+        if degeneracy == Degeneracy::PureRotation {
+            inl = epipolar; // the matches agree with the rotation; no depth to check
+        }
+        let r = rotation;
+        let mut mask = vec![false; n_all];
+        for &i in &inl {
+            mask[i] = true;
+        }
+        stats.num_inliers = inl.len();
+        stats.inlier_ratio = inl.len() as f64 / n_all as f64;
         let pose = to_relative_pose(&r, &t)
             .ok_or(SolveError::NoModel { inliers: inl.len(), total: n_all })?;
         stats.time_s = start.elapsed().as_secs_f64();
@@ -548,12 +615,12 @@ pub fn estimate_relative_pose(
         let a: [Vector3<f64>; 5] = std::array::from_fn(|k| y1[sample[k]]);
         let b: [Vector3<f64>; 5] = std::array::from_fn(|k| y2[sample[k]]);
         let mut improved: Option<(Hypothesis, usize)> = None;
-        for e in essential::five_point(&a, &b) {
+        for e in essential::five_point_with(&a, &b, false) {
             for (r, t) in essential::poses_in_front(&e, &a, &b) {
                 let base = penalty(&r, &t);
                 let bail = improved.map_or(best_minimal, |(h, _)| h.score.min(best_minimal));
                 let (score, inl) =
-                    msac_score(&essential_from_pose(&r, &t), &y1, &y2, &s1, &s2, tau2, base, bail);
+                    msac_score(&fund(&r, &t), Some((&r, &t)), &act, tau2, base, bail);
                 if score < bail {
                     improved = Some((Hypothesis { r, t, score }, inl));
                 }
@@ -567,10 +634,10 @@ pub fn estimate_relative_pose(
         best_minimal = h.score;
         if opts.local_optimisation {
             for round in 0..3 {
-                let e = essential_from_pose(&h.r, &h.t);
+                let f = fund(&h.r, &h.t);
                 // As PoseLib: the truncated-loss refinement runs over the matches within
                 // sqrt(5) thresholds, so that near-inliers can join.
-                let near = inlier_indices(&e, &y1, &y2, &s1, &s2, 5.0 * tau2);
+                let near = inlier_indices(&f, Some((&h.r, &h.t)), &act, 5.0 * tau2);
                 if near.len() < 6 {
                     break;
                 }
@@ -581,7 +648,7 @@ pub fn estimate_relative_pose(
                 );
                 let (r, t) = fix_cheirality(r, t, &y1, &y2, &near);
                 cands.push((r, t));
-                let inl = inlier_indices(&e, &y1, &y2, &s1, &s2, tau2);
+                let inl = inlier_indices(&f, Some((&h.r, &h.t)), &act, tau2);
                 if round == 0 && inl.len() >= 16 {
                     let (a8, b8): (Vec<Vector3<f64>>, Vec<Vector3<f64>>) =
                         inl.iter().map(|&i| (y1[i], y2[i])).unzip();
@@ -594,11 +661,9 @@ pub fn estimate_relative_pose(
                 let before = h.score;
                 for (r, t) in cands {
                     let (score, inl) = msac_score(
-                        &essential_from_pose(&r, &t),
-                        &y1,
-                        &y2,
-                        &s1,
-                        &s2,
+                        &fund(&r, &t),
+                        Some((&r, &t)),
+                        &act,
                         tau2,
                         penalty(&r, &t),
                         h.score,
@@ -635,7 +700,7 @@ pub fn estimate_relative_pose(
     if opts.final_refinement {
         let mut previous: Vec<usize> = Vec::new();
         for _ in 0..2 {
-            let inl = inlier_indices(&essential_from_pose(&r, &t), &y1, &y2, &s1, &s2, tau2);
+            let inl = inlier_indices(&fund(&r, &t), Some((&r, &t)), &act, tau2);
             if inl.len() < 5 || inl == previous {
                 break;
             }
@@ -703,7 +768,7 @@ pub fn estimate_shared_focal_relative_pose(
         .collect();
     let tau = opts.max_epipolar_error / scale;
     let tau2 = tau * tau;
-    let unit = PixelScale::isotropic(1.0);
+    let cm = Matches { px1: &c1, px2: &c2, y1: &c1, y2: &c2 };
     let mut stats = RansacStats::new(n);
     let fmat = |r: &Matrix3<f64>, t: &Vector3<f64>, f: f64| {
         let ki = Matrix3::new(1.0 / f, 0.0, 0.0, 0.0, 1.0 / f, 0.0, 0.0, 0.0, 1.0);
@@ -749,8 +814,7 @@ pub fn estimate_shared_focal_relative_pose(
             }
             let bail = best.map_or(f64::INFINITY, |(h, _)| h.score);
             let bail = improved.map_or(bail, |(h, _)| h.score.min(bail));
-            let (score, inl) =
-                msac_score(&fmat(&r, &t, f), &c1, &c2, &unit, &unit, tau2, 0.0, bail);
+            let (score, inl) = msac_score(&fmat(&r, &t, f), None, &cm, tau2, 0.0, bail);
             if score < bail {
                 improved = Some((Hypothesis { r, t, score }, f));
                 best_inliers = inl;
@@ -761,7 +825,7 @@ pub fn estimate_shared_focal_relative_pose(
         };
         if opts.local_optimisation {
             for _ in 0..3 {
-                let inl = inlier_indices(&fmat(&h.r, &h.t, f), &c1, &c2, &unit, &unit, tau2);
+                let inl = inlier_indices(&fmat(&h.r, &h.t, f), None, &cm, tau2);
                 if inl.len() < 8 {
                     break;
                 }
@@ -769,8 +833,7 @@ pub fn estimate_shared_focal_relative_pose(
                 let (r, t, f2, _) =
                     refine::refine_shared_focal(&h.r, &h.t, f, &c1, &c2, &inl, &lo_opts);
                 let (r, t) = fix_cheirality(r, t, &at_focal(&c1, f2), &at_focal(&c2, f2), &inl);
-                let (score, inl) =
-                    msac_score(&fmat(&r, &t, f2), &c1, &c2, &unit, &unit, tau2, 0.0, h.score);
+                let (score, inl) = msac_score(&fmat(&r, &t, f2), None, &cm, tau2, 0.0, h.score);
                 if score < h.score * (1.0 - 1e-6) {
                     h = Hypothesis { r, t, score };
                     f = f2;
@@ -789,7 +852,7 @@ pub fn estimate_shared_focal_relative_pose(
     let (mut r, mut t) = (h.r, h.t);
     if opts.final_refinement {
         let ropts = RefineOptions { loss: opts.refine.loss.scaled(1.0 / scale), ..opts.refine };
-        let inl = inlier_indices(&fmat(&r, &t, f), &c1, &c2, &unit, &unit, tau2);
+        let inl = inlier_indices(&fmat(&r, &t, f), None, &cm, tau2);
         if inl.len() >= 7 {
             let (r2, t2, f2, rs) = refine::refine_shared_focal(&r, &t, f, &c1, &c2, &inl, &ropts);
             stats.refinements += 1;
@@ -799,7 +862,7 @@ pub fn estimate_shared_focal_relative_pose(
         }
     }
     let fm = fmat(&r, &t, f);
-    let inl = inlier_indices(&fm, &c1, &c2, &unit, &unit, tau2);
+    let inl = inlier_indices(&fm, None, &cm, tau2);
     let mut mask = vec![false; n];
     for &i in &inl {
         mask[i] = true;
@@ -807,8 +870,7 @@ pub fn estimate_shared_focal_relative_pose(
     stats.num_inliers = inl.len();
     stats.inlier_ratio = inl.len() as f64 / n as f64;
     // In pixels squared.
-    stats.model_score =
-        msac_score(&fm, &c1, &c2, &unit, &unit, tau2, 0.0, f64::INFINITY).0 * scale * scale;
+    stats.model_score = msac_score(&fm, None, &cm, tau2, 0.0, f64::INFINITY).0 * scale * scale;
     let pose =
         to_relative_pose(&r, &t).ok_or(SolveError::NoModel { inliers: inl.len(), total: n })?;
     stats.time_s = start.elapsed().as_secs_f64();
