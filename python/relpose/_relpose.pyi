@@ -10,9 +10,21 @@ __version__: str
 __all__ = [
     "DEFAULT_MIN_OVERLAP",
     "FAILURE_ERROR_DEG",
+    "CheckpointError",
+    "DatasetError",
+    "DatasetNotFoundError",
     "Estimator",
+    "GeometryError",
+    "ImageError",
+    "MetricsError",
+    "ModelError",
+    "PairsError",
+    "RecordsError",
     "RelativePose",
+    "RelposeError",
+    "RelposeFileNotFoundError",
     "Scene",
+    "SynthError",
     "TwoViewEstimate",
     "View",
     "__version__",
@@ -51,6 +63,19 @@ FAILURE_ERROR_DEG: float
 _Path = str | PathLike[str]
 _Image = _Path | npt.NDArray[Any] | Any
 _F64 = npt.NDArray[np.float64]
+
+class RelposeError(Exception): ...
+class CheckpointError(RelposeError, ValueError): ...
+class DatasetError(RelposeError, ValueError): ...
+class DatasetNotFoundError(DatasetError, FileNotFoundError): ...
+class RelposeFileNotFoundError(RelposeError, FileNotFoundError): ...
+class GeometryError(RelposeError, ValueError): ...
+class MetricsError(RelposeError, ValueError): ...
+class PairsError(RelposeError, ValueError): ...
+class RecordsError(RelposeError, ValueError): ...
+class ImageError(RelposeError, ValueError): ...
+class ModelError(RelposeError, RuntimeError): ...
+class SynthError(RelposeError, ValueError): ...
 
 @final
 class RelativePose:

@@ -17,6 +17,7 @@ mod synth;
 #[pymodule]
 fn _relpose(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    errors::register(m)?;
     datasets::register(m)?;
     geometry::register(m)?;
     metrics::register(m)?;

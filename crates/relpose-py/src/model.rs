@@ -17,28 +17,9 @@ use relpose_core::model::{
 };
 use relpose_core::preprocess::{self, PreprocessError, RgbImage};
 
+use crate::errors::to_pyerr;
 use crate::pose::PyRelativePose;
-use crate::preprocess::{chw_to_numpy, image_from_py, to_py_err as preprocess_err};
-
-/// Maps a model error to the matching `relpose.errors` exception: missing files are
-/// `RelposeFileNotFoundError`, unreadable images `ImageError`, everything else (missing
-/// runtime, invalid model, failed run) `ModelError`.
-fn model_err(e: ModelError) -> PyErr {
-    let message = e.to_string();
-    let class = match &e {
-        ModelError::ModelNotFound { .. }
-        | ModelError::MissingFile { .. }
-        | ModelError::NotAFolder { .. } => "RelposeFileNotFoundError",
-        ModelError::Image { source: PreprocessError::Read { source, .. }, .. }
-            if source.kind() == std::io::ErrorKind::NotFound =>
-        {
-            "RelposeFileNotFoundError"
-        }
-        ModelError::Image { .. } => "ImageError",
-        _ => "ModelError",
-    };
-    crate::errors::raise(class, message)
-}
+use crate::preprocess::{chw_to_numpy, image_from_py};
 
 /// What `estimate_batch` shares an encoding by: a path by value, anything else by identity.
 #[derive(PartialEq, Eq, Hash)]
@@ -132,7 +113,7 @@ impl Estimator {
         }
         let model = py
             .detach(move || Model::load_or_default(model.as_deref(), &options))
-            .map_err(model_err)?;
+            .map_err(to_pyerr)?;
         Ok(Self { model })
     }
 
@@ -164,7 +145,7 @@ impl Estimator {
         let input = extract_input(image)?;
         let chw = py
             .detach(|| input.load().and_then(|img| self.model.prepare(&img)))
-            .map_err(preprocess_err)?;
+            .map_err(to_pyerr)?;
         chw_to_numpy(py, chw)
     }
 
@@ -184,7 +165,7 @@ impl Estimator {
                 let (ia, ib) = rayon::join(|| load(&a), || load(&b));
                 self.model.estimate(&ia?, &ib?)
             })
-            .map_err(model_err)?;
+            .map_err(to_pyerr)?;
         Ok(PyRelativePose { inner: pose })
     }
 
@@ -238,7 +219,7 @@ impl Estimator {
             return Err(e);
         }
         Ok(run
-            .map_err(model_err)?
+            .map_err(to_pyerr)?
             .estimates
             .into_iter()
             .map(|o| match o {
@@ -266,7 +247,7 @@ impl Estimator {
                     .map_err(|source| ModelError::Image { label: input.label(), source })?;
                 self.model.encode(&[&chw])
             })
-            .map_err(model_err)?;
+            .map_err(to_pyerr)?;
         let data = emb.into_iter().next().map(|e| e.0).unwrap_or_default();
         Ok(PyArray1::from_vec(py, data))
     }
@@ -294,7 +275,7 @@ impl Estimator {
                         .collect::<Result<Vec<_>, _>>()?;
                     self.model.encode(&prepared.iter().collect::<Vec<_>>())
                 })
-                .map_err(model_err)?;
+                .map_err(to_pyerr)?;
             embeddings.extend(encoded);
         }
         let d = embeddings.first().map_or(0, |e| e.0.len());
@@ -328,11 +309,11 @@ impl Estimator {
         let mut poses = Vec::with_capacity(pairs.len());
         for (k, chunk) in pairs.chunks(batch).enumerate() {
             py.check_signals()?;
-            let outputs = py.detach(|| self.model.head(chunk)).map_err(model_err)?;
+            let outputs = py.detach(|| self.model.head(chunk)).map_err(to_pyerr)?;
             for (i, p) in outputs.into_iter().enumerate() {
                 poses.push(
                     p.map_err(|source| ModelError::Degenerate { pair: k * batch + i, source })
-                        .map_err(model_err)?,
+                        .map_err(to_pyerr)?,
                 );
             }
         }

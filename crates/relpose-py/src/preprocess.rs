@@ -8,20 +8,10 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use relpose_core::ImageSize;
 use relpose_core::preprocess::{
-    self, CropOffset, IMAGENET_MEAN, IMAGENET_STD, InputPolicy, PreprocessError, ResizeMode,
-    RgbImage,
+    self, CropOffset, IMAGENET_MEAN, IMAGENET_STD, InputPolicy, ResizeMode, RgbImage,
 };
 
-/// Maps a preprocessing error to the matching `relpose.errors` exception.
-pub fn to_py_err(e: PreprocessError) -> PyErr {
-    let message = e.to_string();
-    match &e {
-        PreprocessError::Read { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
-            crate::errors::raise("RelposeFileNotFoundError", message)
-        }
-        _ => crate::errors::raise("ImageError", message),
-    }
-}
+use crate::errors::{Class, RelposeError, to_pyerr};
 
 /// Builds a policy from the Python arguments.
 pub fn policy_from_args(
@@ -50,7 +40,7 @@ pub fn policy_from_args(
         }
     };
     let policy = InputPolicy { size: Some(ImageSize::new(width, height)), resize, mean, std };
-    policy.validate().map_err(to_py_err)?;
+    policy.validate().map_err(to_pyerr)?;
     Ok(policy)
 }
 
@@ -63,10 +53,9 @@ pub fn catch_panic<T>(f: impl FnOnce() -> PyResult<T>) -> PyResult<T> {
             .map(|s| (*s).to_owned())
             .or_else(|| payload.downcast_ref::<String>().cloned())
             .unwrap_or_else(|| "unknown panic".to_owned());
-        Err(crate::errors::raise(
-            "RelposeError",
-            format!("internal error in relpose (a bug, please report it): {what}"),
-        ))
+        Err(RelposeError::new_err(format!(
+            "internal error in relpose (a bug, please report it): {what}"
+        )))
     })
 }
 
@@ -93,27 +82,24 @@ fn image_shape(shape: &[usize]) -> PyResult<(ImageSize, usize)> {
         }
     };
     let too_big = || {
-        crate::errors::raise(
-            "ImageError",
-            format!(
-                "image array of shape {shape:?} is too large: the limit is {} pixels a side",
-                preprocess::MAX_IMAGE_SIDE
-            ),
-        )
+        Class::Image.err(format!(
+            "image array of shape {shape:?} is too large: the limit is {} pixels a side",
+            preprocess::MAX_IMAGE_SIDE
+        ))
     };
     let size = ImageSize::new(
         u32::try_from(w).map_err(|_| too_big())?,
         u32::try_from(h).map_err(|_| too_big())?,
     );
     preprocess::check_image_size(size, &format!("image array of shape {shape:?}"))
-        .map_err(to_py_err)?;
+        .map_err(to_pyerr)?;
     Ok((size, channels))
 }
 
 /// An RGB image from interleaved bytes of shape (H, W) or (H, W, C), C in 1, 3, 4.
 fn rgb_from_bytes(shape: &[usize], bytes: &[u8]) -> PyResult<RgbImage> {
     let (size, channels) = image_shape(shape)?;
-    preprocess::rgb_from_interleaved(size, channels, bytes).map_err(to_py_err)
+    preprocess::rgb_from_interleaved(size, channels, bytes).map_err(to_pyerr)
 }
 
 /// Floats in [0, 1] to bytes; errors name the first value outside the range.
@@ -127,10 +113,9 @@ where
     for v in view.iter() {
         let v: f64 = (*v).into();
         if !(0.0..=1.0).contains(&v) {
-            return Err(crate::errors::raise(
-                "ImageError",
-                format!("float images must hold values in [0, 1], found {v}"),
-            ));
+            return Err(
+                Class::Image.err(format!("float images must hold values in [0, 1], found {v}"))
+            );
         }
         out.push((v * 255.0).round() as u8);
     }
@@ -195,13 +180,10 @@ fn rgb_from_pil(obj: &Bound<'_, PyAny>) -> PyResult<RgbImage> {
             let lo: i64 = array.call_method0("min")?.extract()?;
             let hi: i64 = array.call_method0("max")?.extract()?;
             if lo < 0 || hi > 65535 {
-                return Err(crate::errors::raise(
-                    "ImageError",
-                    format!(
-                        "a PIL image of mode {mode} is read as 16-bit gray, so its values must \
+                return Err(Class::Image.err(format!(
+                    "a PIL image of mode {mode} is read as 16-bit gray, so its values must \
                          lie in [0, 65535]; found [{lo}, {hi}]"
-                    ),
-                ));
+                )));
             }
         }
         let wide = array.call_method1("astype", ("uint16",))?;
@@ -232,7 +214,7 @@ fn rgb_via_png(image: &Bound<'_, PyAny>) -> PyResult<RgbImage> {
     kwargs.set_item("compress_level", 0)?;
     image.call_method("save", (&buffer,), Some(&kwargs))?;
     let bytes: Vec<u8> = buffer.call_method0("getvalue")?.extract()?;
-    py.detach(|| preprocess::decode_rgb(&bytes)).map_err(to_py_err)
+    py.detach(|| preprocess::decode_rgb(&bytes)).map_err(to_pyerr)
 }
 
 /// Prepares an image for a model: resize (`squash`: whole image to width x height;
@@ -266,7 +248,7 @@ fn prepare_image<'py>(
             Some((x, y)) => preprocess::prepare_at(&rgb, &policy, CropOffset { x, y }),
             None => preprocess::prepare(&rgb, &policy),
         });
-        chw_to_numpy(py, prepared.map_err(to_py_err)?)
+        chw_to_numpy(py, prepared.map_err(to_pyerr)?)
     })
 }
 
@@ -291,7 +273,7 @@ fn load_image<'py>(
     path: std::path::PathBuf,
 ) -> PyResult<Bound<'py, PyArray3<u8>>> {
     catch_panic(|| {
-        let rgb = py.detach(move || preprocess::load_rgb(&path)).map_err(to_py_err)?;
+        let rgb = py.detach(move || preprocess::load_rgb(&path)).map_err(to_pyerr)?;
         let shape = (rgb.height() as usize, rgb.width() as usize, 3);
         let array = Array3::from_shape_vec(shape, rgb.into_raw())
             .map_err(|e| PyValueError::new_err(e.to_string()))?;

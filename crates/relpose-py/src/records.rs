@@ -11,24 +11,13 @@ use relpose_core::nalgebra::Matrix3;
 use relpose_core::records::{self, EstimateRecord};
 
 use crate::datasets::json_to_py;
-use crate::errors::raise;
-
-fn records_err(e: records::RecordsError) -> PyErr {
-    match &e {
-        records::RecordsError::Io { source, .. }
-            if source.kind() == std::io::ErrorKind::NotFound =>
-        {
-            raise("RelposeFileNotFoundError", e.to_string())
-        }
-        _ => raise("RecordsError", e.to_string()),
-    }
-}
+use crate::errors::{Class, to_pyerr};
 
 fn to_list<'py, T: serde::Serialize>(py: Python<'py>, items: &[T]) -> PyResult<Bound<'py, PyList>> {
-    let value = serde_json::to_value(items).map_err(|e| raise("RecordsError", e.to_string()))?;
+    let value = serde_json::to_value(items).map_err(|e| Class::Records.err(e.to_string()))?;
     json_to_py(py, &value)?
         .cast_into::<PyList>()
-        .map_err(|_| raise("RecordsError", "records are not a list".into()))
+        .map_err(|_| Class::Records.err("records are not a list"))
 }
 
 /// Reads a pair list (JSON array, or CSV by the ``.csv`` extension) as a list of dicts. With
@@ -41,7 +30,7 @@ fn read_pairs<'py>(
     path: PathBuf,
     images_dir: Option<PathBuf>,
 ) -> PyResult<Bound<'py, PyList>> {
-    let mut pairs = py.detach(|| records::read_pairs(&path)).map_err(records_err)?;
+    let mut pairs = py.detach(|| records::read_pairs(&path)).map_err(to_pyerr)?;
     if let Some(dir) = images_dir {
         for pair in &mut pairs {
             for image in [&mut pair.image_a, &mut pair.image_b].into_iter().flatten() {
@@ -57,7 +46,7 @@ fn read_pairs<'py>(
 /// Reads estimate records (JSON array, or CSV by the ``.csv`` extension) as a list of dicts.
 #[pyfunction]
 fn read_estimates<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyList>> {
-    let estimates = py.detach(|| records::read_estimates(&path)).map_err(records_err)?;
+    let estimates = py.detach(|| records::read_estimates(&path)).map_err(to_pyerr)?;
     to_list(py, &estimates)
 }
 
@@ -67,8 +56,8 @@ fn read_estimates<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, Py
 fn write_estimates(py: Python<'_>, path: PathBuf, records: &Bound<'_, PyAny>) -> PyResult<()> {
     let text: String = py.import("json")?.call_method1("dumps", (records,))?.extract()?;
     let parsed: Vec<EstimateRecord> = serde_json::from_str(&text)
-        .map_err(|e| raise("RecordsError", format!("estimate records: {e}")))?;
-    py.detach(|| records::write_estimates(&path, &parsed)).map_err(records_err)
+        .map_err(|e| Class::Records.err(format!("estimate records: {e}")))?;
+    py.detach(|| records::write_estimates(&path, &parsed)).map_err(to_pyerr)
 }
 
 /// K (3x3) for an image squashed from ``size_from`` to ``size_to`` (each (width, height)):

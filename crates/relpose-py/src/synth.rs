@@ -5,7 +5,6 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 
 use numpy::{PyArray1, PyArrayMethods};
-use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use relpose_core::ImageSize;
@@ -13,22 +12,7 @@ use relpose_core::synth::{
     Family, PairSample, RigChoice, SceneSampler, SynthConfig, SynthError, TextureBank,
 };
 
-/// Maps a synth error to the matching Python exception.
-fn to_py_err(e: SynthError) -> PyErr {
-    match &e {
-        SynthError::TextureDir { path, .. } if !path.exists() => {
-            PyFileNotFoundError::new_err(e.to_string())
-        }
-        SynthError::Texture { .. } | SynthError::TextureDir { .. } => {
-            PyOSError::new_err(e.to_string())
-        }
-        SynthError::Config { .. }
-        | SynthError::UnknownName { .. }
-        | SynthError::Size(_)
-        | SynthError::BatchTooLarge { .. } => PyValueError::new_err(e.to_string()),
-        _ => PyRuntimeError::new_err(e.to_string()),
-    }
-}
+use crate::errors::to_pyerr;
 
 /// The texture bank of the last call, reused while its folder and settings stay the same
 /// (building it decodes every photograph).
@@ -183,8 +167,8 @@ fn synth_pairs<'py>(
         let config = SynthConfig::default()
             .with_seed(seed)
             .with_size(ImageSize::new(width, height))
-            .with_family(family.parse::<Family>().map_err(to_py_err)?)
-            .with_rig(rig.parse::<RigChoice>().map_err(to_py_err)?)
+            .with_family(family.parse::<Family>().map_err(to_pyerr)?)
+            .with_rig(rig.parse::<RigChoice>().map_err(to_pyerr)?)
             .with_textureless_share(textureless_share)
             .with_photo_share(photo_share)
             .with_supersample(supersample)
@@ -195,7 +179,7 @@ fn synth_pairs<'py>(
                 let sampler = sampler_for(config)?;
                 Ok(flatten(sampler.batch(start, count)?))
             })
-            .map_err(to_py_err)?;
+            .map_err(to_pyerr)?;
         let (n, h, w) = (count, height as usize, width as usize);
         let d = PyDict::new(py);
         d.set_item("image_a", PyArray1::from_vec(py, flat.image_a).reshape([n, h, w, 3])?)?;
