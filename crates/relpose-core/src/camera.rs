@@ -27,6 +27,34 @@ impl std::fmt::Display for ImageSize {
     }
 }
 
+/// Why a text is not an image size `WxH`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("image size {text:?} is invalid: {reason}")]
+pub struct ParseSizeError {
+    /// The text given.
+    pub text: String,
+    /// What is wrong with it.
+    pub reason: String,
+}
+
+impl std::str::FromStr for ImageSize {
+    type Err = ParseSizeError;
+
+    /// Parses `WxH` (or `WXH`; spaces around either number are allowed), both sides
+    /// positive: the one reader of sizes for the CLI, the model metadata and the binding.
+    fn from_str(text: &str) -> Result<Self, ParseSizeError> {
+        let bad = |reason: String| ParseSizeError { text: text.to_owned(), reason };
+        let (w, h) =
+            text.split_once(['x', 'X']).ok_or_else(|| bad("expected WxH, like 400x300".into()))?;
+        let width = w.trim().parse::<u32>().map_err(|e| bad(format!("width {w:?}: {e}")))?;
+        let height = h.trim().parse::<u32>().map_err(|e| bad(format!("height {h:?}: {e}")))?;
+        if width == 0 || height == 0 {
+            return Err(bad("sides must be positive".into()));
+        }
+        Ok(Self::new(width, height))
+    }
+}
+
 /// Why a camera could not be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
@@ -214,6 +242,30 @@ mod tests {
     use approx::assert_relative_eq;
     use nalgebra::UnitQuaternion;
     use proptest::prelude::*;
+
+    #[test]
+    fn sizes_parse_and_print_back() {
+        for (text, size) in [
+            ("400x300", ImageSize::new(400, 300)),
+            ("64X48", ImageSize::new(64, 48)),
+            (" 7 x 9 ", ImageSize::new(7, 9)),
+        ] {
+            assert_eq!(text.parse::<ImageSize>(), Ok(size));
+        }
+        assert_eq!(ImageSize::new(227, 113).to_string().parse(), Ok(ImageSize::new(227, 113)));
+        for (text, reason) in [
+            ("400", "expected WxH"),
+            ("0x3", "positive"),
+            ("ax3", "width \"a\""),
+            ("3x-1", "height \"-1\""),
+            ("x", "width"),
+            ("99999999999x1", "width"),
+        ] {
+            let err = text.parse::<ImageSize>().unwrap_err();
+            assert_eq!(err.text, text);
+            assert!(err.to_string().contains(reason), "{err} should say {reason}");
+        }
+    }
 
     fn sample_camera() -> Camera {
         let k = Matrix3::new(800.0, 0.5, 320.0, 0.0, 780.0, 240.0, 0.0, 0.0, 1.0);

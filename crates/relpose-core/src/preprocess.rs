@@ -115,6 +115,12 @@ pub enum PreprocessError {
         /// The key.
         key: &'static str,
     },
+    /// A resize mode name is neither `squash` nor `shorter-crop`.
+    #[error("unknown resize mode {name:?} (expected `squash` or `shorter-crop`)")]
+    UnknownResize {
+        /// The name given.
+        name: String,
+    },
     /// A metadata value could not be parsed.
     #[error("model metadata `{key}` = {value:?} is invalid: {reason}")]
     InvalidValue {
@@ -189,6 +195,54 @@ pub enum ResizeMode {
         /// The shorter side after resizing, in pixels.
         shorter: u32,
     },
+}
+
+impl ResizeMode {
+    /// The mode's kind, without its parameters.
+    pub const fn kind(self) -> ResizeKind {
+        match self {
+            Self::Squash => ResizeKind::Squash,
+            Self::ShorterCrop { .. } => ResizeKind::ShorterCrop,
+        }
+    }
+}
+
+/// The kind of a [`ResizeMode`], by name: `squash` or `shorter-crop`, the values of
+/// `relpose.resize` and of the binding's `resize=`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ResizeKind {
+    /// [`ResizeMode::Squash`].
+    Squash,
+    /// [`ResizeMode::ShorterCrop`].
+    ShorterCrop,
+}
+
+impl ResizeKind {
+    /// The name in model metadata and the binding.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Squash => "squash",
+            Self::ShorterCrop => "shorter-crop",
+        }
+    }
+}
+
+impl std::fmt::Display for ResizeKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for ResizeKind {
+    type Err = PreprocessError;
+
+    /// `squash` or `shorter-crop`: the one reader of resize names.
+    fn from_str(text: &str) -> Result<Self, PreprocessError> {
+        [Self::Squash, Self::ShorterCrop]
+            .into_iter()
+            .find(|k| k.name() == text)
+            .ok_or_else(|| PreprocessError::UnknownResize { name: text.to_owned() })
+    }
 }
 
 /// A model's input policy: size, resize mode and normalisation.
@@ -283,11 +337,19 @@ impl InputPolicy {
         let get = |key: &'static str| metadata.get(key).map(|s| s.trim());
         let size_text =
             get(KEY_INPUT_SIZE).ok_or(PreprocessError::MissingKey { key: KEY_INPUT_SIZE })?;
-        let size = parse_size(size_text)?;
+        let size = match size_text {
+            "dynamic" => None,
+            text => Some(text.parse::<ImageSize>().map_err(|e| {
+                invalid(KEY_INPUT_SIZE, text, &format!("{}; or `dynamic`", e.reason))
+            })?),
+        };
         let resize_text = get(KEY_RESIZE).ok_or(PreprocessError::MissingKey { key: KEY_RESIZE })?;
-        let resize = match resize_text {
-            "squash" => ResizeMode::Squash,
-            "shorter-crop" => {
+        let kind = resize_text
+            .parse::<ResizeKind>()
+            .map_err(|_| invalid(KEY_RESIZE, resize_text, "expected `squash` or `shorter-crop`"))?;
+        let resize = match kind {
+            ResizeKind::Squash => ResizeMode::Squash,
+            ResizeKind::ShorterCrop => {
                 let text = get(KEY_RESIZE_SHORTER)
                     .ok_or(PreprocessError::MissingKey { key: KEY_RESIZE_SHORTER })?;
                 let shorter = text
@@ -295,7 +357,6 @@ impl InputPolicy {
                     .map_err(|e| invalid(KEY_RESIZE_SHORTER, text, &e.to_string()))?;
                 ResizeMode::ShorterCrop { shorter }
             }
-            other => return Err(invalid(KEY_RESIZE, other, "expected `squash` or `shorter-crop`")),
         };
         let mean = match get(KEY_MEAN) {
             Some(text) => parse3(KEY_MEAN, text)?,
@@ -317,13 +378,7 @@ impl InputPolicy {
                 KEY_INPUT_SIZE.to_owned(),
                 self.size.map_or_else(|| "dynamic".to_owned(), |s| s.to_string()),
             ),
-            (
-                KEY_RESIZE.to_owned(),
-                match self.resize {
-                    ResizeMode::Squash => "squash".to_owned(),
-                    ResizeMode::ShorterCrop { .. } => "shorter-crop".to_owned(),
-                },
-            ),
+            (KEY_RESIZE.to_owned(), self.resize.kind().name().to_owned()),
         ];
         if let ResizeMode::ShorterCrop { shorter } = self.resize {
             out.push((KEY_RESIZE_SHORTER.to_owned(), shorter.to_string()));
@@ -374,20 +429,6 @@ fn invalid(key: &'static str, value: &str, reason: &str) -> PreprocessError {
 
 fn join3(v: &[f32; 3]) -> String {
     format!("{},{},{}", v[0], v[1], v[2])
-}
-
-fn parse_size(text: &str) -> Result<Option<ImageSize>, PreprocessError> {
-    if text == "dynamic" {
-        return Ok(None);
-    }
-    let bad = |reason: &str| invalid(KEY_INPUT_SIZE, text, reason);
-    let (w, h) = text.split_once(['x', 'X']).ok_or_else(|| bad("expected `WxH` or `dynamic`"))?;
-    let width = w.trim().parse::<u32>().map_err(|e| bad(&format!("width: {e}")))?;
-    let height = h.trim().parse::<u32>().map_err(|e| bad(&format!("height: {e}")))?;
-    if width == 0 || height == 0 {
-        return Err(bad("sides must be positive"));
-    }
-    Ok(Some(ImageSize::new(width, height)))
 }
 
 fn parse3(key: &'static str, text: &str) -> Result<[f32; 3], PreprocessError> {

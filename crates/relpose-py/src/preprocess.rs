@@ -8,7 +8,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use relpose_core::ImageSize;
 use relpose_core::preprocess::{
-    self, CropOffset, IMAGENET_MEAN, IMAGENET_STD, InputPolicy, ResizeMode, RgbImage,
+    self, CropOffset, IMAGENET_MEAN, IMAGENET_STD, InputPolicy, ResizeKind, ResizeMode, RgbImage,
 };
 
 use crate::errors::{Class, RelposeError, to_pyerr};
@@ -22,21 +22,16 @@ pub fn policy_from_args(
     mean: [f32; 3],
     std: [f32; 3],
 ) -> PyResult<InputPolicy> {
-    let resize = match (resize, shorter) {
-        ("squash", None) => ResizeMode::Squash,
-        ("squash", Some(_)) => {
+    let resize = match (resize.parse::<ResizeKind>().map_err(to_pyerr)?, shorter) {
+        (ResizeKind::Squash, None) => ResizeMode::Squash,
+        (ResizeKind::Squash, Some(_)) => {
             return Err(PyValueError::new_err(
                 "`shorter` is only used with resize=\"shorter-crop\"",
             ));
         }
-        ("shorter-crop", Some(shorter)) => ResizeMode::ShorterCrop { shorter },
-        ("shorter-crop", None) => {
+        (ResizeKind::ShorterCrop, Some(shorter)) => ResizeMode::ShorterCrop { shorter },
+        (ResizeKind::ShorterCrop, None) => {
             return Err(PyValueError::new_err("resize=\"shorter-crop\" needs `shorter`"));
-        }
-        (other, _) => {
-            return Err(PyValueError::new_err(format!(
-                "resize must be \"squash\" or \"shorter-crop\", got {other:?}"
-            )));
         }
     };
     let policy = InputPolicy { size: Some(ImageSize::new(width, height)), resize, mean, std };

@@ -34,7 +34,7 @@ pub struct Args {
     rig: String,
     /// Image size WxH of the written images: at most 65535 a side and 100 megapixels in all
     /// (RELPOSE_MAX_IMAGE_PIXELS overrides the latter).
-    #[arg(long, default_value = "400x300", value_parser = parse_size)]
+    #[arg(long, default_value = "400x300")]
     size: ImageSize,
     /// Seed of the random scene.
     #[arg(long, default_value_t = 0)]
@@ -64,18 +64,6 @@ pub struct Args {
     /// Pairs per family on the contact sheet, 1-32.
     #[arg(long, default_value_t = 4, value_parser = parse_sheet_pairs)]
     sheet_pairs: usize,
-}
-
-fn parse_size(s: &str) -> Result<ImageSize, String> {
-    let (w, h) = s
-        .split_once(['x', 'X'])
-        .ok_or_else(|| format!("size must look like 400x300, got '{s}'"))?;
-    let w: u32 = w.trim().parse().map_err(|_| format!("width '{w}' is not a positive integer"))?;
-    let h: u32 = h.trim().parse().map_err(|_| format!("height '{h}' is not a positive integer"))?;
-    if w == 0 || h == 0 {
-        return Err(format!("size must be positive, got {w}x{h}"));
-    }
-    Ok(ImageSize::new(w, h))
 }
 
 fn parse_sheet_pairs(s: &str) -> Result<usize, String> {
@@ -306,9 +294,18 @@ mod tests {
 
     #[test]
     fn sizes_parse() {
-        assert_eq!(parse_size("400x300"), Ok(ImageSize::new(400, 300)));
-        assert!(parse_size("400").is_err());
-        assert!(parse_size("0x3").is_err());
-        assert!(parse_size("ax3").is_err());
+        #[derive(clap::Parser)]
+        struct Cli {
+            #[command(flatten)]
+            args: Args,
+        }
+        let size = |s: &str| {
+            <Cli as clap::Parser>::try_parse_from(["synth", "--size", s]).map(|c| c.args.size)
+        };
+        assert_eq!(size("400x300").unwrap(), ImageSize::new(400, 300));
+        for bad in ["400", "0x3", "ax3"] {
+            let err = size(bad).err().unwrap().to_string();
+            assert!(err.contains(&format!("image size \"{bad}\" is invalid")), "{err}");
+        }
     }
 }
