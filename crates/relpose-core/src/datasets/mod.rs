@@ -161,30 +161,9 @@ pub fn image_size_of(path: &Path) -> Result<ImageSize, DatasetError> {
 /// The largest text file a dataset reader reads (pair lists, bundle files, camera files).
 pub const MAX_TEXT_BYTES: u64 = 512 << 20;
 
-/// Reads a whole UTF-8 text file of at most `limit` bytes; a larger file (or an endless one,
-/// such as a device) is an `InvalidData` error that says so, read no further than the limit.
-pub fn read_to_string_limited(path: &Path, limit: u64) -> std::io::Result<String> {
-    use std::io::Read as _;
-    let file = std::fs::File::open(path)?;
-    let mut bytes = Vec::new();
-    file.take(limit.saturating_add(1)).read_to_end(&mut bytes)?;
-    if bytes.len() as u64 > limit {
-        return Err(std::io::Error::new(
-            std::io::ErrorKind::InvalidData,
-            format!("the file is larger than the {limit} bytes relpose reads"),
-        ));
-    }
-    String::from_utf8(bytes).map_err(|e| {
-        std::io::Error::new(
-            std::io::ErrorKind::InvalidData,
-            format!("not UTF-8 text (byte {})", e.utf8_error().valid_up_to()),
-        )
-    })
-}
-
 /// Reads a whole text file (at most [`MAX_TEXT_BYTES`]).
 pub(crate) fn read_text(path: &Path) -> Result<String, DatasetError> {
-    read_to_string_limited(path, MAX_TEXT_BYTES).map_err(|e| DatasetError::io(path, e))
+    crate::io::read_text_limited(path, MAX_TEXT_BYTES).map_err(|e| DatasetError::io(path, e))
 }
 
 /// The largest camera file read (one camera: a few hundred bytes).
@@ -192,7 +171,7 @@ pub const MAX_CAMERA_FILE_BYTES: u64 = 1 << 20;
 
 /// Reads a one-camera text file (at most [`MAX_CAMERA_FILE_BYTES`]).
 pub(crate) fn read_camera_text(path: &Path) -> Result<String, DatasetError> {
-    read_to_string_limited(path, MAX_CAMERA_FILE_BYTES).map_err(|e| DatasetError::io(path, e))
+    crate::io::read_text_limited(path, MAX_CAMERA_FILE_BYTES).map_err(|e| DatasetError::io(path, e))
 }
 
 /// Parses a count or index: a non-negative integer token (no sign, no fraction, no exponent).
@@ -344,5 +323,34 @@ pub(crate) mod test_util {
             eprintln!("skipped: {} is absent (set RELPOSE_SHARED_DATA)", p.display());
             None
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn text_files_are_read_bounded_and_errors_name_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let good = dir.path().join("pos_001.txt");
+        std::fs::write(&good, "1 0 0 0\n").unwrap();
+        assert_eq!(read_camera_text(&good).unwrap(), "1 0 0 0\n");
+        let big = dir.path().join("big.txt");
+        std::fs::File::create(&big).unwrap().set_len(MAX_CAMERA_FILE_BYTES + 1).unwrap();
+        let msg = read_camera_text(&big).unwrap_err().to_string();
+        assert!(
+            msg.contains("big.txt") && msg.contains(&MAX_CAMERA_FILE_BYTES.to_string()),
+            "{msg}"
+        );
+        let nul = dir.path().join("nul.txt");
+        std::fs::write(&nul, b"1 2\0 3").unwrap();
+        let msg = read_text(&nul).unwrap_err().to_string();
+        assert!(msg.contains("nul.txt") && msg.contains("NUL"), "{msg}");
+        assert!(matches!(read_text(dir.path()), Err(DatasetError::Io { .. })));
+        let missing = read_text(&dir.path().join("missing.txt")).unwrap_err();
+        assert!(
+            matches!(&missing, DatasetError::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound)
+        );
     }
 }
