@@ -236,6 +236,26 @@ impl Camera {
     }
 }
 
+/// The point closest (least squares) to the optical axes of `cameras`, if well defined (not
+/// when the axes are parallel, as in forward motion). Where no depth range is known, the
+/// frusta are truncated around it (`pairs::depth_ranges`).
+pub fn common_focus<'a>(cameras: impl IntoIterator<Item = &'a Camera>) -> Option<Vector3<f64>> {
+    let mut a = Matrix3::zeros();
+    let mut b = Vector3::zeros();
+    for camera in cameras {
+        let d = camera.optical_axis();
+        let p = Matrix3::identity() - d * d.transpose();
+        a += p;
+        b += p * camera.center();
+    }
+    // Parallel axes (e.g. forward motion) make this singular.
+    let eig = a.symmetric_eigenvalues();
+    if eig.min() < 1e-6 * eig.max().max(1e-300) {
+        return None;
+    }
+    a.lu().solve(&b)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

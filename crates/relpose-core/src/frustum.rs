@@ -6,9 +6,60 @@
 //! is that volume over the smaller frustum's volume.
 
 use nalgebra::{Vector2, Vector3};
+use serde::{Deserialize, Serialize};
 
 use crate::camera::{Camera, ImageSize};
-use crate::datasets::DepthRange;
+
+/// The depth range in which a camera sees the scene (distances along the camera's z axis).
+///
+/// A usable range is finite with `MIN_DEPTH <= near < far <= MAX_DEPTH` and
+/// `far <= MAX_DEPTH_RATIO * near` (see [`DepthRange::check`]); the bounds keep every frustum's
+/// corners and volume finite and its clipping tolerances meaningful, for scenes in any unit
+/// from micrometres to thousands of kilometres.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DepthRange {
+    /// Nearest depth.
+    pub near: f64,
+    /// Farthest depth.
+    pub far: f64,
+}
+
+impl DepthRange {
+    /// The smallest near depth accepted, in dataset units.
+    pub const MIN_DEPTH: f64 = 1e-9;
+    /// The largest far depth accepted, in dataset units.
+    pub const MAX_DEPTH: f64 = 1e12;
+    /// The largest far / near ratio accepted.
+    pub const MAX_DEPTH_RATIO: f64 = 1e9;
+
+    /// Checks that the range is usable: finite, `0 < near < far`, within
+    /// [`MIN_DEPTH`](Self::MIN_DEPTH) .. [`MAX_DEPTH`](Self::MAX_DEPTH) and with
+    /// `far / near <= MAX_DEPTH_RATIO`. The error says which condition failed.
+    pub fn check(&self) -> Result<(), String> {
+        let (near, far) = (self.near, self.far);
+        if !(near.is_finite() && far.is_finite()) {
+            return Err(format!("near {near:?} and far {far:?} must be finite"));
+        }
+        if !(near > 0.0 && far > near) {
+            return Err(format!("need 0 < near < far, got near {near:?} far {far:?}"));
+        }
+        if near < Self::MIN_DEPTH || far > Self::MAX_DEPTH {
+            return Err(format!(
+                "near {near:?} far {far:?} is outside the supported {:e} .. {:e} (dataset units)",
+                Self::MIN_DEPTH,
+                Self::MAX_DEPTH
+            ));
+        }
+        if far > Self::MAX_DEPTH_RATIO * near {
+            return Err(format!(
+                "far / near = {:.3e} exceeds {:e}; give a tighter range",
+                far / near,
+                Self::MAX_DEPTH_RATIO
+            ));
+        }
+        Ok(())
+    }
+}
 
 /// A plane `n . x = d`; points with `n . x <= d` are inside.
 #[derive(Debug, Clone, Copy, PartialEq)]

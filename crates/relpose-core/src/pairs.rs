@@ -7,27 +7,38 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::camera::ImageSize;
-use crate::datasets::{DepthRange, Scene, View};
-use crate::frustum::Frustum;
+use crate::camera::common_focus;
+use crate::datasets::{Scene, View};
+use crate::frustum::{DepthRange, Frustum};
 use crate::pose::{GeometryError, RelativePose};
 
 /// Why pairs could not be generated.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum PairsError {
-    /// A view has no depth range and none could be estimated.
-    #[error(
-        "view {id} has no depth range and the scene's cameras do not look at a common point; \
-         give one with --near and --far"
-    )]
+    /// A view has no depth range and none could be estimated (the caller may give one:
+    /// [`PairOptions::with_depth_range`]).
+    #[error("view {id} has no depth range and the scene's cameras do not look at a common point")]
     NoDepthRange {
         /// The view.
         id: String,
     },
-    /// A depth range is not usable (see [`DepthRange::check`]).
+    /// The depth range given in the options ([`PairOptions::with_depth_range`]) is not usable
+    /// (see [`DepthRange::check`]).
+    #[error("the depth range given for every view is invalid: {reason}")]
+    InvalidGivenDepthRange {
+        /// Near depth.
+        near: f64,
+        /// Far depth.
+        far: f64,
+        /// Which condition failed.
+        reason: String,
+    },
+    /// A view's depth range (the dataset's, or one estimated from the cameras' common focus) is
+    /// not usable (see [`DepthRange::check`]).
     #[error("the depth range of {what} is invalid: {reason}")]
     InvalidDepthRange {
-        /// Whose range: `--near/--far` or a view.
+        /// Whose range: the view, and where its range came from.
         what: String,
         /// Near depth.
         near: f64,
@@ -166,24 +177,6 @@ impl Pair {
     }
 }
 
-/// The point closest (least squares) to all optical axes of the scene, if well defined.
-pub fn common_focus(views: &[View]) -> Option<Vector3<f64>> {
-    let mut a = nalgebra::Matrix3::zeros();
-    let mut b = Vector3::zeros();
-    for v in views {
-        let d = v.camera.optical_axis();
-        let p = nalgebra::Matrix3::identity() - d * d.transpose();
-        a += p;
-        b += p * v.camera.center();
-    }
-    // Parallel axes (e.g. forward motion) make this singular.
-    let eig = a.symmetric_eigenvalues();
-    if eig.min() < 1e-6 * eig.max().max(1e-300) {
-        return None;
-    }
-    a.lu().solve(&b)
-}
-
 /// A depth range for every view: the override, the dataset's, or one estimated from the
 /// common focus of the cameras (half to one and a half times its depth in each camera). Every
 /// range is checked with [`DepthRange::check`].
@@ -197,10 +190,14 @@ pub fn depth_ranges(scene: &Scene, options: &PairOptions) -> Result<Vec<DepthRan
         })
     };
     if let Some(r) = options.depth_range {
-        let r = checked(r, &|| "--near/--far".to_string())?;
+        r.check().map_err(|reason| PairsError::InvalidGivenDepthRange {
+            near: r.near,
+            far: r.far,
+            reason,
+        })?;
         return Ok(vec![r; scene.views.len()]);
     }
-    let focus = common_focus(&scene.views);
+    let focus = common_focus(scene.views.iter().map(|v| &v.camera));
     scene
         .views
         .iter()
@@ -413,7 +410,7 @@ mod tests {
             Err(PairsError::InvalidMinOverlap(1.5))
         );
         let bad = PairOptions::default().with_depth_range(DepthRange { near: 5.0, far: 1.0 });
-        assert!(matches!(generate(&rig, &bad), Err(PairsError::InvalidDepthRange { .. })));
+        assert!(matches!(generate(&rig, &bad), Err(PairsError::InvalidGivenDepthRange { .. })));
         let one = Scene { name: "one".into(), views: rig.views[..1].to_vec() };
         assert_eq!(
             generate(&one, &PairOptions::default()),
@@ -439,8 +436,13 @@ mod tests {
                 .with_min_overlap(0.0)
                 .with_depth_range(DepthRange { near, far });
             let err = generate(&rig, &options).unwrap_err();
-            assert!(matches!(err, PairsError::InvalidDepthRange { .. }), "{near} {far}: {err}");
-            assert!(err.to_string().contains("--near/--far"), "{err}");
+            assert!(
+                matches!(err, PairsError::InvalidGivenDepthRange { .. }),
+                "{near} {far}: {err}"
+            );
+            // The core says what was wrong; the CLI names its flags (`relpose pairs`).
+            let msg = err.to_string();
+            assert!(msg.contains("given for every view") && !msg.contains("--"), "{msg}");
         }
         // The largest accepted range still gives finite overlaps for all pairs.
         let options = PairOptions::default()

@@ -5,11 +5,12 @@ use std::path::PathBuf;
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
-use relpose_core::datasets::{self, DepthRange, Scene, View, dtu};
+use relpose_core::datasets::{self, DatasetError, Scene, View, dtu};
+use relpose_core::frustum::DepthRange;
 use relpose_core::nalgebra::Matrix3;
-use relpose_core::pairs::{self, PairOptions};
+use relpose_core::pairs::{self, PairOptions, PairsError};
 
-use crate::errors::to_pyerr;
+use crate::errors::{to_pyerr, to_pyerr_with_hint};
 
 fn mat3<'py>(py: Python<'py>, m: &Matrix3<f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
     PyArray1::from_vec(py, m.transpose().as_slice().to_vec()).reshape([3, 3])
@@ -138,7 +139,12 @@ impl PyScene {
                 ));
             }
         }
-        let set = py.detach(|| pairs::generate(&self.inner, &options)).map_err(to_pyerr)?;
+        let set = py.detach(|| pairs::generate(&self.inner, &options)).map_err(|e| match e {
+            PairsError::NoDepthRange { .. } => {
+                to_pyerr_with_hint(e, "give one with pairs(near=..., far=...)")
+            }
+            e => to_pyerr(e),
+        })?;
         if let Some(note) = set.no_baseline_note(&self.inner) {
             let warning = py.get_type::<pyo3::exceptions::PyUserWarning>();
             PyErr::warn(py, warning.as_any(), &std::ffi::CString::new(note)?, 1)?;
@@ -183,7 +189,12 @@ fn wrap(
     py: Python<'_>,
     f: impl FnOnce() -> Result<Scene, datasets::DatasetError> + Send,
 ) -> PyResult<PyScene> {
-    py.detach(f).map(|inner| PyScene { inner }).map_err(to_pyerr)
+    py.detach(f).map(|inner| PyScene { inner }).map_err(|e| match e {
+        DatasetError::NoCalibration { .. } => {
+            to_pyerr_with_hint(e, "give it with load_dtu(scan, calib=...)")
+        }
+        e => to_pyerr(e),
+    })
 }
 
 /// Loads a dataset folder (or Middlebury ``*_par.txt``), detecting its layout.

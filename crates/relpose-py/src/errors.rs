@@ -247,7 +247,7 @@ fn dataset_class(e: &DatasetError) -> Class {
         DatasetError::Io { source, .. } if source.kind() == ErrorKind::NotFound => {
             Class::DatasetNotFound
         }
-        DatasetError::Missing { .. } => Class::DatasetNotFound,
+        DatasetError::Missing { .. } | DatasetError::NoCalibration { .. } => Class::DatasetNotFound,
         _ => Class::Dataset,
     }
 }
@@ -292,9 +292,22 @@ fn synth_class(e: &SynthError) -> Class {
 /// Converts a core error (or any of its families) into the matching relpose exception.
 pub fn to_pyerr(e: impl Into<Error>) -> PyErr {
     let e = e.into();
-    match class_of(&e) {
-        Some(class) => class.err(e.to_string()),
-        None => RelposeError::new_err(e.to_string()),
+    let message = e.to_string();
+    raise_as(&e, message)
+}
+
+/// [`to_pyerr`] with a sentence appended that says which argument fixes the error (the core's
+/// messages say what was wrong, not how a caller passes values in).
+pub fn to_pyerr_with_hint(e: impl Into<Error>, hint: &str) -> PyErr {
+    let e = e.into();
+    let message = format!("{e}; {hint}");
+    raise_as(&e, message)
+}
+
+fn raise_as(e: &Error, message: String) -> PyErr {
+    match class_of(e) {
+        Some(class) => class.err(message),
+        None => RelposeError::new_err(message),
     }
 }
 

@@ -2,9 +2,10 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
-use relpose_core::datasets::{self, DepthRange, Scene, dtu};
-use relpose_core::pairs::{self, PairOptions};
+use anyhow::{Context, Result, anyhow, bail};
+use relpose_core::datasets::{self, DatasetError, Scene, dtu};
+use relpose_core::frustum::DepthRange;
+use relpose_core::pairs::{self, PairOptions, PairsError};
 
 /// Output format of pair and estimate lists.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -67,6 +68,7 @@ pub struct Args {
 fn load_scene(args: &Args) -> Result<Scene> {
     let scene = if let Some(dir) = &args.dtu {
         dtu::load_scan(dir, args.calib.as_deref(), args.light)
+            .map_err(|e| calibration_hint(e, "--calib DIR"))
             .with_context(|| format!("reading DTU scan {}", dir.display()))?
     } else if let Some(rig) = &args.rig {
         match rig {
@@ -84,11 +86,31 @@ fn load_scene(args: &Args) -> Result<Scene> {
         datasets::bundler::load(dir)
             .with_context(|| format!("reading Bundler folder {}", dir.display()))?
     } else if let Some(path) = &args.path {
-        datasets::load(path).with_context(|| format!("reading {}", path.display()))?
+        datasets::load(path)
+            .map_err(|e| calibration_hint(e, "--dtu SCAN --calib DIR"))
+            .with_context(|| format!("reading {}", path.display()))?
     } else {
         bail!("no dataset given")
     };
     Ok(scene)
+}
+
+/// A dataset error, saying which flags name the calibration folder when that is what is
+/// missing (the core says only what was wrong).
+fn calibration_hint(e: DatasetError, flags: &str) -> anyhow::Error {
+    match e {
+        DatasetError::NoCalibration { .. } => anyhow!("{e} (give it with {flags})"),
+        e => e.into(),
+    }
+}
+
+/// A pairs error, saying which flags give a depth range where that is the fix.
+fn depth_range_hint(e: PairsError) -> anyhow::Error {
+    match e {
+        PairsError::NoDepthRange { .. } => anyhow!("{e}; give one with --near and --far"),
+        PairsError::InvalidGivenDepthRange { .. } => anyhow::Error::new(e).context("--near/--far"),
+        e => e.into(),
+    }
 }
 
 /// Runs `relpose pairs`.
@@ -115,7 +137,8 @@ pub fn run(args: Args) -> Result<()> {
     if let (Some(near), Some(far)) = (args.near, args.far) {
         options = options.with_depth_range(DepthRange { near, far });
     }
-    let set = pairs::generate(&scene, &options).context("computing pairs")?;
+    let set =
+        pairs::generate(&scene, &options).map_err(depth_range_hint).context("computing pairs")?;
     if let Some(note) = set.no_baseline_note(&scene) {
         eprintln!("note: {note}");
     }

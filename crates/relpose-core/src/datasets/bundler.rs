@@ -11,10 +11,9 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::{
-    DatasetError, DepthRange, Scene, View, as_count, image_size_of, parse_numbers, read_text,
-};
+use super::{DatasetError, Scene, View, as_count, image_size_of, parse_numbers, read_text};
 use crate::camera::Camera;
+use crate::frustum::DepthRange;
 use crate::pose::Pose;
 
 /// Margin applied to the 2nd-98th percentile depths of a camera's points.

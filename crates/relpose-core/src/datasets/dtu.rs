@@ -9,10 +9,11 @@ use std::path::{Path, PathBuf};
 use nalgebra::Matrix3x4;
 
 use super::{
-    DatasetError, DepthRange, Scene, View, fit_to_image, image_size_of, numbered_lines,
-    parse_numbers, read_text,
+    DatasetError, Scene, View, fit_to_image, image_size_of, numbered_lines, parse_numbers,
+    read_text,
 };
 use crate::camera::{Camera, ImageSize};
+use crate::frustum::DepthRange;
 
 /// The image size the DTU calibration is made for.
 pub const CALIBRATION_SIZE: ImageSize = ImageSize::new(1600, 1200);
@@ -231,12 +232,7 @@ pub fn load_scan(
     let calib =
         calibration_dir.map_or_else(|| default_calibration_dir(scan_dir), Path::to_path_buf);
     if !calib.is_dir() {
-        return Err(DatasetError::Missing {
-            message: format!(
-                "no DTU calibration folder at {} (give it with --calib DIR)",
-                calib.display()
-            ),
-        });
+        return Err(DatasetError::NoCalibration { path: calib });
     }
     let calibrated = calibration_size(&calib)?;
     let mut views = Vec::new();
@@ -323,12 +319,11 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(msg.contains("no DTU images"), "{msg}");
-        assert!(
-            load_scan(dir.path(), None, Some(Light::Max))
-                .unwrap_err()
-                .to_string()
-                .contains("--calib")
-        );
+        // The core says what is missing; the CLI and the binding say how to give it.
+        let err = load_scan(dir.path(), None, Some(Light::Max)).unwrap_err();
+        assert!(matches!(err, DatasetError::NoCalibration { .. }), "{err}");
+        let msg = err.to_string();
+        assert!(msg.contains("no DTU calibration folder at") && !msg.contains("--"), "{msg}");
     }
 
     #[test]

@@ -9,10 +9,9 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3, Matrix4};
 
-use super::{
-    DatasetError, DepthRange, Scene, View, image_size_of, numbered_lines, parse_numbers, read_text,
-};
+use super::{DatasetError, Scene, View, image_size_of, numbered_lines, parse_numbers, read_text};
 use crate::camera::Camera;
+use crate::frustum::DepthRange;
 use crate::pose::Pose;
 
 /// Planes assumed when a camera file gives only `min interval`.

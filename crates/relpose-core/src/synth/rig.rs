@@ -50,7 +50,7 @@ pub struct DtuRig {
 fn build_dtu_rig() -> Result<DtuRig, SynthError> {
     let scene = crate::datasets::dtu::bundled_rig(64)
         .map_err(|e| SynthError::Rig { message: e.to_string() })?;
-    let target = crate::pairs::common_focus(&scene.views)
+    let target = crate::camera::common_focus(scene.views.iter().map(|v| &v.camera))
         .ok_or(SynthError::Rig { message: "DTU optical axes are parallel".into() })?;
     let cameras: Vec<Camera> = scene.views.into_iter().map(|v| v.camera).collect();
     let mut down = Vector3::zeros();
