@@ -203,3 +203,11 @@ def test_a_runtime_other_than_the_loaded_one_is_an_error(tmp_path: Path) -> None
     other.write_bytes(b"")
     with pytest.raises(errors.ModelError, match="already loaded"):
         _relpose.Estimator(TINY, runtime=other)
+
+
+def test_threads_are_bounded_like_the_cli() -> None:
+    for bad in (0, -1, 257, 10**12):
+        with pytest.raises(ValueError, match=f"1 to 256, got {bad}$"):
+            _relpose.Estimator(TINY, threads=bad)
+    est = _relpose.Estimator(TINY, threads=256)
+    assert est.info["arch"]

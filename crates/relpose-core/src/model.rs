@@ -219,6 +219,24 @@ pub enum ModelError {
         #[source]
         source: GeometryError,
     },
+    /// A thread count is outside 1 to [`MAX_THREADS`].
+    #[error("threads must be a whole number from 1 to {MAX_THREADS}, got {threads}")]
+    Threads {
+        /// The count given.
+        threads: i64,
+    },
+}
+
+/// The most ONNX Runtime threads a model may be given (`--threads`, `Estimator(threads=)`).
+pub const MAX_THREADS: usize = 256;
+
+/// `threads` as a thread count for [`ModelOptions::with_threads`], if it is one from 1 to
+/// [`MAX_THREADS`]: the one check of the CLI's `--threads` and the binding's `threads=`.
+pub fn check_threads(threads: i64) -> Result<usize, ModelError> {
+    usize::try_from(threads)
+        .ok()
+        .filter(|t| (1..=MAX_THREADS).contains(t))
+        .ok_or(ModelError::Threads { threads })
 }
 
 fn describe_tried(tried: &[PathBuf], last: Option<&str>) -> String {

@@ -13,7 +13,7 @@ use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use relpose_core::model::{
-    Embedding, ImageSource, Model, ModelError, ModelOptions, PairOutcome, Progress,
+    Embedding, ImageSource, Model, ModelError, ModelOptions, PairOutcome, Progress, check_threads,
 };
 use relpose_core::preprocess::{self, PreprocessError, RgbImage};
 
@@ -95,12 +95,13 @@ impl Estimator {
     fn new(
         py: Python<'_>,
         model: Option<PathBuf>,
-        threads: Option<usize>,
+        threads: Option<i64>,
         batch_size: usize,
         runtime: Option<PathBuf>,
     ) -> PyResult<Self> {
         let mut options = ModelOptions::default().with_batch_size(batch_size);
         if let Some(t) = threads {
+            let t = check_threads(t).map_err(|e| PyValueError::new_err(e.to_string()))?;
             options = options.with_threads(t);
         }
         if let Some(r) = runtime {

@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use relpose_core::model::{Model, ModelOptions, Progress};
+use relpose_core::model::{MAX_THREADS, Model, ModelOptions, Progress, check_threads};
 
 /// Model selection and runtime options.
 #[derive(clap::Args, Debug)]
@@ -22,14 +22,12 @@ pub struct ModelArgs {
     pub batch: usize,
 }
 
-/// The most threads `--threads` accepts.
-pub const MAX_THREADS: usize = 256;
-
 fn parse_threads(s: &str) -> Result<usize, String> {
-    match s.trim().parse::<usize>() {
-        Ok(n) if (1..=MAX_THREADS).contains(&n) => Ok(n),
-        _ => Err(format!("must be a whole number from 1 to {MAX_THREADS}, got '{s}'")),
-    }
+    s.trim()
+        .parse::<i64>()
+        .ok()
+        .and_then(|n| check_threads(n).ok())
+        .ok_or_else(|| format!("must be a whole number from 1 to {MAX_THREADS}, got '{s}'"))
 }
 
 impl ModelArgs {
