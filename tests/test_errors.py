@@ -94,3 +94,11 @@ def test_classes_are_the_compiled_modules_and_pickle():
         assert type(copy) is cls and str(copy) == "a message"
     assert issubclass(errors.DatasetNotFoundError, errors.DatasetError)
     assert relpose.RelposeError is errors.RelposeError
+
+
+def test_a_missing_dtu_calibration_names_the_argument_that_gives_it(tmp_path: Path):
+    scan = tmp_path / "Rectified" / "scan1"
+    scan.mkdir(parents=True)
+    with pytest.raises(errors.DatasetNotFoundError, match=r"calib=") as e:
+        datasets.load_dtu(scan)
+    assert "--calib" not in str(e.value)

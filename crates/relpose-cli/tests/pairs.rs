@@ -227,3 +227,16 @@ fn huge_image_counts_are_errors_not_aborts() {
     assert!(!ok && err.contains("announces 1000000000000000 images but 1 lines follow"), "{err}");
     assert!(!err.contains("panicked") && !err.contains("memory allocation"), "{err}");
 }
+
+#[test]
+fn a_missing_dtu_calibration_names_the_flag_that_gives_it() {
+    // The core says what is missing; the CLI adds how to give it.
+    let dir = tempfile::tempdir().unwrap();
+    let scan = dir.path().join("Rectified").join("scan1");
+    std::fs::create_dir_all(&scan).unwrap();
+    let (ok, out, err) = relpose(&["pairs", "--dtu", scan.to_str().unwrap()]);
+    assert!(!ok && out.is_empty(), "{out}");
+    assert!(err.contains("no DTU calibration folder at"), "{err}");
+    assert!(err.contains("(give it with --calib DIR)"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+}
