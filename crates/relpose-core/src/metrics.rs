@@ -1,5 +1,6 @@
 //! Pose-error metrics (ROE, RTE) and their summaries, as in Melekhov et al. 2017.
 
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 /// The error a failed estimate counts as, in degrees (the worst possible angle).
@@ -61,17 +62,16 @@ fn unit<const N: usize>(what: &'static str, v: [f64; N]) -> Result<[f64; N], Met
 /// quaternion of length at least [`crate::pose::MIN_NORM`] works); the sign of either is
 /// irrelevant. A zero or non-finite input is an error, never a score.
 pub fn rotation_error_deg(q_est: [f64; 4], q_gt: [f64; 4]) -> Result<f64, MetricsError> {
-    let a = unit("estimated quaternion", q_est)?;
-    let b = unit("ground-truth quaternion", q_gt)?;
-    // conj(a) * b
-    let (aw, ax, ay, az) = (a[0], -a[1], -a[2], -a[3]);
-    let (bw, bx, by, bz) = (b[0], b[1], b[2], b[3]);
-    let w = aw * bw - ax * bx - ay * by - az * bz;
-    let x = aw * bx + ax * bw + ay * bz - az * by;
-    let y = aw * by - ax * bz + ay * bw + az * bx;
-    let z = aw * bz + ax * by - ay * bx + az * bw;
-    let imag = norm(&[x, y, z]);
-    Ok((2.0 * imag.atan2(w.abs())).to_degrees())
+    let [aw, ax, ay, az] = unit("estimated quaternion", q_est)?;
+    let [bw, bx, by, bz] = unit("ground-truth quaternion", q_gt)?;
+    // Already unit length: no second normalisation.
+    let a = UnitQuaternion::new_unchecked(Quaternion::new(aw, ax, ay, az));
+    let b = UnitQuaternion::new_unchecked(Quaternion::new(bw, bx, by, bz));
+    // The rotation between them; not `UnitQuaternion::angle`, whose `acos` loses accuracy
+    // near 0 and 180 degrees.
+    let d = a.inverse() * b;
+    let imag = norm(d.imag().as_slice());
+    Ok((2.0 * imag.atan2(d.w.abs())).to_degrees())
 }
 
 /// RTE: the angle between two translation directions, in degrees (`acos(<t_est, t_gt>)`).
@@ -79,11 +79,9 @@ pub fn rotation_error_deg(q_est: [f64; 4], q_gt: [f64; 4]) -> Result<f64, Metric
 /// Inputs are normalised first as in [`rotation_error_deg`]; computed as
 /// `atan2(|a x b|, a . b)` for accuracy at 0 and 180.
 pub fn translation_angle_error_deg(t_est: [f64; 3], t_gt: [f64; 3]) -> Result<f64, MetricsError> {
-    let a = unit("estimated translation", t_est)?;
-    let b = unit("ground-truth translation", t_gt)?;
-    let cross = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
-    let dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-    Ok(norm(&cross).atan2(dot).to_degrees())
+    let a = Vector3::from(unit("estimated translation", t_est)?);
+    let b = Vector3::from(unit("ground-truth translation", t_gt)?);
+    Ok(norm(a.cross(&b).as_slice()).atan2(a.dot(&b)).to_degrees())
 }
 
 /// The share of errors at or under a threshold.
