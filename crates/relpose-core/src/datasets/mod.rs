@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::camera::{Camera, CameraError, ImageSize};
+use crate::frustum::DepthRange;
 
 /// Why a dataset could not be read. Every variant names the file (and line where there is one).
 #[derive(Debug, thiserror::Error)]
@@ -56,6 +57,12 @@ pub enum DatasetError {
         /// Why.
         message: String,
     },
+    /// A DTU scan's calibration folder does not exist (the caller may name another).
+    #[error("no DTU calibration folder at {path}")]
+    NoCalibration {
+        /// The folder looked for.
+        path: PathBuf,
+    },
     /// Something a layout needs is not there.
     #[error("{message}")]
     Missing {
@@ -73,57 +80,6 @@ impl DatasetError {
     }
     pub(crate) fn camera(path: &Path, line: usize, source: impl Into<CameraError>) -> Self {
         Self::Camera { path: path.to_path_buf(), line, source: source.into() }
-    }
-}
-
-/// The depth range in which a camera sees the scene (distances along the camera's z axis).
-///
-/// A usable range is finite with `MIN_DEPTH <= near < far <= MAX_DEPTH` and
-/// `far <= MAX_DEPTH_RATIO * near` (see [`DepthRange::check`]); the bounds keep every frustum's
-/// corners and volume finite and its clipping tolerances meaningful, for scenes in any unit
-/// from micrometres to thousands of kilometres.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct DepthRange {
-    /// Nearest depth.
-    pub near: f64,
-    /// Farthest depth.
-    pub far: f64,
-}
-
-impl DepthRange {
-    /// The smallest near depth accepted, in dataset units.
-    pub const MIN_DEPTH: f64 = 1e-9;
-    /// The largest far depth accepted, in dataset units.
-    pub const MAX_DEPTH: f64 = 1e12;
-    /// The largest far / near ratio accepted.
-    pub const MAX_DEPTH_RATIO: f64 = 1e9;
-
-    /// Checks that the range is usable: finite, `0 < near < far`, within
-    /// [`MIN_DEPTH`](Self::MIN_DEPTH) .. [`MAX_DEPTH`](Self::MAX_DEPTH) and with
-    /// `far / near <= MAX_DEPTH_RATIO`. The error says which condition failed.
-    pub fn check(&self) -> Result<(), String> {
-        let (near, far) = (self.near, self.far);
-        if !(near.is_finite() && far.is_finite()) {
-            return Err(format!("near {near:?} and far {far:?} must be finite"));
-        }
-        if !(near > 0.0 && far > near) {
-            return Err(format!("need 0 < near < far, got near {near:?} far {far:?}"));
-        }
-        if near < Self::MIN_DEPTH || far > Self::MAX_DEPTH {
-            return Err(format!(
-                "near {near:?} far {far:?} is outside the supported {:e} .. {:e} (dataset units)",
-                Self::MIN_DEPTH,
-                Self::MAX_DEPTH
-            ));
-        }
-        if far > Self::MAX_DEPTH_RATIO * near {
-            return Err(format!(
-                "far / near = {:.3e} exceeds {:e}; give a tighter range",
-                far / near,
-                Self::MAX_DEPTH_RATIO
-            ));
-        }
-        Ok(())
     }
 }
 
@@ -161,30 +117,9 @@ pub fn image_size_of(path: &Path) -> Result<ImageSize, DatasetError> {
 /// The largest text file a dataset reader reads (pair lists, bundle files, camera files).
 pub const MAX_TEXT_BYTES: u64 = 512 << 20;
 
-/// Reads a whole UTF-8 text file of at most `limit` bytes; a larger file (or an endless one,
-/// such as a device) is an `InvalidData` error that says so, read no further than the limit.
-pub fn read_to_string_limited(path: &Path, limit: u64) -> std::io::Result<String> {
-    use std::io::Read as _;
-    let file = std::fs::File::open(path)?;
-    let mut bytes = Vec::new();
-    file.take(limit.saturating_add(1)).read_to_end(&mut bytes)?;
-    if bytes.len() as u64 > limit {
-        return Err(std::io::Error::new(
-            std::io::ErrorKind::InvalidData,
-            format!("the file is larger than the {limit} bytes relpose reads"),
-        ));
-    }
-    String::from_utf8(bytes).map_err(|e| {
-        std::io::Error::new(
-            std::io::ErrorKind::InvalidData,
-            format!("not UTF-8 text (byte {})", e.utf8_error().valid_up_to()),
-        )
-    })
-}
-
 /// Reads a whole text file (at most [`MAX_TEXT_BYTES`]).
 pub(crate) fn read_text(path: &Path) -> Result<String, DatasetError> {
-    read_to_string_limited(path, MAX_TEXT_BYTES).map_err(|e| DatasetError::io(path, e))
+    crate::io::read_text_limited(path, MAX_TEXT_BYTES).map_err(|e| DatasetError::io(path, e))
 }
 
 /// The largest camera file read (one camera: a few hundred bytes).
@@ -192,7 +127,7 @@ pub const MAX_CAMERA_FILE_BYTES: u64 = 1 << 20;
 
 /// Reads a one-camera text file (at most [`MAX_CAMERA_FILE_BYTES`]).
 pub(crate) fn read_camera_text(path: &Path) -> Result<String, DatasetError> {
-    read_to_string_limited(path, MAX_CAMERA_FILE_BYTES).map_err(|e| DatasetError::io(path, e))
+    crate::io::read_text_limited(path, MAX_CAMERA_FILE_BYTES).map_err(|e| DatasetError::io(path, e))
 }
 
 /// Parses a count or index: a non-negative integer token (no sign, no fraction, no exponent).
@@ -344,5 +279,34 @@ pub(crate) mod test_util {
             eprintln!("skipped: {} is absent (set RELPOSE_SHARED_DATA)", p.display());
             None
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn text_files_are_read_bounded_and_errors_name_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let good = dir.path().join("pos_001.txt");
+        std::fs::write(&good, "1 0 0 0\n").unwrap();
+        assert_eq!(read_camera_text(&good).unwrap(), "1 0 0 0\n");
+        let big = dir.path().join("big.txt");
+        std::fs::File::create(&big).unwrap().set_len(MAX_CAMERA_FILE_BYTES + 1).unwrap();
+        let msg = read_camera_text(&big).unwrap_err().to_string();
+        assert!(
+            msg.contains("big.txt") && msg.contains(&MAX_CAMERA_FILE_BYTES.to_string()),
+            "{msg}"
+        );
+        let nul = dir.path().join("nul.txt");
+        std::fs::write(&nul, b"1 2\0 3").unwrap();
+        let msg = read_text(&nul).unwrap_err().to_string();
+        assert!(msg.contains("nul.txt") && msg.contains("NUL"), "{msg}");
+        assert!(matches!(read_text(dir.path()), Err(DatasetError::Io { .. })));
+        let missing = read_text(&dir.path().join("missing.txt")).unwrap_err();
+        assert!(
+            matches!(&missing, DatasetError::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound)
+        );
     }
 }
