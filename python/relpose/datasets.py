@@ -2,8 +2,11 @@
 
 Every reader returns a :class:`Scene` of :class:`View` objects whose cameras follow the
 project convention (world -> camera ``x_cam = R x_world + t``, OpenCV axes). :func:`load`
-detects the layout: MVSNet, Bundler/1DSfM, Strecha (``images/`` + ``gt_dense_cameras/``),
-Middlebury ``*_par.txt`` and DTU. Pairs come from ``scene.pairs(min_overlap=...)`` as dicts in
+detects the layout: COLMAP sparse models (``cameras``/``images``/``points3D`` as ``.txt`` or
+``.bin``, also a project's ``sparse/0``), MVSNet, Bundler/1DSfM, Strecha (``images/`` +
+``gt_dense_cameras/``), Middlebury ``*_par.txt`` and DTU. A view whose camera has lens distortion
+(COLMAP's radial, OpenCV, fisheye, ... models) says so in ``View.distortion``; its ``K`` is the
+pinhole part. Pairs come from ``scene.pairs(min_overlap=...)`` as dicts in
 the pair-list format of docs/FORMATS.md; pairs whose two views share their camera centre have no
 translation direction and are left out with a ``UserWarning`` that counts them.
 """
@@ -17,6 +20,7 @@ from relpose._relpose import (
     View,
     load,
     load_bundler,
+    load_colmap,
     load_dtu,
     load_dtu_rig,
     load_middlebury,
@@ -30,6 +34,7 @@ __all__ = [
     "held_out_view",
     "load",
     "load_bundler",
+    "load_colmap",
     "load_dtu",
     "load_dtu_rig",
     "load_middlebury",

@@ -1,7 +1,8 @@
 //! Fuzzing of every parser and of image decoding + preprocessing, on stable Rust.
 //!
 //! Targets: DTU `pos_XXX.txt`, Middlebury `*_par.txt`, MVSNet `*_cam.txt` and `pair.txt`,
-//! Bundler `bundle.out` and `list.txt`, Strecha `*.camera`, pair lists and estimate records in
+//! Bundler `bundle.out` and `list.txt`, Strecha `*.camera`, COLMAP `cameras`/`images`/`points3D`
+//! (`.txt` and `.bin`), pair lists and estimate records in
 //! JSON and CSV, and image decoding + preprocessing.
 //!
 //! Each target mutates the real seed files in `fuzz/corpus/<target>/` (bit flips, byte edits,
@@ -20,7 +21,7 @@ use std::time::{Duration, Instant};
 
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestError, TestRng, TestRunner};
-use relpose_core::datasets::{self, dtu, mvsnet, strecha};
+use relpose_core::datasets::{self, colmap, dtu, mvsnet, strecha};
 use relpose_core::pairs::{self, PairOptions};
 use relpose_core::preprocess::{self, InputPolicy};
 use relpose_core::records;
@@ -358,4 +359,58 @@ fn fuzz_image_decode_and_prepare() {
             }
         }
     });
+}
+
+/// Mutates one file of a real COLMAP model (text or binary), the others kept, and reads the
+/// model (and its co-visibility pairs).
+fn fuzz_colmap(target: &str, form: &str, file: &str) {
+    let model = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/fixtures/data/colmap_strecha/sparse")
+        .join(form);
+    let dir = tempfile::tempdir().unwrap();
+    let ext = if form == "1" { "bin" } else { "txt" };
+    for name in ["cameras", "images", "points3D"] {
+        let name = format!("{name}.{ext}");
+        std::fs::copy(model.join(&name), dir.path().join(&name)).unwrap();
+    }
+    let path = dir.path().join(file);
+    fuzz(target, |bytes| {
+        std::fs::write(&path, bytes).unwrap();
+        if let Ok(rec) = colmap::read(dir.path()) {
+            let _ = pairs::generate(&rec.scene, &PairOptions::default());
+            if let Some(cov) = &rec.covisibility {
+                let _ = cov.pairs(&rec.scene, 0.0);
+            }
+        }
+    });
+}
+
+#[test]
+fn fuzz_colmap_cameras_txt() {
+    fuzz_colmap("colmap_cameras_txt", "0", "cameras.txt");
+}
+
+#[test]
+fn fuzz_colmap_images_txt() {
+    fuzz_colmap("colmap_images_txt", "0", "images.txt");
+}
+
+#[test]
+fn fuzz_colmap_points3d_txt() {
+    fuzz_colmap("colmap_points3d_txt", "0", "points3D.txt");
+}
+
+#[test]
+fn fuzz_colmap_cameras_bin() {
+    fuzz_colmap("colmap_cameras_bin", "1", "cameras.bin");
+}
+
+#[test]
+fn fuzz_colmap_images_bin() {
+    fuzz_colmap("colmap_images_bin", "1", "images.bin");
+}
+
+#[test]
+fn fuzz_colmap_points3d_bin() {
+    fuzz_colmap("colmap_points3d_bin", "1", "points3D.bin");
 }

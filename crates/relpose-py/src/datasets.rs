@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
+use relpose_core::datasets::colmap::{self, Covisibility};
 use relpose_core::datasets::{self, DatasetError, Scene, View, dtu};
 use relpose_core::frustum::DepthRange;
 use relpose_core::nalgebra::Matrix3;
@@ -71,6 +72,18 @@ impl PyView {
     fn depth_range(&self) -> Option<(f64, f64)> {
         self.inner.depth_range.map(|r| (r.near, r.far))
     }
+    /// The lens distortion the dataset gives (relpose does not model it; ``K`` is then the
+    /// pinhole part) as ``{"model": str, "names": [str], "coefficients": [float]}``, or None
+    /// for an undistorted pinhole camera.
+    #[getter]
+    fn distortion<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let Some(d) = &self.inner.distortion else { return Ok(None) };
+        let out = PyDict::new(py);
+        out.set_item("model", &d.model)?;
+        out.set_item("names", &d.names)?;
+        out.set_item("coefficients", &d.coefficients)?;
+        Ok(Some(out))
+    }
     fn __repr__(&self) -> String {
         format!(
             "View(id={:?}, {}x{}, image={:?})",
@@ -86,6 +99,8 @@ impl PyView {
 #[pyclass(name = "Scene", module = "relpose.datasets", frozen)]
 pub struct PyScene {
     pub inner: Scene,
+    /// The co-visibility of the views (COLMAP models with points3D).
+    covisibility: Option<Covisibility>,
 }
 
 #[pymethods]
@@ -99,6 +114,11 @@ impl PyScene {
     #[getter]
     fn views(&self) -> Vec<PyView> {
         self.inner.views.iter().map(|v| PyView { inner: v.clone() }).collect()
+    }
+    /// Whether ``pairs(covisibility=True)`` is available (a COLMAP model with points3D).
+    #[getter]
+    fn has_covisibility(&self) -> bool {
+        self.covisibility.is_some()
     }
     fn __len__(&self) -> usize {
         self.inner.views.len()
@@ -120,14 +140,17 @@ impl PyScene {
     /// The pairs whose truncated frusta overlap by at least ``min_overlap``, as a list of
     /// dicts in the "Pair list" format of docs/FORMATS.md. ``near``/``far`` override the
     /// dataset's depth range. Pairs whose views share their camera centre (no translation
-    /// direction) are left out with a ``UserWarning`` that counts them.
-    #[pyo3(signature = (min_overlap = pairs::DEFAULT_MIN_OVERLAP, near = None, far = None))]
+    /// direction) are left out with a ``UserWarning`` that counts them. ``covisibility=True``
+    /// (COLMAP models with points3D) takes the overlap from the points' tracks instead: points
+    /// both views see over the smaller view's point count.
+    #[pyo3(signature = (min_overlap = pairs::DEFAULT_MIN_OVERLAP, near = None, far = None, covisibility = false))]
     fn pairs<'py>(
         &self,
         py: Python<'py>,
         min_overlap: f64,
         near: Option<f64>,
         far: Option<f64>,
+        covisibility: bool,
     ) -> PyResult<Bound<'py, PyList>> {
         let mut options = PairOptions::default().with_min_overlap(min_overlap);
         match (near, far) {
@@ -139,7 +162,25 @@ impl PyScene {
                 ));
             }
         }
-        let set = py.detach(|| pairs::generate(&self.inner, &options)).map_err(|e| match e {
+        let cov = match (covisibility, &self.covisibility) {
+            (false, _) => None,
+            (true, Some(c)) => Some(c),
+            (true, None) => {
+                return Err(pyo3::exceptions::PyValueError::new_err(
+                    "covisibility=True needs a COLMAP model with a points3D file",
+                ));
+            }
+        };
+        if cov.is_some() && (near.is_some() || far.is_some()) {
+            return Err(pyo3::exceptions::PyValueError::new_err(
+                "near and far set frustum depths; co-visibility pairs use none",
+            ));
+        }
+        let generate = || match cov {
+            Some(c) => c.pairs(&self.inner, min_overlap),
+            None => pairs::generate(&self.inner, &options),
+        };
+        let set = py.detach(generate).map_err(|e| match e {
             PairsError::NoDepthRange { .. } => {
                 to_pyerr_with_hint(e, "give one with pairs(near=..., far=...)")
             }
@@ -189,7 +230,7 @@ fn wrap(
     py: Python<'_>,
     f: impl FnOnce() -> Result<Scene, datasets::DatasetError> + Send,
 ) -> PyResult<PyScene> {
-    py.detach(f).map(|inner| PyScene { inner }).map_err(|e| match e {
+    py.detach(f).map(|inner| PyScene { inner, covisibility: None }).map_err(|e| match e {
         DatasetError::NoCalibration { .. } => {
             to_pyerr_with_hint(e, "give it with load_dtu(scan, calib=...)")
         }
@@ -200,7 +241,19 @@ fn wrap(
 /// Loads a dataset folder (or Middlebury ``*_par.txt``), detecting its layout.
 #[pyfunction]
 fn load(py: Python<'_>, path: PathBuf) -> PyResult<PyScene> {
-    wrap(py, || datasets::load(&path))
+    match py.detach(|| colmap::read_if_model(&path)).map_err(to_pyerr)? {
+        Some(rec) => Ok(PyScene { inner: rec.scene, covisibility: rec.covisibility }),
+        None => wrap(py, || datasets::load(&path)),
+    }
+}
+
+/// Loads a COLMAP sparse model (``cameras``, ``images``, ``points3D`` as ``.txt`` or ``.bin``;
+/// a project folder with ``sparse/0`` too). Views with lens distortion say so in
+/// ``View.distortion``; ``Scene.pairs(covisibility=True)`` uses the points' tracks.
+#[pyfunction]
+fn load_colmap(py: Python<'_>, path: PathBuf) -> PyResult<PyScene> {
+    let rec = py.detach(|| colmap::read(&path)).map_err(to_pyerr)?;
+    Ok(PyScene { inner: rec.scene, covisibility: rec.covisibility })
 }
 
 /// Loads a DTU scan folder (``Rectified/scanN``); ``calib`` defaults to two levels up;
@@ -257,6 +310,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(load_mvsnet, m)?)?;
     m.add_function(wrap_pyfunction!(load_middlebury, m)?)?;
     m.add_function(wrap_pyfunction!(load_bundler, m)?)?;
+    m.add_function(wrap_pyfunction!(load_colmap, m)?)?;
     m.add("DEFAULT_MIN_OVERLAP", pairs::DEFAULT_MIN_OVERLAP)?;
     Ok(())
 }

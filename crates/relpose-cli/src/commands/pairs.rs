@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, anyhow, bail};
+use relpose_core::datasets::colmap::{self, Covisibility};
 use relpose_core::datasets::{self, DatasetError, Scene, dtu};
 use relpose_core::frustum::DepthRange;
 use relpose_core::pairs::{self, PairOptions, PairsError};
@@ -18,7 +19,7 @@ pub enum Format {
 
 /// Arguments of `relpose pairs`.
 #[derive(clap::Args)]
-#[command(group(clap::ArgGroup::new("dataset").required(true).args(["path", "dtu", "rig", "mvsnet", "middlebury", "bundler"])))]
+#[command(group(clap::ArgGroup::new("dataset").required(true).args(["path", "dtu", "rig", "mvsnet", "middlebury", "bundler", "colmap"])))]
 pub struct Args {
     /// A dataset folder (or Middlebury *_par.txt) whose layout is detected.
     path: Option<PathBuf>,
@@ -47,6 +48,14 @@ pub struct Args {
     /// A Bundler v0.3 / 1DSfM folder (list.txt + gt_bundle.out or bundle.out).
     #[arg(long, value_name = "DIR")]
     bundler: Option<PathBuf>,
+    /// A COLMAP sparse model folder (cameras, images, points3D as .txt or .bin), or a project
+    /// folder with sparse/0.
+    #[arg(long, value_name = "DIR")]
+    colmap: Option<PathBuf>,
+    /// Overlap from the co-visibility of a COLMAP model's points3D tracks (points both views see
+    /// over the smaller view's point count) instead of frustum overlap.
+    #[arg(long)]
+    covisibility: bool,
     /// Keep pairs whose frustum overlap (intersection over the smaller frustum) is at least this.
     #[arg(long, default_value_t = pairs::DEFAULT_MIN_OVERLAP)]
     min_overlap: f64,
@@ -65,7 +74,27 @@ pub struct Args {
     out: Option<PathBuf>,
 }
 
-fn load_scene(args: &Args) -> Result<Scene> {
+/// Reads a COLMAP model, saying on stderr which views have distortion and which images are
+/// missing; returns the scene and the co-visibility of its views (when it has points3D).
+fn colmap_scene(rec: colmap::Reconstruction) -> (Scene, Option<Covisibility>) {
+    if let Some(note) = rec.missing_images_note() {
+        eprintln!("note: {note}");
+    }
+    (rec.scene, rec.covisibility)
+}
+
+fn load_scene(args: &Args) -> Result<(Scene, Option<Covisibility>)> {
+    if let Some(dir) = &args.colmap {
+        let rec =
+            colmap::read(dir).with_context(|| format!("reading COLMAP model {}", dir.display()))?;
+        return Ok(colmap_scene(rec));
+    }
+    if let Some(path) = &args.path
+        && let Some(rec) = colmap::read_if_model(path)
+            .with_context(|| format!("reading COLMAP model {}", path.display()))?
+    {
+        return Ok(colmap_scene(rec));
+    }
     let scene = if let Some(dir) = &args.dtu {
         dtu::load_scan(dir, args.calib.as_deref(), args.light)
             .map_err(|e| calibration_hint(e, "--calib DIR"))
@@ -92,7 +121,7 @@ fn load_scene(args: &Args) -> Result<Scene> {
     } else {
         bail!("no dataset given")
     };
-    Ok(scene)
+    Ok((scene, None))
 }
 
 /// A dataset error, saying which flags name the calibration folder when that is what is
@@ -123,7 +152,16 @@ pub fn run(args: Args) -> Result<()> {
             .collect();
         super::outputs::check("--out", out, &inputs)?;
     }
-    let mut scene = load_scene(&args)?;
+    let (mut scene, covisibility) = load_scene(&args)?;
+    if args.covisibility && covisibility.is_none() {
+        bail!(
+            "--covisibility needs a COLMAP model with a points3D file (give it as the dataset or \
+             with --colmap DIR)"
+        );
+    }
+    if let Some(note) = colmap::distortion_note(&scene) {
+        eprintln!("note: {note}");
+    }
     // Absolute image paths, so that the list works from any folder.
     for view in &mut scene.views {
         if let Some(image) = &view.image {
@@ -137,16 +175,21 @@ pub fn run(args: Args) -> Result<()> {
     if let (Some(near), Some(far)) = (args.near, args.far) {
         options = options.with_depth_range(DepthRange { near, far });
     }
-    let set =
-        pairs::generate(&scene, &options).map_err(depth_range_hint).context("computing pairs")?;
+    let set = match covisibility.filter(|_| args.covisibility) {
+        Some(cov) => cov.pairs(&scene, args.min_overlap).context("computing co-visible pairs")?,
+        None => pairs::generate(&scene, &options)
+            .map_err(depth_range_hint)
+            .context("computing pairs")?,
+    };
     if let Some(note) = set.no_baseline_note(&scene) {
         eprintln!("note: {note}");
     }
     eprintln!(
-        "{}: {} views, {} pairs with overlap >= {}",
+        "{}: {} views, {} pairs with {} overlap >= {}",
         scene.name,
         scene.views.len(),
         set.pairs.len(),
+        if args.covisibility { "co-visibility" } else { "frustum" },
         args.min_overlap
     );
     relpose_core::records::write_pairs(args.out.as_deref(), &set.pairs, args.format == Format::Csv)

@@ -186,7 +186,14 @@ pub fn load(dir: &Path) -> Result<Scene, DatasetError> {
         let id = Path::new(name)
             .file_stem()
             .map_or_else(|| name.clone(), |s| s.to_string_lossy().into_owned());
-        views.push(View { id, image: Some(image), camera, image_size, depth_range });
+        views.push(View {
+            id,
+            image: Some(image),
+            camera,
+            image_size,
+            depth_range,
+            distortion: None,
+        });
     }
     if views.is_empty() {
         return Err(DatasetError::parse(&bundle_path, header_line, "has no reconstructed camera"));
@@ -197,7 +204,7 @@ pub fn load(dir: &Path) -> Result<Scene, DatasetError> {
 }
 
 /// Robust depth range of a camera's points (2nd-98th percentile with a margin).
-fn depth_range_of(depths: &mut [f64]) -> Option<DepthRange> {
+pub(super) fn depth_range_of(depths: &mut [f64]) -> Option<DepthRange> {
     if depths.len() < 5 {
         return None;
     }

@@ -157,6 +157,7 @@ pub fn bundled_rig(positions: usize) -> Result<Scene, DatasetError> {
                     .map_err(|e| DatasetError::camera(&label, 1, e))?,
                 image_size: CALIBRATION_SIZE,
                 depth_range: Some(DEPTH_RANGE),
+                distortion: None,
             })
         })
         .collect::<Result<Vec<_>, DatasetError>>()?;
@@ -184,6 +185,7 @@ pub fn load_rig(calibration_dir: &Path, positions: usize) -> Result<Scene, Datas
                 camera: read_camera(&position_file(calibration_dir, pos))?,
                 image_size: size,
                 depth_range: Some(DEPTH_RANGE),
+                distortion: None,
             })
         })
         .collect::<Result<Vec<_>, DatasetError>>()?;
@@ -249,6 +251,7 @@ pub fn load_scan(
             camera,
             image_size: size,
             depth_range: Some(DEPTH_RANGE),
+            distortion: None,
         });
     }
     if views.is_empty() {

@@ -71,7 +71,14 @@ pub fn load(par_file: &Path) -> Result<Scene, DatasetError> {
         let id = Path::new(name)
             .file_stem()
             .map_or_else(|| name.to_string(), |s| s.to_string_lossy().into_owned());
-        views.push(View { id, image: Some(image), camera, image_size, depth_range: None });
+        views.push(View {
+            id,
+            image: Some(image),
+            camera,
+            image_size,
+            depth_range: None,
+            distortion: None,
+        });
     }
     let name = par_file
         .file_name()

@@ -3,6 +3,7 @@
 //! and nowhere else.
 
 pub mod bundler;
+pub mod colmap;
 pub mod dtu;
 pub mod middlebury;
 pub mod mvsnet;
@@ -96,6 +97,22 @@ pub struct View {
     pub image_size: ImageSize,
     /// Depth range from the dataset, if it has one.
     pub depth_range: Option<DepthRange>,
+    /// Lens distortion the dataset gives for this view, which relpose does not model (`camera`
+    /// is then the pinhole part); `None` for an undistorted pinhole camera.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distortion: Option<Distortion>,
+}
+
+/// A view's lens distortion as its dataset gives it (COLMAP: the camera model's parameters
+/// after the focal lengths and principal point).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Distortion {
+    /// The camera model, e.g. `OPENCV` or `SIMPLE_RADIAL`.
+    pub model: String,
+    /// The coefficients' names, in the dataset's order (`k1`, `k2`, `p1`, ...).
+    pub names: Vec<String>,
+    /// The coefficients, in the same order.
+    pub coefficients: Vec<f64>,
 }
 
 /// A set of calibrated views of one scene.
@@ -200,6 +217,9 @@ pub enum Layout {
     Bundler,
     /// Strecha et al.'s benchmark (`images/`, `gt_dense_cameras/*.camera`).
     Strecha,
+    /// A COLMAP sparse model (`cameras`, `images`, `points3D` as `.txt` or `.bin`): the model
+    /// folder found in the path given.
+    Colmap(PathBuf),
 }
 
 /// Detects the layout of a folder (or a Middlebury `*_par.txt` file).
@@ -216,6 +236,9 @@ pub fn detect(path: &Path) -> Result<Layout, DatasetError> {
         return Err(DatasetError::Missing {
             message: format!("{} does not exist", path.display()),
         });
+    }
+    if let Some(model) = colmap::find_model(path) {
+        return Ok(Layout::Colmap(model));
     }
     if path.join("cams").is_dir() {
         return Ok(Layout::MvsNet);
@@ -234,7 +257,8 @@ pub fn detect(path: &Path) -> Result<Layout, DatasetError> {
     }
     Err(DatasetError::Missing {
         message: format!(
-            "{} holds no dataset: looked for cams/ (MVSNet), list.txt (Bundler/1DSfM), \
+            "{} holds no dataset: looked for cameras + images .bin/.txt (COLMAP, also in \
+             sparse/0), cams/ (MVSNet), list.txt (Bundler/1DSfM), \
              gt_dense_cameras/ (Strecha), a *_par.txt (Middlebury) and rect_XXX_*.png images \
              (DTU)",
             path.display()
@@ -250,6 +274,7 @@ pub fn load(path: &Path) -> Result<Scene, DatasetError> {
         Layout::Middlebury(par) => middlebury::load(&par),
         Layout::Bundler => bundler::load(path),
         Layout::Strecha => strecha::load(path),
+        Layout::Colmap(model) => colmap::load(&model),
     }
 }
 

@@ -170,7 +170,14 @@ pub fn load(dir: &Path) -> Result<Scene, DatasetError> {
             ),
         })?;
         let image_size = image_size_of(&image)?;
-        views.push(View { id, image: Some(image), camera, image_size, depth_range });
+        views.push(View {
+            id,
+            image: Some(image),
+            camera,
+            image_size,
+            depth_range,
+            distortion: None,
+        });
     }
     let pair_file = dir.join("pair.txt");
     if pair_file.is_file() {

@@ -142,6 +142,7 @@ pub fn load(dir: &Path) -> Result<Scene, DatasetError> {
             camera: fit_to_image(camera, calibrated, actual),
             image_size: actual,
             depth_range: None,
+            distortion: None,
         });
     }
     let name =
@@ -150,7 +151,7 @@ pub fn load(dir: &Path) -> Result<Scene, DatasetError> {
 }
 
 /// An image may be a resized copy of the one a camera is for, but not a crop or another image.
-fn check_aspect(
+pub(super) fn check_aspect(
     camera_file: &Path,
     calibrated: ImageSize,
     actual: ImageSize,

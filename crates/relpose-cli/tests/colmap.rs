@@ -1,0 +1,83 @@
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+//! End-to-end tests of `relpose pairs` on a real COLMAP model (pycolmap's reconstruction of
+//! three Strecha fountain-P11 views, tests/fixtures/data/colmap_strecha).
+
+mod common;
+
+use std::path::PathBuf;
+
+use common::{relpose, stderr, stdout};
+
+fn project() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/data/colmap_strecha")
+}
+
+fn pairs(args: &[&str]) -> (Vec<serde_json::Value>, String) {
+    let out = relpose().arg("pairs").args(args).output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    (v.as_array().unwrap().clone(), stderr(&out))
+}
+
+#[test]
+fn project_text_and_binary_models_give_the_same_pairs() {
+    let root = project();
+    let (auto, err) = pairs(&[root.to_str().unwrap(), "--min-overlap", "0"]);
+    assert_eq!(auto.len(), 3, "{err}");
+    assert!(
+        err.contains("3 of 3 views have lens distortion") && err.contains("SIMPLE_RADIAL"),
+        "{err}"
+    );
+    assert!(err.contains("frustum overlap"), "{err}");
+    assert_eq!(auto[0]["id_a"], "0000");
+    assert!(auto[0]["image_a"].as_str().unwrap().ends_with("0000.jpg"));
+    let text = root.join("sparse/0");
+    let bin = root.join("sparse/1");
+    let (t, _) = pairs(&["--colmap", text.to_str().unwrap(), "--min-overlap", "0"]);
+    let (b, _) = pairs(&["--colmap", bin.to_str().unwrap(), "--min-overlap", "0"]);
+    assert_eq!(t, auto);
+    assert_eq!(b, auto);
+}
+
+#[test]
+fn covisibility_overlap() {
+    let root = project();
+    let (cov, err) = pairs(&[root.to_str().unwrap(), "--covisibility", "--min-overlap", "0"]);
+    assert!(err.contains("co-visibility overlap >= 0"), "{err}");
+    assert_eq!(cov.len(), 3);
+    for p in &cov {
+        let o = p["overlap"].as_f64().unwrap();
+        assert!(o > 0.0 && o <= 1.0, "{o}");
+    }
+    // Most tracks span all three views; the threshold keeps exactly the pairs at or above it.
+    let (strict, _) = pairs(&[root.to_str().unwrap(), "--covisibility", "--min-overlap", "1"]);
+    assert_eq!(strict.len(), cov.iter().filter(|p| p["overlap"] == 1.0).count());
+}
+
+#[test]
+fn covisibility_needs_a_colmap_model() {
+    let dino = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/fixtures/data/dino_sparse_ring");
+    let out = relpose().args(["pairs", dino.to_str().unwrap(), "--covisibility"]).output().unwrap();
+    assert!(!out.status.success());
+    let err = stderr(&out);
+    assert!(err.contains("--covisibility needs a COLMAP model"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+}
+
+#[test]
+fn a_broken_model_is_one_sentence_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = project().join("sparse/0");
+    for f in ["cameras.txt", "images.txt", "points3D.txt"] {
+        std::fs::copy(src.join(f), dir.path().join(f)).unwrap();
+    }
+    let cams = dir.path().join("cameras.txt");
+    let text =
+        std::fs::read_to_string(&cams).unwrap().replace("SIMPLE_RADIAL 384", "SIMPLE_RADIAL -384");
+    std::fs::write(&cams, text).unwrap();
+    let out = relpose().args(["pairs", dir.path().to_str().unwrap()]).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = stderr(&out);
+    assert!(err.contains("cameras.txt:4") && err.contains("'-384'"), "{err}");
+}

@@ -1,0 +1,1045 @@
+//! COLMAP sparse models: `cameras`, `images` and `points3D`, as text (`.txt`) or binary
+//! (`.bin`, read when `cameras.bin` is there, as COLMAP itself does).
+//!
+//! COLMAP's `images` hold `QW QX QY QZ TX TY TZ`: the world-to-camera rotation as a Hamilton
+//! quaternion and the translation, `x_cam = R x_world + t`, with OpenCV axes: the project's
+//! convention already. Pixel coordinates differ by half a pixel: COLMAP puts the centre of the
+//! first pixel at (0.5, 0.5), relpose at (0, 0), so `cx = cx_colmap - 0.5` (and `cy`).
+//!
+//! Every camera model of COLMAP is read (the table [`MODELS`]); K is its pinhole part (`f` or
+//! `fx fy`, `cx cy`). The rest (radial, tangential, fisheye, ... coefficients) is not modelled by
+//! relpose and not dropped either: a view whose camera projects otherwise than its pinhole part
+//! (a nonzero coefficient, or a fisheye model) carries it in [`View::distortion`], and
+//! [`Reconstruction::distortion_note`] says which views have it.
+//!
+//! Images are looked for at `images/NAME` in the model folder and up to two folders above (so
+//! `project/sparse/0` finds `project/images`); a view whose image is not found keeps its camera
+//! without an image ([`Reconstruction::missing_images`] counts them). Each camera's depth range
+//! comes from the 3D points it sees, as for Bundler. When `points3D` is present, its tracks give
+//! the co-visibility of every two views ([`Covisibility`]), an overlap measure that needs no
+//! depth range: shared points over the smaller of the two views' point counts.
+//!
+//! Counts read from a file size nothing by themselves: binary counts are checked against the
+//! bytes left before any loop, files are read with the bounded readers of [`crate::io`].
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Matrix3, Vector3};
+
+use super::{
+    DatasetError, Distortion, MAX_TEXT_BYTES, Scene, View, bundler::depth_range_of, fit_to_image,
+    image_size_of, parse_count, read_text, strecha::check_aspect,
+};
+use crate::camera::{Camera, ImageSize};
+use crate::pairs::{PairSet, PairsError, pair_record};
+use crate::pose::{Pose, unit_quaternion_from_wxyz};
+
+/// One of COLMAP's camera models: its id (binary files), name (text files), parameter names.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CameraModel {
+    /// The model's id in `cameras.bin`.
+    pub id: i32,
+    /// The model's name in `cameras.txt`.
+    pub name: &'static str,
+    /// The parameters, in COLMAP's order: `f cx cy ...` or `fx fy cx cy ...`.
+    pub params: &'static [&'static str],
+    /// Whether the model projects otherwise than a pinhole even with every coefficient zero.
+    pub fisheye: bool,
+}
+
+const fn model(
+    id: i32,
+    name: &'static str,
+    params: &'static [&'static str],
+    fisheye: bool,
+) -> CameraModel {
+    CameraModel { id, name, params, fisheye }
+}
+
+/// COLMAP's camera models (`colmap/sensor/models.h`, COLMAP 3.x and 4.x).
+pub const MODELS: &[CameraModel] = &[
+    model(0, "SIMPLE_PINHOLE", &["f", "cx", "cy"], false),
+    model(1, "PINHOLE", &["fx", "fy", "cx", "cy"], false),
+    model(2, "SIMPLE_RADIAL", &["f", "cx", "cy", "k"], false),
+    model(3, "RADIAL", &["f", "cx", "cy", "k1", "k2"], false),
+    model(4, "OPENCV", &["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2"], false),
+    model(5, "OPENCV_FISHEYE", &["fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4"], true),
+    model(
+        6,
+        "FULL_OPENCV",
+        &["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"],
+        false,
+    ),
+    model(7, "FOV", &["fx", "fy", "cx", "cy", "omega"], false),
+    model(8, "SIMPLE_RADIAL_FISHEYE", &["f", "cx", "cy", "k"], true),
+    model(9, "RADIAL_FISHEYE", &["f", "cx", "cy", "k1", "k2"], true),
+    model(
+        10,
+        "THIN_PRISM_FISHEYE",
+        &["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "sx1", "sy1"],
+        true,
+    ),
+    model(
+        11,
+        "RAD_TAN_THIN_PRISM_FISHEYE",
+        &[
+            "fx", "fy", "cx", "cy", "k0", "k1", "k2", "k3", "k4", "k5", "p0", "p1", "s0", "s1",
+            "s2", "s3",
+        ],
+        true,
+    ),
+    model(12, "SIMPLE_DIVISION", &["f", "cx", "cy", "k"], false),
+    model(13, "DIVISION", &["fx", "fy", "cx", "cy", "k"], false),
+    model(14, "SIMPLE_FISHEYE", &["f", "cx", "cy"], true),
+    model(15, "FISHEYE", &["fx", "fy", "cx", "cy"], true),
+    model(16, "EUCM", &["fx", "fy", "cx", "cy", "alpha", "beta"], false),
+];
+
+impl CameraModel {
+    /// The model with this id.
+    pub fn from_id(id: i32) -> Option<Self> {
+        MODELS.iter().copied().find(|m| m.id == id)
+    }
+
+    /// The model with this name.
+    pub fn from_name(name: &str) -> Option<Self> {
+        MODELS.iter().copied().find(|m| m.name == name)
+    }
+
+    /// How many parameters of the model are the pinhole part (3 for `f cx cy`, 4 for
+    /// `fx fy cx cy`).
+    pub fn pinhole_params(&self) -> usize {
+        if self.params[0] == "f" { 3 } else { 4 }
+    }
+
+    fn names() -> String {
+        MODELS.iter().map(|m| m.name).collect::<Vec<_>>().join(", ")
+    }
+}
+
+/// The names of the files of a model in one form.
+struct Files {
+    cameras: PathBuf,
+    images: PathBuf,
+    points: PathBuf,
+    binary: bool,
+}
+
+impl Files {
+    fn of(dir: &Path) -> Option<Self> {
+        for (ext, binary) in [("bin", true), ("txt", false)] {
+            let cameras = dir.join(format!("cameras.{ext}"));
+            let images = dir.join(format!("images.{ext}"));
+            if cameras.is_file() && images.is_file() {
+                let points = dir.join(format!("points3D.{ext}"));
+                return Some(Self { cameras, images, points, binary });
+            }
+        }
+        None
+    }
+}
+
+/// The model folder of `path`: `path` itself when it holds `cameras` and `images` files, else
+/// `path/sparse/0` or `path/sparse` (a COLMAP project folder).
+pub fn find_model(path: &Path) -> Option<PathBuf> {
+    [path.to_path_buf(), path.join("sparse/0"), path.join("sparse")]
+        .into_iter()
+        .find(|d| Files::of(d).is_some())
+}
+
+/// A camera of `cameras.txt`/`.bin`.
+#[derive(Debug, Clone, PartialEq)]
+struct ColmapCamera {
+    model: CameraModel,
+    size: ImageSize,
+    params: Vec<f64>,
+    /// Where it was read: (file, line or 0).
+    at: (PathBuf, usize),
+}
+
+/// An image of `images.txt`/`.bin`.
+#[derive(Debug, Clone)]
+struct ColmapImage {
+    id: u32,
+    name: String,
+    camera_id: u32,
+    q: [f64; 4],
+    t: [f64; 3],
+    at: (PathBuf, usize),
+}
+
+/// Which views see points in common, from the tracks of `points3D`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Covisibility {
+    /// The number of 3D points each view (by index in the scene) sees.
+    pub points_seen: Vec<usize>,
+    /// `(a, b) -> n`, `a < b`: the number of 3D points views a and b both see (pairs that see
+    /// none are absent).
+    pub shared: BTreeMap<(usize, usize), usize>,
+}
+
+impl Covisibility {
+    /// The co-visibility overlap of views a and b: shared points over the smaller of their point
+    /// counts, in [0, 1].
+    pub fn overlap(&self, a: usize, b: usize) -> f64 {
+        let key = if a < b { (a, b) } else { (b, a) };
+        let shared = self.shared.get(&key).copied().unwrap_or(0);
+        let fewer = self.points_seen[a].min(self.points_seen[b]);
+        if fewer == 0 { 0.0 } else { shared as f64 / fewer as f64 }
+    }
+
+    /// The pairs of `scene` (the scene these counts are for) whose co-visibility overlap is at
+    /// least `min_overlap` (and above 0), in index order, with the overlap in the record's
+    /// `overlap` field. As [`crate::pairs::generate`], pairs of views that share a camera centre
+    /// are left out and listed in [`PairSet::no_baseline`].
+    pub fn pairs(&self, scene: &Scene, min_overlap: f64) -> Result<PairSet, PairsError> {
+        if !(0.0..=1.0).contains(&min_overlap) {
+            return Err(PairsError::InvalidMinOverlap(min_overlap));
+        }
+        if scene.views.len() < 2 {
+            return Err(PairsError::TooFewViews(scene.name.clone()));
+        }
+        let mut set = PairSet { pairs: Vec::new(), no_baseline: Vec::new() };
+        for &(a, b) in self.shared.keys() {
+            let overlap = self.overlap(a, b);
+            if overlap <= 0.0 || overlap < min_overlap {
+                continue;
+            }
+            match pair_record(scene, a, b, overlap) {
+                Ok(p) => set.pairs.push(p),
+                Err(PairsError::Degenerate { .. }) => set.no_baseline.push((a, b)),
+                Err(e) => return Err(e),
+            }
+        }
+        Ok(set)
+    }
+}
+
+/// A COLMAP model read as a [`Scene`], with what the scene alone does not say.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reconstruction {
+    /// The registered images as views, in image-id order.
+    pub scene: Scene,
+    /// The model folder.
+    pub model_dir: PathBuf,
+    /// Whether the binary form was read.
+    pub binary: bool,
+    /// The COLMAP image id of each view.
+    pub image_ids: Vec<u32>,
+    /// Names (as in the model) of the images that were not found; their views have no image.
+    pub missing_images: Vec<String>,
+    /// The co-visibility of the views, when the model has a `points3D` file.
+    pub covisibility: Option<Covisibility>,
+}
+
+impl Reconstruction {
+    /// One sentence on the views whose cameras have lens distortion (naming the first few and
+    /// their models), or `None` when every camera is a plain pinhole.
+    pub fn distortion_note(&self) -> Option<String> {
+        distortion_note(&self.scene)
+    }
+
+    /// One sentence on the images that were not found, or `None`.
+    pub fn missing_images_note(&self) -> Option<String> {
+        if self.missing_images.is_empty() {
+            return None;
+        }
+        Some(format!(
+            "{}: {} of {} images were not found under images/ in or above {} (first: {}); \
+             their views have cameras but no image",
+            self.scene.name,
+            self.missing_images.len(),
+            self.scene.views.len(),
+            self.model_dir.display(),
+            self.missing_images[0]
+        ))
+    }
+}
+
+/// One sentence on the views of `scene` with lens distortion, or `None`.
+pub fn distortion_note(scene: &Scene) -> Option<String> {
+    const SHOWN: usize = 5;
+    let distorted: Vec<&View> = scene.views.iter().filter(|v| v.distortion.is_some()).collect();
+    if distorted.is_empty() {
+        return None;
+    }
+    let names: Vec<String> = distorted
+        .iter()
+        .take(SHOWN)
+        .filter_map(|v| v.distortion.as_ref().map(|d| format!("{} ({})", v.id, d.model)))
+        .collect();
+    let more = distorted.len().saturating_sub(SHOWN);
+    Some(format!(
+        "{}: {} of {} views have lens distortion, which relpose does not model (their K is the \
+         pinhole part; undistort the images, e.g. with colmap image_undistorter, for exact \
+         geometry): {}{}",
+        scene.name,
+        distorted.len(),
+        scene.views.len(),
+        names.join(", "),
+        if more > 0 { format!(" and {more} more") } else { String::new() }
+    ))
+}
+
+/// Reads `path` as a COLMAP model when [`super::detect`] finds one there (`None` for any other
+/// layout, or no dataset: the caller then uses [`super::load`]).
+pub fn read_if_model(path: &Path) -> Result<Option<Reconstruction>, DatasetError> {
+    match super::detect(path) {
+        Ok(super::Layout::Colmap(model)) => read(&model).map(Some),
+        _ => Ok(None),
+    }
+}
+
+/// Loads a COLMAP model folder (or a project folder with `sparse/0`) as a scene.
+pub fn load(path: &Path) -> Result<Scene, DatasetError> {
+    read(path).map(|r| r.scene)
+}
+
+/// Reads a COLMAP model folder (or a project folder with `sparse/0` or `sparse`).
+pub fn read(path: &Path) -> Result<Reconstruction, DatasetError> {
+    let model_dir = find_model(path).ok_or_else(|| DatasetError::Missing {
+        message: format!(
+            "{} holds no COLMAP model: looked for cameras.bin + images.bin or cameras.txt + \
+             images.txt in it, in sparse/0 and in sparse",
+            path.display()
+        ),
+    })?;
+    let files = Files::of(&model_dir).ok_or_else(|| DatasetError::Missing {
+        message: format!("{} holds no COLMAP model", model_dir.display()),
+    })?;
+    let (cameras, images, tracks) = if files.binary {
+        let cameras = binary::cameras(&files.cameras)?;
+        let images = binary::images(&files.images)?;
+        let tracks = if files.points.is_file() {
+            Some(binary::points(&files.points, &images)?)
+        } else {
+            None
+        };
+        (cameras, images, tracks)
+    } else {
+        let cameras = text::cameras(&files.cameras)?;
+        let images = text::images(&files.images)?;
+        let tracks =
+            if files.points.is_file() { Some(text::points(&files.points, &images)?) } else { None };
+        (cameras, images, tracks)
+    };
+    build(&model_dir, files.binary, &cameras, images, tracks)
+}
+
+/// The 3D points: positions and the image ids of their tracks (each id once).
+type Tracks = Vec<(Vector3<f64>, Vec<u32>)>;
+
+fn build(
+    model_dir: &Path,
+    binary: bool,
+    cameras: &HashMap<u32, ColmapCamera>,
+    images: BTreeMap<u32, ColmapImage>,
+    tracks: Option<Tracks>,
+) -> Result<Reconstruction, DatasetError> {
+    if images.is_empty() {
+        return Err(DatasetError::Missing {
+            message: format!("the COLMAP model {} has no registered image", model_dir.display()),
+        });
+    }
+    let index: HashMap<u32, usize> = images.keys().enumerate().map(|(i, id)| (*id, i)).collect();
+    let mut views = Vec::with_capacity(images.len());
+    let mut missing_images = Vec::new();
+    for image in images.values() {
+        let (file, line) = (&image.at.0, image.at.1);
+        let cam = cameras.get(&image.camera_id).ok_or_else(|| {
+            DatasetError::parse(
+                file,
+                line,
+                format!(
+                    "image {} ({}) names camera {}, which the cameras file does not have",
+                    image.id, image.name, image.camera_id
+                ),
+            )
+        })?;
+        let rotation =
+            unit_quaternion_from_wxyz(image.q).map_err(|e| DatasetError::camera(file, line, e))?;
+        let pose = Pose::new(rotation, Vector3::from(image.t));
+        let (k, distortion) = intrinsics(cam)?;
+        let camera =
+            Camera::new(k, pose).map_err(|e| DatasetError::camera(&cam.at.0, cam.at.1, e))?;
+        let found = image_for(model_dir, &image.name);
+        let (camera, image_size) = match &found {
+            Some(p) => {
+                let actual = image_size_of(p)?;
+                check_aspect(&cam.at.0, cam.size, actual, p)?;
+                (fit_to_image(camera, cam.size, actual), actual)
+            }
+            None => {
+                missing_images.push(image.name.clone());
+                (camera, cam.size)
+            }
+        };
+        let id = match image.name.rfind('.') {
+            Some(dot) if dot > 0 && !image.name[dot..].contains('/') => &image.name[..dot],
+            _ => image.name.as_str(),
+        };
+        views.push(View {
+            id: id.to_string(),
+            image: found,
+            camera,
+            image_size,
+            depth_range: None,
+            distortion,
+        });
+    }
+    let covisibility = tracks.map(|tracks| {
+        let mut depths: Vec<Vec<f64>> = vec![Vec::new(); views.len()];
+        let mut cov = Covisibility { points_seen: vec![0; views.len()], ..Default::default() };
+        for (x, ids) in &tracks {
+            let seen: Vec<usize> = ids.iter().filter_map(|id| index.get(id).copied()).collect();
+            for (j, &a) in seen.iter().enumerate() {
+                cov.points_seen[a] += 1;
+                let z = views[a].camera.pose.apply(x).z;
+                if z > 0.0 {
+                    depths[a].push(z);
+                }
+                for &b in &seen[j + 1..] {
+                    *cov.shared.entry((a.min(b), a.max(b))).or_insert(0) += 1;
+                }
+            }
+        }
+        for (v, d) in views.iter_mut().zip(depths.iter_mut()) {
+            v.depth_range = depth_range_of(d);
+        }
+        cov
+    });
+    Ok(Reconstruction {
+        scene: Scene { name: scene_name(model_dir), views },
+        model_dir: model_dir.to_path_buf(),
+        binary,
+        image_ids: images.keys().copied().collect(),
+        missing_images,
+        covisibility,
+    })
+}
+
+/// K (the pinhole part, in relpose's pixel convention) and the distortion of a camera.
+fn intrinsics(cam: &ColmapCamera) -> Result<(Matrix3<f64>, Option<Distortion>), DatasetError> {
+    let p = &cam.params;
+    let n = cam.model.pinhole_params();
+    let (fx, fy, cx, cy) = if n == 3 { (p[0], p[0], p[1], p[2]) } else { (p[0], p[1], p[2], p[3]) };
+    let k = Matrix3::new(fx, 0.0, cx - 0.5, 0.0, fy, cy - 0.5, 0.0, 0.0, 1.0);
+    let coefficients = p[n..].to_vec();
+    let distortion =
+        (cam.model.fisheye || coefficients.iter().any(|c| *c != 0.0)).then(|| Distortion {
+            model: cam.model.name.to_string(),
+            names: cam.model.params[n..].iter().map(|s| (*s).to_string()).collect(),
+            coefficients,
+        });
+    Ok((k, distortion))
+}
+
+/// The image `name` of a model in `dir`: `images/NAME` in it or up to two folders above.
+fn image_for(dir: &Path, name: &str) -> Option<PathBuf> {
+    dir.ancestors().take(3).map(|d| d.join("images").join(name)).find(|p| p.is_file())
+}
+
+/// The scene's name: the model folder's, or the project's for `project/sparse[/N]`.
+fn scene_name(dir: &Path) -> String {
+    let generic =
+        |s: &str| s == "sparse" || (!s.is_empty() && s.bytes().all(|b| b.is_ascii_digit()));
+    let names: Vec<String> = dir
+        .ancestors()
+        .filter_map(|d| d.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .collect();
+    names
+        .iter()
+        .find(|n| !generic(n))
+        .or(names.first())
+        .cloned()
+        .unwrap_or_else(|| "colmap".to_string())
+}
+
+/// Checks a camera's size and parameters (count, finite values).
+fn camera(
+    path: &Path,
+    line: usize,
+    model: CameraModel,
+    width: u64,
+    height: u64,
+    params: Vec<f64>,
+) -> Result<ColmapCamera, DatasetError> {
+    let side = |v: u64, what: &str| -> Result<u32, DatasetError> {
+        u32::try_from(v).ok().filter(|v| *v > 0).ok_or_else(|| {
+            DatasetError::parse(path, line, format!("{what} {v} is not in 1..={}", u32::MAX))
+        })
+    };
+    let size = ImageSize::new(side(width, "width")?, side(height, "height")?);
+    if params.len() != model.params.len() {
+        return Err(DatasetError::parse(
+            path,
+            line,
+            format!(
+                "camera model {} has {} parameters ({}), got {}",
+                model.name,
+                model.params.len(),
+                model.params.join(" "),
+                params.len()
+            ),
+        ));
+    }
+    if let Some(v) = params.iter().find(|v| !v.is_finite()) {
+        return Err(DatasetError::parse(path, line, format!("parameter {v} is not finite")));
+    }
+    Ok(ColmapCamera { model, size, params, at: (path.to_path_buf(), line) })
+}
+
+fn duplicate(path: &Path, line: usize, what: &str, id: u32) -> DatasetError {
+    DatasetError::parse(path, line, format!("{what} id {id} appears twice"))
+}
+
+fn unknown_image(path: &Path, line: usize, id: u32) -> DatasetError {
+    DatasetError::parse(
+        path,
+        line,
+        format!("a track names image {id}, which the model does not have"),
+    )
+}
+
+mod text {
+    use super::*;
+    use crate::datasets::parse_numbers;
+
+    /// Non-comment lines with their 1-based numbers (empty lines kept: an image's point line
+    /// may be empty).
+    fn lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
+        text.lines()
+            .enumerate()
+            .map(|(i, l)| (i + 1, l.trim()))
+            .filter(|(_, l)| !l.starts_with('#'))
+    }
+
+    fn id(path: &Path, line: usize, tok: &str, what: &str) -> Result<u32, DatasetError> {
+        let v = parse_count(path, line, tok)?;
+        u32::try_from(v).map_err(|_| {
+            DatasetError::parse(path, line, format!("{what} id {v} is larger than {}", u32::MAX))
+        })
+    }
+
+    pub(super) fn cameras(path: &Path) -> Result<HashMap<u32, ColmapCamera>, DatasetError> {
+        let text = read_text(path)?;
+        let mut out = HashMap::new();
+        for (no, line) in lines(&text).filter(|(_, l)| !l.is_empty()) {
+            let toks: Vec<&str> = line.split_whitespace().collect();
+            if toks.len() < 4 {
+                return Err(DatasetError::parse(
+                    path,
+                    no,
+                    format!(
+                        "has {} fields, expected CAMERA_ID MODEL WIDTH HEIGHT PARAMS[]",
+                        toks.len()
+                    ),
+                ));
+            }
+            let cam_id = id(path, no, toks[0], "camera")?;
+            let model = CameraModel::from_name(toks[1]).ok_or_else(|| {
+                DatasetError::parse(
+                    path,
+                    no,
+                    format!("unknown camera model '{}' (known: {})", toks[1], CameraModel::names()),
+                )
+            })?;
+            let w = parse_count(path, no, toks[2])? as u64;
+            let h = parse_count(path, no, toks[3])? as u64;
+            let params = parse_numbers(path, no, &toks[4..].join(" "))?;
+            if out.insert(cam_id, camera(path, no, model, w, h, params)?).is_some() {
+                return Err(duplicate(path, no, "camera", cam_id));
+            }
+        }
+        Ok(out)
+    }
+
+    pub(super) fn images(path: &Path) -> Result<BTreeMap<u32, ColmapImage>, DatasetError> {
+        let text = read_text(path)?;
+        let mut out = BTreeMap::new();
+        let mut rows = lines(&text);
+        while let Some((no, line)) = rows.next() {
+            if line.is_empty() {
+                continue;
+            }
+            let toks: Vec<&str> = line.split_whitespace().collect();
+            if toks.len() != 10 {
+                return Err(DatasetError::parse(
+                    path,
+                    no,
+                    format!(
+                        "has {} fields, expected IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME \
+                         (a name without spaces)",
+                        toks.len()
+                    ),
+                ));
+            }
+            let image_id = id(path, no, toks[0], "image")?;
+            let v = parse_numbers(path, no, &toks[1..8].join(" "))?;
+            let camera_id = id(path, no, toks[8], "camera")?;
+            // The points line follows, possibly empty: X Y POINT3D_ID triples.
+            if let Some((pno, points)) = rows.next() {
+                let n = points.split_whitespace().count();
+                if !n.is_multiple_of(3) {
+                    return Err(DatasetError::parse(
+                        path,
+                        pno,
+                        format!(
+                            "image {image_id}'s point line has {n} fields, not X Y POINT3D_ID \
+                             triples"
+                        ),
+                    ));
+                }
+            }
+            let image = ColmapImage {
+                id: image_id,
+                name: toks[9].to_string(),
+                camera_id,
+                q: [v[0], v[1], v[2], v[3]],
+                t: [v[4], v[5], v[6]],
+                at: (path.to_path_buf(), no),
+            };
+            if out.insert(image_id, image).is_some() {
+                return Err(duplicate(path, no, "image", image_id));
+            }
+        }
+        Ok(out)
+    }
+
+    pub(super) fn points(
+        path: &Path,
+        images: &BTreeMap<u32, ColmapImage>,
+    ) -> Result<Tracks, DatasetError> {
+        let text = read_text(path)?;
+        let mut out = Vec::new();
+        for (no, line) in lines(&text).filter(|(_, l)| !l.is_empty()) {
+            let toks: Vec<&str> = line.split_whitespace().collect();
+            if toks.len() < 8 || !(toks.len() - 8).is_multiple_of(2) {
+                return Err(DatasetError::parse(
+                    path,
+                    no,
+                    format!(
+                        "has {} fields, expected POINT3D_ID X Y Z R G B ERROR and (IMAGE_ID \
+                         POINT2D_IDX) pairs",
+                        toks.len()
+                    ),
+                ));
+            }
+            parse_count(path, no, toks[0])?;
+            let v = parse_numbers(path, no, &toks[1..8].join(" "))?;
+            let mut ids = Vec::with_capacity((toks.len() - 8) / 2);
+            for pair in toks[8..].chunks(2) {
+                let image = id(path, no, pair[0], "image")?;
+                parse_count(path, no, pair[1])?;
+                if !images.contains_key(&image) {
+                    return Err(unknown_image(path, no, image));
+                }
+                if !ids.contains(&image) {
+                    ids.push(image);
+                }
+            }
+            out.push((Vector3::new(v[0], v[1], v[2]), ids));
+        }
+        Ok(out)
+    }
+}
+
+mod binary {
+    use super::*;
+
+    /// A little-endian reader over a whole file; errors name the byte offset.
+    struct Reader<'a> {
+        path: &'a Path,
+        bytes: Vec<u8>,
+        pos: usize,
+    }
+
+    impl<'a> Reader<'a> {
+        fn open(path: &'a Path) -> Result<Self, DatasetError> {
+            let bytes = crate::io::read_limited(path, MAX_TEXT_BYTES)
+                .map_err(|e| DatasetError::io(path, e))?;
+            Ok(Self { path, bytes, pos: 0 })
+        }
+
+        fn error(&self, message: String) -> DatasetError {
+            DatasetError::parse(self.path, 0, format!("at byte {}: {message}", self.pos))
+        }
+
+        fn take<const N: usize>(&mut self, what: &str) -> Result<[u8; N], DatasetError> {
+            let end = self.pos.checked_add(N).filter(|e| *e <= self.bytes.len());
+            let Some(end) = end else {
+                return Err(self.error(format!("the file ends early, expected {what}")));
+            };
+            let mut out = [0u8; N];
+            out.copy_from_slice(&self.bytes[self.pos..end]);
+            self.pos = end;
+            Ok(out)
+        }
+
+        fn u64(&mut self, what: &str) -> Result<u64, DatasetError> {
+            self.take::<8>(what).map(u64::from_le_bytes)
+        }
+
+        fn i32(&mut self, what: &str) -> Result<i32, DatasetError> {
+            self.take::<4>(what).map(i32::from_le_bytes)
+        }
+
+        fn u32(&mut self, what: &str) -> Result<u32, DatasetError> {
+            self.take::<4>(what).map(u32::from_le_bytes)
+        }
+
+        fn f64(&mut self, what: &str) -> Result<f64, DatasetError> {
+            let v = self.take::<8>(what).map(f64::from_le_bytes)?;
+            if v.is_finite() { Ok(v) } else { Err(self.error(format!("{what} is {v}"))) }
+        }
+
+        fn skip(&mut self, n: usize, what: &str) -> Result<(), DatasetError> {
+            match self.pos.checked_add(n).filter(|e| *e <= self.bytes.len()) {
+                Some(end) => {
+                    self.pos = end;
+                    Ok(())
+                }
+                None => Err(self.error(format!("the file ends early, expected {what}"))),
+            }
+        }
+
+        /// A count of records of at least `min_bytes` each, checked against the bytes left.
+        fn count(&mut self, min_bytes: usize, what: &str) -> Result<usize, DatasetError> {
+            let n = self.u64(what)?;
+            let left = (self.bytes.len() - self.pos) as u64;
+            if n.checked_mul(min_bytes as u64).is_none_or(|need| need > left) {
+                return Err(self.error(format!(
+                    "{what} {n} needs at least {min_bytes} bytes each, {left} bytes are left"
+                )));
+            }
+            Ok(n as usize)
+        }
+
+        fn name(&mut self) -> Result<String, DatasetError> {
+            let rest = &self.bytes[self.pos..];
+            let Some(len) = rest.iter().position(|b| *b == 0) else {
+                return Err(self.error("an image name has no terminating NUL".into()));
+            };
+            let name = std::str::from_utf8(&rest[..len])
+                .map_err(|_| self.error("an image name is not UTF-8".into()))?
+                .to_string();
+            if name.is_empty() {
+                return Err(self.error("an image name is empty".into()));
+            }
+            self.pos += len + 1;
+            Ok(name)
+        }
+
+        fn finish(&self) -> Result<(), DatasetError> {
+            if self.pos == self.bytes.len() {
+                Ok(())
+            } else {
+                Err(self
+                    .error(format!("{} bytes follow the last record", self.bytes.len() - self.pos)))
+            }
+        }
+    }
+
+    pub(super) fn cameras(path: &Path) -> Result<HashMap<u32, ColmapCamera>, DatasetError> {
+        let mut r = Reader::open(path)?;
+        let n = r.count(24, "camera count")?;
+        let mut out = HashMap::new();
+        for _ in 0..n {
+            let cam_id = r.u32("a camera id")?;
+            let model_id = r.i32("a camera model id")?;
+            let model = CameraModel::from_id(model_id)
+                .ok_or_else(|| r.error(format!("unknown camera model id {model_id}")))?;
+            let w = r.u64("a width")?;
+            let h = r.u64("a height")?;
+            let params = (0..model.params.len())
+                .map(|_| r.f64("a camera parameter"))
+                .collect::<Result<_, _>>()?;
+            let cam = camera(path, 0, model, w, h, params).map_err(|e| match e {
+                DatasetError::Parse { message, .. } => {
+                    r.error(format!("camera {cam_id}: {message}"))
+                }
+                e => e,
+            })?;
+            if out.insert(cam_id, cam).is_some() {
+                return Err(r.error(format!("camera id {cam_id} appears twice")));
+            }
+        }
+        r.finish()?;
+        Ok(out)
+    }
+
+    pub(super) fn images(path: &Path) -> Result<BTreeMap<u32, ColmapImage>, DatasetError> {
+        let mut r = Reader::open(path)?;
+        // id, 7 doubles, camera id, a name of at least one byte and its NUL, a point count.
+        let n = r.count(4 + 56 + 4 + 2 + 8, "image count")?;
+        let mut out = BTreeMap::new();
+        for _ in 0..n {
+            let image_id = r.u32("an image id")?;
+            let mut v = [0.0; 7];
+            for x in &mut v {
+                *x = r.f64("a pose number")?;
+            }
+            let camera_id = r.u32("a camera id")?;
+            let name = r.name()?;
+            let points = r.count(24, "2D point count")?;
+            r.skip(points * 24, "the 2D points")?;
+            let image = ColmapImage {
+                id: image_id,
+                name,
+                camera_id,
+                q: [v[0], v[1], v[2], v[3]],
+                t: [v[4], v[5], v[6]],
+                at: (path.to_path_buf(), 0),
+            };
+            if out.insert(image_id, image).is_some() {
+                return Err(r.error(format!("image id {image_id} appears twice")));
+            }
+        }
+        r.finish()?;
+        Ok(out)
+    }
+
+    pub(super) fn points(
+        path: &Path,
+        images: &BTreeMap<u32, ColmapImage>,
+    ) -> Result<Tracks, DatasetError> {
+        let mut r = Reader::open(path)?;
+        // id, xyz, rgb, error, track length.
+        let n = r.count(8 + 24 + 3 + 8 + 8, "point count")?;
+        let mut out = Vec::new();
+        for _ in 0..n {
+            r.u64("a point id")?;
+            let x = Vector3::new(r.f64("x")?, r.f64("y")?, r.f64("z")?);
+            r.skip(3, "a colour")?;
+            r.f64("an error")?;
+            let len = r.count(8, "track length")?;
+            let mut ids = Vec::new();
+            for _ in 0..len {
+                let image = r.u32("a track's image id")?;
+                r.u32("a track's point index")?;
+                if !images.contains_key(&image) {
+                    return Err(r.error(format!(
+                        "a track names image {image}, which the model does not have"
+                    )));
+                }
+                if !ids.contains(&image) {
+                    ids.push(image);
+                }
+            }
+            out.push((x, ids));
+        }
+        r.finish()?;
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::datasets::test_util::test_data;
+    use crate::metrics::rotation_error_deg;
+
+    fn fixture(form: &str) -> PathBuf {
+        test_data().join("colmap_strecha/sparse").join(form)
+    }
+
+    #[test]
+    fn text_and_binary_forms_read_the_same_model() {
+        let text = read(&fixture("0")).unwrap();
+        let bin = read(&fixture("1")).unwrap();
+        assert!(!text.binary && bin.binary);
+        assert_eq!(text.scene, bin.scene);
+        assert_eq!(text.covisibility, bin.covisibility);
+        assert_eq!(text.scene.name, "colmap_strecha");
+        let ids: Vec<&str> = text.scene.views.iter().map(|v| v.id.as_str()).collect();
+        assert_eq!(ids, ["0000", "0001", "0002"]);
+        assert!(text.missing_images.is_empty());
+        // SIMPLE_RADIAL with k != 0: reported, with its coefficient.
+        let d = text.scene.views[0].distortion.as_ref().unwrap();
+        assert_eq!(
+            (d.model.as_str(), d.names.as_slice()),
+            ("SIMPLE_RADIAL", &["k".to_string()][..])
+        );
+        assert!(d.coefficients[0] != 0.0);
+        let note = text.distortion_note().unwrap();
+        assert!(note.contains("3 of 3 views") && note.contains("0000 (SIMPLE_RADIAL)"), "{note}");
+        // COLMAP's principal point (192, 128) of a 384x256 image is relpose's (191.5, 127.5).
+        let k = text.scene.views[0].camera.k;
+        assert_eq!((k[(0, 2)], k[(1, 2)]), (191.5, 127.5));
+        assert!(text.scene.views.iter().all(|v| v.depth_range.is_some()));
+    }
+
+    #[test]
+    fn relative_poses_agree_with_the_strecha_ground_truth() {
+        // COLMAP reconstructed the three fountain-P11 views from SIFT matches alone; its relative
+        // poses must match the benchmark's cameras (measured: ROE at most 1.5 deg, for 0-2, RTE at
+        // most 3.6 deg, for 1-2; a wrong convention or a transposed rotation is tens of degrees off).
+        let colmap = load(&fixture("0")).unwrap();
+        let gt = crate::datasets::strecha::load(&test_data().join("strecha_mini")).unwrap();
+        for (a, b) in [(0, 1), (0, 2), (1, 2)] {
+            let rel = |s: &Scene| {
+                crate::pose::RelativePose::between(&s.views[a].camera.pose, &s.views[b].camera.pose)
+                    .unwrap()
+            };
+            let (c, g) = (rel(&colmap), rel(&gt));
+            let roe = rotation_error_deg(c.q_wxyz(), g.q_wxyz()).unwrap();
+            let rte = crate::metrics::translation_angle_error_deg(c.t(), g.t()).unwrap();
+            assert!(roe < 2.0 && rte < 5.0, "{a}-{b}: ROE {roe} RTE {rte}");
+        }
+    }
+
+    #[test]
+    fn covisibility_pairs() {
+        let rec = read(&fixture("1")).unwrap();
+        let cov = rec.covisibility.as_ref().unwrap();
+        assert_eq!(cov.points_seen.len(), 3);
+        let all = cov.pairs(&rec.scene, 0.0).unwrap();
+        assert_eq!(
+            all.pairs.iter().map(|p| (p.index_a, p.index_b)).collect::<Vec<_>>(),
+            [(0, 1), (0, 2), (1, 2)]
+        );
+        for p in &all.pairs {
+            let expected = cov.shared[&(p.index_a, p.index_b)] as f64
+                / cov.points_seen[p.index_a].min(cov.points_seen[p.index_b]) as f64;
+            assert_eq!(p.overlap, expected);
+            assert!(p.overlap > 0.0 && p.overlap <= 1.0);
+        }
+        let most = all.pairs.iter().map(|p| p.overlap).fold(0.0, f64::max);
+        let strict = cov.pairs(&rec.scene, most).unwrap();
+        assert!(strict.pairs.iter().all(|p| p.overlap == most) && !strict.pairs.is_empty());
+        assert!(matches!(cov.pairs(&rec.scene, 1.5), Err(PairsError::InvalidMinOverlap(_))));
+    }
+
+    /// A one-camera, two-image text model with `camera` as the cameras.txt line.
+    fn write_model(dir: &Path, camera_line: &str) {
+        std::fs::write(dir.join("cameras.txt"), format!("# c\n{camera_line}\n")).unwrap();
+        std::fs::write(
+            dir.join("images.txt"),
+            "# i\n1 1 0 0 0 0 0 0 1 a.png\n10 20 -1\n2 0.9950042 0 0.0998334 0 -1 0 0 1 b.png\n\n",
+        )
+        .unwrap();
+    }
+
+    #[test]
+    fn every_camera_model_is_read_with_its_distortion() {
+        let d = tempfile::tempdir().unwrap();
+        for m in MODELS {
+            let n = m.params.len();
+            let pinhole = m.pinhole_params();
+            let mut params: Vec<String> = vec!["100".into(); n];
+            params[pinhole - 2] = "50".into();
+            params[pinhole - 1] = "40".into();
+            write_model(d.path(), &format!("1 {} 100 80 {}", m.name, params.join(" ")));
+            let rec = read(d.path()).unwrap();
+            let v = &rec.scene.views[0];
+            assert_eq!(v.camera.k[(0, 0)], 100.0, "{}", m.name);
+            assert_eq!((v.camera.k[(0, 2)], v.camera.k[(1, 2)]), (49.5, 39.5), "{}", m.name);
+            assert_eq!(v.image_size, ImageSize::new(100, 80));
+            assert!(v.image.is_none() && rec.missing_images.len() == 2);
+            assert!(rec.covisibility.is_none() && v.depth_range.is_none());
+            match &v.distortion {
+                Some(dist) => {
+                    assert_eq!(dist.model, m.name);
+                    assert_eq!(dist.coefficients.len(), n - pinhole);
+                }
+                None => assert!(n == pinhole && !m.fisheye, "{}", m.name),
+            }
+            // The same with zero coefficients: only fisheye models report a distortion.
+            let mut zeros = params.clone();
+            for z in &mut zeros[pinhole..] {
+                *z = "0".into();
+            }
+            write_model(d.path(), &format!("1 {} 100 80 {}", m.name, zeros.join(" ")));
+            let v = read(d.path()).unwrap().scene.views.remove(0);
+            assert_eq!(v.distortion.is_some(), m.fisheye, "{}", m.name);
+        }
+    }
+
+    #[test]
+    fn bad_text_input_names_file_line_and_value() {
+        let d = tempfile::tempdir().unwrap();
+        let err = |camera: &str| {
+            write_model(d.path(), camera);
+            read(d.path()).unwrap_err().to_string()
+        };
+        let msg = err("1 PINHOLE 100 80 100 100 50");
+        assert!(
+            msg.contains("cameras.txt:2") && msg.contains("4 parameters") && msg.contains("got 3"),
+            "{msg}"
+        );
+        let msg = err("1 KANNALA 100 80 1 2 3");
+        assert!(msg.contains("cameras.txt:2") && msg.contains("'KANNALA'"), "{msg}");
+        let msg = err("1 PINHOLE 0 80 100 100 50 40");
+        assert!(msg.contains("width 0"), "{msg}");
+        let msg = err("1 PINHOLE 100 80 -100 100 50 40");
+        assert!(msg.contains("cameras.txt:2") && msg.contains("focal"), "{msg}");
+        let msg = err("1 PINHOLE 100 80 nan 100 50 40");
+        assert!(msg.contains("'nan'"), "{msg}");
+        let msg = err("2 PINHOLE 100 80 100 100 50 40");
+        assert!(msg.contains("images.txt:2") && msg.contains("camera 1"), "{msg}");
+        write_model(d.path(), "1 PINHOLE 100 80 100 100 50 40");
+        let images = d.path().join("images.txt");
+        let good = std::fs::read_to_string(&images).unwrap();
+        std::fs::write(&images, good.replace("1 1 0 0 0", "1 0 0 0 0")).unwrap();
+        let msg = read(d.path()).unwrap_err().to_string();
+        assert!(msg.contains("images.txt:2") && msg.contains("quaternion"), "{msg}");
+        std::fs::write(&images, good.replace("10 20 -1", "10 20")).unwrap();
+        let msg = read(d.path()).unwrap_err().to_string();
+        assert!(msg.contains("images.txt:3") && msg.contains("2 fields"), "{msg}");
+        std::fs::write(&images, good.replace("2 0.99", "1 0.99")).unwrap();
+        assert!(read(d.path()).unwrap_err().to_string().contains("image id 1 appears twice"));
+        std::fs::write(&images, &good).unwrap();
+        std::fs::write(d.path().join("points3D.txt"), "1 0 0 5 1 2 3 0.5 1 0 3 0\n").unwrap();
+        let msg = read(d.path()).unwrap_err().to_string();
+        assert!(msg.contains("points3D.txt:1") && msg.contains("image 3"), "{msg}");
+        std::fs::write(d.path().join("points3D.txt"), "1 0 0 5 1 2 3 0.5 1 0 2\n").unwrap();
+        assert!(read(d.path()).unwrap_err().to_string().contains("points3D.txt:1"));
+    }
+
+    #[test]
+    fn bad_binary_input_names_the_byte() {
+        let d = tempfile::tempdir().unwrap();
+        let src = fixture("1");
+        for f in ["cameras.bin", "images.bin", "points3D.bin"] {
+            std::fs::copy(src.join(f), d.path().join(f)).unwrap();
+        }
+        let images = d.path().join("images.bin");
+        let good = std::fs::read(&images).unwrap();
+        // A huge image count is refused before any loop.
+        let mut bad = good.clone();
+        bad[..8].copy_from_slice(&u64::MAX.to_le_bytes());
+        std::fs::write(&images, &bad).unwrap();
+        let msg = read(d.path()).unwrap_err().to_string();
+        assert!(
+            msg.contains("images.bin") && msg.contains("at byte 8") && msg.contains("image count"),
+            "{msg}"
+        );
+        // Truncated, and trailing bytes.
+        std::fs::write(&images, &good[..good.len() - 5]).unwrap();
+        assert!(read(d.path()).unwrap_err().to_string().contains("images.bin"));
+        let mut longer = good.clone();
+        longer.push(0);
+        std::fs::write(&images, &longer).unwrap();
+        assert!(read(d.path()).unwrap_err().to_string().contains("1 bytes follow"));
+        // An unknown camera model id.
+        std::fs::write(&images, &good).unwrap();
+        let cameras = d.path().join("cameras.bin");
+        let mut cams = std::fs::read(&cameras).unwrap();
+        cams[12..16].copy_from_slice(&99i32.to_le_bytes());
+        std::fs::write(&cameras, &cams).unwrap();
+        let msg = read(d.path()).unwrap_err().to_string();
+        assert!(msg.contains("cameras.bin") && msg.contains("model id 99"), "{msg}");
+    }
+
+    #[test]
+    fn detected_from_the_project_folder() {
+        let root = test_data().join("colmap_strecha");
+        assert_eq!(find_model(&root), Some(root.join("sparse/0")));
+        assert!(matches!(
+            crate::datasets::detect(&root).unwrap(),
+            crate::datasets::Layout::Colmap(_)
+        ));
+        assert_eq!(crate::datasets::load(&root).unwrap(), load(&fixture("0")).unwrap());
+    }
+}
