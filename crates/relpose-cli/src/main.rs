@@ -27,6 +27,8 @@ enum Command {
     Infer(commands::infer::Args),
     /// Evaluate a model on a pair list with ground truth.
     Eval(commands::eval::Args),
+    /// Write estimated relative poses as COLMAP two-view geometries (text).
+    ExportColmap(commands::export_colmap::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -36,6 +38,7 @@ fn main() -> std::process::ExitCode {
         Command::Synth(args) => commands::synth::run(args),
         Command::Infer(args) => commands::infer::run(args),
         Command::Eval(args) => commands::eval::run(args),
+        Command::ExportColmap(args) => commands::export_colmap::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -81,3 +81,71 @@ fn a_broken_model_is_one_sentence_naming_the_file() {
     let err = stderr(&out);
     assert!(err.contains("cameras.txt:4") && err.contains("'-384'"), "{err}");
 }
+
+#[test]
+fn export_two_view_geometries() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = project();
+    let list = dir.path().join("pairs.json");
+    let out = relpose()
+        .args(["pairs", root.to_str().unwrap(), "--min-overlap", "0", "--out"])
+        .arg(&list)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    // Estimates: the ground truth of two pairs, and one failure.
+    let pairs: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(&list).unwrap()).unwrap();
+    let records: Vec<serde_json::Value> = pairs
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let ok = i < 2;
+            serde_json::json!({
+                "method": "gt", "id_a": p["id_a"], "id_b": p["id_b"],
+                "image_a": p["image_a"], "image_b": p["image_b"],
+                "q": if ok { p["q"].clone() } else { serde_json::Value::Null },
+                "t": if ok { p["t"].clone() } else { serde_json::Value::Null },
+                "failed": !ok, "inliers": 42, "time_ms": 1.0,
+            })
+        })
+        .collect();
+    let estimates = dir.path().join("estimates.json");
+    std::fs::write(&estimates, serde_json::to_string(&records).unwrap()).unwrap();
+    let geoms = dir.path().join("two_view_geometries.txt");
+    let run = |extra: &[&str]| {
+        relpose()
+            .args(["export-colmap", "--estimates"])
+            .arg(&estimates)
+            .arg("--out")
+            .arg(&geoms)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let out = run(&["--pairs", list.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("2 two-view geometries (2 with F), 1 failed"),
+        "{}",
+        stderr(&out)
+    );
+    let text = std::fs::read_to_string(&geoms).unwrap();
+    let lines: Vec<&str> = text.lines().filter(|l| !l.starts_with('#')).collect();
+    assert_eq!(lines.len(), 2);
+    assert!(lines[0].starts_with("0000.jpg 0001.jpg 2 42 "), "{}", lines[0]);
+    assert!(!lines[0].contains("nan"));
+    // Without the pair list there is no K, so no F.
+    let out = run(&[]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(std::fs::read_to_string(&geoms).unwrap().contains("nan"));
+    // The output may not be an input.
+    let out = relpose()
+        .args(["export-colmap", "--estimates"])
+        .arg(&estimates)
+        .arg("--out")
+        .arg(&estimates)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+}

@@ -1,6 +1,7 @@
 //! One module per subcommand, and what they share: printing, checking outputs, Ctrl-C.
 
 pub mod eval;
+pub mod export_colmap;
 pub mod infer;
 pub mod interrupt;
 pub mod model_args;
