@@ -136,25 +136,49 @@ const COLUMNS: [usize; 20] = [
     0,  // 1
 ];
 
-/// Polynomial helpers on ascending coefficient arrays.
-fn pmul(a: &[f64], b: &[f64]) -> Vec<f64> {
-    let mut out = vec![0.0; a.len() + b.len() - 1];
-    for (i, x) in a.iter().enumerate() {
-        for (j, y) in b.iter().enumerate() {
-            out[i + j] += x * y;
-        }
+/// A polynomial in z of degree <= 10 (ascending coefficients, `n` of them), on the stack:
+/// the five-point solver builds about thirty of these per sample.
+#[derive(Clone, Copy)]
+struct ZPoly {
+    c: [f64; 11],
+    n: usize,
+}
+
+impl ZPoly {
+    fn new(c: &[f64]) -> Self {
+        let mut out = [0.0; 11];
+        out[..c.len()].copy_from_slice(c);
+        Self { c: out, n: c.len() }
     }
-    out
-}
 
-fn psub(a: &[f64], b: &[f64]) -> Vec<f64> {
-    let n = a.len().max(b.len());
-    (0..n).map(|i| a.get(i).copied().unwrap_or(0.0) - b.get(i).copied().unwrap_or(0.0)).collect()
-}
+    fn coefs(&self) -> &[f64] {
+        &self.c[..self.n]
+    }
 
-fn padd(a: &[f64], b: &[f64]) -> Vec<f64> {
-    let n = a.len().max(b.len());
-    (0..n).map(|i| a.get(i).copied().unwrap_or(0.0) + b.get(i).copied().unwrap_or(0.0)).collect()
+    fn mul(&self, o: &Self) -> Self {
+        let mut c = [0.0; 11];
+        for (i, x) in self.coefs().iter().enumerate() {
+            for (j, y) in o.coefs().iter().enumerate() {
+                c[i + j] += x * y;
+            }
+        }
+        Self { c, n: self.n + o.n - 1 }
+    }
+
+    fn add_scaled(&self, o: &Self, s: f64) -> Self {
+        let mut c = self.c;
+        for (ci, oi) in c.iter_mut().zip(o.coefs()) {
+            *ci += s * oi;
+        }
+        Self { c, n: self.n.max(o.n) }
+    }
+
+    /// `z * self`.
+    fn shifted(&self) -> Self {
+        let mut c = [0.0; 11];
+        c[1..=self.n].copy_from_slice(self.coefs());
+        Self { c, n: self.n + 1 }
+    }
 }
 
 /// Every essential matrix (up to 10, unit Frobenius norm) consistent with five
@@ -246,35 +270,34 @@ pub fn five_point_with(
     }
     // Row r: monomial_r + sum_k g[r, k] m_{10 + k} = 0. Split each into the coefficients of
     // x, y and 1 as polynomials in z (ascending).
-    let xpart = |r: usize| [g[(r, 2)], g[(r, 1)], g[(r, 0)]];
-    let ypart = |r: usize| [g[(r, 5)], g[(r, 4)], g[(r, 3)]];
-    let cpart = |r: usize| [g[(r, 9)], g[(r, 8)], g[(r, 7)], g[(r, 6)]];
+    let xpart = |r: usize| ZPoly::new(&[g[(r, 2)], g[(r, 1)], g[(r, 0)]]);
+    let ypart = |r: usize| ZPoly::new(&[g[(r, 5)], g[(r, 4)], g[(r, 3)]]);
+    let cpart = |r: usize| ZPoly::new(&[g[(r, 9)], g[(r, 8)], g[(r, 7)], g[(r, 6)]]);
     // k = <e> - z <f> with (e, f) = rows (4, 5), (6, 7), (8, 9).
-    let combine = |re: usize, rf: usize| -> [Vec<f64>; 3] {
-        let z = [0.0, 1.0];
+    let combine = |re: usize, rf: usize| -> [ZPoly; 3] {
         [
-            psub(&xpart(re), &pmul(&z, &xpart(rf))),
-            psub(&ypart(re), &pmul(&z, &ypart(rf))),
-            psub(&cpart(re), &pmul(&z, &cpart(rf))),
+            xpart(re).add_scaled(&xpart(rf).shifted(), -1.0),
+            ypart(re).add_scaled(&ypart(rf).shifted(), -1.0),
+            cpart(re).add_scaled(&cpart(rf).shifted(), -1.0),
         ]
     };
     let bm = [combine(4, 5), combine(6, 7), combine(8, 9)];
     // det B(z): degree 10.
     let minor = |r1: usize, c1: usize, r2: usize, c2: usize| {
-        psub(&pmul(&bm[r1][c1], &bm[r2][c2]), &pmul(&bm[r1][c2], &bm[r2][c1]))
+        bm[r1][c1].mul(&bm[r2][c2]).add_scaled(&bm[r1][c2].mul(&bm[r2][c1]), -1.0)
     };
-    let det = padd(
-        &psub(&pmul(&bm[0][0], &minor(1, 1, 2, 2)), &pmul(&bm[0][1], &minor(1, 0, 2, 2))),
-        &pmul(&bm[0][2], &minor(1, 0, 2, 1)),
-    );
-    let roots = poly::real_roots(&det);
+    let det = bm[0][0]
+        .mul(&minor(1, 1, 2, 2))
+        .add_scaled(&bm[0][1].mul(&minor(1, 0, 2, 2)), -1.0)
+        .add_scaled(&bm[0][2].mul(&minor(1, 0, 2, 1)), 1.0);
+    let roots = poly::real_roots(det.coefs());
     let mut out = Vec::with_capacity(roots.len());
     for z in roots {
         let rows: [Vector3<f64>; 3] = std::array::from_fn(|r| {
             Vector3::new(
-                poly::eval(&bm[r][0], z),
-                poly::eval(&bm[r][1], z),
-                poly::eval(&bm[r][2], z),
+                poly::eval(bm[r][0].coefs(), z),
+                poly::eval(bm[r][1].coefs(), z),
+                poly::eval(bm[r][2].coefs(), z),
             )
         });
         let candidates =
@@ -486,10 +509,16 @@ pub fn triangulate_depths(
 /// at infinity) pass when they point the same way.
 #[inline]
 pub fn in_front(r: &Matrix3<f64>, t: &Vector3<f64>, x1: &Vector3<f64>, x2: &Vector3<f64>) -> bool {
-    match triangulate_depths(r, t, x1, x2) {
-        Some((d1, d2)) => d1 > 0.0 && d2 > 0.0,
-        None => (r * x1).dot(x2) > 0.0,
+    // The signs of the depths of `triangulate_depths`, without its divisions (`det > 0`):
+    // this runs for every inlier of every RANSAC hypothesis.
+    let a = r * x1;
+    let (aa, ab, bb) = (a.dot(&a), a.dot(x2), x2.dot(x2));
+    let (at, bt) = (a.dot(t), x2.dot(t));
+    let det = aa * bb - ab * ab;
+    if det <= 1e-12 * aa * bb {
+        return ab > 0.0;
     }
+    ab * bt - at * bb > 0.0 && aa * bt - ab * at > 0.0
 }
 
 /// The factorisations of `E` under which every given correspondence lies in front of both
