@@ -11,7 +11,7 @@ maps camera 1 to camera 2, ``x_2 = R x_1 + t`` with ``|t| = 1``; quaternions are
 >>> pose.q, pose.t, pose.R, pose.rotation_deg
 """
 
-from relpose import datasets, errors, metrics, synth
+from relpose import datasets, errors, features, metrics, synth
 from relpose._relpose import (
     Estimator,
     RelativePose,
@@ -29,6 +29,7 @@ __all__ = [
     "__version__",
     "datasets",
     "errors",
+    "features",
     "input_policy_metadata",
     "load_image",
     "metrics",

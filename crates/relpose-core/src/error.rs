@@ -27,6 +27,9 @@ pub enum Error {
     /// A model could not be loaded or run.
     #[error(transparent)]
     Model(#[from] crate::model::ModelError),
+    /// Learned features could not be computed.
+    #[error(transparent)]
+    Features(#[from] crate::features::FeatureError),
     /// A pair list could not be run.
     #[error(transparent)]
     Estimate(#[from] crate::estimate::EstimateError),

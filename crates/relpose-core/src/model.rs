@@ -7,7 +7,7 @@
 //! `Send + Sync` and can be shared between threads (runs on one model are serialised; ONNX
 //! Runtime parallelises inside each run).
 
-mod runtime;
+pub(crate) mod runtime;
 
 use std::collections::HashMap;
 use std::ops::ControlFlow;
@@ -903,7 +903,7 @@ const NO_FOLDER: &str = "NUL";
 /// data") are read only from `data_dir` (the model folder; ONNX Runtime refuses absolute
 /// locations and ones that leave it): without this, a model given as bytes would read them
 /// from the working directory. Without a folder, no external data can be read.
-fn session(
+pub(crate) fn session(
     env: &ort::environment::Environment,
     bytes: &[u8],
     path: &Path,

@@ -5,6 +5,7 @@ use pyo3::prelude::*;
 
 mod datasets;
 mod errors;
+mod features;
 mod geometry;
 mod metrics;
 mod model;
@@ -18,6 +19,7 @@ mod synth;
 fn _relpose(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     datasets::register(m)?;
+    features::register(m)?;
     geometry::register(m)?;
     metrics::register(m)?;
     model::register(m)?;

@@ -23,7 +23,7 @@ use crate::preprocess::{chw_to_numpy, image_from_py, to_py_err as preprocess_err
 /// Maps a model error to the matching `relpose.errors` exception: missing files are
 /// `RelposeFileNotFoundError`, unreadable images `ImageError`, everything else (missing
 /// runtime, invalid model, failed run) `ModelError`.
-fn model_err(e: ModelError) -> PyErr {
+pub(crate) fn model_err(e: ModelError) -> PyErr {
     let message = e.to_string();
     let class = match &e {
         ModelError::ModelNotFound { .. }
@@ -48,7 +48,7 @@ enum InputKey {
 }
 
 /// An image argument: a path (decoded in Rust) or an array already in memory.
-enum Input {
+pub(crate) enum Input {
     Path(PathBuf),
     Array(RgbImage),
 }
@@ -68,7 +68,7 @@ impl ImageSource for Input {
     }
 }
 
-fn extract_input(obj: &Bound<'_, PyAny>) -> PyResult<Input> {
+pub(crate) fn extract_input(obj: &Bound<'_, PyAny>) -> PyResult<Input> {
     if let Some(image) = image_from_py(obj)? {
         return Ok(Input::Array(image));
     }
@@ -354,7 +354,7 @@ impl Estimator {
 
 /// The ONNX Runtime library of this interpreter's `onnxruntime` package, if installed (found
 /// with `importlib.util.find_spec`, which does not import it).
-fn this_pythons_onnxruntime(py: Python<'_>) -> Option<PathBuf> {
+pub(crate) fn this_pythons_onnxruntime(py: Python<'_>) -> Option<PathBuf> {
     let util = py.import("importlib.util").ok()?;
     let spec = util.call_method1("find_spec", ("onnxruntime",)).ok()?;
     if spec.is_none() {
