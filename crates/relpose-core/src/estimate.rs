@@ -1,5 +1,8 @@
 //! Running a model over a pair list into estimate records (what `relpose infer --pairs` and
 //! `relpose eval` do), with the Siamese cache: each distinct image path is encoded once.
+//! [`two_stage`] runs the `features` and `two-stage` methods.
+
+pub mod two_stage;
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -32,6 +35,21 @@ pub enum EstimateError {
     /// The model failed.
     #[error(transparent)]
     Model(#[from] ModelError),
+    /// Features of an image could not be computed.
+    #[error("{image}: {source}")]
+    Features {
+        /// The image.
+        image: String,
+        /// What went wrong.
+        #[source]
+        source: crate::features::FeatureError,
+    },
+    /// A method was run without a model it needs.
+    #[error("this method needs {what}, which was not loaded")]
+    MissingModel {
+        /// The model.
+        what: &'static str,
+    },
     /// The run was cancelled (its [`Cancel`] was set); nothing was returned.
     #[error("cancelled")]
     Cancelled,

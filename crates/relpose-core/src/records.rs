@@ -166,6 +166,16 @@ pub struct EstimateRecord {
     /// Wall time spent on this pair, ms.
     #[serde(default)]
     pub time_ms: f64,
+    /// `features` / `two-stage`: where the pose came from (`matches` or `cnn`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<String>,
+    /// `features` / `two-stage`: confidence in [0, 1] (docs/FORMATS.md).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confidence: Option<f64>,
+    /// `features` / `two-stage`: the intrinsics used (`pair_list`, `given`, `shared_focal`,
+    /// `none`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub intrinsics: Option<String>,
 }
 
 impl EstimateRecord {
@@ -207,6 +217,9 @@ impl EstimateRecord {
             failed: estimate.is_none(),
             inliers: None,
             time_ms,
+            source: None,
+            confidence: None,
+            intrinsics: None,
         }
     }
 
@@ -302,6 +315,11 @@ impl EstimateRecord {
         check_angle("rte_deg", self.rte_deg)?;
         if !(self.time_ms.is_finite() && self.time_ms >= 0.0) {
             return Err(format!("time_ms {} is not a finite duration", self.time_ms));
+        }
+        if let Some(c) = self.confidence
+            && !(0.0..=1.0).contains(&c)
+        {
+            return Err(format!("confidence {c} is not in [0, 1]"));
         }
         if !self.failed && (self.q.is_none() || self.t.is_none()) {
             return Err("failed is false but q or t is null".into());
@@ -470,10 +488,34 @@ pub fn write_pairs(
 }
 
 /// The columns of the estimates CSV, in order (as `relpose.baselines.records` writes them).
-pub const ESTIMATE_COLUMNS: [&str; 24] = [
-    "method", "id_a", "id_b", "image_a", "image_b", "q_w", "q_x", "q_y", "q_z", "t_x", "t_y",
-    "t_z", "q_gt_w", "q_gt_x", "q_gt_y", "q_gt_z", "t_gt_x", "t_gt_y", "t_gt_z", "roe_deg",
-    "rte_deg", "failed", "inliers", "time_ms",
+pub const ESTIMATE_COLUMNS: [&str; 27] = [
+    "method",
+    "id_a",
+    "id_b",
+    "image_a",
+    "image_b",
+    "q_w",
+    "q_x",
+    "q_y",
+    "q_z",
+    "t_x",
+    "t_y",
+    "t_z",
+    "q_gt_w",
+    "q_gt_x",
+    "q_gt_y",
+    "q_gt_z",
+    "t_gt_x",
+    "t_gt_y",
+    "t_gt_z",
+    "roe_deg",
+    "rte_deg",
+    "failed",
+    "inliers",
+    "time_ms",
+    "source",
+    "confidence",
+    "intrinsics",
 ];
 
 fn opt<T: ToString>(v: &Option<T>) -> String {
@@ -500,6 +542,9 @@ fn estimate_row(r: &EstimateRecord) -> Vec<String> {
         r.failed.to_string(),
         opt(&r.inliers),
         r.time_ms.to_string(),
+        opt(&r.source),
+        opt(&r.confidence),
+        opt(&r.intrinsics),
     ]);
     row
 }
@@ -709,6 +754,9 @@ fn read_estimates_csv(path: &Path) -> Result<Vec<EstimateRecord>, RecordsError> 
             failed,
             inliers: r.parse("inliers", "an integer")?,
             time_ms: r.number("time_ms")?.unwrap_or(0.0),
+            source: r.string("source"),
+            confidence: r.number("confidence")?,
+            intrinsics: r.string("intrinsics"),
         };
         record.check().map_err(|message| r.invalid(message))?;
         Ok(record)

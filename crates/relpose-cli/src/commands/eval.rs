@@ -10,11 +10,12 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use relpose_core::compare::{self, MethodOnList};
-use relpose_core::estimate::{PairListOptions, run_pair_list};
+use relpose_core::estimate::PairListOptions;
 use relpose_core::metrics::ErrorSummary;
 use relpose_core::plot::{self, CumulativePlot, Curve};
 use relpose_core::records::{self, EstimateRecord, PairRecord};
 
+use super::method_args::MethodArgs;
 use super::model_args::{ModelArgs, images_dir, progress_bar, report_skipped, update};
 use super::{interrupt, outputs, print};
 
@@ -64,6 +65,8 @@ pub struct Args {
     no_cache: bool,
     #[command(flatten)]
     model: ModelArgs,
+    #[command(flatten)]
+    method: MethodArgs,
 }
 
 /// One method's errors and their summaries.
@@ -148,16 +151,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     check_outputs(&args)?;
     let compared = read_compared(&args, &pairs)?;
     let cancel = interrupt::cancel_on_ctrl_c()?;
-    let model = args.model.load()?;
     let options = PairListOptions {
-        method: args.model.method(),
+        method: args.method.name(&args.model),
         images_dir: images_dir(args.images_dir.as_deref(), &args.pairs),
         keep_going: args.keep_going,
         cache: !args.no_cache,
         cancel: cancel.clone(),
     };
     let bar = progress_bar("eval");
-    let run = run_pair_list(&model, &pairs, &options, &|p| update(&bar, p));
+    let run = args.method.run_list(&args.model, &pairs, &options, &|p| update(&bar, p));
     bar.finish_and_clear();
     let run = run?;
     interrupt::check(&cancel)?;
@@ -216,10 +218,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut text = String::new();
     writeln!(
         text,
-        "{} pairs ({} with ground truth), model {}",
+        "{} pairs ({} with ground truth), method {}",
         pairs.len(),
         with_gt,
-        model.info().source
+        options.method
     )?;
     table(&mut text, "ROE", summary.iter().map(|(m, roe, _)| (m.as_str(), roe)))?;
     table(&mut text, "RTE", summary.iter().map(|(m, _, rte)| (m.as_str(), rte)))?;

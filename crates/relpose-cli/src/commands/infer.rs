@@ -2,13 +2,13 @@
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 use anyhow::{Context, bail};
-use relpose_core::estimate::{PairListOptions, resolve_image, run_pair_list};
+use relpose_core::estimate::{PairListOptions, resolve_image};
 use relpose_core::preprocess;
-use relpose_core::records::{self, EstimateRecord, PairRecord};
+use relpose_core::records::{self, PairRecord};
 
+use super::method_args::MethodArgs;
 use super::model_args::{ModelArgs, images_dir, progress_bar, report_skipped, update};
 use super::{interrupt, outputs, print};
 
@@ -47,6 +47,8 @@ pub struct Args {
     no_cache: bool,
     #[command(flatten)]
     model: ModelArgs,
+    #[command(flatten)]
+    method: MethodArgs,
 }
 
 /// Runs `relpose infer`.
@@ -73,22 +75,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(out) = &args.out {
         outputs::check("--out", out, &[("first image", a), ("second image", b)])?;
     }
-    let started = Instant::now();
-    let model = args.model.load()?;
     let (ia, ib) = rayon::join(|| preprocess::load_rgb(a), || preprocess::load_rgb(b));
     let (ia, ib) = (ia?, ib?);
-    let pose = model.estimate(&ia, &ib).context("estimating the relative pose")?;
-    let time_ms = started.elapsed().as_secs_f64() * 1e3;
-    let method = args.model.method();
+    let pair = PairRecord {
+        image_a: Some(a.display().to_string()),
+        image_b: Some(b.display().to_string()),
+        ..PairRecord::default()
+    };
+    let record = args.method.run_two(&args.model, &pair, &ia, &ib)?;
     if let Some(out) = &args.out {
-        let pair = PairRecord {
-            image_a: Some(a.display().to_string()),
-            image_b: Some(b.display().to_string()),
-            ..PairRecord::default()
-        };
-        let record = EstimateRecord::new(&method, &pair, Some(&pose), time_ms);
-        records::write_estimates(out, &[record]).context("writing the estimate")?;
+        records::write_estimates(out, std::slice::from_ref(&record))
+            .context("writing the estimate")?;
     }
+    let (Some(q), Some(t)) = (record.q, record.t) else {
+        bail!(
+            "{} found no pose: {} inliers among the matches (try --method two-stage, or give --intrinsics)",
+            record.method,
+            record.inliers.unwrap_or(0)
+        );
+    };
+    let pose = relpose_core::RelativePose::from_raw(q, t).context("the estimate")?;
+    let (method, time_ms) = (record.method.clone(), record.time_ms);
     let (q, t) = (pose.q_wxyz(), pose.t());
     let mut text = String::new();
     if args.json {
@@ -101,11 +108,30 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "rotation_angle_deg": pose.rotation_angle_deg(),
             "time_ms": time_ms,
         });
+        let mut out = out;
+        for (key, value) in [
+            ("source", serde_json::json!(record.source)),
+            ("confidence", serde_json::json!(record.confidence)),
+            ("intrinsics", serde_json::json!(record.intrinsics)),
+            ("inliers", serde_json::json!(record.inliers)),
+        ] {
+            if !value.is_null() {
+                out[key] = value;
+            }
+        }
         text = serde_json::to_string_pretty(&out)? + "\n";
     } else {
         writeln!(text, "q (w, x, y, z): {:.6} {:.6} {:.6} {:.6}", q[0], q[1], q[2], q[3])?;
         writeln!(text, "t (unit):       {:.6} {:.6} {:.6}", t[0], t[1], t[2])?;
         writeln!(text, "rotation angle: {:.3} deg", pose.rotation_angle_deg())?;
+        if let (Some(source), Some(c)) = (&record.source, record.confidence) {
+            let k = record.intrinsics.as_deref().unwrap_or("none");
+            let n = record.inliers.unwrap_or(0);
+            writeln!(
+                text,
+                "source:         {source} ({n} inliers, confidence {c:.2}, intrinsics {k})"
+            )?;
+        }
     }
     print(&text)
 }
@@ -131,32 +157,41 @@ fn run_list(args: &Args, list: &Path) -> anyhow::Result<()> {
         check_out(out, list, &pairs, &dir)?;
     }
     let cancel = interrupt::cancel_on_ctrl_c()?;
-    let model = args.model.load()?;
     let options = PairListOptions {
-        method: args.model.method(),
+        method: args.method.name(&args.model),
         images_dir: dir,
         keep_going: args.keep_going,
         cache: !args.no_cache,
         cancel: cancel.clone(),
     };
     let bar = progress_bar("infer");
-    let run = run_pair_list(&model, &pairs, &options, &|p| update(&bar, p));
+    let run = args.method.run_list(&args.model, &pairs, &options, &|p| update(&bar, p));
     bar.finish_and_clear();
     let run = run?;
     interrupt::check(&cancel)?;
     report_skipped(&run);
     let s = run.stats;
-    eprintln!(
-        "{} pairs over {} images in {:.2} s ({:.1} pairs/s; {} encoder runs; decoding {:.2} s, encoder {:.2} s, head {:.2} s)",
-        pairs.len(),
-        s.images_encoded,
-        s.total_s,
-        pairs.len() as f64 / s.total_s.max(1e-9),
-        s.encoder_runs,
-        s.decode_s,
-        s.encode_s,
-        s.head_s
-    );
+    if args.method.method != relpose_core::estimate::two_stage::Method::Cnn {
+        eprintln!(
+            "{} pairs in {:.2} s ({:.1} pairs/s; {}, features computed once per image)",
+            pairs.len(),
+            s.total_s,
+            pairs.len() as f64 / s.total_s.max(1e-9),
+            options.method
+        );
+    } else {
+        eprintln!(
+            "{} pairs over {} images in {:.2} s ({:.1} pairs/s; {} encoder runs; decoding {:.2} s, encoder {:.2} s, head {:.2} s)",
+            pairs.len(),
+            s.images_encoded,
+            s.total_s,
+            pairs.len() as f64 / s.total_s.max(1e-9),
+            s.encoder_runs,
+            s.decode_s,
+            s.encode_s,
+            s.head_s
+        );
+    }
     match &args.out {
         Some(out) => records::write_estimates(out, &run.records).context("writing the estimates"),
         None => print(&(serde_json::to_string_pretty(&run.records)? + "\n")),

@@ -3,6 +3,7 @@
 pub mod eval;
 pub mod infer;
 pub mod interrupt;
+pub mod method_args;
 pub mod model_args;
 pub mod outputs;
 pub mod pairs;

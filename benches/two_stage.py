@@ -1,0 +1,155 @@
+"""cnn, features and two-stage (``relpose infer --method``) against sift+poselib and
+xfeat-lg+poselib on the real sets of ../shared/data at their stored size.
+
+    .venv/bin/python benches/two_stage.py --out runs/two_stage            # all sets
+    .venv/bin/python benches/two_stage.py --sets dtu24 --max-pairs 40 --out runs/quick
+
+For each set: the pair list (``relpose pairs``, evenly subsampled to ``--max-pairs``), then
+each relpose method through the release CLI (features cached per image within the run) and
+each baseline through ``relpose.baselines`` (features cached per image too). Prints, and
+writes to ``OUT/summary.json`` and ``OUT/summary.md``: pairs, share with ROE < 10 degrees,
+median ROE / RTE, milliseconds per pair (the run's wall time over its pairs, excluding
+model loading for the CLI methods; for the baselines the sum of per-image extraction and
+per-pair matching + solving over the pairs) and, for two-stage, the share whose pose came
+from matches.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+SHARED = Path(os.environ.get("RELPOSE_SHARED_DATA") or REPO.parent / "shared" / "data")
+CLI = REPO / "target" / "release" / "relpose"
+
+#: name -> (source given to `relpose pairs`, --min-overlap)
+SETS: dict[str, tuple[str, float]] = {
+    "dtu24": ("dtu_scan24_384/scan24_par.txt", 0.5),
+    "fountain": ("strecha/fountain-P11", 0.0),
+    "castle": ("strecha/castle-P30", 0.0),
+    "dino": ("dino_sparse_ring/dinoSR_par.txt", 0.0),
+}
+CLI_METHODS = ("cnn", "features", "two-stage")
+BASELINES = ("sift+poselib", "xfeat-lg+poselib")
+
+
+def pair_list(name: str, out: Path, max_pairs: int) -> Path:
+    source, overlap = SETS[name]
+    out.mkdir(parents=True, exist_ok=True)
+    every = out / "all_pairs.json"
+    cmd = [str(CLI), "pairs", str(SHARED / source), "--min-overlap", str(overlap)]
+    subprocess.run([*cmd, "--out", str(every)], check=True, capture_output=True)
+    pairs = json.loads(every.read_text())
+    if len(pairs) > max_pairs:
+        keep = np.linspace(0, len(pairs) - 1, max_pairs).round().astype(int)
+        pairs = [pairs[i] for i in keep]
+    path = out / "pairs.json"
+    path.write_text(json.dumps(pairs))
+    return path
+
+
+def run_cli(method: str, pairs: Path, out: Path, threads: int) -> list[dict[str, Any]]:
+    path = out / f"{method}.json"
+    cmd = [str(CLI), "infer", "--pairs", str(pairs), "--method", method]
+    cmd += ["--threads", str(threads), "--out", str(path)]
+    subprocess.run(cmd, check=True, capture_output=True)
+    return json.loads(path.read_text())
+
+
+def run_baseline(method: str, pairs: Path, out: Path) -> list[dict[str, Any]]:
+    from relpose.baselines.methods import estimator
+    from relpose.baselines.records import read_pairs, record
+    from relpose.baselines.views import load_image
+
+    est = estimator(method)
+    features: dict[str, Any] = {}
+    records = []
+    for pair in read_pairs(pairs):
+        for key in ("image_a", "image_b"):
+            image = str(pair[key])
+            if image not in features:
+                features[image] = est.detect(load_image(image))
+        fa, fb = features[str(pair["image_a"])], features[str(pair["image_b"])]
+        e = est.estimate_features(fa, fb, np.asarray(pair["k_a"]), np.asarray(pair["k_b"]))
+        records.append(record(method, pair, e))
+    # time per pair: each image's extraction once, plus the pair's own matching and solving
+    extraction = sum(f.time_ms for f in features.values())
+    for r, pair in zip(records, read_pairs(pairs), strict=True):
+        fa, fb = features[str(pair["image_a"])], features[str(pair["image_b"])]
+        r["time_ms"] = r["time_ms"] - fa.time_ms - fb.time_ms + extraction / len(records)
+    (out / f"{method}.json").write_text(json.dumps(records))
+    return records
+
+
+def summary(records: list[dict[str, Any]]) -> dict[str, Any]:
+    roe = np.array([180.0 if r["failed"] else r["roe_deg"] for r in records])
+    rte = np.array([180.0 if r["failed"] else r["rte_deg"] for r in records])
+    s = {
+        "pairs": len(records),
+        "roe_under_10": float(np.mean(roe < 10)),
+        "median_roe_deg": float(np.median(roe)),
+        "median_rte_deg": float(np.median(rte)),
+        "ms_per_pair": float(np.mean([r["time_ms"] for r in records])),
+    }
+    sources = [r.get("source") for r in records]
+    if any(sources):
+        s["from_matches"] = float(np.mean([x == "matches" for x in sources]))
+    return s
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--sets", default=",".join(SETS), help=f"comma list of {list(SETS)}")
+    parser.add_argument("--methods", default=",".join(CLI_METHODS + BASELINES))
+    parser.add_argument("--max-pairs", type=int, default=60)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=REPO / "runs" / "two_stage")
+    args = parser.parse_args(argv)
+    if not SHARED.is_dir() or not CLI.is_file():
+        print(f"needs {SHARED} and {CLI} (cargo build --release)", file=sys.stderr)
+        return 2
+    results: dict[str, dict[str, Any]] = {}
+    for name in args.sets.split(","):
+        out = args.out / name
+        pairs = pair_list(name, out, args.max_pairs)
+        results[name] = {}
+        for method in args.methods.split(","):
+            started = time.perf_counter()
+            if method in CLI_METHODS:
+                records = run_cli(method, pairs, out, args.threads)
+            else:
+                records = run_baseline(method, pairs, out)
+            s = summary(records)
+            s["wall_s"] = time.perf_counter() - started
+            results[name][method] = s
+            print(name, method, json.dumps(s), flush=True)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "summary.json").write_text(json.dumps(results, indent=2) + "\n")
+    lines = [
+        "| set | method | pairs | ROE < 10 | median ROE | median RTE | ms / pair | from matches |",
+        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for name, methods in results.items():
+        for method, s in methods.items():
+            fm = f"{s['from_matches']:.0%}" if "from_matches" in s else ""
+            lines.append(
+                f"| {name} | {method} | {s['pairs']} | {s['roe_under_10']:.0%} | "
+                f"{s['median_roe_deg']:.2f} | {s['median_rte_deg']:.2f} | "
+                f"{s['ms_per_pair']:.0f} | {fm} |"
+            )
+    (args.out / "summary.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

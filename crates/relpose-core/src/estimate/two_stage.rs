@@ -1,0 +1,554 @@
+//! The methods of `relpose infer/eval --method`: `cnn` (the Siamese model alone),
+//! `features` (XFeat matches and the robust solver of [`crate::geometry`]) and `two-stage`
+//! (the CNN's pose first, then matches refined with it as the prior).
+//!
+//! Two-stage, per pair: (1) the CNN pose (the Siamese cache); (2) XFeat features of each
+//! image, once per run; (3) mutual-nearest-neighbour matching, and when that gives fewer
+//! than [`TwoStageOptions::guided_below`] inliers, matching again restricted to candidates
+//! near the CNN's epipolar geometry (a band of [`TwoStageOptions::guide_sigmas`] prior
+//! sigmas); (4) LO-RANSAC with the CNN pose as its [`PosePrior`]; (5) the decision: the
+//! matches' pose when it has at least [`TwoStageOptions::min_inliers`] inliers, else the
+//! CNN's. Each estimate says where it came from ([`EstimateSource`]), how sure it is
+//! (`confidence`) and which intrinsics it used ([`IntrinsicsSource`]).
+
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::str::FromStr;
+use std::time::Instant;
+
+use nalgebra::{Matrix3, Vector2, Vector3};
+use rayon::prelude::*;
+
+use super::{EstimateError, PairListOptions, PairListRun, resolve_image, run_pair_list};
+use crate::camera::ImageSize;
+use crate::features::{FeatureError, Features, MatchOptions, XFeat, match_descriptors};
+use crate::geometry::{self, PosePrior, RansacOptions};
+use crate::model::{ImageFailure, ImageSource, Model, Progress, RunStats};
+use crate::pose::RelativePose;
+use crate::records::{EstimateRecord, PairRecord};
+
+/// Which estimator a pair list runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Method {
+    /// The Siamese CNN alone.
+    Cnn,
+    /// XFeat matches and the robust solver (no CNN).
+    Features,
+    /// The CNN's pose as the prior of matching and solving, the CNN where matching fails.
+    TwoStage,
+}
+
+impl Method {
+    /// The name on the command line and in the records (`cnn`, `features`, `two-stage`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Cnn => "cnn",
+            Self::Features => "features",
+            Self::TwoStage => "two-stage",
+        }
+    }
+}
+
+impl FromStr for Method {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim() {
+            "cnn" => Ok(Self::Cnn),
+            "features" => Ok(Self::Features),
+            "two-stage" | "two_stage" => Ok(Self::TwoStage),
+            other => Err(format!("unknown method {other:?}; expected cnn, features or two-stage")),
+        }
+    }
+}
+
+/// Where an estimate's pose came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EstimateSource {
+    /// Feature matches and the robust solver (with the CNN prior in two-stage).
+    Matches,
+    /// The CNN.
+    Cnn,
+}
+
+impl EstimateSource {
+    /// `matches` or `cnn`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Matches => "matches",
+            Self::Cnn => "cnn",
+        }
+    }
+}
+
+/// Which intrinsics an estimate used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IntrinsicsSource {
+    /// The pair list's `k_a` / `k_b`.
+    PairList,
+    /// Given for every image (`--intrinsics fx,fy,cx,cy`).
+    Given,
+    /// Unknown: the shared-focal solver estimated the focal length (principal points at the
+    /// image centres).
+    SharedFocal,
+    /// None: the CNN alone.
+    None,
+}
+
+impl IntrinsicsSource {
+    /// `pair_list`, `given`, `shared_focal` or `none`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::PairList => "pair_list",
+            Self::Given => "given",
+            Self::SharedFocal => "shared_focal",
+            Self::None => "none",
+        }
+    }
+}
+
+/// Options of the `features` and `two-stage` methods. Defaults, and how they were chosen:
+/// docs/RESULTS.md (two-stage).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TwoStageOptions {
+    /// Plain matching (mutual nearest neighbours, as XFeat's `match_xfeat`).
+    pub matching: MatchOptions,
+    /// The robust solver (inlier threshold in pixels of the stored images).
+    pub ransac: RansacOptions,
+    /// The CNN prior's angular sigma, degrees.
+    pub prior_sigma_deg: f64,
+    /// Fewer inliers than this and the matches' pose is not trusted: the CNN's is used
+    /// (two-stage) or the pair fails (features).
+    pub min_inliers: usize,
+    /// Plain matching with fewer inliers than this is retried guided by the CNN (two-stage).
+    pub guided_below: usize,
+    /// Half-width of the guide's epipolar band in prior sigmas.
+    pub guide_sigmas: f64,
+}
+
+impl Default for TwoStageOptions {
+    fn default() -> Self {
+        Self {
+            matching: MatchOptions::default(),
+            ransac: RansacOptions::default(),
+            prior_sigma_deg: 15.0,
+            min_inliers: 15,
+            guided_below: 100,
+            guide_sigmas: 1.0,
+        }
+    }
+}
+
+/// One pair's estimate by `features` or `two-stage`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PairEstimate {
+    /// The pose; `None` when the method found none.
+    pub pose: Option<RelativePose>,
+    /// Where it came from.
+    pub source: EstimateSource,
+    /// In [0, 1]: `inliers / (inliers + 25)` for a pose from matches; 0 for the CNN's (it
+    /// has no self-assessment; its typical errors are in models/MODEL_CARD.md).
+    pub confidence: f64,
+    /// The intrinsics used.
+    pub intrinsics: IntrinsicsSource,
+    /// Putative matches of the solved set.
+    pub matches: usize,
+    /// Inliers of the matches' pose (0 without one).
+    pub inliers: usize,
+    /// Whether the CNN-guided matches were used.
+    pub guided: bool,
+}
+
+impl PairEstimate {
+    /// The estimate record of `pair` (inliers, source, confidence and intrinsics filled in).
+    pub fn record(&self, method: &str, pair: &PairRecord, time_ms: f64) -> EstimateRecord {
+        let mut r = EstimateRecord::new(method, pair, self.pose.as_ref(), time_ms);
+        r.inliers = Some(self.inliers as u64);
+        r.source = self.pose.map(|_| self.source.name().to_owned());
+        r.confidence = self.pose.map(|_| self.confidence);
+        r.intrinsics = Some(self.intrinsics.name().to_owned());
+        r
+    }
+}
+
+/// The pixel intrinsics of both images of a pair, if known.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PairIntrinsics {
+    /// K of the first image.
+    pub k_a: Matrix3<f64>,
+    /// K of the second image.
+    pub k_b: Matrix3<f64>,
+    /// Where they came from.
+    pub source: IntrinsicsSource,
+}
+
+struct Solved {
+    pose: RelativePose,
+    inliers: usize,
+    matches: usize,
+}
+
+fn points(f: &Features, idx: impl Iterator<Item = usize>) -> Vec<Vector2<f64>> {
+    idx.map(|i| Vector2::new(f64::from(f.keypoints[i][0]), f64::from(f.keypoints[i][1]))).collect()
+}
+
+fn centre(size: ImageSize) -> Vector2<f64> {
+    Vector2::new((f64::from(size.width) - 1.0) / 2.0, (f64::from(size.height) - 1.0) / 2.0)
+}
+
+/// Solves the pose of a set of matches; `None` when the solver finds none.
+fn solve(
+    fa: &Features,
+    fb: &Features,
+    matches: &[crate::features::Match],
+    k: Option<&PairIntrinsics>,
+    prior: Option<&PosePrior>,
+    opts: &TwoStageOptions,
+) -> Option<Solved> {
+    let x1 = points(fa, matches.iter().map(|m| m.a));
+    let x2 = points(fb, matches.iter().map(|m| m.b));
+    let scores: Vec<f64> = matches.iter().map(|m| f64::from(m.similarity)).collect();
+    let n = matches.len();
+    match k {
+        Some(k) => {
+            if n < 5 {
+                return None;
+            }
+            let e = geometry::estimate_relative_pose(
+                &x1,
+                &x2,
+                &k.k_a,
+                &k.k_b,
+                Some(&scores),
+                prior,
+                &opts.ransac,
+            )
+            .ok()?;
+            (e.source != geometry::PoseSource::Prior).then_some(Solved {
+                pose: e.pose,
+                inliers: e.stats.num_inliers,
+                matches: n,
+            })
+        }
+        None => {
+            if n < 7 {
+                return None;
+            }
+            let e = geometry::estimate_shared_focal_relative_pose(
+                &x1,
+                &x2,
+                &centre(fa.image_size),
+                &centre(fb.image_size),
+                Some(&scores),
+                &opts.ransac,
+            )
+            .ok()?;
+            Some(Solved { pose: e.pose, inliers: e.stats.num_inliers, matches: n })
+        }
+    }
+}
+
+/// Matches restricted to pairs within `limit_rad` of the prior's epipolar planes.
+fn guided_matches(
+    fa: &Features,
+    fb: &Features,
+    k: &PairIntrinsics,
+    prior: &PosePrior,
+    limit_rad: f64,
+    opts: &MatchOptions,
+) -> Vec<crate::features::Match> {
+    let (r, t) = (prior.r(), prior.t());
+    let (ka, kb) = (k.k_a.try_inverse(), k.k_b.try_inverse());
+    let (Some(ka), Some(kb)) = (ka, kb) else { return Vec::new() };
+    let bearing = |kinv: &Matrix3<f64>, p: [f32; 2]| {
+        (kinv * Vector3::new(f64::from(p[0]), f64::from(p[1]), 1.0)).normalize()
+    };
+    // epipolar plane normals of a's keypoints (zero at the epipole: any match allowed)
+    let normals: Vec<Vector3<f64>> = fa
+        .keypoints
+        .iter()
+        .map(|&p| {
+            let n = t.cross(&(r * bearing(&ka, p)));
+            if n.norm() < 1e-12 { Vector3::zeros() } else { n.normalize() }
+        })
+        .collect();
+    let bearings: Vec<Vector3<f64>> = fb.keypoints.iter().map(|&p| bearing(&kb, p)).collect();
+    let sin_limit = limit_rad.min(std::f64::consts::FRAC_PI_2).sin();
+    let allow = |i: usize, j: usize| normals[i].dot(&bearings[j]).abs() <= sin_limit;
+    match_descriptors(&fa.descriptors, &fb.descriptors, opts, Some(&allow))
+}
+
+/// The `features` (no `cnn`) or `two-stage` (with the CNN's pose) estimate of one pair.
+pub fn estimate_pair(
+    fa: &Features,
+    fb: &Features,
+    k: Option<&PairIntrinsics>,
+    cnn: Option<&RelativePose>,
+    opts: &TwoStageOptions,
+) -> PairEstimate {
+    let prior = match (cnn, k) {
+        (Some(p), Some(_)) => Some(PosePrior::new(*p, opts.prior_sigma_deg)),
+        _ => None,
+    };
+    let plain = match_descriptors(&fa.descriptors, &fb.descriptors, &opts.matching, None);
+    let mut best = solve(fa, fb, &plain, k, prior.as_ref(), opts);
+    let mut guided = false;
+    if let (Some(prior), Some(k)) = (&prior, k)
+        && best.as_ref().is_none_or(|b| b.inliers < opts.guided_below)
+    {
+        let limit = (opts.guide_sigmas * opts.prior_sigma_deg).to_radians();
+        let matches = guided_matches(fa, fb, k, prior, limit, &opts.matching);
+        let retry = solve(fa, fb, &matches, Some(k), Some(prior), opts);
+        if let Some(r) = retry
+            && best.as_ref().is_none_or(|b| r.inliers > b.inliers)
+        {
+            best = Some(r);
+            guided = true;
+        }
+    }
+    let intrinsics = match k {
+        Some(k) => k.source,
+        None => IntrinsicsSource::SharedFocal,
+    };
+    match best {
+        Some(b) if b.inliers >= opts.min_inliers => PairEstimate {
+            pose: Some(b.pose),
+            source: EstimateSource::Matches,
+            confidence: b.inliers as f64 / (b.inliers as f64 + 25.0),
+            intrinsics,
+            matches: b.matches,
+            inliers: b.inliers,
+            guided,
+        },
+        other => {
+            let (matches, inliers) = other.map_or((plain.len(), 0), |b| (b.matches, b.inliers));
+            PairEstimate {
+                pose: cnn.copied(),
+                source: EstimateSource::Cnn,
+                confidence: 0.0,
+                intrinsics: if cnn.is_some() { IntrinsicsSource::None } else { intrinsics },
+                matches,
+                inliers,
+                guided,
+            }
+        }
+    }
+}
+
+/// The intrinsics of `pair`: `given` (fx, fy, cx, cy for every image) first, then the pair
+/// list's `k_a` / `k_b`.
+pub fn pair_intrinsics(pair: &PairRecord, given: Option<[f64; 4]>) -> Option<PairIntrinsics> {
+    if let Some([fx, fy, cx, cy]) = given {
+        let k = Matrix3::new(fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0);
+        return Some(PairIntrinsics { k_a: k, k_b: k, source: IntrinsicsSource::Given });
+    }
+    let (a, b) = (pair.k_a?, pair.k_b?);
+    Some(PairIntrinsics {
+        k_a: Matrix3::from_row_slice(&a),
+        k_b: Matrix3::from_row_slice(&b),
+        source: IntrinsicsSource::PairList,
+    })
+}
+
+/// How a `features` / `two-stage` pair list is run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MethodOptions {
+    /// The method.
+    pub method: Method,
+    /// The methods' options.
+    pub two_stage: TwoStageOptions,
+    /// Intrinsics (fx, fy, cx, cy) of every image, overriding the pair list's.
+    pub intrinsics: Option<[f64; 4]>,
+}
+
+/// Features of each distinct image, computed once (the second cache beside the Siamese one).
+#[derive(Debug, Default)]
+pub struct FeatureCache {
+    features: HashMap<PathBuf, Result<Features, String>>,
+    /// Seconds spent decoding and extracting.
+    pub total_s: f64,
+}
+
+impl FeatureCache {
+    /// Computes the features of `images` (each once), in parallel decodes; the network runs
+    /// are serialised. With `keep_going`, an unreadable image is remembered as failed;
+    /// otherwise it is an error.
+    pub fn compute(
+        xfeat: &XFeat,
+        images: &[PathBuf],
+        options: &PairListOptions,
+        progress: &(dyn Fn(Progress) + Sync),
+    ) -> Result<Self, EstimateError> {
+        let started = Instant::now();
+        let done = std::sync::atomic::AtomicUsize::new(0);
+        let results: Vec<Result<Features, EstimateError>> = images
+            .par_iter()
+            .map(|path| {
+                if options.cancel.is_cancelled() {
+                    return Err(EstimateError::Cancelled);
+                }
+                let image = path.load().map_err(|source| {
+                    EstimateError::Model(crate::model::ModelError::Image {
+                        label: path.label(),
+                        source,
+                    })
+                })?;
+                let f = xfeat.detect(&image).map_err(|e| match e {
+                    FeatureError::Model(m) => EstimateError::Model(m),
+                    other => EstimateError::Features { image: path.label(), source: other },
+                });
+                let k = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+                progress(Progress { done: k, total: images.len() });
+                f
+            })
+            .collect();
+        if options.cancel.is_cancelled() {
+            return Err(EstimateError::Cancelled);
+        }
+        let mut features = HashMap::new();
+        for (path, r) in images.iter().zip(results) {
+            match r {
+                Ok(f) => {
+                    features.insert(path.clone(), Ok(f));
+                }
+                Err(e @ (EstimateError::Model(_) | EstimateError::Features { .. }))
+                    if options.keep_going =>
+                {
+                    features.insert(path.clone(), Err(e.to_string()));
+                }
+                Err(e) => return Err(e),
+            }
+        }
+        Ok(Self { features, total_s: started.elapsed().as_secs_f64() })
+    }
+
+    /// The features of `path`, or why there are none.
+    pub fn get(&self, path: &PathBuf) -> Option<&Result<Features, String>> {
+        self.features.get(path)
+    }
+}
+
+/// Runs `features` or `two-stage` (or `cnn`, the plain [`run_pair_list`]) on a pair list.
+/// `time_ms` of each record is the run's wall time over the number of pairs. `model` is
+/// needed by `cnn` and `two-stage`, `xfeat` by `features` and `two-stage`.
+pub fn run_pair_list_method(
+    model: Option<&Model>,
+    xfeat: Option<&XFeat>,
+    pairs: &[PairRecord],
+    options: &PairListOptions,
+    method: &MethodOptions,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<PairListRun, EstimateError> {
+    let started = Instant::now();
+    let need_cnn = method.method != Method::Features;
+    let cnn_run = if need_cnn {
+        let model = model.ok_or(EstimateError::MissingModel { what: "the CNN" })?;
+        Some(run_pair_list(model, pairs, options, progress)?)
+    } else {
+        None
+    };
+    if method.method == Method::Cnn {
+        return cnn_run.ok_or(EstimateError::Empty);
+    }
+    if pairs.is_empty() {
+        return Err(EstimateError::Empty);
+    }
+    let xfeat = xfeat.ok_or(EstimateError::MissingModel { what: "XFeat" })?;
+    let mut images: Vec<PathBuf> = Vec::new();
+    let mut pairs_without_images = Vec::new();
+    let mut paths: Vec<Option<(PathBuf, PathBuf)>> = Vec::with_capacity(pairs.len());
+    for (i, pair) in pairs.iter().enumerate() {
+        match (&pair.image_a, &pair.image_b) {
+            (Some(a), Some(b)) => {
+                let (a, b) =
+                    (resolve_image(&options.images_dir, a), resolve_image(&options.images_dir, b));
+                for p in [&a, &b] {
+                    if !images.contains(p) {
+                        images.push(p.clone());
+                    }
+                }
+                paths.push(Some((a, b)));
+            }
+            (a, _) => {
+                if !options.keep_going {
+                    return Err(EstimateError::NoImage {
+                        pair: i,
+                        side: if a.is_none() { "image_a" } else { "image_b" },
+                    });
+                }
+                pairs_without_images.push(i);
+                paths.push(None);
+            }
+        }
+    }
+    let cache = FeatureCache::compute(xfeat, &images, options, progress)?;
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let estimates: Vec<Option<PairEstimate>> = pairs
+        .par_iter()
+        .zip(&paths)
+        .enumerate()
+        .map(|(i, (pair, paths))| {
+            let (a, b) = paths.as_ref()?;
+            let (Some(Ok(fa)), Some(Ok(fb))) = (cache.get(a), cache.get(b)) else { return None };
+            if options.cancel.is_cancelled() {
+                return None;
+            }
+            let cnn = cnn_run.as_ref().and_then(|r| {
+                let rec = &r.records[i];
+                let (q, t) = (rec.q?, rec.t?);
+                RelativePose::from_raw(q, t).ok()
+            });
+            let k = pair_intrinsics(pair, method.intrinsics);
+            let e = estimate_pair(fa, fb, k.as_ref(), cnn.as_ref(), &method.two_stage);
+            let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+            progress(Progress { done: n, total: pairs.len() });
+            Some(e)
+        })
+        .collect();
+    if options.cancel.is_cancelled() {
+        return Err(EstimateError::Cancelled);
+    }
+    let total_s = started.elapsed().as_secs_f64();
+    let per_pair_ms = total_s * 1e3 / pairs.len() as f64;
+    let records = pairs
+        .iter()
+        .zip(&estimates)
+        .map(|(pair, e)| match e {
+            Some(e) => e.record(&options.method, pair, per_pair_ms),
+            None => EstimateRecord::new(&options.method, pair, None, per_pair_ms),
+        })
+        .collect();
+    let image_failures: Vec<ImageFailure> = cnn_run.map(|r| r.image_failures).unwrap_or_default();
+    let stats = RunStats { total_s, ..RunStats::default() };
+    Ok(PairListRun { records, image_failures, pairs_without_images, stats })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn method_names_round_trip() {
+        for m in [Method::Cnn, Method::Features, Method::TwoStage] {
+            assert_eq!(m.name().parse::<Method>().unwrap(), m);
+        }
+        let err = "sift".parse::<Method>().unwrap_err();
+        assert!(err.contains("cnn, features or two-stage"), "{err}");
+    }
+
+    #[test]
+    fn intrinsics_given_override_the_pair_list() {
+        let pair = PairRecord {
+            k_a: Some([500.0, 0.0, 320.0, 0.0, 510.0, 240.0, 0.0, 0.0, 1.0]),
+            k_b: Some([600.0, 0.0, 300.0, 0.0, 600.0, 200.0, 0.0, 0.0, 1.0]),
+            ..PairRecord::default()
+        };
+        let k = pair_intrinsics(&pair, None).unwrap();
+        assert_eq!(k.source, IntrinsicsSource::PairList);
+        assert_eq!((k.k_a[(1, 1)], k.k_a[(0, 2)], k.k_b[(0, 0)]), (510.0, 320.0, 600.0));
+        let g = pair_intrinsics(&pair, Some([700.0, 710.0, 100.0, 90.0])).unwrap();
+        assert_eq!(g.source, IntrinsicsSource::Given);
+        assert_eq!((g.k_b[(0, 0)], g.k_b[(1, 1)], g.k_b[(1, 2)]), (700.0, 710.0, 90.0));
+        assert!(pair_intrinsics(&PairRecord::default(), None).is_none());
+    }
+}
