@@ -11,10 +11,12 @@ __all__ = [
     "DEFAULT_MIN_OVERLAP",
     "FAILURE_ERROR_DEG",
     "Estimator",
+    "Features",
     "RelativePose",
     "Scene",
     "TwoViewEstimate",
     "View",
+    "XFeat",
     "__version__",
     "cumulative_curve",
     "decompose_essential",
@@ -31,6 +33,7 @@ __all__ = [
     "load_image",
     "load_middlebury",
     "load_mvsnet",
+    "match_descriptors",
     "prepare_image",
     "read_estimates",
     "read_pairs",
@@ -248,6 +251,7 @@ def shared_focal_from_fundamental(F: _Points) -> float | None: ...
 def decompose_essential(E: _Points) -> list[tuple[_F64, _F64]]: ...
 def essential_from_pose(pose: RelativePose) -> _F64: ...
 
+@final
 class Features:
     @property
     def keypoints(self) -> npt.NDArray[np.float32]: ...
@@ -259,6 +263,7 @@ class Features:
     def image_size(self) -> tuple[int, int]: ...
     def __len__(self) -> int: ...
 
+@final
 class XFeat:
     def __new__(
         cls,
