@@ -1,7 +1,7 @@
 """cnn, features and two-stage (``relpose infer --method``) against sift+poselib and
 xfeat-lg+poselib on the real sets of ../shared/data at their stored size.
 
-    .venv/bin/python benches/two_stage.py --out runs/two_stage            # all sets
+    .venv/bin/python benches/two_stage.py --out runs/two_stage            # every set
     .venv/bin/python benches/two_stage.py --sets dtu24 --max-pairs 40 --out runs/quick
 
 For each set: the pair list (``relpose pairs``, evenly subsampled to ``--max-pairs``), then
@@ -31,9 +31,12 @@ REPO = Path(__file__).resolve().parent.parent
 SHARED = Path(os.environ.get("RELPOSE_SHARED_DATA") or REPO.parent / "shared" / "data")
 CLI = REPO / "target" / "release" / "relpose"
 
-#: name -> (source given to `relpose pairs`, --min-overlap)
+#: name -> (source given to `relpose pairs`, --min-overlap); "synth-textureless" is a
+#: synthetic textureless scan rendered by the script (seed 103; the validation scans of
+#: two_stage_validation.py use seeds 101 and 102).
 SETS: dict[str, tuple[str, float]] = {
     "dtu24": ("dtu_scan24_384/scan24_par.txt", 0.5),
+    "synth-textureless": ("", 0.5),
     "fountain": ("strecha/fountain-P11", 0.0),
     "castle": ("strecha/castle-P30", 0.0),
     "dino": ("dino_sparse_ring/dinoSR_par.txt", 0.0),
@@ -46,9 +49,24 @@ def pair_list(name: str, out: Path, max_pairs: int) -> Path:
     source, overlap = SETS[name]
     out.mkdir(parents=True, exist_ok=True)
     every = out / "all_pairs.json"
-    cmd = [str(CLI), "pairs", str(SHARED / source), "--min-overlap", str(overlap)]
+    if name == "synth-textureless":
+        scan = out / "scan"
+        if not scan.is_dir():
+            synth = [str(CLI), "synth", "--out", str(scan), "--rig", "dtu49", "--size", "640x480"]
+            synth += ["--seed", "103", "--noise", "--textureless"]
+            subprocess.run(synth, check=True, capture_output=True)
+        cmd = [str(CLI), "pairs", "--dtu", str(scan / "Rectified" / "scan1")]
+    else:
+        cmd = [str(CLI), "pairs", str(SHARED / source)]
+    cmd += ["--min-overlap", str(overlap)]
     subprocess.run([*cmd, "--out", str(every)], check=True, capture_output=True)
     pairs = json.loads(every.read_text())
+    if name == "dtu24":
+        # only pairs between the 25 views the shipped CNN never saw (models/MODEL_CARD.md:
+        # DTU positions 1, 3, ..., 49 = images 000000, 000002, ...)
+        pairs = [
+            p for p in pairs if all(int(Path(p[k]).stem) % 2 == 0 for k in ("image_a", "image_b"))
+        ]
     if len(pairs) > max_pairs:
         keep = np.linspace(0, len(pairs) - 1, max_pairs).round().astype(int)
         pairs = [pairs[i] for i in keep]

@@ -954,6 +954,7 @@ mod tests {
             ("q", EstimateRecord { q: Some([f64::NAN, 0.0, 0.0, 1.0]), ..good.clone() }),
             ("no errors", EstimateRecord { roe_deg: None, ..good.clone() }),
             ("no q", EstimateRecord { q: None, ..good.clone() }),
+            ("confidence", EstimateRecord { confidence: Some(1.5), ..good.clone() }),
         ] {
             for file in ["e.json", "e.csv"] {
                 let p = d.path().join(file);
@@ -964,15 +965,16 @@ mod tests {
                 assert!(!p.exists(), "{name} {file}");
             }
         }
-        // Hand-made files with such values are refused on reading, with the line (CSV).
+        // Hand-made files with such values are refused on reading, with the line (CSV); files
+        // without the last three (optional) columns, as written before they existed, read.
         let p = d.path().join("e.csv");
         let row = "m,001,002,a.png,b.png,1,0,0,0,0,0,1,1,0,0,0,1,0,0,0,nan,false,,1";
-        std::fs::write(&p, format!("{}\n{row}\n", ESTIMATE_COLUMNS.join(","))).unwrap();
+        std::fs::write(&p, format!("{}\n{row}\n", ESTIMATE_COLUMNS[..24].join(","))).unwrap();
         let msg = read_estimates(&p).unwrap_err().to_string();
         assert!(msg.contains("e.csv:2: column rte_deg"), "{msg}");
         std::fs::write(
             &p,
-            format!("{}\n{}\n", ESTIMATE_COLUMNS.join(","), row.replace("nan", "90")),
+            format!("{}\n{}\n", ESTIMATE_COLUMNS[..24].join(","), row.replace("nan", "90")),
         )
         .unwrap();
         assert_eq!(read_estimates(&p).unwrap()[0].rte_deg, Some(90.0));

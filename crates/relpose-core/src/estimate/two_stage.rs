@@ -3,12 +3,12 @@
 //! (the CNN's pose first, then matches refined with it as the prior).
 //!
 //! Two-stage, per pair: (1) the CNN pose (the Siamese cache); (2) XFeat features of each
-//! image, once per run; (3) mutual-nearest-neighbour matching, and when that gives fewer
-//! than [`TwoStageOptions::guided_below`] inliers, matching again restricted to candidates
-//! near the CNN's epipolar geometry (a band of [`TwoStageOptions::guide_sigmas`] prior
-//! sigmas); (4) LO-RANSAC with the CNN pose as its [`PosePrior`]; (5) the decision: the
-//! matches' pose when it has at least [`TwoStageOptions::min_inliers`] inliers, else the
-//! CNN's. Each estimate says where it came from ([`EstimateSource`]), how sure it is
+//! image, once per run; (3) mutual-nearest-neighbour matching solved by LO-RANSAC; when that
+//! gives fewer than [`TwoStageOptions::guided_below`] inliers, (4) the same matches solved
+//! with the CNN pose as the [`PosePrior`], and matches restricted to candidates near the
+//! CNN's epipolar geometry (a band of [`TwoStageOptions::guide_sigmas`] prior sigmas) solved
+//! with it too, the most inliers winning; (5) the decision: the matches' pose when it has at
+//! least [`TwoStageOptions::min_inliers`] inliers, else the CNN's. Each estimate says where it came from ([`EstimateSource`]), how sure it is
 //! (`confidence`) and which intrinsics it used ([`IntrinsicsSource`]).
 
 use std::collections::HashMap;
@@ -130,9 +130,11 @@ impl Default for TwoStageOptions {
     fn default() -> Self {
         Self {
             matching: MatchOptions::default(),
-            ransac: RansacOptions::default(),
+            // 10 000 samples at most (PoseLib's default is 100 000): as accurate on the
+            // validation scans, five times faster (docs/RESULTS.md, two-stage)
+            ransac: RansacOptions { max_iterations: 10_000, ..RansacOptions::default() },
             prior_sigma_deg: 15.0,
-            min_inliers: 15,
+            min_inliers: 30,
             guided_below: 100,
             guide_sigmas: 1.0,
         }
@@ -291,19 +293,27 @@ pub fn estimate_pair(
         _ => None,
     };
     let plain = match_descriptors(&fa.descriptors, &fb.descriptors, &opts.matching, None);
-    let mut best = solve(fa, fb, &plain, k, prior.as_ref(), opts);
+    // Plain matching solved without the prior first: where it is strong the CNN is not
+    // needed (and a wrong CNN pose could only hurt).
+    let mut best = solve(fa, fb, &plain, k, None, opts);
     let mut guided = false;
     if let (Some(prior), Some(k)) = (&prior, k)
         && best.as_ref().is_none_or(|b| b.inliers < opts.guided_below)
     {
+        // Weak: the same matches with the CNN prior, and matches guided by its epipolar
+        // geometry; the most inliers wins.
         let limit = (opts.guide_sigmas * opts.prior_sigma_deg).to_radians();
         let matches = guided_matches(fa, fb, k, prior, limit, &opts.matching);
-        let retry = solve(fa, fb, &matches, Some(k), Some(prior), opts);
-        if let Some(r) = retry
-            && best.as_ref().is_none_or(|b| r.inliers > b.inliers)
-        {
-            best = Some(r);
-            guided = true;
+        for (candidate, is_guided) in [
+            (solve(fa, fb, &plain, Some(k), Some(prior), opts), false),
+            (solve(fa, fb, &matches, Some(k), Some(prior), opts), true),
+        ] {
+            if let Some(c) = candidate
+                && best.as_ref().is_none_or(|b| c.inliers > b.inliers)
+            {
+                best = Some(c);
+                guided = is_guided;
+            }
         }
     }
     let intrinsics = match k {

@@ -8,8 +8,8 @@ use rayon::prelude::*;
 /// Descriptor length of XFeat.
 pub const DIM: usize = 64;
 
-/// How descriptors are matched.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// How descriptors are matched (the default: all mutual nearest neighbours).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct MatchOptions {
     /// Keep a mutual match only if its cosine similarity is above this (XFeat's
     /// `min_cossim`; `None` keeps all mutual matches, as `match_xfeat` does by default).
@@ -17,12 +17,6 @@ pub struct MatchOptions {
     /// Keep a match only if its distance is below `ratio` times the second-best distance
     /// (Lowe's test on `sqrt(2 - 2 cos)`; `None` disables it).
     pub ratio: Option<f32>,
-}
-
-impl Default for MatchOptions {
-    fn default() -> Self {
-        Self { min_cossim: None, ratio: None }
-    }
 }
 
 /// One correspondence: keypoint `a` of the first image, `b` of the second, and the cosine
@@ -42,8 +36,8 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
     // Eight independent accumulators: the compiler vectorises this.
     let mut acc = [0.0f32; 8];
     for (ca, cb) in a.chunks_exact(8).zip(b.chunks_exact(8)) {
-        for k in 0..8 {
-            acc[k] += ca[k] * cb[k];
+        for ((s, x), y) in acc.iter_mut().zip(ca).zip(cb) {
+            *s += x * y;
         }
     }
     acc.iter().sum()
@@ -73,6 +67,7 @@ pub fn match_descriptors(
         return Vec::new();
     }
     const BLOCK: usize = 64;
+    const TILE: usize = 128;
     // Per block of rows of a: each row's best in b, and each column's best over the block.
     let blocks: Vec<(Vec<Best>, Vec<(f32, usize)>)> = (0..n.div_ceil(BLOCK))
         .into_par_iter()
@@ -80,25 +75,31 @@ pub fn match_descriptors(
             let rows = blk * BLOCK..((blk + 1) * BLOCK).min(n);
             let mut row_best = vec![NONE; rows.len()];
             let mut col_best = vec![(f32::NEG_INFINITY, usize::MAX); m];
-            for (r, i) in rows.clone().enumerate() {
-                let va = &da[i * DIM..(i + 1) * DIM];
-                let best = &mut row_best[r];
-                for (j, col) in col_best.iter_mut().enumerate() {
-                    if let Some(f) = allow
-                        && !f(i, j)
-                    {
-                        continue;
-                    }
-                    let s = dot(va, &db[j * DIM..(j + 1) * DIM]);
-                    if s > best.sim {
-                        best.second = best.sim;
-                        best.sim = s;
-                        best.index = j;
-                    } else if s > best.second {
-                        best.second = s;
-                    }
-                    if s > col.0 {
-                        *col = (s, i);
+            // Tiles of b's rows stay in cache across the block's rows of a; within a row
+            // the columns are still visited in increasing order (ties: lower index).
+            for tile in (0..m).step_by(TILE) {
+                let cols = tile..(tile + TILE).min(m);
+                for (r, i) in rows.clone().enumerate() {
+                    let va = &da[i * DIM..(i + 1) * DIM];
+                    let best = &mut row_best[r];
+                    for j in cols.clone() {
+                        if let Some(f) = allow
+                            && !f(i, j)
+                        {
+                            continue;
+                        }
+                        let s = dot(va, &db[j * DIM..(j + 1) * DIM]);
+                        if s > best.sim {
+                            best.second = best.sim;
+                            best.sim = s;
+                            best.index = j;
+                        } else if s > best.second {
+                            best.second = s;
+                        }
+                        let col = &mut col_best[j];
+                        if s > col.0 {
+                            *col = (s, i);
+                        }
                     }
                 }
             }
