@@ -131,6 +131,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-pairs", type=int, default=60)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--out", type=Path, default=REPO / "runs" / "two_stage")
+    parser.add_argument(
+        "--reuse",
+        default="",
+        help="comma list of methods whose records OUT/SET/METHOD.json of an earlier run on the "
+        "same pair lists are summarised instead of run again (e.g. the slow baselines)",
+    )
     args = parser.parse_args(argv)
     if not SHARED.is_dir() or not CLI.is_file():
         print(f"needs {SHARED} and {CLI} (cargo build --release)", file=sys.stderr)
@@ -142,7 +148,9 @@ def main(argv: list[str] | None = None) -> int:
         results[name] = {}
         for method in args.methods.split(","):
             started = time.perf_counter()
-            if method in CLI_METHODS:
+            if method in args.reuse.split(","):
+                records = json.loads((out / f"{method}.json").read_text())
+            elif method in CLI_METHODS:
                 records = run_cli(method, pairs, out, args.threads)
             else:
                 records = run_baseline(method, pairs, out)

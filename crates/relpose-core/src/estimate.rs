@@ -42,7 +42,7 @@ pub enum EstimateError {
         image: String,
         /// What went wrong.
         #[source]
-        source: crate::features::FeatureError,
+        source: Box<crate::features::FeatureError>,
     },
     /// A method was run without a model it needs.
     #[error("this method needs {what}, which was not loaded")]

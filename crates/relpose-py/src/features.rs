@@ -130,6 +130,9 @@ fn descriptors(a: &PyReadonlyArray2<'_, f32>, what: &str) -> PyResult<Vec<f32>> 
     Ok(a.as_array().iter().copied().collect())
 }
 
+/// Index pairs (M, 2) and similarities (M,) of matches.
+type MatchArrays<'py> = (Bound<'py, PyArray2<i64>>, Bound<'py, PyArray1<f32>>);
+
 /// Mutual nearest neighbours of two descriptor sets by cosine similarity (XFeat's `match`),
 /// optionally above `min_cossim` and passing Lowe's `ratio` test. Returns the index pairs
 /// (M, 2) int64 and their similarities (M,).
@@ -141,7 +144,7 @@ fn match_descriptors<'py>(
     b: PyReadonlyArray2<'py, f32>,
     min_cossim: Option<f32>,
     ratio: Option<f32>,
-) -> PyResult<(Bound<'py, PyArray2<i64>>, Bound<'py, PyArray1<f32>>)> {
+) -> PyResult<MatchArrays<'py>> {
     let (da, db) = (descriptors(&a, "a")?, descriptors(&b, "b")?);
     let opts = MatchOptions { min_cossim, ratio };
     let matches = py.detach(|| features::match_descriptors(&da, &db, &opts, None));

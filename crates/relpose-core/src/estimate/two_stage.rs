@@ -7,8 +7,9 @@
 //! gives fewer than [`TwoStageOptions::guided_below`] inliers, (4) the same matches solved
 //! with the CNN pose as the [`PosePrior`], and matches restricted to candidates near the
 //! CNN's epipolar geometry (a band of [`TwoStageOptions::guide_sigmas`] prior sigmas) solved
-//! with it too, the most inliers winning; (5) the decision: the matches' pose when it has at
-//! least [`TwoStageOptions::min_inliers`] inliers, else the CNN's. Each estimate says where it came from ([`EstimateSource`]), how sure it is
+//! with it too: a pose whose rotation is within [`TwoStageOptions::agree_sigmas`] sigmas of
+//! the CNN's is preferred, then the most inliers; (5) the decision: the matches'
+//! pose when it has at least [`TwoStageOptions::min_inliers`] inliers, else the CNN's. Each estimate says where it came from ([`EstimateSource`]), how sure it is
 //! (`confidence`) and which intrinsics it used ([`IntrinsicsSource`]).
 
 use std::collections::HashMap;
@@ -124,6 +125,9 @@ pub struct TwoStageOptions {
     pub guided_below: usize,
     /// Half-width of the guide's epipolar band in prior sigmas.
     pub guide_sigmas: f64,
+    /// When matching is weak, poses from matches whose rotation is within this many prior
+    /// sigmas of the CNN's are preferred to those that are not (then: most inliers).
+    pub agree_sigmas: f64,
 }
 
 impl Default for TwoStageOptions {
@@ -137,6 +141,7 @@ impl Default for TwoStageOptions {
             min_inliers: 30,
             guided_below: 100,
             guide_sigmas: 1.0,
+            agree_sigmas: 2.0,
         }
     }
 }
@@ -301,15 +306,25 @@ pub fn estimate_pair(
         && best.as_ref().is_none_or(|b| b.inliers < opts.guided_below)
     {
         // Weak: the same matches with the CNN prior, and matches guided by its epipolar
-        // geometry; the most inliers wins.
+        // geometry; a pose whose rotation agrees with the CNN's (within `agree_sigmas`
+        // sigmas) beats one that does not, then the most inliers wins.
         let limit = (opts.guide_sigmas * opts.prior_sigma_deg).to_radians();
         let matches = guided_matches(fa, fb, k, prior, limit, &opts.matching);
-        for (candidate, is_guided) in [
+        let agrees = |s: &Solved| {
+            let r = s.pose.rotation_matrix() * prior.r().transpose();
+            let angle = ((r.trace() - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees();
+            angle <= opts.agree_sigmas * opts.prior_sigma_deg
+        };
+        let candidates = [
+            (best.take(), false),
             (solve(fa, fb, &plain, Some(k), Some(prior), opts), false),
             (solve(fa, fb, &matches, Some(k), Some(prior), opts), true),
-        ] {
+        ];
+        // (agrees with the CNN, inliers): agreeing poses first, then the most inliers
+        let rank = |s: &Solved| (agrees(s), s.inliers);
+        for (candidate, is_guided) in candidates {
             if let Some(c) = candidate
-                && best.as_ref().is_none_or(|b| c.inliers > b.inliers)
+                && best.as_ref().is_none_or(|b| rank(&c) > rank(b))
             {
                 best = Some(c);
                 guided = is_guided;
@@ -405,7 +420,9 @@ impl FeatureCache {
                 })?;
                 let f = xfeat.detect(&image).map_err(|e| match e {
                     FeatureError::Model(m) => EstimateError::Model(m),
-                    other => EstimateError::Features { image: path.label(), source: other },
+                    other => {
+                        EstimateError::Features { image: path.label(), source: Box::new(other) }
+                    }
                 });
                 let k = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
                 progress(Progress { done: k, total: images.len() });

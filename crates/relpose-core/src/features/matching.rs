@@ -51,6 +51,9 @@ struct Best {
     second: f32,
 }
 
+/// One block of rows' results: each row's best, each column's best (similarity, row).
+type Block = (Vec<Best>, Vec<(f32, usize)>);
+
 const NONE: Best = Best { index: usize::MAX, sim: f32::NEG_INFINITY, second: f32::NEG_INFINITY };
 
 /// Matches descriptors `da` (N x 64, row-major) against `db` (M x 64). `allow(i, j)`, when
@@ -69,7 +72,7 @@ pub fn match_descriptors(
     const BLOCK: usize = 64;
     const TILE: usize = 128;
     // Per block of rows of a: each row's best in b, and each column's best over the block.
-    let blocks: Vec<(Vec<Best>, Vec<(f32, usize)>)> = (0..n.div_ceil(BLOCK))
+    let blocks: Vec<Block> = (0..n.div_ceil(BLOCK))
         .into_par_iter()
         .map(|blk| {
             let rows = blk * BLOCK..((blk + 1) * BLOCK).min(n);
