@@ -14,6 +14,7 @@ __all__ = [
     "DatasetError",
     "DatasetNotFoundError",
     "Estimator",
+    "Features",
     "GeometryError",
     "ImageError",
     "MetricsError",
@@ -27,6 +28,7 @@ __all__ = [
     "SynthError",
     "TwoViewEstimate",
     "View",
+    "XFeat",
     "__version__",
     "cumulative_curve",
     "decompose_essential",
@@ -43,6 +45,7 @@ __all__ = [
     "load_image",
     "load_middlebury",
     "load_mvsnet",
+    "match_descriptors",
     "prepare_image",
     "read_estimates",
     "read_pairs",
@@ -272,3 +275,33 @@ def seven_point(x1: _Points, x2: _Points) -> list[_F64]: ...
 def shared_focal_from_fundamental(F: _Points) -> float | None: ...
 def decompose_essential(E: _Points) -> list[tuple[_F64, _F64]]: ...
 def essential_from_pose(pose: RelativePose) -> _F64: ...
+
+@final
+class Features:
+    @property
+    def keypoints(self) -> npt.NDArray[np.float32]: ...
+    @property
+    def scores(self) -> npt.NDArray[np.float32]: ...
+    @property
+    def descriptors(self) -> npt.NDArray[np.float32]: ...
+    @property
+    def image_size(self) -> tuple[int, int]: ...
+    def __len__(self) -> int: ...
+
+@final
+class XFeat:
+    def __new__(
+        cls,
+        top_k: int = 4096,
+        detection_threshold: float = 0.05,
+        max_side: int | None = None,
+        threads: int | None = None,
+    ) -> XFeat: ...
+    def detect(self, image: _Image) -> Features: ...
+
+def match_descriptors(
+    a: npt.NDArray[np.float32],
+    b: npt.NDArray[np.float32],
+    min_cossim: float | None = None,
+    ratio: float | None = None,
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float32]]: ...

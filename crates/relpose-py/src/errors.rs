@@ -17,6 +17,7 @@ use pyo3::types::{PyDict, PyTuple, PyType};
 use relpose_core::Error;
 use relpose_core::datasets::DatasetError;
 use relpose_core::estimate::EstimateError;
+use relpose_core::features::FeatureError;
 use relpose_core::model::ModelError;
 use relpose_core::preprocess::PreprocessError;
 use relpose_core::records::RecordsError;
@@ -225,6 +226,9 @@ pub fn class_of(e: &Error) -> Option<Class> {
         Error::Pairs(_) => Some(Class::Pairs),
         Error::Model(m) => Some(model_class(m)),
         Error::Estimate(EstimateError::Model(m)) => Some(model_class(m)),
+        Error::Features(f) => Some(feature_class(f)),
+        Error::Estimate(EstimateError::Features { source, .. }) => Some(feature_class(source)),
+        Error::Estimate(EstimateError::MissingModel { .. }) => Some(Class::Model),
         Error::Estimate(EstimateError::NoImage { .. } | EstimateError::Empty) => {
             Some(Class::Records)
         }
@@ -258,6 +262,17 @@ fn model_class(e: &ModelError) -> Class {
         | ModelError::MissingFile { .. }
         | ModelError::NotAFolder { .. } => Class::FileNotFound,
         ModelError::Image { source, .. } => preprocess_class(source),
+        _ => Class::Model,
+    }
+}
+
+fn feature_class(e: &FeatureError) -> Class {
+    match e {
+        FeatureError::Model(m) => model_class(m),
+        FeatureError::ImageTooSmall { .. } => Class::Image,
+        FeatureError::InvalidOption { .. } => Class::Geometry,
+        // `FeatureError` is non-exhaustive: a new variant is a model failure until it gets
+        // its own arm here.
         _ => Class::Model,
     }
 }

@@ -5,6 +5,7 @@ use pyo3::prelude::*;
 
 mod datasets;
 mod errors;
+mod features;
 mod geometry;
 mod metrics;
 mod model;
@@ -19,6 +20,7 @@ fn _relpose(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     errors::register(m)?;
     datasets::register(m)?;
+    features::register(m)?;
     geometry::register(m)?;
     metrics::register(m)?;
     model::register(m)?;

@@ -29,7 +29,7 @@ enum InputKey {
 }
 
 /// An image argument: a path (decoded in Rust) or an array already in memory.
-enum Input {
+pub(crate) enum Input {
     Path(PathBuf),
     Array(RgbImage),
 }
@@ -49,7 +49,7 @@ impl ImageSource for Input {
     }
 }
 
-fn extract_input(obj: &Bound<'_, PyAny>) -> PyResult<Input> {
+pub(crate) fn extract_input(obj: &Bound<'_, PyAny>) -> PyResult<Input> {
     if let Some(image) = image_from_py(obj)? {
         return Ok(Input::Array(image));
     }
@@ -336,7 +336,7 @@ impl Estimator {
 
 /// The ONNX Runtime library of this interpreter's `onnxruntime` package, if installed (found
 /// with `importlib.util.find_spec`, which does not import it).
-fn this_pythons_onnxruntime(py: Python<'_>) -> Option<PathBuf> {
+pub(crate) fn this_pythons_onnxruntime(py: Python<'_>) -> Option<PathBuf> {
     let util = py.import("importlib.util").ok()?;
     let spec = util.call_method1("find_spec", ("onnxruntime",)).ok()?;
     if spec.is_none() {
