@@ -4,6 +4,7 @@ pub mod eval;
 pub mod export_colmap;
 pub mod infer;
 pub mod interrupt;
+pub mod method_args;
 pub mod model_args;
 pub mod outputs;
 pub mod pairs;
