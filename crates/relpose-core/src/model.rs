@@ -166,7 +166,7 @@ pub enum ModelError {
     /// A run returned a tensor of an unexpected shape.
     #[error("{file} returned {name} of shape {got:?}, expected {expected}")]
     OutputShape {
-        /// `encoder` or `head`.
+        /// `encoder`, `head` or `xfeat`.
         file: &'static str,
         /// The output name.
         name: &'static str,
@@ -489,28 +489,13 @@ impl Model {
         let outputs = session.run(ort::inputs!["image" => input]).map_err(|source| {
             ModelError::Runtime { context: "running the encoder".into(), source }
         })?;
-        let (out_shape, data) = outputs
-            .get("embedding")
-            .ok_or_else(|| ModelError::OutputShape {
-                file: "encoder",
-                name: "embedding",
-                got: vec![],
-                expected: "an output".into(),
-            })?
-            .try_extract_tensor::<f32>()
-            .map_err(|source| ModelError::Runtime {
-                context: "reading the encoder output".into(),
-                source,
-            })?;
-        let dims: Vec<i64> = out_shape.iter().copied().collect();
-        if dims.first() != Some(&(n as i64)) || data.len() % n != 0 || data.is_empty() {
-            return Err(ModelError::OutputShape {
-                file: "encoder",
-                name: "embedding",
-                got: dims,
-                expected: format!("[{n}, ...]"),
-            });
-        }
+        let data = output_f32(
+            &outputs,
+            "encoder",
+            "embedding",
+            |dims, len| dims.first() == Some(&(n as i64)) && len % n == 0 && len > 0,
+            || format!("[{n}, ...]"),
+        )?;
         let per = data.len() / n;
         Ok(data.chunks_exact(per).map(|c| Embedding(c.to_vec())).collect())
     }
@@ -549,28 +534,13 @@ impl Model {
             .run(ort::inputs!["embedding_a" => ta, "embedding_b" => tb])
             .map_err(|source| ModelError::Runtime { context: "running the head".into(), source })?;
         let extract = |name: &'static str, width: usize| -> Result<Vec<f64>, ModelError> {
-            let (shape, data) = outputs
-                .get(name)
-                .ok_or_else(|| ModelError::OutputShape {
-                    file: "head",
-                    name,
-                    got: vec![],
-                    expected: "an output".into(),
-                })?
-                .try_extract_tensor::<f32>()
-                .map_err(|source| ModelError::Runtime {
-                    context: format!("reading the head output {name}"),
-                    source,
-                })?;
-            let dims: Vec<i64> = shape.iter().copied().collect();
-            if dims != [n as i64, width as i64] {
-                return Err(ModelError::OutputShape {
-                    file: "head",
-                    name,
-                    got: dims,
-                    expected: format!("[{n}, {width}]"),
-                });
-            }
+            let data = output_f32(
+                &outputs,
+                "head",
+                name,
+                |dims, _| dims == [n as i64, width as i64],
+                || format!("[{n}, {width}]"),
+            )?;
             Ok(data.iter().map(|&v| f64::from(v)).collect())
         };
         let q = extract("q", 4)?;
@@ -954,6 +924,29 @@ pub(crate) fn session(
     builder
         .commit_from_memory(bytes)
         .map_err(|source| ModelError::InvalidOnnx { path: path.to_path_buf(), source })
+}
+
+/// The `f32` output `name` of one run of `file` (`encoder`, `head`, `xfeat`), refused with
+/// [`ModelError::OutputShape`] unless `shape_ok(dims, len)` holds (`expected` says what
+/// would have).
+pub(crate) fn output_f32<'o>(
+    outputs: &'o ort::session::SessionOutputs<'_>,
+    file: &'static str,
+    name: &'static str,
+    shape_ok: impl FnOnce(&[i64], usize) -> bool,
+    expected: impl FnOnce() -> String,
+) -> Result<&'o [f32], ModelError> {
+    let missing =
+        || ModelError::OutputShape { file, name, got: vec![], expected: "an output".into() };
+    let (shape, data) =
+        outputs.get(name).ok_or_else(missing)?.try_extract_tensor::<f32>().map_err(|source| {
+            ModelError::Runtime { context: format!("reading the {file} output {name}"), source }
+        })?;
+    let dims: Vec<i64> = shape.iter().copied().collect();
+    if !shape_ok(&dims, data.len()) {
+        return Err(ModelError::OutputShape { file, name, got: dims, expected: expected() });
+    }
+    Ok(data)
 }
 
 fn read_metadata(session: &Session, path: &Path) -> Result<HashMap<String, String>, ModelError> {

@@ -230,28 +230,13 @@ impl XFeat {
             .map_err(|source| ModelError::Runtime { context: "running XFeat".into(), source })?;
         let get = |name: &'static str, c: i64, scale: usize| -> Result<Vec<f32>, ModelError> {
             let expected = [1, c, (h / scale) as i64, (w / scale) as i64];
-            let (shape, data) = outputs
-                .get(name)
-                .ok_or_else(|| ModelError::OutputShape {
-                    file: "xfeat",
-                    name,
-                    got: vec![],
-                    expected: "an output".into(),
-                })?
-                .try_extract_tensor::<f32>()
-                .map_err(|source| ModelError::Runtime {
-                    context: format!("reading the XFeat output {name}"),
-                    source,
-                })?;
-            let dims: Vec<i64> = shape.iter().copied().collect();
-            if dims != expected {
-                return Err(ModelError::OutputShape {
-                    file: "xfeat",
-                    name,
-                    got: dims,
-                    expected: format!("{expected:?}"),
-                });
-            }
+            let data = crate::model::output_f32(
+                &outputs,
+                "xfeat",
+                name,
+                |dims, _| dims == expected,
+                || format!("{expected:?}"),
+            )?;
             Ok(data.to_vec())
         };
         Ok(Dense {
