@@ -483,6 +483,26 @@ fn orthonormalised(m: &Matrix3<f64>) -> Matrix3<f64> {
     nalgebra::UnitQuaternion::from_rotation_matrix(&r).to_rotation_matrix().into_inner()
 }
 
+/// The midpoint triangulation of `d2 x2 = d1 R x1 + t` before its division: the normal
+/// equations `[aa -ab; -ab bb] [d1; d2] = [-at; bt]` give `d1 = n1 / det`, `d2 = n2 / det`
+/// with `det > 0`; returns `(n1, n2, det)`, or `Err(ab)` (`(R x1) . x2`) for parallel rays.
+#[inline]
+fn depth_numerators(
+    r: &Matrix3<f64>,
+    t: &Vector3<f64>,
+    x1: &Vector3<f64>,
+    x2: &Vector3<f64>,
+) -> Result<(f64, f64, f64), f64> {
+    let a = r * x1;
+    let (aa, ab, bb) = (a.dot(&a), a.dot(x2), x2.dot(x2));
+    let (at, bt) = (a.dot(t), x2.dot(t));
+    let det = aa * bb - ab * ab;
+    if det <= 1e-12 * aa * bb {
+        return Err(ab);
+    }
+    Ok((ab * bt - at * bb, aa * bt - ab * at, det))
+}
+
 /// The depths `(d1, d2)` of the midpoint triangulation of `d2 x2 = d1 R x1 + t`; `None` for
 /// parallel rays.
 #[inline]
@@ -492,33 +512,18 @@ pub fn triangulate_depths(
     x1: &Vector3<f64>,
     x2: &Vector3<f64>,
 ) -> Option<(f64, f64)> {
-    let a = r * x1;
-    let (aa, ab, bb) = (a.dot(&a), a.dot(x2), x2.dot(x2));
-    let (at, bt) = (a.dot(t), x2.dot(t));
-    let det = aa * bb - ab * ab;
-    if det <= 1e-12 * aa * bb {
-        return None;
-    }
-    // [aa -ab; -ab bb] [d1; d2] = [-at; bt]
-    let d1 = (-at * bb + ab * bt) / det;
-    let d2 = (aa * bt - ab * at) / det;
-    Some((d1, d2))
+    depth_numerators(r, t, x1, x2).ok().map(|(n1, n2, det)| (n1 / det, n2 / det))
 }
 
 /// Whether a correspondence triangulates in front of both cameras. Parallel rays (points
-/// at infinity) pass when they point the same way.
+/// at infinity) pass when they point the same way. The signs of the depths need no
+/// division (`det > 0`): this runs for every inlier of every RANSAC hypothesis.
 #[inline]
 pub fn in_front(r: &Matrix3<f64>, t: &Vector3<f64>, x1: &Vector3<f64>, x2: &Vector3<f64>) -> bool {
-    // The signs of the depths of `triangulate_depths`, without its divisions (`det > 0`):
-    // this runs for every inlier of every RANSAC hypothesis.
-    let a = r * x1;
-    let (aa, ab, bb) = (a.dot(&a), a.dot(x2), x2.dot(x2));
-    let (at, bt) = (a.dot(t), x2.dot(t));
-    let det = aa * bb - ab * ab;
-    if det <= 1e-12 * aa * bb {
-        return ab > 0.0;
+    match depth_numerators(r, t, x1, x2) {
+        Ok((n1, n2, _)) => n1 > 0.0 && n2 > 0.0,
+        Err(ab) => ab > 0.0,
     }
-    ab * bt - at * bb > 0.0 && aa * bt - ab * at > 0.0
 }
 
 /// The factorisations of `E` under which every given correspondence lies in front of both
