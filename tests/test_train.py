@@ -344,7 +344,11 @@ def test_real_pairs_are_drawn_in_both_orders_and_preprocessed_by_the_core() -> N
     from relpose.train.data import RealPairs, to_batch
     from relpose.train.train import input_spec
 
-    real = RealPairs([_fixture_data("dino_sparse_ring")], min_overlap=0.3)
+    # Two scenes of different image sizes (640x480 and 384x384) in one draw.
+    real = RealPairs(
+        [_fixture_data("dino_sparse_ring"), _fixture_data("dtu_scan24_384")], min_overlap=0.3
+    )
+    assert real.names == ["dinoSR", "scan24"] and len(real.by_scene) == 2
     truth = {(p["image_a"], p["image_b"]): RelativePose(p["q"], p["t"]) for p in real.pairs}
     rng = np.random.default_rng(0)
     d = real.draw(24, rng)
@@ -362,6 +366,7 @@ def test_real_pairs_are_drawn_in_both_orders_and_preprocessed_by_the_core() -> N
         assert matches or inverses
         reversed_count += bool(inverses) and not matches
     assert 0 < reversed_count < 24
+    assert {a.shape for a in d["image_a"]} == {(480, 640, 3), (384, 384, 3)}
     spec = input_spec(_tiny_config())
     batch = to_batch([(real, d)], spec, rng, augment=True)
     assert batch.image_a.shape == (24, 3, 67, 67) and batch.image_a.dtype == torch.float32
@@ -389,6 +394,50 @@ def test_flags_given_override_a_resumed_run_even_at_their_default() -> None:
         "real_holdout_every": 2,
     }
     assert explicit_overrides(parse_args(["--run", "r"]), ["--run", "r"]) == {}
+
+
+def test_real_repeats_and_holdout_scene_leaves_a_scene_out_whole() -> None:
+    from relpose.train.train import explicit_overrides, parse_args, without_held_out_scenes
+
+    dtu, strecha = str(_fixture_data("dtu_scan24_384")), str(_fixture_data("strecha_mini"))
+    argv = ["--run", "r", "--real", dtu, "--real", strecha, "--holdout-scene", "strecha_mini"]
+    a = parse_args(argv)
+    assert a.real == [dtu, strecha] and a.holdout_scene == ["strecha_mini"]
+    assert explicit_overrides(a, argv) == {
+        "real": f"{dtu},{strecha}",
+        "holdout_scenes": "strecha_mini",
+    }
+    assert without_held_out_scenes([dtu, strecha], ["strecha_mini"]) == [dtu]
+    assert without_held_out_scenes([dtu, strecha], [strecha]) == [dtu]
+    assert without_held_out_scenes([dtu, strecha], []) == [dtu, strecha]
+    with pytest.raises(ValueError, match="names none of the --real scenes"):
+        without_held_out_scenes([dtu, strecha], ["dtu_scan42"])
+
+
+def test_init_model_copies_the_exported_head_and_rejects_another_architecture(
+    tmp_path: Path,
+) -> None:
+    """--init-model starts from the shipped model's trained tensors, read from its ONNX files."""
+    import onnx
+    from onnx import numpy_helper
+
+    from relpose.train.train import load_exported_weights
+
+    shipped = Path(__file__).resolve().parents[1] / "models" / "default"
+    net = build_model(ModelConfig(branch="effnet16", head="corr", pretrained=False))
+    copied = load_exported_weights(net, shipped)
+    assert any(k.endswith("reduce.weight") for k in copied)
+    head = onnx.load(str(shipped / "head.onnx"))
+    fc1 = next(
+        numpy_helper.to_array(i) for i in head.graph.initializer if i.name == "head.fc1.weight"
+    )
+    key = next(k for k in copied if k.endswith("head.fc1.weight"))
+    assert np.array_equal(net.state_dict()[key].numpy(), fc1)
+    other = build_model(_tiny_config())
+    with pytest.raises(ValueError, match=r"shape|missing"):
+        load_exported_weights(other, shipped)
+    with pytest.raises(FileNotFoundError):
+        load_exported_weights(net, tmp_path)
 
 
 @pytest.mark.skipif(not HAS_PREPROCESS, reason="core built without preprocess bindings")

@@ -52,6 +52,7 @@ struct Flat {
     rotation_deg: Vec<f64>,
     index: Vec<u64>,
     rig: Vec<&'static str>,
+    family: Vec<&'static str>,
 }
 
 fn flatten(samples: Vec<PairSample>) -> Flat {
@@ -71,6 +72,7 @@ fn flatten(samples: Vec<PairSample>) -> Flat {
         rotation_deg: Vec::with_capacity(n),
         index: Vec::with_capacity(n),
         rig: Vec::with_capacity(n),
+        family: Vec::with_capacity(n),
     };
     for s in samples {
         f.image_a.extend_from_slice(s.image_a.as_raw());
@@ -98,6 +100,7 @@ fn flatten(samples: Vec<PairSample>) -> Flat {
         f.rotation_deg.push(s.tag.rotation_deg);
         f.index.push(s.index);
         f.rig.push(s.tag.rig.as_str());
+        f.family.push(s.tag.rig.family());
     }
     f
 }
@@ -114,7 +117,10 @@ fn flatten(samples: Vec<PairSample>) -> Flat {
 /// Sample ``i`` of a call is sample ``start + i`` of the stream of ``seed``: the same
 /// (seed, index) always gives the same pixels and poses, whatever ``start``/``count`` split
 /// is used. ``family`` is ``"object"`` (object group on a table, cameras around it),
-/// ``"free"`` (room or street, cameras moving freely) or ``"mixed"`` (half each). ``rig``
+/// ``"free"`` (room or street, cameras moving freely around a common point), ``"forward"``
+/// (room or street, the second camera ahead of or behind the first: driving, walking),
+/// ``"handheld"`` (turned on the spot, tiny baseline) or ``"mixed"`` (object and free, half
+/// each). ``rig``
 /// picks the object family's cameras: ``"dtu49"``/``"dtu64"`` (the real DTU robot
 /// positions, 1600x1200 intrinsics squashed to width x height), ``"ring"`` (Middlebury-like
 /// ring, focal 5.2x the width, rolls of 0/90/180 degrees), ``"cap"`` (random lens on a sphere
@@ -136,8 +142,9 @@ fn flatten(samples: Vec<PairSample>) -> Flat {
 /// - ``baseline_m``: float64 (N,), centre distance in metres.
 /// - ``rotation_deg``: float64 (N,), relative rotation angle in degrees.
 /// - ``index``: uint64 (N,), the sample indices.
-/// - ``rig``: list[str], one of ``dtu49``, ``dtu64``, ``ring``, ``cap``, ``free``.
-/// - ``family``: list[str], ``object`` or ``free``.
+/// - ``rig``: list[str], one of ``dtu49``, ``dtu64``, ``ring``, ``cap``, ``free``,
+///   ``forward``, ``handheld``.
+/// - ``family``: list[str], ``object``, ``free``, ``forward`` or ``handheld``.
 ///
 /// Limits: ``width`` x ``height`` at most 65535 a side and 100 megapixels in all (the
 /// environment variable ``RELPOSE_MAX_IMAGE_PIXELS`` raises the latter); the images of one
@@ -195,10 +202,8 @@ fn synth_pairs<'py>(
         d.set_item("baseline_m", PyArray1::from_vec(py, flat.baseline_m))?;
         d.set_item("rotation_deg", PyArray1::from_vec(py, flat.rotation_deg))?;
         d.set_item("index", PyArray1::from_vec(py, flat.index))?;
-        let families: Vec<&str> =
-            flat.rig.iter().map(|r| if *r == "free" { "free" } else { "object" }).collect();
         d.set_item("rig", flat.rig)?;
-        d.set_item("family", families)?;
+        d.set_item("family", flat.family)?;
         Ok(d)
     })
 }

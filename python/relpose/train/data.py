@@ -67,10 +67,16 @@ class SynthSource:
         return f"{self.family}:{self.rig}"
 
 
+# The synthetic mix (docs/SYNTH.md has each family's translation directions): object
+# scenes on the DTU rig, the ring and random caps; free motion around a point; forward and
+# backward motion (driving, walking); hand-held turns on the spot.
 DEFAULT_SOURCES = (
-    SynthSource("object", "dtu49", 0.5),
-    SynthSource("object", "ring", 0.25),
-    SynthSource("free", "random", 0.25),
+    SynthSource("object", "dtu49", 0.3),
+    SynthSource("object", "ring", 0.15),
+    SynthSource("object", "cap", 0.1),
+    SynthSource("free", "random", 0.15),
+    SynthSource("forward", "random", 0.2),
+    SynthSource("handheld", "random", 0.1),
 )
 
 
@@ -184,7 +190,8 @@ class RealPairs:
     """Frustum-overlap pairs of real scenes the core's readers load, images held in memory.
 
     A source of training pairs beside the synthetic ones (``--real DIR``); draws are random
-    (seeded by the stream), each pair in both orders equally often. With ``holdout_every`` K,
+    (seeded by the stream): a scene uniformly, then one of its pairs, each pair in both
+    orders equally often. With ``holdout_every`` K,
     pairs that touch a held-out view (:func:`relpose.datasets.held_out_view`) are left out, and
     so are pairs without a baseline (two views with one camera centre have no translation
     direction to learn: the core leaves them out of ``scene.pairs`` with a warning that counts
@@ -204,9 +211,12 @@ class RealPairs:
         self.pairs: list[dict[str, Any]] = []
         self.images: dict[str, np.ndarray] = {}
         self.names: list[str] = []
+        # Pair indices per scene: draws pick a scene first, so that a scene of 55 pairs
+        # (fountain) is trained on as often as one of 3,600 (the dino hemisphere).
+        self.by_scene: list[np.ndarray] = []
         for d in dirs:
             scene = datasets.load(Path(d))
-            self.names.append(scene.name)
+            first = len(self.pairs)
             for p in datasets.view_split(
                 scene.pairs(min_overlap=min_overlap), holdout_every, held_out=False
             ):
@@ -214,6 +224,9 @@ class RealPairs:
                     if p[key] not in self.images:
                         self.images[p[key]] = np.asarray(_relpose.load_image(p[key]))
                 self.pairs.append(dict(p))
+            if len(self.pairs) > first:
+                self.names.append(scene.name)
+                self.by_scene.append(np.arange(first, len(self.pairs)))
         if not self.pairs:
             raise ValueError(f"no pairs with overlap >= {min_overlap} in {list(dirs)}")
 
@@ -222,10 +235,12 @@ class RealPairs:
         """``real:<scene>+<scene>``."""
         return "real:" + "+".join(self.names)
 
-    def draw(self, count: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
-        """``count`` random pairs as a dict like :func:`render_synth`'s."""
+    def draw(self, count: int, rng: np.random.Generator) -> dict[str, Any]:
+        """``count`` random pairs as a dict like :func:`render_synth`'s, but with the images
+        as lists of HxWx3 arrays (the scenes' own sizes)."""
         ims_a, ims_b, qs, ts = [], [], [], []
-        for i in rng.integers(0, len(self.pairs), size=count):
+        scenes = rng.integers(0, len(self.by_scene), size=count)
+        for i in (self.by_scene[k][rng.integers(0, len(self.by_scene[k]))] for k in scenes):
             p = self.pairs[int(i)]
             a, b = self.images[p["image_a"]], self.images[p["image_b"]]
             q, t = np.asarray(p["q"], dtype=np.float64), np.asarray(p["t"], dtype=np.float64)
@@ -237,9 +252,10 @@ class RealPairs:
             ims_b.append(b)
             qs.append(q)
             ts.append(t)
+        # Images stay a list: scenes differ in size (to_batch resizes each to the input).
         return {
-            "image_a": np.stack(ims_a),
-            "image_b": np.stack(ims_b),
+            "image_a": ims_a,
+            "image_b": ims_b,
             "q": np.stack(qs),
             "t": np.stack(ts),
             "textured": np.ones(count, dtype=bool),

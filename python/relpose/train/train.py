@@ -89,6 +89,8 @@ class TrainOptions:
     real_share: float = 0.2
     real_min_overlap: float = 0.5
     real_holdout_every: int = 0
+    holdout_scenes: str = ""
+    init_model: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict."""
@@ -259,6 +261,71 @@ def plot_curves(log_path: Path, out_path: Path) -> None:
     plt.close(fig)
 
 
+def without_held_out_scenes(dirs: list[str], held_out: list[str]) -> list[str]:
+    """``dirs`` without the scenes named in ``held_out`` (a scene's folder name or its path as
+    given). Every name must match one of ``dirs``: a typo must not silently train on the scene
+    it meant to hold out."""
+    keep = []
+    matched: set[str] = set()
+    for d in dirs:
+        path = Path(d)
+        names = {d, str(path), path.name, path.resolve().name}
+        hit = names & set(held_out)
+        matched |= hit
+        if not hit:
+            keep.append(d)
+    missing = [n for n in held_out if n not in matched]
+    if missing:
+        raise ValueError(
+            f"--holdout-scene {', '.join(missing)} names none of the --real scenes "
+            f"({', '.join(Path(d).name for d in dirs) or 'none given'})"
+        )
+    return keep
+
+
+def load_exported_weights(model: torch.nn.Module, folder: str | Path) -> list[str]:
+    """Copies the trained tensors of an exported model folder (``encoder.onnx`` and
+    ``head.onnx``, whose initializers keep the PyTorch parameter names) into ``model``;
+    returns the state-dict keys set. Every trainable tensor outside the pretrained branch must
+    be found with the same shape (else ValueError): a different architecture is an error,
+    not a partial start. Only ONNX protobufs are read (no pickle)."""
+    import onnx
+    from onnx import numpy_helper
+
+    folder = Path(folder)
+    tensors: dict[str, np.ndarray] = {}
+    for name in ("encoder.onnx", "head.onnx"):
+        path = folder / name
+        if not path.is_file():
+            raise FileNotFoundError(
+                f"{path}: no such model file (expected an exported model folder)"
+            )
+        for init in onnx.load(str(path)).graph.initializer:
+            if not init.name.startswith("onnx::"):
+                tensors[init.name] = numpy_helper.to_array(init)
+    state = model.state_dict()
+    wanted = [
+        k for k in state if not k.startswith("encoder.branch.") and state[k].is_floating_point()
+    ]
+    copied = []
+    for key in wanted:
+        hits = [n for n in tensors if key == n or key.endswith("." + n)]
+        if len(hits) != 1:
+            raise ValueError(
+                f"{folder}: {key} of the model is {'missing' if not hits else 'ambiguous'} "
+                f"in the exported tensors ({len(tensors)} named); was it exported from this architecture?"
+            )
+        value = torch.from_numpy(np.array(tensors[hits[0]], copy=True))
+        if tuple(value.shape) != tuple(state[key].shape):
+            raise ValueError(
+                f"{folder}: {hits[0]} has shape {tuple(value.shape)}, the model's {key} {tuple(state[key].shape)}"
+            )
+        state[key] = value.to(state[key].dtype)
+        copied.append(key)
+    model.load_state_dict(state)
+    return copied
+
+
 def train(
     run_dir: str | Path,
     config: ModelConfig,
@@ -302,6 +369,9 @@ def train(
         init=None if resumed else init,
     )
     model.config = config
+    if options.init_model and not resumed:
+        copied = load_exported_weights(model, options.init_model)
+        print(f"initialised {len(copied)} tensors from {options.init_model}", file=sys.stderr)
     freeze(model, max(options.freeze_blocks, options.cache_blocks))
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.Adam(params, lr=options.lr, weight_decay=options.weight_decay)
@@ -333,14 +403,17 @@ def train(
         options.textureless_share,
         options.supersample,
     )
+    real_dirs = [d for d in options.real.split(",") if d]
+    held = [n for n in options.holdout_scenes.split(",") if n]
+    real_dirs = without_held_out_scenes(real_dirs, held)
     real = (
         RealPairs(
-            [d for d in options.real.split(",") if d],
+            real_dirs,
             options.real_min_overlap,
             options.real_share,
             options.real_holdout_every,
         )
-        if options.real
+        if real_dirs
         else None
     )
     stream = SynthStream(
@@ -605,8 +678,22 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     p.add_argument(
         "--real",
+        action="append",
+        default=None,
+        help="real scene folder(s) to train on too (repeatable, or comma-separated)",
+    )
+    p.add_argument(
+        "--holdout-scene",
+        action="append",
+        default=None,
+        metavar="NAME",
+        help="leave this --real scene out whole (folder name or path; repeatable): evaluate on it",
+    )
+    p.add_argument(
+        "--init-model",
         default="",
-        help="comma-separated real scene folders to train on too (fine-tuning)",
+        metavar="DIR",
+        help="start from the trained weights of an exported model folder (encoder.onnx + head.onnx)",
     )
     p.add_argument(
         "--real-share",
@@ -654,6 +741,7 @@ RESUME_OVERRIDES = (
     "pool_pairs",
     "real_holdout_every",
     "real_min_overlap",
+    "holdout_scenes",
 )
 """Training options a resumed run takes from the command line instead of its saved options."""
 
@@ -662,7 +750,14 @@ def explicit_overrides(args: argparse.Namespace, argv: list[str]) -> dict[str, A
     """The :data:`RESUME_OVERRIDES` options written out in ``argv`` (``--lr 1e-4`` counts even
     when 1e-4 is the default: a resumed run may have been started with another value)."""
     given = {tok[2:].split("=", 1)[0].replace("-", "_") for tok in argv if tok.startswith("--")}
-    return {name: getattr(args, name) for name in RESUME_OVERRIDES if name in given}
+    if "holdout_scene" in given:
+        given.add("holdout_scenes")
+    lists = {"real": args.real, "holdout_scenes": args.holdout_scene}
+    return {
+        name: ",".join(lists[name] or []) if name in lists else getattr(args, name)
+        for name in RESUME_OVERRIDES
+        if name in given
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -699,10 +794,12 @@ def main(argv: list[str] | None = None) -> int:
         pool_pairs=a.pool_pairs,
         reuse=a.reuse,
         trunk_runtime=a.trunk_runtime,
-        real=a.real,
+        real=",".join(a.real or []),
         real_share=a.real_share,
         real_min_overlap=a.real_min_overlap,
         real_holdout_every=a.real_holdout_every,
+        holdout_scenes=",".join(a.holdout_scene or []),
+        init_model=a.init_model,
     )
     overrides = explicit_overrides(a, sys.argv[1:] if argv is None else argv)
     try:

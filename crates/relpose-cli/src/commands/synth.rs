@@ -29,7 +29,8 @@ pub struct Args {
     /// Write into --out even when it holds files (files of the same names are replaced).
     #[arg(long)]
     force: bool,
-    /// Camera rig of the scan: dtu49, dtu64, ring, cap or free.
+    /// Camera rig of the scan: dtu49, dtu64, ring, cap, free, forward (cameras along one
+    /// heading, as a car drives) or handheld.
     #[arg(long, default_value = "dtu49")]
     rig: String,
     /// Image size WxH of the written images: at most 65535 a side and 100 megapixels in all
@@ -171,7 +172,8 @@ pub fn write_scan(
     Ok(scene.shots.len())
 }
 
-/// Writes a grid of `pairs` sample pairs of each family/rig (DTU-49, ring, cap, free; the
+/// Writes a grid of `pairs` sample pairs of each family/rig (DTU-49, ring, cap, free,
+/// forward, handheld; the
 /// last pair of each row is textureless).
 pub fn write_contact_sheet(
     config: &SynthConfig,
@@ -188,6 +190,8 @@ pub fn write_contact_sheet(
         (Family::Object, RigChoice::Ring),
         (Family::Object, RigChoice::Cap),
         (Family::Free, RigChoice::Random),
+        (Family::Forward, RigChoice::Random),
+        (Family::Handheld, RigChoice::Random),
     ] {
         let textured = config
             .clone()

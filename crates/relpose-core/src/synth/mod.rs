@@ -125,9 +125,14 @@ pub enum SynthError {
 pub enum Family {
     /// Object group on a table, cameras around it.
     Object,
-    /// Room or street, cameras moving freely.
+    /// Room or street, cameras moving freely around a common point.
     Free,
-    /// Half and half.
+    /// Room or street, the second camera ahead of or behind the first along its heading
+    /// (driving, walking).
+    Forward,
+    /// Room or street, cameras turned on the spot with a tiny baseline (hand-held).
+    Handheld,
+    /// Object and free scenes, half and half.
     #[default]
     Mixed,
 }
@@ -138,11 +143,13 @@ impl std::str::FromStr for Family {
         match s {
             "object" => Ok(Self::Object),
             "free" => Ok(Self::Free),
+            "forward" => Ok(Self::Forward),
+            "handheld" => Ok(Self::Handheld),
             "mixed" => Ok(Self::Mixed),
             _ => Err(SynthError::UnknownName {
                 what: "family",
                 name: s.into(),
-                expected: "object, free, mixed",
+                expected: "object, free, forward, handheld, mixed",
             }),
         }
     }
@@ -195,6 +202,10 @@ pub enum RigKind {
     Cap,
     /// Free motion.
     Free,
+    /// Forward or backward motion.
+    Forward,
+    /// Hand-held rotation on the spot.
+    Handheld,
 }
 
 impl RigKind {
@@ -206,12 +217,18 @@ impl RigKind {
             Self::Ring => "ring",
             Self::Cap => "cap",
             Self::Free => "free",
+            Self::Forward => "forward",
+            Self::Handheld => "handheld",
         }
     }
 
-    /// `object` or `free`.
+    /// The family: `object` for the object-centric rigs, else the rig's own name (`free`,
+    /// `forward`, `handheld`).
     pub fn family(self) -> &'static str {
-        if self == Self::Free { "free" } else { "object" }
+        match self {
+            Self::Free | Self::Forward | Self::Handheld => self.as_str(),
+            _ => "object",
+        }
     }
 }
 
@@ -224,10 +241,12 @@ impl std::str::FromStr for RigKind {
             "ring" => Ok(Self::Ring),
             "cap" => Ok(Self::Cap),
             "free" => Ok(Self::Free),
+            "forward" => Ok(Self::Forward),
+            "handheld" => Ok(Self::Handheld),
             _ => Err(SynthError::UnknownName {
                 what: "rig",
                 name: s.into(),
-                expected: "dtu49, dtu64, ring, cap, free",
+                expected: "dtu49, dtu64, ring, cap, free, forward, handheld",
             }),
         }
     }
@@ -484,6 +503,8 @@ impl SceneSampler {
         let object = match self.config.family {
             Family::Object => true,
             Family::Free => false,
+            Family::Forward => return RigKind::Forward,
+            Family::Handheld => return RigKind::Handheld,
             Family::Mixed => rng.chance(0.5),
         };
         if !object {
@@ -565,12 +586,17 @@ impl SceneSampler {
                 let shots = rig::cap(rng, &target, &up, &towards, radius, views.max(2), spread)?;
                 (world, shots, target)
             }
-            RigKind::Free => {
+            RigKind::Free | RigKind::Forward | RigKind::Handheld => {
+                let place = match rig {
+                    RigKind::Forward => rig::forward,
+                    RigKind::Handheld => rig::handheld,
+                    _ => rig::free,
+                };
                 let mut last = None;
                 let mut result = None;
                 for _ in 0..5 {
                     let (world, space) = world::free_world(rng, &look);
-                    match rig::free(rng, &world, &space, views.max(2)) {
+                    match place(rng, &world, &space, views.max(2)) {
                         Ok((shots, target)) => {
                             result = Some((world, shots, target));
                             break;
@@ -676,7 +702,7 @@ impl SceneSampler {
                 let step = 1 + rng.below(max_step);
                 (a, (a + if rng.chance(0.5) { step } else { n - step }) % n)
             }
-            RigKind::Cap | RigKind::Free => (0, 1),
+            RigKind::Cap | RigKind::Free | RigKind::Forward | RigKind::Handheld => (0, 1),
         };
         Ok((scene, a, b))
     }

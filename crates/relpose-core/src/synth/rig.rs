@@ -270,23 +270,16 @@ pub fn free(
     space: &FreeSpace,
     count: usize,
 ) -> Result<(Vec<Shot>, Vector3<f64>), SynthError> {
-    let size = random_size(rng);
-    let focal = f64::from(size.width.max(size.height)) * rng.log_range(0.5, 1.5);
-    let half_fov = (f64::from(size.width.min(size.height)) / 2.0 / focal).atan();
+    let (size, focal, half_fov) = lens(rng, 0.5, 1.5);
     let up = world.up;
     for _attempt in 0..30 {
-        let first = random_free_centre(rng, world, space);
-        let heading = rng.range(0.0, std::f64::consts::TAU);
-        let pitch = rng.range(-25.0f64, 15.0).to_radians();
-        let dir =
-            Vector3::new(heading.cos() * pitch.cos(), heading.sin() * pitch.cos(), pitch.sin());
-        let Some(target) = first_hit(world, &first, &dir) else { continue };
-        let distance = (target - first).norm();
         // Look at something at least 1.5 m away: a view filled by one nearby box is a
         // single plane, which pose estimation cannot tell apart from others.
-        if distance < 1.5 {
+        let Some(FirstView { first, target, distance, .. }) =
+            first_view(rng, world, space, (-25.0, 15.0), 1.5)
+        else {
             continue;
-        }
+        };
         let mut shots = Vec::with_capacity(count);
         let mut ok = true;
         for i in 0..count {
@@ -330,6 +323,156 @@ pub fn free(
             "no {count} free-motion cameras seeing a common point were found in 30 tries"
         ),
     })
+}
+
+/// Forward or backward motion through a room or street, as a car or a walker moves: the
+/// first camera looks roughly along the ground (pitch -12 to +6 degrees) at a surface at
+/// least 3 m away; the others stand on the line of its heading, forward or backward by up to
+/// half the viewing distance in all (a little sideways and vertical drift), each turned by up
+/// to 15 degrees of yaw (at most half the half field of view) and 3 of pitch. Lenses are
+/// wider than [`free`]'s (focal 0.35-1.2x the long side), as dashboard and phone cameras are.
+/// Every camera sees the common point inside the central 90 % of its view. Returns the
+/// cameras and the common point.
+pub fn forward(
+    rng: &mut Rng,
+    world: &World,
+    space: &FreeSpace,
+    count: usize,
+) -> Result<(Vec<Shot>, Vector3<f64>), SynthError> {
+    let (size, focal, half_fov) = lens(rng, 0.35, 1.2);
+    let up = world.up;
+    for _attempt in 0..40 {
+        let Some(FirstView { first, heading, pitch, target, distance }) =
+            first_view(rng, world, space, (-12.0, 6.0), 3.0)
+        else {
+            continue;
+        };
+        let flat = Vector3::new(heading.cos(), heading.sin(), 0.0);
+        let side = up.cross(&flat);
+        let span = distance * rng.log_range(0.03, 0.5) * if rng.chance(0.5) { 1.0 } else { -1.0 };
+        let drift = (rng.range(-0.15, 0.15), rng.range(-0.03, 0.03));
+        let mut shots = Vec::with_capacity(count);
+        for i in 0..count {
+            let f = if count > 1 { i as f64 / (count - 1) as f64 } else { 0.0 };
+            let centre = first + (flat + side * drift.0 + up * drift.1) * (span * f);
+            let (yaw, tilt) = if i == 0 {
+                (0.0, 0.0)
+            } else {
+                let turn = 15f64.to_radians().min(half_fov * 0.5);
+                (rng.range(-turn, turn), rng.range(-3.0f64, 3.0).to_radians())
+            };
+            let view = heading_dir(heading + yaw, pitch + tilt);
+            let to_target = target - centre;
+            let sees = inside(space, &centre)
+                && clear(world, &centre, 0.2)
+                && visible(world, &centre, &target)
+                && to_target.norm() > 0.5
+                && view.angle(&to_target) < half_fov * 0.9;
+            if !sees {
+                break;
+            }
+            let roll = rng.range(-2.0f64, 2.0).to_radians();
+            let pose = look_at(&centre, &(centre + view), &up, roll)?;
+            shots.push(shot(pose, intrinsics(rng, size, focal, 0.01), size)?);
+        }
+        if shots.len() == count {
+            return Ok((shots, target));
+        }
+    }
+    Err(SynthError::Rig {
+        message: format!(
+            "no {count} forward-motion cameras seeing a common point were found in 40 tries"
+        ),
+    })
+}
+
+/// Hand-held shots: cameras a few millimetres to a few percent of the viewing distance apart
+/// (0.5-5 %), turned freely (up to about 30 degrees, roll up to 10), as a person turns a
+/// phone on the spot; the common point anywhere in the central 70 % of every view. Mostly
+/// rotation with a small, badly conditioned translation. Returns the cameras and the point.
+pub fn handheld(
+    rng: &mut Rng,
+    world: &World,
+    space: &FreeSpace,
+    count: usize,
+) -> Result<(Vec<Shot>, Vector3<f64>), SynthError> {
+    let (size, focal, half_fov) = lens(rng, 0.45, 1.5);
+    let up = world.up;
+    for _attempt in 0..30 {
+        let Some(FirstView { first, target, distance, .. }) =
+            first_view(rng, world, space, (-25.0, 15.0), 1.0)
+        else {
+            continue;
+        };
+        let mut shots = Vec::with_capacity(count);
+        for i in 0..count {
+            let centre = if i == 0 {
+                first
+            } else {
+                first + rng.unit_vector() * (distance * rng.log_range(0.005, 0.05))
+            };
+            if !(inside(space, &centre)
+                && clear(world, &centre, 0.1)
+                && visible(world, &centre, &target))
+            {
+                break;
+            }
+            let d = (target - centre).norm();
+            let offset = rng.unit_vector() * (d * (half_fov * 0.7).tan() * rng.range(0.0, 1.0));
+            let roll = rng.range(-10.0f64, 10.0).to_radians();
+            let pose = look_at(&centre, &(target + offset), &up, roll)?;
+            shots.push(shot(pose, intrinsics(rng, size, focal, 0.01), size)?);
+        }
+        if shots.len() == count {
+            return Ok((shots, target));
+        }
+    }
+    Err(SynthError::Rig {
+        message: format!(
+            "no {count} hand-held cameras seeing a common point were found in 30 tries"
+        ),
+    })
+}
+
+/// The first camera of a free-world rig: where it stands, where it looks, and the surface
+/// point on its optical axis.
+struct FirstView {
+    first: Vector3<f64>,
+    heading: f64,
+    pitch: f64,
+    target: Vector3<f64>,
+    distance: f64,
+}
+
+/// A random free centre looking along a random heading and a pitch in `pitch_deg`; `None`
+/// when its axis hits nothing or hits a surface nearer than `min_distance`.
+fn first_view(
+    rng: &mut Rng,
+    world: &World,
+    space: &FreeSpace,
+    pitch_deg: (f64, f64),
+    min_distance: f64,
+) -> Option<FirstView> {
+    let first = random_free_centre(rng, world, space);
+    let heading = rng.range(0.0, std::f64::consts::TAU);
+    let pitch = rng.range(pitch_deg.0, pitch_deg.1).to_radians();
+    let target = first_hit(world, &first, &heading_dir(heading, pitch))?;
+    let distance = (target - first).norm();
+    (distance >= min_distance).then_some(FirstView { first, heading, pitch, target, distance })
+}
+
+/// A random image size and focal length (`lo`-`hi` times the long side, log-uniform), and
+/// the half field of view across the short side.
+fn lens(rng: &mut Rng, lo: f64, hi: f64) -> (ImageSize, f64, f64) {
+    let size = random_size(rng);
+    let focal = f64::from(size.width.max(size.height)) * rng.log_range(lo, hi);
+    let half_fov = (f64::from(size.width.min(size.height)) / 2.0 / focal).atan();
+    (size, focal, half_fov)
+}
+
+/// Unit direction of a heading (radians about z, from +x) and a pitch (radians up).
+fn heading_dir(heading: f64, pitch: f64) -> Vector3<f64> {
+    Vector3::new(heading.cos() * pitch.cos(), heading.sin() * pitch.cos(), pitch.sin())
 }
 
 #[cfg(test)]

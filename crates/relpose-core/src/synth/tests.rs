@@ -150,9 +150,30 @@ fn views_of_every_rig_agree_on_depth() {
             check(&sampler, index, &format!("{rig:?}"));
         }
     }
-    let sampler = SceneSampler::new(small_config().with_family(Family::Free)).unwrap();
-    for index in 0..6 {
-        check(&sampler, index, "free");
+    for family in [Family::Free, Family::Forward, Family::Handheld] {
+        let sampler = SceneSampler::new(small_config().with_family(family)).unwrap();
+        for index in 0..6 {
+            check(&sampler, index, &format!("{family:?}"));
+        }
+    }
+}
+
+#[test]
+fn forward_motion_moves_along_the_optical_axis_and_handheld_mostly_turns() {
+    // Forward/backward motion: the translation direction lies near +-z of the cameras
+    // (within 30 degrees for most pairs), which free motion around a point rarely gives.
+    let sampler = SceneSampler::new(small_config().with_family(Family::Forward)).unwrap();
+    let samples = sampler.batch(0, 16).unwrap();
+    let along = samples.iter().filter(|s| s.relative.direction.z.abs() > 30f64.to_radians().cos());
+    assert!(along.count() >= 12, "forward pairs whose t is within 30 degrees of the axis");
+    assert!(samples.iter().all(|s| s.tag.rig == RigKind::Forward));
+    let backward = samples.iter().filter(|s| s.relative.direction.z > 0.0).count();
+    assert!((3..=13).contains(&backward), "both directions drawn: {backward} of 16 backward");
+    // Hand-held: baselines 0.5-5 % of the viewing distance.
+    let sampler = SceneSampler::new(small_config().with_family(Family::Handheld)).unwrap();
+    for s in sampler.batch(0, 8).unwrap() {
+        assert_eq!(s.tag.rig, RigKind::Handheld);
+        assert!(s.tag.baseline > 0.004 && s.tag.baseline < 0.06, "baseline {}", s.tag.baseline);
     }
 }
 
