@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use image::Rgb;
-use relpose_core::model::{Model, ModelOptions};
+use relpose_core::model::{Model, ModelOptions, PairOptions};
 use relpose_core::preprocess::{self, InputPolicy, RgbImage};
 
 fn textured(w: u32, h: u32) -> RgbImage {
@@ -62,7 +62,11 @@ fn bench_pairs(c: &mut Criterion) {
     let mut group = c.benchmark_group("all_pairs_12_images");
     group.measurement_time(Duration::from_secs(5)).sample_size(10);
     group.bench_function(BenchmarkId::from_parameter("cached"), |b| {
-        b.iter(|| model.estimate_pairs(black_box(&paths), &pairs, false, &|_| {}).unwrap())
+        b.iter(|| {
+            model
+                .estimate_pairs(black_box(&paths), &pairs, &PairOptions::default(), &|_| {})
+                .unwrap()
+        })
     });
     group.bench_function(BenchmarkId::from_parameter("naive"), |b| {
         b.iter(|| model.estimate_pairs_naive(black_box(&paths), &pairs).unwrap())

@@ -12,7 +12,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use image::RgbImage;
 
 use crate::model::{
-    ImageFailure, ImageSource, Model, ModelError, PairFailure, PairOutcome, Progress, RunStats,
+    ImageFailure, ImageSource, Model, ModelError, PairFailure, PairOptions, PairOutcome, Progress,
+    RunStats,
 };
 use crate::preprocess::PreprocessError;
 use crate::records::{EstimateRecord, PairRecord};
@@ -244,7 +245,12 @@ pub fn run_pair_list(
     let run = if options.cache {
         let sources: Vec<Cancellable<'_>> =
             images.iter().map(|path| Cancellable { path, cancel: &options.cancel }).collect();
-        let run = model.estimate_pairs(&sources, &jobs, options.keep_going, progress);
+        let run = model.estimate_pairs(
+            &sources,
+            &jobs,
+            &PairOptions::default().with_keep_going(options.keep_going),
+            progress,
+        );
         if options.cancel.is_cancelled() {
             return Err(EstimateError::Cancelled);
         }

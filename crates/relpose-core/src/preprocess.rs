@@ -3,9 +3,10 @@
 //!
 //! The policy is stored in the encoder's ONNX `metadata_props` (docs/FORMATS.md):
 //! `relpose.input_size` (`WxH` or `dynamic`), `relpose.resize` (`squash` or `shorter-crop`),
-//! `relpose.resize_shorter`, `relpose.mean`, `relpose.std`. Training calls the same code through
-//! the Python binding `relpose._relpose.prepare_image`, so the model sees identical inputs in
-//! training and inference.
+//! `relpose.resize_shorter`, `relpose.mean`, `relpose.std`; the keys and their parsing
+//! ([`InputPolicy::from_metadata`]) live with the model format in [`crate::model::format`].
+//! Training calls the same code through the Python binding `relpose._relpose.prepare_image`,
+//! so the model sees identical inputs in training and inference.
 //!
 //! Resizing uses `fast_image_resize` with a bilinear convolution filter whose support grows
 //! with the scale factor, so downscaling is antialiased (as PIL's `BILINEAR`).
@@ -22,7 +23,6 @@
 //! (see [`prepare_at`]). Truncated PNG and JPEG files are an error
 //! ([`PreprocessError::Truncated`]), not an image whose missing part is grey.
 
-use std::collections::HashMap;
 use std::io::Read as _;
 use std::path::{Path, PathBuf};
 
@@ -31,17 +31,7 @@ use fast_image_resize::{FilterType, PixelType, ResizeAlg, ResizeOptions, Resizer
 pub use image::RgbImage;
 
 use crate::camera::ImageSize;
-
-/// Metadata key of the input size (`WxH` or `dynamic`).
-pub const KEY_INPUT_SIZE: &str = "relpose.input_size";
-/// Metadata key of the resize mode (`squash` or `shorter-crop`).
-pub const KEY_RESIZE: &str = "relpose.resize";
-/// Metadata key of the shorter side for `shorter-crop`.
-pub const KEY_RESIZE_SHORTER: &str = "relpose.resize_shorter";
-/// Metadata key of the per-channel mean.
-pub const KEY_MEAN: &str = "relpose.mean";
-/// Metadata key of the per-channel standard deviation.
-pub const KEY_STD: &str = "relpose.std";
+use crate::model::format::{KEY_MEAN, KEY_RESIZE_SHORTER, KEY_STD};
 
 /// The largest side of any image, in pixels (JPEG's own limit).
 pub const MAX_IMAGE_SIDE: u32 = 65_535;
@@ -330,64 +320,6 @@ impl InputPolicy {
         Ok(())
     }
 
-    /// Parses the policy from a model's metadata (keys of docs/FORMATS.md). `relpose.mean` and
-    /// `relpose.std` default to ImageNet's when absent; `relpose.input_size` and
-    /// `relpose.resize` are required.
-    pub fn from_metadata(metadata: &HashMap<String, String>) -> Result<Self, PreprocessError> {
-        let get = |key: &'static str| metadata.get(key).map(|s| s.trim());
-        let size_text =
-            get(KEY_INPUT_SIZE).ok_or(PreprocessError::MissingKey { key: KEY_INPUT_SIZE })?;
-        let size = match size_text {
-            "dynamic" => None,
-            text => Some(text.parse::<ImageSize>().map_err(|e| {
-                invalid(KEY_INPUT_SIZE, text, &format!("{}; or `dynamic`", e.reason))
-            })?),
-        };
-        let resize_text = get(KEY_RESIZE).ok_or(PreprocessError::MissingKey { key: KEY_RESIZE })?;
-        let kind = resize_text
-            .parse::<ResizeKind>()
-            .map_err(|_| invalid(KEY_RESIZE, resize_text, "expected `squash` or `shorter-crop`"))?;
-        let resize = match kind {
-            ResizeKind::Squash => ResizeMode::Squash,
-            ResizeKind::ShorterCrop => {
-                let text = get(KEY_RESIZE_SHORTER)
-                    .ok_or(PreprocessError::MissingKey { key: KEY_RESIZE_SHORTER })?;
-                let shorter = text
-                    .parse::<u32>()
-                    .map_err(|e| invalid(KEY_RESIZE_SHORTER, text, &e.to_string()))?;
-                ResizeMode::ShorterCrop { shorter }
-            }
-        };
-        let mean = match get(KEY_MEAN) {
-            Some(text) => parse3(KEY_MEAN, text)?,
-            None => IMAGENET_MEAN,
-        };
-        let std = match get(KEY_STD) {
-            Some(text) => parse3(KEY_STD, text)?,
-            None => IMAGENET_STD,
-        };
-        let policy = Self { size, resize, mean, std };
-        policy.validate()?;
-        Ok(policy)
-    }
-
-    /// The metadata entries describing this policy, as written into `encoder.onnx`.
-    pub fn to_metadata(&self) -> Vec<(String, String)> {
-        let mut out = vec![
-            (
-                KEY_INPUT_SIZE.to_owned(),
-                self.size.map_or_else(|| "dynamic".to_owned(), |s| s.to_string()),
-            ),
-            (KEY_RESIZE.to_owned(), self.resize.kind().name().to_owned()),
-        ];
-        if let ResizeMode::ShorterCrop { shorter } = self.resize {
-            out.push((KEY_RESIZE_SHORTER.to_owned(), shorter.to_string()));
-        }
-        out.push((KEY_MEAN.to_owned(), join3(&self.mean)));
-        out.push((KEY_STD.to_owned(), join3(&self.std)));
-        out
-    }
-
     /// The size of an image of `size` after resizing, before any crop.
     pub fn resized_size(&self, size: ImageSize) -> ImageSize {
         match (self.resize, self.size) {
@@ -423,28 +355,12 @@ impl InputPolicy {
     }
 }
 
-fn invalid(key: &'static str, value: &str, reason: &str) -> PreprocessError {
+pub(crate) fn invalid(key: &'static str, value: &str, reason: &str) -> PreprocessError {
     PreprocessError::InvalidValue { key, value: value.to_owned(), reason: reason.to_owned() }
 }
 
-fn join3(v: &[f32; 3]) -> String {
+pub(crate) fn join3(v: &[f32; 3]) -> String {
     format!("{},{},{}", v[0], v[1], v[2])
-}
-
-fn parse3(key: &'static str, text: &str) -> Result<[f32; 3], PreprocessError> {
-    let values: Vec<&str> = text.split(',').map(str::trim).collect();
-    if values.len() != 3 {
-        return Err(invalid(
-            key,
-            text,
-            &format!("expected 3 comma-separated numbers, got {}", values.len()),
-        ));
-    }
-    let mut out = [0.0f32; 3];
-    for (o, v) in out.iter_mut().zip(&values) {
-        *o = v.parse::<f32>().map_err(|e| invalid(key, text, &format!("{v:?}: {e}")))?;
-    }
-    Ok(out)
 }
 
 /// Offset of the crop window in the resized image, in pixels from the top-left.
@@ -1154,55 +1070,5 @@ mod tests {
             Err(PreprocessError::BufferSize { .. })
         ));
         assert!(rgb_from_interleaved(size, 2, &[0; 12]).is_err());
-    }
-
-    fn meta(pairs: &[(&str, &str)]) -> HashMap<String, String> {
-        pairs.iter().map(|(k, v)| ((*k).to_owned(), (*v).to_owned())).collect()
-    }
-
-    #[test]
-    fn metadata_round_trip() {
-        for policy in [
-            InputPolicy::squash(227, 113),
-            InputPolicy::shorter_crop(224, 160, 256).with_normalisation([0.5; 3], [0.25, 0.5, 1.0]),
-            InputPolicy { size: None, ..InputPolicy::default() },
-        ] {
-            let m: HashMap<String, String> = policy.to_metadata().into_iter().collect();
-            assert_eq!(InputPolicy::from_metadata(&m).unwrap(), policy);
-        }
-        let m = meta(&[(KEY_INPUT_SIZE, "227x227"), (KEY_RESIZE, "squash")]);
-        assert_eq!(InputPolicy::from_metadata(&m).unwrap(), InputPolicy::default());
-    }
-
-    #[test]
-    fn metadata_errors_name_the_key() {
-        let cases = [
-            (meta(&[(KEY_RESIZE, "squash")]), KEY_INPUT_SIZE),
-            (meta(&[(KEY_INPUT_SIZE, "227")]), KEY_INPUT_SIZE),
-            (meta(&[(KEY_INPUT_SIZE, "0x5"), (KEY_RESIZE, "squash")]), KEY_INPUT_SIZE),
-            (meta(&[(KEY_INPUT_SIZE, "227x227")]), KEY_RESIZE),
-            (meta(&[(KEY_INPUT_SIZE, "227x227"), (KEY_RESIZE, "stretch")]), KEY_RESIZE),
-            (
-                meta(&[(KEY_INPUT_SIZE, "227x227"), (KEY_RESIZE, "shorter-crop")]),
-                KEY_RESIZE_SHORTER,
-            ),
-            (
-                meta(&[
-                    (KEY_INPUT_SIZE, "227x227"),
-                    (KEY_RESIZE, "shorter-crop"),
-                    (KEY_RESIZE_SHORTER, "100"),
-                ]),
-                KEY_RESIZE_SHORTER,
-            ),
-            (
-                meta(&[(KEY_INPUT_SIZE, "8x8"), (KEY_RESIZE, "squash"), (KEY_MEAN, "0.5,0.5")]),
-                KEY_MEAN,
-            ),
-            (meta(&[(KEY_INPUT_SIZE, "8x8"), (KEY_RESIZE, "squash"), (KEY_STD, "1,0,1")]), KEY_STD),
-        ];
-        for (m, key) in cases {
-            let err = InputPolicy::from_metadata(&m).unwrap_err();
-            assert!(err.to_string().contains(key), "{err} should name {key}");
-        }
     }
 }

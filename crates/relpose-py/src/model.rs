@@ -13,7 +13,8 @@ use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use relpose_core::model::{
-    Embedding, ImageSource, Model, ModelError, ModelOptions, PairOutcome, Progress, check_threads,
+    Embedding, ImageSource, Model, ModelError, ModelOptions, PairOptions, PairOutcome, Progress,
+    check_threads,
 };
 use relpose_core::preprocess::{self, PreprocessError, RgbImage};
 
@@ -215,7 +216,9 @@ impl Estimator {
                 }
             })
         };
-        let run = py.detach(|| self.model.estimate_pairs_until(&inputs, &jobs, keep_going, &check));
+        let run = py.detach(|| {
+            self.model.estimate_pairs_until(&inputs, &jobs, &PairOptions { keep_going }, &check)
+        });
         if let Some(e) = interrupt.into_inner().unwrap_or_else(std::sync::PoisonError::into_inner) {
             return Err(e);
         }

@@ -1,8 +1,13 @@
 //! Tests of the model loader and the Siamese cache on the tiny random fixture model.
 //! They need ONNX Runtime (found as in production: `.venv` above the crate, ORT_DYLIB_PATH, ...).
 
-use super::*;
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+
 use image::Rgb;
+
+use super::*;
+use crate::camera::ImageSize;
 
 fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures")
@@ -82,7 +87,7 @@ fn cached_equals_naive_and_encodes_each_image_once() {
     let pairs: Vec<(usize, usize)> = (0..7).flat_map(|a| (a + 1..7).map(move |b| (a, b))).collect();
     let progress_calls = std::sync::atomic::AtomicUsize::new(0);
     let run = m
-        .estimate_pairs(&paths, &pairs, false, &|p| {
+        .estimate_pairs(&paths, &pairs, &PairOptions::default(), &|p| {
             assert!(p.done <= p.total);
             progress_calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         })
@@ -128,13 +133,13 @@ fn keep_going_skips_unreadable_images() {
     std::fs::write(&junk, b"not a jpeg").unwrap();
     paths.push(junk);
     let pairs = vec![(0, 1), (1, 3), (2, 0), (3, 2)];
-    let run = m.estimate_pairs(&paths, &pairs, true, &|_| {}).unwrap();
+    let run = m.estimate_pairs(&paths, &pairs, &PairOptions { keep_going: true }, &|_| {}).unwrap();
     assert_eq!(run.image_failures.len(), 1);
     assert_eq!(run.image_failures[0].index, 3);
     let ok: Vec<bool> = run.estimates.iter().map(|e| e.pose().is_some()).collect();
     assert_eq!(ok, [true, false, true, false]);
     assert!(matches!(run.estimates[1], PairOutcome::Failed(PairFailure::Image { index: 3 })));
-    let err = m.estimate_pairs(&paths, &pairs, false, &|_| {}).unwrap_err();
+    let err = m.estimate_pairs(&paths, &pairs, &PairOptions::default(), &|_| {}).unwrap_err();
     assert!(matches!(err, ModelError::Image { .. }), "{err}");
     assert!(err.to_string().contains("junk.jpg"), "{err}");
 }
@@ -143,7 +148,9 @@ fn keep_going_skips_unreadable_images() {
 fn pair_index_out_of_range() {
     let m = tiny();
     let paths: Vec<PathBuf> = vec![PathBuf::from("a.png")];
-    let err = m.estimate_pairs(&paths, &[(0, 1)], true, &|_| {}).unwrap_err();
+    let err = m
+        .estimate_pairs(&paths, &[(0, 1)], &PairOptions { keep_going: true }, &|_| {})
+        .unwrap_err();
     assert!(matches!(err, ModelError::PairIndex { index: 1, count: 1, .. }));
 }
 
@@ -204,7 +211,7 @@ fn a_run_stops_when_its_progress_says_so() {
     let pairs: Vec<(usize, usize)> = (0..6).map(|k| (k, k + 1)).collect();
     let calls = std::sync::atomic::AtomicUsize::new(0);
     let err = m
-        .estimate_pairs_until(&paths, &pairs, false, &|p| {
+        .estimate_pairs_until(&paths, &pairs, &PairOptions::default(), &|p| {
             calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             if p.done >= 3 { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
         })
@@ -212,7 +219,10 @@ fn a_run_stops_when_its_progress_says_so() {
     // Batches of 3 images: the first report (3 of 7 + 6 steps) stops the run.
     assert!(matches!(err, ModelError::Interrupted { done: 3, total: 13 }), "{err}");
     assert_eq!(calls.load(std::sync::atomic::Ordering::Relaxed), 1);
-    let run =
-        m.estimate_pairs_until(&paths, &pairs, false, &|_| ControlFlow::Continue(())).unwrap();
+    let run = m
+        .estimate_pairs_until(&paths, &pairs, &PairOptions::default(), &|_| {
+            ControlFlow::Continue(())
+        })
+        .unwrap();
     assert_eq!(run.estimates.len(), 6);
 }
