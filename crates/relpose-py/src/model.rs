@@ -204,26 +204,10 @@ impl Estimator {
         for (a, b) in &pairs {
             jobs.push((index(a)?, index(b)?));
         }
-        // Ctrl-C: the core reports progress after every encoder and head batch; each report
-        // takes the GIL for a moment to run Python's signal handlers.
-        let interrupt: Mutex<Option<PyErr>> = Mutex::new(None);
-        let check = |_: Progress| -> ControlFlow<()> {
-            Python::attach(|py| match py.check_signals() {
-                Ok(()) => ControlFlow::Continue(()),
-                Err(e) => {
-                    *interrupt.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(e);
-                    ControlFlow::Break(())
-                }
-            })
-        };
-        let run = py.detach(|| {
-            self.model.estimate_pairs_until(&inputs, &jobs, &PairOptions { keep_going }, &check)
-        });
-        if let Some(e) = interrupt.into_inner().unwrap_or_else(std::sync::PoisonError::into_inner) {
-            return Err(e);
-        }
+        let run = interruptible(py, |check| {
+            self.model.estimate_pairs_until(&inputs, &jobs, &PairOptions { keep_going }, check)
+        })?;
         Ok(run
-            .map_err(to_pyerr)?
             .estimates
             .into_iter()
             .map(|o| match o {
@@ -263,25 +247,7 @@ impl Estimator {
         images: Vec<Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let inputs: Vec<Input> = images.iter().map(extract_input).collect::<PyResult<_>>()?;
-        let mut embeddings = Vec::with_capacity(inputs.len());
-        for chunk in inputs.chunks(self.model.batch_size()) {
-            py.check_signals()?;
-            let encoded = py
-                .detach(|| -> Result<Vec<Embedding>, ModelError> {
-                    use rayon::prelude::*;
-                    let prepared = chunk
-                        .par_iter()
-                        .map(|i| {
-                            i.load()
-                                .and_then(|img| self.model.prepare(&img))
-                                .map_err(|source| ModelError::Image { label: i.label(), source })
-                        })
-                        .collect::<Result<Vec<_>, _>>()?;
-                    self.model.encode(&prepared.iter().collect::<Vec<_>>())
-                })
-                .map_err(to_pyerr)?;
-            embeddings.extend(encoded);
-        }
+        let embeddings = interruptible(py, |check| self.model.embed_images(&inputs, check))?;
         let d = embeddings.first().map_or(0, |e| e.0.len());
         let flat: Vec<f32> = embeddings.into_iter().flat_map(|e| e.0).collect();
         let array = Array2::from_shape_vec((flat.len().checked_div(d).unwrap_or(0), d), flat)
@@ -309,18 +275,7 @@ impl Estimator {
             )));
         }
         let pairs: Vec<(&Embedding, &Embedding)> = ea.iter().zip(&eb).collect();
-        let batch = self.model.batch_size() * 8;
-        let mut poses = Vec::with_capacity(pairs.len());
-        for (k, chunk) in pairs.chunks(batch).enumerate() {
-            py.check_signals()?;
-            let outputs = py.detach(|| self.model.head(chunk)).map_err(to_pyerr)?;
-            for (i, p) in outputs.into_iter().enumerate() {
-                poses.push(
-                    p.map_err(|source| ModelError::Degenerate { pair: k * batch + i, source })
-                        .map_err(to_pyerr)?,
-                );
-            }
-        }
+        let poses = interruptible(py, |check| self.model.estimate_embedded(&pairs, check))?;
         let mut results: Vec<PyRelativePose> =
             poses.into_iter().map(|pose| PyRelativePose { inner: pose }).collect();
         if single && results.len() == 1 {
@@ -335,6 +290,31 @@ impl Estimator {
         let info = self.model.info();
         format!("Estimator(source={:?}, arch={:?})", info.source, info.arch)
     }
+}
+
+/// Runs `f` with the GIL released, giving it a progress callback that stops the run on
+/// Ctrl-C: the core reports progress after every encoder and head batch, and each report
+/// takes the GIL for a moment to run Python's signal handlers. The `KeyboardInterrupt` is
+/// raised as it came.
+fn interruptible<T: Send>(
+    py: Python<'_>,
+    f: impl FnOnce(&(dyn Fn(Progress) -> ControlFlow<()> + Sync)) -> Result<T, ModelError> + Send,
+) -> PyResult<T> {
+    let interrupt: Mutex<Option<PyErr>> = Mutex::new(None);
+    let check = |_: Progress| -> ControlFlow<()> {
+        Python::attach(|py| match py.check_signals() {
+            Ok(()) => ControlFlow::Continue(()),
+            Err(e) => {
+                *interrupt.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(e);
+                ControlFlow::Break(())
+            }
+        })
+    };
+    let result = py.detach(|| f(&check));
+    if let Some(e) = interrupt.into_inner().unwrap_or_else(std::sync::PoisonError::into_inner) {
+        return Err(e);
+    }
+    result.map_err(to_pyerr)
 }
 
 /// The ONNX Runtime library of this interpreter's `onnxruntime` package, if installed (found

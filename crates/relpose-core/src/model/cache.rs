@@ -107,22 +107,12 @@ impl Model {
                 }
             }
             let t1 = Instant::now();
-            // Group by size: a fixed-size model gives one group; a dynamic one may give more.
-            let mut groups: Vec<(ImageSize, Vec<usize>)> = Vec::new();
-            for (k, (_, chw)) in ok.iter().enumerate() {
-                match groups.iter_mut().find(|(s, _)| *s == chw.size) {
-                    Some((_, members)) => members.push(k),
-                    None => groups.push((chw.size, vec![k])),
-                }
-            }
-            for (_, members) in groups {
-                let batch: Vec<&ChwImage> = members.iter().map(|&k| &ok[k].1).collect();
-                let encoded = self.encode(&batch)?;
-                stats.encoder_runs += 1;
-                stats.images_encoded += encoded.len();
-                for (&k, e) in members.iter().zip(encoded) {
-                    embeddings[ok[k].0] = Some(e);
-                }
+            let chws: Vec<&ChwImage> = ok.iter().map(|(_, chw)| chw).collect();
+            let (encoded, runs) = self.encode_by_size(&chws)?;
+            stats.encoder_runs += runs;
+            stats.images_encoded += encoded.len();
+            for ((i, _), e) in ok.iter().zip(encoded) {
+                embeddings[*i] = Some(e);
             }
             stats.encode_s += t1.elapsed().as_secs_f64();
             done += chunk.len();
@@ -167,6 +157,89 @@ impl Model {
         stats.head_s = t2.elapsed().as_secs_f64();
         stats.total_s = started.elapsed().as_secs_f64();
         Ok(PairRun { estimates, image_failures: failures, stats })
+    }
+
+    /// Encodes prepared images of possibly different sizes: one encoder run per size (a
+    /// fixed-size model gives one; a `dynamic` one may give more). Returns the embeddings in
+    /// the order of `images` and the number of encoder runs.
+    fn encode_by_size(&self, images: &[&ChwImage]) -> Result<(Vec<Embedding>, usize), ModelError> {
+        let mut groups: Vec<(ImageSize, Vec<usize>)> = Vec::new();
+        for (k, chw) in images.iter().enumerate() {
+            match groups.iter_mut().find(|(s, _)| *s == chw.size) {
+                Some((_, members)) => members.push(k),
+                None => groups.push((chw.size, vec![k])),
+            }
+        }
+        let mut out: Vec<Option<Embedding>> = vec![None; images.len()];
+        for (_, members) in &groups {
+            let batch: Vec<&ChwImage> = members.iter().map(|&k| images[k]).collect();
+            for (&k, e) in members.iter().zip(self.encode(&batch)?) {
+                out[k] = Some(e);
+            }
+        }
+        let embeddings = out.into_iter().flatten().collect::<Vec<_>>();
+        if embeddings.len() != images.len() {
+            return Err(ModelError::OutputShape {
+                file: "encoder",
+                name: "embedding",
+                got: vec![embeddings.len() as i64],
+                expected: format!("[{}, ...]", images.len()),
+            });
+        }
+        Ok((embeddings, groups.len()))
+    }
+
+    /// The embeddings of `images`, in their order: decoded and prepared in parallel, encoded
+    /// in runs of [`Model::batch_size`] images. `progress` is called after every run (`done`
+    /// counts images); `ControlFlow::Break` stops with [`ModelError::Interrupted`]. The first
+    /// image that cannot be read is an error ([`ModelError::Image`]).
+    pub fn embed_images<S: ImageSource>(
+        &self,
+        images: &[S],
+        progress: &(dyn Fn(Progress) -> ControlFlow<()> + Sync),
+    ) -> Result<Vec<Embedding>, ModelError> {
+        let mut out = Vec::with_capacity(images.len());
+        for chunk in images.chunks(self.batch_size) {
+            let prepared = chunk
+                .par_iter()
+                .map(|image| {
+                    image
+                        .load()
+                        .and_then(|img| preprocess::prepare(&img, &self.info.policy))
+                        .map_err(|source| ModelError::Image { label: image.label(), source })
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            out.extend(self.encode_by_size(&prepared.iter().collect::<Vec<_>>())?.0);
+            let step = Progress { done: out.len(), total: images.len() };
+            if progress(step).is_break() {
+                return Err(ModelError::Interrupted { done: step.done, total: step.total });
+            }
+        }
+        Ok(out)
+    }
+
+    /// The relative poses of pairs of embeddings, in their order, with the head run on
+    /// [`Model::head_batch_size`] pairs at a time. `progress` is called after every run
+    /// (`done` counts pairs); `ControlFlow::Break` stops with [`ModelError::Interrupted`]. A
+    /// degenerate output is an error naming its pair ([`ModelError::Degenerate`]).
+    pub fn estimate_embedded(
+        &self,
+        pairs: &[(&Embedding, &Embedding)],
+        progress: &(dyn Fn(Progress) -> ControlFlow<()> + Sync),
+    ) -> Result<Vec<RelativePose>, ModelError> {
+        let batch = self.head_batch_size();
+        let mut out = Vec::with_capacity(pairs.len());
+        for chunk in pairs.chunks(batch) {
+            for pose in self.head(chunk)? {
+                let pair = out.len();
+                out.push(pose.map_err(|source| ModelError::Degenerate { pair, source })?);
+            }
+            let step = Progress { done: out.len(), total: pairs.len() };
+            if progress(step).is_break() {
+                return Err(ModelError::Interrupted { done: step.done, total: step.total });
+            }
+        }
+        Ok(out)
     }
 
     /// Naive per-pair inference (no cache): for each pair, decode and encode both images,
