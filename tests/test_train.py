@@ -434,3 +434,40 @@ def test_feature_pool_cache_keeps_only_what_a_resume_reloads(tmp_path: Path) -> 
     again = FeaturePool(model, 1, capacity=10, directory=tmp_path / "cache", shard_pairs=4)
     assert again.load() == 10
     assert sorted(set(again._t[:, 0].tolist())) == [5.0, 6.0, 7.0]
+
+
+def test_evaluate_runs_the_core_estimator_and_writes_the_one_summary_schema(
+    tmp_path: Path,
+) -> None:
+    from relpose.train.evaluate import main
+
+    fixtures = Path(__file__).parent / "fixtures"
+    scene = _fixture_data("dino_sparse_ring")
+    out = tmp_path / "eval"
+    argv = ["--model", str(fixtures / "tiny_model"), "--synth-pairs", "0", "--classical", ""]
+    assert main([*argv, "--scene", f"{scene}@0.3", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert [s["method"] for s in summary] == ["cnn:tiny-random"]
+    s = summary[0]
+    # The schema of relpose eval (docs/FORMATS.md "Summary"), with the set named.
+    assert set(s) == {
+        "method",
+        "set",
+        "pairs",
+        "failures",
+        "roe",
+        "rte",
+        "time_ms_mean",
+        "time_ms_median",
+    }
+    assert s["set"] == "dinoSR" and s["pairs"] == s["roe"]["count"] > 0
+    assert {"median_deg", "under_10"} <= set(s["roe"])
+    # The records are the core's, and the poses those of the Estimator run directly.
+    records = _relpose.read_estimates(out / "estimates" / "dinoSR.json")
+    assert len(records) == s["pairs"] and all(not r["failed"] for r in records)
+    direct = _relpose.Estimator(str(fixtures / "tiny_model")).estimate(
+        records[0]["image_a"], records[0]["image_b"]
+    )
+    assert records[0]["q"] == pytest.approx(direct.q, abs=1e-5)
+    for name in ("dinoSR_roe.svg", "dinoSR_roe.png", "dinoSR_rte.svg", "dinoSR_rte.png"):
+        assert (out / "curves" / name).is_file(), name

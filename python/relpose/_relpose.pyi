@@ -1,6 +1,7 @@
 # Type stubs of the compiled core (checked against it by tests/test_stubs.py with mypy.stubtest).
 from collections.abc import Sequence
 from os import PathLike
+from pathlib import Path
 from typing import Any, final
 
 import numpy as np
@@ -34,6 +35,7 @@ __all__ = [
     "decompose_essential",
     "eight_point",
     "essential_from_pose",
+    "estimate_record",
     "estimate_relative_pose",
     "estimate_shared_focal_relative_pose",
     "five_point",
@@ -55,11 +57,14 @@ __all__ = [
     "rotation_errors_deg",
     "seven_point",
     "shared_focal_from_fundamental",
+    "summarise",
     "summary",
     "synth_pairs",
     "translation_angle_error_deg",
     "translation_angle_errors_deg",
+    "write_curves",
     "write_estimates",
+    "write_summaries",
 ]
 DEFAULT_MIN_OVERLAP: float
 FAILURE_ERROR_DEG: float
@@ -196,6 +201,25 @@ def input_policy_metadata(
 def read_pairs(path: _Path, images_dir: _Path | None = None) -> list[dict[str, Any]]: ...
 def read_estimates(path: _Path) -> list[dict[str, Any]]: ...
 def write_estimates(path: _Path, records: Sequence[dict[str, Any]]) -> None: ...
+def estimate_record(
+    method: str,
+    pair: dict[str, Any],
+    q: Sequence[float] | None = None,
+    t: Sequence[float] | None = None,
+    time_ms: float = 0.0,
+    inliers: int | None = None,
+) -> dict[str, Any]: ...
+def summarise(
+    records: Sequence[dict[str, Any]], method: str | None = None, set: str | None = None
+) -> dict[str, Any]: ...
+def write_summaries(path: _Path, summaries: Sequence[dict[str, Any]]) -> None: ...
+def write_curves(
+    out_dir: _Path,
+    methods: dict[str, Sequence[dict[str, Any]]],
+    max_deg: float = 180.0,
+    stems: tuple[str, str] = ...,
+    title: str | None = None,
+) -> list[Path]: ...
 def resized_intrinsics(k: _F64, size_from: tuple[int, int], size_to: tuple[int, int]) -> _F64: ...
 def rotation_error_deg(q_est: Sequence[float], q_gt: Sequence[float]) -> float: ...
 def translation_angle_error_deg(t_est: Sequence[float], t_gt: Sequence[float]) -> float: ...

@@ -10,8 +10,10 @@ size; ``--dataset DIR`` takes the pairs of a dataset folder by frustum overlap i
   same as ``relpose eval``), one per pair, failures included;
 - ``per_pair.csv``: every method's records, vectors flattened;
 - ``summary.md`` / ``summary.json``: median, mean, share under 5/10/20/30 degrees of ROE and
-  RTE, failures and time per pair, per method;
-- ``roe_curve.{png,svg}``, ``rte_curve.{png,svg}``: cumulative error curves.
+  RTE, failures and time per pair, per method (``summary.json`` in the one schema of
+  docs/FORMATS.md "Summary", the core's, as ``relpose eval`` writes it);
+- ``roe_curve.{png,svg}``, ``rte_curve.{png,svg}``: cumulative error curves, drawn by the
+  core's plotter (the one of ``relpose eval``).
 
 Estimates made elsewhere (``relpose eval`` or ``relpose infer --pairs`` output, e.g. the CNN)
 join with ``--estimates FILE``; ``--cnn-model DIR`` runs the CNN in-process instead.
@@ -36,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from relpose import datasets, metrics
+from relpose import _relpose, datasets
 from relpose.baselines import (
     METHODS,
     Estimate,
@@ -175,19 +177,9 @@ def _errors(records: Sequence[Record], key: str) -> list[float]:
 
 
 def summarise(records: Sequence[Record]) -> dict[str, Any]:
-    """Summary of one method's records (failures count as 180 degrees)."""
-    roe = metrics.summary(np.asarray(_errors(records, "roe_deg")))
-    rte = metrics.summary(np.asarray(_errors(records, "rte_deg")))
-    times = [float(r["time_ms"]) for r in records]
-    return {
-        "method": records[0]["method"],
-        "pairs": len(records),
-        "failures": sum(1 for r in records if r["failed"]),
-        "roe": roe,
-        "rte": rte,
-        "time_ms_mean": float(np.mean(times)),
-        "time_ms_median": float(np.median(times)),
-    }
+    """Summary of one method's records (failures count as 180 degrees): the core's
+    ``MethodSummary`` (docs/FORMATS.md "Summary"), the entry ``relpose eval`` writes."""
+    return _relpose.summarise(list(records))
 
 
 def _share(s: dict[str, float], threshold: int) -> float:
@@ -214,56 +206,6 @@ def _markdown(summaries: Sequence[dict[str, Any]], title: str, notes: Sequence[s
     return "\n".join(lines) + "\n"
 
 
-def _plot(groups: dict[str, list[Record]], key: str, label: str, title: str, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    plt.rcParams["svg.hashsalt"] = "relpose"
-    fig, ax = plt.subplots(figsize=(6.8, 4.6))
-    colours = [plt.get_cmap("tab20")(i) for i in range(20)]
-    features = 0
-    for name, records in groups.items():
-        xs, ys = metrics.cumulative_curve(np.asarray(_errors(records, key)), 0.5, 180.0)
-        if name == "image-blind":
-            ax.plot(xs, ys, label=name, linewidth=1.6, linestyle="--", color="grey")
-        elif name.startswith("hybrid"):
-            ax.plot(
-                xs,
-                ys,
-                label=name,
-                linewidth=2.6,
-                color="black"
-                if name == "hybrid" or name.endswith("sift+poselib")
-                else "darkgoldenrod",
-            )
-        elif name.startswith("cnn"):
-            ax.plot(xs, ys, label=name, linewidth=2.2, linestyle="-.", color="crimson")
-        else:
-            ax.plot(
-                xs,
-                ys,
-                label=name,
-                linewidth=1.3,
-                color=colours[(2 * features) % 20 if features < 10 else (2 * features + 1) % 20],
-            )
-            features += 1
-    ax.set_xlim(0, 180)
-    ax.set_ylim(0, 1.0)
-    ax.set_xlabel(f"{label} threshold (degrees)")
-    ax.set_ylabel("share of pairs with error <= threshold")
-    ax.set_title(title)
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, loc="lower right")
-    fig.tight_layout()
-    for ext in ("png", "svg"):
-        fig.savefig(
-            path.with_suffix(f".{ext}"), dpi=120, metadata={"Date": None} if ext == "svg" else None
-        )
-    plt.close(fig)
-
-
 def _file_name(method: str) -> str:
     return method.replace(":", "_").replace("/", "_")
 
@@ -279,9 +221,8 @@ def write_report(
     summaries = [summarise(records) for records in groups.values()]
     table = _markdown(summaries, title, notes)
     (out / "summary.md").write_text(table)
-    (out / "summary.json").write_text(json.dumps(summaries, indent=1) + "\n")
-    _plot(groups, "roe_deg", "ROE", f"{title}: rotation error", out / "roe_curve")
-    _plot(groups, "rte_deg", "RTE", f"{title}: translation direction error", out / "rte_curve")
+    _relpose.write_summaries(out / "summary.json", summaries)
+    _relpose.write_curves(out, groups, 180.0, ("roe_curve", "rte_curve"), title)
     return table
 
 

@@ -17,6 +17,7 @@ pub mod compare;
 pub mod datasets;
 pub mod error;
 pub mod estimate;
+pub mod evaluate;
 pub mod features;
 pub mod frustum;
 pub mod geometry;

@@ -34,6 +34,17 @@ pub enum MetricsError {
         /// What is wrong.
         reason: String,
     },
+    /// A method's errors could not be summarised (no record with ground truth, say).
+    #[error("summarising the {what} of {method}: {source}")]
+    Summary {
+        /// The method.
+        method: String,
+        /// `ROE` or `RTE`.
+        what: &'static str,
+        /// Why.
+        #[source]
+        source: Box<MetricsError>,
+    },
     /// An error value was negative or not finite.
     #[error("error value {value} at index {index} is not an angle in [0, 180]")]
     InvalidError {
@@ -93,8 +104,10 @@ pub struct ThresholdShare {
     pub share: f64,
 }
 
-/// Summary statistics of a set of angular errors in degrees.
+/// Summary statistics of a set of angular errors in degrees. Serialised (docs/FORMATS.md
+/// "Summary") with the shares as flat keys `under_5`, `under_10`, `under_20`, `under_30`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(into = "ErrorSummaryJson", try_from = "ErrorSummaryJson")]
 pub struct ErrorSummary {
     /// Number of errors.
     pub count: usize,
@@ -112,6 +125,66 @@ pub struct ErrorSummary {
     pub max_deg: f64,
     /// Shares under 5, 10, 20 and 30 degrees.
     pub under: Vec<ThresholdShare>,
+}
+
+/// [`ErrorSummary`] as serialised: the shares of [`THRESHOLDS_DEG`] as flat keys.
+#[derive(Serialize, Deserialize)]
+struct ErrorSummaryJson {
+    count: usize,
+    median_deg: f64,
+    mean_deg: f64,
+    p25_deg: f64,
+    p75_deg: f64,
+    p90_deg: f64,
+    max_deg: f64,
+    under_5: f64,
+    under_10: f64,
+    under_20: f64,
+    under_30: f64,
+}
+
+impl From<ErrorSummary> for ErrorSummaryJson {
+    fn from(s: ErrorSummary) -> Self {
+        let share = |t: f64| s.share_under(t).unwrap_or(f64::NAN);
+        Self {
+            count: s.count,
+            median_deg: s.median_deg,
+            mean_deg: s.mean_deg,
+            p25_deg: s.p25_deg,
+            p75_deg: s.p75_deg,
+            p90_deg: s.p90_deg,
+            max_deg: s.max_deg,
+            under_5: share(5.0),
+            under_10: share(10.0),
+            under_20: share(20.0),
+            under_30: share(30.0),
+        }
+    }
+}
+
+impl TryFrom<ErrorSummaryJson> for ErrorSummary {
+    type Error = String;
+
+    fn try_from(j: ErrorSummaryJson) -> Result<Self, String> {
+        let shares = [j.under_5, j.under_10, j.under_20, j.under_30];
+        if let Some(bad) = shares.iter().find(|s| !(0.0..=1.0).contains(*s)) {
+            return Err(format!("a share under a threshold must be in [0, 1], got {bad}"));
+        }
+        Ok(Self {
+            count: j.count,
+            median_deg: j.median_deg,
+            mean_deg: j.mean_deg,
+            p25_deg: j.p25_deg,
+            p75_deg: j.p75_deg,
+            p90_deg: j.p90_deg,
+            max_deg: j.max_deg,
+            under: THRESHOLDS_DEG
+                .iter()
+                .zip(shares)
+                .map(|(&threshold_deg, share)| ThresholdShare { threshold_deg, share })
+                .collect(),
+        })
+    }
 }
 
 fn validated_sorted(errors: &[f64]) -> Result<Vec<f64>, MetricsError> {

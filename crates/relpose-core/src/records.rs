@@ -187,8 +187,20 @@ impl EstimateRecord {
         estimate: Option<&RelativePose>,
         time_ms: f64,
     ) -> Self {
+        Self::from_q_t(method, pair, estimate.map(|p| (p.q_wxyz(), p.t())), time_ms)
+    }
+
+    /// [`EstimateRecord::new`] for an estimate given as its `q` (w, x, y, z) and `t`, kept as
+    /// given (the Python baselines' poses, already normalised by the core, are recorded
+    /// bit for bit). They must be a valid pose ([`RelativePose::from_raw`] accepts them).
+    pub fn from_q_t(
+        method: &str,
+        pair: &PairRecord,
+        estimate: Option<([f64; 4], [f64; 3])>,
+        time_ms: f64,
+    ) -> Self {
         let (q, t) = match estimate {
-            Some(p) => (Some(p.q_wxyz()), Some(p.t())),
+            Some((q, t)) => (Some(q), Some(t)),
             None => (None, None),
         };
         // An estimate is always a valid pose, so an error here is an invalid ground truth:
@@ -214,7 +226,7 @@ impl EstimateRecord {
             t_gt: pair.t,
             roe_deg,
             rte_deg,
-            failed: estimate.is_none(),
+            failed: q.is_none(),
             inliers: None,
             time_ms,
             source: None,
@@ -241,7 +253,7 @@ fn is_csv(path: &Path) -> bool {
 /// The largest pair list or estimates file read.
 pub const MAX_RECORDS_BYTES: u64 = crate::datasets::MAX_TEXT_BYTES;
 
-fn read_text(path: &Path) -> Result<String, RecordsError> {
+pub(crate) fn read_text(path: &Path) -> Result<String, RecordsError> {
     crate::io::max_file_bytes()
         .and_then(|max| crate::io::read_text_limited(path, max.min(MAX_RECORDS_BYTES)))
         .map_err(|source| RecordsError::Io { path: path.to_path_buf(), source })

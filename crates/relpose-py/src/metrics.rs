@@ -79,25 +79,17 @@ fn translation_angle_errors_deg<'py>(
 }
 
 /// Summary of errors in degrees: count, median, mean, p25, p75, p90, max and the shares
-/// under 5/10/20/30 degrees (keys ``under_5`` ...). Failures must already be 180.
+/// under 5/10/20/30 degrees (keys ``under_5`` ...), as ``summary.json`` holds it (the core's
+/// one serialisation). Failures must already be 180.
 #[pyfunction]
 fn summary<'py>(
     py: Python<'py>,
     errors: PyReadonlyArray1<'py, f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let s = metrics::ErrorSummary::from_errors(errors.as_slice()?).map_err(to_pyerr)?;
-    let d = PyDict::new(py);
-    d.set_item("count", s.count)?;
-    d.set_item("median_deg", s.median_deg)?;
-    d.set_item("mean_deg", s.mean_deg)?;
-    d.set_item("p25_deg", s.p25_deg)?;
-    d.set_item("p75_deg", s.p75_deg)?;
-    d.set_item("p90_deg", s.p90_deg)?;
-    d.set_item("max_deg", s.max_deg)?;
-    for u in &s.under {
-        d.set_item(format!("under_{}", u.threshold_deg), u.share)?;
-    }
-    Ok(d)
+    crate::records::to_py(py, &s)?
+        .cast_into::<PyDict>()
+        .map_err(|_| pyo3::exceptions::PyTypeError::new_err("a summary is a dict"))
 }
 
 /// Bin edges and cumulative shares.

@@ -5,19 +5,36 @@ use std::path::PathBuf;
 
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2};
 use pyo3::prelude::*;
-use pyo3::types::PyList;
+use pyo3::types::{PyDict, PyList};
 use relpose_core::ImageSize;
+use relpose_core::RelativePose;
+use relpose_core::evaluate::{self, MethodErrors, MethodSummary};
 use relpose_core::nalgebra::Matrix3;
-use relpose_core::records::{self, EstimateRecord};
+use relpose_core::records::{self, EstimateRecord, PairRecord};
+use serde::de::DeserializeOwned;
 
 use crate::datasets::json_to_py;
 use crate::errors::{Class, to_pyerr};
 
+/// A serialisable core value as the Python object of its JSON (dicts, lists, numbers).
+pub(crate) fn to_py<'py, T: serde::Serialize + ?Sized>(
+    py: Python<'py>,
+    value: &T,
+) -> PyResult<Bound<'py, PyAny>> {
+    let value = serde_json::to_value(value).map_err(|e| Class::Records.err(e.to_string()))?;
+    json_to_py(py, &value)
+}
+
 fn to_list<'py, T: serde::Serialize>(py: Python<'py>, items: &[T]) -> PyResult<Bound<'py, PyList>> {
-    let value = serde_json::to_value(items).map_err(|e| Class::Records.err(e.to_string()))?;
-    json_to_py(py, &value)?
+    to_py(py, items)?
         .cast_into::<PyList>()
         .map_err(|_| Class::Records.err("records are not a list"))
+}
+
+/// A core value from a Python object with its JSON fields (`what` names it in errors).
+fn from_py<T: DeserializeOwned>(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<T> {
+    let text: String = obj.py().import("json")?.call_method1("dumps", (obj,))?.extract()?;
+    serde_json::from_str(&text).map_err(|e| Class::Records.err(format!("{what}: {e}")))
 }
 
 /// Reads a pair list (JSON array, or CSV by the ``.csv`` extension) as a list of dicts. With
@@ -54,10 +71,89 @@ fn read_estimates<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, Py
 /// ``.csv`` extension; parent folders are created.
 #[pyfunction]
 fn write_estimates(py: Python<'_>, path: PathBuf, records: &Bound<'_, PyAny>) -> PyResult<()> {
-    let text: String = py.import("json")?.call_method1("dumps", (records,))?.extract()?;
-    let parsed: Vec<EstimateRecord> = serde_json::from_str(&text)
-        .map_err(|e| Class::Records.err(format!("estimate records: {e}")))?;
+    let parsed: Vec<EstimateRecord> = from_py(records, "estimate records")?;
     py.detach(|| records::write_estimates(&path, &parsed)).map_err(to_pyerr)
+}
+
+/// The estimate record (docs/FORMATS.md "Estimates") of ``method`` on ``pair`` (a pair-list
+/// dict): the estimate ``q`` (w, x, y, z) and ``t`` (a valid pose, kept as given; both None
+/// for a failure), errors against the pair's ground truth when it has one (failures as 180
+/// degrees). The core's builder (``EstimateRecord::from_q_t``), the one of ``relpose eval``.
+#[pyfunction]
+#[pyo3(signature = (method, pair, q=None, t=None, time_ms=0.0, inliers=None))]
+fn estimate_record<'py>(
+    py: Python<'py>,
+    method: &str,
+    pair: &Bound<'py, PyAny>,
+    q: Option<[f64; 4]>,
+    t: Option<[f64; 3]>,
+    time_ms: f64,
+    inliers: Option<u64>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let pair: PairRecord = from_py(pair, "pair")?;
+    let estimate = match (q, t) {
+        (Some(q), Some(t)) => {
+            RelativePose::from_raw(q, t).map_err(to_pyerr)?;
+            Some((q, t))
+        }
+        _ => None,
+    };
+    let mut record = EstimateRecord::from_q_t(method, &pair, estimate, time_ms);
+    record.inliers = inliers;
+    to_py(py, &record)
+}
+
+/// The summary (docs/FORMATS.md "Summary") of one method's estimate records: pairs,
+/// failures, ROE and RTE summaries (failures as 180 degrees), time per pair. ``method``
+/// defaults to the records' own; ``set`` names the evaluation set.
+#[pyfunction]
+#[pyo3(signature = (records, method=None, set=None))]
+fn summarise<'py>(
+    py: Python<'py>,
+    records: &Bound<'py, PyAny>,
+    method: Option<String>,
+    set: Option<String>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let parsed: Vec<EstimateRecord> = from_py(records, "estimate records")?;
+    let method = method
+        .or_else(|| parsed.first().map(|r| r.method.clone()))
+        .ok_or_else(|| Class::Records.err("no records to summarise"))?;
+    let summary =
+        MethodSummary::from_records(&method, set.as_deref(), &parsed).map_err(to_pyerr)?;
+    to_py(py, &summary)
+}
+
+/// Writes summaries (dicts of :func:`summarise`) as ``summary.json``, atomically; the text
+/// ``relpose eval`` writes.
+#[pyfunction]
+fn write_summaries(py: Python<'_>, path: PathBuf, summaries: &Bound<'_, PyAny>) -> PyResult<()> {
+    let parsed: Vec<MethodSummary> = from_py(summaries, "summaries")?;
+    py.detach(|| evaluate::write_summaries(&path, &parsed)).map_err(to_pyerr)
+}
+
+/// Draws the cumulative ROE and RTE curves of ``methods`` (``{method: records}``, in order)
+/// with the core's plotter, as ``relpose eval`` does: ``<stems[0]>.svg/.png`` and
+/// ``<stems[1]>.svg/.png`` in ``out_dir``, each written atomically. Returns the files.
+#[pyfunction]
+#[pyo3(signature = (out_dir, methods, max_deg=180.0, stems=("roe".to_owned(), "rte".to_owned()), title=None))]
+fn write_curves(
+    py: Python<'_>,
+    out_dir: PathBuf,
+    methods: &Bound<'_, PyDict>,
+    max_deg: f64,
+    stems: (String, String),
+    title: Option<String>,
+) -> PyResult<Vec<PathBuf>> {
+    let mut errors = Vec::with_capacity(methods.len());
+    for (name, records) in methods.iter() {
+        let name: String = name.extract()?;
+        let parsed: Vec<EstimateRecord> = from_py(&records, &format!("records of {name}"))?;
+        errors.push(MethodErrors::from_records(&name, &parsed));
+    }
+    py.detach(|| {
+        evaluate::write_curves(&out_dir, [&stems.0, &stems.1], &errors, max_deg, title.as_deref())
+    })
+    .map_err(to_pyerr)
 }
 
 /// K (3x3) for an image squashed from ``size_from`` to ``size_to`` (each (width, height)):
@@ -93,6 +189,10 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(read_pairs, m)?)?;
     m.add_function(wrap_pyfunction!(read_estimates, m)?)?;
     m.add_function(wrap_pyfunction!(write_estimates, m)?)?;
+    m.add_function(wrap_pyfunction!(estimate_record, m)?)?;
+    m.add_function(wrap_pyfunction!(summarise, m)?)?;
+    m.add_function(wrap_pyfunction!(write_summaries, m)?)?;
+    m.add_function(wrap_pyfunction!(write_curves, m)?)?;
     m.add_function(wrap_pyfunction!(resized_intrinsics, m)?)?;
     Ok(())
 }

@@ -36,8 +36,6 @@ FAILURE_DEG: float = metrics.FAILURE_ERROR_DEG
 Pair = dict[str, Any]
 """One pair-list entry, as read from JSON."""
 
-_PAIR_FIELDS = ("id_a", "id_b", "image_a", "image_b")
-
 
 def read_pairs(path: str | Path) -> list[Pair]:
     """A pair list (JSON array written by ``relpose pairs``, or its CSV), read by the core;
@@ -67,33 +65,18 @@ def _floats(v: Any) -> list[float] | None:
 
 
 def record(method: str, pair: Pair, estimate: Estimate) -> dict[str, Any]:
-    """The estimate record of one method on one pair, errors included when the pair has ground truth."""
-    q_gt = _floats(pair.get("q"))
-    t_gt = _floats(pair.get("t"))
+    """The estimate record of one method on one pair, errors included when the pair has ground
+    truth: built by the core (``relpose._relpose.estimate_record``, the builder of
+    ``relpose eval``)."""
     failed = bool(estimate.failed or estimate.q is None or estimate.t is None)
-    q = None if failed else _floats(estimate.q)
-    t = None if failed else _floats(estimate.t)
-    roe: float | None = None
-    rte: float | None = None
-    if q_gt is not None and t_gt is not None:
-        if q is None or t is None:
-            roe = rte = FAILURE_DEG
-        else:
-            roe = float(metrics.rotation_error_deg(q, q_gt))
-            rte = float(metrics.translation_angle_error_deg(t, t_gt))
-    return {
-        "method": method,
-        **{k: pair.get(k) for k in _PAIR_FIELDS},
-        "q": q,
-        "t": t,
-        "q_gt": q_gt,
-        "t_gt": t_gt,
-        "roe_deg": roe,
-        "rte_deg": rte,
-        "failed": failed,
-        "inliers": estimate.inliers,
-        "time_ms": float(estimate.time_ms),
-    }
+    return _relpose.estimate_record(
+        method,
+        {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in pair.items()},
+        None if failed else _floats(estimate.q),
+        None if failed else _floats(estimate.t),
+        float(estimate.time_ms),
+        estimate.inliers,
+    )
 
 
 def to_estimate(rec: dict[str, Any]) -> Estimate:

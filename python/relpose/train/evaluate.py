@@ -1,7 +1,7 @@
 """Accuracy of an exported model: ``python -m relpose.train.evaluate --model models/default``.
 
-Runs the model folder exactly as shipped (onnxruntime, the core's preprocessing) and reports
-median ROE/RTE (degrees) per evaluation set, beside the image-blind baseline (identity rotation
+Runs the model folder exactly as shipped (the core's ``Estimator``: its format and signature
+checks, preprocessing and batching) and reports median ROE/RTE (degrees) per evaluation set, beside the image-blind baseline (identity rotation
 + the mean translation direction of the training pairs, stored in the model metadata) and, when
 ``relpose.baselines`` is installed, OpenCV ORB and SIFT + five-point RANSAC at the same image
 size. Sets:
@@ -11,7 +11,10 @@ size. Sets:
 * every ``--pairs FILE`` (a pair list of docs/FORMATS.md, e.g. from ``relpose pairs``) and
   every ``--scene DIR`` (a dataset folder the core reads, paired by frustum overlap).
 
-Writes ``summary.json``, ``summary.md``, per-set estimate records and ``cdf.png`` to ``--out``.
+Writes to ``--out``: ``summary.json`` (the one summary schema of docs/FORMATS.md "Summary",
+one entry per set and method, with ``set``), ``summary.md``, ``estimates/<set>.json`` (every
+method's estimate records on the set, built by the core as ``relpose eval`` builds them) and
+``curves/<set>_roe.{svg,png}``, ``curves/<set>_rte.{svg,png}`` (the core's cumulative curves).
 """
 
 from __future__ import annotations
@@ -29,61 +32,20 @@ from typing import Any
 import numpy as np
 
 from relpose import _relpose
-from relpose.train.data import InputSpec, SynthSource, parse_sources, render_synth
-from relpose.train.losses import pose_errors_deg
+from relpose._relpose import Estimator
+from relpose.train.data import SynthSource, parse_sources, render_synth
 
 TEST_SEED_OFFSET = 2_000_003
 IDENTITY_Q = np.array([1.0, 0.0, 0.0, 0.0])
 
 
-class OnnxModel:
-    """A model folder (docs/FORMATS.md) run with onnxruntime; encodes each image once."""
-
-    def __init__(self, model_dir: str | Path) -> None:
-        import onnx
-        import onnxruntime as ort
-
-        self.dir = Path(model_dir)
-        meta = onnx.load(str(self.dir / "encoder.onnx"), load_external_data=False).metadata_props
-        self.metadata = {p.key: p.value for p in meta}
-        opts = ort.SessionOptions()
-        opts.log_severity_level = 3
-        self.encoder = ort.InferenceSession(
-            str(self.dir / "encoder.onnx"), opts, providers=["CPUExecutionProvider"]
-        )
-        self.head = ort.InferenceSession(
-            str(self.dir / "head.onnx"), opts, providers=["CPUExecutionProvider"]
-        )
-        size = self.metadata.get("relpose.input_size", "227x227")
-        w, h = (int(v) for v in size.split("x"))
-        shorter = self.metadata.get("relpose.resize_shorter")
-        self.spec = InputSpec(
-            w,
-            h,
-            self.metadata.get("relpose.resize", "squash"),
-            int(shorter) if shorter else None,
-            tuple(float(v) for v in self.metadata["relpose.mean"].split(",")),  # type: ignore[arg-type]
-            tuple(float(v) for v in self.metadata["relpose.std"].split(",")),  # type: ignore[arg-type]
-        )
-
-    @property
-    def train_mean_t(self) -> np.ndarray | None:
-        """The mean translation direction of the training pairs (image-blind baseline)."""
-        v = self.metadata.get("relpose.train_mean_t")
-        return np.array([float(x) for x in v.split(",")]) if v else None
-
-    def encode(self, images: Sequence[np.ndarray], batch: int = 16) -> np.ndarray:
-        """Embeddings of HxWx3 uint8 images."""
-        out = []
-        for i in range(0, len(images), batch):
-            x = np.stack([self.spec.prepare(im) for im in images[i : i + batch]])
-            out.append(self.encoder.run(None, {"image": x})[0])
-        return np.concatenate(out)
-
-    def pair(self, ea: np.ndarray, eb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Raw (q, t) for embeddings of the first and second images."""
-        q, t = self.head.run(None, {"embedding_a": ea, "embedding_b": eb})
-        return q, t
+def _mean_t(metadata: dict[str, str]) -> np.ndarray | None:
+    """The mean translation direction of the training pairs (image-blind baseline), if stored."""
+    v = metadata.get("relpose.train_mean_t")
+    if not v:
+        return None
+    t = np.array([float(x) for x in v.split(",")])
+    return t / np.linalg.norm(t)
 
 
 @dataclass
@@ -98,9 +60,20 @@ class EvalSet:
     t: np.ndarray
     k: list[np.ndarray]
     meta: dict[str, Any] = field(default_factory=dict)
+    pairs: list[dict[str, Any]] = field(default_factory=list)
+    """The pair-list entries, where the set comes from a pair list (ids, image paths)."""
 
     def __len__(self) -> int:
         return len(self.index_a)
+
+    def pair(self, i: int) -> dict[str, Any]:
+        """Pair ``i`` as a pair-list entry with its ground truth (what a record is made of)."""
+        base = dict(self.pairs[i]) if self.pairs else {"scene": self.name}
+        base.setdefault("id_a", str(self.index_a[i]))
+        base.setdefault("id_b", str(self.index_b[i]))
+        base["q"] = [float(v) for v in self.q[i]]
+        base["t"] = [float(v) for v in self.t[i]]
+        return {k: v for k, v in base.items() if _is_json(v)}
 
 
 def synth_sets(
@@ -156,7 +129,11 @@ def pair_list_set(name: str, pairs: Sequence[dict[str, Any]]) -> EvalSet:
             dst.append(paths[sp])
     q = np.array([p["q"] for p in pairs], dtype=np.float64)
     t = np.array([p["t"] for p in pairs], dtype=np.float64)
-    return EvalSet(name, images, ia, ib, q, t, ks)
+    return EvalSet(name, images, ia, ib, q, t, ks, pairs=[dict(p) for p in pairs])
+
+
+def _is_json(v: Any) -> bool:
+    return v is None or isinstance(v, (str, int, float, bool, list, tuple))
 
 
 def scene_set(path: Path, min_overlap: float, holdout_every: int = 0) -> EvalSet:
@@ -179,55 +156,42 @@ def scene_set(path: Path, min_overlap: float, holdout_every: int = 0) -> EvalSet
     return pair_list_set(name, pairs)
 
 
-@dataclass
-class Row:
-    """Summary of one method on one set."""
-
-    set: str
-    method: str
-    pairs: int
-    roe_med: float
-    rte_med: float
-    failed: int = 0
-    roe: list[float] = field(default_factory=list, repr=False)
-    rte: list[float] = field(default_factory=list, repr=False)
-
-    def summary(self) -> dict[str, Any]:
-        """JSON-friendly summary."""
-        return {k: v for k, v in self.__dict__.items() if k not in ("roe", "rte")}
+Record = dict[str, Any]
+Summary = dict[str, Any]
 
 
-def _row(
-    set_name: str,
+def _records(
     method: str,
-    q: np.ndarray,
-    t: np.ndarray,
     s: EvalSet,
-    failed: np.ndarray | None = None,
-) -> Row:
-    roe, rte = pose_errors_deg(q, t, s.q, s.t)
-    if failed is not None:
-        roe = np.where(failed, 180.0, roe)
-        rte = np.where(failed, 180.0, rte)
-    return Row(
-        set_name,
-        method,
-        len(s),
-        float(np.median(roe)),
-        float(np.median(rte)),
-        int(failed.sum()) if failed is not None else 0,
-        roe.tolist(),
-        rte.tolist(),
-    )
+    q: Sequence[Any],
+    t: Sequence[Any],
+    failed: Sequence[bool] | None = None,
+    time_ms: float = 0.0,
+) -> list[Record]:
+    """Estimate records of ``method`` on every pair of ``s``, built by the core."""
+    out = []
+    for i in range(len(s)):
+        bad = failed is not None and bool(failed[i])
+        out.append(
+            _relpose.estimate_record(
+                method,
+                s.pair(i),
+                None if bad else [float(v) for v in q[i]],
+                None if bad else [float(v) for v in t[i]],
+                time_ms,
+            )
+        )
+    return out
 
 
-def run_cnn(model: OnnxModel, s: EvalSet) -> tuple[np.ndarray, np.ndarray, float]:
-    """Model estimates for a set; returns q, t and milliseconds per pair (encode + head)."""
+def run_cnn(model: Estimator, s: EvalSet) -> tuple[np.ndarray, np.ndarray, float]:
+    """Model estimates for a set (the core's batched encoder and head runs, each image
+    encoded once); returns q, t and milliseconds per pair (encode + head)."""
     start = time.perf_counter()
-    emb = model.encode(s.images)
-    q, t = model.pair(emb[s.index_a], emb[s.index_b])
+    emb = model.embed_batch(s.images)
+    poses = model.estimate_embedded(emb[s.index_a], emb[s.index_b])
     ms = (time.perf_counter() - start) * 1e3 / max(len(s), 1)
-    return q, t, ms
+    return np.array([p.q for p in poses]), np.array([p.t for p in poses]), ms
 
 
 def run_classical(
@@ -252,78 +216,75 @@ def run_classical(
 
 
 def evaluate(
-    model: OnnxModel,
+    model: Estimator,
     sets: Sequence[EvalSet],
     classical: Sequence[str] = (),
     classical_size: tuple[int, int] = (227, 227),
     blind_t: np.ndarray | None = None,
     log: Callable[[str], None] = print,
-) -> list[Row]:
-    """Rows for the CNN, the image-blind baseline and the classical methods on every set."""
-    rows = []
-    blind_t = blind_t if blind_t is not None else model.train_mean_t
+) -> tuple[list[Summary], dict[str, dict[str, list[Record]]]]:
+    """Summaries (the core's ``MethodSummary``, with ``set``) of the CNN, the image-blind
+    baseline and the classical methods on every set, and their records by set and method."""
+    summaries: list[Summary] = []
+    by_set: dict[str, dict[str, list[Record]]] = {}
+    metadata = model.info["metadata"]
+    blind_t = blind_t if blind_t is not None else _mean_t(metadata)
     for s in sets:
+        groups = by_set.setdefault(s.name, {})
         q, t, ms = run_cnn(model, s)
-        r = _row(s.name, f"cnn:{model.metadata.get('relpose.arch', '?')}", q, t, s)
-        rows.append(r)
-        log(
-            f"{s.name}: {r.method} ROE {r.roe_med:.2f} RTE {r.rte_med:.2f} ({len(s)} pairs, {ms:.1f} ms/pair)"
-        )
+        cnn = f"cnn:{metadata.get('relpose.arch', '?')}"
+        groups[cnn] = _records(cnn, s, q, t, time_ms=ms)
         if blind_t is not None:
             n = len(s)
-            rb = _row(
-                s.name, "image-blind", np.tile(IDENTITY_Q, (n, 1)), np.tile(blind_t, (n, 1)), s
+            groups["image-blind"] = _records(
+                "image-blind", s, np.tile(IDENTITY_Q, (n, 1)), np.tile(blind_t, (n, 1))
             )
-            rows.append(rb)
-            log(f"{s.name}: image-blind ROE {rb.roe_med:.2f} RTE {rb.rte_med:.2f}")
         for name in classical:
             cq, ct, failed = run_classical(name, s, classical_size)
-            rc = _row(s.name, f"{name}@{classical_size[0]}x{classical_size[1]}", cq, ct, s, failed)
-            rows.append(rc)
+            method = f"{name}@{classical_size[0]}x{classical_size[1]}"
+            groups[method] = _records(method, s, cq, ct, failed)
+        for method, records in groups.items():
+            summary = _relpose.summarise(records, method, s.name)
+            summaries.append(summary)
+            extra = f", {ms:.1f} ms/pair" if method == cnn else ""
             log(
-                f"{s.name}: {rc.method} ROE {rc.roe_med:.2f} RTE {rc.rte_med:.2f} ({rc.failed} failed)"
+                f"{s.name}: {method} ROE {summary['roe']['median_deg']:.2f} "
+                f"RTE {summary['rte']['median_deg']:.2f} ({len(s)} pairs, "
+                f"{summary['failures']} failed{extra})"
             )
-    return rows
+    return summaries, by_set
 
 
-def markdown_table(rows: Sequence[Row]) -> str:
-    """Rows as a Markdown table."""
+def markdown_table(summaries: Sequence[Summary]) -> str:
+    """Summaries as a Markdown table."""
     lines = [
         "| set | method | pairs | median ROE (deg) | median RTE (deg) | failed |",
         "| --- | --- | ---: | ---: | ---: | ---: |",
     ]
-    for r in rows:
+    for r in summaries:
         lines.append(
-            f"| {r.set} | {r.method} | {r.pairs} | {r.roe_med:.2f} | {r.rte_med:.2f} | {r.failed} |"
+            f"| {r['set']} | {r['method']} | {r['pairs']} | {r['roe']['median_deg']:.2f} "
+            f"| {r['rte']['median_deg']:.2f} | {r['failures']} |"
         )
     return "\n".join(lines) + "\n"
 
 
-def plot_cdf(rows: Sequence[Row], path: Path) -> None:
-    """Cumulative error curves (share of pairs under an error) per set and method."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    names = list(dict.fromkeys(r.set for r in rows))
-    fig, axes = plt.subplots(len(names), 2, figsize=(10, 3 * len(names)), squeeze=False)
-    for i, name in enumerate(names):
-        for r in rows:
-            if r.set != name:
-                continue
-            for j, errs in enumerate((r.roe, r.rte)):
-                e = np.sort(np.asarray(errs))
-                axes[i][j].plot(e, np.arange(1, len(e) + 1) / len(e), label=r.method)
-        for j, what in enumerate(("ROE", "RTE")):
-            axes[i][j].set_xlim(0, 90)
-            axes[i][j].set_ylim(0, 1)
-            axes[i][j].set_title(f"{name}: {what}", fontsize=9)
-            axes[i][j].set_xlabel("error (deg)")
-        axes[i][0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
+def write_outputs(
+    out: Path, summaries: Sequence[Summary], by_set: dict[str, dict[str, list[Record]]]
+) -> None:
+    """``summary.json``, ``summary.md``, per-set records and curves under ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    _relpose.write_summaries(out / "summary.json", list(summaries))
+    (out / "summary.md").write_text(markdown_table(summaries))
+    for name, groups in by_set.items():
+        file = name.replace(":", "_").replace("/", "_")
+        _relpose.write_estimates(
+            out / "estimates" / f"{file}.json", [r for rs in groups.values() for r in rs]
+        )
+        (out / "curves").mkdir(exist_ok=True)
+        _relpose.write_curves(
+            out / "curves", groups, 90.0, (f"{file}_roe", f"{file}_rte"), title=name
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -371,8 +332,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--classical-size", default="227x227")
     a = p.parse_args(argv)
 
-    model = OnnxModel(a.model)
-    meta = model.metadata
+    model = Estimator(a.model)
+    meta = model.info["metadata"]
     train_info = json.loads(meta.get("relpose.train_options", "{}"))
     sources = parse_sources(
         a.sources or train_info.get("sources", "object:dtu49,object:ring,free:random")
@@ -407,19 +368,12 @@ def main(argv: list[str] | None = None) -> int:
             print(f"classical baselines unavailable ({e}); skipping them", file=sys.stderr)
             classical = []
     cw, ch = (int(v) for v in a.classical_size.lower().split("x"))
-    rows = evaluate(model, sets, classical, (cw, ch))
-    table = markdown_table(rows)
+    summaries, by_set = evaluate(model, sets, classical, (cw, ch))
+    table = markdown_table(summaries)
     print(table)
     if a.out:
-        out = Path(a.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "summary.json").write_text(json.dumps([r.summary() for r in rows], indent=2))
-        (out / "summary.md").write_text(table)
-        (out / "errors.json").write_text(
-            json.dumps([{**r.summary(), "roe": r.roe, "rte": r.rte} for r in rows])
-        )
-        plot_cdf(rows, out / "cdf.png")
-    return 0 if all(math.isfinite(r.roe_med) for r in rows) else 1
+        write_outputs(Path(a.out), summaries, by_set)
+    return 0 if all(math.isfinite(r["roe"]["median_deg"]) for r in summaries) else 1
 
 
 if __name__ == "__main__":

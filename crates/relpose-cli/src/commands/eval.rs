@@ -11,8 +11,9 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use relpose_core::compare::{self, MethodOnList};
 use relpose_core::estimate::PairListOptions;
+use relpose_core::evaluate::{self, MethodErrors, MethodSummary};
 use relpose_core::metrics::ErrorSummary;
-use relpose_core::plot::{self, CumulativePlot, Curve};
+use relpose_core::plot;
 use relpose_core::records::{self, EstimateRecord, PairRecord};
 
 use super::method_args::MethodArgs;
@@ -67,21 +68,6 @@ pub struct Args {
     model: ModelArgs,
     #[command(flatten)]
     method: MethodArgs,
-}
-
-/// One method's errors and their summaries.
-struct MethodErrors {
-    method: String,
-    roe: Vec<f64>,
-    rte: Vec<f64>,
-}
-
-impl MethodErrors {
-    fn from_records(method: &str, records: &[EstimateRecord]) -> Self {
-        let roe = records.iter().filter_map(EstimateRecord::roe_or_failure).collect();
-        let rte = records.iter().filter_map(EstimateRecord::rte_or_failure).collect();
-        Self { method: method.to_owned(), roe, rte }
-    }
 }
 
 /// The output files, in the order they are written.
@@ -165,51 +151,32 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     interrupt::check(&cancel)?;
     report_skipped(&run);
 
-    let mut methods = vec![MethodErrors::from_records(&options.method, &run.records)];
-    methods.extend(compared.iter().map(|m| MethodErrors::from_records(&m.method, &m.records)));
+    let mut methods: Vec<(&str, &[EstimateRecord])> = vec![(&options.method, &run.records)];
+    methods.extend(compared.iter().map(|m| (m.method.as_str(), m.records.as_slice())));
 
     // Everything is computed before anything is written.
-    let mut summary = Vec::new();
-    for m in &methods {
-        let roe = ErrorSummary::from_errors(&m.roe)
-            .with_context(|| format!("summarising the ROE of {}", m.method))?;
-        let rte = ErrorSummary::from_errors(&m.rte)
-            .with_context(|| format!("summarising the RTE of {}", m.method))?;
-        summary.push((m.method.clone(), roe, rte));
-    }
-    let summary_json: Vec<serde_json::Value> = summary
+    let summary = methods
         .iter()
-        .map(|(method, roe, rte)| serde_json::json!({"method": method, "roe": roe, "rte": rte}))
+        .map(|(method, records)| MethodSummary::from_records(method, None, records))
+        .collect::<Result<Vec<_>, _>>()?;
+    let summary_text = evaluate::summaries_json(&summary)?;
+    let errors: Vec<MethodErrors> = methods
+        .iter()
+        .map(|(method, records)| MethodErrors::from_records(method, records))
         .collect();
-    let summary_text = serde_json::to_string_pretty(&summary_json)? + "\n";
-    let mut figures: Vec<(String, Vec<u8>)> = Vec::new();
-    for (name, title, axis, pick) in [
-        ("roe", "Rotation error (ROE)", "ROE (degrees)", 0usize),
-        ("rte", "Translation direction error (RTE)", "RTE (degrees)", 1),
-    ] {
-        let curves = methods
-            .iter()
-            .map(|m| {
-                Curve::from_errors(&m.method, if pick == 0 { &m.roe } else { &m.rte }, args.max_deg)
-            })
-            .collect::<Result<Vec<_>, _>>()?;
-        let figure = CumulativePlot {
-            title: title.into(),
-            x_label: axis.into(),
-            max_deg: args.max_deg,
-            curves,
-        };
-        figures.push((format!("{name}.svg"), plot::render_svg(&figure)?.into_bytes()));
-        figures.push((format!("{name}.png"), plot::render_png(&figure)?));
-    }
+    let figures = evaluate::render_curves(
+        &args.out_dir,
+        ["roe", "rte"],
+        &evaluate::curve_figures(&errors, args.max_deg, None)?,
+    )?;
     interrupt::check(&cancel)?;
 
     let estimates = args.out_dir.join("estimates.json");
     records::write_estimates(&estimates, &run.records).context("writing the estimates")?;
     plot::write_file(&args.out_dir.join("summary.json"), summary_text.as_bytes())
         .context("writing summary.json")?;
-    for (name, bytes) in &figures {
-        plot::write_file(&args.out_dir.join(name), bytes)?;
+    for (path, bytes) in &figures {
+        plot::write_file(path, bytes)?;
     }
 
     if args.json {
@@ -223,8 +190,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         with_gt,
         options.method
     )?;
-    table(&mut text, "ROE", summary.iter().map(|(m, roe, _)| (m.as_str(), roe)))?;
-    table(&mut text, "RTE", summary.iter().map(|(m, _, rte)| (m.as_str(), rte)))?;
+    table(&mut text, "ROE", summary.iter().map(|s| (s.method.as_str(), &s.roe)))?;
+    table(&mut text, "RTE", summary.iter().map(|s| (s.method.as_str(), &s.rte)))?;
     writeln!(
         text,
         "wrote {} and roe/rte .svg/.png in {}",
