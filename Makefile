@@ -1,5 +1,5 @@
 # relpose: `make help` lists the targets.
-.PHONY: help setup setup-dev demo test test-rust test-python bench lint fmt fuzz
+.PHONY: help setup setup-dev demo test test-rust test-python bench bench-list lint fmt fuzz
 
 REL := target/release/relpose
 PY := .venv/bin/python
@@ -28,8 +28,17 @@ test-python: ## pytest suite of the Python package, training and baselines
 fuzz: ## every parser and the image decoder under mutated real inputs, FUZZ_SECONDS (60) per target
 	RELPOSE_FUZZ_SECONDS=$(FUZZ_SECONDS) cargo test -p relpose-core --test fuzz --locked --release -- --test-threads 2
 
-bench: ## criterion benches of the core (pairs, synth, infer)
-	cargo bench -p relpose-core
+bench: ## criterion benches of the core (crates/relpose-core/benches), then where the Python ones are
+	cargo bench -p relpose-core --locked
+	@$(MAKE) --no-print-directory bench-list
+
+bench-list: ## where each bench lives and what it measures (benches/README.md has the numbers)
+	@echo "criterion, in the crate (cargo bench -p relpose-core --bench NAME):"
+	@for f in crates/relpose-core/benches/*.rs; do \
+		printf '  %-40s %s\n' "$$f" "$$(sed -n '/^\/\/!/{s|^//! *||p;q;}' $$f)"; done
+	@echo "Python scripts, run on demand (.venv/bin/python benches/NAME.py --help):"
+	@for f in benches/*.py; do \
+		printf '  %-40s %s\n' "$$f" "$$(sed -n '1s|^""" *||p' $$f)"; done
 
 lint: ## rustfmt, clippy (warnings are errors), ruff (lint and format) and the stub check
 	cargo fmt --all --check
