@@ -226,3 +226,42 @@ fn a_run_stops_when_its_progress_says_so() {
         .unwrap();
     assert_eq!(run.estimates.len(), 6);
 }
+
+#[test]
+fn embedded_estimates_equal_the_cached_run_and_stop_when_asked() {
+    let m = tiny(); // batches of 3 images, so 24 pairs per head run
+    let dir = tempfile::tempdir().unwrap();
+    let paths = images(dir.path(), 7);
+    let go = |_: Progress| ControlFlow::Continue(());
+    let embeddings = m.embed_images(&paths, &go).unwrap();
+    assert_eq!(embeddings.len(), 7);
+    assert_eq!(m.head_batch_size(), 3 * HEAD_BATCH_FACTOR);
+    let pairs: Vec<(usize, usize)> = (0..7).flat_map(|a| (a + 1..7).map(move |b| (a, b))).collect();
+    let by_embedding: Vec<(&Embedding, &Embedding)> =
+        pairs.iter().map(|&(a, b)| (&embeddings[a], &embeddings[b])).collect();
+    let calls = std::sync::atomic::AtomicUsize::new(0);
+    let poses = m
+        .estimate_embedded(&by_embedding, &|p| {
+            assert!(p.done <= p.total && p.total == pairs.len());
+            calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            ControlFlow::Continue(())
+        })
+        .unwrap();
+    assert_eq!(calls.into_inner(), 1); // 21 pairs fit in one head run
+    let run = m.estimate_pairs(&paths, &pairs, &PairOptions::default(), &|_| {}).unwrap();
+    for (k, (pose, cached)) in poses.iter().zip(&run.estimates).enumerate() {
+        let cached = cached.pose().unwrap();
+        for (x, y) in pose.q_wxyz().iter().zip(cached.q_wxyz()) {
+            assert!((x - y).abs() < 1e-6, "pair {k}: q {x} vs {y}");
+        }
+    }
+    // Stopping after the first encoder run: 3 of the 7 images were encoded.
+    let err = m.embed_images(&paths, &|_| ControlFlow::Break(())).unwrap_err();
+    assert!(matches!(err, ModelError::Interrupted { done: 3, total: 7 }), "{err}");
+    let err = m.estimate_embedded(&by_embedding, &|_| ControlFlow::Break(())).unwrap_err();
+    assert!(matches!(err, ModelError::Interrupted { done: 21, total: 21 }), "{err}");
+    // An unreadable image names itself.
+    std::fs::write(&paths[4], b"not an image").unwrap();
+    let err = m.embed_images(&paths, &go).unwrap_err();
+    assert!(matches!(err, ModelError::Image { .. }) && err.to_string().contains("img4"), "{err}");
+}
