@@ -8,10 +8,11 @@ use pyo3::prelude::*;
 use pyo3::types::PyList;
 use relpose_core::ImageSize;
 use relpose_core::nalgebra::Matrix3;
-use relpose_core::records::{self, EstimateRecord};
+use relpose_core::records::{self, EstimateRecord, PairRecord};
 
 use crate::datasets::json_to_py;
 use crate::errors::{Class, to_pyerr};
+use crate::pose::PyRelativePose;
 
 fn to_list<'py, T: serde::Serialize>(py: Python<'py>, items: &[T]) -> PyResult<Bound<'py, PyList>> {
     let value = serde_json::to_value(items).map_err(|e| Class::Records.err(e.to_string()))?;
@@ -60,6 +61,38 @@ fn write_estimates(py: Python<'_>, path: PathBuf, records: &Bound<'_, PyAny>) ->
     py.detach(|| records::write_estimates(&path, &parsed)).map_err(to_pyerr)
 }
 
+/// The estimate records (dicts, docs/FORMATS.md) of ``method`` on ``pairs`` (pair-list dicts)
+/// with ``poses`` (a RelativePose per pair, None for a failure), each taking ``time_ms``: the
+/// core's record, errors against the ground truth included, as ``relpose infer --pairs``
+/// writes it.
+#[pyfunction]
+fn estimate_records<'py>(
+    py: Python<'py>,
+    method: &str,
+    pairs: &Bound<'py, PyAny>,
+    poses: Vec<Option<Bound<'py, PyRelativePose>>>,
+    time_ms: f64,
+) -> PyResult<Bound<'py, PyList>> {
+    let text: String = py.import("json")?.call_method1("dumps", (pairs,))?.extract()?;
+    let parsed: Vec<PairRecord> =
+        serde_json::from_str(&text).map_err(|e| Class::Records.err(format!("pairs: {e}")))?;
+    if parsed.len() != poses.len() {
+        return Err(pyo3::exceptions::PyValueError::new_err(format!(
+            "{} pairs but {} poses",
+            parsed.len(),
+            poses.len()
+        )));
+    }
+    let out: Vec<EstimateRecord> = parsed
+        .iter()
+        .zip(&poses)
+        .map(|(pair, pose)| {
+            EstimateRecord::new(method, pair, pose.as_ref().map(|p| &p.get().inner), time_ms)
+        })
+        .collect();
+    to_list(py, &out)
+}
+
 /// K (3x3) for an image squashed from ``size_from`` to ``size_to`` (each (width, height)):
 /// ``u' = s (u + 0.5) - 0.5`` per axis, as the core resizes images.
 #[pyfunction]
@@ -93,6 +126,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(read_pairs, m)?)?;
     m.add_function(wrap_pyfunction!(read_estimates, m)?)?;
     m.add_function(wrap_pyfunction!(write_estimates, m)?)?;
+    m.add_function(wrap_pyfunction!(estimate_records, m)?)?;
     m.add_function(wrap_pyfunction!(resized_intrinsics, m)?)?;
     Ok(())
 }

@@ -1,0 +1,392 @@
+"""Scale-out inference on Ray Data: a pair list in, estimate records (Parquet) out.
+
+The same estimate as ``relpose infer --pairs`` (the Siamese CNN with its cache), spread over a
+Ray cluster: every distinct image is read and encoded once (``map_batches`` over the core's
+encoder, :meth:`relpose.Estimator.embed_batch`), the embedding table is joined to the
+candidate pairs as a broadcast join (put once in the object store, read without a copy by
+every actor of a node, while the pairs stream past), the head runs per pair
+(:meth:`relpose.Estimator.estimate_embedded`), and the records, built by the core
+(``relpose._relpose.estimate_records``, the records ``relpose infer --pairs`` writes), go to
+one Parquet file, written atomically.
+
+Without an address a local Ray cluster is started (and stopped afterwards); with one
+(``--address auto``, ``ray://host:10001``, ``host:6379``) the run goes to that cluster
+unchanged. Every worker needs relpose (with the same model, unless the embedded one is used)
+and must see the images at the paths the driver resolves (a shared file system).
+
+    python -m relpose.distributed --pairs pairs.json --out estimates.parquet
+    python -m relpose.distributed --pairs pairs.json --out estimates.parquet --address auto
+
+``ray`` is an optional dependency: ``pip install relpose[distributed]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import itertools
+import logging
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from relpose import _relpose
+from relpose._relpose import Estimator, RelativePose
+
+__all__ = ["ESTIMATE_COLUMNS", "RunStats", "estimate_pairs", "main"]
+
+_VECTORS: dict[str, tuple[str, ...]] = {
+    "q": ("w", "x", "y", "z"),
+    "t": ("x", "y", "z"),
+    "q_gt": ("w", "x", "y", "z"),
+    "t_gt": ("x", "y", "z"),
+}
+_STRINGS = ("method", "id_a", "id_b", "image_a", "image_b", "source", "intrinsics")
+_FLOATS = ("roe_deg", "rte_deg", "time_ms", "confidence")
+
+ESTIMATE_COLUMNS: tuple[str, ...] = (
+    "method",
+    "id_a",
+    "id_b",
+    "image_a",
+    "image_b",
+    *(f"{v}_{s}" for v in ("q", "t", "q_gt", "t_gt") for s in _VECTORS[v]),
+    "roe_deg",
+    "rte_deg",
+    "failed",
+    "inliers",
+    "time_ms",
+    "source",
+    "confidence",
+    "intrinsics",
+)
+"""The Parquet columns, in order: those of the estimates CSV (docs/FORMATS.md), every one
+nullable; strings, float64, ``failed`` bool, ``inliers`` int64."""
+
+
+@dataclass(frozen=True)
+class RunStats:
+    """What a run did and how long it took (seconds of wall time)."""
+
+    pairs: int
+    images: int
+    encode_s: float
+    """Reading and encoding the distinct images (a barrier: the embeddings are materialised)."""
+    head_s: float
+    """Gathering and broadcasting the embeddings, the head over the pairs (poses gathered
+    on the driver)."""
+    total_s: float
+    """From the start of the run until the file is written (Ray start-up not included)."""
+
+
+def _import_ray() -> Any:
+    try:
+        import ray
+        import ray.data
+    except ImportError as e:  # pragma: no cover - exercised where ray is missing
+        raise ImportError(
+            "relpose.distributed needs Ray Data: pip install 'relpose[distributed]'"
+        ) from e
+    return ray
+
+
+class _Encoder:
+    """Ray Data callable class: image paths in, embeddings out (one model per actor)."""
+
+    def __init__(self, model: str | None, threads: int, batch_size: int) -> None:
+        self.estimator = Estimator(model, threads=threads, batch_size=batch_size)
+
+    def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        paths = [str(p) for p in batch["path"]]
+        return {"image": batch["image"], "embedding": self.estimator.embed_batch(paths)}
+
+
+class _Head:
+    """Ray Data callable class: pairs of image indices in, poses out. ``embeddings`` holds
+    the object reference of the (images, D) embedding table (in a list, so that Ray passes
+    the reference itself)."""
+
+    def __init__(
+        self, model: str | None, threads: int, batch_size: int, embeddings: list[Any]
+    ) -> None:
+        import ray
+
+        self.estimator = Estimator(model, threads=threads, batch_size=batch_size)
+        self.embeddings: np.ndarray = ray.get(embeddings[0])
+
+    def _poses(self, ea: np.ndarray, eb: np.ndarray) -> list[RelativePose | None]:
+        try:
+            return list(self.estimator.estimate_embedded(ea, eb))
+        except _relpose.ModelError:
+            # A degenerate output (the only error of the head on valid embeddings) fails
+            # its pair, as in `relpose infer --pairs`: find it pair by pair.
+            poses: list[RelativePose | None] = []
+            for a, b in zip(ea, eb):
+                try:
+                    poses.append(self.estimator.estimate_embedded(a, b))
+                except _relpose.ModelError:
+                    poses.append(None)
+            return poses
+
+    def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        ea = self.embeddings[batch["a"]]
+        eb = self.embeddings[batch["b"]]
+        n = len(batch["pair"])
+        q = np.full((n, 4), np.nan)
+        t = np.full((n, 3), np.nan)
+        for i, pose in enumerate(self._poses(ea, eb)):
+            if pose is not None:
+                q[i], t[i] = pose.q, pose.t
+        return {"pair": batch["pair"], "q": q, "t": t}
+
+
+def _method(model: str | Path | None) -> str:
+    """The method name of the records, as `relpose infer --model` names it."""
+    if model is None:
+        return "cnn:default"
+    p = Path(model)
+    with contextlib.suppress(OSError):
+        p = p.resolve(strict=True)
+    return f"cnn:{p.name or p}"
+
+
+def _columns(records: Sequence[dict[str, Any]]) -> dict[str, list[Any]]:
+    """The records' columns (vectors flattened as in the CSV)."""
+    cols: dict[str, list[Any]] = {c: [] for c in ESTIMATE_COLUMNS}
+    for r in records:
+        for c in (*_STRINGS, *_FLOATS, "failed", "inliers"):
+            cols[c].append(r.get(c))
+        for v, suffixes in _VECTORS.items():
+            value = r.get(v)
+            for i, s in enumerate(suffixes):
+                cols[f"{v}_{s}"].append(None if value is None else float(value[i]))
+    return cols
+
+
+def _parquet_table(records: Sequence[dict[str, Any]]) -> Any:
+    import pyarrow as pa
+
+    types: dict[str, Any] = {c: pa.float64() for c in ESTIMATE_COLUMNS}
+    types.update({c: pa.string() for c in _STRINGS})
+    types.update({"failed": pa.bool_(), "inliers": pa.int64()})
+    schema = pa.schema([pa.field(c, types[c], nullable=True) for c in ESTIMATE_COLUMNS])
+    cols = _columns(records)
+    return pa.table({c: pa.array(cols[c], type=types[c]) for c in ESTIMATE_COLUMNS}, schema=schema)
+
+
+@contextlib.contextmanager
+def _atomic_output(out: Path) -> Iterator[Path]:
+    """A temporary file beside ``out``, created before any work (so an unwritable ``out``
+    fails at once), renamed over ``out`` when the block succeeds and removed when it fails."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        with tmp.open("rb+") as f:
+            os.fsync(f.fileno())
+        tmp.replace(out)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _blocks(columns: dict[str, np.ndarray], blocks: int) -> list[Any]:
+    """Arrow tables of about equal size, one Ray Data block each."""
+    import pyarrow as pa
+
+    n = len(next(iter(columns.values())))
+    bounds = np.linspace(0, n, max(1, min(blocks, n)) + 1).astype(int)
+    return [
+        pa.table({k: v[lo:hi] for k, v in columns.items()})
+        for lo, hi in itertools.pairwise(bounds)
+        if hi > lo
+    ]
+
+
+def estimate_pairs(
+    pairs: str | Path,
+    out: str | Path,
+    *,
+    images_dir: str | Path | None = None,
+    address: str | None = None,
+    model: str | Path | None = None,
+    actors: int | None = None,
+    threads: int = 1,
+    batch_size: int = 16,
+) -> RunStats:
+    """Runs the CNN on every pair of the pair list ``pairs`` on Ray and writes the estimate
+    records, in list order, to the Parquet file ``out`` (atomically).
+
+    ``images_dir``: what relative image paths are relative to (default: the list's folder, as
+    ``relpose infer --pairs``). ``address``: a running Ray cluster (default: a local one, or
+    the one this process is already connected to). ``actors``: encoder and head actors each
+    (default: the cluster's CPUs over ``threads``); ``threads``: ONNX Runtime threads per actor;
+    ``batch_size``: images per encoder run.
+
+    The embedding table (images x D float32; D = 14400 for the embedded model, 57.6 KB an
+    image) must fit in each node's object store: about 5.8 GB for 100,000 images.
+    """
+    ray = _import_ray()
+    list_path = Path(pairs)
+    out = Path(out)
+    if out.resolve() == list_path.resolve():
+        raise ValueError(f"--out {out} is the pair list")
+    records_in = list(_relpose.read_pairs(list_path))
+    if not records_in:
+        raise ValueError(f"{list_path}: the pair list is empty")
+    root = Path(images_dir) if images_dir is not None else list_path.parent
+    resolved = _relpose.read_pairs(list_path, images_dir=root.absolute())
+    index_of: dict[str, int] = {}
+    jobs = np.empty((len(resolved), 2), dtype=np.int64)
+    for k, p in enumerate(resolved):
+        for side, name in ((0, "image_a"), (1, "image_b")):
+            path = p.get(name)
+            if path is None:
+                raise ValueError(f"{list_path}: pair {k} has no {name} (null image path)")
+            jobs[k, side] = index_of.setdefault(str(path), len(index_of))
+    model_arg = None if model is None else str(Path(model).absolute())
+
+    with _atomic_output(out) as tmp:
+        started_ray = not ray.is_initialized()
+        if started_ray:
+            ray.init(
+                address=address,
+                include_dashboard=False,
+                log_to_driver=False,
+                logging_level=logging.WARNING,
+            )
+        try:
+            ctx = ray.data.DataContext.get_current()
+            ctx.enable_progress_bars = False
+            ctx.print_on_execution_start = False
+            cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+            n_actors = actors or max(1, cpus // max(1, threads))
+            started = time.perf_counter()
+            paths = np.array(list(index_of), dtype=object)
+            images = ray.data.from_arrow(
+                _blocks({"image": np.arange(len(paths)), "path": paths}, 4 * n_actors)
+            )
+            stage = {
+                "compute": ray.data.ActorPoolStrategy(size=n_actors),
+                "num_cpus": threads,
+                "batch_format": "numpy",
+            }
+            settings = {"model": model_arg, "threads": threads, "batch_size": batch_size}
+            encoded_ds = images.map_batches(
+                _Encoder, batch_size=batch_size, fn_constructor_kwargs=settings, **stage
+            )
+            table: np.ndarray | None = None
+            for batch in encoded_ds.iter_batches(batch_format="numpy", batch_size=None):
+                emb = np.asarray(batch["embedding"], dtype=np.float32)
+                if table is None:
+                    table = np.empty((len(paths), emb.shape[1]), dtype=np.float32)
+                table[batch["image"]] = emb
+            if table is None:  # pragma: no cover - at least one pair, so one image
+                raise RuntimeError("no image was encoded")
+            # The join: the embedding table is broadcast through the object store (one
+            # read-only copy per node, shared by its actors); the pairs stream past it.
+            table_ref = ray.put(table)
+            del table
+            encoded = time.perf_counter()
+            pair_ds = ray.data.from_arrow(
+                _blocks(
+                    {"pair": np.arange(len(jobs)), "a": jobs[:, 0], "b": jobs[:, 1]},
+                    4 * n_actors,
+                )
+            )
+            poses = pair_ds.map_batches(
+                _Head,
+                batch_size=8 * batch_size,
+                fn_constructor_kwargs={**settings, "embeddings": [table_ref]},
+                **stage,
+            )
+            q = np.full((len(jobs), 4), np.nan)
+            t = np.full((len(jobs), 3), np.nan)
+            for batch in poses.iter_batches(batch_format="numpy", batch_size=None):
+                idx = batch["pair"]
+                q[idx], t[idx] = batch["q"], batch["t"]
+            done = time.perf_counter()
+        finally:
+            if started_ray:
+                ray.shutdown()
+        per_pair_ms = (done - started) * 1e3 / len(jobs)
+        estimates = [None if np.isnan(qi[0]) else RelativePose(qi, ti) for qi, ti in zip(q, t)]
+        records = _relpose.estimate_records(_method(model), records_in, estimates, per_pair_ms)
+        import pyarrow.parquet as pq
+
+        pq.write_table(_parquet_table(records), tmp)
+    return RunStats(
+        pairs=len(jobs),
+        images=len(index_of),
+        encode_s=encoded - started,
+        head_s=done - encoded,
+        total_s=time.perf_counter() - started,
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m relpose.distributed``: the command line of :func:`estimate_pairs`."""
+    ap = argparse.ArgumentParser(
+        prog="python -m relpose.distributed",
+        description="Estimate the relative pose of every pair of a pair list on a Ray cluster "
+        "(each image encoded once) and write the estimate records as Parquet.",
+    )
+    ap.add_argument("--pairs", required=True, type=Path, help="pair list (JSON or CSV)")
+    ap.add_argument("--out", required=True, type=Path, help="estimates file (.parquet)")
+    ap.add_argument(
+        "--images", type=Path, help="folder of relative image paths (default: the list's)"
+    )
+    ap.add_argument(
+        "--address",
+        help="a running Ray cluster (auto, HOST:PORT, ray://HOST:10001); default: local",
+    )
+    ap.add_argument("--model", type=Path, help="model folder (default: the embedded model)")
+    ap.add_argument(
+        "--actors", type=int, help="encoder and head actors each (default: CPUs / threads)"
+    )
+    ap.add_argument("--threads", type=int, default=1, help="ONNX Runtime threads per actor")
+    ap.add_argument("--batch-size", type=int, default=16, help="images per encoder run")
+    args = ap.parse_args(argv)
+    if args.out.suffix.lower() != ".parquet":
+        ap.error(f"--out {args.out} must end in .parquet")
+    for name in ("actors", "threads", "batch_size"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            ap.error(f"--{name.replace('_', '-')} must be at least 1, got {value}")
+    try:
+        stats = estimate_pairs(
+            args.pairs,
+            args.out,
+            images_dir=args.images,
+            address=args.address,
+            model=args.model,
+            actors=args.actors,
+            threads=args.threads,
+            batch_size=args.batch_size,
+        )
+    except (OSError, ValueError, RuntimeError, ImportError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    print(
+        f"{stats.pairs} pairs over {stats.images} images in {stats.total_s:.2f} s "
+        f"({stats.pairs / max(stats.total_s, 1e-9):.1f} pairs/s; encoding {stats.encode_s:.2f} s, "
+        f"join + head {stats.head_s:.2f} s) -> {args.out}",
+        file=sys.stderr,
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    # Through the package's module (not this __main__), so that Ray pickles the stage classes
+    # by reference, as workers import them.
+    from relpose.distributed import main as _main
+
+    sys.exit(_main())
