@@ -126,6 +126,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     results: list[dict[str, Any]] = []
     load_start = os.getloadavg()
+    started = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     for n_images, n_pairs, path in _pair_lists(args.out, args.cli):
         cli_out = path.with_suffix(".cli.json")
         ray_out = path.with_suffix(".ray.parquet")
@@ -143,7 +144,7 @@ def main() -> None:
         )
         print(json.dumps(results[-1]), file=sys.stderr)
     meta = {
-        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "date": f"{started} - {time.strftime('%H:%M UTC', time.gmtime())}",
         "cpus": os.cpu_count(),
         "threads": args.threads,
         "load_at_start": load_start,
