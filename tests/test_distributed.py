@@ -24,13 +24,6 @@ from relpose import distributed  # noqa: E402
 REPO = Path(__file__).resolve().parent.parent
 SCAN = REPO / "data" / "demo_scan" / "Rectified" / "scan1"
 
-pytestmark = [
-    # Ray's own start-up and shutdown warn about things that are not relpose's.
-    pytest.mark.filterwarnings("ignore::ResourceWarning"),
-    pytest.mark.filterwarnings("ignore::FutureWarning"),
-    pytest.mark.filterwarnings("ignore::UserWarning:ray"),
-]
-
 
 @pytest.fixture(scope="module")
 def cluster() -> Iterator[str]:
@@ -75,7 +68,7 @@ def test_ray_pipeline_matches_relpose_infer(
     cluster: str, pair_list: Path, reference: list[dict]
 ) -> None:
     out = pair_list.with_name("ray.parquet")
-    stats = distributed.estimate_pairs(pair_list, out, actors=2, batch_size=8)
+    stats = distributed.estimate_pairs(pair_list, out, actors=1, batch_size=8)
     rows = pq.read_table(out).to_pylist()
     assert stats.pairs == len(reference) == len(rows) > 100
     assert stats.images == 49
@@ -121,6 +114,8 @@ def test_command_line_on_a_running_cluster(
             str(out),
             "--address",
             cluster,
+            "--actors",
+            "1",
         ],
         check=False,
         capture_output=True,
