@@ -19,6 +19,7 @@ ray = pytest.importorskip(
 )
 pq = pytest.importorskip("pyarrow.parquet")
 
+import relpose  # noqa: E402
 from relpose import distributed  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
@@ -150,3 +151,16 @@ def test_errors_name_the_input_before_starting_ray(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="is the pair list"):
         distributed.estimate_pairs(lst, lst)
     assert not (tmp_path / "o.parquet").exists()
+
+
+def test_an_unreadable_image_is_the_cores_error_and_leaves_no_output(
+    cluster: str, pair_list: Path, tmp_path: Path
+) -> None:
+    pairs = json.loads(pair_list.read_text())[:2]
+    pairs[1]["image_b"] = str(tmp_path / "missing.png")
+    lst = tmp_path / "bad.json"
+    lst.write_text(json.dumps(pairs))
+    with pytest.raises(FileNotFoundError, match=r"missing\.png") as info:
+        distributed.estimate_pairs(lst, tmp_path / "o.parquet", actors=1)
+    assert isinstance(info.value, relpose.RelposeError)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.json"]

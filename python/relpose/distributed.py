@@ -37,8 +37,9 @@ from typing import Any
 
 import numpy as np
 
-from relpose import _relpose
+from relpose import _relpose, errors
 from relpose._relpose import Estimator, RelativePose
+from relpose.errors import RelposeError
 
 __all__ = ["ESTIMATE_COLUMNS", "RunStats", "estimate_pairs", "main"]
 
@@ -98,14 +99,37 @@ def _import_ray() -> Any:
 
 
 class _Encoder:
-    """Ray Data callable class: image paths in, embeddings out (one model per actor)."""
+    """Ray Data callable class: image paths in, embeddings out (one model per actor). A batch
+    whose image cannot be read gives one row whose ``error`` is the core's error (class name
+    and message; Ray would keep only its traceback text), raised again on the driver."""
 
     def __init__(self, model: str | None, threads: int, batch_size: int) -> None:
         self.estimator = Estimator(model, threads=threads, batch_size=batch_size)
 
     def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         paths = [str(p) for p in batch["path"]]
-        return {"image": batch["image"], "embedding": self.estimator.embed_batch(paths)}
+        try:
+            embeddings = self.estimator.embed_batch(paths)
+        except RelposeError as e:
+            return {
+                "image": batch["image"][:1],
+                "embedding": np.zeros((1, 1), dtype=np.float32),
+                "error": np.array([f"{type(e).__name__}:{e}"]),
+            }
+        return {
+            "image": batch["image"],
+            "embedding": embeddings,
+            "error": np.array([""] * len(paths)),
+        }
+
+
+def _raise_actor_error(error: str) -> None:
+    """Raises the core's error that an actor reported as ``Class:message``."""
+    name, _, message = error.partition(":")
+    cls = getattr(errors, name, None)
+    if not (isinstance(cls, type) and issubclass(cls, RelposeError)):
+        cls = RelposeError
+    raise cls(message)
 
 
 class _Head:
@@ -285,6 +309,8 @@ def estimate_pairs(
             )
             table: np.ndarray | None = None
             for batch in encoded_ds.iter_batches(batch_format="numpy", batch_size=None):
+                if batch["error"][0]:
+                    _raise_actor_error(str(batch["error"][0]))
                 emb = np.asarray(batch["embedding"], dtype=np.float32)
                 if table is None:
                     table = np.empty((len(paths), emb.shape[1]), dtype=np.float32)
