@@ -387,6 +387,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         value = getattr(args, name)
         if value is not None and value < 1:
             ap.error(f"--{name.replace('_', '-')} must be at least 1, got {value}")
+    with contextlib.suppress(ImportError):
+        import ray.data  # noqa: F401  (its loggers exist once imported)
+
+        # Ray Data's progress notes are not this command's output.
+        logging.getLogger("ray.data").setLevel(logging.ERROR)
     try:
         stats = estimate_pairs(
             args.pairs,
