@@ -36,6 +36,7 @@ __all__ = [
     "eight_point",
     "essential_from_pose",
     "estimate_record",
+    "estimate_records",
     "estimate_relative_pose",
     "estimate_shared_focal_relative_pose",
     "five_point",
@@ -220,6 +221,12 @@ def write_curves(
     stems: tuple[str, str] = ...,
     title: str | None = None,
 ) -> list[Path]: ...
+def estimate_records(
+    method: str,
+    pairs: Sequence[dict[str, Any]],
+    poses: Sequence[RelativePose | None],
+    time_ms: float,
+) -> list[dict[str, Any]]: ...
 def resized_intrinsics(k: _F64, size_from: tuple[int, int], size_to: tuple[int, int]) -> _F64: ...
 def rotation_error_deg(q_est: Sequence[float], q_gt: Sequence[float]) -> float: ...
 def translation_angle_error_deg(t_est: Sequence[float], t_gt: Sequence[float]) -> float: ...

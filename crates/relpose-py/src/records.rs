@@ -15,6 +15,7 @@ use serde::de::DeserializeOwned;
 
 use crate::datasets::json_to_py;
 use crate::errors::{Class, to_pyerr};
+use crate::pose::PyRelativePose;
 
 /// A serialisable core value as the Python object of its JSON (dicts, lists, numbers).
 pub(crate) fn to_py<'py, T: serde::Serialize + ?Sized>(
@@ -154,6 +155,36 @@ fn write_curves(
         evaluate::write_curves(&out_dir, [&stems.0, &stems.1], &errors, max_deg, title.as_deref())
     })
     .map_err(to_pyerr)
+/// The estimate records (dicts, docs/FORMATS.md) of ``method`` on ``pairs`` (pair-list dicts)
+/// with ``poses`` (a RelativePose per pair, None for a failure), each taking ``time_ms``: the
+/// core's record, errors against the ground truth included, as ``relpose infer --pairs``
+/// writes it.
+#[pyfunction]
+fn estimate_records<'py>(
+    py: Python<'py>,
+    method: &str,
+    pairs: &Bound<'py, PyAny>,
+    poses: Vec<Option<Bound<'py, PyRelativePose>>>,
+    time_ms: f64,
+) -> PyResult<Bound<'py, PyList>> {
+    let text: String = py.import("json")?.call_method1("dumps", (pairs,))?.extract()?;
+    let parsed: Vec<PairRecord> =
+        serde_json::from_str(&text).map_err(|e| Class::Records.err(format!("pairs: {e}")))?;
+    if parsed.len() != poses.len() {
+        return Err(pyo3::exceptions::PyValueError::new_err(format!(
+            "{} pairs but {} poses",
+            parsed.len(),
+            poses.len()
+        )));
+    }
+    let out: Vec<EstimateRecord> = parsed
+        .iter()
+        .zip(&poses)
+        .map(|(pair, pose)| {
+            EstimateRecord::new(method, pair, pose.as_ref().map(|p| &p.get().inner), time_ms)
+        })
+        .collect();
+    to_list(py, &out)
 }
 
 /// K (3x3) for an image squashed from ``size_from`` to ``size_to`` (each (width, height)):
@@ -193,6 +224,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(summarise, m)?)?;
     m.add_function(wrap_pyfunction!(write_summaries, m)?)?;
     m.add_function(wrap_pyfunction!(write_curves, m)?)?;
+    m.add_function(wrap_pyfunction!(estimate_records, m)?)?;
     m.add_function(wrap_pyfunction!(resized_intrinsics, m)?)?;
     Ok(())
 }
