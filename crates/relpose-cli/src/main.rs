@@ -1,5 +1,6 @@
 //! The `relpose` command line: each subcommand parses its arguments, calls the core and
-//! formats the result. Errors reach the user as one sentence and exit code 1; Ctrl-C during
+//! formats the result. Errors reach the user as one sentence and exit code 1; `--keep-going`
+//! runs with failed pairs write their outputs, list the pairs and exit 2; Ctrl-C during
 //! a long run exits 130 having written nothing; a closed output pipe ends the run quietly.
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used, clippy::panic))]
@@ -47,6 +48,10 @@ fn main() -> std::process::ExitCode {
         Err(e) if commands::interrupt::is_interrupted(&e) => {
             eprintln!("interrupted: stopped before the next batch; nothing was written");
             std::process::ExitCode::from(commands::interrupt::EXIT_INTERRUPTED)
+        }
+        Err(e) if e.downcast_ref::<commands::model_args::PairsFailed>().is_some() => {
+            eprintln!("error: {}", commands::one_sentence(&e));
+            std::process::ExitCode::from(commands::model_args::PairsFailed::EXIT_CODE)
         }
         Err(e) => {
             eprintln!("error: {}", commands::one_sentence(&e));

@@ -201,8 +201,9 @@ fn failures_are_one_sentence_and_nonzero() {
         .arg(tiny_model())
         .output()
         .unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("skipped 1 unreadable image"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("2 of the 3 pairs failed"), "{}", stderr(&o));
     let recs =
         relpose_core::records::read_estimates(&dir.path().join("ev/estimates.json")).unwrap();
     assert_eq!(recs.iter().filter(|r| r.failed).count(), 2);

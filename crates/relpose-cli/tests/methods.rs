@@ -162,3 +162,184 @@ fn two_images_with_given_or_unknown_intrinsics() {
         assert!(!stderr(&o).contains("panicked"));
     }
 }
+
+/// `pair_list` without `k_a` / `k_b`, and the K of each image by file name, stated for an
+/// image twice the stored size (`width`/`height` 768 unless `size` says otherwise).
+fn list_without_k(dir: &Path, n: usize, size: &str) -> (PathBuf, PathBuf) {
+    let list = pair_list(dir, n);
+    let mut pairs = estimates(&list);
+    let mut rows = vec!["image,fx,fy,cx,cy,width,height".to_owned()];
+    for p in &mut pairs {
+        for side in ["a", "b"] {
+            let k: Vec<f64> = serde_json::from_value(p[format!("k_{side}")].take()).unwrap();
+            let name = Path::new(p[format!("image_{side}")].as_str().unwrap())
+                .file_name()
+                .unwrap()
+                .to_string_lossy()
+                .into_owned();
+            let row = format!(
+                "{name},{},{},{},{},{size}",
+                2.0 * k[0],
+                2.0 * k[4],
+                2.0 * k[2] + 0.5,
+                2.0 * k[5] + 0.5
+            );
+            if !rows.iter().any(|r| r.starts_with(&format!("{name},"))) {
+                rows.push(row);
+            }
+        }
+    }
+    std::fs::write(&list, serde_json::to_string(&pairs).unwrap()).unwrap();
+    let file = dir.join("k.csv");
+    std::fs::write(&file, rows.join("\n") + "\n").unwrap();
+    (list, file)
+}
+
+#[test]
+fn an_intrinsics_file_is_rescaled_or_refused_and_keep_going_lists_the_pairs() {
+    let dir = tempfile::tempdir().unwrap();
+    let (list, file) = list_without_k(dir.path(), 3, "768,768");
+    let out = dir.path().join("est.json");
+    let run = |extra: &[&str], file: &Path| {
+        relpose()
+            .args(["infer", "--pairs"])
+            .arg(&list)
+            .arg("--images")
+            .arg(scan24())
+            .args(["--method", "features", "--threads", "2", "--intrinsics-file"])
+            .arg(file)
+            .arg("--out")
+            .arg(&out)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let o = run(&[], &file);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for r in &estimates(&out) {
+        // K for 768x768 rescaled to the stored 384x384: as good as the pair list's K
+        assert_eq!(
+            (r["intrinsics"].as_str(), r["source"].as_str()),
+            (Some("file"), Some("matches"))
+        );
+        assert!(r["roe_deg"].as_f64().unwrap() < 5.0, "{r}");
+    }
+    // K for a crop (768x500) is refused, naming the image and both sizes
+    let text = std::fs::read_to_string(&file).unwrap().replacen("768,768", "768,500", 1);
+    let cropped = dir.path().join("crop.csv");
+    std::fs::write(&cropped, text).unwrap();
+    std::fs::remove_file(&out).unwrap();
+    let o = run(&[], &cropped);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("768x500") && stderr(&o).contains("384x384"), "{}", stderr(&o));
+    assert!(!out.exists(), "nothing is written after an error");
+    // --keep-going: the other pairs are estimated, the failed ones listed, exit code 2
+    let o = run(&["--keep-going"], &cropped);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(err.contains("pairs have no estimate:") && err.contains("not a resize"), "{err}");
+    assert!(err.contains("pair 1 (") && err.contains("of the 3 pairs failed"), "{err}");
+    let cropped_image = std::fs::read_to_string(&cropped).unwrap();
+    let cropped_image = cropped_image.lines().nth(1).unwrap().split(',').next().unwrap();
+    for r in &estimates(&out) {
+        let uses = [&r["image_a"], &r["image_b"]]
+            .iter()
+            .any(|i| i.as_str().unwrap().ends_with(cropped_image));
+        assert_eq!(r["failed"], uses, "{r}");
+    }
+}
+
+#[test]
+fn exif_focal_lengths_reach_the_records() {
+    // the committed EXIF fixtures (tests/fixtures/exif/make_exif_fixtures.py): smooth 64x48
+    // gradients, so XFeat finds no pose; the failed-pair list says which intrinsics it used
+    let exif = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/exif");
+    let dir = tempfile::tempdir().unwrap();
+    let list = dir.path().join("pairs.json");
+    let pairs = serde_json::json!([
+        {"image_a": "focal35.jpg", "image_b": "focal_plane.jpg"},
+        {"image_a": "focal35.jpg", "image_b": "corrupt.jpg"},
+    ]);
+    std::fs::write(&list, pairs.to_string()).unwrap();
+    let o = relpose()
+        .args(["infer", "--pairs"])
+        .arg(&list)
+        .arg("--images")
+        .arg(&exif)
+        .args(["--method", "features", "--threads", "1", "--keep-going"])
+        .output()
+        .unwrap();
+    // no input error: the method finding no pose is not a failure of the run
+    assert!(o.status.success(), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("(focal35.jpg, focal_plane.jpg): no pose") && err.contains("intrinsics exif"),
+        "{err}"
+    );
+    // the corrupt EXIF is ignored: that pair falls to the shared-focal solver
+    assert!(
+        err.contains("(focal35.jpg, corrupt.jpg): no pose")
+            && err.contains("intrinsics shared_focal"),
+        "{err}"
+    );
+}
+
+#[test]
+fn per_image_intrinsics_and_compared_methods() {
+    let a = scan24().join("images/000000.png");
+    let b = scan24().join("images/000001.png");
+    let dir = tempfile::tempdir().unwrap();
+    let list = pair_list(dir.path(), 2);
+    let k: Vec<f64> = serde_json::from_value(estimates(&list)[0]["k_a"].clone()).unwrap();
+    let given = format!("{},{},{},{}", k[0], k[4], k[2], k[5]);
+    let o = relpose()
+        .arg("infer")
+        .arg(&a)
+        .arg(&b)
+        .args(["--method", "two-stage", "--intrinsics-a", &given, "--intrinsics-b", &given])
+        .arg("--json")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["intrinsics"], "given", "{v}");
+    // only one image's K: the shared-focal solver
+    let o = relpose()
+        .arg("infer")
+        .arg(&a)
+        .arg(&b)
+        .args(["--method", "features", "--intrinsics-a", &given, "--json", "--no-exif"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["intrinsics"], "shared_focal", "{v}");
+    // --intrinsics-a is for two images, not a pair list
+    let o = relpose()
+        .args(["infer", "--pairs"])
+        .arg(&list)
+        .args(["--intrinsics-a", &given])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    // eval runs other methods of relpose beside --method
+    let out_dir = dir.path().join("eval");
+    let o = relpose()
+        .args(["eval", "--pairs"])
+        .arg(&list)
+        .arg("--images")
+        .arg(scan24())
+        .args(["--compare-method", "features", "--compare-method", "two-stage", "--json"])
+        .arg("--out-dir")
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let names: Vec<&str> =
+        summary.as_array().unwrap().iter().map(|m| m["method"].as_str().unwrap()).collect();
+    assert_eq!(names, ["cnn:default", "features:xfeat", "two-stage:default"]);
+    for file in ["estimates.json", "estimates-features.json", "estimates-two-stage.json"] {
+        assert_eq!(estimates(&out_dir.join(file)).len(), 2, "{file}");
+    }
+}

@@ -78,8 +78,11 @@ fn keep_going_works_with_no_cache() {
     std::fs::write(dir.path().join("images/001.png"), b"broken").unwrap();
     let out = dir.path().join("est.json");
     let o = infer_list(&list, &["--no-cache", "--keep-going", "--out", out.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    // the outputs are written; the failed pairs are listed and the exit code says so
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("skipped 1 unreadable image"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("2 of the 3 pairs have no estimate:"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("pair 1 (images/000.png, images/001.png): "), "{}", stderr(&o));
     let recs = records::read_estimates(&out).unwrap();
     let failed: Vec<bool> = recs.iter().map(|r| r.failed).collect();
     // Pairs (0,1), (0,2), (1,2): the two with image 1 fail.

@@ -1,7 +1,10 @@
 //! Running a model over a pair list into estimate records (what `relpose infer --pairs` and
 //! `relpose eval` do), with the Siamese cache: each distinct image path is encoded once.
-//! [`two_stage`] runs the `features` and `two-stage` methods.
+//! [`two_stage`] runs the `features` and `two-stage` methods, [`intrinsics`] finds the
+//! images' intrinsics for them.
 
+pub mod intrinsics;
+pub mod single;
 pub mod two_stage;
 
 use std::collections::HashMap;
@@ -50,6 +53,9 @@ pub enum EstimateError {
         /// The model.
         what: &'static str,
     },
+    /// A pair's intrinsics were invalid or for another image size.
+    #[error(transparent)]
+    Intrinsics(#[from] intrinsics::IntrinsicsError),
     /// The run was cancelled (its [`Cancel`] was set); nothing was returned.
     #[error("cancelled")]
     Cancelled,
@@ -129,6 +135,19 @@ impl ImageSource for Cancellable<'_> {
     }
 }
 
+/// A pair of a run without an estimate.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FailedPair {
+    /// Its position in the pair list.
+    pub pair: usize,
+    /// Why: the image error, `no image path`, the intrinsics error, a degenerate model
+    /// output, or the method's `no pose: ...`.
+    pub reason: String,
+    /// Whether an input error failed it (an unreadable image, no image path, rejected
+    /// intrinsics, a degenerate output), as opposed to the method finding no pose.
+    pub error: bool,
+}
+
 /// A run over a pair list.
 #[derive(Debug)]
 pub struct PairListRun {
@@ -138,6 +157,8 @@ pub struct PairListRun {
     pub image_failures: Vec<ImageFailure>,
     /// Pairs skipped with `keep_going` because an image path is null (their positions).
     pub pairs_without_images: Vec<usize>,
+    /// Every pair without an estimate, and why, in list order.
+    pub failed_pairs: Vec<FailedPair>,
     /// Counts and timings of the model run.
     pub stats: RunStats,
 }
@@ -253,14 +274,34 @@ pub fn run_pair_list(
         naive_run(model, &images, &jobs, options, progress)?
     };
     let per_pair_ms = run.stats.total_s * 1e3 / pairs.len() as f64;
+    let mut failed_pairs = Vec::new();
     let records = pairs
         .iter()
         .zip(&job_of_pair)
-        .map(|(pair, job)| {
-            let pose = job.and_then(|j| match &run.estimates[j] {
-                PairOutcome::Estimated(p) => Some(p),
-                PairOutcome::Failed(_) => None,
-            });
+        .enumerate()
+        .map(|(i, (pair, job))| {
+            let outcome = job.map(|j| &run.estimates[j]);
+            let reason = match outcome {
+                None => Some("no image path".to_owned()),
+                Some(PairOutcome::Estimated(_)) => None,
+                Some(PairOutcome::Failed(PairFailure::Image { index })) => {
+                    Some(run.image_failures.iter().find(|f| f.index == *index).map_or_else(
+                        || format!("{}: unreadable", images[*index].display()),
+                        |f| f.error.to_string(),
+                    ))
+                }
+                Some(PairOutcome::Failed(PairFailure::Degenerate(e))) => {
+                    Some(format!("degenerate model output: {e}"))
+                }
+                Some(PairOutcome::Failed(_)) => Some("not estimated".to_owned()),
+            };
+            if let Some(reason) = reason {
+                failed_pairs.push(FailedPair { pair: i, reason, error: true });
+            }
+            let pose = match outcome {
+                Some(PairOutcome::Estimated(p)) => Some(p),
+                _ => None,
+            };
             EstimateRecord::new(&options.method, pair, pose, per_pair_ms)
         })
         .collect();
@@ -268,6 +309,7 @@ pub fn run_pair_list(
         records,
         image_failures: run.image_failures,
         pairs_without_images,
+        failed_pairs,
         stats: run.stats,
     })
 }

@@ -15,8 +15,10 @@ use relpose_core::metrics::ErrorSummary;
 use relpose_core::plot::{self, CumulativePlot, Curve};
 use relpose_core::records::{self, EstimateRecord, PairRecord};
 
+use relpose_core::estimate::two_stage::Method;
+
 use super::method_args::MethodArgs;
-use super::model_args::{ModelArgs, images_dir, progress_bar, report_skipped, update};
+use super::model_args::{ModelArgs, images_dir, progress_bar, report_failures, update};
 use super::{interrupt, outputs, print};
 
 /// The range `--max-deg` accepts: at least one 0.5-degree bin, at most the largest error.
@@ -51,6 +53,11 @@ pub struct Args {
     /// names; records for other pairs are counted and left out.
     #[arg(long, value_name = "FILE")]
     compare: Vec<PathBuf>,
+    /// Also run this method of relpose on the list (cnn, features, two-stage), beside --method
+    /// and the --compare files, with the same intrinsics options; its records go to
+    /// estimates-<method>.json. Repeatable.
+    #[arg(long = "compare-method", value_name = "METHOD")]
+    compare_methods: Vec<Method>,
     /// Largest error on the curves' x axis, degrees (0.5 to 180).
     #[arg(long, default_value_t = 90.0, value_parser = parse_max_deg)]
     max_deg: f64,
@@ -132,10 +139,17 @@ fn read_compared(args: &Args, pairs: &[PairRecord]) -> anyhow::Result<Vec<Method
 fn check_outputs(args: &Args) -> anyhow::Result<()> {
     let mut inputs: Vec<(&str, &Path)> = vec![("pair list", args.pairs.as_path())];
     inputs.extend(args.compare.iter().map(|c| ("--compare file", c.as_path())));
-    for name in OUTPUTS {
+    inputs.extend(args.method.inputs());
+    let extra = args.compare_methods.iter().map(|m| compared_file(*m));
+    for name in OUTPUTS.iter().map(|s| (*s).to_owned()).chain(extra) {
         outputs::check("--out-dir output", &args.out_dir.join(name), &inputs)?;
     }
     Ok(())
+}
+
+/// The estimates file of a `--compare-method`.
+fn compared_file(method: Method) -> String {
+    format!("estimates-{}.json", method.name())
 }
 
 /// Runs `relpose eval`.
@@ -163,9 +177,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     bar.finish_and_clear();
     let run = run?;
     interrupt::check(&cancel)?;
-    report_skipped(&run);
+    let mut failed = report_failures(&run, &pairs, args.keep_going);
+    let mut extra_runs = Vec::new();
+    for &method in &args.compare_methods {
+        let also = args.method.with_method(method);
+        let options = PairListOptions { method: also.name(&args.model), ..options.clone() };
+        let bar = progress_bar(method.name());
+        let run = also.run_list(&args.model, &pairs, &options, &|p| update(&bar, p));
+        bar.finish_and_clear();
+        let run = run?;
+        interrupt::check(&cancel)?;
+        failed = failed.or(report_failures(&run, &pairs, args.keep_going));
+        extra_runs.push((method, options.method, run.records));
+    }
 
     let mut methods = vec![MethodErrors::from_records(&options.method, &run.records)];
+    methods.extend(extra_runs.iter().map(|(_, name, r)| MethodErrors::from_records(name, r)));
     methods.extend(compared.iter().map(|m| MethodErrors::from_records(&m.method, &m.records)));
 
     // Everything is computed before anything is written.
@@ -206,14 +233,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
     let estimates = args.out_dir.join("estimates.json");
     records::write_estimates(&estimates, &run.records).context("writing the estimates")?;
+    for (method, _, records) in &extra_runs {
+        let file = args.out_dir.join(compared_file(*method));
+        records::write_estimates(&file, records)
+            .with_context(|| format!("writing {}", file.display()))?;
+    }
     plot::write_file(&args.out_dir.join("summary.json"), summary_text.as_bytes())
         .context("writing summary.json")?;
     for (name, bytes) in &figures {
         plot::write_file(&args.out_dir.join(name), bytes)?;
     }
 
+    let done = failed.map_or(Ok(()), |f| Err(f.into()));
     if args.json {
-        return print(&summary_text);
+        print(&summary_text)?;
+        return done;
     }
     let mut text = String::new();
     writeln!(
@@ -231,7 +265,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         estimates.display(),
         args.out_dir.display()
     )?;
-    print(&text)
+    print(&text)?;
+    done
 }
 
 fn table<'a>(

@@ -8,8 +8,8 @@ use relpose_core::estimate::{PairListOptions, resolve_image};
 use relpose_core::preprocess;
 use relpose_core::records::{self, PairRecord};
 
-use super::method_args::MethodArgs;
-use super::model_args::{ModelArgs, images_dir, progress_bar, report_skipped, update};
+use super::method_args::{MethodArgs, parse_intrinsics};
+use super::model_args::{ModelArgs, images_dir, progress_bar, report_failures, update};
 use super::{interrupt, outputs, print};
 
 /// Arguments of `relpose infer`.
@@ -45,6 +45,12 @@ pub struct Args {
     /// Encode both images of every pair anew instead of each distinct image once (for benchmarks).
     #[arg(long, requires = "pairs")]
     no_cache: bool,
+    /// Intrinsics of the first image (two images): fx,fy,cx,cy, pixels of the stored image.
+    #[arg(long, value_name = "FX,FY,CX,CY", value_parser = parse_intrinsics, conflicts_with = "pairs")]
+    intrinsics_a: Option<[f64; 4]>,
+    /// Intrinsics of the second image (two images): fx,fy,cx,cy.
+    #[arg(long, value_name = "FX,FY,CX,CY", value_parser = parse_intrinsics, conflicts_with = "pairs")]
+    intrinsics_b: Option<[f64; 4]>,
     #[command(flatten)]
     model: ModelArgs,
     #[command(flatten)]
@@ -73,7 +79,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bail!("give two images (relpose infer a.jpg b.jpg) or a pair list (--pairs FILE)");
     };
     if let Some(out) = &args.out {
-        outputs::check("--out", out, &[("first image", a), ("second image", b)])?;
+        let mut inputs = vec![("first image", a.as_path()), ("second image", b.as_path())];
+        inputs.extend(args.method.inputs());
+        outputs::check("--out", out, &inputs)?;
     }
     let (ia, ib) = rayon::join(|| preprocess::load_rgb(a), || preprocess::load_rgb(b));
     let (ia, ib) = (ia?, ib?);
@@ -82,7 +90,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         image_b: Some(b.display().to_string()),
         ..PairRecord::default()
     };
-    let record = args.method.run_two(&args.model, &pair, &ia, &ib)?;
+    let record = args.method.run_two(
+        &args.model,
+        &pair,
+        [(&ia, a.as_path(), args.intrinsics_a), (&ib, b.as_path(), args.intrinsics_b)],
+    )?;
     if let Some(out) = &args.out {
         records::write_estimates(out, std::slice::from_ref(&record))
             .context("writing the estimate")?;
@@ -137,8 +149,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 }
 
 /// Refuses an `--out` that is the pair list or one of its images, or that cannot be written.
-fn check_out(out: &Path, list: &Path, pairs: &[PairRecord], dir: &Path) -> anyhow::Result<()> {
+fn check_out(
+    out: &Path,
+    list: &Path,
+    extra: &[(&'static str, &Path)],
+    pairs: &[PairRecord],
+    dir: &Path,
+) -> anyhow::Result<()> {
     let mut inputs: Vec<(&str, PathBuf)> = vec![("pair list", list.to_path_buf())];
+    inputs.extend(extra.iter().map(|(w, p)| (*w, p.to_path_buf())));
     if out.exists() {
         for p in pairs {
             for image in [&p.image_a, &p.image_b].into_iter().flatten() {
@@ -154,7 +173,7 @@ fn run_list(args: &Args, list: &Path) -> anyhow::Result<()> {
     let pairs = records::read_pairs(list).context("reading the pair list")?;
     let dir = images_dir(args.images_dir.as_deref(), list);
     if let Some(out) = &args.out {
-        check_out(out, list, &pairs, &dir)?;
+        check_out(out, list, &args.method.inputs(), &pairs, &dir)?;
     }
     let cancel = interrupt::cancel_on_ctrl_c()?;
     let options = PairListOptions {
@@ -169,7 +188,7 @@ fn run_list(args: &Args, list: &Path) -> anyhow::Result<()> {
     bar.finish_and_clear();
     let run = run?;
     interrupt::check(&cancel)?;
-    report_skipped(&run);
+    let failed = report_failures(&run, &pairs, args.keep_going);
     let s = run.stats;
     if args.method.method != relpose_core::estimate::two_stage::Method::Cnn {
         eprintln!(
@@ -193,7 +212,10 @@ fn run_list(args: &Args, list: &Path) -> anyhow::Result<()> {
         );
     }
     match &args.out {
-        Some(out) => records::write_estimates(out, &run.records).context("writing the estimates"),
-        None => print(&(serde_json::to_string_pretty(&run.records)? + "\n")),
+        Some(out) => {
+            records::write_estimates(out, &run.records).context("writing the estimates")?
+        }
+        None => print(&(serde_json::to_string_pretty(&run.records)? + "\n"))?,
     }
+    failed.map_or(Ok(()), |f| Err(f.into()))
 }

@@ -2,9 +2,13 @@
 //! (the CNN, XFeat matches + the robust solver, or the two-stage estimator) and with which
 //! intrinsics.
 
+use std::path::{Path, PathBuf};
+
 use anyhow::Context;
+use relpose_core::estimate::intrinsics::{IntrinsicsOptions, IntrinsicsTable, k_from_params};
+use relpose_core::estimate::single::{InputImage, estimate_images, record_method_name};
 use relpose_core::estimate::two_stage::{
-    Method, MethodOptions, PairIntrinsics, TwoStageOptions, estimate_pair, run_pair_list_method,
+    Method, MethodOptions, TwoStageOptions, run_pair_list_method,
 };
 use relpose_core::estimate::{PairListOptions, PairListRun};
 use relpose_core::features::{XFeat, XFeatOptions};
@@ -15,21 +19,27 @@ use relpose_core::records::{EstimateRecord, PairRecord};
 use super::model_args::ModelArgs;
 
 /// Estimator selection.
-#[derive(clap::Args, Debug)]
+#[derive(clap::Args, Debug, Clone)]
 pub struct MethodArgs {
     /// The estimator: cnn (the Siamese CNN), features (XFeat matches + the robust solver;
     /// needs intrinsics or estimates a shared focal length) or two-stage (the CNN's pose as
     /// the prior of matching and solving, the CNN where matching fails).
     #[arg(long, default_value = "cnn", value_name = "METHOD")]
     pub method: Method,
-    /// Intrinsics of every image, pixels of the stored images: fx,fy,cx,cy (overrides the
-    /// pair list's k_a / k_b; without either, features estimate a shared focal length).
+    /// Intrinsics of every image, pixels of the stored images: fx,fy,cx,cy (for images without
+    /// K in the pair list or the --intrinsics-file; docs/FORMATS.md has the order).
     #[arg(long, value_name = "FX,FY,CX,CY", value_parser = parse_intrinsics)]
     pub intrinsics: Option<[f64; 4]>,
+    /// Per-image intrinsics: CSV (image,fx,fy,cx,cy[,width,height]) or JSON (docs/FORMATS.md).
+    #[arg(long, value_name = "FILE")]
+    pub intrinsics_file: Option<PathBuf>,
+    /// Do not read focal lengths from the images' EXIF.
+    #[arg(long)]
+    pub no_exif: bool,
 }
 
 /// Parses `fx,fy,cx,cy`: four finite numbers, positive focal lengths.
-fn parse_intrinsics(s: &str) -> Result<[f64; 4], String> {
+pub fn parse_intrinsics(s: &str) -> Result<[f64; 4], String> {
     let parts: Vec<&str> = s.split(',').map(str::trim).collect();
     let [fx, fy, cx, cy] = parts.as_slice() else {
         return Err(format!("expected four numbers fx,fy,cx,cy, got {} in '{s}'", parts.len()));
@@ -49,12 +59,27 @@ fn parse_intrinsics(s: &str) -> Result<[f64; 4], String> {
 }
 
 impl MethodArgs {
-    fn options(&self) -> MethodOptions {
-        MethodOptions {
+    /// The method's options, with the intrinsics file read.
+    fn options(&self) -> anyhow::Result<MethodOptions> {
+        let table = match &self.intrinsics_file {
+            Some(f) => IntrinsicsTable::read(f).context("reading --intrinsics-file")?,
+            None => IntrinsicsTable::default(),
+        };
+        Ok(MethodOptions {
             method: self.method,
             two_stage: TwoStageOptions::default(),
-            intrinsics: self.intrinsics,
-        }
+            intrinsics: IntrinsicsOptions { every: self.intrinsics, table, exif: !self.no_exif },
+        })
+    }
+
+    /// The same options with another method (`relpose eval --compare-method`).
+    pub fn with_method(&self, method: Method) -> Self {
+        Self { method, ..self.clone() }
+    }
+
+    /// Inputs `relpose infer/eval` must not write over: the intrinsics file.
+    pub fn inputs(&self) -> Vec<(&'static str, &Path)> {
+        self.intrinsics_file.iter().map(|f| ("--intrinsics-file", f.as_path())).collect()
     }
 
     /// The CNN, when the method needs it.
@@ -82,12 +107,7 @@ impl MethodArgs {
     /// The method name written into the records: `cnn:<model>`, `features:xfeat`,
     /// `two-stage:<model>`.
     pub fn name(&self, model: &ModelArgs) -> String {
-        let cnn = model.method();
-        match self.method {
-            Method::Cnn => cnn,
-            Method::Features => "features:xfeat".to_owned(),
-            Method::TwoStage => format!("two-stage:{}", cnn.trim_start_matches("cnn:")),
-        }
+        record_method_name(self.method, &model.method())
     }
 
     /// Runs the method over a pair list.
@@ -98,44 +118,31 @@ impl MethodArgs {
         options: &PairListOptions,
         progress: &(dyn Fn(Progress) + Sync),
     ) -> anyhow::Result<PairListRun> {
+        let method = self.options()?;
         let cnn = self.cnn(model)?;
         let xfeat = self.xfeat(model)?;
-        Ok(run_pair_list_method(
-            cnn.as_ref(),
-            xfeat.as_ref(),
-            pairs,
-            options,
-            &self.options(),
-            progress,
-        )?)
+        Ok(run_pair_list_method(cnn.as_ref(), xfeat.as_ref(), pairs, options, &method, progress)?)
     }
 
-    /// The estimate record of two images (`relpose infer a b`), with `--intrinsics` when
-    /// given.
+    /// The estimate record of two images (`relpose infer a b`, read from `paths`), with K
+    /// given for each (`--intrinsics-a/-b`).
     pub fn run_two(
         &self,
         model: &ModelArgs,
         pair: &PairRecord,
-        a: &RgbImage,
-        b: &RgbImage,
+        images: [(&RgbImage, &Path, Option<[f64; 4]>); 2],
     ) -> anyhow::Result<EstimateRecord> {
-        let started = std::time::Instant::now();
+        let method = self.options()?;
+        let cnn = self.cnn(model)?;
+        let xfeat = self.xfeat(model)?;
+        let [a, b] = images.map(|(image, path, k)| InputImage {
+            image,
+            path: Some(path),
+            k: k.map(k_from_params),
+        });
         let name = self.name(model);
-        let cnn = match self.cnn(model)? {
-            Some(m) => Some(m.estimate(a, b).context("estimating the relative pose")?),
-            None => None,
-        };
-        let Some(xfeat) = self.xfeat(model)? else {
-            let ms = started.elapsed().as_secs_f64() * 1e3;
-            return Ok(EstimateRecord::new(&name, pair, cnn.as_ref(), ms));
-        };
-        let (fa, fb) = rayon::join(|| xfeat.detect(a), || xfeat.detect(b));
-        let (fa, fb) =
-            (fa.context("XFeat on the first image")?, fb.context("XFeat on the second image")?);
-        let k: Option<PairIntrinsics> =
-            relpose_core::estimate::two_stage::pair_intrinsics(pair, self.intrinsics);
-        let e = estimate_pair(&fa, &fb, k.as_ref(), cnn.as_ref(), &TwoStageOptions::default());
-        Ok(e.record(&name, pair, started.elapsed().as_secs_f64() * 1e3))
+        estimate_images(cnn.as_ref(), xfeat.as_ref(), &method, &name, pair, &a, &b)
+            .context("estimating the relative pose")
     }
 }
 

@@ -49,16 +49,7 @@ impl ModelArgs {
 
     /// The method name for the records: `cnn:default` or `cnn:<folder name>`.
     pub fn method(&self) -> String {
-        match &self.model {
-            None => "cnn:default".to_owned(),
-            Some(dir) => {
-                let name = dir
-                    .canonicalize()
-                    .ok()
-                    .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()));
-                format!("cnn:{}", name.unwrap_or_else(|| dir.display().to_string()))
-            }
-        }
+        relpose_core::estimate::single::cnn_name(self.model.as_deref())
     }
 }
 
@@ -89,8 +80,14 @@ pub fn images_dir(images: Option<&Path>, list: &Path) -> PathBuf {
     }
 }
 
-/// Prints what `--keep-going` skipped to stderr.
-pub fn report_skipped(run: &relpose_core::estimate::PairListRun) {
+/// Prints what `--keep-going` skipped, and every pair without an estimate (its images and
+/// why), to stderr. With `keep_going`, pairs that an input error failed (not those the method
+/// found no pose for) come back as [`PairsFailed`], for the exit code.
+pub fn report_failures(
+    run: &relpose_core::estimate::PairListRun,
+    pairs: &[relpose_core::records::PairRecord],
+    keep_going: bool,
+) -> Option<PairsFailed> {
     if !run.image_failures.is_empty() {
         eprintln!(
             "skipped {} unreadable image(s); their pairs are recorded as failed:",
@@ -103,7 +100,47 @@ pub fn report_skipped(run: &relpose_core::estimate::PairListRun) {
     if !run.pairs_without_images.is_empty() {
         eprintln!("skipped {} pair(s) without image paths", run.pairs_without_images.len());
     }
+    if run.failed_pairs.is_empty() {
+        return None;
+    }
+    eprintln!("{} of the {} pairs have no estimate:", run.failed_pairs.len(), pairs.len());
+    for f in &run.failed_pairs {
+        let image = |i: Option<&String>| i.map_or("-", String::as_str).to_owned();
+        let p = pairs.get(f.pair);
+        let (a, b) =
+            (image(p.and_then(|p| p.image_a.as_ref())), image(p.and_then(|p| p.image_b.as_ref())));
+        eprintln!("  pair {} ({a}, {b}): {}", f.pair + 1, f.reason);
+    }
+    let count = run.failed_pairs.iter().filter(|f| f.error).count();
+    (keep_going && count > 0).then_some(PairsFailed { count, total: pairs.len() })
 }
+
+/// `--keep-going` finished with pairs failed by input errors: the outputs are written, the
+/// exit code is [`PairsFailed::EXIT_CODE`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PairsFailed {
+    /// Pairs failed by an input error.
+    pub count: usize,
+    /// Pairs in the list.
+    pub total: usize,
+}
+
+impl PairsFailed {
+    /// The exit code of a run with failed pairs.
+    pub const EXIT_CODE: u8 = 2;
+}
+
+impl std::fmt::Display for PairsFailed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} of the {} pairs failed (listed above; recorded as failed in the outputs)",
+            self.count, self.total
+        )
+    }
+}
+
+impl std::error::Error for PairsFailed {}
 
 #[cfg(test)]
 mod tests {

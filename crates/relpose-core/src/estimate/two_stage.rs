@@ -20,7 +20,11 @@ use std::time::Instant;
 use nalgebra::{Matrix3, Vector2, Vector3};
 use rayon::prelude::*;
 
-use super::{EstimateError, PairListOptions, PairListRun, resolve_image, run_pair_list};
+use super::intrinsics::{ImageRef, IntrinsicsError, IntrinsicsOptions, resolve_pair_intrinsics};
+pub use super::intrinsics::{IntrinsicsSource, PairIntrinsics};
+use super::{
+    EstimateError, FailedPair, PairListOptions, PairListRun, resolve_image, run_pair_list,
+};
 use crate::camera::ImageSize;
 use crate::features::{FeatureError, Features, MatchOptions, XFeat, match_descriptors};
 use crate::geometry::{self, PosePrior, RansacOptions};
@@ -78,32 +82,6 @@ impl EstimateSource {
         match self {
             Self::Matches => "matches",
             Self::Cnn => "cnn",
-        }
-    }
-}
-
-/// Which intrinsics an estimate used.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum IntrinsicsSource {
-    /// The pair list's `k_a` / `k_b`.
-    PairList,
-    /// Given for every image (`--intrinsics fx,fy,cx,cy`).
-    Given,
-    /// Unknown: the shared-focal solver estimated the focal length (principal points at the
-    /// image centres).
-    SharedFocal,
-    /// None: the CNN alone.
-    None,
-}
-
-impl IntrinsicsSource {
-    /// `pair_list`, `given`, `shared_focal` or `none`.
-    pub fn name(&self) -> &'static str {
-        match self {
-            Self::PairList => "pair_list",
-            Self::Given => "given",
-            Self::SharedFocal => "shared_focal",
-            Self::None => "none",
         }
     }
 }
@@ -176,17 +154,16 @@ impl PairEstimate {
         r.intrinsics = Some(self.intrinsics.name().to_owned());
         r
     }
-}
 
-/// The pixel intrinsics of both images of a pair, if known.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PairIntrinsics {
-    /// K of the first image.
-    pub k_a: Matrix3<f64>,
-    /// K of the second image.
-    pub k_b: Matrix3<f64>,
-    /// Where they came from.
-    pub source: IntrinsicsSource,
+    /// Why there is no pose (for the failed-pairs report): the matches' count and inliers.
+    pub fn no_pose_reason(&self) -> String {
+        format!(
+            "no pose: {} inliers among {} matches (intrinsics {})",
+            self.inliers,
+            self.matches,
+            self.intrinsics.name()
+        )
+    }
 }
 
 struct Solved {
@@ -360,21 +337,6 @@ pub fn estimate_pair(
     }
 }
 
-/// The intrinsics of `pair`: `given` (fx, fy, cx, cy for every image) first, then the pair
-/// list's `k_a` / `k_b`.
-pub fn pair_intrinsics(pair: &PairRecord, given: Option<[f64; 4]>) -> Option<PairIntrinsics> {
-    if let Some([fx, fy, cx, cy]) = given {
-        let k = Matrix3::new(fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0);
-        return Some(PairIntrinsics { k_a: k, k_b: k, source: IntrinsicsSource::Given });
-    }
-    let (a, b) = (pair.k_a?, pair.k_b?);
-    Some(PairIntrinsics {
-        k_a: Matrix3::from_row_slice(&a),
-        k_b: Matrix3::from_row_slice(&b),
-        source: IntrinsicsSource::PairList,
-    })
-}
-
 /// How a `features` / `two-stage` pair list is run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MethodOptions {
@@ -382,8 +344,8 @@ pub struct MethodOptions {
     pub method: Method,
     /// The methods' options.
     pub two_stage: TwoStageOptions,
-    /// Intrinsics (fx, fy, cx, cy) of every image, overriding the pair list's.
-    pub intrinsics: Option<[f64; 4]>,
+    /// How the images' intrinsics are found beyond the pair list ([`super::intrinsics`]).
+    pub intrinsics: IntrinsicsOptions,
 }
 
 /// Features of each distinct image, computed once (the second cache beside the Siamese one).
@@ -510,26 +472,51 @@ pub fn run_pair_list_method(
     }
     let cache = FeatureCache::compute(xfeat, &images, options, progress)?;
     let done = std::sync::atomic::AtomicUsize::new(0);
-    let estimates: Vec<Option<PairEstimate>> = pairs
+    // Per pair: the estimate, or why there is none (with the intrinsics error that stops a
+    // run without `keep_going`).
+    type Outcome = Result<PairEstimate, (FailedPair, Option<IntrinsicsError>)>;
+    let outcomes: Vec<Outcome> = pairs
         .par_iter()
         .zip(&paths)
         .enumerate()
         .map(|(i, (pair, paths))| {
-            let (a, b) = paths.as_ref()?;
-            let (Some(Ok(fa)), Some(Ok(fb))) = (cache.get(a), cache.get(b)) else { return None };
+            let fail = |reason: String| (FailedPair { pair: i, reason, error: true }, None);
+            let Some((a, b)) = paths.as_ref() else {
+                return Err(fail("no image path".to_owned()));
+            };
+            let features = |p: &PathBuf| match cache.get(p) {
+                Some(Ok(f)) => Ok(f),
+                Some(Err(e)) => Err(fail(e.clone())),
+                None => Err(fail(format!("{}: no features", p.display()))),
+            };
+            let (fa, fb) = (features(a)?, features(b)?);
             if options.cancel.is_cancelled() {
-                return None;
+                return Err(fail("cancelled".to_owned()));
             }
             let cnn = cnn_run.as_ref().and_then(|r| {
                 let rec = &r.records[i];
                 let (q, t) = (rec.q?, rec.t?);
                 RelativePose::from_raw(q, t).ok()
             });
-            let k = pair_intrinsics(pair, method.intrinsics);
+            let ia = ImageRef {
+                name: pair.image_a.as_deref().unwrap_or_default(),
+                path: Some(a.as_path()),
+                size: fa.image_size,
+                k: None,
+            };
+            let ib = ImageRef {
+                name: pair.image_b.as_deref().unwrap_or_default(),
+                path: Some(b.as_path()),
+                size: fb.image_size,
+                k: None,
+            };
+            let k = resolve_pair_intrinsics(pair, &ia, &ib, &method.intrinsics).map_err(|e| {
+                (FailedPair { pair: i, reason: e.to_string(), error: true }, Some(e))
+            })?;
             let e = estimate_pair(fa, fb, k.as_ref(), cnn.as_ref(), &method.two_stage);
             let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
             progress(Progress { done: n, total: pairs.len() });
-            Some(e)
+            Ok(e)
         })
         .collect();
     if options.cancel.is_cancelled() {
@@ -537,17 +524,30 @@ pub fn run_pair_list_method(
     }
     let total_s = started.elapsed().as_secs_f64();
     let per_pair_ms = total_s * 1e3 / pairs.len() as f64;
-    let records = pairs
-        .iter()
-        .zip(&estimates)
-        .map(|(pair, e)| match e {
-            Some(e) => e.record(&options.method, pair, per_pair_ms),
-            None => EstimateRecord::new(&options.method, pair, None, per_pair_ms),
-        })
-        .collect();
+    let mut records = Vec::with_capacity(pairs.len());
+    let mut failed_pairs = Vec::new();
+    for (i, (pair, outcome)) in pairs.iter().zip(outcomes).enumerate() {
+        match outcome {
+            Ok(e) => {
+                if e.pose.is_none() {
+                    failed_pairs.push(FailedPair {
+                        pair: i,
+                        reason: e.no_pose_reason(),
+                        error: false,
+                    });
+                }
+                records.push(e.record(&options.method, pair, per_pair_ms));
+            }
+            Err((_, Some(e))) if !options.keep_going => return Err(e.into()),
+            Err((failure, _)) => {
+                failed_pairs.push(failure);
+                records.push(EstimateRecord::new(&options.method, pair, None, per_pair_ms));
+            }
+        }
+    }
     let image_failures: Vec<ImageFailure> = cnn_run.map(|r| r.image_failures).unwrap_or_default();
     let stats = RunStats { total_s, ..RunStats::default() };
-    Ok(PairListRun { records, image_failures, pairs_without_images, stats })
+    Ok(PairListRun { records, image_failures, pairs_without_images, failed_pairs, stats })
 }
 
 #[cfg(test)]
@@ -561,21 +561,5 @@ mod tests {
         }
         let err = "sift".parse::<Method>().unwrap_err();
         assert!(err.contains("cnn, features or two-stage"), "{err}");
-    }
-
-    #[test]
-    fn intrinsics_given_override_the_pair_list() {
-        let pair = PairRecord {
-            k_a: Some([500.0, 0.0, 320.0, 0.0, 510.0, 240.0, 0.0, 0.0, 1.0]),
-            k_b: Some([600.0, 0.0, 300.0, 0.0, 600.0, 200.0, 0.0, 0.0, 1.0]),
-            ..PairRecord::default()
-        };
-        let k = pair_intrinsics(&pair, None).unwrap();
-        assert_eq!(k.source, IntrinsicsSource::PairList);
-        assert_eq!((k.k_a[(1, 1)], k.k_a[(0, 2)], k.k_b[(0, 0)]), (510.0, 320.0, 600.0));
-        let g = pair_intrinsics(&pair, Some([700.0, 710.0, 100.0, 90.0])).unwrap();
-        assert_eq!(g.source, IntrinsicsSource::Given);
-        assert_eq!((g.k_b[(0, 0)], g.k_b[(1, 1)], g.k_b[(1, 2)]), (700.0, 710.0, 90.0));
-        assert!(pair_intrinsics(&PairRecord::default(), None).is_none());
     }
 }
