@@ -311,6 +311,29 @@ def test_report_writes_curves_table_and_one_row_per_method_and_pair(
     assert "| orb+poselib | 4 |" in table and "| image-blind | 4 |" in table
 
 
+def test_report_runs_the_core_methods_beside_the_baselines(
+    tmp_path: Path, dtu_pairs: list[dict]
+) -> None:
+    from relpose.report import main
+
+    pairs_file = tmp_path / "pairs.json"
+    write_pairs(pairs_file, dtu_pairs[:40])
+    out = tmp_path / "report"
+    argv = ["--pairs", str(pairs_file), "--methods", "orb+poselib", "--max-pairs", "3"]
+    argv += ["--core-methods", "features,two-stage", "--size", "full", "--out", str(out)]
+    assert main(argv) == 0
+    table = (out / "summary.md").read_text()
+    for name in ("orb+poselib", "features:xfeat", "two-stage:default", "image-blind"):
+        assert f"| {name} | 3 |" in table, table
+    two = json.loads((out / "estimates" / "two-stage_default.json").read_text())
+    # the pair list's K for a pose from matches; the CNN's pose uses none
+    sources = {(r["source"], r["intrinsics"]) for r in two}
+    assert sources <= {("matches", "pair_list"), ("cnn", "none")}, two
+    # the core's methods read the stored images: a squashing --size is refused
+    with pytest.raises(SystemExit, match="--size full"):
+        main([*argv[:-4], "--core-methods", "two-stage", "--out", str(out)])
+
+
 def test_synthetic_pairs_on_disk_are_a_pair_list_with_exact_ground_truth(tmp_path: Path) -> None:
     from relpose.baselines.records import read_pairs
     from relpose.baselines.synthset import write_synthetic_pairs

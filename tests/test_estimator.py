@@ -211,3 +211,166 @@ def test_threads_are_bounded_like_the_cli() -> None:
             _relpose.Estimator(TINY, threads=bad)
     est = _relpose.Estimator(TINY, threads=256)
     assert est.info["arch"]
+
+
+# --- Estimator(method=...): the features and two-stage methods on the real example pair ---
+
+EXAMPLE = Path(__file__).resolve().parent.parent / "data" / "example"
+EXAMPLE_A, EXAMPLE_B = EXAMPLE / "dtu_scan24_000.png", EXAMPLE / "dtu_scan24_010.png"
+
+
+def _example_k() -> list[np.ndarray]:
+    """K of the two example views (example_par.txt, Middlebury layout)."""
+    lines = (EXAMPLE / "example_par.txt").read_text().split("\n")[1:3]
+    return [np.array([float(v) for v in line.split()[1:10]]).reshape(3, 3) for line in lines]
+
+
+def _example_pair() -> dict:
+    (pair,) = relpose.datasets.load(EXAMPLE / "example_par.txt").pairs(min_overlap=0)
+    return pair
+
+
+@pytest.fixture(scope="module")
+def two_stage() -> _relpose.Estimator:
+    return _relpose.Estimator(method="two-stage", threads=2)
+
+
+@pytest.fixture(scope="module")
+def features() -> _relpose.Estimator:
+    return _relpose.Estimator(method="features", threads=2)
+
+
+def test_two_stage_with_given_k_is_the_pair_list_run(two_stage: _relpose.Estimator) -> None:
+    k_a, k_b = _example_k()
+    e = two_stage.estimate(EXAMPLE_A, EXAMPLE_B, K_a=k_a, K_b=k_b)
+    assert isinstance(e, relpose.PoseEstimate) and isinstance(e, relpose.RelativePose)
+    assert two_stage.method == "two-stage" and e.method == "two-stage:default"
+    assert e.intrinsics == "given" and e.source in ("matches", "cnn")
+    assert e.confidence is not None and 0 <= e.confidence <= 1
+    assert e.record["source"] == e.source and e.record["inliers"] == e.inliers
+    # (fx, fy, cx, cy) is the same K (the skew of example_par.txt is 1e-4 pixels)
+    params = [(k[0, 0], k[1, 1], k[0, 2], k[1, 2]) for k in (k_a, k_b)]
+    by_params = two_stage.estimate(EXAMPLE_A, EXAMPLE_B, K_a=params[0], K_b=params[1])
+    np.testing.assert_allclose(by_params.q, e.q, atol=1e-3)
+    # the same pair through a pair list: the same core, the pair list's K
+    pair = _example_pair()
+    (rec,) = two_stage.estimate_pairs([pair])
+    assert rec["method"] == e.method and rec["source"] == e.source
+    assert rec["intrinsics"] == "pair_list" and not rec["failed"]
+    np.testing.assert_allclose(rec["q"], e.q, atol=1e-4)
+    # matches with the true K: close to the ground truth (21.8 degrees of rotation)
+    if e.source == "matches":
+        assert relpose.metrics.rotation_error_deg(e.q, pair["q"]) < 5.0, e
+
+
+def test_the_cnn_method_keeps_its_record_fields(two_stage: _relpose.Estimator) -> None:
+    cnn = _relpose.Estimator(threads=2)
+    e = cnn.estimate(EXAMPLE_A, EXAMPLE_B)
+    assert cnn.method == "cnn" and e.method == "cnn:default"
+    assert (e.source, e.confidence, e.intrinsics) == (None, None, None)
+    with pytest.raises(ValueError, match="K_a / K_b"):
+        cnn.estimate(EXAMPLE_A, EXAMPLE_B, K_a=np.eye(3))
+    (rec,) = cnn.estimate_pairs([_example_pair()])
+    np.testing.assert_allclose(rec["q"], e.q, atol=1e-5)
+    with pytest.raises(ValueError, match="estimate_pairs"):
+        two_stage.estimate_batch([(EXAMPLE_A, EXAMPLE_B)])
+
+
+def test_bad_methods_and_k_are_errors(features: _relpose.Estimator) -> None:
+    with pytest.raises(ValueError, match="cnn, features or two-stage"):
+        _relpose.Estimator(method="sift")
+    with pytest.raises(ValueError, match="shape"):
+        features.estimate(EXAMPLE_A, EXAMPLE_B, K_a=np.eye(2), K_b=np.eye(3))
+    with pytest.raises(TypeError, match="K_b"):
+        features.estimate(EXAMPLE_A, EXAMPLE_B, K_a=np.eye(3), K_b="500,500,1,1")
+    with pytest.raises(errors.GeometryError, match="focal lengths must be positive"):
+        features.estimate(EXAMPLE_A, EXAMPLE_B, K_a=(-5, 500, 1, 1), K_b=(5, 500, 1, 1))
+
+
+def _jpeg_with_focal35(src: Path, dst: Path, f35: int) -> Path:
+    exif = Image.Exif()
+    exif.get_ifd(0x8769)[0xA405] = f35  # FocalLengthIn35mmFilm
+    with Image.open(src) as im:
+        im.convert("RGB").save(dst, quality=95, exif=exif)
+    return dst
+
+
+def _neighbours(data: Path) -> dict:
+    """A neighbouring pair of DTU scan 24 at 384x384 (tests/fixtures/data): XFeat matches it."""
+    return relpose.datasets.load(data / "dtu_scan24_384" / "scan24_par.txt").pairs(min_overlap=0.7)[
+        0
+    ]
+
+
+def test_exif_focal_lengths_and_intrinsics_files(
+    features: _relpose.Estimator, data: Path, tmp_path: Path
+) -> None:
+    pair = _neighbours(data)
+    k_a = np.reshape(pair["k_a"], (3, 3))
+    # the two views as JPEGs whose EXIF gives fx to 0.5 % (35 mm equivalent, whole mm)
+    f35 = round(k_a[0, 0] * 43.2666 / np.hypot(384, 384))
+    a = _jpeg_with_focal35(Path(pair["image_a"]), tmp_path / "a.jpg", f35)
+    b = _jpeg_with_focal35(Path(pair["image_b"]), tmp_path / "b.jpg", f35)
+    e = features.estimate(a, b)
+    assert (e.intrinsics, e.source) == ("exif", "matches"), e
+    assert relpose.metrics.rotation_error_deg(e.q, pair["q"]) < 5.0, e
+    # the same images in memory have no EXIF: the shared-focal solver
+    arrays = [relpose.load_image(p) for p in (a, b)]
+    assert features.estimate(*arrays).intrinsics == "shared_focal"
+    # K given for one image, the EXIF for the other: the record says exif
+    assert features.estimate(a, b, K_a=k_a).intrinsics == "exif"
+    # an intrinsics file (by file name) comes before the EXIF
+    fx, fy, cx, cy = k_a[0, 0], k_a[1, 1], k_a[0, 2], k_a[1, 2]
+    table = tmp_path / "k.csv"
+    table.write_text(
+        "image,fx,fy,cx,cy,width,height\n"
+        f"a.jpg,{2 * fx},{2 * fy},{2 * cx + 0.5},{2 * cy + 0.5},768,768\n"
+        f"b.jpg,{fx},{fy},{cx},{cy},,\n"
+    )
+    by_file = _relpose.Estimator(method="features", threads=2, intrinsics_file=table)
+    got = by_file.estimate(a, b)
+    assert got.intrinsics == "file", got
+    # a.jpg's K, stated for 768x768, was rescaled to the stored 384x384: the same pose
+    same = features.estimate(a, b, K_a=(fx, fy, cx, cy), K_b=(fx, fy, cx, cy))
+    np.testing.assert_allclose(got.q, same.q, atol=1e-6)
+    no_exif = _relpose.Estimator(method="features", threads=2, exif=False)
+    assert no_exif.estimate(a, b).intrinsics == "shared_focal"
+    # K for a crop (another aspect ratio) is refused, naming the image and the sizes
+    table.write_text("image,fx,fy,cx,cy,width,height\na.jpg,900,900,191,191,768,500\n")
+    crop = _relpose.Estimator(method="features", threads=2, intrinsics_file=table)
+    with pytest.raises(errors.GeometryError, match=r"a\.jpg.*768x500.*384x384"):
+        crop.estimate(a, b, K_b=k_a)
+    table.write_text("image,fx,fy,cx,cy\na.jpg,-1,900,191,191\n")
+    with pytest.raises(errors.RecordsError, match="line 2"):
+        _relpose.Estimator(method="features", intrinsics_file=table)
+
+
+def test_estimate_pairs_on_a_real_list_with_a_broken_image(
+    two_stage: _relpose.Estimator, data: Path, tmp_path: Path
+) -> None:
+    scene = relpose.datasets.load(data / "dtu_scan24_384" / "scan24_par.txt")
+    pairs = scene.pairs(min_overlap=0.7)[:3]
+    recs = two_stage.estimate_pairs(pairs)
+    assert [r["method"] for r in recs] == ["two-stage:default"] * 3
+    assert all(r["intrinsics"] == "pair_list" and r["source"] == "matches" for r in recs), recs
+    assert all(r["roe_deg"] < 5.0 for r in recs), recs
+    # a list file: relative image paths against its folder, as relpose infer --pairs
+    shutil.copytree(data / "dtu_scan24_384" / "images", tmp_path / "images")
+    rel = [
+        dict(
+            p,
+            image_a=f"images/{Path(p['image_a']).name}",
+            image_b=f"images/{Path(p['image_b']).name}",
+        )
+        for p in pairs
+    ]
+    (tmp_path / rel[0]["image_b"]).write_bytes(b"junk")
+    listed = tmp_path / "pairs.json"
+    listed.write_text(__import__("json").dumps(rel))
+    with pytest.raises(errors.ImageError):
+        two_stage.estimate_pairs(listed)
+    kept = two_stage.estimate_pairs(listed, keep_going=True)
+    broken = rel[0]["image_b"]
+    assert [r["failed"] for r in kept] == [broken in (p["image_a"], p["image_b"]) for p in rel], (
+        kept
+    )

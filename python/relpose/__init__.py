@@ -9,11 +9,15 @@ maps camera 1 to camera 2, ``x_2 = R x_1 + t`` with ``|t| = 1``; quaternions are
 >>> est = relpose.Estimator()                      # the embedded default model
 >>> pose = est.estimate("a.jpg", "b.jpg")          # paths, numpy arrays or PIL images
 >>> pose.q, pose.t, pose.R, pose.rotation_deg
+>>> two = relpose.Estimator(method="two-stage")    # the CNN's pose refined by XFeat matches
+>>> e = two.estimate("a.jpg", "b.jpg", K_a=(fx, fy, cx, cy), K_b=K_b)   # K: 3x3 or fx,fy,cx,cy
+>>> e.source, e.confidence, e.intrinsics            # "matches" | "cnn", [0, 1], "given" | "exif" | ...
 """
 
 from relpose import datasets, errors, features, metrics, synth
 from relpose._relpose import (
     Estimator,
+    PoseEstimate,
     RelativePose,
     __version__,
     input_policy_metadata,
@@ -24,6 +28,7 @@ from relpose.errors import RelposeError
 
 __all__ = [
     "Estimator",
+    "PoseEstimate",
     "RelativePose",
     "RelposeError",
     "__version__",

@@ -5,6 +5,7 @@ from typing import Any, final
 
 import numpy as np
 import numpy.typing as npt
+from typing_extensions import disjoint_base
 
 __version__: str
 __all__ = [
@@ -20,6 +21,7 @@ __all__ = [
     "MetricsError",
     "ModelError",
     "PairsError",
+    "PoseEstimate",
     "RecordsError",
     "RelativePose",
     "RelposeError",
@@ -81,7 +83,7 @@ class ImageError(RelposeError, ValueError): ...
 class ModelError(RelposeError, RuntimeError): ...
 class SynthError(RelposeError, ValueError): ...
 
-@final
+@disjoint_base
 class RelativePose:
     def __new__(cls, q: Sequence[float], t: Sequence[float]) -> RelativePose: ...
     @staticmethod
@@ -107,6 +109,25 @@ class RelativePose:
     def __eq__(self, value: object, /) -> bool: ...
 
 @final
+class PoseEstimate(RelativePose):
+    @property
+    def method(self) -> str: ...
+    @property
+    def source(self) -> str | None: ...
+    @property
+    def confidence(self) -> float | None: ...
+    @property
+    def intrinsics(self) -> str | None: ...
+    @property
+    def inliers(self) -> int | None: ...
+    @property
+    def time_ms(self) -> float: ...
+    @property
+    def record(self) -> dict[str, Any]: ...
+
+_K = npt.NDArray[Any] | Sequence[float] | Sequence[Sequence[float]]
+
+@final
 class Estimator:
     def __new__(
         cls,
@@ -114,11 +135,25 @@ class Estimator:
         threads: int | None = None,
         batch_size: int = 16,
         runtime: _Path | None = None,
+        method: str = "cnn",
+        intrinsics: Sequence[float] | None = None,
+        intrinsics_file: _Path | None = None,
+        exif: bool = True,
     ) -> Estimator: ...
     @property
     def info(self) -> dict[str, Any]: ...
+    @property
+    def method(self) -> str: ...
     def prepare(self, image: _Image) -> npt.NDArray[np.float32]: ...
-    def estimate(self, a: _Image, b: _Image) -> RelativePose: ...
+    def estimate(
+        self, a: _Image, b: _Image, K_a: _K | None = None, K_b: _K | None = None
+    ) -> PoseEstimate: ...
+    def estimate_pairs(
+        self,
+        pairs: _Path | Sequence[dict[str, Any]],
+        images_dir: _Path | None = None,
+        keep_going: bool = False,
+    ) -> list[dict[str, Any]]: ...
     def estimate_batch(
         self, pairs: Sequence[tuple[_Image, _Image]], keep_going: bool = False
     ) -> list[RelativePose | None]: ...

@@ -15,6 +15,9 @@ size; ``--dataset DIR`` takes the pairs of a dataset folder by frustum overlap i
 
 Estimates made elsewhere (``relpose eval`` or ``relpose infer --pairs`` output, e.g. the CNN)
 join with ``--estimates FILE``; ``--cnn-model DIR`` runs the CNN in-process instead.
+``--core-methods features,two-stage`` adds the core's learned-feature methods
+(``relpose.Estimator(method=...)``, as ``relpose eval --method``) at the stored image size
+with the pair list's intrinsics (``--size full`` only).
 ``--hybrid CLASSICAL`` adds the hybrid of a classical method and the CNN (``--cnn-model``, or
 the estimates of ``--cnn-estimates``), with its rule fitted on ``--val-pairs`` (and
 ``--val-cnn-estimates``), never on the test pairs. The ``image-blind`` method (identity rotation
@@ -61,7 +64,9 @@ from relpose.baselines.records import (
     write_pairs,
 )
 
-__all__ = ["main", "run_method", "summarise", "write_report"]
+__all__ = ["main", "run_core_method", "run_method", "summarise", "write_report"]
+
+CORE_METHODS = ("features", "two-stage")
 
 Record = dict[str, Any]
 
@@ -140,6 +145,21 @@ def run_cnn(model: Path | None, pairs: Sequence[Pair]) -> list[Record]:
         )
         out.append(record(name, pair, est))
     return out
+
+
+def run_core_method(method: str, model: Path | None, pairs: Sequence[Pair]) -> list[Record]:
+    """Records of the core's ``features`` or ``two-stage`` method (``relpose._relpose.Estimator
+    (method=...).estimate_pairs``: XFeat once per image, the CNN's Siamese cache) on every pair
+    at the stored image size with the pair list's K; failures (an unreadable image) are failed
+    records. ``model``: the CNN of ``two-stage`` (None: the embedded default)."""
+    from relpose._relpose import Estimator
+
+    if method not in CORE_METHODS:
+        raise ValueError(
+            f"unknown core method {method!r}; expected one of {', '.join(CORE_METHODS)}"
+        )
+    estimator = Estimator(None if model is None else str(model), method=method)
+    return estimator.estimate_pairs(list(pairs), keep_going=True)
 
 
 def _matched(records: Sequence[Record], pairs: Sequence[Pair], source: str) -> list[Record]:
@@ -338,6 +358,12 @@ def _parser() -> argparse.ArgumentParser:
         help=f"comma-separated feature methods, from: {', '.join(METHODS)}",
     )
     p.add_argument(
+        "--core-methods",
+        default="",
+        help=f"comma-separated methods of the core, from: {', '.join(CORE_METHODS)}; run in-process at the stored image "
+        "size with the pair list's K (needs --size full; the CNN of two-stage is --cnn-model, default the embedded one)",
+    )
+    p.add_argument(
         "--estimates",
         type=Path,
         action="append",
@@ -513,6 +539,22 @@ def main(argv: Sequence[str] | None = None) -> int:
             continue
         print(f"running {name} on {len(pairs)} pairs at {size}", file=sys.stderr)
         groups[name] = run_method(name, pairs, size)
+    core = [m for m in args.core_methods.split(",") if m]
+    unknown = [m for m in core if m not in CORE_METHODS]
+    if unknown:
+        raise SystemExit(
+            f"--core-methods: unknown {', '.join(unknown)}; expected {', '.join(CORE_METHODS)}"
+        )
+    if core and size.size is not None:
+        raise SystemExit("--core-methods run at the stored image size: use --size full")
+    for method in core:
+        print(f"running the core's {method} on {len(pairs)} pairs", file=sys.stderr)
+        found = run_core_method(method, _model_dir(args.cnn_model or "default"), pairs)
+        groups[found[0]["method"]] = found
+        notes.append(
+            f'{found[0]["method"]}: `relpose.Estimator(method="{method}").estimate_pairs` at the stored '
+            "size with the pair list's K; time per pair is the run's wall time over the pairs (features once per image)."
+        )
     groups.update(loaded)
     if hybrids:
         val_pairs, cnn_val = _validation(args, pairs, cnn_run)

@@ -17,6 +17,7 @@ use pyo3::types::{PyDict, PyTuple, PyType};
 use relpose_core::Error;
 use relpose_core::datasets::DatasetError;
 use relpose_core::estimate::EstimateError;
+use relpose_core::estimate::intrinsics::IntrinsicsError;
 use relpose_core::features::FeatureError;
 use relpose_core::model::ModelError;
 use relpose_core::preprocess::PreprocessError;
@@ -229,6 +230,7 @@ pub fn class_of(e: &Error) -> Option<Class> {
         Error::Features(f) => Some(feature_class(f)),
         Error::Estimate(EstimateError::Features { source, .. }) => Some(feature_class(source)),
         Error::Estimate(EstimateError::MissingModel { .. }) => Some(Class::Model),
+        Error::Estimate(EstimateError::Intrinsics(i)) => intrinsics_class(i),
         Error::Estimate(EstimateError::NoImage { .. } | EstimateError::Empty) => {
             Some(Class::Records)
         }
@@ -283,6 +285,17 @@ fn preprocess_class(e: &PreprocessError) -> Class {
             Class::FileNotFound
         }
         _ => Class::Image,
+    }
+}
+
+fn intrinsics_class(e: &IntrinsicsError) -> Option<Class> {
+    match e {
+        IntrinsicsError::Io { source, .. } if source.kind() == ErrorKind::NotFound => {
+            Some(Class::FileNotFound)
+        }
+        IntrinsicsError::Io { .. } => None,
+        IntrinsicsError::File { .. } => Some(Class::Records),
+        _ => Some(Class::Geometry),
     }
 }
 

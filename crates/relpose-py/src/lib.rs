@@ -7,6 +7,7 @@ mod datasets;
 mod errors;
 mod features;
 mod geometry;
+mod methods;
 mod metrics;
 mod model;
 mod pose;

@@ -1,6 +1,7 @@
-//! Bindings of `relpose_core::model`: the `Estimator` class (a loaded Siamese model), whose
-//! results are `RelativePose` objects. Arguments are converted to owned Rust values under the GIL; the
-//! work runs with the GIL released.
+//! Bindings of `relpose_core::model` and `relpose_core::estimate`: the `Estimator` class (a
+//! loaded Siamese model, with XFeat for the `features` and `two-stage` methods), whose
+//! results are `PoseEstimate` objects (`RelativePose`s with their record). Arguments are
+//! converted to owned Rust values under the GIL; the work runs with the GIL released.
 
 use std::collections::HashMap;
 use std::ops::ControlFlow;
@@ -12,12 +13,21 @@ use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArrayDyn, PyUnt
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use relpose_core::estimate::intrinsics::{IntrinsicsOptions, IntrinsicsTable};
+use relpose_core::estimate::single::{InputImage, cnn_name, estimate_images, record_method_name};
+use relpose_core::estimate::two_stage::{
+    Method, MethodOptions, TwoStageOptions, run_pair_list_method,
+};
+use relpose_core::estimate::{Cancel, PairListOptions};
+use relpose_core::features::{XFeat, XFeatOptions};
 use relpose_core::model::{
     Embedding, ImageSource, Model, ModelError, ModelOptions, PairOutcome, Progress, check_threads,
 };
 use relpose_core::preprocess::{self, PreprocessError, RgbImage};
+use relpose_core::records::PairRecord;
 
 use crate::errors::to_pyerr;
+use crate::methods::{PyPoseEstimate, k_from_py, pairs_from_py, record_to_py};
 use crate::pose::PyRelativePose;
 use crate::preprocess::{chw_to_numpy, image_from_py};
 
@@ -49,6 +59,19 @@ impl ImageSource for Input {
     }
 }
 
+/// The core's view of an argument: its decoded image, its file (for the EXIF), its K.
+fn input_image<'a>(
+    input: &'a Input,
+    image: &'a RgbImage,
+    k: Option<relpose_core::nalgebra::Matrix3<f64>>,
+) -> InputImage<'a> {
+    let path = match input {
+        Input::Path(p) => Some(p.as_path()),
+        Input::Array(_) => None,
+    };
+    InputImage { image, path, k }
+}
+
 pub(crate) fn extract_input(obj: &Bound<'_, PyAny>) -> PyResult<Input> {
     if let Some(image) = image_from_py(obj)? {
         return Ok(Input::Array(image));
@@ -63,11 +86,19 @@ pub(crate) fn extract_input(obj: &Bound<'_, PyAny>) -> PyResult<Input> {
     )))
 }
 
-/// A Siamese relative-pose model on ONNX Runtime. `model` is a model folder (encoder.onnx +
-/// head.onnx) or None for the model embedded in relpose.
+/// A relative-pose estimator on ONNX Runtime. `model` is a model folder (encoder.onnx +
+/// head.onnx) or None for the model embedded in relpose; `method` is ``"cnn"`` (the Siamese
+/// CNN), ``"features"`` (XFeat matches + the robust solver) or ``"two-stage"`` (the CNN's
+/// pose as the prior of matching, the CNN where matching fails), as ``relpose infer
+/// --method``; `intrinsics` (fx, fy, cx, cy of every image), `intrinsics_file` and `exif`
+/// as ``--intrinsics``, ``--intrinsics-file`` and ``--no-exif``.
 #[pyclass(frozen, module = "relpose._relpose")]
 pub struct Estimator {
     model: Model,
+    xfeat: Option<XFeat>,
+    method: MethodOptions,
+    /// The method name of the records.
+    name: String,
 }
 
 fn embedding_from(array: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<Embedding>> {
@@ -91,14 +122,23 @@ fn embedding_from(array: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<Embeddin
 #[pymethods]
 impl Estimator {
     #[new]
-    #[pyo3(signature = (model = None, threads = None, batch_size = 16, runtime = None))]
+    #[pyo3(signature = (
+        model = None, threads = None, batch_size = 16, runtime = None, method = "cnn",
+        intrinsics = None, intrinsics_file = None, exif = true
+    ))]
+    #[allow(clippy::too_many_arguments)] // Python keyword arguments
     fn new(
         py: Python<'_>,
         model: Option<PathBuf>,
         threads: Option<i64>,
         batch_size: usize,
         runtime: Option<PathBuf>,
+        method: &str,
+        intrinsics: Option<[f64; 4]>,
+        intrinsics_file: Option<PathBuf>,
+        exif: bool,
     ) -> PyResult<Self> {
+        let method: Method = method.parse().map_err(PyValueError::new_err)?;
         let mut options = ModelOptions::default().with_batch_size(batch_size);
         if let Some(t) = threads {
             let t = check_threads(t).map_err(|e| PyValueError::new_err(e.to_string()))?;
@@ -112,10 +152,35 @@ impl Estimator {
         if let Some(host) = this_pythons_onnxruntime(py) {
             options = options.with_host_runtime_library(host);
         }
+        let table = match &intrinsics_file {
+            Some(f) => py
+                .detach(|| IntrinsicsTable::read(f))
+                .map_err(|e| to_pyerr(relpose_core::estimate::EstimateError::from(e)))?,
+            None => IntrinsicsTable::default(),
+        };
+        let name = record_method_name(method, &cnn_name(model.as_deref()));
+        let xfeat = match method {
+            Method::Cnn => None,
+            _ => Some(
+                py.detach(|| XFeat::embedded(&options, XFeatOptions::default()))
+                    .map_err(to_pyerr)?,
+            ),
+        };
         let model = py
             .detach(move || Model::load_or_default(model.as_deref(), &options))
             .map_err(to_pyerr)?;
-        Ok(Self { model })
+        let method = MethodOptions {
+            method,
+            two_stage: TwoStageOptions::default(),
+            intrinsics: IntrinsicsOptions { every: intrinsics, table, exif },
+        };
+        Ok(Self { model, xfeat, method, name })
+    }
+
+    /// The method: ``"cnn"``, ``"features"`` or ``"two-stage"``.
+    #[getter]
+    fn method(&self) -> &'static str {
+        self.method.method.name()
     }
 
     /// Where the model came from, its architecture, description, input policy, metadata and
@@ -150,24 +215,111 @@ impl Estimator {
         chw_to_numpy(py, chw)
     }
 
-    /// The relative pose from image `a` to image `b` (paths or uint8 arrays).
+    /// The relative pose from image `a` to image `b` (paths, arrays or PIL images) by the
+    /// estimator's method, as a `PoseEstimate`. `K_a`, `K_b`: intrinsics of each image (3x3
+    /// or (fx, fy, cx, cy), stored-image pixels), first before the estimator's `intrinsics`,
+    /// `intrinsics_file` and the EXIF (features and two-stage only). Raises `GeometryError`
+    /// when the features method finds no pose.
+    #[pyo3(signature = (a, b, K_a = None, K_b = None))]
+    #[allow(non_snake_case)] // K as in the docs
     fn estimate(
         &self,
         py: Python<'_>,
         a: &Bound<'_, PyAny>,
         b: &Bound<'_, PyAny>,
-    ) -> PyResult<PyRelativePose> {
+        K_a: Option<&Bound<'_, PyAny>>,
+        K_b: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Py<PyPoseEstimate>> {
+        if self.method.method == Method::Cnn && (K_a.is_some() || K_b.is_some()) {
+            return Err(PyValueError::new_err(
+                "K_a / K_b are used by the features and two-stage methods; the cnn method \
+                 takes none (Estimator(method=\"two-stage\"))",
+            ));
+        }
+        let k_a = K_a.map(|k| k_from_py(k, "K_a")).transpose()?;
+        let k_b = K_b.map(|k| k_from_py(k, "K_b")).transpose()?;
         let (a, b) = (extract_input(a)?, extract_input(b)?);
-        let pose = py
+        let pair = PairRecord {
+            image_a: Some(a.label()),
+            image_b: Some(b.label()),
+            ..PairRecord::default()
+        };
+        let record = py
             .detach(|| {
                 let load = |i: &Input| {
                     i.load().map_err(|source| ModelError::Image { label: i.label(), source })
                 };
                 let (ia, ib) = rayon::join(|| load(&a), || load(&b));
-                self.model.estimate(&ia?, &ib?)
+                let (ia, ib) = (ia?, ib?);
+                let (ia, ib) = (input_image(&a, &ia, k_a), input_image(&b, &ib, k_b));
+                estimate_images(
+                    Some(&self.model),
+                    self.xfeat.as_ref(),
+                    &self.method,
+                    &self.name,
+                    &pair,
+                    &ia,
+                    &ib,
+                )
+                .map_err(relpose_core::Error::from)
             })
             .map_err(to_pyerr)?;
-        Ok(PyRelativePose { inner: pose })
+        let why = format!(
+            "{} found no pose: {} inliers among the matches (try method=\"two-stage\", or give K_a and K_b)",
+            record.method,
+            record.inliers.unwrap_or(0)
+        );
+        PyPoseEstimate::from_record(py, record)?
+            .ok_or_else(|| crate::errors::Class::Geometry.err(why))
+    }
+
+    /// Runs the estimator's method over a pair list, as ``relpose infer --pairs`` does: `pairs`
+    /// is a pair-list file (JSON or CSV) or a list of dicts in that format; relative image
+    /// paths are resolved against `images_dir` (default: the file's folder, or the working
+    /// folder for a list). Returns one estimate record (dict, docs/FORMATS.md) per pair, in
+    /// order. With `keep_going`, pairs whose images cannot be read (or whose intrinsics are
+    /// rejected) are failed records instead of an error.
+    #[pyo3(signature = (pairs, images_dir = None, keep_going = false))]
+    fn estimate_pairs<'py>(
+        &self,
+        py: Python<'py>,
+        pairs: &Bound<'py, PyAny>,
+        images_dir: Option<PathBuf>,
+        keep_going: bool,
+    ) -> PyResult<Vec<Bound<'py, PyAny>>> {
+        let (list, dir) = pairs_from_py(py, pairs, images_dir)?;
+        let cancel = Cancel::new();
+        let options = PairListOptions {
+            method: self.name.clone(),
+            images_dir: dir,
+            keep_going,
+            cache: true,
+            cancel: cancel.clone(),
+        };
+        let interrupt: Mutex<Option<PyErr>> = Mutex::new(None);
+        let check = |_: Progress| {
+            Python::attach(|py| {
+                if let Err(e) = py.check_signals() {
+                    *interrupt.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(e);
+                    cancel.cancel();
+                }
+            });
+        };
+        let run = py.detach(|| {
+            run_pair_list_method(
+                Some(&self.model),
+                self.xfeat.as_ref(),
+                &list,
+                &options,
+                &self.method,
+                &check,
+            )
+        });
+        if let Some(e) = interrupt.into_inner().unwrap_or_else(std::sync::PoisonError::into_inner) {
+            return Err(e);
+        }
+        let run = run.map_err(to_pyerr)?;
+        run.records.iter().map(|r| record_to_py(py, r)).collect()
     }
 
     /// The relative poses of many pairs `[(a, b), ...]` with the Siamese cache (each distinct
@@ -180,6 +332,13 @@ impl Estimator {
         pairs: Vec<(Bound<'_, PyAny>, Bound<'_, PyAny>)>,
         keep_going: bool,
     ) -> PyResult<Vec<Option<PyRelativePose>>> {
+        if self.method.method != Method::Cnn {
+            return Err(PyValueError::new_err(format!(
+                "estimate_batch runs the CNN alone; with method={:?} use estimate_pairs (a pair \
+                 list) or estimate (one pair)",
+                self.method.method.name()
+            )));
+        }
         let mut inputs: Vec<Input> = Vec::new();
         // Paths are shared by value (the path itself, not its display string), arrays and
         // images by identity (the objects live in `pairs` for the whole call).
@@ -330,7 +489,12 @@ impl Estimator {
 
     fn __repr__(&self) -> String {
         let info = self.model.info();
-        format!("Estimator(source={:?}, arch={:?})", info.source, info.arch)
+        format!(
+            "Estimator(source={:?}, arch={:?}, method={:?})",
+            info.source,
+            info.arch,
+            self.method.method.name()
+        )
     }
 }
 
@@ -350,5 +514,6 @@ pub(crate) fn this_pythons_onnxruntime(py: Python<'_>) -> Option<PathBuf> {
 /// Adds this module's classes to the extension module.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Estimator>()?;
+    m.add_class::<PyPoseEstimate>()?;
     Ok(())
 }

@@ -11,7 +11,7 @@ use crate::errors::to_pyerr;
 ///
 /// Built from a raw quaternion (w, x, y, z) and translation, which are normalised (w >= 0,
 /// unit t); raises ``GeometryError`` for zero or non-finite input.
-#[pyclass(name = "RelativePose", module = "relpose", frozen)]
+#[pyclass(name = "RelativePose", module = "relpose", frozen, subclass)]
 #[derive(Clone)]
 pub struct PyRelativePose {
     pub inner: RelativePose,
@@ -27,6 +27,24 @@ fn matrix_from_rows(rows: Vec<Vec<f64>>) -> PyResult<Matrix3<f64>> {
         return Err(pyo3::exceptions::PyValueError::new_err("R must be a 3x3 matrix"));
     }
     Ok(Matrix3::from_fn(|i, j| rows[i][j]))
+}
+
+impl PyRelativePose {
+    /// `q=[...], t=[...], rotation_deg=...` for the reprs.
+    pub(crate) fn fields(&self) -> String {
+        let (q, t) = (self.inner.q_wxyz(), self.inner.t());
+        format!(
+            "q=[{:.6}, {:.6}, {:.6}, {:.6}], t=[{:.6}, {:.6}, {:.6}], rotation_deg={:.3}",
+            q[0],
+            q[1],
+            q[2],
+            q[3],
+            t[0],
+            t[1],
+            t[2],
+            self.inner.rotation_angle_deg()
+        )
+    }
 }
 
 #[pymethods]
@@ -95,19 +113,7 @@ impl PyRelativePose {
     }
 
     fn __repr__(&self) -> String {
-        let q = self.inner.q_wxyz();
-        let t = self.inner.t();
-        format!(
-            "RelativePose(q=[{:.6}, {:.6}, {:.6}, {:.6}], t=[{:.6}, {:.6}, {:.6}], rotation_deg={:.3})",
-            q[0],
-            q[1],
-            q[2],
-            q[3],
-            t[0],
-            t[1],
-            t[2],
-            self.inner.rotation_angle_deg()
-        )
+        format!("RelativePose({})", self.fields())
     }
 
     fn __eq__(&self, other: &PyRelativePose) -> bool {
