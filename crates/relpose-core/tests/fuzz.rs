@@ -414,3 +414,32 @@ fn fuzz_colmap_images_bin() {
 fn fuzz_colmap_points3d_bin() {
     fuzz_colmap("colmap_points3d_bin", "1", "points3D.bin");
 }
+
+#[test]
+fn fuzz_intrinsics_csv() {
+    fuzz_records("intrinsics_csv", "k.csv", |p| {
+        drop(relpose_core::estimate::intrinsics::IntrinsicsTable::read(p));
+    });
+}
+
+#[test]
+fn fuzz_intrinsics_json() {
+    fuzz_records("intrinsics_json", "k.json", |p| {
+        drop(relpose_core::estimate::intrinsics::IntrinsicsTable::read(p));
+    });
+}
+
+/// The EXIF reader on mutated JPEGs with focal lengths: K or none, never a panic, and any K
+/// it gives is a valid one.
+#[test]
+fn fuzz_exif_focal_length() {
+    use relpose_core::estimate::intrinsics::exif_intrinsics;
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("image.jpg");
+    fuzz("exif", |bytes| {
+        std::fs::write(&file, bytes).unwrap();
+        if let Some(k) = exif_intrinsics(&file, relpose_core::ImageSize::new(64, 48)) {
+            relpose_core::camera::check_intrinsics(&k).unwrap();
+        }
+    });
+}

@@ -261,7 +261,6 @@ impl Estimator {
                     &ia,
                     &ib,
                 )
-                .map_err(relpose_core::Error::from)
             })
             .map_err(to_pyerr)?;
         let why = format!(
