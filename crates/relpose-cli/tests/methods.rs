@@ -292,27 +292,15 @@ fn per_image_intrinsics_and_compared_methods() {
     let list = pair_list(dir.path(), 2);
     let k: Vec<f64> = serde_json::from_value(estimates(&list)[0]["k_a"].clone()).unwrap();
     let given = format!("{},{},{},{}", k[0], k[4], k[2], k[5]);
-    let o = relpose()
-        .arg("infer")
-        .arg(&a)
-        .arg(&b)
-        .args(["--method", "two-stage", "--intrinsics-a", &given, "--intrinsics-b", &given])
-        .arg("--json")
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let json = |args: &[&str]| -> serde_json::Value {
+        let o = relpose().arg("infer").arg(&a).arg(&b).args(args).arg("--json").output().unwrap();
+        assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    let v = json(&["--method", "two-stage", "--intrinsics-a", &given, "--intrinsics-b", &given]);
     assert_eq!(v["intrinsics"], "given", "{v}");
     // only one image's K: the shared-focal solver
-    let o = relpose()
-        .arg("infer")
-        .arg(&a)
-        .arg(&b)
-        .args(["--method", "features", "--intrinsics-a", &given, "--json", "--no-exif"])
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let v = json(&["--method", "features", "--intrinsics-a", &given, "--no-exif"]);
     assert_eq!(v["intrinsics"], "shared_focal", "{v}");
     // --intrinsics-a is for two images, not a pair list
     let o = relpose()
