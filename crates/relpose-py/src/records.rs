@@ -155,6 +155,8 @@ fn write_curves(
         evaluate::write_curves(&out_dir, [&stems.0, &stems.1], &errors, max_deg, title.as_deref())
     })
     .map_err(to_pyerr)
+}
+
 /// The estimate records (dicts, docs/FORMATS.md) of ``method`` on ``pairs`` (pair-list dicts)
 /// with ``poses`` (a RelativePose per pair, None for a failure), each taking ``time_ms``: the
 /// core's record, errors against the ground truth included, as ``relpose infer --pairs``
@@ -167,9 +169,7 @@ fn estimate_records<'py>(
     poses: Vec<Option<Bound<'py, PyRelativePose>>>,
     time_ms: f64,
 ) -> PyResult<Bound<'py, PyList>> {
-    let text: String = py.import("json")?.call_method1("dumps", (pairs,))?.extract()?;
-    let parsed: Vec<PairRecord> =
-        serde_json::from_str(&text).map_err(|e| Class::Records.err(format!("pairs: {e}")))?;
+    let parsed: Vec<PairRecord> = from_py(pairs, "pairs")?;
     if parsed.len() != poses.len() {
         return Err(pyo3::exceptions::PyValueError::new_err(format!(
             "{} pairs but {} poses",
