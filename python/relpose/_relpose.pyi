@@ -51,6 +51,7 @@ __all__ = [
     "read_estimates",
     "read_pairs",
     "resized_intrinsics",
+    "retrieval_pairs",
     "rotation_error_deg",
     "rotation_errors_deg",
     "seven_point",
@@ -60,6 +61,7 @@ __all__ = [
     "translation_angle_error_deg",
     "translation_angle_errors_deg",
     "write_estimates",
+    "write_pairs",
 ]
 DEFAULT_MIN_OVERLAP: float
 FAILURE_ERROR_DEG: float
@@ -196,6 +198,14 @@ def input_policy_metadata(
 def read_pairs(path: _Path, images_dir: _Path | None = None) -> list[dict[str, Any]]: ...
 def read_estimates(path: _Path) -> list[dict[str, Any]]: ...
 def write_estimates(path: _Path, records: Sequence[dict[str, Any]]) -> None: ...
+def write_pairs(path: _Path, pairs: Sequence[dict[str, Any]]) -> None: ...
+def retrieval_pairs(
+    estimator: Estimator,
+    images: _Path | Sequence[_Path],
+    k: int,
+    exact_max: int = ...,
+    scene: str | None = None,
+) -> list[dict[str, Any]]: ...
 def resized_intrinsics(k: _F64, size_from: tuple[int, int], size_to: tuple[int, int]) -> _F64: ...
 def rotation_error_deg(q_est: Sequence[float], q_gt: Sequence[float]) -> float: ...
 def translation_angle_error_deg(t_est: Sequence[float], t_gt: Sequence[float]) -> float: ...

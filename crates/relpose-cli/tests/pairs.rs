@@ -240,3 +240,98 @@ fn a_missing_dtu_calibration_names_the_flag_that_gives_it() {
     assert!(err.contains("(give it with --calib DIR)"), "{err}");
     assert_eq!(err.trim().lines().count(), 1, "{err}");
 }
+
+/// The demo DTU scan shipped with the repository (49 real images, 400x300).
+fn demo_scan() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/demo_scan/Rectified/scan1")
+}
+
+#[test]
+fn retrieval_on_a_dataset_finds_overlapping_views() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("candidates.parquet");
+    let scan = demo_scan();
+    let (ok, _, err) = relpose(&[
+        "pairs",
+        "--dtu",
+        scan.to_str().unwrap(),
+        "--retrieval",
+        "3",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(err.contains("49 images") && err.contains("exact search"), "{err}");
+    let candidates = relpose_core::records::read_pairs(&out).unwrap();
+    // Each image's 3 best, each unordered pair once: between 49*3/2 and 49*3 pairs.
+    assert!((74..=147).contains(&candidates.len()), "{}", candidates.len());
+    for p in &candidates {
+        assert!(p.q.is_none() && p.t.is_none() && p.overlap.is_none(), "{p:?}");
+        assert!(p.k_a.is_some() && p.k_b.is_some() && p.size_a == Some([400, 300]), "{p:?}");
+        assert!(p.index_a < p.index_b);
+    }
+    // Against the ground truth: the retrieved pairs overlap far more than pairs at random.
+    let truth = dir.path().join("truth.json");
+    let (ok, _, err) = relpose(&[
+        "pairs",
+        "--dtu",
+        scan.to_str().unwrap(),
+        "--min-overlap",
+        "0",
+        "--out",
+        truth.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let all = relpose_core::records::read_pairs(&truth).unwrap();
+    let overlap = |a: Option<usize>, b: Option<usize>| {
+        all.iter().find(|p| p.index_a == a && p.index_b == b).and_then(|p| p.overlap).unwrap_or(0.0)
+    };
+    // The top quarter of all pairs by overlap: random pairs land there a quarter of the time.
+    let mut overlaps: Vec<f64> = all.iter().filter_map(|p| p.overlap).collect();
+    overlaps.sort_by(f64::total_cmp);
+    let q75 = overlaps[overlaps.len() * 3 / 4];
+    let top = candidates.iter().filter(|p| overlap(p.index_a, p.index_b) >= q75).count();
+    assert!(
+        top as f64 >= 0.9 * candidates.len() as f64,
+        "{top} of {} retrieved pairs have an overlap in the top quarter (>= {q75:.3})",
+        candidates.len()
+    );
+}
+
+#[test]
+fn retrieval_on_an_image_folder_has_no_intrinsics() {
+    let dir = tempfile::tempdir().unwrap();
+    let images = dir.path().join("photos");
+    std::fs::create_dir(&images).unwrap();
+    for pos in ["001", "002", "003", "004"] {
+        let name = format!("rect_{pos}_3_r5000.png");
+        std::fs::copy(demo_scan().join(&name), images.join(&name)).unwrap();
+    }
+    std::fs::write(images.join("notes.txt"), "not an image").unwrap();
+    let out = dir.path().join("candidates.csv");
+    let (ok, _, err) = relpose(&[
+        "pairs",
+        "--images",
+        images.to_str().unwrap(),
+        "--retrieval",
+        "1",
+        "--exact-max",
+        "0",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(err.contains("4 images") && err.contains("approximate search"), "{err}");
+    let pairs = relpose_core::records::read_pairs(&out).unwrap();
+    assert!((2..=4).contains(&pairs.len()), "{pairs:?}");
+    for p in &pairs {
+        assert!(p.k_a.is_none() && p.q.is_none() && p.size_b == Some([400, 300]), "{p:?}");
+        assert!(p.id_a.as_deref().is_some_and(|id| id.starts_with("rect_0")), "{p:?}");
+    }
+    // --images needs --retrieval; K = 0 is refused.
+    let (ok, _, err) = relpose(&["pairs", "--images", images.to_str().unwrap()]);
+    assert!(!ok && err.contains("--retrieval"), "{err}");
+    let (ok, _, err) =
+        relpose(&["pairs", "--images", images.to_str().unwrap(), "--retrieval", "0"]);
+    assert!(!ok && err.contains("K must be at least 1"), "{err}");
+}

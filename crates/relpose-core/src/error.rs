@@ -39,6 +39,9 @@ pub enum Error {
     /// A pair list or estimates file could not be read or written.
     #[error(transparent)]
     Records(#[from] crate::records::RecordsError),
+    /// Candidate pairs could not be retrieved.
+    #[error(transparent)]
+    Retrieval(#[from] crate::retrieval::RetrievalError),
     /// An image could not be read or prepared, or a model's input policy not parsed.
     #[error(transparent)]
     Preprocess(#[from] crate::preprocess::PreprocessError),

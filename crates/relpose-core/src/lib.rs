@@ -28,6 +28,7 @@ pub mod plot;
 pub mod pose;
 pub mod preprocess;
 pub mod records;
+pub mod retrieval;
 pub mod synth;
 
 pub use camera::{Camera, ImageSize};

@@ -335,7 +335,8 @@ pub fn generate(scene: &Scene, options: &PairOptions) -> Result<PairSet, PairsEr
     Ok(set)
 }
 
-fn row_major(k: &nalgebra::Matrix3<f64>) -> [f64; 9] {
+/// A 3x3 matrix row-major, as pair lists hold intrinsics.
+pub(crate) fn row_major(k: &nalgebra::Matrix3<f64>) -> [f64; 9] {
     let t = k.transpose();
     let mut out = [0.0; 9];
     out.copy_from_slice(t.as_slice());

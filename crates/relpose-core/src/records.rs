@@ -1,7 +1,10 @@
 //! Reading pair lists and reading/writing estimate records (docs/FORMATS.md), as JSON arrays
 //! or CSV with vectors flattened (`q_w,q_x,q_y,q_z`, `t_x,t_y,t_z`, `q_gt_w..`, `t_gt_x..`,
 //! `k_a_0..k_a_8`, `size_a_w,size_a_h`; null is an empty cell). The format is chosen by the
-//! file extension: `.csv` is CSV, anything else JSON.
+//! file extension: `.csv` is CSV, `.parquet` Parquet ([`parquet`]), anything else JSON.
+
+mod parquet;
+pub use parquet::MAX_ROWS as MAX_PARQUET_ROWS;
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -42,6 +45,15 @@ pub enum RecordsError {
         /// The parser's error.
         #[source]
         source: csv::Error,
+    },
+    /// The Parquet file is malformed or could not be encoded.
+    #[error("{}: {source}", .path.display())]
+    Parquet {
+        /// The file.
+        path: PathBuf,
+        /// The Parquet library's error.
+        #[source]
+        source: ::parquet::errors::ParquetError,
     },
     /// A CSV cell could not be parsed.
     #[error("{}:{line}: column {column}: {value:?} is not {expected}", .path.display())]
@@ -234,8 +246,30 @@ impl EstimateRecord {
     }
 }
 
+/// The format of a pair list or estimates file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    /// A JSON array of objects.
+    Json,
+    /// CSV, vectors flattened.
+    Csv,
+    /// Parquet, the columns of the CSV (docs/FORMATS.md).
+    Parquet,
+}
+
+impl Format {
+    /// The format a path's extension names: `.csv` CSV, `.parquet` / `.pq` Parquet, else JSON.
+    pub fn from_path(path: &Path) -> Self {
+        match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
+            Some("csv") => Self::Csv,
+            Some("parquet" | "pq") => Self::Parquet,
+            _ => Self::Json,
+        }
+    }
+}
+
 fn is_csv(path: &Path) -> bool {
-    path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"))
+    Format::from_path(path) == Format::Csv
 }
 
 /// The largest pair list or estimates file read.
@@ -343,11 +377,13 @@ fn entry_location(i: usize, id_a: &Option<String>, id_b: &Option<String>) -> Str
     }
 }
 
-/// Reads a pair list (JSON array, or CSV by extension). An empty list is an error, and so is
+/// Reads a pair list (JSON array, or CSV or Parquet by extension). An empty list is an error, and so is
 /// an entry that [`PairRecord::check`] refuses (named by its CSV line or JSON entry).
 pub fn read_pairs(path: &Path) -> Result<Vec<PairRecord>, RecordsError> {
     let pairs = if is_csv(path) {
         read_pairs_csv(path)?
+    } else if Format::from_path(path) == Format::Parquet {
+        parquet::read_pairs(path)?
     } else {
         let pairs: Vec<PairRecord> = serde_json::from_str(&read_text(path)?)
             .map_err(|source| RecordsError::Json { path: path.to_path_buf(), source })?;
@@ -366,11 +402,13 @@ pub fn read_pairs(path: &Path) -> Result<Vec<PairRecord>, RecordsError> {
     Ok(pairs)
 }
 
-/// Reads estimate records (JSON array, or CSV by extension); each must pass
+/// Reads estimate records (JSON array, or CSV or Parquet by extension); each must pass
 /// [`EstimateRecord::check`].
 pub fn read_estimates(path: &Path) -> Result<Vec<EstimateRecord>, RecordsError> {
     let records = if is_csv(path) {
         read_estimates_csv(path)?
+    } else if Format::from_path(path) == Format::Parquet {
+        parquet::read_estimates(path)?
     } else {
         let records: Vec<EstimateRecord> = serde_json::from_str(&read_text(path)?)
             .map_err(|source| RecordsError::Json { path: path.to_path_buf(), source })?;
@@ -395,7 +433,7 @@ fn check_estimates(path: &Path, records: &[EstimateRecord]) -> Result<(), Record
     Ok(())
 }
 
-/// Writes estimate records (JSON array, or CSV by extension), atomically: the file is
+/// Writes estimate records (JSON array, or CSV or Parquet by extension), atomically: the file is
 /// replaced only once complete ([`crate::atomic`]); its parent folders are created. Records that
 /// [`EstimateRecord::check`] refuses are an error (nothing is written), so that no NaN is
 /// written as null and no invalid ground truth as a score.
@@ -403,7 +441,11 @@ pub fn write_estimates(path: &Path, records: &[EstimateRecord]) -> Result<(), Re
     check_estimates(path, records)?;
     let io = |source| RecordsError::Io { path: path.to_path_buf(), source };
     let mut file = AtomicFile::create(path).map_err(io)?;
-    if is_csv(path) {
+    if Format::from_path(path) == Format::Parquet {
+        let bytes = parquet::estimates_bytes(records)
+            .map_err(|source| RecordsError::Parquet { path: path.to_path_buf(), source })?;
+        file.write_all(&bytes).map_err(io)?;
+    } else if is_csv(path) {
         let mut w = csv::Writer::from_writer(&mut file);
         let csv_err = |source| RecordsError::Csv { path: path.to_path_buf(), source };
         w.write_record(ESTIMATE_COLUMNS).map_err(csv_err)?;
@@ -436,29 +478,64 @@ pub fn pair_columns() -> Vec<String> {
     c
 }
 
-fn pair_row(r: &crate::pairs::Pair) -> Vec<String> {
-    let path =
-        |p: &Option<PathBuf>| p.as_ref().map_or_else(String::new, |p| p.display().to_string());
-    let mut row = vec![
-        r.scene.clone(),
-        r.index_a.to_string(),
-        r.index_b.to_string(),
-        r.id_a.clone(),
-        r.id_b.clone(),
-    ];
-    row.extend([path(&r.image_a), path(&r.image_b)]);
-    row.extend(r.size_a.iter().chain(&r.size_b).map(u32::to_string));
-    row.extend(r.k_a.iter().chain(&r.k_b).chain(&r.q).chain(&r.t).map(f64::to_string));
-    row.extend([r.overlap, r.baseline, r.axis_angle_deg].map(|v| v.to_string()));
+impl From<&crate::pairs::Pair> for PairRecord {
+    fn from(p: &crate::pairs::Pair) -> Self {
+        let path = |p: &Option<PathBuf>| p.as_ref().map(|p| p.display().to_string());
+        Self {
+            scene: Some(p.scene.clone()),
+            index_a: Some(p.index_a),
+            index_b: Some(p.index_b),
+            id_a: Some(p.id_a.clone()),
+            id_b: Some(p.id_b.clone()),
+            image_a: path(&p.image_a),
+            image_b: path(&p.image_b),
+            size_a: Some(p.size_a),
+            size_b: Some(p.size_b),
+            k_a: Some(p.k_a),
+            k_b: Some(p.k_b),
+            q: Some(p.q),
+            t: Some(p.t),
+            overlap: Some(p.overlap),
+            baseline: Some(p.baseline),
+            axis_angle_deg: Some(p.axis_angle_deg),
+        }
+    }
+}
+
+fn pair_row(r: &PairRecord) -> Vec<String> {
+    let mut row = vec![opt(&r.scene), opt(&r.index_a), opt(&r.index_b), opt(&r.id_a), opt(&r.id_b)];
+    row.extend([opt(&r.image_a), opt(&r.image_b)]);
+    for size in [r.size_a, r.size_b] {
+        match size {
+            Some(s) => row.extend(s.iter().map(u32::to_string)),
+            None => row.extend([String::new(), String::new()]),
+        }
+    }
+    row.extend(vec_cells(&r.k_a));
+    row.extend(vec_cells(&r.k_b));
+    row.extend(vec_cells(&r.q));
+    row.extend(vec_cells(&r.t));
+    row.extend([opt(&r.overlap), opt(&r.baseline), opt(&r.axis_angle_deg)]);
     row
 }
 
-/// Writes a generated pair list as JSON or CSV to `out` (a file, written atomically with its
+/// Writes a generated pair list in `format` to `out` (a file, written atomically with its
 /// parent folders created, or standard output when `None`), in the format [`read_pairs`] reads back.
 pub fn write_pairs(
     out: Option<&Path>,
     pairs: &[crate::pairs::Pair],
-    csv: bool,
+    format: Format,
+) -> Result<(), RecordsError> {
+    let records: Vec<PairRecord> = pairs.iter().map(PairRecord::from).collect();
+    write_pair_records(out, &records, format)
+}
+
+/// Writes a pair list (entries with any fields, e.g. retrieval candidates without ground truth)
+/// as [`write_pairs`] does; null fields are `null` in JSON, empty cells in CSV, nulls in Parquet.
+pub fn write_pair_records(
+    out: Option<&Path>,
+    pairs: &[PairRecord],
+    format: Format,
 ) -> Result<(), RecordsError> {
     let label = out.map_or_else(|| PathBuf::from("<stdout>"), Path::to_path_buf);
     let io = |source| RecordsError::Io { path: label.clone(), source };
@@ -468,18 +545,26 @@ pub fn write_pairs(
         Some(f) => f,
         None => &mut stdout,
     };
-    if csv {
-        let mut w = csv::Writer::from_writer(writer);
-        let csv_err = |source| RecordsError::Csv { path: label.clone(), source };
-        w.write_record(pair_columns()).map_err(csv_err)?;
-        for r in pairs {
-            w.write_record(pair_row(r)).map_err(csv_err)?;
+    match format {
+        Format::Csv => {
+            let mut w = csv::Writer::from_writer(writer);
+            let csv_err = |source| RecordsError::Csv { path: label.clone(), source };
+            w.write_record(pair_columns()).map_err(csv_err)?;
+            for r in pairs {
+                w.write_record(pair_row(r)).map_err(csv_err)?;
+            }
+            w.flush().map_err(io)?;
         }
-        w.flush().map_err(io)?;
-    } else {
-        serde_json::to_writer_pretty(&mut *writer, pairs)
-            .map_err(|source| RecordsError::Json { path: label.clone(), source })?;
-        writeln!(writer).and_then(|()| writer.flush()).map_err(io)?;
+        Format::Parquet => {
+            let bytes = parquet::pairs_bytes(pairs)
+                .map_err(|source| RecordsError::Parquet { path: label.clone(), source })?;
+            writer.write_all(&bytes).and_then(|()| writer.flush()).map_err(io)?;
+        }
+        Format::Json => {
+            serde_json::to_writer_pretty(&mut *writer, pairs)
+                .map_err(|source| RecordsError::Json { path: label.clone(), source })?;
+            writeln!(writer).and_then(|()| writer.flush()).map_err(io)?;
+        }
     }
     match file {
         Some(f) => f.commit().map_err(io),
@@ -615,37 +700,55 @@ impl Row<'_> {
     /// A vector flattened into columns: all cells set, or all empty (null). Part of the
     /// columns in the header, or part of the cells set, is an error.
     fn vector<const N: usize>(&self, names: [String; N]) -> Result<Option<[f64; N]>, RecordsError> {
-        let present = names.iter().filter(|n| self.column(n).is_some()).count();
-        if present == 0 {
-            return Ok(None);
-        }
-        if present < N {
-            let missing: Vec<&str> =
-                names.iter().filter(|n| self.column(n).is_none()).map(String::as_str).collect();
-            return Err(RecordsError::MissingColumn {
-                path: self.path.to_path_buf(),
-                column: format!(
-                    "{} (the header has the other columns of {})",
-                    missing.join(", "),
-                    names.join(",")
-                ),
-            });
-        }
-        let values = names.iter().map(|n| self.number(n)).collect::<Result<Vec<_>, _>>()?;
-        if values.iter().all(Option::is_none) {
-            return Ok(None);
-        }
-        let mut out = [0.0; N];
-        for ((o, v), name) in out.iter_mut().zip(&values).zip(&names) {
-            *o = v.ok_or_else(|| {
-                self.invalid(format!(
-                    "{name} is empty but other columns of {} are set",
-                    names.join(",")
-                ))
-            })?;
-        }
-        Ok(Some(out))
+        flattened_vector(
+            self.path,
+            "header",
+            &names,
+            |n| self.column(n).is_some(),
+            |n| self.number(n),
+            |m| self.invalid(m),
+        )
     }
+}
+
+/// A vector flattened into the columns `names` of a CSV or Parquet row: `None` when the file
+/// has none of them or every cell is empty; part of the columns in the file (`what` names
+/// where they are listed), or part of the cells set, is an error.
+fn flattened_vector<const N: usize>(
+    path: &Path,
+    what: &str,
+    names: &[String; N],
+    has_column: impl Fn(&str) -> bool,
+    number: impl Fn(&str) -> Result<Option<f64>, RecordsError>,
+    invalid: impl Fn(String) -> RecordsError,
+) -> Result<Option<[f64; N]>, RecordsError> {
+    let present = names.iter().filter(|n| has_column(n)).count();
+    if present == 0 {
+        return Ok(None);
+    }
+    if present < N {
+        let missing: Vec<&str> =
+            names.iter().filter(|n| !has_column(n)).map(String::as_str).collect();
+        return Err(RecordsError::MissingColumn {
+            path: path.to_path_buf(),
+            column: format!(
+                "{} (the {what} has the other columns of {})",
+                missing.join(", "),
+                names.join(",")
+            ),
+        });
+    }
+    let values = names.iter().map(|n| number(n)).collect::<Result<Vec<_>, _>>()?;
+    if values.iter().all(Option::is_none) {
+        return Ok(None);
+    }
+    let mut out = [0.0; N];
+    for ((o, v), name) in out.iter_mut().zip(&values).zip(names) {
+        *o = v.ok_or_else(|| {
+            invalid(format!("{name} is empty but other columns of {} are set", names.join(",")))
+        })?;
+    }
+    Ok(Some(out))
 }
 
 fn each_csv_row<T>(
@@ -956,7 +1059,7 @@ mod tests {
             ("no q", EstimateRecord { q: None, ..good.clone() }),
             ("confidence", EstimateRecord { confidence: Some(1.5), ..good.clone() }),
         ] {
-            for file in ["e.json", "e.csv"] {
+            for file in ["e.json", "e.csv", "e.parquet"] {
                 let p = d.path().join(file);
                 assert!(
                     write_estimates(&p, &[good.clone(), bad.clone()]).is_err(),
@@ -1003,13 +1106,19 @@ mod tests {
         let scene = crate::datasets::dtu::bundled_rig(49).unwrap();
         let pairs =
             crate::pairs::generate(&scene, &crate::pairs::PairOptions::default()).unwrap().pairs;
-        for (name, csv) in [("p.json", false), ("p.csv", true)] {
+        let mut read = Vec::new();
+        for (name, format) in
+            [("p.json", Format::Json), ("p.csv", Format::Csv), ("p.parquet", Format::Parquet)]
+        {
             let out = dir.path().join("new/folder").join(name);
-            write_pairs(Some(&out), &pairs, csv).unwrap();
+            write_pairs(Some(&out), &pairs, format).unwrap();
             let back = read_pairs(&out).unwrap();
             assert_eq!(back.len(), pairs.len());
             assert_eq!(back[3].q, Some(pairs[3].q));
             assert_eq!(back[3].id_b.as_deref(), Some(pairs[3].id_b.as_str()));
+            read.push(back);
         }
+        // The three formats hold the same list.
+        assert!(read.windows(2).all(|w| w[0] == w[1]));
     }
 }

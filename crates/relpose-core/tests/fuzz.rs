@@ -350,6 +350,15 @@ fn fuzz_estimates_csv() {
 }
 
 #[test]
+fn fuzz_records_parquet() {
+    // Seeds: a pair list without ground truth (`relpose pairs --retrieval`) and its estimates.
+    fuzz_records("records_parquet", "records.parquet", |p| {
+        drop(records::read_pairs(p));
+        drop(records::read_estimates(p));
+    });
+}
+
+#[test]
 fn fuzz_image_decode_and_prepare() {
     let policies = [InputPolicy::squash(227, 227), InputPolicy::shorter_crop(64, 64, 64)];
     fuzz("image", |bytes| {

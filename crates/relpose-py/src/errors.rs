@@ -21,6 +21,7 @@ use relpose_core::features::FeatureError;
 use relpose_core::model::ModelError;
 use relpose_core::preprocess::PreprocessError;
 use relpose_core::records::RecordsError;
+use relpose_core::retrieval::RetrievalError;
 use relpose_core::synth::SynthError;
 
 /// The module the classes say they live in: the public one that re-exports them, so that
@@ -233,6 +234,7 @@ pub fn class_of(e: &Error) -> Option<Class> {
             Some(Class::Records)
         }
         Error::Records(r) => Some(records_class(r)),
+        Error::Retrieval(r) => Some(retrieval_class(r)),
         Error::Preprocess(p) => Some(preprocess_class(p)),
         Error::Synth(s) => Some(synth_class(s)),
         Error::Io { source, .. } if source.kind() == ErrorKind::NotFound => {
@@ -292,6 +294,20 @@ fn records_class(e: &RecordsError) -> Class {
             Class::FileNotFound
         }
         _ => Class::Records,
+    }
+}
+
+fn retrieval_class(e: &RetrievalError) -> Class {
+    match e {
+        RetrievalError::Model(m) => model_class(m),
+        RetrievalError::Image(p) => preprocess_class(p),
+        RetrievalError::Io { source, .. } if source.kind() == ErrorKind::NotFound => {
+            Class::FileNotFound
+        }
+        RetrievalError::NoDescriptor { .. } | RetrievalError::DescriptorLength { .. } => {
+            Class::Model
+        }
+        _ => Class::Pairs,
     }
 }
 

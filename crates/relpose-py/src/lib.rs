@@ -12,6 +12,7 @@ mod model;
 mod pose;
 mod preprocess;
 mod records;
+mod retrieval;
 mod synth;
 
 /// The compiled part of the `relpose` package.
@@ -27,6 +28,7 @@ fn _relpose(m: &Bound<'_, PyModule>) -> PyResult<()> {
     pose::register(m)?;
     preprocess::register(m)?;
     records::register(m)?;
+    retrieval::register(m)?;
     synth::register(m)?;
     Ok(())
 }

@@ -67,7 +67,7 @@ pub(crate) fn extract_input(obj: &Bound<'_, PyAny>) -> PyResult<Input> {
 /// head.onnx) or None for the model embedded in relpose.
 #[pyclass(frozen, module = "relpose._relpose")]
 pub struct Estimator {
-    model: Model,
+    pub(crate) model: Model,
 }
 
 fn embedding_from(array: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<Embedding>> {

@@ -13,14 +13,17 @@ use relpose_core::records::{self, EstimateRecord};
 use crate::datasets::json_to_py;
 use crate::errors::{Class, to_pyerr};
 
-fn to_list<'py, T: serde::Serialize>(py: Python<'py>, items: &[T]) -> PyResult<Bound<'py, PyList>> {
+pub(crate) fn to_list<'py, T: serde::Serialize>(
+    py: Python<'py>,
+    items: &[T],
+) -> PyResult<Bound<'py, PyList>> {
     let value = serde_json::to_value(items).map_err(|e| Class::Records.err(e.to_string()))?;
     json_to_py(py, &value)?
         .cast_into::<PyList>()
         .map_err(|_| Class::Records.err("records are not a list"))
 }
 
-/// Reads a pair list (JSON array, or CSV by the ``.csv`` extension) as a list of dicts. With
+/// Reads a pair list (JSON array, or CSV / Parquet by the ``.csv`` / ``.parquet`` extension) as a list of dicts. With
 /// ``images_dir``, relative image paths are resolved against it as ``relpose infer --images``
 /// does (the core's ``estimate::resolve_image``).
 #[pyfunction]
@@ -43,21 +46,32 @@ fn read_pairs<'py>(
     to_list(py, &pairs)
 }
 
-/// Reads estimate records (JSON array, or CSV by the ``.csv`` extension) as a list of dicts.
+/// Reads estimate records (JSON array, or CSV / Parquet by the ``.csv`` / ``.parquet`` extension) as a list of dicts.
 #[pyfunction]
 fn read_estimates<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyList>> {
     let estimates = py.detach(|| records::read_estimates(&path)).map_err(to_pyerr)?;
     to_list(py, &estimates)
 }
 
-/// Writes estimate records (dicts with the fields of docs/FORMATS.md) as JSON, or CSV by the
-/// ``.csv`` extension; parent folders are created.
+/// Writes estimate records (dicts with the fields of docs/FORMATS.md) as JSON, or CSV / Parquet by
+/// the ``.csv`` / ``.parquet`` extension; parent folders are created.
 #[pyfunction]
 fn write_estimates(py: Python<'_>, path: PathBuf, records: &Bound<'_, PyAny>) -> PyResult<()> {
     let text: String = py.import("json")?.call_method1("dumps", (records,))?.extract()?;
     let parsed: Vec<EstimateRecord> = serde_json::from_str(&text)
         .map_err(|e| Class::Records.err(format!("estimate records: {e}")))?;
     py.detach(|| records::write_estimates(&path, &parsed)).map_err(to_pyerr)
+}
+
+/// Writes a pair list (dicts with the fields of docs/FORMATS.md, any of them null) as JSON, or
+/// CSV / Parquet by the ``.csv`` / ``.parquet`` extension; parent folders are created.
+#[pyfunction]
+fn write_pairs(py: Python<'_>, path: PathBuf, pairs: &Bound<'_, PyAny>) -> PyResult<()> {
+    let text: String = py.import("json")?.call_method1("dumps", (pairs,))?.extract()?;
+    let parsed: Vec<records::PairRecord> =
+        serde_json::from_str(&text).map_err(|e| Class::Records.err(format!("pair list: {e}")))?;
+    let format = records::Format::from_path(&path);
+    py.detach(|| records::write_pair_records(Some(&path), &parsed, format)).map_err(to_pyerr)
 }
 
 /// K (3x3) for an image squashed from ``size_from`` to ``size_to`` (each (width, height)):
@@ -93,6 +107,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(read_pairs, m)?)?;
     m.add_function(wrap_pyfunction!(read_estimates, m)?)?;
     m.add_function(wrap_pyfunction!(write_estimates, m)?)?;
+    m.add_function(wrap_pyfunction!(write_pairs, m)?)?;
     m.add_function(wrap_pyfunction!(resized_intrinsics, m)?)?;
     Ok(())
 }

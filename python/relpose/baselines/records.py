@@ -40,7 +40,7 @@ _PAIR_FIELDS = ("id_a", "id_b", "image_a", "image_b")
 
 
 def read_pairs(path: str | Path) -> list[Pair]:
-    """A pair list (JSON array written by ``relpose pairs``, or its CSV), read by the core;
+    """A pair list (JSON array written by ``relpose pairs``, or its CSV / Parquet), read by the core;
     relative image paths are taken relative to the list's folder."""
     path = Path(path)
     pairs = list(_relpose.read_pairs(path, images_dir=path.resolve().parent))
@@ -111,12 +111,17 @@ def to_estimate(rec: dict[str, Any]) -> Estimate:
 
 
 def write_estimates(path: str | Path, records: Sequence[dict[str, Any]]) -> None:
-    """Writes records as the Estimates JSON array (CSV for a ``.csv`` path), by the core."""
+    """Writes records as the Estimates JSON array (CSV / Parquet for a ``.csv`` / ``.parquet``
+    path), by the core."""
     _relpose.write_estimates(Path(path), list(records))
 
 
 def write_pairs(path: str | Path, pairs: Sequence[Pair]) -> None:
-    """Writes a pair list (JSON array, as ``relpose pairs`` does)."""
+    """Writes a pair list (JSON array, as ``relpose pairs`` does; CSV or Parquet for a
+    ``.csv`` / ``.parquet`` path, by the core, with the fields of docs/FORMATS.md)."""
+    if Path(path).suffix.lower() in (".csv", ".parquet", ".pq"):
+        _relpose.write_pairs(Path(path), list(pairs))
+        return
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     with Path(path).open("w") as f:
         json.dump(list(pairs), f, indent=1)
@@ -124,7 +129,7 @@ def write_pairs(path: str | Path, pairs: Sequence[Pair]) -> None:
 
 
 def read_estimates(path: str | Path) -> list[dict[str, Any]]:
-    """Estimate records (JSON array, or CSV by extension) read by the core."""
+    """Estimate records (JSON array, or CSV / Parquet by extension) read by the core."""
     return list(_relpose.read_estimates(Path(path)))
 
 

@@ -1,4 +1,6 @@
-//! `relpose pairs`: the view pairs of a dataset whose frusta overlap, with ground truth.
+//! `relpose pairs`: the view pairs of a dataset whose frusta overlap, with ground truth; or,
+//! with `--retrieval K`, candidate pairs of an image folder (or a dataset's images) by the
+//! similarity of the model's encoder embeddings, without ground truth.
 
 use std::path::PathBuf;
 
@@ -7,6 +9,10 @@ use relpose_core::datasets::colmap::{self, Covisibility};
 use relpose_core::datasets::{self, DatasetError, Scene, dtu};
 use relpose_core::frustum::DepthRange;
 use relpose_core::pairs::{self, PairOptions, PairsError};
+use relpose_core::records;
+use relpose_core::retrieval::{self, RetrievalImage, RetrievalOptions};
+
+use super::model_args::ModelArgs;
 
 /// Output format of pair and estimate lists.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -15,11 +21,26 @@ pub enum Format {
     Json,
     /// CSV with one row per record.
     Csv,
+    /// Parquet with the CSV's columns.
+    Parquet,
+}
+
+impl Format {
+    /// The format to write: the one given, else the one `--out`'s extension names, else JSON.
+    pub fn resolve(given: Option<Self>, out: Option<&std::path::Path>) -> records::Format {
+        match (given, out) {
+            (Some(Self::Json), _) => records::Format::Json,
+            (Some(Self::Csv), _) => records::Format::Csv,
+            (Some(Self::Parquet), _) => records::Format::Parquet,
+            (None, Some(out)) => records::Format::from_path(out),
+            (None, None) => records::Format::Json,
+        }
+    }
 }
 
 /// Arguments of `relpose pairs`.
 #[derive(clap::Args)]
-#[command(group(clap::ArgGroup::new("dataset").required(true).args(["path", "dtu", "rig", "mvsnet", "middlebury", "bundler", "colmap"])))]
+#[command(group(clap::ArgGroup::new("dataset").required(true).args(["path", "dtu", "rig", "mvsnet", "middlebury", "bundler", "colmap", "images"])))]
 pub struct Args {
     /// A dataset folder (or Middlebury *_par.txt) whose layout is detected.
     path: Option<PathBuf>,
@@ -66,9 +87,22 @@ pub struct Args {
     /// Far plane of every frustum (dataset units).
     #[arg(long, requires = "near")]
     far: Option<f64>,
-    /// Output format.
-    #[arg(long, value_enum, default_value_t = Format::Json)]
-    format: Format,
+    /// A folder of images (png, jpg, ppm) without poses, for --retrieval.
+    #[arg(long, value_name = "DIR", requires = "retrieval")]
+    images: Option<PathBuf>,
+    /// Candidate pairs by image retrieval instead of ground-truth overlap: for every image the
+    /// K most similar others by the model's encoder embedding (no ground truth in the list;
+    /// intrinsics where the dataset gives them).
+    #[arg(long, value_name = "K")]
+    retrieval: Option<usize>,
+    /// With --retrieval: up to this many images the search is exact, above it approximate (HNSW).
+    #[arg(long, value_name = "N", default_value_t = retrieval::DEFAULT_EXACT_MAX)]
+    exact_max: usize,
+    #[command(flatten)]
+    model: ModelArgs,
+    /// Output format (default: by --out's extension, .csv / .parquet, else JSON).
+    #[arg(long, value_enum)]
+    format: Option<Format>,
     /// Output file (default: standard output).
     #[arg(long, short)]
     out: Option<PathBuf>,
@@ -152,6 +186,10 @@ pub fn run(args: Args) -> Result<()> {
             .collect();
         super::outputs::check("--out", out, &inputs)?;
     }
+    let format = Format::resolve(args.format, args.out.as_deref());
+    if let Some(k) = args.retrieval {
+        return run_retrieval(&args, k, format);
+    }
     let (mut scene, covisibility) = load_scene(&args)?;
     if args.covisibility && covisibility.is_none() {
         bail!(
@@ -162,15 +200,7 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(note) = colmap::distortion_note(&scene) {
         eprintln!("note: {note}");
     }
-    // Absolute image paths, so that the list works from any folder.
-    for view in &mut scene.views {
-        if let Some(image) = &view.image {
-            view.image = Some(
-                std::fs::canonicalize(image)
-                    .with_context(|| format!("resolving {}", image.display()))?,
-            );
-        }
-    }
+    absolute_images(&mut scene)?;
     let mut options = PairOptions::default().with_min_overlap(args.min_overlap);
     if let (Some(near), Some(far)) = (args.near, args.far) {
         options = options.with_depth_range(DepthRange { near, far });
@@ -192,6 +222,51 @@ pub fn run(args: Args) -> Result<()> {
         if args.covisibility { "co-visibility" } else { "frustum" },
         args.min_overlap
     );
-    relpose_core::records::write_pairs(args.out.as_deref(), &set.pairs, args.format == Format::Csv)
+    records::write_pairs(args.out.as_deref(), &set.pairs, format).context("writing the pair list")
+}
+
+/// Absolute image paths, so that the list works from any folder.
+fn absolute_images(scene: &mut Scene) -> Result<()> {
+    for view in &mut scene.views {
+        if let Some(image) = &view.image {
+            view.image = Some(
+                std::fs::canonicalize(image)
+                    .with_context(|| format!("resolving {}", image.display()))?,
+            );
+        }
+    }
+    Ok(())
+}
+
+/// `relpose pairs --retrieval K`: candidate pairs of `--images DIR` or of a dataset's images.
+fn run_retrieval(args: &Args, k: usize, format: records::Format) -> Result<()> {
+    let (name, images) = match &args.images {
+        Some(dir) => {
+            let dir = std::fs::canonicalize(dir)
+                .with_context(|| format!("resolving {}", dir.display()))?;
+            let images = retrieval::list_images(&dir).context("listing the images")?;
+            let name = dir.file_name().map_or_else(String::new, |n| n.to_string_lossy().into());
+            (name, images.into_iter().map(RetrievalImage::from_path).collect())
+        }
+        None => {
+            let (mut scene, _) = load_scene(args)?;
+            absolute_images(&mut scene)?;
+            (
+                scene.name.clone(),
+                RetrievalImage::from_scene(&scene).context("the dataset's images")?,
+            )
+        }
+    };
+    let model = args.model.load()?;
+    let options = RetrievalOptions::new(k).with_exact_max(args.exact_max);
+    let pairs = retrieval::retrieve_pairs(&model, &name, &images, &options)
+        .context("retrieving candidate pairs")?;
+    eprintln!(
+        "{name}: {} images, {} candidate pairs ({} search, K = {k})",
+        images.len(),
+        pairs.len(),
+        if images.len() <= args.exact_max { "exact" } else { "approximate" }
+    );
+    records::write_pair_records(args.out.as_deref(), &pairs, format)
         .context("writing the pair list")
 }
