@@ -56,6 +56,7 @@ __all__ = [
     "read_estimates",
     "read_pairs",
     "resized_intrinsics",
+    "retrieval_pairs",
     "rotation_error_deg",
     "rotation_errors_deg",
     "seven_point",
@@ -68,6 +69,7 @@ __all__ = [
     "write_curves",
     "write_estimates",
     "write_summaries",
+    "write_pairs",
 ]
 DEFAULT_MIN_OVERLAP: float
 FAILURE_ERROR_DEG: float
@@ -261,6 +263,14 @@ def estimate_records(
     pairs: Sequence[dict[str, Any]],
     poses: Sequence[RelativePose | None],
     time_ms: float,
+) -> list[dict[str, Any]]: ...
+def write_pairs(path: _Path, pairs: Sequence[dict[str, Any]]) -> None: ...
+def retrieval_pairs(
+    estimator: Estimator,
+    images: _Path | Sequence[_Path],
+    k: int,
+    exact_max: int = ...,
+    scene: str | None = None,
 ) -> list[dict[str, Any]]: ...
 def resized_intrinsics(k: _F64, size_from: tuple[int, int], size_to: tuple[int, int]) -> _F64: ...
 def rotation_error_deg(q_est: Sequence[float], q_gt: Sequence[float]) -> float: ...

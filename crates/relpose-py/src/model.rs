@@ -95,7 +95,7 @@ pub(crate) fn extract_input(obj: &Bound<'_, PyAny>) -> PyResult<Input> {
 /// as ``--intrinsics``, ``--intrinsics-file`` and ``--no-exif``.
 #[pyclass(frozen, module = "relpose._relpose")]
 pub struct Estimator {
-    model: Model,
+    pub(crate) model: Model,
     xfeat: Option<XFeat>,
     method: MethodOptions,
     /// The method name of the records.

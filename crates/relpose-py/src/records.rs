@@ -26,7 +26,10 @@ pub(crate) fn to_py<'py, T: serde::Serialize + ?Sized>(
     json_to_py(py, &value)
 }
 
-fn to_list<'py, T: serde::Serialize>(py: Python<'py>, items: &[T]) -> PyResult<Bound<'py, PyList>> {
+pub(crate) fn to_list<'py, T: serde::Serialize>(
+    py: Python<'py>,
+    items: &[T],
+) -> PyResult<Bound<'py, PyList>> {
     to_py(py, items)?
         .cast_into::<PyList>()
         .map_err(|_| Class::Records.err("records are not a list"))
@@ -38,7 +41,8 @@ fn from_py<T: DeserializeOwned>(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<
     serde_json::from_str(&text).map_err(|e| Class::Records.err(format!("{what}: {e}")))
 }
 
-/// Reads a pair list (JSON array, or CSV by the ``.csv`` extension) as a list of dicts. With
+/// Reads a pair list (JSON array, or CSV / Parquet by the ``.csv`` / ``.parquet`` extension)
+/// as a list of dicts. With
 /// ``images_dir``, relative image paths are resolved against it as ``relpose infer --images``
 /// does (the core's ``estimate::resolve_image``).
 #[pyfunction]
@@ -61,15 +65,15 @@ fn read_pairs<'py>(
     to_list(py, &pairs)
 }
 
-/// Reads estimate records (JSON array, or CSV by the ``.csv`` extension) as a list of dicts.
+/// Reads estimate records (JSON array, or CSV / Parquet by the ``.csv`` / ``.parquet`` extension) as a list of dicts.
 #[pyfunction]
 fn read_estimates<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyList>> {
     let estimates = py.detach(|| records::read_estimates(&path)).map_err(to_pyerr)?;
     to_list(py, &estimates)
 }
 
-/// Writes estimate records (dicts with the fields of docs/FORMATS.md) as JSON, or CSV by the
-/// ``.csv`` extension; parent folders are created.
+/// Writes estimate records (dicts with the fields of docs/FORMATS.md) as JSON, or CSV / Parquet by
+/// the ``.csv`` / ``.parquet`` extension; parent folders are created.
 #[pyfunction]
 fn write_estimates(py: Python<'_>, path: PathBuf, records: &Bound<'_, PyAny>) -> PyResult<()> {
     let parsed: Vec<EstimateRecord> = from_py(records, "estimate records")?;
@@ -187,6 +191,15 @@ fn estimate_records<'py>(
     to_list(py, &out)
 }
 
+/// Writes a pair list (dicts with the fields of docs/FORMATS.md, any of them null) as JSON, or
+/// CSV / Parquet by the ``.csv`` / ``.parquet`` extension; parent folders are created.
+#[pyfunction]
+fn write_pairs(py: Python<'_>, path: PathBuf, pairs: &Bound<'_, PyAny>) -> PyResult<()> {
+    let parsed: Vec<PairRecord> = from_py(pairs, "pair list")?;
+    let format = records::Format::from_path(&path);
+    py.detach(|| records::write_pair_records(Some(&path), &parsed, format)).map_err(to_pyerr)
+}
+
 /// K (3x3) for an image squashed from ``size_from`` to ``size_to`` (each (width, height)):
 /// ``u' = s (u + 0.5) - 0.5`` per axis, as the core resizes images.
 #[pyfunction]
@@ -225,6 +238,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(write_summaries, m)?)?;
     m.add_function(wrap_pyfunction!(write_curves, m)?)?;
     m.add_function(wrap_pyfunction!(estimate_records, m)?)?;
+    m.add_function(wrap_pyfunction!(write_pairs, m)?)?;
     m.add_function(wrap_pyfunction!(resized_intrinsics, m)?)?;
     Ok(())
 }
