@@ -61,8 +61,22 @@ def reference(pair_list: Path, cli: Path) -> list[dict]:
 
 
 def _vector(row: dict, name: str) -> list[float] | None:
-    values = [row[f"{name}_{s}"] for s in distributed._VECTORS[name]]
-    return None if values[0] is None else [float(v) for v in values]
+    values = row.get(name)
+    return None if values is None else [float(v) for v in values]
+
+
+def _rows(out: Path) -> list[dict]:
+    """The records of a Parquet file, read by the core; pyarrow reads the same file (the
+    flat columns of docs/FORMATS.md) and agrees."""
+    rows = relpose._relpose.read_estimates(out)
+    flat = pq.read_table(out).to_pylist()
+    assert len(flat) == len(rows)
+    for f, r in zip(flat, rows):
+        assert f["image_a"] == r["image_a"]
+        assert (f["q_w"] is None) == (r.get("q") is None)
+        if f["q_w"] is not None:
+            assert f["q_w"] == r["q"][0] and f["t_z"] == r["t"][2]
+    return rows
 
 
 def test_ray_pipeline_matches_relpose_infer(
@@ -70,14 +84,13 @@ def test_ray_pipeline_matches_relpose_infer(
 ) -> None:
     out = pair_list.with_name("ray.parquet")
     stats = distributed.estimate_pairs(pair_list, out, actors=1, batch_size=8)
-    rows = pq.read_table(out).to_pylist()
+    rows = _rows(out)
     assert stats.pairs == len(reference) == len(rows) > 100
     assert stats.images == 49
-    assert list(rows[0]) == list(distributed.ESTIMATE_COLUMNS)
     worst = 0.0
     for row, ref in zip(rows, reference):
         for key in ("method", "id_a", "id_b", "image_a", "image_b", "failed", "inliers"):
-            assert row[key] == ref[key], key
+            assert row.get(key) == ref.get(key), key
         for name in ("q", "t", "q_gt", "t_gt"):
             got, want = _vector(row, name), ref[name]
             assert (got is None) == (want is None), name
@@ -125,7 +138,7 @@ def test_command_line_on_a_running_cluster(
     )
     assert run.returncode == 0, run.stderr
     assert "12 pairs over 10 images" in run.stderr
-    rows = pq.read_table(out).to_pylist()
+    rows = _rows(out)
     assert [r["image_a"] for r in rows] == [p["image_a"] for p in few]
     for row, ref in zip(rows, reference[:12]):
         assert np.allclose(_vector(row, "q"), ref["q"], atol=1e-5)

@@ -28,9 +28,8 @@ import itertools
 import logging
 import os
 import sys
-import tempfile
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -41,33 +40,8 @@ from relpose import _relpose, errors
 from relpose._relpose import Estimator, RelativePose
 from relpose.errors import RelposeError
 
-__all__ = ["ESTIMATE_COLUMNS", "RunStats", "estimate_pairs", "main"]
+__all__ = ["RunStats", "estimate_pairs", "main"]
 
-_VECTORS: dict[str, tuple[str, ...]] = {
-    "q": ("w", "x", "y", "z"),
-    "t": ("x", "y", "z"),
-    "q_gt": ("w", "x", "y", "z"),
-    "t_gt": ("x", "y", "z"),
-}
-_STRINGS = ("method", "id_a", "id_b", "image_a", "image_b", "source", "intrinsics")
-_FLOATS = ("roe_deg", "rte_deg", "time_ms", "confidence")
-
-ESTIMATE_COLUMNS: tuple[str, ...] = (
-    "method",
-    "id_a",
-    "id_b",
-    "image_a",
-    "image_b",
-    *(f"{v}_{s}" for v in ("q", "t", "q_gt", "t_gt") for s in _VECTORS[v]),
-    "roe_deg",
-    "rte_deg",
-    "failed",
-    "inliers",
-    "time_ms",
-    "source",
-    "confidence",
-    "intrinsics",
-)
 """The Parquet columns, in order: those of the estimates CSV (docs/FORMATS.md), every one
 nullable; strings, float64, ``failed`` bool, ``inliers`` int64."""
 
@@ -181,45 +155,12 @@ def _method(model: str | Path | None) -> str:
     return f"cnn:{p.name or p}"
 
 
-def _columns(records: Sequence[dict[str, Any]]) -> dict[str, list[Any]]:
-    """The records' columns (vectors flattened as in the CSV)."""
-    cols: dict[str, list[Any]] = {c: [] for c in ESTIMATE_COLUMNS}
-    for r in records:
-        for c in (*_STRINGS, *_FLOATS, "failed", "inliers"):
-            cols[c].append(r.get(c))
-        for v, suffixes in _VECTORS.items():
-            value = r.get(v)
-            for i, s in enumerate(suffixes):
-                cols[f"{v}_{s}"].append(None if value is None else float(value[i]))
-    return cols
-
-
-def _parquet_table(records: Sequence[dict[str, Any]]) -> Any:
-    import pyarrow as pa
-
-    types: dict[str, Any] = {c: pa.float64() for c in ESTIMATE_COLUMNS}
-    types.update({c: pa.string() for c in _STRINGS})
-    types.update({"failed": pa.bool_(), "inliers": pa.int64()})
-    schema = pa.schema([pa.field(c, types[c], nullable=True) for c in ESTIMATE_COLUMNS])
-    cols = _columns(records)
-    return pa.table({c: pa.array(cols[c], type=types[c]) for c in ESTIMATE_COLUMNS}, schema=schema)
-
-
-@contextlib.contextmanager
-def _atomic_output(out: Path) -> Iterator[Path]:
-    """A temporary file beside ``out``, created before any work (so an unwritable ``out``
-    fails at once), renamed over ``out`` when the block succeeds and removed when it fails."""
+def _check_writable(out: Path) -> None:
+    """Fails at once (before any work) when ``out`` cannot be written; the core writes it
+    atomically at the end (a temporary file beside it, renamed over it)."""
     out.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-    os.close(fd)
-    tmp = Path(name)
-    try:
-        yield tmp
-        with tmp.open("rb+") as f:
-            os.fsync(f.fileno())
-        tmp.replace(out)
-    finally:
-        tmp.unlink(missing_ok=True)
+    if not os.access(out.parent, os.W_OK):
+        raise PermissionError(f"{out.parent}: not writable (for --out {out})")
 
 
 def _blocks(columns: dict[str, np.ndarray], blocks: int) -> list[Any]:
@@ -278,77 +219,75 @@ def estimate_pairs(
             jobs[k, side] = index_of.setdefault(str(path), len(index_of))
     model_arg = None if model is None else str(Path(model).absolute())
 
-    with _atomic_output(out) as tmp:
-        started_ray = not ray.is_initialized()
+    _check_writable(out)
+    started_ray = not ray.is_initialized()
+    if started_ray:
+        ray.init(
+            address=address,
+            include_dashboard=False,
+            log_to_driver=False,
+            logging_level=logging.WARNING,
+        )
+    try:
+        ctx = ray.data.DataContext.get_current()
+        ctx.enable_progress_bars = False
+        ctx.print_on_execution_start = False
+        cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        n_actors = actors or max(1, cpus // max(1, threads))
+        started = time.perf_counter()
+        paths = np.array(list(index_of), dtype=object)
+        images = ray.data.from_arrow(
+            _blocks({"image": np.arange(len(paths)), "path": paths}, 4 * n_actors)
+        )
+        stage = {
+            "compute": ray.data.ActorPoolStrategy(size=n_actors),
+            "num_cpus": threads,
+            "batch_format": "numpy",
+        }
+        settings = {"model": model_arg, "threads": threads, "batch_size": batch_size}
+        encoded_ds = images.map_batches(
+            _Encoder, batch_size=batch_size, fn_constructor_kwargs=settings, **stage
+        )
+        table: np.ndarray | None = None
+        for batch in encoded_ds.iter_batches(batch_format="numpy", batch_size=None):
+            if batch["error"][0]:
+                _raise_actor_error(str(batch["error"][0]))
+            emb = np.asarray(batch["embedding"], dtype=np.float32)
+            if table is None:
+                table = np.empty((len(paths), emb.shape[1]), dtype=np.float32)
+            table[batch["image"]] = emb
+        if table is None:  # pragma: no cover - at least one pair, so one image
+            raise RuntimeError("no image was encoded")
+        # The join: the embedding table is broadcast through the object store (one
+        # read-only copy per node, shared by its actors); the pairs stream past it.
+        table_ref = ray.put(table)
+        del table
+        encoded = time.perf_counter()
+        pair_ds = ray.data.from_arrow(
+            _blocks(
+                {"pair": np.arange(len(jobs)), "a": jobs[:, 0], "b": jobs[:, 1]},
+                4 * n_actors,
+            )
+        )
+        poses = pair_ds.map_batches(
+            _Head,
+            batch_size=8 * batch_size,
+            fn_constructor_kwargs={**settings, "embeddings": [table_ref]},
+            **stage,
+        )
+        q = np.full((len(jobs), 4), np.nan)
+        t = np.full((len(jobs), 3), np.nan)
+        for batch in poses.iter_batches(batch_format="numpy", batch_size=None):
+            idx = batch["pair"]
+            q[idx], t[idx] = batch["q"], batch["t"]
+        done = time.perf_counter()
+    finally:
         if started_ray:
-            ray.init(
-                address=address,
-                include_dashboard=False,
-                log_to_driver=False,
-                logging_level=logging.WARNING,
-            )
-        try:
-            ctx = ray.data.DataContext.get_current()
-            ctx.enable_progress_bars = False
-            ctx.print_on_execution_start = False
-            cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
-            n_actors = actors or max(1, cpus // max(1, threads))
-            started = time.perf_counter()
-            paths = np.array(list(index_of), dtype=object)
-            images = ray.data.from_arrow(
-                _blocks({"image": np.arange(len(paths)), "path": paths}, 4 * n_actors)
-            )
-            stage = {
-                "compute": ray.data.ActorPoolStrategy(size=n_actors),
-                "num_cpus": threads,
-                "batch_format": "numpy",
-            }
-            settings = {"model": model_arg, "threads": threads, "batch_size": batch_size}
-            encoded_ds = images.map_batches(
-                _Encoder, batch_size=batch_size, fn_constructor_kwargs=settings, **stage
-            )
-            table: np.ndarray | None = None
-            for batch in encoded_ds.iter_batches(batch_format="numpy", batch_size=None):
-                if batch["error"][0]:
-                    _raise_actor_error(str(batch["error"][0]))
-                emb = np.asarray(batch["embedding"], dtype=np.float32)
-                if table is None:
-                    table = np.empty((len(paths), emb.shape[1]), dtype=np.float32)
-                table[batch["image"]] = emb
-            if table is None:  # pragma: no cover - at least one pair, so one image
-                raise RuntimeError("no image was encoded")
-            # The join: the embedding table is broadcast through the object store (one
-            # read-only copy per node, shared by its actors); the pairs stream past it.
-            table_ref = ray.put(table)
-            del table
-            encoded = time.perf_counter()
-            pair_ds = ray.data.from_arrow(
-                _blocks(
-                    {"pair": np.arange(len(jobs)), "a": jobs[:, 0], "b": jobs[:, 1]},
-                    4 * n_actors,
-                )
-            )
-            poses = pair_ds.map_batches(
-                _Head,
-                batch_size=8 * batch_size,
-                fn_constructor_kwargs={**settings, "embeddings": [table_ref]},
-                **stage,
-            )
-            q = np.full((len(jobs), 4), np.nan)
-            t = np.full((len(jobs), 3), np.nan)
-            for batch in poses.iter_batches(batch_format="numpy", batch_size=None):
-                idx = batch["pair"]
-                q[idx], t[idx] = batch["q"], batch["t"]
-            done = time.perf_counter()
-        finally:
-            if started_ray:
-                ray.shutdown()
-        per_pair_ms = (done - started) * 1e3 / len(jobs)
-        estimates = [None if np.isnan(qi[0]) else RelativePose(qi, ti) for qi, ti in zip(q, t)]
-        records = _relpose.estimate_records(_method(model), records_in, estimates, per_pair_ms)
-        import pyarrow.parquet as pq
-
-        pq.write_table(_parquet_table(records), tmp)
+            ray.shutdown()
+    per_pair_ms = (done - started) * 1e3 / len(jobs)
+    estimates = [None if np.isnan(qi[0]) else RelativePose(qi, ti) for qi, ti in zip(q, t)]
+    records = _relpose.estimate_records(_method(model), records_in, estimates, per_pair_ms)
+    _relpose.write_estimates(out, records)
     return RunStats(
         pairs=len(jobs),
         images=len(index_of),
