@@ -44,6 +44,13 @@ pub enum EstimateError {
         #[source]
         source: Box<crate::features::FeatureError>,
     },
+    /// Features could not be matched (an invalid matcher option).
+    #[error("matching features: {source}")]
+    Matching {
+        /// What went wrong.
+        #[source]
+        source: Box<crate::features::FeatureError>,
+    },
     /// A method was run without a model it needs.
     #[error("this method needs {what}, which was not loaded")]
     MissingModel {

@@ -4,10 +4,11 @@
 
 use anyhow::Context;
 use relpose_core::estimate::two_stage::{
-    Method, MethodOptions, PairIntrinsics, TwoStageOptions, estimate_pair, run_pair_list_method,
+    Matcher, Method, MethodOptions, PairIntrinsics, TwoStageOptions, estimate_pair,
+    run_pair_list_method,
 };
 use relpose_core::estimate::{PairListOptions, PairListRun};
-use relpose_core::features::{XFeat, XFeatOptions};
+use relpose_core::features::{LighterGlue, LighterGlueOptions, XFeat, XFeatOptions};
 use relpose_core::model::{Model, ModelOptions, Progress};
 use relpose_core::preprocess::RgbImage;
 use relpose_core::records::{EstimateRecord, PairRecord};
@@ -26,6 +27,13 @@ pub struct MethodArgs {
     /// pair list's k_a / k_b; without either, features estimate a shared focal length).
     #[arg(long, value_name = "FX,FY,CX,CY", value_parser = parse_intrinsics)]
     pub intrinsics: Option<[f64; 4]>,
+    /// How features and two-stage match XFeat keypoints: lighterglue (XFeat's learned
+    /// matcher) or mnn (mutual nearest neighbours). CNN-guided re-matching is always mnn.
+    #[arg(long, default_value = "lighterglue", value_name = "MATCHER")]
+    pub matcher: Matcher,
+    /// LighterGlue's match threshold: keep mutual matches whose probability is above it.
+    #[arg(long, default_value_t = LighterGlueOptions::default().min_score, value_name = "P")]
+    pub match_threshold: f32,
 }
 
 /// Parses `fx,fy,cx,cy`: four finite numbers, positive focal lengths.
@@ -49,12 +57,31 @@ fn parse_intrinsics(s: &str) -> Result<[f64; 4], String> {
 }
 
 impl MethodArgs {
+    fn two_stage(&self) -> TwoStageOptions {
+        TwoStageOptions {
+            matcher: self.matcher,
+            lighterglue: LighterGlueOptions { min_score: self.match_threshold },
+            ..TwoStageOptions::default()
+        }
+    }
+
     fn options(&self) -> MethodOptions {
         MethodOptions {
             method: self.method,
-            two_stage: TwoStageOptions::default(),
+            two_stage: self.two_stage(),
             intrinsics: self.intrinsics,
         }
+    }
+
+    fn model_options(model: &ModelArgs) -> ModelOptions {
+        let mut options = ModelOptions::default();
+        if let Some(t) = model.threads {
+            options = options.with_threads(t);
+        }
+        if let Some(r) = &model.runtime {
+            options = options.with_runtime_library(r);
+        }
+        options
     }
 
     /// The CNN, when the method needs it.
@@ -67,16 +94,20 @@ impl MethodArgs {
         if self.method == Method::Cnn {
             return Ok(None);
         }
-        let mut options = ModelOptions::default();
-        if let Some(t) = model.threads {
-            options = options.with_threads(t);
-        }
-        if let Some(r) = &model.runtime {
-            options = options.with_runtime_library(r);
-        }
-        XFeat::embedded(&options, XFeatOptions::default())
+        XFeat::embedded(&Self::model_options(model), XFeatOptions::default())
             .map(Some)
             .context("loading the embedded XFeat")
+    }
+
+    /// LighterGlue, when the method and the matcher need it.
+    pub fn lighterglue(&self, model: &ModelArgs) -> anyhow::Result<Option<LighterGlue>> {
+        if self.method == Method::Cnn || self.matcher != Matcher::LighterGlue {
+            return Ok(None);
+        }
+        self.two_stage().lighterglue.check()?;
+        LighterGlue::embedded(&Self::model_options(model))
+            .map(Some)
+            .context("loading the embedded LighterGlue")
     }
 
     /// The method name written into the records: `cnn:<model>`, `features:xfeat`,
@@ -100,9 +131,11 @@ impl MethodArgs {
     ) -> anyhow::Result<PairListRun> {
         let cnn = self.cnn(model)?;
         let xfeat = self.xfeat(model)?;
+        let glue = self.lighterglue(model)?;
         Ok(run_pair_list_method(
             cnn.as_ref(),
             xfeat.as_ref(),
+            glue.as_ref(),
             pairs,
             options,
             &self.options(),
@@ -134,7 +167,9 @@ impl MethodArgs {
             (fa.context("XFeat on the first image")?, fb.context("XFeat on the second image")?);
         let k: Option<PairIntrinsics> =
             relpose_core::estimate::two_stage::pair_intrinsics(pair, self.intrinsics);
-        let e = estimate_pair(&fa, &fb, k.as_ref(), cnn.as_ref(), &TwoStageOptions::default());
+        let glue = self.lighterglue(model)?;
+        let e =
+            estimate_pair(&fa, &fb, k.as_ref(), cnn.as_ref(), &self.two_stage(), glue.as_ref())?;
         Ok(e.record(&name, pair, started.elapsed().as_secs_f64() * 1e3))
     }
 }

@@ -22,7 +22,9 @@ use rayon::prelude::*;
 
 use super::{EstimateError, PairListOptions, PairListRun, resolve_image, run_pair_list};
 use crate::camera::ImageSize;
-use crate::features::{FeatureError, Features, MatchOptions, XFeat, match_descriptors};
+use crate::features::{
+    FeatureError, Features, LighterGlue, LighterGlueOptions, MatchOptions, XFeat, match_descriptors,
+};
 use crate::geometry::{self, PosePrior, RansacOptions};
 use crate::model::{ImageFailure, ImageSource, Model, Progress, RunStats};
 use crate::pose::RelativePose;
@@ -59,6 +61,38 @@ impl FromStr for Method {
             "features" => Ok(Self::Features),
             "two-stage" | "two_stage" => Ok(Self::TwoStage),
             other => Err(format!("unknown method {other:?}; expected cnn, features or two-stage")),
+        }
+    }
+}
+
+/// How the features of a pair are matched.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Matcher {
+    /// Mutual nearest neighbours of the descriptors (XFeat's `match`).
+    Mnn,
+    /// LighterGlue, XFeat's learned matcher (the default).
+    #[default]
+    LighterGlue,
+}
+
+impl Matcher {
+    /// The name on the command line (`mnn`, `lighterglue`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Mnn => "mnn",
+            Self::LighterGlue => "lighterglue",
+        }
+    }
+}
+
+impl FromStr for Matcher {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim() {
+            "mnn" => Ok(Self::Mnn),
+            "lighterglue" | "lg" => Ok(Self::LighterGlue),
+            other => Err(format!("unknown matcher {other:?}; expected mnn or lighterglue")),
         }
     }
 }
@@ -112,7 +146,13 @@ impl IntrinsicsSource {
 /// docs/RESULTS.md (two-stage).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TwoStageOptions {
-    /// Plain matching (mutual nearest neighbours, as XFeat's `match_xfeat`).
+    /// The matcher of plain (unguided) matching.
+    pub matcher: Matcher,
+    /// LighterGlue's match threshold (with [`Matcher::LighterGlue`]).
+    pub lighterglue: LighterGlueOptions,
+    /// Mutual-nearest-neighbour matching (as XFeat's `match_xfeat`): plain matching with
+    /// [`Matcher::Mnn`], and the CNN-guided re-matching with either matcher (LighterGlue
+    /// cannot be restricted to candidate pairs).
     pub matching: MatchOptions,
     /// The robust solver (inlier threshold in pixels of the stored images).
     pub ransac: RansacOptions,
@@ -133,6 +173,8 @@ pub struct TwoStageOptions {
 impl Default for TwoStageOptions {
     fn default() -> Self {
         Self {
+            matcher: Matcher::default(),
+            lighterglue: LighterGlueOptions::default(),
             matching: MatchOptions::default(),
             // 10 000 samples at most (PoseLib's default is 100 000): as accurate on the
             // validation scans, five times faster (docs/RESULTS.md, two-stage)
@@ -285,19 +327,43 @@ fn guided_matches(
     match_descriptors(&fa.descriptors, &fb.descriptors, opts, Some(&allow))
 }
 
-/// The `features` (no `cnn`) or `two-stage` (with the CNN's pose) estimate of one pair.
+/// The plain (unguided) matches of a pair by `opts.matcher`; `glue` is needed by
+/// [`Matcher::LighterGlue`].
+pub fn plain_matches(
+    fa: &Features,
+    fb: &Features,
+    opts: &TwoStageOptions,
+    glue: Option<&LighterGlue>,
+) -> Result<Vec<crate::features::Match>, EstimateError> {
+    match opts.matcher {
+        Matcher::Mnn => {
+            Ok(match_descriptors(&fa.descriptors, &fb.descriptors, &opts.matching, None))
+        }
+        Matcher::LighterGlue => {
+            let glue = glue.ok_or(EstimateError::MissingModel { what: "LighterGlue" })?;
+            glue.match_features(fa, fb, &opts.lighterglue).map_err(|e| match e {
+                FeatureError::Model(m) => EstimateError::Model(m),
+                other => EstimateError::Matching { source: Box::new(other) },
+            })
+        }
+    }
+}
+
+/// The `features` (no `cnn`) or `two-stage` (with the CNN's pose) estimate of one pair;
+/// `glue` is needed by [`Matcher::LighterGlue`] (`opts.matcher`).
 pub fn estimate_pair(
     fa: &Features,
     fb: &Features,
     k: Option<&PairIntrinsics>,
     cnn: Option<&RelativePose>,
     opts: &TwoStageOptions,
-) -> PairEstimate {
+    glue: Option<&LighterGlue>,
+) -> Result<PairEstimate, EstimateError> {
     let prior = match (cnn, k) {
         (Some(p), Some(_)) => Some(PosePrior::new(*p, opts.prior_sigma_deg)),
         _ => None,
     };
-    let plain = match_descriptors(&fa.descriptors, &fb.descriptors, &opts.matching, None);
+    let plain = plain_matches(fa, fb, opts, glue)?;
     // Plain matching solved without the prior first: where it is strong the CNN is not
     // needed (and a wrong CNN pose could only hurt).
     let mut best = solve(fa, fb, &plain, k, None, opts);
@@ -335,7 +401,7 @@ pub fn estimate_pair(
         Some(k) => k.source,
         None => IntrinsicsSource::SharedFocal,
     };
-    match best {
+    Ok(match best {
         Some(b) if b.inliers >= opts.min_inliers => PairEstimate {
             pose: Some(b.pose),
             source: EstimateSource::Matches,
@@ -357,7 +423,7 @@ pub fn estimate_pair(
                 guided,
             }
         }
-    }
+    })
 }
 
 /// The intrinsics of `pair`: `given` (fx, fy, cx, cy for every image) first, then the pair
@@ -457,10 +523,12 @@ impl FeatureCache {
 
 /// Runs `features` or `two-stage` (or `cnn`, the plain [`run_pair_list`]) on a pair list.
 /// `time_ms` of each record is the run's wall time over the number of pairs. `model` is
-/// needed by `cnn` and `two-stage`, `xfeat` by `features` and `two-stage`.
+/// needed by `cnn` and `two-stage`, `xfeat` by `features` and `two-stage`, `glue` by
+/// [`Matcher::LighterGlue`].
 pub fn run_pair_list_method(
     model: Option<&Model>,
     xfeat: Option<&XFeat>,
+    glue: Option<&LighterGlue>,
     pairs: &[PairRecord],
     options: &PairListOptions,
     method: &MethodOptions,
@@ -481,6 +549,14 @@ pub fn run_pair_list_method(
         return Err(EstimateError::Empty);
     }
     let xfeat = xfeat.ok_or(EstimateError::MissingModel { what: "XFeat" })?;
+    if method.two_stage.matcher == Matcher::LighterGlue && glue.is_none() {
+        return Err(EstimateError::MissingModel { what: "LighterGlue" });
+    }
+    method
+        .two_stage
+        .lighterglue
+        .check()
+        .map_err(|source| EstimateError::Matching { source: Box::new(source) })?;
     let mut images: Vec<PathBuf> = Vec::new();
     let mut pairs_without_images = Vec::new();
     let mut paths: Vec<Option<(PathBuf, PathBuf)>> = Vec::with_capacity(pairs.len());
@@ -515,10 +591,12 @@ pub fn run_pair_list_method(
         .zip(&paths)
         .enumerate()
         .map(|(i, (pair, paths))| {
-            let (a, b) = paths.as_ref()?;
-            let (Some(Ok(fa)), Some(Ok(fb))) = (cache.get(a), cache.get(b)) else { return None };
+            let Some((a, b)) = paths.as_ref() else { return Ok(None) };
+            let (Some(Ok(fa)), Some(Ok(fb))) = (cache.get(a), cache.get(b)) else {
+                return Ok(None);
+            };
             if options.cancel.is_cancelled() {
-                return None;
+                return Ok(None);
             }
             let cnn = cnn_run.as_ref().and_then(|r| {
                 let rec = &r.records[i];
@@ -526,12 +604,16 @@ pub fn run_pair_list_method(
                 RelativePose::from_raw(q, t).ok()
             });
             let k = pair_intrinsics(pair, method.intrinsics);
-            let e = estimate_pair(fa, fb, k.as_ref(), cnn.as_ref(), &method.two_stage);
+            let e = estimate_pair(fa, fb, k.as_ref(), cnn.as_ref(), &method.two_stage, glue);
             let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
             progress(Progress { done: n, total: pairs.len() });
-            Some(e)
+            match e {
+                Ok(e) => Ok(Some(e)),
+                Err(EstimateError::Model(_)) if options.keep_going => Ok(None),
+                Err(e) => Err(e),
+            }
         })
-        .collect();
+        .collect::<Result<_, EstimateError>>()?;
     if options.cancel.is_cancelled() {
         return Err(EstimateError::Cancelled);
     }
@@ -561,6 +643,15 @@ mod tests {
         }
         let err = "sift".parse::<Method>().unwrap_err();
         assert!(err.contains("cnn, features or two-stage"), "{err}");
+    }
+
+    #[test]
+    fn matcher_names_round_trip() {
+        for m in [Matcher::Mnn, Matcher::LighterGlue] {
+            assert_eq!(m.name().parse::<Matcher>().unwrap(), m);
+        }
+        assert_eq!(TwoStageOptions::default().matcher, Matcher::LighterGlue);
+        assert!("sift".parse::<Matcher>().unwrap_err().contains("mnn or lighterglue"));
     }
 
     #[test]

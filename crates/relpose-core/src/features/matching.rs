@@ -19,15 +19,16 @@ pub struct MatchOptions {
     pub ratio: Option<f32>,
 }
 
-/// One correspondence: keypoint `a` of the first image, `b` of the second, and the cosine
-/// similarity of their descriptors.
+/// One correspondence: keypoint `a` of the first image, `b` of the second, and its score:
+/// the cosine similarity of their descriptors ([`match_descriptors`]) or LighterGlue's
+/// matching probability ([`crate::features::LighterGlue`]); higher is better.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Match {
     /// Index into the first image's keypoints.
     pub a: usize,
     /// Index into the second image's keypoints.
     pub b: usize,
-    /// Cosine similarity of the two descriptors.
+    /// The match's score (cosine similarity, or LighterGlue's probability).
     pub similarity: f32,
 }
 
