@@ -4,6 +4,7 @@
     target/release/relpose synth --out runs/val/flat --rig dtu49 --size 640x480 --seed 102 \\
         --noise --textureless
     .venv/bin/python benches/two_stage_validation.py runs/val/tex runs/val/flat
+    .venv/bin/python benches/two_stage_validation.py --cli runs/val/tex runs/val/flat   # LighterGlue
 
 For each scan: 40 pairs evenly drawn from its pairs with overlap >= 0.5, XFeat features
 (``relpose.features``), the CNN pose (``relpose.Estimator``), then for each combination of
@@ -88,5 +89,39 @@ def main(scans: list[str]) -> None:
                 )
 
 
+def main_cli(scans: list[str], keypoints: tuple[int, ...] = (1024, 2048), n: int = 20) -> None:
+    """The release CLI (``--matcher lighterglue``, the core's LighterGlue is not in the Python
+    package) on each scan: cnn, then features and two-stage at each keypoint budget: share
+    under 10 degrees, median ROE, share from matches, ms per pair; per-pair records under
+    ``<scan>/cli/``."""
+    for scan in map(Path, scans):
+        pairs = pairs_of(scan, n)
+        out = scan / "cli"
+        out.mkdir(exist_ok=True)
+        (out / "pairs.json").write_text(json.dumps(pairs))
+        runs = [("cnn", [])] + [
+            (m, ["--matcher", "lighterglue", "--keypoints", str(k)])
+            for k in keypoints
+            for m in ("features", "two-stage")
+        ]
+        for method, extra in runs:
+            name = method + "".join(extra[1::2]).replace("lighterglue", "-lg-")
+            path = out / f"{name}.json"
+            cmd = [str(CLI), "infer", "--pairs", str(out / "pairs.json"), "--method", method]
+            subprocess.run([*cmd, *extra, "--threads", "2", "--out", str(path)], check=True)
+            recs = json.loads(path.read_text())
+            roe = np.array([180.0 if r["failed"] else r["roe_deg"] for r in recs])
+            src = np.mean([r.get("source") == "matches" for r in recs])
+            ms = np.mean([r["time_ms"] for r in recs])
+            print(
+                f"{scan.name} {name}: under 10 {np.mean(roe < 10):.0%}, median "
+                f"{np.median(roe):.2f}, from matches {src:.0%}, {ms:.0f} ms/pair",
+                flush=True,
+            )
+
+
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    if sys.argv[1:2] == ["--cli"]:
+        main_cli(sys.argv[2:])
+    else:
+        main(sys.argv[1:])

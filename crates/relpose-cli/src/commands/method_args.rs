@@ -4,8 +4,8 @@
 
 use anyhow::Context;
 use relpose_core::estimate::two_stage::{
-    Matcher, Method, MethodOptions, PairIntrinsics, TwoStageOptions, estimate_pair,
-    run_pair_list_method,
+    DEFAULT_KEYPOINTS, Matcher, Method, MethodOptions, PairIntrinsics, TwoStageOptions,
+    estimate_pair, run_pair_list_method,
 };
 use relpose_core::estimate::{PairListOptions, PairListRun};
 use relpose_core::features::{LighterGlue, LighterGlueOptions, XFeat, XFeatOptions};
@@ -34,6 +34,9 @@ pub struct MethodArgs {
     /// LighterGlue's match threshold: keep mutual matches whose probability is above it.
     #[arg(long, default_value_t = LighterGlueOptions::default().min_score, value_name = "P")]
     pub match_threshold: f32,
+    /// XFeat keypoints per image, the best scored (features and two-stage).
+    #[arg(long, default_value_t = DEFAULT_KEYPOINTS, value_name = "N")]
+    pub keypoints: usize,
 }
 
 /// Parses `fx,fy,cx,cy`: four finite numbers, positive focal lengths.
@@ -94,9 +97,12 @@ impl MethodArgs {
         if self.method == Method::Cnn {
             return Ok(None);
         }
-        XFeat::embedded(&Self::model_options(model), XFeatOptions::default())
-            .map(Some)
-            .context("loading the embedded XFeat")
+        XFeat::embedded(
+            &Self::model_options(model),
+            XFeatOptions::default().with_top_k(self.keypoints),
+        )
+        .map(Some)
+        .context("loading the embedded XFeat")
     }
 
     /// LighterGlue, when the method and the matcher need it.
@@ -177,6 +183,26 @@ impl MethodArgs {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[derive(clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        method: MethodArgs,
+    }
+
+    #[test]
+    fn the_matcher_is_lighterglue_unless_asked() {
+        use clap::Parser;
+        let d = Cli::try_parse_from(["relpose"]).unwrap().method;
+        assert_eq!((d.matcher, d.keypoints), (Matcher::LighterGlue, DEFAULT_KEYPOINTS));
+        assert_eq!(d.two_stage().lighterglue, LighterGlueOptions::default());
+        let m = Cli::try_parse_from(["relpose", "--matcher", "mnn", "--match-threshold", "0.3"])
+            .unwrap()
+            .method;
+        assert_eq!((m.matcher, m.two_stage().lighterglue.min_score), (Matcher::Mnn, 0.3));
+        let err = Cli::try_parse_from(["relpose", "--matcher", "sift"]).err().unwrap();
+        assert!(err.to_string().contains("mnn or lighterglue"), "{err}");
+    }
 
     #[test]
     fn intrinsics_are_four_finite_numbers() {

@@ -3,14 +3,17 @@
 //! (the CNN's pose first, then matches refined with it as the prior).
 //!
 //! Two-stage, per pair: (1) the CNN pose (the Siamese cache); (2) XFeat features of each
-//! image, once per run; (3) mutual-nearest-neighbour matching solved by LO-RANSAC; when that
-//! gives fewer than [`TwoStageOptions::guided_below`] inliers, (4) the same matches solved
-//! with the CNN pose as the [`PosePrior`], and matches restricted to candidates near the
-//! CNN's epipolar geometry (a band of [`TwoStageOptions::guide_sigmas`] prior sigmas) solved
-//! with it too: a pose whose rotation is within [`TwoStageOptions::agree_sigmas`] sigmas of
-//! the CNN's is preferred, then the most inliers; (5) the decision: the matches'
-//! pose when it has at least [`TwoStageOptions::min_inliers`] inliers, else the CNN's. Each estimate says where it came from ([`EstimateSource`]), how sure it is
-//! (`confidence`) and which intrinsics it used ([`IntrinsicsSource`]).
+//! image, once per run ([`DEFAULT_KEYPOINTS`] each); (3) plain matching ([`Matcher`]:
+//! LighterGlue by default, or mutual nearest neighbours) solved by LO-RANSAC; when that gives
+//! fewer than [`TwoStageOptions::guided_below`] inliers, (4) the same matches solved with the
+//! CNN pose as the [`PosePrior`], and mutual-nearest-neighbour matches restricted to
+//! candidates near the CNN's epipolar geometry (a band of [`TwoStageOptions::guide_sigmas`]
+//! prior sigmas) solved with it too: a pose whose rotation is within
+//! [`TwoStageOptions::agree_sigmas`] sigmas of the CNN's is preferred, then the most
+//! inliers; (5) the decision: the matches' pose when it has at least
+//! [`TwoStageOptions::min_inliers`] inliers, else the CNN's. Each estimate says where it
+//! came from ([`EstimateSource`]), how sure it is (`confidence`) and which intrinsics it used
+//! ([`IntrinsicsSource`]).
 
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -142,6 +145,11 @@ impl IntrinsicsSource {
     }
 }
 
+/// XFeat keypoints per image for `features` and `two-stage`: LighterGlue's cost grows with
+/// the square of the count (0.33 s of CPU per pair at 1024 keypoints on 1536x1024 castle
+/// images, 1.1 s at 2048, 3.5 s at 4096; benches/README.md).
+pub const DEFAULT_KEYPOINTS: usize = 1024;
+
 /// Options of the `features` and `two-stage` methods. Defaults, and how they were chosen:
 /// docs/RESULTS.md (two-stage).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -181,7 +189,11 @@ impl Default for TwoStageOptions {
             ransac: RansacOptions { max_iterations: 10_000, ..RansacOptions::default() },
             prior_sigma_deg: 15.0,
             min_inliers: 30,
-            guided_below: 100,
+            // LighterGlue's matches are trusted from `min_inliers` on: re-matching guided by
+            // the CNN (and its preference for poses near the CNN's) only for weaker pairs;
+            // at 100 the preference replaced right poses of 45-85 inliers by the CNN's on
+            // the textured validation scan (benches/two_stage_validation.py --cli)
+            guided_below: 30,
             guide_sigmas: 1.0,
             agree_sigmas: 2.0,
         }
