@@ -16,10 +16,10 @@ use pyo3::types::PyDict;
 use relpose_core::estimate::intrinsics::{IntrinsicsOptions, IntrinsicsTable};
 use relpose_core::estimate::single::{InputImage, cnn_name, estimate_images, record_method_name};
 use relpose_core::estimate::two_stage::{
-    Method, MethodOptions, TwoStageOptions, run_pair_list_method,
+    DEFAULT_KEYPOINTS, Method, MethodOptions, TwoStageOptions, run_pair_list_method,
 };
 use relpose_core::estimate::{Cancel, PairListOptions};
-use relpose_core::features::{XFeat, XFeatOptions};
+use relpose_core::features::{LighterGlue, XFeat, XFeatOptions};
 use relpose_core::model::{
     Embedding, ImageSource, Model, ModelError, ModelOptions, PairOptions, PairOutcome, Progress,
     check_threads,
@@ -97,6 +97,7 @@ pub(crate) fn extract_input(obj: &Bound<'_, PyAny>) -> PyResult<Input> {
 pub struct Estimator {
     pub(crate) model: Model,
     xfeat: Option<XFeat>,
+    glue: Option<LighterGlue>,
     method: MethodOptions,
     /// The method name of the records.
     name: String,
@@ -160,12 +161,18 @@ impl Estimator {
             None => IntrinsicsTable::default(),
         };
         let name = record_method_name(method, &cnn_name(model.as_deref()));
-        let xfeat = match method {
-            Method::Cnn => None,
-            _ => Some(
-                py.detach(|| XFeat::embedded(&options, XFeatOptions::default()))
-                    .map_err(to_pyerr)?,
-            ),
+        // The CLI's defaults: DEFAULT_KEYPOINTS per image, matched by LighterGlue.
+        let (xfeat, glue) = match method {
+            Method::Cnn => (None, None),
+            _ => py
+                .detach(|| {
+                    let top_k = XFeatOptions::default().with_top_k(DEFAULT_KEYPOINTS);
+                    Ok::<_, relpose_core::features::FeatureError>((
+                        Some(XFeat::embedded(&options, top_k)?),
+                        Some(LighterGlue::embedded(&options)?),
+                    ))
+                })
+                .map_err(to_pyerr)?,
         };
         let model = py
             .detach(move || Model::load_or_default(model.as_deref(), &options))
@@ -175,7 +182,7 @@ impl Estimator {
             two_stage: TwoStageOptions::default(),
             intrinsics: IntrinsicsOptions { every: intrinsics, table, exif },
         };
-        Ok(Self { model, xfeat, method, name })
+        Ok(Self { model, xfeat, glue, method, name })
     }
 
     /// The method: ``"cnn"``, ``"features"`` or ``"two-stage"``.
@@ -256,6 +263,8 @@ impl Estimator {
                 estimate_images(
                     Some(&self.model),
                     self.xfeat.as_ref(),
+                    self.glue.as_ref(),
+                    self.glue.as_ref(),
                     &self.method,
                     &self.name,
                     &pair,

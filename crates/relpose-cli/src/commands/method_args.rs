@@ -8,10 +8,10 @@ use anyhow::Context;
 use relpose_core::estimate::intrinsics::{IntrinsicsOptions, IntrinsicsTable, k_from_params};
 use relpose_core::estimate::single::{InputImage, estimate_images, record_method_name};
 use relpose_core::estimate::two_stage::{
-    Method, MethodOptions, TwoStageOptions, run_pair_list_method,
+    DEFAULT_KEYPOINTS, Matcher, Method, MethodOptions, TwoStageOptions, run_pair_list_method,
 };
 use relpose_core::estimate::{PairListOptions, PairListRun};
-use relpose_core::features::{XFeat, XFeatOptions};
+use relpose_core::features::{LighterGlue, LighterGlueOptions, XFeat, XFeatOptions};
 use relpose_core::model::{Model, ModelOptions, Progress};
 use relpose_core::preprocess::RgbImage;
 use relpose_core::records::{EstimateRecord, PairRecord};
@@ -36,6 +36,16 @@ pub struct MethodArgs {
     /// Do not read focal lengths from the images' EXIF.
     #[arg(long)]
     pub no_exif: bool,
+    /// How features and two-stage match XFeat keypoints: lighterglue (XFeat's learned
+    /// matcher) or mnn (mutual nearest neighbours). CNN-guided re-matching is always mnn.
+    #[arg(long, default_value = "lighterglue", value_name = "MATCHER")]
+    pub matcher: Matcher,
+    /// LighterGlue's match threshold: keep mutual matches whose probability is above it.
+    #[arg(long, default_value_t = LighterGlueOptions::default().min_score, value_name = "P")]
+    pub match_threshold: f32,
+    /// XFeat keypoints per image, the best scored (features and two-stage).
+    #[arg(long, default_value_t = DEFAULT_KEYPOINTS, value_name = "N")]
+    pub keypoints: usize,
 }
 
 /// Parses `fx,fy,cx,cy`: four finite numbers, positive focal lengths.
@@ -59,6 +69,14 @@ pub fn parse_intrinsics(s: &str) -> Result<[f64; 4], String> {
 }
 
 impl MethodArgs {
+    fn two_stage(&self) -> TwoStageOptions {
+        TwoStageOptions {
+            matcher: self.matcher,
+            lighterglue: LighterGlueOptions { min_score: self.match_threshold },
+            ..TwoStageOptions::default()
+        }
+    }
+
     /// The method's options, with the intrinsics file read.
     fn options(&self) -> anyhow::Result<MethodOptions> {
         let table = match &self.intrinsics_file {
@@ -67,7 +85,7 @@ impl MethodArgs {
         };
         Ok(MethodOptions {
             method: self.method,
-            two_stage: TwoStageOptions::default(),
+            two_stage: self.two_stage(),
             intrinsics: IntrinsicsOptions { every: self.intrinsics, table, exif: !self.no_exif },
         })
     }
@@ -82,6 +100,17 @@ impl MethodArgs {
         self.intrinsics_file.iter().map(|f| ("--intrinsics-file", f.as_path())).collect()
     }
 
+    fn model_options(model: &ModelArgs) -> ModelOptions {
+        let mut options = ModelOptions::default();
+        if let Some(t) = model.threads {
+            options = options.with_threads(t);
+        }
+        if let Some(r) = &model.runtime {
+            options = options.with_runtime_library(r);
+        }
+        options
+    }
+
     /// The CNN, when the method needs it.
     pub fn cnn(&self, model: &ModelArgs) -> anyhow::Result<Option<Model>> {
         (self.method != Method::Features).then(|| model.load()).transpose()
@@ -92,16 +121,23 @@ impl MethodArgs {
         if self.method == Method::Cnn {
             return Ok(None);
         }
-        let mut options = ModelOptions::default();
-        if let Some(t) = model.threads {
-            options = options.with_threads(t);
+        XFeat::embedded(
+            &Self::model_options(model),
+            XFeatOptions::default().with_top_k(self.keypoints),
+        )
+        .map(Some)
+        .context("loading the embedded XFeat")
+    }
+
+    /// LighterGlue, when the method and the matcher need it.
+    pub fn lighterglue(&self, model: &ModelArgs) -> anyhow::Result<Option<LighterGlue>> {
+        if self.method == Method::Cnn || self.matcher != Matcher::LighterGlue {
+            return Ok(None);
         }
-        if let Some(r) = &model.runtime {
-            options = options.with_runtime_library(r);
-        }
-        XFeat::embedded(&options, XFeatOptions::default())
+        self.two_stage().lighterglue.check()?;
+        LighterGlue::embedded(&Self::model_options(model))
             .map(Some)
-            .context("loading the embedded XFeat")
+            .context("loading the embedded LighterGlue")
     }
 
     /// The method name written into the records: `cnn:<model>`, `features:xfeat`,
@@ -121,7 +157,16 @@ impl MethodArgs {
         let method = self.options()?;
         let cnn = self.cnn(model)?;
         let xfeat = self.xfeat(model)?;
-        Ok(run_pair_list_method(cnn.as_ref(), xfeat.as_ref(), pairs, options, &method, progress)?)
+        let glue = self.lighterglue(model)?;
+        Ok(run_pair_list_method(
+            cnn.as_ref(),
+            xfeat.as_ref(),
+            glue.as_ref(),
+            pairs,
+            options,
+            &method,
+            progress,
+        )?)
     }
 
     /// The estimate record of two images (`relpose infer a b`, read from `paths`), with K
@@ -141,7 +186,8 @@ impl MethodArgs {
             k: k.map(k_from_params),
         });
         let name = self.name(model);
-        estimate_images(cnn.as_ref(), xfeat.as_ref(), &method, &name, pair, &a, &b)
+        let glue = self.lighterglue(model)?;
+        estimate_images(cnn.as_ref(), xfeat.as_ref(), glue.as_ref(), &method, &name, pair, &a, &b)
             .context("estimating the relative pose")
     }
 }
@@ -149,6 +195,26 @@ impl MethodArgs {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[derive(clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        method: MethodArgs,
+    }
+
+    #[test]
+    fn the_matcher_is_lighterglue_unless_asked() {
+        use clap::Parser;
+        let d = Cli::try_parse_from(["relpose"]).unwrap().method;
+        assert_eq!((d.matcher, d.keypoints), (Matcher::LighterGlue, DEFAULT_KEYPOINTS));
+        assert_eq!(d.two_stage().lighterglue, LighterGlueOptions::default());
+        let m = Cli::try_parse_from(["relpose", "--matcher", "mnn", "--match-threshold", "0.3"])
+            .unwrap()
+            .method;
+        assert_eq!((m.matcher, m.two_stage().lighterglue.min_score), (Matcher::Mnn, 0.3));
+        let err = Cli::try_parse_from(["relpose", "--matcher", "sift"]).err().unwrap();
+        assert!(err.to_string().contains("mnn or lighterglue"), "{err}");
+    }
 
     #[test]
     fn intrinsics_are_four_finite_numbers() {

@@ -11,7 +11,7 @@ use super::EstimateError;
 use super::intrinsics::{ImageRef, resolve_pair_intrinsics};
 use super::two_stage::{Method, MethodOptions, estimate_pair};
 use crate::camera::ImageSize;
-use crate::features::{FeatureError, XFeat};
+use crate::features::{FeatureError, LighterGlue, XFeat};
 use crate::model::Model;
 use crate::records::{EstimateRecord, PairRecord};
 
@@ -37,11 +37,13 @@ fn image_ref<'a>(i: &InputImage<'a>, name: &'a Option<String>) -> ImageRef<'a> {
 
 /// The estimate record of `method` on images `a` and `b` of `pair` (whose `image_a` /
 /// `image_b` name them, and whose `k_a` / `k_b` are used first). `model` is needed by `cnn`
-/// and `two-stage`, `xfeat` by `features` and `two-stage`. A method that finds no pose gives
+/// and `two-stage`, `xfeat` by `features` and `two-stage`, `glue` by those with the
+/// LighterGlue matcher (`None`: `TwoStageOptions::matcher` must be mnn). A method that finds no pose gives
 /// a failed record (`q`, `t` null), not an error.
 pub fn estimate_images(
     model: Option<&Model>,
     xfeat: Option<&XFeat>,
+    glue: Option<&LighterGlue>,
     method: &MethodOptions,
     record_method: &str,
     pair: &PairRecord,
@@ -74,7 +76,7 @@ pub fn estimate_images(
     let (fa, fb) = (fa?, fb?);
     let (ia, ib) = (image_ref(a, &pair.image_a), image_ref(b, &pair.image_b));
     let k = resolve_pair_intrinsics(pair, &ia, &ib, &method.intrinsics)?;
-    let e = estimate_pair(&fa, &fb, k.as_ref(), cnn.as_ref(), &method.two_stage);
+    let e = estimate_pair(&fa, &fb, k.as_ref(), cnn.as_ref(), &method.two_stage, glue)?;
     Ok(e.record(record_method, pair, started.elapsed().as_secs_f64() * 1e3))
 }
 

@@ -3,14 +3,17 @@
 //! (the CNN's pose first, then matches refined with it as the prior).
 //!
 //! Two-stage, per pair: (1) the CNN pose (the Siamese cache); (2) XFeat features of each
-//! image, once per run; (3) mutual-nearest-neighbour matching solved by LO-RANSAC; when that
-//! gives fewer than [`TwoStageOptions::guided_below`] inliers, (4) the same matches solved
-//! with the CNN pose as the [`PosePrior`], and matches restricted to candidates near the
-//! CNN's epipolar geometry (a band of [`TwoStageOptions::guide_sigmas`] prior sigmas) solved
-//! with it too: a pose whose rotation is within [`TwoStageOptions::agree_sigmas`] sigmas of
-//! the CNN's is preferred, then the most inliers; (5) the decision: the matches'
-//! pose when it has at least [`TwoStageOptions::min_inliers`] inliers, else the CNN's. Each estimate says where it came from ([`EstimateSource`]), how sure it is
-//! (`confidence`) and which intrinsics it used ([`IntrinsicsSource`]).
+//! image, once per run ([`DEFAULT_KEYPOINTS`] each); (3) plain matching ([`Matcher`]:
+//! LighterGlue by default, or mutual nearest neighbours) solved by LO-RANSAC; when that gives
+//! fewer than [`TwoStageOptions::guided_below`] inliers, (4) the same matches solved with the
+//! CNN pose as the [`PosePrior`], and mutual-nearest-neighbour matches restricted to
+//! candidates near the CNN's epipolar geometry (a band of [`TwoStageOptions::guide_sigmas`]
+//! prior sigmas) solved with it too: a pose whose rotation is within
+//! [`TwoStageOptions::agree_sigmas`] sigmas of the CNN's is preferred, then the most
+//! inliers; (5) the decision: the matches' pose when it has at least
+//! [`TwoStageOptions::min_inliers`] inliers, else the CNN's. Each estimate says where it
+//! came from ([`EstimateSource`]), how sure it is (`confidence`) and which intrinsics it used
+//! ([`IntrinsicsSource`]).
 
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -26,7 +29,9 @@ use super::{
     EstimateError, FailedPair, PairListOptions, PairListRun, resolve_image, run_pair_list,
 };
 use crate::camera::ImageSize;
-use crate::features::{FeatureError, Features, MatchOptions, XFeat, match_descriptors};
+use crate::features::{
+    FeatureError, Features, LighterGlue, LighterGlueOptions, MatchOptions, XFeat, match_descriptors,
+};
 use crate::geometry::{self, PosePrior, RansacOptions};
 use crate::model::{ImageFailure, ImageSource, Model, Progress, RunStats};
 use crate::pose::RelativePose;
@@ -67,6 +72,38 @@ impl FromStr for Method {
     }
 }
 
+/// How the features of a pair are matched.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Matcher {
+    /// Mutual nearest neighbours of the descriptors (XFeat's `match`).
+    Mnn,
+    /// LighterGlue, XFeat's learned matcher (the default).
+    #[default]
+    LighterGlue,
+}
+
+impl Matcher {
+    /// The name on the command line (`mnn`, `lighterglue`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Mnn => "mnn",
+            Self::LighterGlue => "lighterglue",
+        }
+    }
+}
+
+impl FromStr for Matcher {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim() {
+            "mnn" => Ok(Self::Mnn),
+            "lighterglue" | "lg" => Ok(Self::LighterGlue),
+            other => Err(format!("unknown matcher {other:?}; expected mnn or lighterglue")),
+        }
+    }
+}
+
 /// Where an estimate's pose came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum EstimateSource {
@@ -86,11 +123,22 @@ impl EstimateSource {
     }
 }
 
+/// XFeat keypoints per image for `features` and `two-stage`: LighterGlue's cost grows with
+/// the square of the count (0.33 s of CPU per pair at 1024 keypoints on 1536x1024 castle
+/// images, 1.1 s at 2048, 3.5 s at 4096; benches/README.md).
+pub const DEFAULT_KEYPOINTS: usize = 1024;
+
 /// Options of the `features` and `two-stage` methods. Defaults, and how they were chosen:
 /// docs/RESULTS.md (two-stage).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TwoStageOptions {
-    /// Plain matching (mutual nearest neighbours, as XFeat's `match_xfeat`).
+    /// The matcher of plain (unguided) matching.
+    pub matcher: Matcher,
+    /// LighterGlue's match threshold (with [`Matcher::LighterGlue`]).
+    pub lighterglue: LighterGlueOptions,
+    /// Mutual-nearest-neighbour matching (as XFeat's `match_xfeat`): plain matching with
+    /// [`Matcher::Mnn`], and the CNN-guided re-matching with either matcher (LighterGlue
+    /// cannot be restricted to candidate pairs).
     pub matching: MatchOptions,
     /// The robust solver (inlier threshold in pixels of the stored images).
     pub ransac: RansacOptions,
@@ -111,13 +159,19 @@ pub struct TwoStageOptions {
 impl Default for TwoStageOptions {
     fn default() -> Self {
         Self {
+            matcher: Matcher::default(),
+            lighterglue: LighterGlueOptions::default(),
             matching: MatchOptions::default(),
             // 10 000 samples at most (PoseLib's default is 100 000): as accurate on the
             // validation scans, five times faster (docs/RESULTS.md, two-stage)
             ransac: RansacOptions { max_iterations: 10_000, ..RansacOptions::default() },
             prior_sigma_deg: 15.0,
             min_inliers: 30,
-            guided_below: 100,
+            // LighterGlue's matches are trusted from `min_inliers` on: re-matching guided by
+            // the CNN (and its preference for poses near the CNN's) only for weaker pairs;
+            // at 100 the preference replaced right poses of 45-85 inliers by the CNN's on
+            // the textured validation scan (benches/two_stage_validation.py --cli)
+            guided_below: 30,
             guide_sigmas: 1.0,
             agree_sigmas: 2.0,
         }
@@ -262,19 +316,43 @@ fn guided_matches(
     match_descriptors(&fa.descriptors, &fb.descriptors, opts, Some(&allow))
 }
 
-/// The `features` (no `cnn`) or `two-stage` (with the CNN's pose) estimate of one pair.
+/// The plain (unguided) matches of a pair by `opts.matcher`; `glue` is needed by
+/// [`Matcher::LighterGlue`].
+pub fn plain_matches(
+    fa: &Features,
+    fb: &Features,
+    opts: &TwoStageOptions,
+    glue: Option<&LighterGlue>,
+) -> Result<Vec<crate::features::Match>, EstimateError> {
+    match opts.matcher {
+        Matcher::Mnn => {
+            Ok(match_descriptors(&fa.descriptors, &fb.descriptors, &opts.matching, None))
+        }
+        Matcher::LighterGlue => {
+            let glue = glue.ok_or(EstimateError::MissingModel { what: "LighterGlue" })?;
+            glue.match_features(fa, fb, &opts.lighterglue).map_err(|e| match e {
+                FeatureError::Model(m) => EstimateError::Model(m),
+                other => EstimateError::Matching { source: Box::new(other) },
+            })
+        }
+    }
+}
+
+/// The `features` (no `cnn`) or `two-stage` (with the CNN's pose) estimate of one pair;
+/// `glue` is needed by [`Matcher::LighterGlue`] (`opts.matcher`).
 pub fn estimate_pair(
     fa: &Features,
     fb: &Features,
     k: Option<&PairIntrinsics>,
     cnn: Option<&RelativePose>,
     opts: &TwoStageOptions,
-) -> PairEstimate {
+    glue: Option<&LighterGlue>,
+) -> Result<PairEstimate, EstimateError> {
     let prior = match (cnn, k) {
         (Some(p), Some(_)) => Some(PosePrior::new(*p, opts.prior_sigma_deg)),
         _ => None,
     };
-    let plain = match_descriptors(&fa.descriptors, &fb.descriptors, &opts.matching, None);
+    let plain = plain_matches(fa, fb, opts, glue)?;
     // Plain matching solved without the prior first: where it is strong the CNN is not
     // needed (and a wrong CNN pose could only hurt).
     let mut best = solve(fa, fb, &plain, k, None, opts);
@@ -312,7 +390,7 @@ pub fn estimate_pair(
         Some(k) => k.source,
         None => IntrinsicsSource::SharedFocal,
     };
-    match best {
+    Ok(match best {
         Some(b) if b.inliers >= opts.min_inliers => PairEstimate {
             pose: Some(b.pose),
             source: EstimateSource::Matches,
@@ -334,7 +412,7 @@ pub fn estimate_pair(
                 guided,
             }
         }
-    }
+    })
 }
 
 /// How a `features` / `two-stage` pair list is run.
@@ -419,10 +497,12 @@ impl FeatureCache {
 
 /// Runs `features` or `two-stage` (or `cnn`, the plain [`run_pair_list`]) on a pair list.
 /// `time_ms` of each record is the run's wall time over the number of pairs. `model` is
-/// needed by `cnn` and `two-stage`, `xfeat` by `features` and `two-stage`.
+/// needed by `cnn` and `two-stage`, `xfeat` by `features` and `two-stage`, `glue` by
+/// [`Matcher::LighterGlue`].
 pub fn run_pair_list_method(
     model: Option<&Model>,
     xfeat: Option<&XFeat>,
+    glue: Option<&LighterGlue>,
     pairs: &[PairRecord],
     options: &PairListOptions,
     method: &MethodOptions,
@@ -443,6 +523,14 @@ pub fn run_pair_list_method(
         return Err(EstimateError::Empty);
     }
     let xfeat = xfeat.ok_or(EstimateError::MissingModel { what: "XFeat" })?;
+    if method.two_stage.matcher == Matcher::LighterGlue && glue.is_none() {
+        return Err(EstimateError::MissingModel { what: "LighterGlue" });
+    }
+    method
+        .two_stage
+        .lighterglue
+        .check()
+        .map_err(|source| EstimateError::Matching { source: Box::new(source) })?;
     let mut images: Vec<PathBuf> = Vec::new();
     let mut pairs_without_images = Vec::new();
     let mut paths: Vec<Option<(PathBuf, PathBuf)>> = Vec::with_capacity(pairs.len());
@@ -474,7 +562,7 @@ pub fn run_pair_list_method(
     let done = std::sync::atomic::AtomicUsize::new(0);
     // Per pair: the estimate, or why there is none (with the intrinsics error that stops a
     // run without `keep_going`).
-    type Outcome = Result<PairEstimate, (FailedPair, Option<IntrinsicsError>)>;
+    type Outcome = Result<PairEstimate, (FailedPair, Option<EstimateError>)>;
     let outcomes: Vec<Outcome> = pairs
         .par_iter()
         .zip(&paths)
@@ -510,13 +598,15 @@ pub fn run_pair_list_method(
                 size: fb.image_size,
                 k: None,
             };
-            let k = resolve_pair_intrinsics(pair, &ia, &ib, &method.intrinsics).map_err(|e| {
+            let failed = |e: EstimateError| {
                 (FailedPair { pair: i, reason: e.to_string(), error: true }, Some(e))
-            })?;
-            let e = estimate_pair(fa, fb, k.as_ref(), cnn.as_ref(), &method.two_stage);
+            };
+            let k = resolve_pair_intrinsics(pair, &ia, &ib, &method.intrinsics)
+                .map_err(|e| failed(e.into()))?;
+            let e = estimate_pair(fa, fb, k.as_ref(), cnn.as_ref(), &method.two_stage, glue);
             let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
             progress(Progress { done: n, total: pairs.len() });
-            Ok(e)
+            e.map_err(failed)
         })
         .collect();
     if options.cancel.is_cancelled() {
@@ -538,7 +628,7 @@ pub fn run_pair_list_method(
                 }
                 records.push(e.record(&options.method, pair, per_pair_ms));
             }
-            Err((_, Some(e))) if !options.keep_going => return Err(e.into()),
+            Err((_, Some(e))) if !options.keep_going => return Err(e),
             Err((failure, _)) => {
                 failed_pairs.push(failure);
                 records.push(EstimateRecord::new(&options.method, pair, None, per_pair_ms));
@@ -561,5 +651,14 @@ mod tests {
         }
         let err = "sift".parse::<Method>().unwrap_err();
         assert!(err.contains("cnn, features or two-stage"), "{err}");
+    }
+
+    #[test]
+    fn matcher_names_round_trip() {
+        for m in [Matcher::Mnn, Matcher::LighterGlue] {
+            assert_eq!(m.name().parse::<Matcher>().unwrap(), m);
+        }
+        assert_eq!(TwoStageOptions::default().matcher, Matcher::LighterGlue);
+        assert!("sift".parse::<Matcher>().unwrap_err().contains("mnn or lighterglue"));
     }
 }
