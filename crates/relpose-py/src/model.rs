@@ -16,7 +16,7 @@ use pyo3::types::PyDict;
 use relpose_core::estimate::intrinsics::{IntrinsicsOptions, IntrinsicsTable};
 use relpose_core::estimate::single::{InputImage, cnn_name, estimate_images, record_method_name};
 use relpose_core::estimate::two_stage::{
-    DEFAULT_KEYPOINTS, Method, MethodOptions, TwoStageOptions, run_pair_list_method,
+    DEFAULT_KEYPOINTS, Method, MethodOptions, Networks, TwoStageOptions, run_pair_list_method,
 };
 use relpose_core::estimate::{Cancel, PairListOptions};
 use relpose_core::features::{LighterGlue, XFeat, XFeatOptions};
@@ -118,6 +118,12 @@ fn embedding_from(array: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<Embeddin
         _ => Err(PyValueError::new_err(format!(
             "{what} must have shape (D,) or (N, D), got {shape:?}"
         ))),
+    }
+}
+
+impl Estimator {
+    fn networks(&self) -> Networks<'_> {
+        Networks { cnn: Some(&self.model), xfeat: self.xfeat.as_ref(), glue: self.glue.as_ref() }
     }
 }
 
@@ -260,17 +266,7 @@ impl Estimator {
                 let (ia, ib) = rayon::join(|| load(&a), || load(&b));
                 let (ia, ib) = (ia?, ib?);
                 let (ia, ib) = (input_image(&a, &ia, k_a), input_image(&b, &ib, k_b));
-                estimate_images(
-                    Some(&self.model),
-                    self.xfeat.as_ref(),
-                    self.glue.as_ref(),
-                    self.glue.as_ref(),
-                    &self.method,
-                    &self.name,
-                    &pair,
-                    &ia,
-                    &ib,
-                )
+                estimate_images(self.networks(), &self.method, &self.name, &pair, &ia, &ib)
             })
             .map_err(to_pyerr)?;
         let why = format!(
@@ -315,14 +311,7 @@ impl Estimator {
             });
         };
         let run = py.detach(|| {
-            run_pair_list_method(
-                Some(&self.model),
-                self.xfeat.as_ref(),
-                &list,
-                &options,
-                &self.method,
-                &check,
-            )
+            run_pair_list_method(self.networks(), &list, &options, &self.method, &check)
         });
         if let Some(e) = interrupt.into_inner().unwrap_or_else(std::sync::PoisonError::into_inner) {
             return Err(e);

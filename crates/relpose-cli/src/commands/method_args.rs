@@ -8,7 +8,8 @@ use anyhow::Context;
 use relpose_core::estimate::intrinsics::{IntrinsicsOptions, IntrinsicsTable, k_from_params};
 use relpose_core::estimate::single::{InputImage, estimate_images, record_method_name};
 use relpose_core::estimate::two_stage::{
-    DEFAULT_KEYPOINTS, Matcher, Method, MethodOptions, TwoStageOptions, run_pair_list_method,
+    DEFAULT_KEYPOINTS, Matcher, Method, MethodOptions, Networks, TwoStageOptions,
+    run_pair_list_method,
 };
 use relpose_core::estimate::{PairListOptions, PairListRun};
 use relpose_core::features::{LighterGlue, LighterGlueOptions, XFeat, XFeatOptions};
@@ -158,15 +159,8 @@ impl MethodArgs {
         let cnn = self.cnn(model)?;
         let xfeat = self.xfeat(model)?;
         let glue = self.lighterglue(model)?;
-        Ok(run_pair_list_method(
-            cnn.as_ref(),
-            xfeat.as_ref(),
-            glue.as_ref(),
-            pairs,
-            options,
-            &method,
-            progress,
-        )?)
+        let nets = Networks { cnn: cnn.as_ref(), xfeat: xfeat.as_ref(), glue: glue.as_ref() };
+        Ok(run_pair_list_method(nets, pairs, options, &method, progress)?)
     }
 
     /// The estimate record of two images (`relpose infer a b`, read from `paths`), with K
@@ -187,8 +181,8 @@ impl MethodArgs {
         });
         let name = self.name(model);
         let glue = self.lighterglue(model)?;
-        estimate_images(cnn.as_ref(), xfeat.as_ref(), glue.as_ref(), &method, &name, pair, &a, &b)
-            .context("estimating the relative pose")
+        let nets = Networks { cnn: cnn.as_ref(), xfeat: xfeat.as_ref(), glue: glue.as_ref() };
+        estimate_images(nets, &method, &name, pair, &a, &b).context("estimating the relative pose")
     }
 }
 

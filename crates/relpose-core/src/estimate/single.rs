@@ -9,10 +9,9 @@ use nalgebra::Matrix3;
 
 use super::EstimateError;
 use super::intrinsics::{ImageRef, resolve_pair_intrinsics};
-use super::two_stage::{Method, MethodOptions, estimate_pair};
+use super::two_stage::{Method, MethodOptions, Networks, estimate_pair};
 use crate::camera::ImageSize;
-use crate::features::{FeatureError, LighterGlue, XFeat};
-use crate::model::Model;
+use crate::features::FeatureError;
 use crate::records::{EstimateRecord, PairRecord};
 
 /// One image of the pair.
@@ -36,20 +35,18 @@ fn image_ref<'a>(i: &InputImage<'a>, name: &'a Option<String>) -> ImageRef<'a> {
 }
 
 /// The estimate record of `method` on images `a` and `b` of `pair` (whose `image_a` /
-/// `image_b` name them, and whose `k_a` / `k_b` are used first). `model` is needed by `cnn`
-/// and `two-stage`, `xfeat` by `features` and `two-stage`, `glue` by those with the
-/// LighterGlue matcher (`None`: `TwoStageOptions::matcher` must be mnn). A method that finds no pose gives
-/// a failed record (`q`, `t` null), not an error.
+/// `image_b` name them, and whose `k_a` / `k_b` are used first), with the [`Networks`] the
+/// method needs. A method that finds no pose gives a failed record (`q`, `t` null), not an
+/// error.
 pub fn estimate_images(
-    model: Option<&Model>,
-    xfeat: Option<&XFeat>,
-    glue: Option<&LighterGlue>,
+    nets: Networks<'_>,
     method: &MethodOptions,
     record_method: &str,
     pair: &PairRecord,
     a: &InputImage<'_>,
     b: &InputImage<'_>,
 ) -> Result<EstimateRecord, EstimateError> {
+    let Networks { cnn: model, xfeat, glue } = nets;
     let started = Instant::now();
     let cnn = match method.method {
         Method::Features => None,

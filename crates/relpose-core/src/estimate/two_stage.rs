@@ -23,7 +23,7 @@ use std::time::Instant;
 use nalgebra::{Matrix3, Vector2, Vector3};
 use rayon::prelude::*;
 
-use super::intrinsics::{ImageRef, IntrinsicsError, IntrinsicsOptions, resolve_pair_intrinsics};
+use super::intrinsics::{ImageRef, IntrinsicsOptions, resolve_pair_intrinsics};
 pub use super::intrinsics::{IntrinsicsSource, PairIntrinsics};
 use super::{
     EstimateError, FailedPair, PairListOptions, PairListRun, resolve_image, run_pair_list,
@@ -415,6 +415,19 @@ pub fn estimate_pair(
     })
 }
 
+/// The networks a method runs, each needed by some methods only: the CNN (`cnn`,
+/// `two-stage`), XFeat (`features`, `two-stage`) and LighterGlue (their
+/// [`Matcher::LighterGlue`]).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Networks<'a> {
+    /// The Siamese CNN.
+    pub cnn: Option<&'a Model>,
+    /// XFeat keypoints and descriptors.
+    pub xfeat: Option<&'a XFeat>,
+    /// The LighterGlue matcher.
+    pub glue: Option<&'a LighterGlue>,
+}
+
 /// How a `features` / `two-stage` pair list is run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MethodOptions {
@@ -500,14 +513,13 @@ impl FeatureCache {
 /// needed by `cnn` and `two-stage`, `xfeat` by `features` and `two-stage`, `glue` by
 /// [`Matcher::LighterGlue`].
 pub fn run_pair_list_method(
-    model: Option<&Model>,
-    xfeat: Option<&XFeat>,
-    glue: Option<&LighterGlue>,
+    nets: Networks<'_>,
     pairs: &[PairRecord],
     options: &PairListOptions,
     method: &MethodOptions,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<PairListRun, EstimateError> {
+    let Networks { cnn: model, xfeat, glue } = nets;
     let started = Instant::now();
     let need_cnn = method.method != Method::Features;
     let cnn_run = if need_cnn {
@@ -562,13 +574,14 @@ pub fn run_pair_list_method(
     let done = std::sync::atomic::AtomicUsize::new(0);
     // Per pair: the estimate, or why there is none (with the intrinsics error that stops a
     // run without `keep_going`).
-    type Outcome = Result<PairEstimate, (FailedPair, Option<EstimateError>)>;
+    type Outcome = Result<PairEstimate, Box<(FailedPair, Option<EstimateError>)>>;
     let outcomes: Vec<Outcome> = pairs
         .par_iter()
         .zip(&paths)
         .enumerate()
         .map(|(i, (pair, paths))| {
-            let fail = |reason: String| (FailedPair { pair: i, reason, error: true }, None);
+            let fail =
+                |reason: String| Box::new((FailedPair { pair: i, reason, error: true }, None));
             let Some((a, b)) = paths.as_ref() else {
                 return Err(fail("no image path".to_owned()));
             };
@@ -599,7 +612,7 @@ pub fn run_pair_list_method(
                 k: None,
             };
             let failed = |e: EstimateError| {
-                (FailedPair { pair: i, reason: e.to_string(), error: true }, Some(e))
+                Box::new((FailedPair { pair: i, reason: e.to_string(), error: true }, Some(e)))
             };
             let k = resolve_pair_intrinsics(pair, &ia, &ib, &method.intrinsics)
                 .map_err(|e| failed(e.into()))?;
@@ -628,11 +641,13 @@ pub fn run_pair_list_method(
                 }
                 records.push(e.record(&options.method, pair, per_pair_ms));
             }
-            Err((_, Some(e))) if !options.keep_going => return Err(e),
-            Err((failure, _)) => {
-                failed_pairs.push(failure);
-                records.push(EstimateRecord::new(&options.method, pair, None, per_pair_ms));
-            }
+            Err(failure) => match *failure {
+                (_, Some(e)) if !options.keep_going => return Err(e),
+                (failure, _) => {
+                    failed_pairs.push(failure);
+                    records.push(EstimateRecord::new(&options.method, pair, None, per_pair_ms));
+                }
+            },
         }
     }
     let image_failures: Vec<ImageFailure> = cnn_run.map(|r| r.image_failures).unwrap_or_default();
