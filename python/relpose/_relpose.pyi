@@ -68,8 +68,8 @@ __all__ = [
     "translation_angle_errors_deg",
     "write_curves",
     "write_estimates",
-    "write_summaries",
     "write_pairs",
+    "write_summaries",
 ]
 DEFAULT_MIN_OVERLAP: float
 FAILURE_ERROR_DEG: float
