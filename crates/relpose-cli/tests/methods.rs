@@ -142,6 +142,7 @@ fn two_images_with_given_or_unknown_intrinsics() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("without intrinsics"), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!((v["source"].as_str(), v["intrinsics"].as_str()), (Some("matches"), Some("given")));
     // without intrinsics: the shared-focal solver, said in the text output
@@ -150,6 +151,8 @@ fn two_images_with_given_or_unknown_intrinsics() {
     assert!(o.status.success(), "{}", stderr(&o));
     let text = stdout(&o);
     assert!(text.contains("source:") && text.contains("intrinsics shared_focal"), "{text}");
+    // ... and the unreliable focal length is said on stderr (not with K given, above)
+    assert!(stderr(&o).contains("1 of 1 poses were solved without intrinsics"), "{}", stderr(&o));
     // bad flags are one sentence
     for (flag, needle) in [
         (vec!["--intrinsics", "500,500,1"], "four numbers"),

@@ -160,7 +160,9 @@ impl MethodArgs {
         let xfeat = self.xfeat(model)?;
         let glue = self.lighterglue(model)?;
         let nets = Networks { cnn: cnn.as_ref(), xfeat: xfeat.as_ref(), glue: glue.as_ref() };
-        Ok(run_pair_list_method(nets, pairs, options, &method, progress)?)
+        let run = run_pair_list_method(nets, pairs, options, &method, progress)?;
+        warn_estimated_focal(&run.records);
+        Ok(run)
     }
 
     /// The estimate record of two images (`relpose infer a b`, read from `paths`), with K
@@ -182,7 +184,26 @@ impl MethodArgs {
         let name = self.name(model);
         let glue = self.lighterglue(model)?;
         let nets = Networks { cnn: cnn.as_ref(), xfeat: xfeat.as_ref(), glue: glue.as_ref() };
-        estimate_images(nets, &method, &name, pair, &a, &b).context("estimating the relative pose")
+        let record = estimate_images(nets, &method, &name, pair, &a, &b)
+            .context("estimating the relative pose")?;
+        warn_estimated_focal(std::slice::from_ref(&record));
+        Ok(record)
+    }
+}
+
+/// Says on stderr how many poses came from the shared-focal solver (no K for the images):
+/// it cannot recover the focal length when the two optical axes (nearly) meet, as they do
+/// on object-centric rigs (DTU's robot arm, turntables), and its pose is then unreliable.
+fn warn_estimated_focal(records: &[EstimateRecord]) {
+    let n = records.iter().filter(|r| r.intrinsics.as_deref() == Some("shared_focal")).count();
+    if n > 0 {
+        eprintln!(
+            "note: {n} of {} poses were solved without intrinsics (the focal length estimated \
+             from the matches, which fails when the cameras look at a common point, e.g. an \
+             object on a turntable or a robot rig: the pose may be wrong); give K with \
+             --intrinsics, --intrinsics-a/-b, --intrinsics-file or the pair list's k_a/k_b",
+            records.len()
+        );
     }
 }
 
