@@ -69,7 +69,13 @@ def _rows(out: Path) -> list[dict]:
     """The records of a Parquet file, read by the core; pyarrow reads the same file (the
     flat columns of docs/FORMATS.md) and agrees."""
     rows = relpose._relpose.read_estimates(out)
-    flat = pq.read_table(out).to_pylist()
+    table = pq.read_table(out)
+    # The columns, in order, are the core's estimates CSV header (docs/FORMATS.md).
+    csv = out.with_suffix(".columns.csv")
+    relpose._relpose.write_estimates(csv, rows[:1])
+    assert table.column_names == csv.read_text().splitlines()[0].split(",")
+    csv.unlink()
+    flat = table.to_pylist()
     assert len(flat) == len(rows)
     for f, r in zip(flat, rows):
         assert f["image_a"] == r["image_a"]
