@@ -6,12 +6,14 @@ xfeat-lg+poselib on the real sets of ../shared/data at their stored size.
 
 For each set: the pair list (``relpose pairs``, evenly subsampled to ``--max-pairs``), then
 each relpose method through the release CLI (features cached per image within the run) and
-each baseline through ``relpose.baselines`` (features cached per image too). Prints, and
-writes to ``OUT/summary.json`` and ``OUT/summary.md``: pairs, share with ROE < 10 degrees,
-median ROE / RTE, milliseconds per pair (the run's wall time over its pairs, excluding
-model loading for the CLI methods; for the baselines the sum of per-image extraction and
-per-pair matching + solving over the pairs) and, for two-stage, the share whose pose came
-from matches.
+each baseline through ``relpose.baselines`` (features cached per image too); each method's
+estimate records go to ``OUT/SET/METHOD.json``. Writes ``OUT/summary.json``, the core's
+summaries (docs/FORMATS.md "Summary", one per set and method, ``set`` naming the set), and
+``OUT/summary.md``, a table of them: pairs, share with ROE at or under 10 degrees, median
+ROE / RTE, milliseconds per pair (the mean ``time_ms``: the run's wall time over its pairs,
+excluding model loading for the CLI methods; for the baselines the sum of per-image
+extraction and per-pair matching + solving over the pairs) and, for the methods whose
+records say where the pose came from (features, two-stage), the share from matches.
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from relpose import _relpose
 
 REPO = Path(__file__).resolve().parent.parent
 SHARED = Path(os.environ.get("RELPOSE_SHARED_DATA") or REPO.parent / "shared" / "data")
@@ -60,7 +64,7 @@ def pair_list(name: str, out: Path, max_pairs: int) -> Path:
         cmd = [str(CLI), "pairs", str(SHARED / source)]
     cmd += ["--min-overlap", str(overlap)]
     subprocess.run([*cmd, "--out", str(every)], check=True, capture_output=True)
-    pairs = json.loads(every.read_text())
+    pairs = _relpose.read_pairs(every)
     if name == "dtu24":
         # only pairs between the 25 views the shipped CNN never saw (models/MODEL_CARD.md:
         # DTU positions 1, 3, ..., 49 = images 000000, 000002, ...)
@@ -71,7 +75,7 @@ def pair_list(name: str, out: Path, max_pairs: int) -> Path:
         keep = np.linspace(0, len(pairs) - 1, max_pairs).round().astype(int)
         pairs = [pairs[i] for i in keep]
     path = out / "pairs.json"
-    path.write_text(json.dumps(pairs))
+    _relpose.write_pairs(path, pairs)
     return path
 
 
@@ -80,7 +84,7 @@ def run_cli(method: str, pairs: Path, out: Path, threads: int) -> list[dict[str,
     cmd = [str(CLI), "infer", "--pairs", str(pairs), "--method", method]
     cmd += ["--threads", str(threads), "--out", str(path)]
     subprocess.run(cmd, check=True, capture_output=True)
-    return json.loads(path.read_text())
+    return _relpose.read_estimates(path)
 
 
 def run_baseline(method: str, pairs: Path, out: Path) -> list[dict[str, Any]]:
@@ -104,24 +108,25 @@ def run_baseline(method: str, pairs: Path, out: Path) -> list[dict[str, Any]]:
     for r, pair in zip(records, read_pairs(pairs), strict=True):
         fa, fb = features[str(pair["image_a"])], features[str(pair["image_b"])]
         r["time_ms"] = r["time_ms"] - fa.time_ms - fb.time_ms + extraction / len(records)
-    (out / f"{method}.json").write_text(json.dumps(records))
+    _relpose.write_estimates(out / f"{method}.json", records)
     return records
 
 
-def summary(records: list[dict[str, Any]]) -> dict[str, Any]:
-    roe = np.array([180.0 if r["failed"] else r["roe_deg"] for r in records])
-    rte = np.array([180.0 if r["failed"] else r["rte_deg"] for r in records])
-    s = {
-        "pairs": len(records),
-        "roe_under_10": float(np.mean(roe < 10)),
-        "median_roe_deg": float(np.median(roe)),
-        "median_rte_deg": float(np.median(rte)),
-        "ms_per_pair": float(np.mean([r["time_ms"] for r in records])),
-    }
+def from_matches(records: list[dict[str, Any]]) -> float | None:
+    """The share of records whose pose came from matches; None when the records do not say
+    (methods other than features and two-stage)."""
     sources = [r.get("source") for r in records]
-    if any(sources):
-        s["from_matches"] = float(np.mean([x == "matches" for x in sources]))
-    return s
+    return float(np.mean([x == "matches" for x in sources])) if any(sources) else None
+
+
+def table_row(name: str, method: str, s: dict[str, Any], matches: float | None) -> str:
+    """The summary.md row of a core summary (docs/FORMATS.md "Summary")."""
+    fm = "" if matches is None else f"{matches:.0%}"
+    return (
+        f"| {name} | {method} | {s['pairs']} | {s['roe']['under_10']:.0%} | "
+        f"{s['roe']['median_deg']:.2f} | {s['rte']['median_deg']:.2f} | "
+        f"{s['time_ms_mean']:.0f} | {fm} |"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -141,37 +146,28 @@ def main(argv: list[str] | None = None) -> int:
     if not SHARED.is_dir() or not CLI.is_file():
         print(f"needs {SHARED} and {CLI} (cargo build --release)", file=sys.stderr)
         return 2
-    results: dict[str, dict[str, Any]] = {}
+    summaries: list[dict[str, Any]] = []
+    lines = [
+        "| set | method | pairs | ROE <= 10 | median ROE | median RTE | ms / pair | from matches |",
+        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
     for name in args.sets.split(","):
         out = args.out / name
         pairs = pair_list(name, out, args.max_pairs)
-        results[name] = {}
         for method in args.methods.split(","):
             started = time.perf_counter()
             if method in args.reuse.split(","):
-                records = json.loads((out / f"{method}.json").read_text())
+                records = _relpose.read_estimates(out / f"{method}.json")
             elif method in CLI_METHODS:
                 records = run_cli(method, pairs, out, args.threads)
             else:
                 records = run_baseline(method, pairs, out)
-            s = summary(records)
-            s["wall_s"] = time.perf_counter() - started
-            results[name][method] = s
-            print(name, method, json.dumps(s), flush=True)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "summary.json").write_text(json.dumps(results, indent=2) + "\n")
-    lines = [
-        "| set | method | pairs | ROE < 10 | median ROE | median RTE | ms / pair | from matches |",
-        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |",
-    ]
-    for name, methods in results.items():
-        for method, s in methods.items():
-            fm = f"{s['from_matches']:.0%}" if "from_matches" in s else ""
-            lines.append(
-                f"| {name} | {method} | {s['pairs']} | {s['roe_under_10']:.0%} | "
-                f"{s['median_roe_deg']:.2f} | {s['median_rte_deg']:.2f} | "
-                f"{s['ms_per_pair']:.0f} | {fm} |"
-            )
+            s = _relpose.summarise(records, set=name)
+            summaries.append(s)
+            lines.append(table_row(name, method, s, from_matches(records)))
+            wall_s = time.perf_counter() - started
+            print(name, method, json.dumps(s), f"wall {wall_s:.1f} s", flush=True)
+    _relpose.write_summaries(args.out / "summary.json", summaries)
     (args.out / "summary.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0

@@ -38,7 +38,6 @@ __all__ = [
     "eight_point",
     "essential_from_pose",
     "estimate_record",
-    "estimate_records",
     "estimate_relative_pose",
     "estimate_shared_focal_relative_pose",
     "five_point",
@@ -258,12 +257,6 @@ def write_curves(
     stems: tuple[str, str] = ...,
     title: str | None = None,
 ) -> list[Path]: ...
-def estimate_records(
-    method: str,
-    pairs: Sequence[dict[str, Any]],
-    poses: Sequence[RelativePose | None],
-    time_ms: float,
-) -> list[dict[str, Any]]: ...
 def write_pairs(path: _Path, pairs: Sequence[dict[str, Any]]) -> None: ...
 def retrieval_pairs(
     estimator: Estimator,

@@ -6,7 +6,7 @@ encoder, :meth:`relpose.Estimator.embed_batch`), the embedding table is joined t
 candidate pairs as a broadcast join (put once in the object store, read without a copy by
 every actor of a node, while the pairs stream past), the head runs per pair
 (:meth:`relpose.Estimator.estimate_embedded`), and the records, built by the core
-(``relpose._relpose.estimate_records``, the records ``relpose infer --pairs`` writes), go to
+(``relpose._relpose.estimate_record``, the records ``relpose infer --pairs`` writes), go to
 one Parquet file, written atomically.
 
 Without an address a local Ray cluster is started (and stopped afterwards); with one
@@ -285,8 +285,16 @@ def estimate_pairs(
         if started_ray:
             ray.shutdown()
     per_pair_ms = (done - started) * 1e3 / len(jobs)
-    estimates = [None if np.isnan(qi[0]) else RelativePose(qi, ti) for qi, ti in zip(q, t)]
-    records = _relpose.estimate_records(_method(model), records_in, estimates, per_pair_ms)
+    method = _method(model)
+    # The core's record of each pair (a failure where the head gave no pose): its poses are
+    # the core's, normalised by the head, and recorded as given.
+    found = ~np.isnan(q[:, 0])
+    records = [
+        _relpose.estimate_record(
+            method, pair, qi.tolist() if ok else None, ti.tolist() if ok else None, per_pair_ms
+        )
+        for pair, qi, ti, ok in zip(records_in, q, t, found, strict=True)
+    ]
     _relpose.write_estimates(out, records)
     return RunStats(
         pairs=len(jobs),

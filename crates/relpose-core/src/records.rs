@@ -96,6 +96,35 @@ pub enum RecordsError {
     },
 }
 
+/// Serialises a record's vector (`q`, `t`, `k_a`, `size_a` ...) as a sequence, not as the
+/// tuple serde makes of a fixed-size array: the same JSON array, and a list (not a tuple)
+/// in the records the Python binding hands out.
+fn seq<S: serde::Serializer, T: Serialize, const N: usize>(
+    value: &Option<[T; N]>,
+    serializer: S,
+) -> Result<S::Ok, S::Error> {
+    match value {
+        Some(items) => serializer.collect_seq(items),
+        None => serializer.serialize_none(),
+    }
+}
+
+/// Reads a boolean only from a boolean: the Python binding's deserializer would otherwise
+/// take any value's truth (`"false"` as true); JSON's error is unchanged.
+fn boolean<'de, D: serde::Deserializer<'de>>(deserializer: D) -> Result<bool, D::Error> {
+    struct Boolean;
+    impl serde::de::Visitor<'_> for Boolean {
+        type Value = bool;
+        fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.write_str("a boolean")
+        }
+        fn visit_bool<E: serde::de::Error>(self, v: bool) -> Result<bool, E> {
+            Ok(v)
+        }
+    }
+    deserializer.deserialize_any(Boolean)
+}
+
 /// One entry of a pair list (`relpose pairs`). Every field is optional when reading, so that
 /// hand-written lists of just `image_a`/`image_b` work too.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -116,16 +145,22 @@ pub struct PairRecord {
     /// Path of image b.
     pub image_b: Option<String>,
     /// Size [w, h] the intrinsics of a are for.
+    #[serde(serialize_with = "seq")]
     pub size_a: Option<[u32; 2]>,
     /// Size [w, h] the intrinsics of b are for.
+    #[serde(serialize_with = "seq")]
     pub size_b: Option<[u32; 2]>,
     /// Intrinsics of a, row-major.
+    #[serde(serialize_with = "seq")]
     pub k_a: Option<[f64; 9]>,
     /// Intrinsics of b, row-major.
+    #[serde(serialize_with = "seq")]
     pub k_b: Option<[f64; 9]>,
     /// Ground-truth rotation (w, x, y, z), camera a -> camera b.
+    #[serde(serialize_with = "seq")]
     pub q: Option<[f64; 4]>,
     /// Ground-truth unit translation direction.
+    #[serde(serialize_with = "seq")]
     pub t: Option<[f64; 3]>,
     /// Frustum overlap in [0, 1].
     pub overlap: Option<f64>,
@@ -153,16 +188,16 @@ pub struct EstimateRecord {
     #[serde(default)]
     pub image_b: Option<String>,
     /// Estimated rotation (w, x, y, z); null when the method found no pose.
-    #[serde(default)]
+    #[serde(default, serialize_with = "seq")]
     pub q: Option<[f64; 4]>,
     /// Estimated unit translation; null when the method found no pose.
-    #[serde(default)]
+    #[serde(default, serialize_with = "seq")]
     pub t: Option<[f64; 3]>,
     /// Ground-truth rotation, when known.
-    #[serde(default)]
+    #[serde(default, serialize_with = "seq")]
     pub q_gt: Option<[f64; 4]>,
     /// Ground-truth translation, when known.
-    #[serde(default)]
+    #[serde(default, serialize_with = "seq")]
     pub t_gt: Option<[f64; 3]>,
     /// Rotation error in degrees (180 for a failure), when the ground truth is known.
     #[serde(default)]
@@ -171,6 +206,7 @@ pub struct EstimateRecord {
     #[serde(default)]
     pub rte_deg: Option<f64>,
     /// The method found no pose.
+    #[serde(deserialize_with = "boolean")]
     pub failed: bool,
     /// Inlier count of feature-based methods.
     #[serde(default)]

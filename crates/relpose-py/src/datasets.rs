@@ -10,8 +10,10 @@ use relpose_core::datasets::{self, DatasetError, Scene, View, dtu};
 use relpose_core::frustum::DepthRange;
 use relpose_core::nalgebra::Matrix3;
 use relpose_core::pairs::{self, PairOptions, PairsError};
+use relpose_core::records::PairRecord;
 
 use crate::errors::{to_pyerr, to_pyerr_with_hint};
+use crate::records::to_list;
 
 fn mat3<'py>(py: Python<'py>, m: &Matrix3<f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
     PyArray1::from_vec(py, m.transpose().as_slice().to_vec()).reshape([3, 3])
@@ -190,40 +192,9 @@ impl PyScene {
             let warning = py.get_type::<pyo3::exceptions::PyUserWarning>();
             PyErr::warn(py, warning.as_any(), &std::ffi::CString::new(note)?, 1)?;
         }
-        let value = serde_json::to_value(&set.pairs)
-            .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(e.to_string()))?;
-        match json_to_py(py, &value)?.cast_into::<PyList>() {
-            Ok(list) => Ok(list),
-            Err(_) => Err(pyo3::exceptions::PyRuntimeError::new_err(
-                "pair records did not serialise to a list",
-            )),
-        }
+        let records: Vec<PairRecord> = set.pairs.iter().map(PairRecord::from).collect();
+        to_list(py, &records)
     }
-}
-
-/// Converts a JSON value to Python objects (lists, dicts, floats, ints, str, None).
-pub fn json_to_py<'py>(py: Python<'py>, v: &serde_json::Value) -> PyResult<Bound<'py, PyAny>> {
-    use serde_json::Value;
-    Ok(match v {
-        Value::Null => py.None().into_bound(py),
-        Value::Bool(b) => b.into_pyobject(py)?.to_owned().into_any(),
-        Value::Number(n) => match n.as_i64() {
-            Some(i) => i.into_pyobject(py)?.into_any(),
-            None => n.as_f64().unwrap_or(f64::NAN).into_pyobject(py)?.into_any(),
-        },
-        Value::String(s) => s.into_pyobject(py)?.into_any(),
-        Value::Array(a) => {
-            let items = a.iter().map(|x| json_to_py(py, x)).collect::<PyResult<Vec<_>>>()?;
-            PyList::new(py, items)?.into_any()
-        }
-        Value::Object(o) => {
-            let d = PyDict::new(py);
-            for (k, x) in o {
-                d.set_item(k, json_to_py(py, x)?)?;
-            }
-            d.into_any()
-        }
-    })
 }
 
 fn wrap(

@@ -7,14 +7,15 @@ use std::path::PathBuf;
 
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
+use pyo3::types::PySequence;
 use relpose_core::RelativePose;
 use relpose_core::estimate::intrinsics::k_from_params;
 use relpose_core::nalgebra::Matrix3;
 use relpose_core::records::{EstimateRecord, PairRecord};
 
-use crate::datasets::json_to_py;
 use crate::errors::{Class, to_pyerr};
 use crate::pose::PyRelativePose;
+use crate::records::{records_from_py, to_py};
 
 /// A `RelativePose` with its estimate record: which method made it, where the pose came
 /// from (`source`: ``"matches"`` or ``"cnn"``; None for the CNN method), its `confidence`,
@@ -78,7 +79,7 @@ impl PyPoseEstimate {
     /// The estimate record as a dict (the fields of docs/FORMATS.md).
     #[getter]
     fn record<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        record_to_py(py, &self.record)
+        to_py(py, &self.record)
     }
 
     fn __repr__(slf: PyRef<'_, Self>) -> String {
@@ -92,12 +93,6 @@ impl PyPoseEstimate {
             slf.as_super().fields()
         )
     }
-}
-
-/// An estimate record as a dict.
-pub fn record_to_py<'py>(py: Python<'py>, record: &EstimateRecord) -> PyResult<Bound<'py, PyAny>> {
-    let value = serde_json::to_value(record).map_err(|e| Class::Records.err(e.to_string()))?;
-    json_to_py(py, &value)
 }
 
 /// K from a Python argument: a 3x3 matrix or (fx, fy, cx, cy), any numeric sequence or
@@ -136,18 +131,12 @@ pub fn pairs_from_py(
             images_dir.unwrap_or_else(|| path.parent().map(PathBuf::from).unwrap_or_default());
         return Ok((list, dir));
     }
-    let text: String = py
-        .import("json")?
-        .call_method1("dumps", (pairs,))
-        .map_err(|_| {
-            PyTypeError::new_err("pairs must be a pair-list file or a list of dicts (JSON values)")
-        })?
-        .extract()?;
-    let list: Vec<PairRecord> =
-        serde_json::from_str(&text).map_err(|e| Class::Records.err(format!("pairs: {e}")))?;
-    for (i, p) in list.iter().enumerate() {
-        p.check().map_err(|m| Class::Records.err(format!("pairs[{i}]: {m}")))?;
+    if pairs.cast::<PySequence>().is_err() {
+        return Err(PyTypeError::new_err(
+            "pairs must be a pair-list file or a list of dicts (JSON values)",
+        ));
     }
+    let list = records_from_py(pairs, "pairs", PairRecord::check)?;
     if list.is_empty() {
         return Err(Class::Records.err("pairs: the list is empty"));
     }

@@ -28,9 +28,10 @@ use relpose_core::preprocess::{self, PreprocessError, RgbImage};
 use relpose_core::records::PairRecord;
 
 use crate::errors::to_pyerr;
-use crate::methods::{PyPoseEstimate, k_from_py, pairs_from_py, record_to_py};
+use crate::methods::{PyPoseEstimate, k_from_py, pairs_from_py};
 use crate::pose::PyRelativePose;
 use crate::preprocess::{chw_to_numpy, image_from_py};
+use crate::records::to_py;
 
 /// What `estimate_batch` shares an encoding by: a path by value, anything else by identity.
 #[derive(PartialEq, Eq, Hash)]
@@ -317,7 +318,7 @@ impl Estimator {
             return Err(e);
         }
         let run = run.map_err(to_pyerr)?;
-        run.records.iter().map(|r| record_to_py(py, r)).collect()
+        run.records.iter().map(|r| to_py(py, r)).collect()
     }
 
     /// The relative poses of many pairs `[(a, b), ...]` with the Siamese cache (each distinct

@@ -13,19 +13,18 @@ use relpose_core::nalgebra::Matrix3;
 use relpose_core::records::{self, EstimateRecord, PairRecord};
 use serde::de::DeserializeOwned;
 
-use crate::datasets::json_to_py;
 use crate::errors::{Class, to_pyerr};
-use crate::pose::PyRelativePose;
 
-/// A serialisable core value as the Python object of its JSON (dicts, lists, numbers).
+/// A core value (a record, a summary, a list of them) as Python objects: structs as dicts,
+/// vectors as lists, numbers, str and None, as its JSON reads (`pythonize`).
 pub(crate) fn to_py<'py, T: serde::Serialize + ?Sized>(
     py: Python<'py>,
     value: &T,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let value = serde_json::to_value(value).map_err(|e| Class::Records.err(e.to_string()))?;
-    json_to_py(py, &value)
+    pythonize::pythonize(py, value).map_err(|e| Class::Records.err(e.to_string()))
 }
 
+/// [`to_py`] of records, as a list.
 pub(crate) fn to_list<'py, T: serde::Serialize>(
     py: Python<'py>,
     items: &[T],
@@ -35,10 +34,38 @@ pub(crate) fn to_list<'py, T: serde::Serialize>(
         .map_err(|_| Class::Records.err("records are not a list"))
 }
 
-/// A core value from a Python object with its JSON fields (`what` names it in errors).
-fn from_py<T: DeserializeOwned>(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<T> {
-    let text: String = obj.py().import("json")?.call_method1("dumps", (obj,))?.extract()?;
-    serde_json::from_str(&text).map_err(|e| Class::Records.err(format!("{what}: {e}")))
+/// A core value from Python objects with its fields (dicts or other mappings, lists or
+/// tuples, numbers, str, None: `depythonize`). A value that does not fit is a `RecordsError`
+/// that names it from `what` on: `pairs[2].q[1]: ...`.
+pub(crate) fn from_py<T: DeserializeOwned>(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<T> {
+    let mut de = pythonize::Depythonizer::from_object(obj);
+    serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        let at = match e.path().to_string() {
+            root if root == "." => String::new(),
+            index if index.starts_with('[') => index,
+            field => format!(".{field}"),
+        };
+        let message = format!("{what}{at}: {}", e.inner());
+        match PyErr::from(e.into_inner()) {
+            // An interrupt (or exit) while reading is not a malformed record.
+            err if !err.is_instance_of::<pyo3::exceptions::PyException>(obj.py()) => err,
+            _ => Class::Records.err(message),
+        }
+    })
+}
+
+/// Records from Python objects ([`from_py`]), each checked as the core checks the records it
+/// reads (`check`: `PairRecord::check`, `EstimateRecord::check`): `what[i]: ...` names a bad one.
+pub(crate) fn records_from_py<T: DeserializeOwned>(
+    obj: &Bound<'_, PyAny>,
+    what: &str,
+    check: impl Fn(&T) -> Result<(), String>,
+) -> PyResult<Vec<T>> {
+    let list: Vec<T> = from_py(obj, what)?;
+    for (i, item) in list.iter().enumerate() {
+        check(item).map_err(|m| Class::Records.err(format!("{what}[{i}]: {m}")))?;
+    }
+    Ok(list)
 }
 
 /// Reads a pair list (JSON array, or CSV / Parquet by the ``.csv`` / ``.parquet`` extension)
@@ -76,7 +103,8 @@ fn read_estimates<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, Py
 /// the ``.csv`` / ``.parquet`` extension; parent folders are created.
 #[pyfunction]
 fn write_estimates(py: Python<'_>, path: PathBuf, records: &Bound<'_, PyAny>) -> PyResult<()> {
-    let parsed: Vec<EstimateRecord> = from_py(records, "estimate records")?;
+    // The core checks every record it writes, naming the file and entry.
+    let parsed: Vec<EstimateRecord> = from_py(records, "records")?;
     py.detach(|| records::write_estimates(&path, &parsed)).map_err(to_pyerr)
 }
 
@@ -96,6 +124,7 @@ fn estimate_record<'py>(
     inliers: Option<u64>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let pair: PairRecord = from_py(pair, "pair")?;
+    pair.check().map_err(|m| Class::Records.err(format!("pair: {m}")))?;
     let estimate = match (q, t) {
         (Some(q), Some(t)) => {
             RelativePose::from_raw(q, t).map_err(to_pyerr)?;
@@ -119,7 +148,7 @@ fn summarise<'py>(
     method: Option<String>,
     set: Option<String>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let parsed: Vec<EstimateRecord> = from_py(records, "estimate records")?;
+    let parsed = records_from_py(records, "records", EstimateRecord::check)?;
     let method = method
         .or_else(|| parsed.first().map(|r| r.method.clone()))
         .ok_or_else(|| Class::Records.err("no records to summarise"))?;
@@ -152,7 +181,8 @@ fn write_curves(
     let mut errors = Vec::with_capacity(methods.len());
     for (name, records) in methods.iter() {
         let name: String = name.extract()?;
-        let parsed: Vec<EstimateRecord> = from_py(&records, &format!("records of {name}"))?;
+        let parsed =
+            records_from_py(&records, &format!("records of {name}"), EstimateRecord::check)?;
         errors.push(MethodErrors::from_records(&name, &parsed));
     }
     py.detach(|| {
@@ -161,41 +191,11 @@ fn write_curves(
     .map_err(to_pyerr)
 }
 
-/// The estimate records (dicts, docs/FORMATS.md) of ``method`` on ``pairs`` (pair-list dicts)
-/// with ``poses`` (a RelativePose per pair, None for a failure), each taking ``time_ms``: the
-/// core's record, errors against the ground truth included, as ``relpose infer --pairs``
-/// writes it.
-#[pyfunction]
-fn estimate_records<'py>(
-    py: Python<'py>,
-    method: &str,
-    pairs: &Bound<'py, PyAny>,
-    poses: Vec<Option<Bound<'py, PyRelativePose>>>,
-    time_ms: f64,
-) -> PyResult<Bound<'py, PyList>> {
-    let parsed: Vec<PairRecord> = from_py(pairs, "pairs")?;
-    if parsed.len() != poses.len() {
-        return Err(pyo3::exceptions::PyValueError::new_err(format!(
-            "{} pairs but {} poses",
-            parsed.len(),
-            poses.len()
-        )));
-    }
-    let out: Vec<EstimateRecord> = parsed
-        .iter()
-        .zip(&poses)
-        .map(|(pair, pose)| {
-            EstimateRecord::new(method, pair, pose.as_ref().map(|p| &p.get().inner), time_ms)
-        })
-        .collect();
-    to_list(py, &out)
-}
-
 /// Writes a pair list (dicts with the fields of docs/FORMATS.md, any of them null) as JSON, or
 /// CSV / Parquet by the ``.csv`` / ``.parquet`` extension; parent folders are created.
 #[pyfunction]
 fn write_pairs(py: Python<'_>, path: PathBuf, pairs: &Bound<'_, PyAny>) -> PyResult<()> {
-    let parsed: Vec<PairRecord> = from_py(pairs, "pair list")?;
+    let parsed = records_from_py(pairs, "pairs", PairRecord::check)?;
     let format = records::Format::from_path(&path);
     py.detach(|| records::write_pair_records(Some(&path), &parsed, format)).map_err(to_pyerr)
 }
@@ -237,7 +237,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(summarise, m)?)?;
     m.add_function(wrap_pyfunction!(write_summaries, m)?)?;
     m.add_function(wrap_pyfunction!(write_curves, m)?)?;
-    m.add_function(wrap_pyfunction!(estimate_records, m)?)?;
     m.add_function(wrap_pyfunction!(write_pairs, m)?)?;
     m.add_function(wrap_pyfunction!(resized_intrinsics, m)?)?;
     Ok(())
