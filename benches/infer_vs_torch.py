@@ -287,6 +287,8 @@ def main() -> None:
     base = [
         str(args.relpose),
         "infer",
+        "--method",
+        "cnn",
         "--model",
         str(model_dir),
         "--threads",
@@ -401,7 +403,9 @@ def main() -> None:
     # 4. Cold start of one pair.
     a, b = str(paths[0]), str(paths[1])
     cold_default = statistics.median(
-        run_relpose([str(args.relpose), "infer", a, b, "--threads", str(args.threads)])[0]
+        run_relpose(
+            [str(args.relpose), "infer", "--method", "cnn", a, b, "--threads", str(args.threads)]
+        )[0]
         for _ in range(5)
     )
     cold_alex = statistics.median(run_relpose([*base[:2], a, b, *base[2:]])[0] for _ in range(5))
@@ -446,6 +450,8 @@ def main() -> None:
             "%M %e",
             str(args.relpose),
             "infer",
+            "--method",
+            "cnn",
             str(big),
             str(big),
             "--model",
@@ -478,6 +484,8 @@ def main() -> None:
                 [
                     str(args.relpose),
                     "infer",
+                    "--method",
+                    "cnn",
                     "--model",
                     str(int8_dir),
                     "--threads",
@@ -527,6 +535,8 @@ def main() -> None:
             cmd = [
                 str(args.relpose),
                 "infer",
+                "--method",
+                "cnn",
                 "--model",
                 str(folder),
                 "--threads",
@@ -542,6 +552,8 @@ def main() -> None:
                     [
                         str(args.relpose),
                         "infer",
+                        "--method",
+                        "cnn",
                         "--model",
                         str(folder),
                         a,

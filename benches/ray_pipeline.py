@@ -69,7 +69,18 @@ def _pair_lists(out: Path, cli: Path) -> list[tuple[int, int, Path]]:
 def _cli(cli: Path, pairs: Path, out: Path, threads: int) -> dict[str, float]:
     start = time.perf_counter()
     run = subprocess.run(
-        [str(cli), "infer", "--pairs", str(pairs), "--out", str(out), "--threads", str(threads)],
+        [
+            str(cli),
+            "infer",
+            "--method",
+            "cnn",
+            "--pairs",
+            str(pairs),
+            "--out",
+            str(out),
+            "--threads",
+            str(threads),
+        ],
         check=True,
         capture_output=True,
         text=True,

@@ -3,6 +3,12 @@ xfeat-lg+poselib on the real sets of ../shared/data at their stored size.
 
     .venv/bin/python benches/two_stage.py --out runs/two_stage            # every set
     .venv/bin/python benches/two_stage.py --sets dtu24 --max-pairs 40 --out runs/quick
+    .venv/bin/python benches/two_stage.py --no-intrinsics --methods cnn,features,two-stage \
+        --sets val-free,val-forward,val-dtu49,val-handheld,val-ring --out runs/val_no_k
+
+``--no-intrinsics`` drops K from the pair lists: the no-intrinsics rule (the focal lengths the
+matches support, chosen by the CNN) was chosen on the ``val-*`` scans (rendered by the script,
+one per synthetic rig, seeds no training or test uses), then reported on the real sets.
 
 For each set: the pair list (``relpose pairs``, evenly subsampled to ``--max-pairs``), then
 each relpose method through the release CLI (features cached per image within the run) and
@@ -41,23 +47,41 @@ CLI = REPO / "target" / "release" / "relpose"
 SETS: dict[str, tuple[str, float]] = {
     "dtu24": ("dtu_scan24_384/scan24_par.txt", 0.5),
     "synth-textureless": ("", 0.5),
+    # validation scans of the no-intrinsics rule (--no-intrinsics): one per synthetic rig
+    "val-free": ("", 0.3),
+    "val-forward": ("", 0.3),
+    "val-dtu49": ("", 0.3),
+    "val-handheld": ("", 0.3),
+    "val-ring": ("", 0.3),
     "fountain": ("strecha/fountain-P11", 0.0),
     "castle": ("strecha/castle-P30", 0.0),
     "dino": ("dino_sparse_ring/dinoSR_par.txt", 0.0),
+}
+#: rig and seed of each validation scan (no training or test seed)
+VAL_SCANS: dict[str, tuple[str, int]] = {
+    "val-free": ("free", 201),
+    "val-forward": ("forward", 202),
+    "val-dtu49": ("dtu49", 101),
+    "val-handheld": ("handheld", 203),
+    "val-ring": ("ring", 204),
 }
 CLI_METHODS = ("cnn", "features", "two-stage")
 BASELINES = ("sift+poselib", "xfeat-lg+poselib")
 
 
-def pair_list(name: str, out: Path, max_pairs: int) -> Path:
+def pair_list(name: str, out: Path, max_pairs: int, no_k: bool = False) -> Path:
     source, overlap = SETS[name]
     out.mkdir(parents=True, exist_ok=True)
     every = out / "all_pairs.json"
-    if name == "synth-textureless":
+    if not source:
+        # rendered: the textureless scan, or a validation scan of one rig (textured)
+        rig, seed = VAL_SCANS.get(name, ("dtu49", 103))
         scan = out / "scan"
         if not scan.is_dir():
-            synth = [str(CLI), "synth", "--out", str(scan), "--rig", "dtu49", "--size", "640x480"]
-            synth += ["--seed", "103", "--noise", "--textureless"]
+            synth = [str(CLI), "synth", "--out", str(scan), "--rig", rig, "--size", "640x480"]
+            synth += ["--seed", str(seed), "--noise"]
+            if name == "synth-textureless":
+                synth.append("--textureless")
             subprocess.run(synth, check=True, capture_output=True)
         cmd = [str(CLI), "pairs", "--dtu", str(scan / "Rectified" / "scan1")]
     else:
@@ -74,14 +98,20 @@ def pair_list(name: str, out: Path, max_pairs: int) -> Path:
     if len(pairs) > max_pairs:
         keep = np.linspace(0, len(pairs) - 1, max_pairs).round().astype(int)
         pairs = [pairs[i] for i in keep]
-    path = out / "pairs.json"
+    if no_k:
+        for p in pairs:
+            p.pop("k_a", None)
+            p.pop("k_b", None)
+    path = out / ("pairs_no_k.json" if no_k else "pairs.json")
     _relpose.write_pairs(path, pairs)
     return path
 
 
-def run_cli(method: str, pairs: Path, out: Path, threads: int) -> list[dict[str, Any]]:
+def run_cli(
+    method: str, pairs: Path, out: Path, threads: int, extra: list[str]
+) -> list[dict[str, Any]]:
     path = out / f"{method}.json"
-    cmd = [str(CLI), "infer", "--pairs", str(pairs), "--method", method]
+    cmd = [str(CLI), "infer", "--pairs", str(pairs), "--method", method, "--no-exif", *extra]
     cmd += ["--threads", str(threads), "--out", str(path)]
     subprocess.run(cmd, check=True, capture_output=True)
     return _relpose.read_estimates(path)
@@ -142,7 +172,18 @@ def main(argv: list[str] | None = None) -> int:
         help="comma list of methods whose records OUT/SET/METHOD.json of an earlier run on the "
         "same pair lists are summarised instead of run again (e.g. the slow baselines)",
     )
+    parser.add_argument(
+        "--no-intrinsics",
+        action="store_true",
+        help="drop k_a/k_b from the pair lists (and no EXIF): the methods estimate or choose "
+        "the focal length; the baselines, which need K, are refused",
+    )
+    parser.add_argument(
+        "--cli-args", default="", help="more `relpose infer` flags, e.g. '--focal-support 0.8'"
+    )
     args = parser.parse_args(argv)
+    if args.no_intrinsics and set(args.methods.split(",")) - set(CLI_METHODS):
+        parser.error("--no-intrinsics runs only the relpose methods (cnn, features, two-stage)")
     if not SHARED.is_dir() or not CLI.is_file():
         print(f"needs {SHARED} and {CLI} (cargo build --release)", file=sys.stderr)
         return 2
@@ -153,13 +194,13 @@ def main(argv: list[str] | None = None) -> int:
     ]
     for name in args.sets.split(","):
         out = args.out / name
-        pairs = pair_list(name, out, args.max_pairs)
+        pairs = pair_list(name, out, args.max_pairs, args.no_intrinsics)
         for method in args.methods.split(","):
             started = time.perf_counter()
             if method in args.reuse.split(","):
                 records = _relpose.read_estimates(out / f"{method}.json")
             elif method in CLI_METHODS:
-                records = run_cli(method, pairs, out, args.threads)
+                records = run_cli(method, pairs, out, args.threads, args.cli_args.split())
             else:
                 records = run_baseline(method, pairs, out)
             s = _relpose.summarise(records, set=name)

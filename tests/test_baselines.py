@@ -375,6 +375,8 @@ def test_report_hybrid_takes_each_pair_from_the_part_its_fitted_rule_names(tmp_p
             [
                 cli,
                 "eval",
+                "--method",
+                "cnn",
                 "--pairs",
                 tmp_path / split / "pairs.json",
                 "--model",

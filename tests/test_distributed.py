@@ -53,7 +53,7 @@ def reference(pair_list: Path, cli: Path) -> list[dict]:
     """``relpose infer --pairs`` on the same list."""
     out = pair_list.with_name("cli.json")
     subprocess.run(
-        [str(cli), "infer", "--pairs", str(pair_list), "--out", str(out)],
+        [str(cli), "infer", "--method", "cnn", "--pairs", str(pair_list), "--out", str(out)],
         check=True,
         capture_output=True,
     )

@@ -16,6 +16,8 @@ from relpose import _relpose, errors
 
 FIXTURES = Path(__file__).parent / "fixtures"
 TINY = FIXTURES / "tiny_model"
+#: What a record says when the pair has no intrinsics and its pose came from matches.
+UNKNOWN_FOCAL = ("shared_focal", "prior_focal", "cnn_focal")
 
 
 def images(tmp_path: Path, n: int) -> list[Path]:
@@ -314,9 +316,10 @@ def test_exif_focal_lengths_and_intrinsics_files(
     e = features.estimate(a, b)
     assert (e.intrinsics, e.source) == ("exif", "matches"), e
     assert relpose.metrics.rotation_error_deg(e.q, pair["q"]) < 5.0, e
-    # the same images in memory have no EXIF: the shared-focal solver
+    # the same images in memory have no EXIF: the focal length from the matches, or the
+    # assumed one where they do not fix it (these views look at a common point)
     arrays = [relpose.load_image(p) for p in (a, b)]
-    assert features.estimate(*arrays).intrinsics == "shared_focal"
+    assert features.estimate(*arrays).intrinsics in UNKNOWN_FOCAL
     # K given for one image, the EXIF for the other: the record says exif
     assert features.estimate(a, b, K_a=k_a).intrinsics == "exif"
     # an intrinsics file (by file name) comes before the EXIF
@@ -334,7 +337,7 @@ def test_exif_focal_lengths_and_intrinsics_files(
     same = features.estimate(a, b, K_a=(fx, fy, cx, cy), K_b=(fx, fy, cx, cy))
     np.testing.assert_allclose(got.q, same.q, atol=1e-6)
     no_exif = _relpose.Estimator(method="features", threads=2, exif=False)
-    assert no_exif.estimate(a, b).intrinsics == "shared_focal"
+    assert no_exif.estimate(a, b).intrinsics in UNKNOWN_FOCAL
     # K for a crop (another aspect ratio) is refused, naming the image and the sizes
     table.write_text("image,fx,fy,cx,cy,width,height\na.jpg,900,900,191,191,768,500\n")
     crop = _relpose.Estimator(method="features", threads=2, intrinsics_file=table)

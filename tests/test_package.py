@@ -29,7 +29,12 @@ def close(p: relpose.RelativePose, q: relpose.RelativePose, atol: float = 1e-5) 
 
 
 def test_python_equals_cli_json(est, cli):
-    out = subprocess.run([cli, "infer", A, B, "--json"], capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [cli, "infer", "--method", "cnn", A, B, "--json"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     record = json.loads(out.stdout)
     pose = est.estimate(A, B)
     np.testing.assert_allclose(pose.q, record["q"], atol=1e-6)

@@ -13,8 +13,14 @@ fn infer_two_images_text_and_json() {
     scene(dir.path(), 2);
     let a = dir.path().join("images/000.png");
     let b = dir.path().join("images/001.png");
-    let o =
-        relpose().arg("infer").arg(&a).arg(&b).arg("--model").arg(tiny_model()).output().unwrap();
+    let o = relpose()
+        .args(["infer", "--method", "cnn"])
+        .arg(&a)
+        .arg(&b)
+        .arg("--model")
+        .arg(tiny_model())
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let text = stdout(&o);
     assert!(
@@ -24,7 +30,7 @@ fn infer_two_images_text_and_json() {
         "{text}"
     );
     let o = relpose()
-        .arg("infer")
+        .args(["infer", "--method", "cnn"])
         .arg(&a)
         .arg(&b)
         .arg("--json")
@@ -40,7 +46,13 @@ fn infer_two_images_text_and_json() {
     assert!((t.iter().map(|x| x * x).sum::<f64>() - 1.0).abs() < 1e-9);
     assert_eq!(v["method"], "cnn:tiny_model");
     // The embedded default works from any folder with no flags.
-    let o = relpose().current_dir(dir.path()).arg("infer").arg(&a).arg(&b).output().unwrap();
+    let o = relpose()
+        .current_dir(dir.path())
+        .args(["infer", "--method", "cnn"])
+        .arg(&a)
+        .arg(&b)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
 }
 
@@ -51,7 +63,7 @@ fn infer_pair_list_writes_records() {
     for name in ["est.csv", "est.json"] {
         let out = dir.path().join(name);
         let o = relpose()
-            .args(["infer", "--pairs"])
+            .args(["infer", "--method", "cnn", "--pairs"])
             .arg(&list)
             .arg("--out")
             .arg(&out)
@@ -74,7 +86,7 @@ fn infer_pair_list_writes_records() {
     let moved = tempfile::tempdir().unwrap();
     std::fs::copy(&list, moved.path().join("pairs.json")).unwrap();
     let o = relpose()
-        .args(["infer", "--pairs"])
+        .args(["infer", "--method", "cnn", "--pairs"])
         .arg(moved.path().join("pairs.json"))
         .arg("--images")
         .arg(dir.path())
@@ -106,7 +118,7 @@ fn eval_writes_summary_and_curves_with_compare() {
     relpose_core::records::write_estimates(&cmp, &other).unwrap();
     let out = dir.path().join("eval");
     let o = relpose()
-        .args(["eval", "--pairs"])
+        .args(["eval", "--method", "cnn", "--pairs"])
         .arg(&list)
         .arg("--out-dir")
         .arg(&out)
@@ -147,7 +159,7 @@ fn failures_are_one_sentence_and_nonzero() {
     let b = dir.path().join("images/001.png");
     // Missing model folder.
     let o = relpose()
-        .arg("infer")
+        .args(["infer", "--method", "cnn"])
         .arg(&a)
         .arg(&b)
         .arg("--model")
@@ -160,15 +172,29 @@ fn failures_are_one_sentence_and_nonzero() {
     std::fs::create_dir(&junk).unwrap();
     std::fs::write(junk.join("encoder.onnx"), b"GIF89a not onnx").unwrap();
     std::fs::write(junk.join("head.onnx"), b"GIF89a not onnx").unwrap();
-    let o = relpose().arg("infer").arg(&a).arg(&b).arg("--model").arg(&junk).output().unwrap();
+    let o = relpose()
+        .args(["infer", "--method", "cnn"])
+        .arg(&a)
+        .arg(&b)
+        .arg("--model")
+        .arg(&junk)
+        .output()
+        .unwrap();
     one_line_failure(&o, "is not a valid ONNX model");
     // Wrong input shapes.
     let bad = tiny_model().join("../bad_models/wrong_input_size");
-    let o = relpose().arg("infer").arg(&a).arg(&b).arg("--model").arg(&bad).output().unwrap();
+    let o = relpose()
+        .args(["infer", "--method", "cnn"])
+        .arg(&a)
+        .arg(&b)
+        .arg("--model")
+        .arg(&bad)
+        .output()
+        .unwrap();
     one_line_failure(&o, "input `image` should be float32 [N, 3, 60, 80]");
     // Missing runtime.
     let o = relpose()
-        .arg("infer")
+        .args(["infer", "--method", "cnn"])
         .arg(&a)
         .arg(&b)
         .env("ORT_DYLIB_PATH", dir.path().join("nolib.so"))
@@ -178,14 +204,14 @@ fn failures_are_one_sentence_and_nonzero() {
     // Empty pair list.
     let empty = dir.path().join("empty.json");
     std::fs::write(&empty, "[]").unwrap();
-    let o = relpose().args(["infer", "--pairs"]).arg(&empty).output().unwrap();
+    let o = relpose().args(["infer", "--method", "cnn", "--pairs"]).arg(&empty).output().unwrap();
     one_line_failure(&o, "the list is empty");
-    let o = relpose().args(["eval", "--pairs"]).arg(&empty).output().unwrap();
+    let o = relpose().args(["eval", "--method", "cnn", "--pairs"]).arg(&empty).output().unwrap();
     one_line_failure(&o, "the list is empty");
     // An unreadable image stops the run, or is skipped with --keep-going.
     std::fs::write(dir.path().join("images/001.png"), b"broken").unwrap();
     let o = relpose()
-        .args(["infer", "--pairs"])
+        .args(["infer", "--method", "cnn", "--pairs"])
         .arg(&list)
         .arg("--model")
         .arg(tiny_model())
@@ -193,7 +219,7 @@ fn failures_are_one_sentence_and_nonzero() {
         .unwrap();
     one_line_failure(&o, "001.png");
     let o = relpose()
-        .args(["eval", "--keep-going", "--pairs"])
+        .args(["eval", "--method", "cnn", "--keep-going", "--pairs"])
         .arg(&list)
         .arg("--out-dir")
         .arg(dir.path().join("ev"))

@@ -84,7 +84,7 @@ fn infer_prepares_images_of_every_size() {
     let list = dir.path().join("pairs.json");
     std::fs::write(&list, serde_json::to_string(&pairs).unwrap()).unwrap();
     let out = dir.path().join("estimates.json");
-    let o = relpose(&["infer", "--pairs", s(&list), "--out", s(&out)]);
+    let o = relpose(&["infer", "--method", "cnn", "--pairs", s(&list), "--out", s(&out)]);
     assert!(o.status.success(), "{sizes:?}: {}", stderr(&o));
     let records: Vec<serde_json::Value> =
         serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
@@ -95,7 +95,7 @@ fn infer_prepares_images_of_every_size() {
     // The two sizes of the report, as a pair of their own.
     let a = dir.path().join("00.png");
     let b = dir.path().join("01.png");
-    let o = relpose(&["infer", s(&a), s(&b)]);
+    let o = relpose(&["infer", "--method", "cnn", s(&a), s(&b)]);
     assert!(o.status.success(), "{}", stderr(&o));
 }
 
@@ -112,10 +112,10 @@ fn truncated_images_are_errors() {
         for cut in [700, bytes.len() / 2, bytes.len() - 2] {
             let p = dir.path().join(format!("cut_{cut}.{ext}"));
             std::fs::write(&p, &bytes[..cut]).unwrap();
-            let o = relpose(&["infer", s(&p), s(&other)]);
+            let o = relpose(&["infer", "--method", "cnn", s(&p), s(&other)]);
             assert_clear_error(&o, &["truncated", &format!("cut_{cut}.{ext}")]);
         }
-        let o = relpose(&["infer", s(&whole), s(&other)]);
+        let o = relpose(&["infer", "--method", "cnn", s(&whole), s(&other)]);
         assert!(o.status.success(), "{}", stderr(&o));
     }
 }
@@ -142,12 +142,12 @@ fn huge_and_endless_images_are_clear_errors() {
         let p = dir.path().join(format!("wide_{width}.png"));
         wide_png(&p, width);
         assert!(std::fs::metadata(&p).unwrap().len() < 100_000);
-        let o = relpose(&["infer", s(&p), s(&other)]);
+        let o = relpose(&["infer", "--method", "cnn", s(&p), s(&other)]);
         assert_clear_error(&o, &["too large", "65535 pixels a side", &format!("{width}x1")]);
     }
     #[cfg(unix)]
     {
-        let o = relpose(&["infer", "/dev/zero", s(&other)]);
+        let o = relpose(&["infer", "--method", "cnn", "/dev/zero", s(&other)]);
         assert_clear_error(&o, &["/dev/zero", "not a PNG or JPEG"]);
     }
 }
@@ -204,6 +204,6 @@ fn synth_into_a_folder_with_files_needs_force() {
 #[cfg(unix)]
 #[test]
 fn pair_lists_from_endless_input_are_errors() {
-    let o = relpose(&["infer", "--pairs", "/dev/zero"]);
+    let o = relpose(&["infer", "--method", "cnn", "--pairs", "/dev/zero"]);
     assert_clear_error(&o, &["/dev/zero", "not a text file"]);
 }

@@ -68,7 +68,7 @@ fn features_and_two_stage_on_real_pairs() {
     // the CNN alone: no source/confidence fields, as before
     let out = dir.path().join("cnn.json");
     let o = relpose()
-        .args(["infer", "--pairs"])
+        .args(["infer", "--method", "cnn", "--pairs"])
         .arg(&list)
         .arg("--images")
         .arg(scan24())
@@ -118,6 +118,50 @@ fn eval_with_a_method_and_csv_columns() {
     assert!(text.lines().nth(1).unwrap().ends_with(",pair_list"), "{text}");
 }
 
+/// The bundled demo pair (DTU positions 1 and 11, the robot arm looking at the object: the
+/// optical axes meet, so the matches do not determine a focal length) without its K, by the
+/// default method: the shared-focal solver alone reversed its translation (177.6 degrees
+/// off); two-stage lets the CNN choose among the focal lengths the matches support.
+#[test]
+fn the_default_method_solves_the_demo_pair_without_intrinsics() {
+    let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/example");
+    let dir = tempfile::tempdir().unwrap();
+    let list = dir.path().join("pairs.json");
+    let o = relpose()
+        .arg("pairs")
+        .arg(example.join("example_par.txt"))
+        .args(["--min-overlap", "0", "--out"])
+        .arg(&list)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut pairs = estimates(&list);
+    for p in &mut pairs {
+        let p = p.as_object_mut().unwrap();
+        p.remove("k_a");
+        p.remove("k_b");
+    }
+    std::fs::write(&list, serde_json::to_string(&pairs).unwrap()).unwrap();
+    let out = dir.path().join("eval");
+    let o = relpose()
+        .args(["eval", "--no-exif", "--pairs"])
+        .arg(&list)
+        .arg("--out-dir")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r = &estimates(&out.join("estimates.json"))[0];
+    assert_eq!(r["method"], "two-stage:default", "{r}");
+    assert_eq!(
+        (r["source"].as_str(), r["intrinsics"].as_str()),
+        (Some("matches"), Some("cnn_focal"))
+    );
+    // 5.6 / 3.4 degrees on 2026-12-15; with K (the pair list's) 0.1 / 1.1
+    let (roe, rte) = (r["roe_deg"].as_f64().unwrap(), r["rte_deg"].as_f64().unwrap());
+    assert!(roe < 8.0 && rte < 10.0, "ROE {roe} RTE {rte}");
+}
+
 #[test]
 fn two_images_with_given_or_unknown_intrinsics() {
     let a = scan24().join("images/000000.png");
@@ -145,12 +189,16 @@ fn two_images_with_given_or_unknown_intrinsics() {
     assert!(!stderr(&o).contains("without intrinsics"), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!((v["source"].as_str(), v["intrinsics"].as_str()), (Some("matches"), Some("given")));
-    // without intrinsics: the shared-focal solver, said in the text output
-    let o =
-        relpose().arg("infer").arg(&a).arg(&b).args(["--method", "two-stage"]).output().unwrap();
+    // without intrinsics (and without --method: two-stage): the focal length from the
+    // matches, or chosen by the CNN where they do not fix it, said in the text output
+    let o = relpose().arg("infer").arg(&a).arg(&b).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let text = stdout(&o);
-    assert!(text.contains("source:") && text.contains("intrinsics shared_focal"), "{text}");
+    assert!(
+        text.contains("source:")
+            && (text.contains("intrinsics shared_focal") || text.contains("intrinsics cnn_focal")),
+        "{text}"
+    );
     // ... and the unreliable focal length is said on stderr (not with K given, above)
     assert!(stderr(&o).contains("1 of 1 poses were solved without intrinsics"), "{}", stderr(&o));
     // bad flags are one sentence
@@ -304,10 +352,11 @@ fn per_image_intrinsics_and_compared_methods() {
     assert_eq!(v["intrinsics"], "given", "{v}");
     // only one image's K: the shared-focal solver
     let v = json(&["--method", "features", "--intrinsics-a", &given, "--no-exif"]);
-    assert_eq!(v["intrinsics"], "shared_focal", "{v}");
+    let unknown = ["shared_focal", "prior_focal"];
+    assert!(unknown.contains(&v["intrinsics"].as_str().unwrap()), "{v}");
     // --intrinsics-a is for two images, not a pair list
     let o = relpose()
-        .args(["infer", "--pairs"])
+        .args(["infer", "--method", "cnn", "--pairs"])
         .arg(&list)
         .args(["--intrinsics-a", &given])
         .output()
@@ -316,7 +365,7 @@ fn per_image_intrinsics_and_compared_methods() {
     // eval runs other methods of relpose beside --method
     let out_dir = dir.path().join("eval");
     let o = relpose()
-        .args(["eval", "--pairs"])
+        .args(["eval", "--method", "cnn", "--pairs"])
         .arg(&list)
         .arg("--images")
         .arg(scan24())

@@ -14,7 +14,7 @@ use relpose_core::records::{self, EstimateRecord};
 
 fn infer_list(list: &Path, extra: &[&str]) -> Output {
     relpose()
-        .args(["infer", "--pairs"])
+        .args(["infer", "--method", "cnn", "--pairs"])
         .arg(list)
         .arg("--model")
         .arg(tiny_model())
@@ -25,7 +25,7 @@ fn infer_list(list: &Path, extra: &[&str]) -> Output {
 
 fn eval(list: &Path, out_dir: &Path, extra: &[&str]) -> Output {
     relpose()
-        .args(["eval", "--pairs"])
+        .args(["eval", "--method", "cnn", "--pairs"])
         .arg(list)
         .arg("--out-dir")
         .arg(out_dir)
@@ -44,7 +44,7 @@ fn infer_two_images_writes_out_as_the_list_does() {
     for name in ["one.json", "one.csv"] {
         let out = dir.path().join(name);
         let o = relpose()
-            .arg("infer")
+            .args(["infer", "--method", "cnn"])
             .arg(&a)
             .arg(&b)
             .arg("--out")
@@ -65,7 +65,13 @@ fn infer_two_images_writes_out_as_the_list_does() {
     }
     // Flags that only mean something for a pair list are refused, not ignored.
     for flag in [&["--keep-going"][..], &["--no-cache"], &["--images", "."]] {
-        let o = relpose().arg("infer").arg(&a).arg(&b).args(flag).output().unwrap();
+        let o = relpose()
+            .args(["infer", "--method", "cnn"])
+            .arg(&a)
+            .arg(&b)
+            .args(flag)
+            .output()
+            .unwrap();
         assert_eq!(o.status.code(), Some(2), "{flag:?}: {}", stderr(&o));
         assert!(stderr(&o).contains("--pairs"), "{flag:?}: {}", stderr(&o));
     }
@@ -296,7 +302,7 @@ fn an_output_that_is_an_input_is_refused() {
     // Two images and --out one of them.
     let a = dir.path().join("images/000.png");
     let o = relpose()
-        .arg("infer")
+        .args(["infer", "--method", "cnn"])
         .arg(&a)
         .arg(dir.path().join("images/001.png"))
         .arg("--out")

@@ -71,7 +71,7 @@ fn infer(exe: &Path, cwd: &Path, home: &Path, extra_path: &Path) -> Output {
     let mut dirs = vec![extra_path.to_path_buf()];
     dirs.extend(std::env::split_paths(&path));
     Command::new(exe)
-        .args(["infer", "a.png", "b.png"])
+        .args(["infer", "--method", "cnn", "a.png", "b.png"])
         .current_dir(cwd)
         .env_remove("VIRTUAL_ENV")
         .env_remove("ORT_DYLIB_PATH")

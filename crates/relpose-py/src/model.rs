@@ -16,10 +16,10 @@ use pyo3::types::PyDict;
 use relpose_core::estimate::intrinsics::{IntrinsicsOptions, IntrinsicsTable};
 use relpose_core::estimate::single::{InputImage, cnn_name, estimate_images, record_method_name};
 use relpose_core::estimate::two_stage::{
-    DEFAULT_KEYPOINTS, Method, MethodOptions, Networks, TwoStageOptions, run_pair_list_method,
+    Method, MethodOptions, Networks, TwoStageOptions, run_pair_list_method,
 };
 use relpose_core::estimate::{Cancel, PairListOptions};
-use relpose_core::features::{LighterGlue, XFeat, XFeatOptions};
+use relpose_core::features::{LighterGlue, XFeat};
 use relpose_core::model::{
     Embedding, ImageSource, Model, ModelError, ModelOptions, PairOptions, PairOutcome, Progress,
     check_threads,
@@ -168,12 +168,13 @@ impl Estimator {
             None => IntrinsicsTable::default(),
         };
         let name = record_method_name(method, &cnn_name(model.as_deref()));
-        // The CLI's defaults: DEFAULT_KEYPOINTS per image, matched by LighterGlue.
+        // The CLI's defaults (TwoStageOptions::default()): LighterGlue on DEFAULT_KEYPOINTS
+        // per image, then on up to DEFAULT_MAX_KEYPOINTS for weak pairs.
         let (xfeat, glue) = match method {
             Method::Cnn => (None, None),
             _ => py
                 .detach(|| {
-                    let top_k = XFeatOptions::default().with_top_k(DEFAULT_KEYPOINTS);
+                    let top_k = TwoStageOptions::default().xfeat_options();
                     Ok::<_, relpose_core::features::FeatureError>((
                         Some(XFeat::embedded(&options, top_k)?),
                         Some(LighterGlue::embedded(&options)?),

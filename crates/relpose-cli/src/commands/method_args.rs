@@ -8,11 +8,11 @@ use anyhow::Context;
 use relpose_core::estimate::intrinsics::{IntrinsicsOptions, IntrinsicsTable, k_from_params};
 use relpose_core::estimate::single::{InputImage, estimate_images, record_method_name};
 use relpose_core::estimate::two_stage::{
-    DEFAULT_KEYPOINTS, Matcher, Method, MethodOptions, Networks, TwoStageOptions,
-    run_pair_list_method,
+    DEFAULT_KEYPOINTS, DEFAULT_MAX_KEYPOINTS, MIN_FOCAL_SUPPORT, Matcher, Method, MethodOptions,
+    Networks, PRIOR_FOCAL, TwoStageOptions, run_pair_list_method,
 };
 use relpose_core::estimate::{PairListOptions, PairListRun};
-use relpose_core::features::{LighterGlue, LighterGlueOptions, XFeat, XFeatOptions};
+use relpose_core::features::{LighterGlue, LighterGlueOptions, XFeat};
 use relpose_core::model::{Model, ModelOptions, Progress};
 use relpose_core::preprocess::RgbImage;
 use relpose_core::records::{EstimateRecord, PairRecord};
@@ -22,10 +22,11 @@ use super::model_args::ModelArgs;
 /// Estimator selection.
 #[derive(clap::Args, Debug, Clone)]
 pub struct MethodArgs {
-    /// The estimator: cnn (the Siamese CNN), features (XFeat matches + the robust solver;
-    /// needs intrinsics or estimates a shared focal length) or two-stage (the CNN's pose as
-    /// the prior of matching and solving, the CNN where matching fails).
-    #[arg(long, default_value = "cnn", value_name = "METHOD")]
+    /// The estimator: two-stage (XFeat + LighterGlue matches solved with the CNN's pose as
+    /// the guide, the CNN where matching fails; the default), cnn (the Siamese CNN alone,
+    /// fastest) or features (matches and the robust solver, no CNN). Without intrinsics the
+    /// focal length comes from the matches, or, where they do not fix it, the CNN chooses.
+    #[arg(long, default_value = "two-stage", value_name = "METHOD")]
     pub method: Method,
     /// Intrinsics of every image, pixels of the stored images: fx,fy,cx,cy (for images without
     /// K in the pair list or the --intrinsics-file; docs/FORMATS.md has the order).
@@ -44,9 +45,38 @@ pub struct MethodArgs {
     /// LighterGlue's match threshold: keep mutual matches whose probability is above it.
     #[arg(long, default_value_t = LighterGlueOptions::default().min_score, value_name = "P")]
     pub match_threshold: f32,
-    /// XFeat keypoints per image, the best scored (features and two-stage).
+    /// XFeat keypoints per image matched first, the best scored (features and two-stage).
     #[arg(long, default_value_t = DEFAULT_KEYPOINTS, value_name = "N")]
     pub keypoints: usize,
+    /// Keypoints per image matched again when the first matching gives a weak pose (wide
+    /// baselines, little texture); at most --keypoints turns the second matching off.
+    #[arg(long, default_value_t = DEFAULT_MAX_KEYPOINTS, value_name = "N")]
+    pub max_keypoints: usize,
+    /// Without intrinsics: a focal length counts as supported by the matches when its pose
+    /// has at least this share of the best pose's inliers; the CNN chooses among them
+    /// (two-stage), else the one nearest --prior-focal.
+    #[arg(long, default_value_t = MIN_FOCAL_SUPPORT, value_name = "SHARE", value_parser = parse_share)]
+    pub focal_support: f64,
+    /// Without intrinsics or a CNN (features): the preferred focal length, in multiples of the
+    /// image's long side, where the matches do not determine it.
+    #[arg(long, default_value_t = PRIOR_FOCAL, value_name = "RATIO", value_parser = parse_prior_focal)]
+    pub prior_focal: f64,
+}
+
+/// Parses a share in (0, 1].
+fn parse_share(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v > 0.0 && v <= 1.0 => Ok(v),
+        _ => Err(format!("expected a share in (0, 1], got '{s}'")),
+    }
+}
+
+/// Parses a focal length in multiples of the long side: finite, in [0.05, 50].
+fn parse_prior_focal(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if (0.05..=50.0).contains(&v) => Ok(v),
+        _ => Err(format!("expected a multiple of the long side in [0.05, 50], got '{s}'")),
+    }
 }
 
 /// Parses `fx,fy,cx,cy`: four finite numbers, positive focal lengths.
@@ -73,7 +103,11 @@ impl MethodArgs {
     fn two_stage(&self) -> TwoStageOptions {
         TwoStageOptions {
             matcher: self.matcher,
+            keypoints: self.keypoints,
+            max_keypoints: self.max_keypoints,
             lighterglue: LighterGlueOptions { min_score: self.match_threshold },
+            min_focal_support: self.focal_support,
+            prior_focal: self.prior_focal,
             ..TwoStageOptions::default()
         }
     }
@@ -122,12 +156,11 @@ impl MethodArgs {
         if self.method == Method::Cnn {
             return Ok(None);
         }
-        XFeat::embedded(
-            &Self::model_options(model),
-            XFeatOptions::default().with_top_k(self.keypoints),
-        )
-        .map(Some)
-        .context("loading the embedded XFeat")
+        let two_stage = self.two_stage();
+        two_stage.check()?;
+        XFeat::embedded(&Self::model_options(model), two_stage.xfeat_options())
+            .map(Some)
+            .context("loading the embedded XFeat")
     }
 
     /// LighterGlue, when the method and the matcher need it.
@@ -191,17 +224,22 @@ impl MethodArgs {
     }
 }
 
-/// Says on stderr how many poses came from the shared-focal solver (no K for the images):
-/// it cannot recover the focal length when the two optical axes (nearly) meet, as they do
-/// on object-centric rigs (DTU's robot arm, turntables), and its pose is then unreliable.
+/// Says on stderr how many poses were solved without intrinsics (the focal length estimated
+/// from the matches, chosen by the CNN or assumed): their rotation angles scale with the
+/// focal length, which the matches do not determine when the optical axes (nearly) meet
+/// (object-centric rigs, turntables) or are parallel (a camera moving along its axis).
 fn warn_estimated_focal(records: &[EstimateRecord]) {
-    let n = records.iter().filter(|r| r.intrinsics.as_deref() == Some("shared_focal")).count();
+    let unknown = ["shared_focal", "cnn_focal", "prior_focal"];
+    let n = records
+        .iter()
+        .filter(|r| r.intrinsics.as_deref().is_some_and(|i| unknown.contains(&i)))
+        .count();
     if n > 0 {
         eprintln!(
             "note: {n} of {} poses were solved without intrinsics (the focal length estimated \
-             from the matches, which fails when the cameras look at a common point, e.g. an \
-             object on a turntable or a robot rig: the pose may be wrong); give K with \
-             --intrinsics, --intrinsics-a/-b, --intrinsics-file or the pair list's k_a/k_b",
+             from the matches, or chosen where they do not determine it, as when the cameras \
+             look at a common point: the rotation may be off); give K with --intrinsics, \
+             --intrinsics-a/-b, --intrinsics-file or the pair list's k_a/k_b",
             records.len()
         );
     }
@@ -222,6 +260,7 @@ mod tests {
         use clap::Parser;
         let d = Cli::try_parse_from(["relpose"]).unwrap().method;
         assert_eq!((d.matcher, d.keypoints), (Matcher::LighterGlue, DEFAULT_KEYPOINTS));
+        assert_eq!((d.method, d.max_keypoints), (Method::TwoStage, DEFAULT_MAX_KEYPOINTS));
         assert_eq!(d.two_stage().lighterglue, LighterGlueOptions::default());
         let m = Cli::try_parse_from(["relpose", "--matcher", "mnn", "--match-threshold", "0.3"])
             .unwrap()
@@ -229,6 +268,16 @@ mod tests {
         assert_eq!((m.matcher, m.two_stage().lighterglue.min_score), (Matcher::Mnn, 0.3));
         let err = Cli::try_parse_from(["relpose", "--matcher", "sift"]).err().unwrap();
         assert!(err.to_string().contains("mnn or lighterglue"), "{err}");
+        for (flag, value) in
+            [("--focal-support", "0"), ("--focal-support", "1.5"), ("--prior-focal", "nan")]
+        {
+            let err = Cli::try_parse_from(["relpose", flag, value]).err().unwrap();
+            assert!(err.to_string().contains(flag), "{err}");
+        }
+        let o = Cli::try_parse_from(["relpose", "--focal-support", "0.8", "--prior-focal", "1.2"])
+            .unwrap()
+            .method;
+        assert_eq!((o.two_stage().min_focal_support, o.two_stage().prior_focal), (0.8, 1.2));
     }
 
     #[test]

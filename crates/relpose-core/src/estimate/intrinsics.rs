@@ -45,12 +45,21 @@ pub enum IntrinsicsSource {
     /// Unknown: the shared-focal solver estimated the focal length (principal points at the
     /// image centres).
     SharedFocal,
+    /// Unknown, and the shared focal length not determined by the matches (the optical axes
+    /// nearly meet or are parallel): an assumed focal length
+    /// ([`super::two_stage::TwoStageOptions::prior_focal`] times the long side), principal
+    /// points at the image centres.
+    PriorFocal,
+    /// Unknown and not determined by the matches: of the focal lengths
+    /// [`super::two_stage::FOCAL_HYPOTHESES`], the one whose pose's rotation is nearest the
+    /// CNN's (two-stage).
+    CnnFocal,
     /// None: the CNN alone.
     None,
 }
 
 impl IntrinsicsSource {
-    /// `pair_list`, `given`, `file`, `exif`, `shared_focal` or `none`.
+    /// `pair_list`, `given`, `file`, `exif`, `shared_focal`, `prior_focal`, `cnn_focal` or `none`.
     pub fn name(&self) -> &'static str {
         match self {
             Self::PairList => "pair_list",
@@ -58,6 +67,8 @@ impl IntrinsicsSource {
             Self::File => "file",
             Self::Exif => "exif",
             Self::SharedFocal => "shared_focal",
+            Self::PriorFocal => "prior_focal",
+            Self::CnnFocal => "cnn_focal",
             Self::None => "none",
         }
     }

@@ -30,7 +30,8 @@ use super::{
 };
 use crate::camera::ImageSize;
 use crate::features::{
-    FeatureError, Features, LighterGlue, LighterGlueOptions, MatchOptions, XFeat, match_descriptors,
+    FeatureError, Features, LighterGlue, LighterGlueOptions, MatchOptions, XFeat, XFeatOptions,
+    match_descriptors,
 };
 use crate::geometry::{self, PosePrior, RansacOptions};
 use crate::model::{ImageFailure, ImageSource, Model, Progress, RunStats};
@@ -123,10 +124,15 @@ impl EstimateSource {
     }
 }
 
-/// XFeat keypoints per image for `features` and `two-stage`: LighterGlue's cost grows with
-/// the square of the count (0.33 s of CPU per pair at 1024 keypoints on 1536x1024 castle
-/// images, 1.1 s at 2048, 3.5 s at 4096; benches/README.md).
+/// XFeat keypoints per image matched first by `features` and `two-stage`: LighterGlue's
+/// cost grows with the square of the count (0.33 s of CPU per pair at 1024 keypoints on
+/// 1536x1024 castle images, 1.1 s at 2048, 3.5 s at 4096; benches/README.md).
 pub const DEFAULT_KEYPOINTS: usize = 1024;
+
+/// XFeat keypoints per image matched when the first [`DEFAULT_KEYPOINTS`] give a weak pose
+/// (fewer than [`TwoStageOptions::guided_below`] inliers): wide baselines and little
+/// texture need more (docs/RESULTS.md, two-stage).
+pub const DEFAULT_MAX_KEYPOINTS: usize = 4096;
 
 /// Options of the `features` and `two-stage` methods. Defaults, and how they were chosen:
 /// docs/RESULTS.md (two-stage).
@@ -134,6 +140,12 @@ pub const DEFAULT_KEYPOINTS: usize = 1024;
 pub struct TwoStageOptions {
     /// The matcher of plain (unguided) matching.
     pub matcher: Matcher,
+    /// Keypoints per image of the first plain matching (the best scored of the image's).
+    pub keypoints: usize,
+    /// Keypoints per image of a second plain matching when the first gives fewer than
+    /// [`Self::guided_below`] inliers (no second matching when not above `keypoints`). The
+    /// features are detected once, with this many.
+    pub max_keypoints: usize,
     /// LighterGlue's match threshold (with [`Matcher::LighterGlue`]).
     pub lighterglue: LighterGlueOptions,
     /// Mutual-nearest-neighbour matching (as XFeat's `match_xfeat`): plain matching with
@@ -154,12 +166,24 @@ pub struct TwoStageOptions {
     /// When matching is weak, poses from matches whose rotation is within this many prior
     /// sigmas of the CNN's are preferred to those that are not (then: most inliers).
     pub agree_sigmas: f64,
+    /// Without intrinsics: the focal lengths the matches support are those whose pose has at
+    /// least this share of the best-supported pose's inliers (the shared-focal solver's and
+    /// the calibrated solver's at each of [`FOCAL_HYPOTHESES`]). Among them the CNN's rotation
+    /// chooses when one is within [`Self::prior_sigma_deg`] of it (two-stage), else the one
+    /// nearest [`Self::prior_focal`]: where the optical axes meet or are parallel, or the
+    /// scene is nearly planar, the matches support a whole range.
+    pub min_focal_support: f64,
+    /// The focal length preferred without intrinsics or a CNN, as a multiple of the image's
+    /// long side.
+    pub prior_focal: f64,
 }
 
 impl Default for TwoStageOptions {
     fn default() -> Self {
         Self {
             matcher: Matcher::default(),
+            keypoints: DEFAULT_KEYPOINTS,
+            max_keypoints: DEFAULT_MAX_KEYPOINTS,
             lighterglue: LighterGlueOptions::default(),
             matching: MatchOptions::default(),
             // 10 000 samples at most (PoseLib's default is 100 000): as accurate on the
@@ -174,9 +198,42 @@ impl Default for TwoStageOptions {
             guided_below: 30,
             guide_sigmas: 1.0,
             agree_sigmas: 2.0,
+            min_focal_support: MIN_FOCAL_SUPPORT,
+            prior_focal: PRIOR_FOCAL,
         }
     }
 }
+
+impl TwoStageOptions {
+    /// The XFeat options features are detected with: the larger of the two keypoint counts.
+    pub fn xfeat_options(&self) -> XFeatOptions {
+        XFeatOptions::default().with_top_k(self.keypoints.max(self.max_keypoints))
+    }
+
+    /// Checks the counts: `keypoints` at least 1 (`max_keypoints` below it means no second
+    /// matching) and the matcher's options.
+    pub fn check(&self) -> Result<(), FeatureError> {
+        if self.keypoints == 0 {
+            return Err(FeatureError::InvalidOption {
+                name: "keypoints",
+                value: 0.0,
+                reason: "must be at least 1",
+            });
+        }
+        self.lighterglue.check()
+    }
+}
+
+/// [`TwoStageOptions::min_focal_support`]'s default (docs/RESULTS.md, "Without intrinsics").
+pub const MIN_FOCAL_SUPPORT: f64 = 0.9;
+
+/// [`TwoStageOptions::prior_focal`]'s default: a 53-degree field of view across the long
+/// side, between phone cameras and indoor datasets (0.75-0.9) and COLMAP's prior (1.2).
+pub const PRIOR_FOCAL: f64 = 1.0;
+
+/// The focal lengths tried without intrinsics, as multiples of the image's long side: fields
+/// of view of 108 to 14 degrees across it, in steps of a factor of 1.41.
+pub const FOCAL_HYPOTHESES: [f64; 7] = [0.5, 0.707, 1.0, 1.414, 2.0, 2.828, 4.0];
 
 /// One pair's estimate by `features` or `two-stage`.
 #[derive(Debug, Clone, PartialEq)]
@@ -220,10 +277,12 @@ impl PairEstimate {
     }
 }
 
+#[derive(Clone, Copy)]
 struct Solved {
     pose: RelativePose,
     inliers: usize,
     matches: usize,
+    intrinsics: Option<IntrinsicsSource>,
 }
 
 fn points(f: &Features, idx: impl Iterator<Item = usize>) -> Vec<Vector2<f64>> {
@@ -234,56 +293,108 @@ fn centre(size: ImageSize) -> Vector2<f64> {
     Vector2::new((f64::from(size.width) - 1.0) / 2.0, (f64::from(size.height) - 1.0) / 2.0)
 }
 
-/// Solves the pose of a set of matches; `None` when the solver finds none.
+/// Solves the pose of a set of matches; `None` when the solver finds none. Without `k`: the
+/// shared-focal solver and the calibrated solver at each of [`FOCAL_HYPOTHESES`]; of the
+/// poses with [`TwoStageOptions::min_focal_support`] of the best one's inliers, the one whose
+/// rotation is nearest the CNN's (`cnn`) when that is within one prior sigma of it, else the
+/// one whose focal length is nearest [`TwoStageOptions::prior_focal`].
 fn solve(
     fa: &Features,
     fb: &Features,
     matches: &[crate::features::Match],
     k: Option<&PairIntrinsics>,
     prior: Option<&PosePrior>,
+    cnn: Option<&RelativePose>,
     opts: &TwoStageOptions,
 ) -> Option<Solved> {
     let x1 = points(fa, matches.iter().map(|m| m.a));
     let x2 = points(fb, matches.iter().map(|m| m.b));
     let scores: Vec<f64> = matches.iter().map(|m| f64::from(m.similarity)).collect();
     let n = matches.len();
-    match k {
-        Some(k) => {
-            if n < 5 {
-                return None;
-            }
-            let e = geometry::estimate_relative_pose(
-                &x1,
-                &x2,
-                &k.k_a,
-                &k.k_b,
-                Some(&scores),
-                prior,
-                &opts.ransac,
-            )
-            .ok()?;
-            (e.source != geometry::PoseSource::Prior).then_some(Solved {
-                pose: e.pose,
-                inliers: e.stats.num_inliers,
-                matches: n,
-            })
+    let calibrated = |k_a: &Matrix3<f64>, k_b: &Matrix3<f64>, source: Option<IntrinsicsSource>| {
+        if n < 5 {
+            return None;
         }
-        None => {
-            if n < 7 {
-                return None;
-            }
-            let e = geometry::estimate_shared_focal_relative_pose(
-                &x1,
-                &x2,
-                &centre(fa.image_size),
-                &centre(fb.image_size),
-                Some(&scores),
-                &opts.ransac,
-            )
-            .ok()?;
-            Some(Solved { pose: e.pose, inliers: e.stats.num_inliers, matches: n })
+        let e = geometry::estimate_relative_pose(
+            &x1,
+            &x2,
+            k_a,
+            k_b,
+            Some(&scores),
+            prior,
+            &opts.ransac,
+        )
+        .ok()?;
+        (e.source != geometry::PoseSource::Prior).then_some(Solved {
+            pose: e.pose,
+            inliers: e.stats.num_inliers,
+            matches: n,
+            intrinsics: source,
+        })
+    };
+    if let Some(k) = k {
+        return calibrated(&k.k_a, &k.k_b, None);
+    }
+    if n < 7 {
+        return None;
+    }
+    let (ca, cb) = (centre(fa.image_size), centre(fb.image_size));
+    let long_side = f64::from(fa.image_size.width.max(fa.image_size.height));
+    // (focal length / long side of image a, the pose)
+    let mut candidates: Vec<(f64, Solved)> = Vec::new();
+    if let Ok(e) = geometry::estimate_shared_focal_relative_pose(
+        &x1,
+        &x2,
+        &ca,
+        &cb,
+        Some(&scores),
+        &opts.ransac,
+    ) {
+        let solved = Solved {
+            pose: e.pose,
+            inliers: e.stats.num_inliers,
+            matches: n,
+            intrinsics: Some(IntrinsicsSource::SharedFocal),
+        };
+        candidates.push((e.focal / long_side, solved));
+    }
+    for &ratio in &FOCAL_HYPOTHESES {
+        let k = |size: ImageSize, c: Vector2<f64>| {
+            let f = ratio * f64::from(size.width.max(size.height));
+            Matrix3::new(f, 0.0, c.x, 0.0, f, c.y, 0.0, 0.0, 1.0)
+        };
+        let assumed = Some(IntrinsicsSource::PriorFocal);
+        if let Some(s) = calibrated(&k(fa.image_size, ca), &k(fb.image_size, cb), assumed) {
+            candidates.push((ratio, s));
         }
     }
+    let support = candidates.iter().map(|(_, s)| s.inliers).max()?;
+    let supported: Vec<(f64, Solved)> = candidates
+        .into_iter()
+        .filter(|(_, s)| s.inliers as f64 >= opts.min_focal_support * support as f64)
+        .collect();
+    let nearest = |key: &dyn Fn(&(f64, Solved)) -> f64| {
+        supported.iter().map(|c| (key(c), c)).min_by(|a, b| a.0.total_cmp(&b.0))
+    };
+    // The CNN chooses when a supported pose agrees with it (within one prior sigma); a CNN
+    // that agrees with none is off for this pair (an unseen scene) and has no say.
+    if let Some(cnn) = cnn
+        && let Some((angle, (_, s))) = nearest(&|(_, s)| rotation_angle_deg(&s.pose, cnn))
+        && angle <= opts.prior_sigma_deg
+    {
+        return Some(Solved { intrinsics: s.intrinsics.map(|_| IntrinsicsSource::CnnFocal), ..*s });
+    }
+    nearest(&|(ratio, _)| (ratio / opts.prior_focal).ln().abs()).map(|(_, (_, s))| {
+        let keep = s.intrinsics == Some(IntrinsicsSource::SharedFocal);
+        let source =
+            if keep { IntrinsicsSource::SharedFocal } else { IntrinsicsSource::PriorFocal };
+        Solved { intrinsics: Some(source), ..*s }
+    })
+}
+
+/// The angle between two poses' rotations, degrees.
+fn rotation_angle_deg(a: &RelativePose, b: &RelativePose) -> f64 {
+    a.rotation.angle_to(&b.rotation).to_degrees()
 }
 
 /// Matches restricted to pairs within `limit_rad` of the prior's epipolar planes.
@@ -352,13 +463,31 @@ pub fn estimate_pair(
         (Some(p), Some(_)) => Some(PosePrior::new(*p, opts.prior_sigma_deg)),
         _ => None,
     };
-    let plain = plain_matches(fa, fb, opts, glue)?;
-    // Plain matching solved without the prior first: where it is strong the CNN is not
-    // needed (and a wrong CNN pose could only hurt).
-    let mut best = solve(fa, fb, &plain, k, None, opts);
+    // Plain matching of the best `keypoints` solved without the prior first: where it is
+    // strong the CNN is not needed (and a wrong CNN pose could only hurt). Their indices are
+    // those of the full sets (keypoints are stored best first).
+    let few = |f: &Features| f.len() > opts.keypoints;
+    let mut plain = if few(fa) || few(fb) {
+        plain_matches(&fa.top(opts.keypoints), &fb.top(opts.keypoints), opts, glue)?
+    } else {
+        plain_matches(fa, fb, opts, glue)?
+    };
+    let mut best = solve(fa, fb, &plain, k, None, cnn, opts);
+    let weak = |b: &Option<Solved>| b.as_ref().is_none_or(|b| b.inliers < opts.guided_below);
+    if weak(&best) && (few(fa) || few(fb)) {
+        // Weak: every detected keypoint (up to `max_keypoints`) matched again.
+        let more = plain_matches(fa, fb, opts, glue)?;
+        let solved = solve(fa, fb, &more, k, None, cnn, opts);
+        if let Some(s) = solved
+            && best.as_ref().is_none_or(|b| s.inliers > b.inliers)
+        {
+            best = Some(s);
+            plain = more;
+        }
+    }
     let mut guided = false;
     if let (Some(prior), Some(k)) = (&prior, k)
-        && best.as_ref().is_none_or(|b| b.inliers < opts.guided_below)
+        && weak(&best)
     {
         // Weak: the same matches with the CNN prior, and matches guided by its epipolar
         // geometry; a pose whose rotation agrees with the CNN's (within `agree_sigmas`
@@ -372,8 +501,8 @@ pub fn estimate_pair(
         };
         let candidates = [
             (best.take(), false),
-            (solve(fa, fb, &plain, Some(k), Some(prior), opts), false),
-            (solve(fa, fb, &matches, Some(k), Some(prior), opts), true),
+            (solve(fa, fb, &plain, Some(k), Some(prior), None, opts), false),
+            (solve(fa, fb, &matches, Some(k), Some(prior), None, opts), true),
         ];
         // (agrees with the CNN, inliers): agreeing poses first, then the most inliers
         let rank = |s: &Solved| (agrees(s), s.inliers);
@@ -386,27 +515,29 @@ pub fn estimate_pair(
             }
         }
     }
-    let intrinsics = match k {
-        Some(k) => k.source,
-        None => IntrinsicsSource::SharedFocal,
+    let intrinsics = |b: Option<&Solved>| match (k, b.and_then(|b| b.intrinsics)) {
+        (Some(k), _) => k.source,
+        (None, Some(source)) => source,
+        (None, None) => IntrinsicsSource::SharedFocal,
     };
     Ok(match best {
         Some(b) if b.inliers >= opts.min_inliers => PairEstimate {
             pose: Some(b.pose),
             source: EstimateSource::Matches,
             confidence: b.inliers as f64 / (b.inliers as f64 + 25.0),
-            intrinsics,
+            intrinsics: intrinsics(Some(&b)),
             matches: b.matches,
             inliers: b.inliers,
             guided,
         },
         other => {
+            let source = intrinsics(other.as_ref());
             let (matches, inliers) = other.map_or((plain.len(), 0), |b| (b.matches, b.inliers));
             PairEstimate {
                 pose: cnn.copied(),
                 source: EstimateSource::Cnn,
                 confidence: 0.0,
-                intrinsics: if cnn.is_some() { IntrinsicsSource::None } else { intrinsics },
+                intrinsics: if cnn.is_some() { IntrinsicsSource::None } else { source },
                 matches,
                 inliers,
                 guided,
@@ -540,7 +671,6 @@ pub fn run_pair_list_method(
     }
     method
         .two_stage
-        .lighterglue
         .check()
         .map_err(|source| EstimateError::Matching { source: Box::new(source) })?;
     let mut images: Vec<PathBuf> = Vec::new();
@@ -666,6 +796,133 @@ mod tests {
         }
         let err = "sift".parse::<Method>().unwrap_err();
         assert!(err.contains("cnn, features or two-stage"), "{err}");
+    }
+
+    /// Features of two 640x480 views of random points (f = 800, principal points at the
+    /// centres, the same unit descriptor for both projections of a point, so that mutual
+    /// nearest neighbours find every correspondence) for the pose (r, c2) of camera 2.
+    fn two_views(r: nalgebra::Rotation3<f64>, c2: Vector3<f64>) -> (Features, Features) {
+        let mut rng = crate::synth::rng::Rng::new(7, 1);
+        let k = Matrix3::new(800.0, 0.0, 319.5, 0.0, 800.0, 239.5, 0.0, 0.0, 1.0);
+        let size = ImageSize::new(640, 480);
+        let empty = || Features {
+            keypoints: Vec::new(),
+            scores: Vec::new(),
+            descriptors: Vec::new(),
+            image_size: size,
+        };
+        let (mut fa, mut fb) = (empty(), empty());
+        let inside = |p: Vector3<f64>| {
+            let q = k * p;
+            let (x, y) = (q.x / q.z, q.y / q.z);
+            (p.z > 0.5 && (0.0..640.0).contains(&x) && (0.0..480.0).contains(&y))
+                .then_some([x as f32, y as f32])
+        };
+        while fa.len() < 300 {
+            let p = Vector3::new(rng.range(-2.0, 2.0), rng.range(-1.5, 1.5), rng.range(4.0, 7.0));
+            let (Some(u1), Some(u2)) = (inside(p), inside(r * (p - c2))) else { continue };
+            let mut d: Vec<f32> = (0..crate::features::DIM).map(|_| rng.normal() as f32).collect();
+            crate::features::extract::l2_normalise(&mut d);
+            for (f, u) in [(&mut fa, u1), (&mut fb, u2)] {
+                f.keypoints.push(u);
+                f.scores.push(1.0);
+                f.descriptors.extend_from_slice(&d);
+            }
+        }
+        (fa, fb)
+    }
+
+    fn errors(a: &RelativePose, b: &RelativePose) -> (f64, f64) {
+        use crate::metrics::{rotation_error_deg, translation_angle_error_deg};
+        let roe = rotation_error_deg(a.q_wxyz(), b.q_wxyz()).unwrap();
+        (roe, translation_angle_error_deg(a.t(), b.t()).unwrap())
+    }
+
+    fn mnn() -> TwoStageOptions {
+        TwoStageOptions { matcher: Matcher::Mnn, ..TwoStageOptions::default() }
+    }
+
+    #[test]
+    fn without_intrinsics_a_general_pair_gets_its_focal_length_from_the_matches() {
+        let r = nalgebra::Rotation3::from_axis_angle(&Vector3::y_axis(), 0.35);
+        let (fa, fb) = two_views(r, Vector3::new(0.8, 1.2, 0.3));
+        let e = estimate_pair(&fa, &fb, None, None, &mnn(), None).unwrap();
+        assert_eq!(
+            (e.source, e.intrinsics),
+            (EstimateSource::Matches, IntrinsicsSource::SharedFocal)
+        );
+        let pose = e.pose.unwrap();
+        let truth = RelativePose::new(
+            nalgebra::UnitQuaternion::from_rotation_matrix(&r),
+            &-(r * Vector3::new(0.8, 1.2, 0.3)),
+        )
+        .unwrap();
+        let (roe, rte) = errors(&pose, &truth);
+        assert!(roe < 0.5 && rte < 1.0, "ROE {roe} RTE {rte}");
+    }
+
+    /// An orbit by `angle` radians about a point 5.5 ahead: the optical axes meet there, so
+    /// the matches do not determine the focal length.
+    fn fixating(angle: f64) -> (Features, Features, RelativePose) {
+        let r = nalgebra::Rotation3::from_axis_angle(&Vector3::y_axis(), angle);
+        let target = Vector3::new(0.0, 0.0, 5.5);
+        let c2 = target - r.inverse() * target;
+        let (fa, fb) = two_views(r, c2);
+        let q = nalgebra::UnitQuaternion::from_rotation_matrix(&r);
+        (fa, fb, RelativePose::new(q, &-(r * c2)).unwrap())
+    }
+
+    #[test]
+    fn without_intrinsics_a_fixating_pair_prefers_the_assumed_focal_length() {
+        let (fa, fb, truth) = fixating(0.3);
+        let e = estimate_pair(&fa, &fb, None, None, &mnn(), None).unwrap();
+        assert_eq!(e.source, EstimateSource::Matches);
+        assert!(
+            matches!(e.intrinsics, IntrinsicsSource::PriorFocal | IntrinsicsSource::SharedFocal),
+            "{:?}",
+            e.intrinsics
+        );
+        // f = 800 assumed 640: the angles shrink a little, the direction holds
+        let (roe, rte) = errors(&e.pose.unwrap(), &truth);
+        assert!(roe < 8.0 && rte < 15.0, "ROE {roe} RTE {rte}");
+        // with K known, the calibrated solver is exact
+        let k = Matrix3::new(800.0, 0.0, 319.5, 0.0, 800.0, 239.5, 0.0, 0.0, 1.0);
+        let known = PairIntrinsics { k_a: k, k_b: k, source: IntrinsicsSource::Given };
+        let e = estimate_pair(&fa, &fb, Some(&known), None, &mnn(), None).unwrap();
+        let (roe, rte) = errors(&e.pose.unwrap(), &truth);
+        assert!(roe < 0.2 && rte < 0.5, "ROE {roe} RTE {rte}");
+    }
+
+    #[test]
+    fn without_intrinsics_the_cnn_rotation_picks_among_the_supported_focal_lengths() {
+        let (fa, fb, truth) = fixating(0.3);
+        let turned = |deg: f64| {
+            let off =
+                nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), deg.to_radians());
+            RelativePose::new(off * truth.rotation, &truth.direction).unwrap()
+        };
+        // a CNN pose 3 degrees off chooses a pose near the truth (f = 1.25 x the long side;
+        // the hypotheses 1.0 and 1.414 are the nearest)
+        let e = estimate_pair(&fa, &fb, None, Some(&turned(3.0)), &mnn(), None).unwrap();
+        assert_eq!((e.source, e.intrinsics), (EstimateSource::Matches, IntrinsicsSource::CnnFocal));
+        let (roe, rte) = errors(&e.pose.unwrap(), &truth);
+        assert!(roe < 4.0 && rte < 10.0, "ROE {roe} RTE {rte}");
+        // a CNN 40 degrees off agrees with no supported pose: it has no say, the estimate is
+        // the one without a CNN
+        let alone = estimate_pair(&fa, &fb, None, None, &mnn(), None).unwrap();
+        let e = estimate_pair(&fa, &fb, None, Some(&turned(40.0)), &mnn(), None).unwrap();
+        assert_ne!(e.intrinsics, IntrinsicsSource::CnnFocal);
+        assert_eq!((e.pose, e.intrinsics), (alone.pose, alone.intrinsics));
+    }
+
+    #[test]
+    fn keypoints_must_be_positive() {
+        let bad = TwoStageOptions { keypoints: 0, ..TwoStageOptions::default() };
+        assert!(bad.check().unwrap_err().to_string().contains("keypoints"));
+        let d = TwoStageOptions::default();
+        assert_eq!(d.xfeat_options().top_k, DEFAULT_MAX_KEYPOINTS);
+        let one_pass = TwoStageOptions { max_keypoints: 0, ..d };
+        assert_eq!(one_pass.xfeat_options().top_k, DEFAULT_KEYPOINTS);
     }
 
     #[test]

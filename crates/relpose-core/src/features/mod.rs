@@ -158,6 +158,18 @@ impl Features {
     pub fn descriptor(&self, i: usize) -> &[f32] {
         &self.descriptors[i * DIM..(i + 1) * DIM]
     }
+
+    /// The `n` best-scored keypoints (all of them when there are fewer): what XFeat with
+    /// `top_k = n` gives, since keypoints are stored best first.
+    pub fn top(&self, n: usize) -> Features {
+        let n = n.min(self.len());
+        Features {
+            keypoints: self.keypoints[..n].to_vec(),
+            scores: self.scores[..n].to_vec(),
+            descriptors: self.descriptors[..n * DIM].to_vec(),
+            image_size: self.image_size,
+        }
+    }
 }
 
 /// The XFeat network on ONNX Runtime. `Send + Sync`; runs are serialised.
@@ -340,6 +352,16 @@ mod tests {
         let m = match_descriptors(&f.descriptors, &f.descriptors, &MatchOptions::default(), None);
         assert_eq!(m.len(), f.len());
         assert!(m.iter().all(|m| m.a == m.b));
+    }
+
+    #[test]
+    fn the_best_n_keypoints_are_what_top_k_n_detects() {
+        let img = image(200, 150);
+        let all = xfeat(XFeatOptions::default().with_top_k(400)).detect(&img).unwrap();
+        let few = xfeat(XFeatOptions::default().with_top_k(100)).detect(&img).unwrap();
+        assert!(all.len() > 100, "{} keypoints", all.len());
+        assert_eq!(all.top(100), few);
+        assert_eq!(all.top(100_000), all);
     }
 
     #[test]
