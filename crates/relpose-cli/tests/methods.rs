@@ -327,12 +327,15 @@ fn exif_focal_lengths_reach_the_records() {
         err.contains("(focal35.jpg, focal_plane.jpg): no pose") && err.contains("intrinsics exif"),
         "{err}"
     );
-    // the corrupt EXIF is ignored: that pair falls to the shared-focal solver
+    // the corrupt EXIF is ignored: that pair has no K (the focal lengths the matches
+    // support, the long side preferred without a CNN)
     assert!(
         err.contains("(focal35.jpg, corrupt.jpg): no pose")
-            && err.contains("intrinsics shared_focal"),
+            && err.contains("intrinsics prior_focal"),
         "{err}"
     );
+    // no pose was solved, so none was solved without intrinsics
+    assert!(!err.contains("solved without intrinsics"), "{err}");
 }
 
 #[test]

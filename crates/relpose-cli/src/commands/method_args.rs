@@ -232,6 +232,7 @@ fn warn_estimated_focal(records: &[EstimateRecord]) {
     let unknown = ["shared_focal", "cnn_focal", "prior_focal"];
     let n = records
         .iter()
+        .filter(|r| r.q.is_some())
         .filter(|r| r.intrinsics.as_deref().is_some_and(|i| unknown.contains(&i)))
         .count();
     if n > 0 {
