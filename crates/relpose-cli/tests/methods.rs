@@ -386,3 +386,43 @@ fn per_image_intrinsics_and_compared_methods() {
         assert_eq!(estimates(&out_dir.join(file)).len(), 2, "{file}");
     }
 }
+
+/// Images below XFeat's 32-pixel cell: two-stage (the default) gives the CNN's pose and says
+/// so, `features` fails with one sentence naming the size.
+#[test]
+fn two_stage_falls_back_to_the_cnn_on_images_too_small_for_xfeat() {
+    let dir = tempfile::tempdir().unwrap();
+    let paths: Vec<PathBuf> = (0..2u32)
+        .map(|i| {
+            let p = dir.path().join(format!("tiny{i}.png"));
+            image::RgbImage::from_fn(24, 20, |x, y| {
+                image::Rgb([(x * 9 + i * 40) as u8, (y * 11) as u8, 90])
+            })
+            .save(&p)
+            .unwrap();
+            p
+        })
+        .collect();
+    let o = relpose().arg("infer").args(&paths).arg("--json").output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(
+        (v["source"].as_str(), v["intrinsics"].as_str()),
+        (Some("cnn"), Some("none")),
+        "{v}"
+    );
+    assert!(v["q"].is_array(), "{v}");
+    // and in a pair list
+    let list = dir.path().join("pairs.json");
+    let pairs = serde_json::json!([{"image_a": "tiny0.png", "image_b": "tiny1.png"}]);
+    std::fs::write(&list, pairs.to_string()).unwrap();
+    let out = dir.path().join("out.json");
+    let o =
+        relpose().args(["infer", "--pairs"]).arg(&list).arg("--out").arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(estimates(&out)[0]["source"], "cnn");
+    let o = relpose().arg("infer").args(&paths).args(["--method", "features"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = stderr(&o);
+    assert!(err.contains("24x20 is too small for XFeat") && !err.contains("panicked"), "{err}");
+}

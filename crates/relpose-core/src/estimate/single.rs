@@ -9,7 +9,9 @@ use nalgebra::Matrix3;
 
 use super::EstimateError;
 use super::intrinsics::{ImageRef, resolve_pair_intrinsics};
-use super::two_stage::{Method, MethodOptions, Networks, estimate_pair};
+use super::two_stage::{
+    Method, MethodOptions, Networks, PairEstimate, estimate_pair, is_too_small,
+};
 use crate::camera::ImageSize;
 use crate::features::FeatureError;
 use crate::records::{EstimateRecord, PairRecord};
@@ -70,7 +72,15 @@ pub fn estimate_images(
         })
     };
     let (fa, fb) = rayon::join(|| detect(a, &pair.image_a), || detect(b, &pair.image_b));
-    let (fa, fb) = (fa?, fb?);
+    let (fa, fb) = match (fa, fb) {
+        (Ok(fa), Ok(fb)) => (fa, fb),
+        // an image below XFeat's 32-pixel cell: two-stage falls back to the CNN's pose
+        (Err(e), _) | (_, Err(e)) if method.method == Method::TwoStage && is_too_small(&e) => {
+            let ms = started.elapsed().as_secs_f64() * 1e3;
+            return Ok(PairEstimate::cnn_only(cnn.as_ref()).record(record_method, pair, ms));
+        }
+        (fa, fb) => (fa?, fb?),
+    };
     let (ia, ib) = (image_ref(a, &pair.image_a), image_ref(b, &pair.image_b));
     let k = resolve_pair_intrinsics(pair, &ia, &ib, &method.intrinsics)?;
     let e = estimate_pair(&fa, &fb, k.as_ref(), cnn.as_ref(), &method.two_stage, glue)?;

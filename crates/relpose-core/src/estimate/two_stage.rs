@@ -256,6 +256,19 @@ pub struct PairEstimate {
 }
 
 impl PairEstimate {
+    /// The CNN's pose where matching cannot run (an image below XFeat's 32-pixel cell).
+    pub fn cnn_only(cnn: Option<&RelativePose>) -> Self {
+        Self {
+            pose: cnn.copied(),
+            source: EstimateSource::Cnn,
+            confidence: 0.0,
+            intrinsics: IntrinsicsSource::None,
+            matches: 0,
+            inliers: 0,
+            guided: false,
+        }
+    }
+
     /// The estimate record of `pair` (inliers, source, confidence and intrinsics filled in).
     pub fn record(&self, method: &str, pair: &PairRecord, time_ms: f64) -> EstimateRecord {
         let mut r = EstimateRecord::new(method, pair, self.pose.as_ref(), time_ms);
@@ -570,10 +583,16 @@ pub struct MethodOptions {
     pub intrinsics: IntrinsicsOptions,
 }
 
+/// Whether `e` says an image is below XFeat's 32-pixel cell.
+pub fn is_too_small(e: &EstimateError) -> bool {
+    matches!(e, EstimateError::Features { source, .. } if matches!(**source, FeatureError::ImageTooSmall { .. }))
+}
+
 /// Features of each distinct image, computed once (the second cache beside the Siamese one).
 #[derive(Debug, Default)]
 pub struct FeatureCache {
     features: HashMap<PathBuf, Result<Features, String>>,
+    small: std::collections::HashSet<PathBuf>,
     /// Seconds spent decoding and extracting.
     pub total_s: f64,
 }
@@ -617,10 +636,16 @@ impl FeatureCache {
             return Err(EstimateError::Cancelled);
         }
         let mut features = HashMap::new();
+        let mut small = std::collections::HashSet::new();
         for (path, r) in images.iter().zip(results) {
             match r {
                 Ok(f) => {
                     features.insert(path.clone(), Ok(f));
+                }
+                // too small for XFeat: no features (two-stage then uses the CNN's pose)
+                Err(e) if is_too_small(&e) => {
+                    features.insert(path.clone(), Err(e.to_string()));
+                    small.insert(path.clone());
                 }
                 Err(e @ (EstimateError::Model(_) | EstimateError::Features { .. }))
                     if options.keep_going =>
@@ -630,7 +655,12 @@ impl FeatureCache {
                 Err(e) => return Err(e),
             }
         }
-        Ok(Self { features, total_s: started.elapsed().as_secs_f64() })
+        Ok(Self { features, small, total_s: started.elapsed().as_secs_f64() })
+    }
+
+    /// Whether `path` is too small for XFeat (it has no features).
+    pub fn too_small(&self, path: &PathBuf) -> bool {
+        self.small.contains(path)
     }
 
     /// The features of `path`, or why there are none.
@@ -720,15 +750,20 @@ pub fn run_pair_list_method(
                 Some(Err(e)) => Err(fail(e.clone())),
                 None => Err(fail(format!("{}: no features", p.display()))),
             };
-            let (fa, fb) = (features(a)?, features(b)?);
-            if options.cancel.is_cancelled() {
-                return Err(fail("cancelled".to_owned()));
-            }
             let cnn = cnn_run.as_ref().and_then(|r| {
                 let rec = &r.records[i];
                 let (q, t) = (rec.q?, rec.t?);
                 RelativePose::from_raw(q, t).ok()
             });
+            if method.method == Method::TwoStage && (cache.too_small(a) || cache.too_small(b)) {
+                let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+                progress(Progress { done: n, total: pairs.len() });
+                return Ok(PairEstimate::cnn_only(cnn.as_ref()));
+            }
+            let (fa, fb) = (features(a)?, features(b)?);
+            if options.cancel.is_cancelled() {
+                return Err(fail("cancelled".to_owned()));
+            }
             let ia = ImageRef {
                 name: pair.image_a.as_deref().unwrap_or_default(),
                 path: Some(a.as_path()),

@@ -38,10 +38,15 @@ pub enum FeatureError {
     #[error(transparent)]
     Model(#[from] ModelError),
     /// The image is smaller than the network's 32-pixel cell.
-    #[error("image of {size} is too small for XFeat (each side must be at least 32 pixels)")]
+    #[error(
+        "image of {size} is too small for XFeat (each side must be at least 32 pixels after \
+         the working-resolution resize, {input} here)"
+    )]
     ImageTooSmall {
-        /// The image size (after the working-resolution resize).
+        /// The image size.
         size: ImageSize,
+        /// The network input size (after the working-resolution resize, in 32-pixel cells).
+        input: ImageSize,
     },
     /// An option is out of range.
     #[error("XFeat option {name} = {value} {reason}")]
@@ -237,7 +242,7 @@ impl XFeat {
         debug_assert_eq!(chw.len(), 3 * w * h);
         let input = self.input_size(size);
         if input.width < 32 || input.height < 32 {
-            return Err(FeatureError::ImageTooSmall { size: input });
+            return Err(FeatureError::ImageTooSmall { size, input });
         }
         let (iw, ih) = (input.width as usize, input.height as usize);
         let resized = extract::resize_bilinear(chw, 3, (w, h), (iw, ih));
