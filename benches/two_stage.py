@@ -41,22 +41,6 @@ REPO = Path(__file__).resolve().parent.parent
 SHARED = Path(os.environ.get("RELPOSE_SHARED_DATA") or REPO.parent / "shared" / "data")
 CLI = REPO / "target" / "release" / "relpose"
 
-#: name -> (source given to `relpose pairs`, --min-overlap); "synth-textureless" is a
-#: synthetic textureless scan rendered by the script (seed 103; the validation scans of
-#: two_stage_validation.py use seeds 101 and 102).
-SETS: dict[str, tuple[str, float]] = {
-    "dtu24": ("dtu_scan24_384/scan24_par.txt", 0.5),
-    "synth-textureless": ("", 0.5),
-    # validation scans of the no-intrinsics rule (--no-intrinsics): one per synthetic rig
-    "val-free": ("", 0.3),
-    "val-forward": ("", 0.3),
-    "val-dtu49": ("", 0.3),
-    "val-handheld": ("", 0.3),
-    "val-ring": ("", 0.3),
-    "fountain": ("strecha/fountain-P11", 0.0),
-    "castle": ("strecha/castle-P30", 0.0),
-    "dino": ("dino_sparse_ring/dinoSR_par.txt", 0.0),
-}
 #: rig and seed of each validation scan (no training or test seed)
 VAL_SCANS: dict[str, tuple[str, int]] = {
     "val-free": ("free", 201),
@@ -64,6 +48,18 @@ VAL_SCANS: dict[str, tuple[str, int]] = {
     "val-dtu49": ("dtu49", 101),
     "val-handheld": ("handheld", 203),
     "val-ring": ("ring", 204),
+}
+#: name -> (source given to `relpose pairs`, --min-overlap); "synth-textureless" is a
+#: synthetic textureless scan rendered by the script (seed 103; the validation scans of
+#: two_stage_validation.py use seeds 101 and 102).
+SETS: dict[str, tuple[str, float]] = {
+    "dtu24": ("dtu_scan24_384/scan24_par.txt", 0.5),
+    "synth-textureless": ("", 0.5),
+    # validation scans of the no-intrinsics rule (--no-intrinsics): one per synthetic rig
+    **{name: ("", 0.3) for name in VAL_SCANS},
+    "fountain": ("strecha/fountain-P11", 0.0),
+    "castle": ("strecha/castle-P30", 0.0),
+    "dino": ("dino_sparse_ring/dinoSR_par.txt", 0.0),
 }
 CLI_METHODS = ("cnn", "features", "two-stage")
 BASELINES = ("sift+poselib", "xfeat-lg+poselib")

@@ -421,6 +421,16 @@ fn two_stage_falls_back_to_the_cnn_on_images_too_small_for_xfeat() {
         relpose().args(["infer", "--pairs"]).arg(&list).arg("--out").arg(&out).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(estimates(&out)[0]["source"], "cnn");
+    // features has no fallback: without --keep-going the run stops, naming the image
+    let o = relpose()
+        .args(["infer", "--method", "features", "--pairs"])
+        .arg(&list)
+        .arg("--out")
+        .arg(dir.path().join("features.json"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("tiny0.png") && stderr(&o).contains("too small"), "{}", stderr(&o));
     let o = relpose().arg("infer").args(&paths).args(["--method", "features"]).output().unwrap();
     assert_eq!(o.status.code(), Some(1));
     let err = stderr(&o);

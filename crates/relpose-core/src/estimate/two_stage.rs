@@ -397,12 +397,8 @@ fn solve(
     {
         return Some(Solved { intrinsics: s.intrinsics.map(|_| IntrinsicsSource::CnnFocal), ..*s });
     }
-    nearest(&|(ratio, _)| (ratio / opts.prior_focal).ln().abs()).map(|(_, (_, s))| {
-        let keep = s.intrinsics == Some(IntrinsicsSource::SharedFocal);
-        let source =
-            if keep { IntrinsicsSource::SharedFocal } else { IntrinsicsSource::PriorFocal };
-        Solved { intrinsics: Some(source), ..*s }
-    })
+    // (labelled `shared_focal` or `prior_focal` as made above)
+    nearest(&|(ratio, _)| (ratio / opts.prior_focal).ln().abs()).map(|(_, (_, s))| *s)
 }
 
 /// The angle between two poses' rotations, degrees.
@@ -508,9 +504,7 @@ pub fn estimate_pair(
         let limit = (opts.guide_sigmas * opts.prior_sigma_deg).to_radians();
         let matches = guided_matches(fa, fb, k, prior, limit, &opts.matching);
         let agrees = |s: &Solved| {
-            let r = s.pose.rotation_matrix() * prior.r().transpose();
-            let angle = ((r.trace() - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees();
-            angle <= opts.agree_sigmas * opts.prior_sigma_deg
+            rotation_angle_deg(&s.pose, &prior.pose) <= opts.agree_sigmas * opts.prior_sigma_deg
         };
         let candidates = [
             (best.take(), false),
@@ -600,11 +594,14 @@ pub struct FeatureCache {
 impl FeatureCache {
     /// Computes the features of `images` (each once), in parallel decodes; the network runs
     /// are serialised. With `keep_going`, an unreadable image is remembered as failed;
-    /// otherwise it is an error.
+    /// otherwise it is an error. With `keep_small`, an image too small for XFeat is
+    /// remembered as such ([`Self::too_small`]) instead (two-stage gives its pairs the CNN's
+    /// pose).
     pub fn compute(
         xfeat: &XFeat,
         images: &[PathBuf],
         options: &PairListOptions,
+        keep_small: bool,
         progress: &(dyn Fn(Progress) + Sync),
     ) -> Result<Self, EstimateError> {
         let started = Instant::now();
@@ -643,7 +640,7 @@ impl FeatureCache {
                     features.insert(path.clone(), Ok(f));
                 }
                 // too small for XFeat: no features (two-stage then uses the CNN's pose)
-                Err(e) if is_too_small(&e) => {
+                Err(e) if keep_small && is_too_small(&e) => {
                     features.insert(path.clone(), Err(e.to_string()));
                     small.insert(path.clone());
                 }
@@ -730,7 +727,8 @@ pub fn run_pair_list_method(
             }
         }
     }
-    let cache = FeatureCache::compute(xfeat, &images, options, progress)?;
+    let two_stage = method.method == Method::TwoStage;
+    let cache = FeatureCache::compute(xfeat, &images, options, two_stage, progress)?;
     let done = std::sync::atomic::AtomicUsize::new(0);
     // Per pair: the estimate, or why there is none (with the intrinsics error that stops a
     // run without `keep_going`).
@@ -755,7 +753,7 @@ pub fn run_pair_list_method(
                 let (q, t) = (rec.q?, rec.t?);
                 RelativePose::from_raw(q, t).ok()
             });
-            if method.method == Method::TwoStage && (cache.too_small(a) || cache.too_small(b)) {
+            if two_stage && (cache.too_small(a) || cache.too_small(b)) {
                 let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
                 progress(Progress { done: n, total: pairs.len() });
                 return Ok(PairEstimate::cnn_only(cnn.as_ref()));
