@@ -49,6 +49,15 @@ VAL_SCANS: dict[str, tuple[str, int]] = {
     "val-handheld": ("handheld", 203),
     "val-ring": ("ring", 204),
 }
+#: the same rigs rendered without texture (shading only): with the val-* scans, the validation
+#: data of the decision's LighterGlue score test (--min-match-score)
+VAL_FLAT_SCANS: dict[str, tuple[str, int]] = {
+    "valflat-dtu49": ("dtu49", 301),
+    "valflat-free": ("free", 302),
+    "valflat-ring": ("ring", 303),
+    "valflat-forward": ("forward", 304),
+    "valflat-handheld": ("handheld", 305),
+}
 #: name -> (source given to `relpose pairs`, --min-overlap); "synth-textureless" is a
 #: synthetic textureless scan rendered by the script (seed 103; the validation scans of
 #: two_stage_validation.py use seeds 101 and 102).
@@ -57,6 +66,7 @@ SETS: dict[str, tuple[str, float]] = {
     "synth-textureless": ("", 0.5),
     # validation scans of the no-intrinsics rule (--no-intrinsics): one per synthetic rig
     **{name: ("", 0.3) for name in VAL_SCANS},
+    **{name: ("", 0.3) for name in VAL_FLAT_SCANS},
     "fountain": ("strecha/fountain-P11", 0.0),
     "castle": ("strecha/castle-P30", 0.0),
     "dino": ("dino_sparse_ring/dinoSR_par.txt", 0.0),
@@ -71,12 +81,12 @@ def pair_list(name: str, out: Path, max_pairs: int, no_k: bool = False) -> Path:
     every = out / "all_pairs.json"
     if not source:
         # rendered: the textureless scan, or a validation scan of one rig (textured)
-        rig, seed = VAL_SCANS.get(name, ("dtu49", 103))
+        rig, seed = {**VAL_SCANS, **VAL_FLAT_SCANS}.get(name, ("dtu49", 103))
         scan = out / "scan"
         if not scan.is_dir():
             synth = [str(CLI), "synth", "--out", str(scan), "--rig", rig, "--size", "640x480"]
             synth += ["--seed", str(seed), "--noise"]
-            if name == "synth-textureless":
+            if name == "synth-textureless" or name in VAL_FLAT_SCANS:
                 synth.append("--textureless")
             subprocess.run(synth, check=True, capture_output=True)
         cmd = [str(CLI), "pairs", "--dtu", str(scan / "Rectified" / "scan1")]

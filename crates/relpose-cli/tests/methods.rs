@@ -82,6 +82,40 @@ fn features_and_two_stage_on_real_pairs() {
 }
 
 #[test]
+fn the_match_score_test_hands_unsure_poses_to_the_cnn() {
+    let dir = tempfile::tempdir().unwrap();
+    let list = pair_list(dir.path(), 2);
+    // no pose can have a mean LighterGlue probability of 1: every pair gets the CNN's pose
+    let out = dir.path().join("strict.json");
+    let o = relpose()
+        .args(["infer", "--pairs"])
+        .arg(&list)
+        .arg("--images")
+        .arg(scan24())
+        .args(["--min-match-score", "1", "--threads", "2", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    for r in estimates(&out) {
+        assert_eq!(
+            (r["source"].as_str(), r["failed"].as_bool()),
+            (Some("cnn"), Some(false)),
+            "{r}"
+        );
+    }
+    let o = relpose()
+        .args(["infer", "--pairs"])
+        .arg(&list)
+        .args(["--min-match-score", "1.5", "--out"])
+        .arg(dir.path().join("bad.json"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("probability in [0, 1]"), "{}", stderr(&o));
+}
+
+#[test]
 fn eval_with_a_method_and_csv_columns() {
     let dir = tempfile::tempdir().unwrap();
     let list = pair_list(dir.path(), 3);

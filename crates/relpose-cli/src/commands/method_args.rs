@@ -8,8 +8,8 @@ use anyhow::Context;
 use relpose_core::estimate::intrinsics::{IntrinsicsOptions, IntrinsicsTable, k_from_params};
 use relpose_core::estimate::single::{InputImage, estimate_images, record_method_name};
 use relpose_core::estimate::two_stage::{
-    DEFAULT_KEYPOINTS, DEFAULT_MAX_KEYPOINTS, MIN_FOCAL_SUPPORT, Matcher, Method, MethodOptions,
-    Networks, PRIOR_FOCAL, TwoStageOptions, run_pair_list_method,
+    DEFAULT_KEYPOINTS, DEFAULT_MAX_KEYPOINTS, MIN_FOCAL_SUPPORT, MIN_MATCH_SCORE, Matcher, Method,
+    MethodOptions, Networks, PRIOR_FOCAL, TwoStageOptions, run_pair_list_method,
 };
 use relpose_core::estimate::{PairListOptions, PairListRun};
 use relpose_core::features::{LighterGlue, LighterGlueOptions, XFeat};
@@ -52,6 +52,11 @@ pub struct MethodArgs {
     /// baselines, little texture); at most --keypoints turns the second matching off.
     #[arg(long, default_value_t = DEFAULT_MAX_KEYPOINTS, value_name = "N")]
     pub max_keypoints: usize,
+    /// LighterGlue's mean matching probability over a pose's inliers below which the pose is
+    /// not trusted (textureless shading, repeated structure): it is matched again and, under
+    /// two-stage, replaced by the CNN's when nothing better is found; 0 turns it off.
+    #[arg(long, default_value_t = MIN_MATCH_SCORE, value_name = "P", value_parser = parse_probability)]
+    pub min_match_score: f64,
     /// Without intrinsics: a focal length counts as supported by the matches when its pose
     /// has at least this share of the best pose's inliers; the CNN chooses among them
     /// (two-stage), else the one nearest --prior-focal.
@@ -61,6 +66,14 @@ pub struct MethodArgs {
     /// image's long side, where the matches do not determine it.
     #[arg(long, default_value_t = PRIOR_FOCAL, value_name = "RATIO", value_parser = parse_prior_focal)]
     pub prior_focal: f64,
+}
+
+/// Parses a probability in [0, 1].
+fn parse_probability(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if (0.0..=1.0).contains(&v) => Ok(v),
+        _ => Err(format!("expected a probability in [0, 1], got '{s}'")),
+    }
 }
 
 /// Parses a share in (0, 1].
@@ -105,6 +118,7 @@ impl MethodArgs {
             matcher: self.matcher,
             keypoints: self.keypoints,
             max_keypoints: self.max_keypoints,
+            min_match_score: self.min_match_score,
             lighterglue: LighterGlueOptions { min_score: self.match_threshold },
             min_focal_support: self.focal_support,
             prior_focal: self.prior_focal,

@@ -3,15 +3,18 @@
 //! (the CNN's pose first, then matches refined with it as the prior).
 //!
 //! Two-stage, per pair: (1) the CNN pose (the Siamese cache); (2) XFeat features of each
-//! image, once per run ([`DEFAULT_KEYPOINTS`] each); (3) plain matching ([`Matcher`]:
-//! LighterGlue by default, or mutual nearest neighbours) solved by LO-RANSAC; when that gives
-//! fewer than [`TwoStageOptions::guided_below`] inliers, (4) the same matches solved with the
-//! CNN pose as the [`PosePrior`], and mutual-nearest-neighbour matches restricted to
-//! candidates near the CNN's epipolar geometry (a band of [`TwoStageOptions::guide_sigmas`]
-//! prior sigmas) solved with it too: a pose whose rotation is within
-//! [`TwoStageOptions::agree_sigmas`] sigmas of the CNN's is preferred, then the most
+//! image, once per run (up to [`DEFAULT_MAX_KEYPOINTS`] each); (3) plain matching
+//! ([`Matcher`]: LighterGlue by default, or mutual nearest neighbours) of the best
+//! [`DEFAULT_KEYPOINTS`] solved by LO-RANSAC; when that pose is weak (fewer than
+//! [`TwoStageOptions::guided_below`] inliers, or LighterGlue's mean probability over them
+//! below [`TwoStageOptions::min_match_score`]), all keypoints matched again; when it still
+//! has fewer than `guided_below` inliers, (4) the same
+//! matches solved with the CNN pose as the [`PosePrior`], and mutual-nearest-neighbour
+//! matches restricted to candidates near the CNN's epipolar geometry (a band of
+//! [`TwoStageOptions::guide_sigmas`] prior sigmas) solved with it too: a pose whose rotation
+//! is within [`TwoStageOptions::agree_sigmas`] sigmas of the CNN's is preferred, then the most
 //! inliers; (5) the decision: the matches' pose when it has at least
-//! [`TwoStageOptions::min_inliers`] inliers, else the CNN's. Each estimate says where it
+//! [`TwoStageOptions::min_inliers`] inliers and is not weak by its scores, else the CNN's. Each estimate says where it
 //! came from ([`EstimateSource`]), how sure it is (`confidence`) and which intrinsics it used
 //! ([`IntrinsicsSource`]).
 
@@ -159,7 +162,15 @@ pub struct TwoStageOptions {
     /// Fewer inliers than this and the matches' pose is not trusted: the CNN's is used
     /// (two-stage) or the pair fails (features).
     pub min_inliers: usize,
-    /// Plain matching with fewer inliers than this is retried guided by the CNN (two-stage).
+    /// A pose from LighterGlue matches whose inliers' mean matching probability is below
+    /// this is not trusted either (nor counted as strong: it gets the second matching and
+    /// the CNN's guide). On shading without texture LighterGlue finds 30-200 consistent
+    /// matches at probabilities of 0.2-0.45 that give wrong poses; on texture, 0.5-0.95
+    /// (docs/RESULTS.md, two-stage). 0 turns the test off; not used with [`Matcher::Mnn`]
+    /// (its scores are cosine similarities).
+    pub min_match_score: f64,
+    /// Plain matching with fewer inliers than this is matched again with every keypoint (as
+    /// is one below [`Self::min_match_score`]) and retried guided by the CNN (two-stage).
     pub guided_below: usize,
     /// Half-width of the guide's epipolar band in prior sigmas.
     pub guide_sigmas: f64,
@@ -191,6 +202,7 @@ impl Default for TwoStageOptions {
             ransac: RansacOptions { max_iterations: 10_000, ..RansacOptions::default() },
             prior_sigma_deg: 15.0,
             min_inliers: 30,
+            min_match_score: MIN_MATCH_SCORE,
             // LighterGlue's matches are trusted from `min_inliers` on: re-matching guided by
             // the CNN (and its preference for poses near the CNN's) only for weaker pairs;
             // at 100 the preference replaced right poses of 45-85 inliers by the CNN's on
@@ -220,9 +232,20 @@ impl TwoStageOptions {
                 reason: "must be at least 1",
             });
         }
+        if !(0.0..=1.0).contains(&self.min_match_score) {
+            return Err(FeatureError::InvalidOption {
+                name: "min_match_score",
+                value: self.min_match_score,
+                reason: "must be a probability in [0, 1]",
+            });
+        }
         self.lighterglue.check()
     }
 }
+
+/// [`TwoStageOptions::min_match_score`]'s default: chosen on the synthetic validation scans,
+/// textured and textureless (docs/RESULTS.md, two-stage).
+pub const MIN_MATCH_SCORE: f64 = 0.4;
 
 /// [`TwoStageOptions::min_focal_support`]'s default (docs/RESULTS.md, "Without intrinsics").
 pub const MIN_FOCAL_SUPPORT: f64 = 0.9;
@@ -253,6 +276,9 @@ pub struct PairEstimate {
     pub inliers: usize,
     /// Whether the CNN-guided matches were used.
     pub guided: bool,
+    /// LighterGlue's mean matching probability over those inliers (`None` for other matches
+    /// and without a pose from matches).
+    pub match_score: Option<f64>,
 }
 
 impl PairEstimate {
@@ -266,6 +292,7 @@ impl PairEstimate {
             matches: 0,
             inliers: 0,
             guided: false,
+            match_score: None,
         }
     }
 
@@ -281,8 +308,11 @@ impl PairEstimate {
 
     /// Why there is no pose (for the failed-pairs report): the matches' count and inliers.
     pub fn no_pose_reason(&self) -> String {
+        let score = self.match_score.map_or(String::new(), |p| {
+            format!(" at a mean LighterGlue probability of {p:.2} (--min-match-score)")
+        });
         format!(
-            "no pose: {} inliers among {} matches (intrinsics {})",
+            "no pose: {} inliers among {} matches{score} (intrinsics {})",
             self.inliers,
             self.matches,
             self.intrinsics.name()
@@ -296,6 +326,30 @@ struct Solved {
     inliers: usize,
     matches: usize,
     intrinsics: Option<IntrinsicsSource>,
+    /// The inliers' mean LighterGlue probability (`None` for matches scored otherwise).
+    score: Option<f64>,
+}
+
+impl Solved {
+    /// Whether the matches' scores allow trusting this pose ([`TwoStageOptions::min_match_score`]).
+    fn scored_well(&self, opts: &TwoStageOptions) -> bool {
+        self.score.is_none_or(|s| s >= opts.min_match_score)
+    }
+
+    /// Whether this pose is kept rather than the CNN's (two-stage) or a failure (features).
+    fn trusted(&self, opts: &TwoStageOptions) -> bool {
+        self.inliers >= opts.min_inliers && self.scored_well(opts)
+    }
+}
+
+/// The mean of `scores` over the inliers (0 without any).
+fn inlier_mean(scores: &[f64], inliers: &[bool]) -> f64 {
+    let (sum, n) = scores
+        .iter()
+        .zip(inliers)
+        .filter(|(_, inlier)| **inlier)
+        .fold((0.0, 0usize), |(s, n), (v, _)| (s + v, n + 1));
+    if n == 0 { 0.0 } else { sum / n as f64 }
 }
 
 fn points(f: &Features, idx: impl Iterator<Item = usize>) -> Vec<Vector2<f64>> {
@@ -310,11 +364,14 @@ fn centre(size: ImageSize) -> Vector2<f64> {
 /// shared-focal solver and the calibrated solver at each of [`FOCAL_HYPOTHESES`]; of the
 /// poses with [`TwoStageOptions::min_focal_support`] of the best one's inliers, the one whose
 /// rotation is nearest the CNN's (`cnn`) when that is within one prior sigma of it, else the
-/// one whose focal length is nearest [`TwoStageOptions::prior_focal`].
+/// one whose focal length is nearest [`TwoStageOptions::prior_focal`]. `probabilities`: the
+/// matches' scores are LighterGlue's (the pose's [`Solved::score`] is then their inliers' mean).
+#[allow(clippy::too_many_arguments)]
 fn solve(
     fa: &Features,
     fb: &Features,
     matches: &[crate::features::Match],
+    probabilities: bool,
     k: Option<&PairIntrinsics>,
     prior: Option<&PosePrior>,
     cnn: Option<&RelativePose>,
@@ -324,6 +381,7 @@ fn solve(
     let x2 = points(fb, matches.iter().map(|m| m.b));
     let scores: Vec<f64> = matches.iter().map(|m| f64::from(m.similarity)).collect();
     let n = matches.len();
+    let score = |inliers: &[bool]| probabilities.then(|| inlier_mean(&scores, inliers));
     let calibrated = |k_a: &Matrix3<f64>, k_b: &Matrix3<f64>, source: Option<IntrinsicsSource>| {
         if n < 5 {
             return None;
@@ -338,11 +396,12 @@ fn solve(
             &opts.ransac,
         )
         .ok()?;
-        (e.source != geometry::PoseSource::Prior).then_some(Solved {
+        (e.source != geometry::PoseSource::Prior).then(|| Solved {
             pose: e.pose,
             inliers: e.stats.num_inliers,
             matches: n,
             intrinsics: source,
+            score: score(&e.inliers),
         })
     };
     if let Some(k) = k {
@@ -368,6 +427,7 @@ fn solve(
             inliers: e.stats.num_inliers,
             matches: n,
             intrinsics: Some(IntrinsicsSource::SharedFocal),
+            score: score(&e.inliers),
         };
         candidates.push((e.focal / long_side, solved));
     }
@@ -481,14 +541,23 @@ pub fn estimate_pair(
     } else {
         plain_matches(fa, fb, opts, glue)?
     };
-    let mut best = solve(fa, fb, &plain, k, None, cnn, opts);
-    let weak = |b: &Option<Solved>| b.as_ref().is_none_or(|b| b.inliers < opts.guided_below);
+    let glued = opts.matcher == Matcher::LighterGlue;
+    let mut best = solve(fa, fb, &plain, glued, k, None, cnn, opts);
+    // Few inliers: matched again, then guided by the CNN. Unsure (LighterGlue's mean
+    // probability over the inliers low: shading, repeated structure): matched again only;
+    // the CNN's guide is not asked, since on shading its epipolar band gathers as many
+    // consistent nearest neighbours as it is wide (the validation scans without texture).
+    let few_inliers = |b: &Option<Solved>| b.as_ref().is_none_or(|b| b.inliers < opts.guided_below);
+    let weak =
+        |b: &Option<Solved>| few_inliers(b) || b.as_ref().is_some_and(|b| !b.scored_well(opts));
+    // (scored well, inliers): of two poses of plain matches, the better
+    let strength = |s: &Solved| (s.scored_well(opts), s.inliers);
     if weak(&best) && (few(fa) || few(fb)) {
         // Weak: every detected keypoint (up to `max_keypoints`) matched again.
         let more = plain_matches(fa, fb, opts, glue)?;
-        let solved = solve(fa, fb, &more, k, None, cnn, opts);
+        let solved = solve(fa, fb, &more, glued, k, None, cnn, opts);
         if let Some(s) = solved
-            && best.as_ref().is_none_or(|b| s.inliers > b.inliers)
+            && best.as_ref().is_none_or(|b| strength(&s) > strength(b))
         {
             best = Some(s);
             plain = more;
@@ -496,7 +565,7 @@ pub fn estimate_pair(
     }
     let mut guided = false;
     if let (Some(prior), Some(k)) = (&prior, k)
-        && weak(&best)
+        && few_inliers(&best)
     {
         // Weak: the same matches with the CNN prior, and matches guided by its epipolar
         // geometry; a pose whose rotation agrees with the CNN's (within `agree_sigmas`
@@ -508,11 +577,12 @@ pub fn estimate_pair(
         };
         let candidates = [
             (best.take(), false),
-            (solve(fa, fb, &plain, Some(k), Some(prior), None, opts), false),
-            (solve(fa, fb, &matches, Some(k), Some(prior), None, opts), true),
+            (solve(fa, fb, &plain, glued, Some(k), Some(prior), None, opts), false),
+            (solve(fa, fb, &matches, false, Some(k), Some(prior), None, opts), true),
         ];
-        // (agrees with the CNN, inliers): agreeing poses first, then the most inliers
-        let rank = |s: &Solved| (agrees(s), s.inliers);
+        // (scored well, agrees with the CNN, inliers): poses LighterGlue is unsure of last,
+        // then agreeing poses first, then the most inliers
+        let rank = |s: &Solved| (s.scored_well(opts), agrees(s), s.inliers);
         for (candidate, is_guided) in candidates {
             if let Some(c) = candidate
                 && best.as_ref().is_none_or(|b| rank(&c) > rank(b))
@@ -528,7 +598,7 @@ pub fn estimate_pair(
         (None, None) => IntrinsicsSource::SharedFocal,
     };
     Ok(match best {
-        Some(b) if b.inliers >= opts.min_inliers => PairEstimate {
+        Some(b) if b.trusted(opts) => PairEstimate {
             pose: Some(b.pose),
             source: EstimateSource::Matches,
             confidence: b.inliers as f64 / (b.inliers as f64 + 25.0),
@@ -536,10 +606,12 @@ pub fn estimate_pair(
             matches: b.matches,
             inliers: b.inliers,
             guided,
+            match_score: b.score,
         },
         other => {
             let source = intrinsics(other.as_ref());
-            let (matches, inliers) = other.map_or((plain.len(), 0), |b| (b.matches, b.inliers));
+            let (matches, inliers, match_score) =
+                other.map_or((plain.len(), 0, None), |b| (b.matches, b.inliers, b.score));
             PairEstimate {
                 pose: cnn.copied(),
                 source: EstimateSource::Cnn,
@@ -548,6 +620,7 @@ pub fn estimate_pair(
                 matches,
                 inliers,
                 guided,
+                match_score,
             }
         }
     })
@@ -946,6 +1019,29 @@ mod tests {
         let e = estimate_pair(&fa, &fb, None, Some(&turned(40.0)), &mnn(), None).unwrap();
         assert_ne!(e.intrinsics, IntrinsicsSource::CnnFocal);
         assert_eq!((e.pose, e.intrinsics), (alone.pose, alone.intrinsics));
+    }
+
+    #[test]
+    fn lighterglue_poses_are_trusted_only_when_their_inliers_score_well() {
+        assert!((inlier_mean(&[0.2, 0.9, 0.5], &[true, false, true]) - 0.35).abs() < 1e-12);
+        assert_eq!(inlier_mean(&[0.7], &[false]), 0.0);
+        let (fa, fb) = two_views(nalgebra::Rotation3::identity(), Vector3::new(1.0, 0.0, 0.0));
+        let m: Vec<_> =
+            (0..fa.len()).map(|i| crate::features::Match { a: i, b: i, similarity: 0.3 }).collect();
+        let k = Matrix3::new(800.0, 0.0, 319.5, 0.0, 800.0, 239.5, 0.0, 0.0, 1.0);
+        let known = PairIntrinsics { k_a: k, k_b: k, source: IntrinsicsSource::Given };
+        let opts = TwoStageOptions::default();
+        let as_glue = solve(&fa, &fb, &m, true, Some(&known), None, None, &opts).unwrap();
+        assert_eq!(as_glue.inliers, fa.len());
+        assert!((as_glue.score.unwrap() - 0.3).abs() < 1e-6);
+        // 300 inliers at probability 0.3: not trusted; as cosine scores (mnn): trusted
+        assert!(!as_glue.scored_well(&opts) && !as_glue.trusted(&opts));
+        let as_mnn = solve(&fa, &fb, &m, false, Some(&known), None, None, &opts).unwrap();
+        assert!(as_mnn.score.is_none() && as_mnn.trusted(&opts));
+        let off = TwoStageOptions { min_match_score: 0.0, ..opts };
+        assert!(as_glue.trusted(&off));
+        let bad = TwoStageOptions { min_match_score: 1.5, ..opts };
+        assert!(bad.check().unwrap_err().to_string().contains("min_match_score"));
     }
 
     #[test]
