@@ -170,11 +170,15 @@ def test_ctrl_c_interrupts_a_long_batch_within_a_second() -> None:
     e = _relpose.Estimator(None, batch_size=4)  # the embedded model: tens of ms per image
     rng = np.random.default_rng(0)
     base = rng.integers(0, 255, size=(9, 48, 64, 3), dtype=np.uint8)
+    first = [(base[0], base[1]), (base[2], base[3]), (base[4], base[5])]
+    e.estimate_batch(first)  # warm-up: the first run's session start-up is not per-image time
     start = time.perf_counter()
-    e.estimate_batch([(base[0], base[1]), (base[2], base[3]), (base[4], base[5])])
+    e.estimate_batch(first)
     per_image = (time.perf_counter() - start) / 6
-    # Enough distinct images (views of `base` are distinct objects) for >= 10 s of work.
-    n = int(min(max(10.0 / per_image, 200), 20000))
+    # Enough distinct images (views of `base` are distinct objects) for >= 10 s of work, and
+    # never fewer than 4000: a time measured on a busy machine must not leave a batch that
+    # ends before the signal (it did, 2026-12-15: 200 images, done within 0.5 s).
+    n = int(min(max(10.0 / per_image, 4000), 20000))
     views = [base[k % 9] for k in range(n)]
     pairs = [(views[k], views[k + 1]) for k in range(0, n - 1, 2)]
     main = threading.main_thread().ident
