@@ -8,8 +8,10 @@ pairs over 41 images, with their intrinsics.
 Runs the release CLI (features and embeddings computed once per image) with the default
 method (two-stage), two-stage without the second matching (`--max-keypoints 1024`) and the
 CNN alone, and prints per run: pairs, wall seconds of the whole process (model loading
-included), seconds per pair, the share of pairs whose pose came from matches, and the load
-average before the run (`os.getloadavg`), since wall time on a shared machine is not a
+included), seconds per pair, the share of pairs whose pose came from matches, the share with
+ROE at or under 10 degrees and the median ROE (the core's summary of the records against the
+lists' ground truth), and the 1-minute load average before the run (`os.getloadavg`; it
+still holds the previous run's own load), since wall time on a shared machine is not a
 property of the program. Writes each run's estimate records to OUT/NAME.json and the table to
 OUT/summary.md.
 """
@@ -64,8 +66,8 @@ def main(argv: list[str] | None = None) -> int:
     lines = [
         f"{n_pairs} pairs over {len(SCENES)} scenes, 1536x1024, threads {args.threads}",
         "",
-        "| run | pairs | wall s | s / pair | from matches | load before |",
-        "| --- | ---: | ---: | ---: | ---: | ---: |",
+        "| run | pairs | wall s | s / pair | from matches | ROE <= 10 | median ROE | load before |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for name in args.runs.split(","):
         out = args.out / (name.split(" ")[0] + ("-1024" if "1024" in name else "") + ".json")
@@ -80,7 +82,11 @@ def main(argv: list[str] | None = None) -> int:
         matches = (
             f"{sum(s == 'matches' for s in sources) / len(records):.0%}" if any(sources) else ""
         )
-        row = f"| {name} | {len(records)} | {wall:.1f} | {wall / len(records):.3f} | {matches} | {load:.1f} |"
+        roe = _relpose.summarise(records)["roe"]
+        row = (
+            f"| {name} | {len(records)} | {wall:.1f} | {wall / len(records):.3f} | {matches} | "
+            f"{roe['under_10']:.0%} | {roe['median_deg']:.2f} | {load:.1f} |"
+        )
         lines.append(row)
         print(row, flush=True)
     (args.out / "summary.md").write_text("\n".join(lines) + "\n")
