@@ -444,3 +444,14 @@ def test_fit_rule_uses_the_rotation_check_only_when_it_clearly_helps() -> None:
     classical = [_est(q_near, 400)] * 59 + [_est(q_far, 400)]
     fit = fit_rule(classical, [cnn] * 60, [1.0] * 59 + [90.0], [15.0] * 59 + [8.0])
     assert fit.rule.max_disagreement_deg is None and fit.rule.min_inliers <= 400
+
+
+def test_write_pairs_json_is_atomic(tmp_path: Path) -> None:
+    out = tmp_path / "pairs.json"
+    write_pairs(out, [{"image_a": "a.png", "image_b": "b.png"}])
+    before = out.read_text()
+    # a pair that cannot be written leaves the old file whole and no temporary file beside it
+    with pytest.raises(TypeError):
+        write_pairs(out, [{"image_a": "a.png", "image_b": object()}])
+    assert out.read_text() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["pairs.json"]

@@ -7,6 +7,7 @@ Errors come from the Rust core (``relpose.metrics``); a failed estimate is recor
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -105,10 +106,19 @@ def write_pairs(path: str | Path, pairs: Sequence[Pair]) -> None:
     if Path(path).suffix.lower() in (".csv", ".parquet", ".pq"):
         _relpose.write_pairs(Path(path), list(pairs))
         return
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    with Path(path).open("w") as f:
-        json.dump(list(pairs), f, indent=1)
-        f.write("\n")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # atomically, as the core writes: a temporary file beside it, then renamed over it
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with tmp.open("w") as f:
+            json.dump(list(pairs), f, indent=1)
+            f.write("\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def read_estimates(path: str | Path) -> list[dict[str, Any]]:
