@@ -8,15 +8,14 @@
 //! [`DEFAULT_KEYPOINTS`] solved by LO-RANSAC; when that pose is weak (fewer than
 //! [`TwoStageOptions::guided_below`] inliers, or LighterGlue's mean probability over them
 //! below [`TwoStageOptions::min_match_score`]), all keypoints matched again; when it still
-//! has fewer than `guided_below` inliers, (4) the same
-//! matches solved with the CNN pose as the [`PosePrior`], and mutual-nearest-neighbour
-//! matches restricted to candidates near the CNN's epipolar geometry (a band of
-//! [`TwoStageOptions::guide_sigmas`] prior sigmas) solved with it too: a pose whose rotation
-//! is within [`TwoStageOptions::agree_sigmas`] sigmas of the CNN's is preferred, then the most
-//! inliers; (5) the decision: the matches' pose when it has at least
-//! [`TwoStageOptions::min_inliers`] inliers and is not weak by its scores, else the CNN's. Each estimate says where it
-//! came from ([`EstimateSource`]), how sure it is (`confidence`) and which intrinsics it used
-//! ([`IntrinsicsSource`]).
+//! has fewer than `guided_below` inliers, (4) the same matches solved with the CNN pose as
+//! the [`PosePrior`], and mutual-nearest-neighbour matches restricted to candidates near the
+//! CNN's epipolar geometry (a band of [`TwoStageOptions::guide_sigmas`] prior sigmas) solved
+//! with it too: a pose whose rotation is within [`TwoStageOptions::agree_sigmas`] sigmas of
+//! the CNN's is preferred, then the most inliers; (5) the decision: the matches' pose when it
+//! has at least [`TwoStageOptions::min_inliers`] inliers and is not weak by its scores, else
+//! the CNN's. Each estimate says where it came from ([`EstimateSource`]), how sure it is
+//! (`confidence`) and which intrinsics it used ([`IntrinsicsSource`]).
 
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -163,7 +162,7 @@ pub struct TwoStageOptions {
     /// (two-stage) or the pair fails (features).
     pub min_inliers: usize,
     /// A pose from LighterGlue matches whose inliers' mean matching probability is below
-    /// this is not trusted either (nor counted as strong: it gets the second matching and
+    /// this is not trusted either (nor counted as strong: it gets the second matching, not
     /// the CNN's guide). On shading without texture LighterGlue finds 30-200 consistent
     /// matches at probabilities of 0.2-0.45 that give wrong poses; on texture, 0.5-0.95
     /// (docs/RESULTS.md, two-stage). 0 turns the test off; not used with [`Matcher::Mnn`]
