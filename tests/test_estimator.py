@@ -176,14 +176,17 @@ def test_ctrl_c_interrupts_a_long_batch_within_a_second() -> None:
     e.estimate_batch(first)
     per_image = (time.perf_counter() - start) / 6
     # Enough distinct images (views of `base` are distinct objects) for >= 10 s of work, and
-    # never fewer than 4000: a time measured on a busy machine must not leave a batch that
-    # ends before the signal (it did, 2026-12-15: 200 images, done within 0.5 s).
+    # never fewer than 4000, so that the batch outlasts the signal on any machine.
     n = int(min(max(10.0 / per_image, 4000), 20000))
     views = [base[k % 9] for k in range(n)]
     pairs = [(views[k], views[k + 1]) for k in range(0, n - 1, 2)]
     main = threading.main_thread().ident
     assert main is not None
     timer = threading.Timer(0.5, signal.pthread_kill, (main, signal.SIGINT))
+    # Python's own Ctrl-C handler, as in a terminal: a process started in the background by a
+    # non-interactive shell (`make test &`) inherits SIGINT ignored, and Python then installs
+    # none, so the signal would be dropped before the batch could see it.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     start = time.perf_counter()
     timer.start()
     try:
@@ -191,6 +194,7 @@ def test_ctrl_c_interrupts_a_long_batch_within_a_second() -> None:
             e.estimate_batch(pairs)
     finally:
         timer.cancel()
+        signal.signal(signal.SIGINT, previous)
     after_signal = time.perf_counter() - start - 0.5
     assert after_signal < 1.5, (
         f"{after_signal:.2f} s after Ctrl-C ({n} images, {per_image:.3f} s each)"
