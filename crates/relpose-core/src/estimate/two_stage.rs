@@ -534,8 +534,8 @@ pub fn estimate_pair(
     // Plain matching of the best `keypoints` solved without the prior first: where it is
     // strong the CNN is not needed (and a wrong CNN pose could only hurt). Their indices are
     // those of the full sets (keypoints are stored best first).
-    let few = |f: &Features| f.len() > opts.keypoints;
-    let mut plain = if few(fa) || few(fb) {
+    let has_more = |f: &Features| f.len() > opts.keypoints;
+    let mut plain = if has_more(fa) || has_more(fb) {
         plain_matches(&fa.top(opts.keypoints), &fb.top(opts.keypoints), opts, glue)?
     } else {
         plain_matches(fa, fb, opts, glue)?
@@ -551,7 +551,7 @@ pub fn estimate_pair(
         |b: &Option<Solved>| few_inliers(b) || b.as_ref().is_some_and(|b| !b.scored_well(opts));
     // (scored well, inliers): of two poses of plain matches, the better
     let strength = |s: &Solved| (s.scored_well(opts), s.inliers);
-    if weak(&best) && (few(fa) || few(fb)) {
+    if weak(&best) && (has_more(fa) || has_more(fb)) {
         // Weak: every detected keypoint (up to `max_keypoints`) matched again.
         let more = plain_matches(fa, fb, opts, glue)?;
         let solved = solve(fa, fb, &more, glued, k, None, cnn, opts);
@@ -654,11 +654,21 @@ pub fn is_too_small(e: &EstimateError) -> bool {
     matches!(e, EstimateError::Features { source, .. } if matches!(**source, FeatureError::ImageTooSmall { .. }))
 }
 
+/// What the feature cache holds for one image.
+#[derive(Debug)]
+pub enum CachedFeatures {
+    /// Its features.
+    Ready(Features),
+    /// Why it has none (unreadable, or XFeat failed on it): its pairs fail.
+    Failed(String),
+    /// Too small for XFeat (two-stage gives its pairs the CNN's pose).
+    TooSmall,
+}
+
 /// Features of each distinct image, computed once (the second cache beside the Siamese one).
 #[derive(Debug, Default)]
 pub struct FeatureCache {
-    features: HashMap<PathBuf, Result<Features, String>>,
-    small: std::collections::HashSet<PathBuf>,
+    features: HashMap<PathBuf, CachedFeatures>,
     /// Seconds spent decoding and extracting.
     pub total_s: f64,
 }
@@ -667,8 +677,8 @@ impl FeatureCache {
     /// Computes the features of `images` (each once), in parallel decodes; the network runs
     /// are serialised. With `keep_going`, an unreadable image is remembered as failed;
     /// otherwise it is an error. With `keep_small`, an image too small for XFeat is
-    /// remembered as such ([`Self::too_small`]) instead (two-stage gives its pairs the CNN's
-    /// pose).
+    /// remembered as such ([`CachedFeatures::TooSmall`]) instead (two-stage gives its pairs
+    /// the CNN's pose).
     pub fn compute(
         xfeat: &XFeat,
         images: &[PathBuf],
@@ -705,35 +715,29 @@ impl FeatureCache {
             return Err(EstimateError::Cancelled);
         }
         let mut features = HashMap::new();
-        let mut small = std::collections::HashSet::new();
         for (path, r) in images.iter().zip(results) {
-            match r {
-                Ok(f) => {
-                    features.insert(path.clone(), Ok(f));
-                }
-                // too small for XFeat: no features (two-stage then uses the CNN's pose)
-                Err(e) if keep_small && is_too_small(&e) => {
-                    features.insert(path.clone(), Err(e.to_string()));
-                    small.insert(path.clone());
-                }
+            let cached = match r {
+                Ok(f) => CachedFeatures::Ready(f),
+                Err(e) if keep_small && is_too_small(&e) => CachedFeatures::TooSmall,
                 Err(e @ (EstimateError::Model(_) | EstimateError::Features { .. }))
                     if options.keep_going =>
                 {
-                    features.insert(path.clone(), Err(e.to_string()));
+                    CachedFeatures::Failed(e.to_string())
                 }
                 Err(e) => return Err(e),
-            }
+            };
+            features.insert(path.clone(), cached);
         }
-        Ok(Self { features, small, total_s: started.elapsed().as_secs_f64() })
+        Ok(Self { features, total_s: started.elapsed().as_secs_f64() })
     }
 
     /// Whether `path` is too small for XFeat (it has no features).
     pub fn too_small(&self, path: &PathBuf) -> bool {
-        self.small.contains(path)
+        matches!(self.features.get(path), Some(CachedFeatures::TooSmall))
     }
 
-    /// The features of `path`, or why there are none.
-    pub fn get(&self, path: &PathBuf) -> Option<&Result<Features, String>> {
+    /// What the cache holds for `path` (`None` for an image it was not given).
+    pub fn get(&self, path: &PathBuf) -> Option<&CachedFeatures> {
         self.features.get(path)
     }
 }
@@ -799,8 +803,9 @@ pub fn run_pair_list_method(
             }
         }
     }
-    let two_stage = method.method == Method::TwoStage;
-    let cache = FeatureCache::compute(xfeat, &images, options, two_stage, progress)?;
+    // (images too small for XFeat are kept only for two-stage, which gives them the CNN's pose)
+    let keep_small = method.method == Method::TwoStage;
+    let cache = FeatureCache::compute(xfeat, &images, options, keep_small, progress)?;
     let done = std::sync::atomic::AtomicUsize::new(0);
     // Per pair: the estimate, or why there is none (with the intrinsics error that stops a
     // run without `keep_going`).
@@ -816,16 +821,18 @@ pub fn run_pair_list_method(
                 return Err(fail("no image path".to_owned()));
             };
             let features = |p: &PathBuf| match cache.get(p) {
-                Some(Ok(f)) => Ok(f),
-                Some(Err(e)) => Err(fail(e.clone())),
-                None => Err(fail(format!("{}: no features", p.display()))),
+                Some(CachedFeatures::Ready(f)) => Ok(f),
+                Some(CachedFeatures::Failed(e)) => Err(fail(e.clone())),
+                Some(CachedFeatures::TooSmall) | None => {
+                    Err(fail(format!("{}: no features", p.display())))
+                }
             };
             let cnn = cnn_run.as_ref().and_then(|r| {
                 let rec = &r.records[i];
                 let (q, t) = (rec.q?, rec.t?);
                 RelativePose::from_raw(q, t).ok()
             });
-            if two_stage && (cache.too_small(a) || cache.too_small(b)) {
+            if cache.too_small(a) || cache.too_small(b) {
                 let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
                 progress(Progress { done: n, total: pairs.len() });
                 return Ok(PairEstimate::cnn_only(cnn.as_ref()));
