@@ -21,7 +21,7 @@ def main() -> None:
     p.add_argument("--batch-size", type=int, default=4)
     p.add_argument("--repeats", type=int, default=3)
     a = p.parse_args()
-    est = _relpose.Estimator(None, batch_size=a.batch_size)
+    est = _relpose.Estimator(None, batch_size=a.batch_size, method="cnn")
     base = np.random.default_rng(0).integers(0, 255, size=(9, 48, 64, 3), dtype=np.uint8)
     views = [base[k % 9] for k in range(400)]  # distinct objects: each is encoded
     pairs = [(views[k], views[k + 1]) for k in range(0, 399, 2)]

@@ -81,7 +81,7 @@ def collect(out: Path, sets: list[str]) -> None:
     graph = str(REPO / "models" / "xfeat" / "lighterglue.onnx")
     lg = ort.InferenceSession(graph, so, providers=["CPUExecutionProvider"])
     xfeat = features.XFeat(top_k=4096, threads=2)
-    cnn = relpose.Estimator(threads=2)
+    cnn = relpose.Estimator(threads=2, method="cnn")
 
     def solve(fa: Any, fb: Any, n: int, p: dict[str, Any], prior: Any) -> dict[str, Any]:
         ka, kb = fa.keypoints[:n], fb.keypoints[:n]

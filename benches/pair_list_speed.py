@@ -6,8 +6,9 @@ pairs over 41 images, with their intrinsics.
         --out runs/pair_list_speed
 
 Runs the release CLI (features and embeddings computed once per image) with the default
-method (two-stage), two-stage without the second matching (`--max-keypoints 1024`) and the
-CNN alone, and prints per run: pairs, wall seconds of the whole process (model loading
+method (two-stage), two-stage with a second matching at up to 2048 keypoints instead of 4096
+(`--max-keypoints 2048`), without the second matching (`--max-keypoints 1024`) and the CNN
+alone, and prints per run: pairs, wall seconds of the whole process (model loading
 included), seconds per pair, the share of pairs whose pose came from matches, the share with
 ROE at or under 10 degrees and the median ROE (the core's summary of the records against the
 lists' ground truth), and the 1-minute load average before the run (`os.getloadavg`; it
@@ -31,10 +32,12 @@ REPO = Path(__file__).resolve().parent.parent
 SHARED = Path(os.environ.get("RELPOSE_SHARED_DATA") or REPO.parent / "shared" / "data")
 CLI = REPO / "target" / "release" / "relpose"
 SCENES = ("strecha/castle-P30", "strecha/fountain-P11")
+#: run name -> (records file in OUT, CLI arguments)
 RUNS = {
-    "two-stage (default)": [],
-    "two-stage --max-keypoints 1024": ["--max-keypoints", "1024"],
-    "cnn": ["--method", "cnn"],
+    "two-stage (default)": ("two-stage.json", []),
+    "two-stage --max-keypoints 2048": ("two-stage-2048.json", ["--max-keypoints", "2048"]),
+    "two-stage --max-keypoints 1024": ("two-stage-1024.json", ["--max-keypoints", "1024"]),
+    "cnn": ("cnn.json", ["--method", "cnn"]),
 }
 
 
@@ -70,9 +73,10 @@ def main(argv: list[str] | None = None) -> int:
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for name in args.runs.split(","):
-        out = args.out / (name.split(" ")[0] + ("-1024" if "1024" in name else "") + ".json")
+        file, extra = RUNS[name]
+        out = args.out / file
         load = os.getloadavg()[0]
-        cmd = [str(CLI), "infer", "--pairs", str(pairs), "--no-exif", *RUNS[name]]
+        cmd = [str(CLI), "infer", "--pairs", str(pairs), "--no-exif", *extra]
         cmd += ["--threads", str(args.threads), "--out", str(out)]
         started = time.perf_counter()
         subprocess.run(cmd, check=True, capture_output=True)

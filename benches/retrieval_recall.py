@@ -82,7 +82,7 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--pooling", action="store_true", help="also flat / mean / GeM in numpy")
     args = ap.parse_args()
-    est = Estimator()
+    est = Estimator(method="cnn")
     channels = int(json.loads(est.info["metadata"]["relpose.train_config"])["reduce"])
     print(
         "| set | views | true pairs | K | candidates | recall | precision "

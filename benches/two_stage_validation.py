@@ -43,7 +43,7 @@ def pairs_of(scan: Path, n: int = 40) -> list[dict]:
 
 def main(scans: list[str]) -> None:
     xfeat = features.XFeat(threads=2)
-    cnn = relpose.Estimator(threads=2)
+    cnn = relpose.Estimator(threads=2, method="cnn")
     for scan in map(Path, scans):
         pairs = pairs_of(scan)
         cache: dict[str, features.Features] = {}

@@ -33,7 +33,7 @@ def images(tmp_path: Path, n: int) -> list[Path]:
 
 @pytest.fixture(scope="module")
 def est() -> _relpose.Estimator:
-    return _relpose.Estimator(TINY, threads=1, batch_size=2)
+    return _relpose.Estimator(TINY, threads=1, batch_size=2, method="cnn")
 
 
 def test_info_and_default_model() -> None:
@@ -42,6 +42,8 @@ def test_info_and_default_model() -> None:
     assert e.info["metadata"]["relpose.format"] == "1"
     default = _relpose.Estimator(None, threads=1)
     assert default.info["source"] == "embedded default"
+    # the CLI's default method
+    assert default.method == "two-stage" and e.method == "two-stage"
 
 
 def test_estimate_paths_and_arrays_agree(est: _relpose.Estimator, tmp_path: Path) -> None:
@@ -167,7 +169,8 @@ def test_batch_indexing_is_linear_in_the_number_of_paths(est: _relpose.Estimator
 def test_ctrl_c_interrupts_a_long_batch_within_a_second() -> None:
     if threading.current_thread() is not threading.main_thread():
         pytest.skip("signals reach only the main thread")
-    e = _relpose.Estimator(None, batch_size=4)  # the embedded model: tens of ms per image
+    # the embedded model: tens of ms per image
+    e = _relpose.Estimator(None, batch_size=4, method="cnn")
     rng = np.random.default_rng(0)
     base = rng.integers(0, 255, size=(9, 48, 64, 3), dtype=np.uint8)
     first = [(base[0], base[1]), (base[2], base[3]), (base[4], base[5])]
@@ -274,7 +277,7 @@ def test_two_stage_with_given_k_is_the_pair_list_run(two_stage: _relpose.Estimat
 
 
 def test_the_cnn_method_keeps_its_record_fields(two_stage: _relpose.Estimator) -> None:
-    cnn = _relpose.Estimator(threads=2)
+    cnn = _relpose.Estimator(threads=2, method="cnn")
     e = cnn.estimate(EXAMPLE_A, EXAMPLE_B)
     assert cnn.method == "cnn" and e.method == "cnn:default"
     assert (e.source, e.confidence, e.intrinsics) == (None, None, None)
@@ -282,8 +285,45 @@ def test_the_cnn_method_keeps_its_record_fields(two_stage: _relpose.Estimator) -
         cnn.estimate(EXAMPLE_A, EXAMPLE_B, K_a=np.eye(3))
     (rec,) = cnn.estimate_pairs([_example_pair()])
     np.testing.assert_allclose(rec["q"], e.q, atol=1e-5)
-    with pytest.raises(ValueError, match="estimate_pairs"):
-        two_stage.estimate_batch([(EXAMPLE_A, EXAMPLE_B)])
+
+
+def test_two_stage_batches_are_its_single_estimates(
+    two_stage: _relpose.Estimator, tmp_path: Path
+) -> None:
+    # estimate_batch runs the estimator's method (each image decoded, encoded and detected
+    # once): the poses of estimate(), from paths and arrays alike, None for an unreadable image
+    # under keep_going
+    forward, backward = (
+        two_stage.estimate(EXAMPLE_A, EXAMPLE_B),
+        two_stage.estimate(EXAMPLE_B, EXAMPLE_A),
+    )
+    arrays = [_relpose.load_image(p) for p in (EXAMPLE_A, EXAMPLE_B)]
+    missing = tmp_path / "missing.png"
+    batch = two_stage.estimate_batch(
+        [
+            (EXAMPLE_A, EXAMPLE_B),
+            (EXAMPLE_B, EXAMPLE_A),
+            (arrays[0], arrays[1]),
+            (EXAMPLE_A, missing),
+        ],
+        keep_going=True,
+    )
+    assert len(batch) == 4 and batch[3] is None
+    for got, want in zip(batch[:3], (forward, backward, forward), strict=True):
+        assert isinstance(got, relpose.RelativePose)
+        np.testing.assert_allclose(got.q, want.q, atol=1e-4)
+        np.testing.assert_allclose(got.t, want.t, atol=1e-4)
+    with pytest.raises(errors.RelposeFileNotFoundError):
+        two_stage.estimate_batch([(EXAMPLE_A, missing)])
+    # the estimator's intrinsics reach the batch: with the true K of both views (the example's
+    # K is nearly shared), near the ground truth
+    k_a, _ = _example_k()
+    with_k = _relpose.Estimator(
+        method="two-stage", threads=2, intrinsics=(k_a[0, 0], k_a[1, 1], k_a[0, 2], k_a[1, 2])
+    )
+    (pose,) = with_k.estimate_batch([(EXAMPLE_A, EXAMPLE_B)])
+    assert pose is not None
+    assert relpose.metrics.rotation_error_deg(pose.q, _example_pair()["q"]) < 5.0
 
 
 def test_bad_methods_and_k_are_errors(features: _relpose.Estimator) -> None:
@@ -385,3 +425,25 @@ def test_estimate_pairs_on_a_real_list_with_a_broken_image(
     assert [r["failed"] for r in kept] == [broken in (p["image_a"], p["image_b"]) for p in rel], (
         kept
     )
+
+
+def test_large_images_are_detected_at_the_working_resolution(
+    two_stage: _relpose.Estimator, tmp_path: Path
+) -> None:
+    # the example pair at 5 times its size (1920x1920, above the 1600-pixel working
+    # resolution) with K scaled alike: downscaled for XFeat, keypoints and the inlier threshold
+    # scaled back, the same pose as at the stored size
+    k_a, k_b = _example_k()
+    big = []
+    for src in (EXAMPLE_A, EXAMPLE_B):
+        image = Image.open(src)
+        path = tmp_path / src.name
+        image.resize((image.width * 5, image.height * 5), Image.Resampling.BICUBIC).save(path)
+        big.append(path)
+    scale = np.diag([5.0, 5.0, 1.0])
+    small = two_stage.estimate(EXAMPLE_A, EXAMPLE_B, K_a=k_a, K_b=k_b)
+    large = two_stage.estimate(big[0], big[1], K_a=scale @ k_a, K_b=scale @ k_b)
+    assert small.source == large.source == "matches", (small, large)
+    assert large.inliers >= 0.5 * small.inliers, (small.inliers, large.inliers)
+    assert relpose.metrics.rotation_error_deg(large.q, small.q) < 2.0
+    assert relpose.metrics.rotation_error_deg(large.q, _example_pair()["q"]) < 5.0

@@ -20,7 +20,7 @@ B = EXAMPLE / "dtu_scan24_010.png"
 
 @pytest.fixture(scope="module")
 def est() -> relpose.Estimator:
-    return relpose.Estimator()
+    return relpose.Estimator(method="cnn")
 
 
 def close(p: relpose.RelativePose, q: relpose.RelativePose, atol: float = 1e-5) -> None:
@@ -37,6 +37,18 @@ def test_python_equals_cli_json(est, cli):
     )
     record = json.loads(out.stdout)
     pose = est.estimate(A, B)
+    np.testing.assert_allclose(pose.q, record["q"], atol=1e-6)
+    np.testing.assert_allclose(pose.t, record["t"], atol=1e-6)
+
+
+def test_the_default_method_is_the_clis(cli):
+    # relpose.Estimator() and `relpose infer A B` both run two-stage, to the same record
+    out = subprocess.run([cli, "infer", A, B, "--json"], capture_output=True, text=True, check=True)
+    record = json.loads(out.stdout)
+    default = relpose.Estimator()
+    pose = default.estimate(A, B)
+    assert default.method == "two-stage" and pose.method == record["method"] == "two-stage:default"
+    assert (pose.source, pose.intrinsics) == (record["source"], record["intrinsics"])
     np.testing.assert_allclose(pose.q, record["q"], atol=1e-6)
     np.testing.assert_allclose(pose.t, record["t"], atol=1e-6)
 

@@ -514,7 +514,7 @@ def test_evaluate_runs_the_core_estimator_and_writes_the_one_summary_schema(
     # The records are the core's, and the poses those of the Estimator run directly.
     records = _relpose.read_estimates(out / "estimates" / "dinoSR.json")
     assert len(records) == s["pairs"] and all(not r["failed"] for r in records)
-    direct = _relpose.Estimator(str(fixtures / "tiny_model")).estimate(
+    direct = _relpose.Estimator(str(fixtures / "tiny_model"), method="cnn").estimate(
         records[0]["image_a"], records[0]["image_b"]
     )
     assert records[0]["q"] == pytest.approx(direct.q, abs=1e-5)

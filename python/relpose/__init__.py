@@ -6,12 +6,12 @@ maps camera 1 to camera 2, ``x_2 = R x_1 + t`` with ``|t| = 1``; quaternions are
 (w, x, y, z) with ``w >= 0``; angles are in degrees.
 
 >>> import relpose
->>> est = relpose.Estimator()                      # the embedded default model
->>> pose = est.estimate("a.jpg", "b.jpg")          # paths, numpy arrays or PIL images
->>> pose.q, pose.t, pose.R, pose.rotation_deg
->>> two = relpose.Estimator(method="two-stage")    # the CNN's pose refined by XFeat matches
->>> e = two.estimate("a.jpg", "b.jpg", K_a=(fx, fy, cx, cy), K_b=K_b)   # K: 3x3 or fx,fy,cx,cy
->>> e.source, e.confidence, e.intrinsics            # "matches" | "cnn", [0, 1], "given" | "exif" | ...
+>>> est = relpose.Estimator()            # two-stage (as `relpose infer`): the embedded CNN + XFeat
+>>> e = est.estimate("a.jpg", "b.jpg")   # paths, numpy arrays or PIL images
+>>> e.q, e.t, e.R, e.rotation_deg
+>>> e = est.estimate("a.jpg", "b.jpg", K_a=(fx, fy, cx, cy), K_b=K_b)   # K: 3x3 or fx,fy,cx,cy
+>>> e.source, e.confidence, e.intrinsics  # "matches" | "cnn", [0, 1], "given" | "exif" | ...
+>>> cnn = relpose.Estimator(method="cnn")  # the Siamese CNN alone (fastest; embed_batch etc.)
 """
 
 from relpose import datasets, errors, features, metrics, synth

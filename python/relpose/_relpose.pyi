@@ -142,7 +142,7 @@ class Estimator:
         threads: int | None = None,
         batch_size: int = 16,
         runtime: _Path | None = None,
-        method: str = "cnn",
+        method: str = "two-stage",
         intrinsics: Sequence[float] | None = None,
         intrinsics_file: _Path | None = None,
         exif: bool = True,

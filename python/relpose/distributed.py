@@ -78,7 +78,7 @@ class _Encoder:
     and message; Ray would keep only its traceback text), raised again on the driver."""
 
     def __init__(self, model: str | None, threads: int, batch_size: int) -> None:
-        self.estimator = Estimator(model, threads=threads, batch_size=batch_size)
+        self.estimator = Estimator(model, threads=threads, batch_size=batch_size, method="cnn")
 
     def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         paths = [str(p) for p in batch["path"]]
@@ -116,7 +116,7 @@ class _Head:
     ) -> None:
         import ray
 
-        self.estimator = Estimator(model, threads=threads, batch_size=batch_size)
+        self.estimator = Estimator(model, threads=threads, batch_size=batch_size, method="cnn")
         self.embeddings: np.ndarray = ray.get(embeddings[0])
 
     def _poses(self, ea: np.ndarray, eb: np.ndarray) -> list[RelativePose | None]:

@@ -134,7 +134,7 @@ def run_cnn(model: Path | None, pairs: Sequence[Pair]) -> list[Record]:
     from relpose._relpose import Estimator
 
     name = "cnn:default" if model is None else f"cnn:{model.resolve().name}"
-    estimator = Estimator(None if model is None else str(model))
+    estimator = Estimator(None if model is None else str(model), method="cnn")
     start = time.perf_counter()
     found = estimator.estimate_batch([(p["image_a"], p["image_b"]) for p in pairs], keep_going=True)
     per_pair = (time.perf_counter() - start) * 1e3 / max(len(pairs), 1)

@@ -37,6 +37,6 @@ def retrieval_pairs(
     """Candidate pairs of ``images`` (a folder, its png/jpg/ppm files in name order, or a list
     of image paths): pair-list dicts with ``image_a``/``image_b``, ids (file stems), indices and
     image sizes, and no ground truth or intrinsics. ``estimator`` defaults to the embedded model."""
-    est = estimator if estimator is not None else Estimator()
+    est = estimator if estimator is not None else Estimator(method="cnn")
     target: Any = os.fspath(images) if isinstance(images, (str, os.PathLike)) else list(images)
     return list(_relpose.retrieval_pairs(est, target, k, exact_max=exact_max, scene=scene))

@@ -113,6 +113,15 @@ fn the_match_score_test_hands_unsure_poses_to_the_cnn() {
         .unwrap();
     assert!(!o.status.success());
     assert!(stderr(&o).contains("probability in [0, 1]"), "{}", stderr(&o));
+    let o = relpose()
+        .args(["infer", "--pairs"])
+        .arg(&list)
+        .args(["--feature-max-side", "16", "--out"])
+        .arg(dir.path().join("bad.json"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("at least 32 pixels"), "{}", stderr(&o));
 }
 
 #[test]

@@ -141,6 +141,10 @@ impl ImageSource for Cancellable<'_> {
     fn label(&self) -> String {
         self.path.label()
     }
+
+    fn path(&self) -> Option<&Path> {
+        Some(self.path)
+    }
 }
 
 /// A pair of a run without an estimate.

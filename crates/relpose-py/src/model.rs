@@ -14,7 +14,9 @@ use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use relpose_core::estimate::intrinsics::{IntrinsicsOptions, IntrinsicsTable};
-use relpose_core::estimate::single::{InputImage, cnn_name, estimate_images, record_method_name};
+use relpose_core::estimate::single::{
+    InputImage, cnn_name, estimate_image_pairs, estimate_images, record_method_name,
+};
 use relpose_core::estimate::two_stage::{
     Method, MethodOptions, Networks, TwoStageOptions, run_pair_list_method,
 };
@@ -32,6 +34,7 @@ use crate::methods::{PyPoseEstimate, k_from_py, pairs_from_py};
 use crate::pose::PyRelativePose;
 use crate::preprocess::{chw_to_numpy, image_from_py};
 use crate::records::to_py;
+use relpose_core::pose::RelativePose;
 
 /// What `estimate_batch` shares an encoding by: a path by value, anything else by identity.
 #[derive(PartialEq, Eq, Hash)]
@@ -57,6 +60,12 @@ impl ImageSource for Input {
         match self {
             Self::Path(p) => p.display().to_string(),
             Self::Array(a) => format!("{}x{} array", a.width(), a.height()),
+        }
+    }
+    fn path(&self) -> Option<&std::path::Path> {
+        match self {
+            Self::Path(p) => Some(p),
+            Self::Array(_) => None,
         }
     }
 }
@@ -91,8 +100,9 @@ pub(crate) fn extract_input(obj: &Bound<'_, PyAny>) -> PyResult<Input> {
 /// A relative-pose estimator on ONNX Runtime. `model` is a model folder (encoder.onnx +
 /// head.onnx) or None for the model embedded in relpose; `method` is ``"cnn"`` (the Siamese
 /// CNN), ``"features"`` (XFeat matches + the robust solver) or ``"two-stage"`` (the CNN's
-/// pose as the prior of matching, the CNN where matching fails), as ``relpose infer
-/// --method``; `intrinsics` (fx, fy, cx, cy of every image), `intrinsics_file` and `exif`
+/// pose as the prior of matching, the CNN where matching fails; the default, as ``relpose
+/// infer --method``); `embed`, `embed_batch` and `estimate_embedded` run the CNN whatever
+/// the method; `intrinsics` (fx, fy, cx, cy of every image), `intrinsics_file` and `exif`
 /// as ``--intrinsics``, ``--intrinsics-file`` and ``--no-exif``.
 #[pyclass(frozen, module = "relpose._relpose")]
 pub struct Estimator {
@@ -132,7 +142,7 @@ impl Estimator {
 impl Estimator {
     #[new]
     #[pyo3(signature = (
-        model = None, threads = None, batch_size = 16, runtime = None, method = "cnn",
+        model = None, threads = None, batch_size = 16, runtime = None, method = "two-stage",
         intrinsics = None, intrinsics_file = None, exif = true
     ))]
     #[allow(clippy::too_many_arguments)] // Python keyword arguments
@@ -322,9 +332,10 @@ impl Estimator {
         run.records.iter().map(|r| to_py(py, r)).collect()
     }
 
-    /// The relative poses of many pairs `[(a, b), ...]` with the Siamese cache (each distinct
-    /// path, or array object, is encoded once). With `keep_going`, pairs whose images cannot
-    /// be read give None instead of raising.
+    /// The relative poses of many pairs `[(a, b), ...]` by the estimator's method, each
+    /// distinct path, or array object, decoded, encoded (the Siamese cache) and, for
+    /// `features` and `two-stage`, detected once. With `keep_going`, pairs whose images cannot
+    /// be read give None instead of raising; a pair `features` finds no pose for gives None.
     #[pyo3(signature = (pairs, keep_going = false))]
     fn estimate_batch(
         &self,
@@ -332,13 +343,6 @@ impl Estimator {
         pairs: Vec<(Bound<'_, PyAny>, Bound<'_, PyAny>)>,
         keep_going: bool,
     ) -> PyResult<Vec<Option<PyRelativePose>>> {
-        if self.method.method != Method::Cnn {
-            return Err(PyValueError::new_err(format!(
-                "estimate_batch runs the CNN alone; with method={:?} use estimate_pairs (a pair \
-                 list) or estimate (one pair)",
-                self.method.method.name()
-            )));
-        }
         let mut inputs: Vec<Input> = Vec::new();
         // Paths are shared by value (the path itself, not its display string), arrays and
         // images by identity (the objects live in `pairs` for the whole call).
@@ -361,6 +365,26 @@ impl Estimator {
         let mut jobs = Vec::with_capacity(pairs.len());
         for (a, b) in &pairs {
             jobs.push((index(a)?, index(b)?));
+        }
+        if self.method.method != Method::Cnn {
+            let records = interruptible(py, |check| {
+                estimate_image_pairs(
+                    self.networks(),
+                    &self.method,
+                    &self.name,
+                    &inputs,
+                    &jobs,
+                    keep_going,
+                    check,
+                )
+            })?;
+            return Ok(records
+                .into_iter()
+                .map(|r| {
+                    let (q, t) = (r.as_ref()?.q?, r.as_ref()?.t?);
+                    RelativePose::from_raw(q, t).ok().map(|inner| PyRelativePose { inner })
+                })
+                .collect());
         }
         let run = interruptible(py, |check| {
             self.model.estimate_pairs_until(&inputs, &jobs, &PairOptions { keep_going }, check)
@@ -459,9 +483,9 @@ impl Estimator {
 /// Ctrl-C: the core reports progress after every encoder and head batch, and each report
 /// takes the GIL for a moment to run Python's signal handlers. The `KeyboardInterrupt` is
 /// raised as it came.
-fn interruptible<T: Send>(
+fn interruptible<T: Send, E: Into<relpose_core::Error> + Send>(
     py: Python<'_>,
-    f: impl FnOnce(&(dyn Fn(Progress) -> ControlFlow<()> + Sync)) -> Result<T, ModelError> + Send,
+    f: impl FnOnce(&(dyn Fn(Progress) -> ControlFlow<()> + Sync)) -> Result<T, E> + Send,
 ) -> PyResult<T> {
     let interrupt: Mutex<Option<PyErr>> = Mutex::new(None);
     let check = |_: Progress| -> ControlFlow<()> {

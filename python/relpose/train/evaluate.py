@@ -332,7 +332,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--classical-size", default="227x227")
     a = p.parse_args(argv)
 
-    model = Estimator(a.model)
+    model = Estimator(a.model, method="cnn")
     meta = model.info["metadata"]
     train_info = json.loads(meta.get("relpose.train_options", "{}"))
     sources = parse_sources(

@@ -8,8 +8,8 @@ use anyhow::Context;
 use relpose_core::estimate::intrinsics::{IntrinsicsOptions, IntrinsicsTable, k_from_params};
 use relpose_core::estimate::single::{InputImage, estimate_images, record_method_name};
 use relpose_core::estimate::two_stage::{
-    DEFAULT_KEYPOINTS, DEFAULT_MAX_KEYPOINTS, MIN_FOCAL_SUPPORT, MIN_MATCH_SCORE, Matcher, Method,
-    MethodOptions, Networks, PRIOR_FOCAL, TwoStageOptions, run_pair_list_method,
+    DEFAULT_KEYPOINTS, DEFAULT_MAX_KEYPOINTS, DEFAULT_MAX_SIDE, MIN_FOCAL_SUPPORT, MIN_MATCH_SCORE,
+    Matcher, Method, MethodOptions, Networks, PRIOR_FOCAL, TwoStageOptions, run_pair_list_method,
 };
 use relpose_core::estimate::{PairListOptions, PairListRun};
 use relpose_core::features::{LighterGlue, LighterGlueOptions, XFeat};
@@ -52,6 +52,11 @@ pub struct MethodArgs {
     /// baselines, little texture); at most --keypoints turns the second matching off.
     #[arg(long, default_value_t = DEFAULT_MAX_KEYPOINTS, value_name = "N")]
     pub max_keypoints: usize,
+    /// XFeat's working resolution: images whose longer side exceeds this many pixels are
+    /// downscaled to it for feature detection (keypoints are scaled back); 0 detects at the
+    /// stored size (slow and memory-hungry on large photographs).
+    #[arg(long, default_value_t = DEFAULT_MAX_SIDE, value_name = "PIXELS", value_parser = parse_max_side)]
+    pub feature_max_side: u32,
     /// LighterGlue's mean matching probability over a pose's inliers below which the pose is
     /// not trusted (textureless shading, repeated structure): it is matched again and, under
     /// two-stage, replaced by the CNN's when nothing better is found; 0 turns it off.
@@ -73,6 +78,16 @@ fn parse_probability(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {
         Ok(v) if (0.0..=1.0).contains(&v) => Ok(v),
         _ => Err(format!("expected a probability in [0, 1], got '{s}'")),
+    }
+}
+
+/// Parses a working resolution: 0 (the stored size) or at least 32 pixels.
+fn parse_max_side(s: &str) -> Result<u32, String> {
+    match s.trim().parse::<u32>() {
+        Ok(v) if v == 0 || v >= 32 => Ok(v),
+        _ => {
+            Err(format!("expected 0 (full resolution) or a side of at least 32 pixels, got '{s}'"))
+        }
     }
 }
 
@@ -118,6 +133,7 @@ impl MethodArgs {
             matcher: self.matcher,
             keypoints: self.keypoints,
             max_keypoints: self.max_keypoints,
+            max_side: (self.feature_max_side > 0).then_some(self.feature_max_side),
             min_match_score: self.min_match_score,
             lighterglue: LighterGlueOptions { min_score: self.match_threshold },
             min_focal_support: self.focal_support,

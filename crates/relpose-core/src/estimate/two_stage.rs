@@ -136,6 +136,13 @@ pub const DEFAULT_KEYPOINTS: usize = 1024;
 /// texture need more (docs/RESULTS.md, two-stage).
 pub const DEFAULT_MAX_KEYPOINTS: usize = 4096;
 
+/// XFeat's working resolution in `features` and `two-stage`: images whose longer side exceeds
+/// this many pixels are downscaled for detection (keypoints are scaled back to the stored
+/// image, and the solver's inlier threshold with them). Every image of the measured sets is
+/// at most 1536 pixels wide, so none is affected; a 4608x3072 photograph takes 29 s and
+/// 3.5 GB through the full-resolution pipeline (docs/RESULTS.md, two-stage).
+pub const DEFAULT_MAX_SIDE: u32 = 1600;
+
 /// Options of the `features` and `two-stage` methods. Defaults, and how they were chosen:
 /// docs/RESULTS.md (two-stage).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -148,6 +155,9 @@ pub struct TwoStageOptions {
     /// [`Self::guided_below`] inliers (no second matching when not above `keypoints`). The
     /// features are detected once, with this many.
     pub max_keypoints: usize,
+    /// XFeat's working resolution: the longest image side features are detected at (`None`:
+    /// the stored size). The inlier threshold of [`Self::ransac`] grows by the same factor.
+    pub max_side: Option<u32>,
     /// LighterGlue's match threshold (with [`Matcher::LighterGlue`]).
     pub lighterglue: LighterGlueOptions,
     /// Mutual-nearest-neighbour matching (as XFeat's `match_xfeat`): plain matching with
@@ -194,6 +204,7 @@ impl Default for TwoStageOptions {
             matcher: Matcher::default(),
             keypoints: DEFAULT_KEYPOINTS,
             max_keypoints: DEFAULT_MAX_KEYPOINTS,
+            max_side: Some(DEFAULT_MAX_SIDE),
             lighterglue: LighterGlueOptions::default(),
             matching: MatchOptions::default(),
             // 10 000 samples at most (PoseLib's default is 100 000): as accurate on the
@@ -218,7 +229,20 @@ impl Default for TwoStageOptions {
 impl TwoStageOptions {
     /// The XFeat options features are detected with: the larger of the two keypoint counts.
     pub fn xfeat_options(&self) -> XFeatOptions {
-        XFeatOptions::default().with_top_k(self.keypoints.max(self.max_keypoints))
+        XFeatOptions::default()
+            .with_top_k(self.keypoints.max(self.max_keypoints))
+            .with_max_side(self.max_side)
+    }
+
+    /// How much larger a stored-image pixel is than a pixel features were detected at, over
+    /// the two images (their mean; 1 when neither is downscaled): the solver's inlier
+    /// threshold is scaled by it.
+    pub fn working_scale(&self, a: ImageSize, b: ImageSize) -> f64 {
+        let scale = |size: ImageSize| {
+            let long = f64::from(size.width.max(size.height));
+            self.max_side.map_or(1.0, |m| (long / f64::from(m)).max(1.0))
+        };
+        0.5 * (scale(a) + scale(b))
     }
 
     /// Checks the counts: `keypoints` at least 1 (`max_keypoints` below it means no second
@@ -229,6 +253,15 @@ impl TwoStageOptions {
                 name: "keypoints",
                 value: 0.0,
                 reason: "must be at least 1",
+            });
+        }
+        if let Some(m) = self.max_side
+            && m < 32
+        {
+            return Err(FeatureError::InvalidOption {
+                name: "max_side",
+                value: f64::from(m),
+                reason: "must be at least 32 pixels (XFeat's cell)",
             });
         }
         if !(0.0..=1.0).contains(&self.min_match_score) {
@@ -381,20 +414,17 @@ fn solve(
     let scores: Vec<f64> = matches.iter().map(|m| f64::from(m.similarity)).collect();
     let n = matches.len();
     let score = |inliers: &[bool]| probabilities.then(|| inlier_mean(&scores, inliers));
+    let ransac = RansacOptions {
+        max_epipolar_error: opts.ransac.max_epipolar_error
+            * opts.working_scale(fa.image_size, fb.image_size),
+        ..opts.ransac
+    };
     let calibrated = |k_a: &Matrix3<f64>, k_b: &Matrix3<f64>, source: Option<IntrinsicsSource>| {
         if n < 5 {
             return None;
         }
-        let e = geometry::estimate_relative_pose(
-            &x1,
-            &x2,
-            k_a,
-            k_b,
-            Some(&scores),
-            prior,
-            &opts.ransac,
-        )
-        .ok()?;
+        let e = geometry::estimate_relative_pose(&x1, &x2, k_a, k_b, Some(&scores), prior, &ransac)
+            .ok()?;
         (e.source != geometry::PoseSource::Prior).then(|| Solved {
             pose: e.pose,
             inliers: e.stats.num_inliers,
@@ -413,14 +443,9 @@ fn solve(
     let long_side = f64::from(fa.image_size.width.max(fa.image_size.height));
     // (focal length / long side of image a, the pose)
     let mut candidates: Vec<(f64, Solved)> = Vec::new();
-    if let Ok(e) = geometry::estimate_shared_focal_relative_pose(
-        &x1,
-        &x2,
-        &ca,
-        &cb,
-        Some(&scores),
-        &opts.ransac,
-    ) {
+    if let Ok(e) =
+        geometry::estimate_shared_focal_relative_pose(&x1, &x2, &ca, &cb, Some(&scores), &ransac)
+    {
         let solved = Solved {
             pose: e.pose,
             inliers: e.stats.num_inliers,
@@ -665,23 +690,24 @@ pub enum CachedFeatures {
     TooSmall,
 }
 
-/// Features of each distinct image, computed once (the second cache beside the Siamese one).
+/// Features of each distinct image, computed once (the second cache beside the Siamese one),
+/// by the image's position in the list it was computed from.
 #[derive(Debug, Default)]
 pub struct FeatureCache {
-    features: HashMap<PathBuf, CachedFeatures>,
+    features: Vec<CachedFeatures>,
     /// Seconds spent decoding and extracting.
     pub total_s: f64,
 }
 
 impl FeatureCache {
-    /// Computes the features of `images` (each once), in parallel decodes; the network runs
-    /// are serialised. With `keep_going`, an unreadable image is remembered as failed;
-    /// otherwise it is an error. With `keep_small`, an image too small for XFeat is
-    /// remembered as such ([`CachedFeatures::TooSmall`]) instead (two-stage gives its pairs
-    /// the CNN's pose).
-    pub fn compute(
+    /// Computes the features of `images` (each once; give each image once), in parallel
+    /// decodes; the network runs are serialised. With `keep_going`, an unreadable image is
+    /// remembered as failed; otherwise it is an error. With `keep_small`, an image too small
+    /// for XFeat is remembered as such ([`CachedFeatures::TooSmall`]) instead (two-stage
+    /// gives its pairs the CNN's pose).
+    pub fn compute<S: ImageSource>(
         xfeat: &XFeat,
-        images: &[PathBuf],
+        images: &[S],
         options: &PairListOptions,
         keep_small: bool,
         progress: &(dyn Fn(Progress) + Sync),
@@ -690,20 +716,20 @@ impl FeatureCache {
         let done = std::sync::atomic::AtomicUsize::new(0);
         let results: Vec<Result<Features, EstimateError>> = images
             .par_iter()
-            .map(|path| {
+            .map(|source| {
                 if options.cancel.is_cancelled() {
                     return Err(EstimateError::Cancelled);
                 }
-                let image = path.load().map_err(|source| {
+                let image = source.load().map_err(|e| {
                     EstimateError::Model(crate::model::ModelError::Image {
-                        label: path.label(),
-                        source,
+                        label: source.label(),
+                        source: e,
                     })
                 })?;
                 let f = xfeat.detect(&image).map_err(|e| match e {
                     FeatureError::Model(m) => EstimateError::Model(m),
                     other => {
-                        EstimateError::Features { image: path.label(), source: Box::new(other) }
+                        EstimateError::Features { image: source.label(), source: Box::new(other) }
                     }
                 });
                 let k = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
@@ -714,9 +740,9 @@ impl FeatureCache {
         if options.cancel.is_cancelled() {
             return Err(EstimateError::Cancelled);
         }
-        let mut features = HashMap::new();
-        for (path, r) in images.iter().zip(results) {
-            let cached = match r {
+        let mut features = Vec::with_capacity(images.len());
+        for r in results {
+            features.push(match r {
                 Ok(f) => CachedFeatures::Ready(f),
                 Err(e) if keep_small && is_too_small(&e) => CachedFeatures::TooSmall,
                 Err(e @ (EstimateError::Model(_) | EstimateError::Features { .. }))
@@ -725,20 +751,19 @@ impl FeatureCache {
                     CachedFeatures::Failed(e.to_string())
                 }
                 Err(e) => return Err(e),
-            };
-            features.insert(path.clone(), cached);
+            });
         }
         Ok(Self { features, total_s: started.elapsed().as_secs_f64() })
     }
 
-    /// Whether `path` is too small for XFeat (it has no features).
-    pub fn too_small(&self, path: &PathBuf) -> bool {
-        matches!(self.features.get(path), Some(CachedFeatures::TooSmall))
+    /// Whether image `i` is too small for XFeat (it has no features).
+    pub fn too_small(&self, i: usize) -> bool {
+        matches!(self.features.get(i), Some(CachedFeatures::TooSmall))
     }
 
-    /// What the cache holds for `path` (`None` for an image it was not given).
-    pub fn get(&self, path: &PathBuf) -> Option<&CachedFeatures> {
-        self.features.get(path)
+    /// What the cache holds for image `i` (`None` past the end of its list).
+    pub fn get(&self, i: usize) -> Option<&CachedFeatures> {
+        self.features.get(i)
     }
 }
 
@@ -776,20 +801,22 @@ pub fn run_pair_list_method(
         .two_stage
         .check()
         .map_err(|source| EstimateError::Matching { source: Box::new(source) })?;
+    // each distinct image once (its position in `images`)
     let mut images: Vec<PathBuf> = Vec::new();
+    let mut index: HashMap<PathBuf, usize> = HashMap::new();
     let mut pairs_without_images = Vec::new();
-    let mut paths: Vec<Option<(PathBuf, PathBuf)>> = Vec::with_capacity(pairs.len());
+    let mut jobs: Vec<Option<(usize, usize)>> = Vec::with_capacity(pairs.len());
     for (i, pair) in pairs.iter().enumerate() {
         match (&pair.image_a, &pair.image_b) {
             (Some(a), Some(b)) => {
-                let (a, b) =
-                    (resolve_image(&options.images_dir, a), resolve_image(&options.images_dir, b));
-                for p in [&a, &b] {
-                    if !images.contains(p) {
+                let mut position = |name: &str| {
+                    let path = resolve_image(&options.images_dir, name);
+                    *index.entry(path).or_insert_with_key(|p| {
                         images.push(p.clone());
-                    }
-                }
-                paths.push(Some((a, b)));
+                        images.len() - 1
+                    })
+                };
+                jobs.push(Some((position(a), position(b))));
             }
             (a, _) => {
                 if !options.keep_going {
@@ -799,7 +826,7 @@ pub fn run_pair_list_method(
                     });
                 }
                 pairs_without_images.push(i);
-                paths.push(None);
+                jobs.push(None);
             }
         }
     }
@@ -812,19 +839,19 @@ pub fn run_pair_list_method(
     type Outcome = Result<PairEstimate, Box<(FailedPair, Option<EstimateError>)>>;
     let outcomes: Vec<Outcome> = pairs
         .par_iter()
-        .zip(&paths)
+        .zip(&jobs)
         .enumerate()
-        .map(|(i, (pair, paths))| {
+        .map(|(i, (pair, job))| {
             let fail =
                 |reason: String| Box::new((FailedPair { pair: i, reason, error: true }, None));
-            let Some((a, b)) = paths.as_ref() else {
+            let Some(&(a, b)) = job.as_ref() else {
                 return Err(fail("no image path".to_owned()));
             };
-            let features = |p: &PathBuf| match cache.get(p) {
+            let features = |k: usize| match cache.get(k) {
                 Some(CachedFeatures::Ready(f)) => Ok(f),
                 Some(CachedFeatures::Failed(e)) => Err(fail(e.clone())),
                 Some(CachedFeatures::TooSmall) | None => {
-                    Err(fail(format!("{}: no features", p.display())))
+                    Err(fail(format!("{}: no features", images[k].display())))
                 }
             };
             let cnn = cnn_run.as_ref().and_then(|r| {
@@ -843,13 +870,13 @@ pub fn run_pair_list_method(
             }
             let ia = ImageRef {
                 name: pair.image_a.as_deref().unwrap_or_default(),
-                path: Some(a.as_path()),
+                path: Some(images[a].as_path()),
                 size: fa.image_size,
                 k: None,
             };
             let ib = ImageRef {
                 name: pair.image_b.as_deref().unwrap_or_default(),
-                path: Some(b.as_path()),
+                path: Some(images[b].as_path()),
                 size: fb.image_size,
                 k: None,
             };
@@ -1025,6 +1052,41 @@ mod tests {
         let e = estimate_pair(&fa, &fb, None, Some(&turned(40.0)), &mnn(), None).unwrap();
         assert_ne!(e.intrinsics, IntrinsicsSource::CnnFocal);
         assert_eq!((e.pose, e.intrinsics), (alone.pose, alone.intrinsics));
+    }
+
+    #[test]
+    fn the_inlier_threshold_grows_with_the_working_resolution() {
+        // the views at 8 times the size (5120x3840), keypoints off by up to 4 pixels there:
+        // half a pixel where features are detected at 640
+        let (mut fa, mut fb) = two_views(
+            nalgebra::Rotation3::from_euler_angles(0.0, 0.1, 0.0),
+            Vector3::new(1.0, 0.0, 0.0),
+        );
+        let mut rng = crate::synth::rng::Rng::new(11, 1);
+        for f in [&mut fa, &mut fb] {
+            f.image_size = ImageSize::new(5120, 3840);
+            for p in &mut f.keypoints {
+                for v in p.iter_mut() {
+                    *v = *v * 8.0 + rng.range(-4.0, 4.0) as f32;
+                }
+            }
+        }
+        let m: Vec<_> =
+            (0..fa.len()).map(|i| crate::features::Match { a: i, b: i, similarity: 0.9 }).collect();
+        let k = Matrix3::new(6400.0, 0.0, 2559.5, 0.0, 6400.0, 1919.5, 0.0, 0.0, 1.0);
+        let known = PairIntrinsics { k_a: k, k_b: k, source: IntrinsicsSource::Given };
+        let capped = TwoStageOptions { max_side: Some(640), ..TwoStageOptions::default() };
+        assert!((capped.working_scale(fa.image_size, fb.image_size) - 8.0).abs() < 1e-12);
+        let full = TwoStageOptions { max_side: None, ..capped };
+        assert_eq!(full.working_scale(fa.image_size, fb.image_size), 1.0);
+        // (an image below the cap is not scaled)
+        assert_eq!(capped.working_scale(ImageSize::new(640, 480), ImageSize::new(320, 240)), 1.0);
+        let inliers = |o: &TwoStageOptions| solve(&fa, &fb, &m, true, Some(&known), None, None, o);
+        let (at_cap, at_full) =
+            (inliers(&capped).unwrap().inliers, inliers(&full).map_or(0, |s| s.inliers));
+        assert!(at_cap >= 290 && at_full < 200, "{at_cap} {at_full} of {}", m.len());
+        let tiny = TwoStageOptions { max_side: Some(16), ..capped };
+        assert!(tiny.check().unwrap_err().to_string().contains("max_side"));
     }
 
     #[test]

@@ -278,6 +278,10 @@ pub trait ImageSource: Sync {
     fn load(&self) -> Result<RgbImage, PreprocessError>;
     /// How to name it in messages.
     fn label(&self) -> String;
+    /// Its file, when it is one (the EXIF focal length is read from it).
+    fn path(&self) -> Option<&Path> {
+        None
+    }
 }
 
 impl ImageSource for PathBuf {
@@ -287,6 +291,9 @@ impl ImageSource for PathBuf {
     fn label(&self) -> String {
         self.display().to_string()
     }
+    fn path(&self) -> Option<&Path> {
+        Some(self)
+    }
 }
 
 impl ImageSource for &Path {
@@ -295,6 +302,9 @@ impl ImageSource for &Path {
     }
     fn label(&self) -> String {
         self.display().to_string()
+    }
+    fn path(&self) -> Option<&Path> {
+        Some(self)
     }
 }
 
