@@ -1,8 +1,10 @@
 """The Estimator binding on the tiny random fixture model: shapes, caching, errors."""
 
+import json
 import os
 import shutil
 import signal
+import subprocess
 import threading
 import time
 from pathlib import Path
@@ -447,3 +449,37 @@ def test_large_images_are_detected_at_the_working_resolution(
     assert large.inliers >= 0.5 * small.inliers, (small.inliers, large.inliers)
     assert relpose.metrics.rotation_error_deg(large.q, small.q) < 2.0
     assert relpose.metrics.rotation_error_deg(large.q, _example_pair()["q"]) < 5.0
+
+
+def test_two_stage_options_are_the_clis(cli: Path) -> None:
+    # the CLI's --keypoints / --max-keypoints / --min-match-score, as keywords: a match score
+    # of 1 hands every pose to the CNN, as `--min-match-score 1` does
+    strict = _relpose.Estimator(method="two-stage", threads=2, min_match_score=1.0)
+    assert strict.estimate(EXAMPLE_A, EXAMPLE_B).source == "cnn"
+    small = _relpose.Estimator(
+        method="two-stage", threads=2, keypoints=256, max_keypoints=256, feature_max_side=None
+    )
+    e = small.estimate(EXAMPLE_A, EXAMPLE_B)
+    out = subprocess.run(
+        [
+            cli,
+            "infer",
+            EXAMPLE_A,
+            EXAMPLE_B,
+            "--json",
+            "--keypoints",
+            "256",
+            *("--max-keypoints", "256"),
+            *("--feature-max-side", "0"),
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    record = json.loads(out.stdout)
+    assert (e.source, e.inliers) == (record["source"], record["inliers"])
+    np.testing.assert_allclose(e.q, record["q"], atol=1e-6)
+    bad = {"keypoints": 0, "min_match_score": 1.5, "feature_max_side": 16}
+    for (name, value), says in zip(bad.items(), ("keypoints", "min_match_score", "max_side")):
+        with pytest.raises(ValueError, match=says):
+            _relpose.Estimator(method="two-stage", **{name: value})

@@ -146,6 +146,10 @@ class Estimator:
         intrinsics: Sequence[float] | None = None,
         intrinsics_file: _Path | None = None,
         exif: bool = True,
+        keypoints: int = 1024,
+        max_keypoints: int = 4096,
+        feature_max_side: int | None = 1600,
+        min_match_score: float = 0.4,
     ) -> Estimator: ...
     @property
     def info(self) -> dict[str, Any]: ...

@@ -18,7 +18,8 @@ use relpose_core::estimate::single::{
     InputImage, cnn_name, estimate_image_pairs, estimate_images, record_method_name,
 };
 use relpose_core::estimate::two_stage::{
-    Method, MethodOptions, Networks, TwoStageOptions, run_pair_list_method,
+    DEFAULT_KEYPOINTS, DEFAULT_MAX_KEYPOINTS, DEFAULT_MAX_SIDE, MIN_MATCH_SCORE, Method,
+    MethodOptions, Networks, TwoStageOptions, run_pair_list_method,
 };
 use relpose_core::estimate::{Cancel, PairListOptions};
 use relpose_core::features::{LighterGlue, XFeat};
@@ -103,7 +104,9 @@ pub(crate) fn extract_input(obj: &Bound<'_, PyAny>) -> PyResult<Input> {
 /// pose as the prior of matching, the CNN where matching fails; the default, as ``relpose
 /// infer --method``); `embed`, `embed_batch` and `estimate_embedded` run the CNN whatever
 /// the method; `intrinsics` (fx, fy, cx, cy of every image), `intrinsics_file` and `exif`
-/// as ``--intrinsics``, ``--intrinsics-file`` and ``--no-exif``.
+/// as ``--intrinsics``, ``--intrinsics-file`` and ``--no-exif``; `keypoints`,
+/// `max_keypoints`, `feature_max_side` (None: the stored size) and `min_match_score` as
+/// ``--keypoints``, ``--max-keypoints``, ``--feature-max-side`` and ``--min-match-score``.
 #[pyclass(frozen, module = "relpose._relpose")]
 pub struct Estimator {
     pub(crate) model: Model,
@@ -143,7 +146,9 @@ impl Estimator {
     #[new]
     #[pyo3(signature = (
         model = None, threads = None, batch_size = 16, runtime = None, method = "two-stage",
-        intrinsics = None, intrinsics_file = None, exif = true
+        intrinsics = None, intrinsics_file = None, exif = true,
+        keypoints = DEFAULT_KEYPOINTS, max_keypoints = DEFAULT_MAX_KEYPOINTS,
+        feature_max_side = Some(DEFAULT_MAX_SIDE), min_match_score = MIN_MATCH_SCORE
     ))]
     #[allow(clippy::too_many_arguments)] // Python keyword arguments
     fn new(
@@ -156,8 +161,22 @@ impl Estimator {
         intrinsics: Option<[f64; 4]>,
         intrinsics_file: Option<PathBuf>,
         exif: bool,
+        keypoints: usize,
+        max_keypoints: usize,
+        feature_max_side: Option<u32>,
+        min_match_score: f64,
     ) -> PyResult<Self> {
         let method: Method = method.parse().map_err(PyValueError::new_err)?;
+        // the CLI's --keypoints, --max-keypoints, --feature-max-side (None: the stored size)
+        // and --min-match-score
+        let two_stage = TwoStageOptions {
+            keypoints,
+            max_keypoints,
+            max_side: feature_max_side,
+            min_match_score,
+            ..TwoStageOptions::default()
+        };
+        two_stage.check().map_err(|e| PyValueError::new_err(e.to_string()))?;
         let mut options = ModelOptions::default().with_batch_size(batch_size);
         if let Some(t) = threads {
             let t = check_threads(t).map_err(|e| PyValueError::new_err(e.to_string()))?;
@@ -178,13 +197,11 @@ impl Estimator {
             None => IntrinsicsTable::default(),
         };
         let name = record_method_name(method, &cnn_name(model.as_deref()));
-        // The CLI's defaults (TwoStageOptions::default()): LighterGlue on DEFAULT_KEYPOINTS
-        // per image, then on up to DEFAULT_MAX_KEYPOINTS for weak pairs.
         let (xfeat, glue) = match method {
             Method::Cnn => (None, None),
             _ => py
                 .detach(|| {
-                    let top_k = TwoStageOptions::default().xfeat_options();
+                    let top_k = two_stage.xfeat_options();
                     Ok::<_, relpose_core::features::FeatureError>((
                         Some(XFeat::embedded(&options, top_k)?),
                         Some(LighterGlue::embedded(&options)?),
@@ -197,7 +214,7 @@ impl Estimator {
             .map_err(to_pyerr)?;
         let method = MethodOptions {
             method,
-            two_stage: TwoStageOptions::default(),
+            two_stage,
             intrinsics: IntrinsicsOptions { every: intrinsics, table, exif },
         };
         Ok(Self { model, xfeat, glue, method, name })
