@@ -141,14 +141,18 @@ impl Estimator {
     }
 }
 
+// The keyword defaults above are literals (so that Python's signature shows them): the core's.
+const _: () = assert!(DEFAULT_KEYPOINTS == 1024 && DEFAULT_MAX_KEYPOINTS == 4096);
+const _: () = assert!(DEFAULT_MAX_SIDE == 1600 && MIN_MATCH_SCORE == 0.4);
+
 #[pymethods]
 impl Estimator {
     #[new]
     #[pyo3(signature = (
         model = None, threads = None, batch_size = 16, runtime = None, method = "two-stage",
         intrinsics = None, intrinsics_file = None, exif = true,
-        keypoints = DEFAULT_KEYPOINTS, max_keypoints = DEFAULT_MAX_KEYPOINTS,
-        feature_max_side = Some(DEFAULT_MAX_SIDE), min_match_score = MIN_MATCH_SCORE
+        keypoints = 1024, max_keypoints = 4096, feature_max_side = Some(1600),
+        min_match_score = 0.4
     ))]
     #[allow(clippy::too_many_arguments)] // Python keyword arguments
     fn new(
