@@ -143,6 +143,10 @@ pub const DEFAULT_MAX_KEYPOINTS: usize = 4096;
 /// 3.5 GB through the full-resolution pipeline (docs/RESULTS.md, two-stage).
 pub const DEFAULT_MAX_SIDE: u32 = 1600;
 
+/// [`TwoStageOptions::feature_cache_bytes`]'s default, 4 GiB: about 3,900 images at 4096
+/// keypoints (1.1 MB each).
+pub const DEFAULT_FEATURE_CACHE_BYTES: usize = 4 << 30;
+
 /// Options of the `features` and `two-stage` methods. Defaults, and how they were chosen:
 /// docs/RESULTS.md (two-stage).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -155,6 +159,10 @@ pub struct TwoStageOptions {
     /// [`Self::guided_below`] inliers (no second matching when not above `keypoints`). The
     /// features are detected once, with this many.
     pub max_keypoints: usize,
+    /// The most memory the feature cache of a pair list takes, bytes: beyond it the list is
+    /// run in stretches of consecutive pairs, each stretch's images detected anew
+    /// ([`Self::cached_images`]).
+    pub feature_cache_bytes: usize,
     /// XFeat's working resolution: the longest image side features are detected at (`None`:
     /// the stored size). The inlier threshold of [`Self::ransac`] grows by the same factor.
     pub max_side: Option<u32>,
@@ -205,6 +213,7 @@ impl Default for TwoStageOptions {
             keypoints: DEFAULT_KEYPOINTS,
             max_keypoints: DEFAULT_MAX_KEYPOINTS,
             max_side: Some(DEFAULT_MAX_SIDE),
+            feature_cache_bytes: DEFAULT_FEATURE_CACHE_BYTES,
             lighterglue: LighterGlueOptions::default(),
             matching: MatchOptions::default(),
             // 10 000 samples at most (PoseLib's default is 100 000): as accurate on the
@@ -232,6 +241,14 @@ impl TwoStageOptions {
         XFeatOptions::default()
             .with_top_k(self.keypoints.max(self.max_keypoints))
             .with_max_side(self.max_side)
+    }
+
+    /// How many images' features fit [`Self::feature_cache_bytes`] (at least 2): each holds
+    /// up to `max(keypoints, max_keypoints)` keypoints of a descriptor, a position and a score.
+    pub fn cached_images(&self) -> usize {
+        let keypoints = self.keypoints.max(self.max_keypoints).max(1);
+        let per_image = keypoints * (crate::features::DIM * 4 + 8 + 4);
+        (self.feature_cache_bytes / per_image).max(2)
     }
 
     /// How much larger a stored-image pixel is than a pixel features were detected at, over
@@ -767,6 +784,31 @@ impl FeatureCache {
     }
 }
 
+/// Runs of consecutive pairs (`jobs`: each pair's image positions, `None` for a pair without
+/// images) such that no run uses more than `max_images` distinct images (at least 2): the
+/// feature cache of a long pair list is held one run at a time.
+fn feature_runs(jobs: &[Option<(usize, usize)>], max_images: usize) -> Vec<std::ops::Range<usize>> {
+    let max_images = max_images.max(2);
+    let mut runs = Vec::new();
+    let mut start = 0;
+    let mut seen = std::collections::HashSet::new();
+    for (i, job) in jobs.iter().enumerate() {
+        let Some((a, b)) = *job else { continue };
+        let new = usize::from(!seen.contains(&a)) + usize::from(a != b && !seen.contains(&b));
+        if seen.len() + new > max_images {
+            runs.push(start..i);
+            start = i;
+            seen.clear();
+        }
+        seen.insert(a);
+        seen.insert(b);
+    }
+    if start < jobs.len() || runs.is_empty() {
+        runs.push(start..jobs.len());
+    }
+    runs
+}
+
 /// Runs `features` or `two-stage` (or `cnn`, the plain [`run_pair_list`]) on a pair list.
 /// `time_ms` of each record is the run's wall time over the number of pairs. `model` is
 /// needed by `cnn` and `two-stage`, `xfeat` by `features` and `two-stage`, `glue` by
@@ -832,65 +874,82 @@ pub fn run_pair_list_method(
     }
     // (images too small for XFeat are kept only for two-stage, which gives them the CNN's pose)
     let keep_small = method.method == Method::TwoStage;
-    let cache = FeatureCache::compute(xfeat, &images, options, keep_small, progress)?;
     let done = std::sync::atomic::AtomicUsize::new(0);
     // Per pair: the estimate, or why there is none (with the intrinsics error that stops a
     // run without `keep_going`).
     type Outcome = Result<PairEstimate, Box<(FailedPair, Option<EstimateError>)>>;
-    let outcomes: Vec<Outcome> = pairs
-        .par_iter()
-        .zip(&jobs)
-        .enumerate()
-        .map(|(i, (pair, job))| {
-            let fail =
-                |reason: String| Box::new((FailedPair { pair: i, reason, error: true }, None));
-            let Some(&(a, b)) = job.as_ref() else {
-                return Err(fail("no image path".to_owned()));
-            };
-            let features = |k: usize| match cache.get(k) {
-                Some(CachedFeatures::Ready(f)) => Ok(f),
-                Some(CachedFeatures::Failed(e)) => Err(fail(e.clone())),
-                Some(CachedFeatures::TooSmall) | None => {
-                    Err(fail(format!("{}: no features", images[k].display())))
+    let mut outcomes: Vec<Outcome> = Vec::with_capacity(pairs.len());
+    // The features of at most `max_images` images are held at once: runs of consecutive
+    // pairs, each run's images detected before its pairs are matched (an image that two runs
+    // share is detected twice).
+    let max_images = method.two_stage.cached_images();
+    for run in feature_runs(&jobs, max_images) {
+        let mut used: Vec<usize> =
+            jobs[run.clone()].iter().flatten().flat_map(|&(a, b)| [a, b]).collect();
+        used.sort_unstable();
+        used.dedup();
+        let local: HashMap<usize, usize> = used.iter().enumerate().map(|(l, &g)| (g, l)).collect();
+        let some: Vec<PathBuf> = used.iter().map(|&g| images[g].clone()).collect();
+        let cache = FeatureCache::compute(xfeat, &some, options, keep_small, progress)?;
+        let at = |g: usize| local.get(&g).and_then(|&l| cache.get(l));
+        let chunk: Vec<Outcome> = pairs[run.clone()]
+            .par_iter()
+            .zip(&jobs[run.clone()])
+            .enumerate()
+            .map(|(j, (pair, job))| {
+                let i = run.start + j;
+                let fail =
+                    |reason: String| Box::new((FailedPair { pair: i, reason, error: true }, None));
+                let Some(&(a, b)) = job.as_ref() else {
+                    return Err(fail("no image path".to_owned()));
+                };
+                let features = |k: usize| match at(k) {
+                    Some(CachedFeatures::Ready(f)) => Ok(f),
+                    Some(CachedFeatures::Failed(e)) => Err(fail(e.clone())),
+                    Some(CachedFeatures::TooSmall) | None => {
+                        Err(fail(format!("{}: no features", images[k].display())))
+                    }
+                };
+                let cnn = cnn_run.as_ref().and_then(|r| {
+                    let rec = &r.records[i];
+                    let (q, t) = (rec.q?, rec.t?);
+                    RelativePose::from_raw(q, t).ok()
+                });
+                let too_small = |k: usize| matches!(at(k), Some(CachedFeatures::TooSmall));
+                if too_small(a) || too_small(b) {
+                    let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+                    progress(Progress { done: n, total: pairs.len() });
+                    return Ok(PairEstimate::cnn_only(cnn.as_ref()));
                 }
-            };
-            let cnn = cnn_run.as_ref().and_then(|r| {
-                let rec = &r.records[i];
-                let (q, t) = (rec.q?, rec.t?);
-                RelativePose::from_raw(q, t).ok()
-            });
-            if cache.too_small(a) || cache.too_small(b) {
+                let (fa, fb) = (features(a)?, features(b)?);
+                if options.cancel.is_cancelled() {
+                    return Err(fail("cancelled".to_owned()));
+                }
+                let ia = ImageRef {
+                    name: pair.image_a.as_deref().unwrap_or_default(),
+                    path: Some(images[a].as_path()),
+                    size: fa.image_size,
+                    k: None,
+                };
+                let ib = ImageRef {
+                    name: pair.image_b.as_deref().unwrap_or_default(),
+                    path: Some(images[b].as_path()),
+                    size: fb.image_size,
+                    k: None,
+                };
+                let failed = |e: EstimateError| {
+                    Box::new((FailedPair { pair: i, reason: e.to_string(), error: true }, Some(e)))
+                };
+                let k = resolve_pair_intrinsics(pair, &ia, &ib, &method.intrinsics)
+                    .map_err(|e| failed(e.into()))?;
+                let e = estimate_pair(fa, fb, k.as_ref(), cnn.as_ref(), &method.two_stage, glue);
                 let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
                 progress(Progress { done: n, total: pairs.len() });
-                return Ok(PairEstimate::cnn_only(cnn.as_ref()));
-            }
-            let (fa, fb) = (features(a)?, features(b)?);
-            if options.cancel.is_cancelled() {
-                return Err(fail("cancelled".to_owned()));
-            }
-            let ia = ImageRef {
-                name: pair.image_a.as_deref().unwrap_or_default(),
-                path: Some(images[a].as_path()),
-                size: fa.image_size,
-                k: None,
-            };
-            let ib = ImageRef {
-                name: pair.image_b.as_deref().unwrap_or_default(),
-                path: Some(images[b].as_path()),
-                size: fb.image_size,
-                k: None,
-            };
-            let failed = |e: EstimateError| {
-                Box::new((FailedPair { pair: i, reason: e.to_string(), error: true }, Some(e)))
-            };
-            let k = resolve_pair_intrinsics(pair, &ia, &ib, &method.intrinsics)
-                .map_err(|e| failed(e.into()))?;
-            let e = estimate_pair(fa, fb, k.as_ref(), cnn.as_ref(), &method.two_stage, glue);
-            let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
-            progress(Progress { done: n, total: pairs.len() });
-            e.map_err(failed)
-        })
-        .collect();
+                e.map_err(failed)
+            })
+            .collect();
+        outcomes.extend(chunk);
+    }
     if options.cancel.is_cancelled() {
         return Err(EstimateError::Cancelled);
     }
@@ -1052,6 +1111,61 @@ mod tests {
         let e = estimate_pair(&fa, &fb, None, Some(&turned(40.0)), &mnn(), None).unwrap();
         assert_ne!(e.intrinsics, IntrinsicsSource::CnnFocal);
         assert_eq!((e.pose, e.intrinsics), (alone.pose, alone.intrinsics));
+    }
+
+    #[test]
+    fn feature_runs_hold_at_most_so_many_images() {
+        let jobs = [Some((0, 1)), Some((1, 2)), None, Some((2, 3)), Some((0, 3)), Some((3, 3))];
+        assert_eq!(feature_runs(&jobs, 100), vec![0..6]);
+        assert_eq!(feature_runs(&jobs, 3), vec![0..3, 3..6]);
+        assert_eq!(feature_runs(&jobs, 2), vec![0..1, 1..3, 3..4, 4..6]);
+        assert_eq!(feature_runs(&[None, None], 2), vec![0..2]);
+        assert_eq!(feature_runs(&[], 2), vec![0..0]);
+        let opts = TwoStageOptions::default();
+        assert_eq!(opts.cached_images(), (4usize << 30) / (4096 * 268));
+        assert_eq!(TwoStageOptions { feature_cache_bytes: 0, ..opts }.cached_images(), 2);
+    }
+
+    #[test]
+    fn a_pair_list_beyond_the_cache_gives_the_same_records() {
+        use crate::features::{LighterGlue, XFeat};
+        use crate::model::ModelOptions;
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../tests/fixtures/data/dtu_scan24_384/images");
+        let image = |k: usize| Some(dir.join(format!("{k:06}.png")).display().to_string());
+        let pairs: Vec<PairRecord> = [(0, 1), (1, 2), (0, 2), (3, 4), (2, 3)]
+            .iter()
+            .map(|&(a, b)| PairRecord {
+                image_a: image(a),
+                image_b: image(b),
+                ..PairRecord::default()
+            })
+            .collect();
+        let options = ModelOptions::default().with_threads(2);
+        let model = Model::embedded_default(&options).unwrap();
+        let mut method = MethodOptions {
+            method: Method::TwoStage,
+            two_stage: TwoStageOptions { max_keypoints: 1024, ..TwoStageOptions::default() },
+            intrinsics: Default::default(),
+        };
+        let xfeat = XFeat::embedded(&options, method.two_stage.xfeat_options()).unwrap();
+        let glue = LighterGlue::embedded(&options).unwrap();
+        let nets = Networks { cnn: Some(&model), xfeat: Some(&xfeat), glue: Some(&glue) };
+        let list = PairListOptions {
+            method: "m".to_owned(),
+            images_dir: PathBuf::new(),
+            keep_going: false,
+            cache: true,
+            cancel: super::super::Cancel::new(),
+        };
+        let whole = run_pair_list_method(nets, &pairs, &list, &method, &|_| ()).unwrap();
+        // two images at a time: five stretches, images detected again in each
+        method.two_stage.feature_cache_bytes = 0;
+        let runs = run_pair_list_method(nets, &pairs, &list, &method, &|_| ()).unwrap();
+        for (a, b) in whole.records.iter().zip(&runs.records) {
+            assert_eq!((&a.source, a.inliers, a.q), (&b.source, b.inliers, b.q));
+        }
+        assert_eq!(whole.records.len(), 5);
     }
 
     #[test]
