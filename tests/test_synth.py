@@ -160,6 +160,18 @@ def test_samples_are_deterministic_in_seed_and_index():
     assert not np.array_equal(a["image_a"], c["image_a"])
 
 
+def test_photo_effects_change_pixels_not_poses():
+    plain = _relpose.synth_pairs(5, 0, 6, 96, 72, family="free")
+    photo = _relpose.synth_pairs(5, 0, 6, 96, 72, family="free", photo_effects=True)
+    for key in ("q", "t", "k_a", "k_b", "pose_a", "baseline"):
+        np.testing.assert_array_equal(plain[key], photo[key])
+    changed = [not np.array_equal(a, b) for a, b in zip(plain["image_a"], photo["image_a"])]
+    assert sum(changed) >= 4, changed
+    # deterministic too
+    again = _relpose.synth_pairs(5, 0, 6, 96, 72, family="free", photo_effects=True)
+    np.testing.assert_array_equal(photo["image_a"], again["image_a"])
+
+
 def test_bad_arguments_raise():
     with pytest.raises(ValueError, match="family"):
         _relpose.synth_pairs(0, 0, 1, family="room")

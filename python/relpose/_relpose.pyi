@@ -293,6 +293,7 @@ def synth_pairs(
     supersample: int = 2,
     noise: bool = True,
     photo_share: float = 0.5,
+    photo_effects: bool = False,
 ) -> dict[str, Any]: ...
 
 # Two-view geometry (relpose.geometry).

@@ -112,7 +112,8 @@ fn flatten(samples: Vec<PairSample>) -> Flat {
 ///     synth_pairs(seed: int, start: int, count: int, width: int = 227, height: int = 227,
 ///                 family: str = "mixed", rig: str = "random", textureless_share: float = 0.3,
 ///                 textures_dir: str | None = None, supersample: int = 2, noise: bool = True,
-///                 photo_share: float = 0.5) -> dict[str, numpy.ndarray | list[str]]
+///                 photo_share: float = 0.5, photo_effects: bool = False)
+///                 -> dict[str, numpy.ndarray | list[str]]
 ///
 /// Sample ``i`` of a call is sample ``start + i`` of the stream of ``seed``: the same
 /// (seed, index) always gives the same pixels and poses, whatever ``start``/``count`` split
@@ -126,7 +127,9 @@ fn flatten(samples: Vec<PairSample>) -> Flat {
 /// ring, focal 5.2x the width, rolls of 0/90/180 degrees), ``"cap"`` (random lens on a sphere
 /// cap) or ``"random"`` (a mix of these). ``textures_dir`` is a folder of .png/.jpg
 /// photographs used as textures (e.g. ``skimage.data_dir``); ``photo_share`` of textured
-/// surfaces show a photograph then. The images are rendered without holding the GIL.
+/// surfaces show a photograph then. ``photo_effects`` gives each view vignetting, blur and
+/// JPEG compression, drawn per view (off: the same pixels as before the option existed).
+/// The images are rendered without holding the GIL.
 ///
 /// Returns a dict with (N = count, H = height, W = width):
 ///
@@ -153,7 +156,7 @@ fn flatten(samples: Vec<PairSample>) -> Flat {
 /// Raises ValueError for bad settings or sizes beyond the limits, FileNotFoundError/OSError
 /// for a bad textures_dir.
 #[pyfunction]
-#[pyo3(signature = (seed, start, count, width = 227, height = 227, family = "mixed", rig = "random", textureless_share = 0.3, textures_dir = None, supersample = 2, noise = true, photo_share = 0.5))]
+#[pyo3(signature = (seed, start, count, width = 227, height = 227, family = "mixed", rig = "random", textureless_share = 0.3, textures_dir = None, supersample = 2, noise = true, photo_share = 0.5, photo_effects = false))]
 #[allow(clippy::too_many_arguments)]
 fn synth_pairs<'py>(
     py: Python<'py>,
@@ -169,6 +172,7 @@ fn synth_pairs<'py>(
     supersample: u32,
     noise: bool,
     photo_share: f64,
+    photo_effects: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     crate::preprocess::catch_panic(|| {
         let config = SynthConfig::default()
@@ -180,6 +184,7 @@ fn synth_pairs<'py>(
             .with_photo_share(photo_share)
             .with_supersample(supersample)
             .with_noise(noise)
+            .with_photo_effects(photo_effects)
             .with_textures_dir(textures_dir);
         let flat = py
             .detach(move || -> Result<Flat, SynthError> {

@@ -123,8 +123,10 @@ def render_synth(
     render_size: tuple[int, int],
     textureless_share: float,
     supersample: int = 1,
+    photo_effects: bool = False,
 ) -> dict[str, np.ndarray]:
-    """``count`` rendered pairs of ``source`` (indices ``start..start+count`` of ``seed``)."""
+    """``count`` rendered pairs of ``source`` (indices ``start..start+count`` of ``seed``);
+    ``photo_effects``: vignetting, blur and JPEG per view (the core's ``synth::photo``)."""
     return dict(
         _relpose.synth_pairs(
             seed,
@@ -137,6 +139,7 @@ def render_synth(
             textureless_share=textureless_share,
             textures_dir=textures_dir(),
             supersample=supersample,
+            photo_effects=photo_effects,
         )
     )
 
@@ -292,9 +295,11 @@ class SynthStream:
         prefetch: int = 3,
         real: RealPairs | None = None,
         supersample: int = 1,
+        photo_effects: bool = False,
     ) -> None:
         self.real = real
         self.supersample = supersample
+        self.photo_effects = photo_effects
         self.sources = tuple(sources)
         self.spec = spec
         self.batch_size = batch_size
@@ -339,6 +344,7 @@ class SynthStream:
                         self.render_size,
                         self.textureless_share,
                         self.supersample,
+                        self.photo_effects,
                     ),
                 )
             )

@@ -77,6 +77,7 @@ class TrainOptions:
     render_height: int = 228
     textureless_share: float = 0.3
     supersample: int = 1
+    photo_effects: bool = False
     augment: bool = True
     val_pairs_per_source: int = 64
     freeze_blocks: int = 0
@@ -427,6 +428,7 @@ def train(
         state=state,
         real=real,
         supersample=options.supersample,
+        photo_effects=options.photo_effects,
     )
     start_stage = options.cache_blocks
     pool: FeaturePool | None = None
@@ -644,6 +646,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="rays per pixel per axis of the renderer",
     )
     p.add_argument(
+        "--photo-effects",
+        action="store_true",
+        help="vignetting, blur and JPEG on the synthetic training views (not on validation)",
+    )
+    p.add_argument(
         "--no-augment", action="store_true", help="squash only, no random shorter-side crops"
     )
     p.add_argument(
@@ -786,6 +793,7 @@ def main(argv: list[str] | None = None) -> int:
         render_height=rh,
         textureless_share=a.textureless_share,
         supersample=a.supersample,
+        photo_effects=a.photo_effects,
         augment=not a.no_augment,
         val_pairs_per_source=a.val_pairs,
         freeze_blocks=a.freeze_blocks,

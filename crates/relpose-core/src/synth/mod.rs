@@ -18,6 +18,7 @@
 //! are rendered directly through the squashed camera with `supersample x supersample` rays
 //! per pixel (box filter).
 
+pub mod photo;
 pub mod render;
 pub mod rig;
 pub mod rng;
@@ -275,6 +276,10 @@ pub struct SynthConfig {
     pub supersample: u32,
     /// Whether to add sensor noise (sigma drawn per sample, 0-4 levels).
     pub noise: bool,
+    /// Whether each view gets a camera's and a file format's effects ([`photo`]: vignetting,
+    /// blur, JPEG compression), drawn from a random stream of its own (off: the samples of
+    /// earlier versions, unchanged).
+    pub photo_effects: bool,
     /// A folder of photographs to use as textures.
     pub textures_dir: Option<PathBuf>,
     /// How many procedural textures to make.
@@ -294,6 +299,7 @@ impl Default for SynthConfig {
             photo_share: 0.5,
             supersample: 2,
             noise: true,
+            photo_effects: false,
             textures_dir: None,
             procedural_textures: 60,
             bank_seed: 0x5EED,
@@ -335,6 +341,11 @@ impl SynthConfig {
     /// Sets the supersampling factor per axis.
     pub fn with_supersample(mut self, supersample: u32) -> Self {
         self.supersample = supersample;
+        self
+    }
+    /// Turns the photographic effects ([`photo`]) on or off.
+    pub fn with_photo_effects(mut self, on: bool) -> Self {
+        self.photo_effects = on;
         self
     }
     /// Turns sensor noise on or off.
@@ -462,6 +473,7 @@ pub struct SceneSampler {
 /// Stream ids of the random generator: samples and scans never share numbers.
 const STREAM_SAMPLE: u64 = 0;
 const STREAM_SCAN: u64 = 1 << 62;
+const STREAM_PHOTO: u64 = 0x9E37_79B9_7F4A_7C15;
 
 impl SceneSampler {
     /// A sampler; builds the texture bank (procedural textures and the folder's photos).
@@ -657,7 +669,13 @@ impl SceneSampler {
         })?;
         let camera = shot.camera_for(self.config.size);
         let opts = self.render_options(scene, rng);
-        Ok((render(&scene.world, &self.bank, &camera, self.config.size, &opts), camera))
+        let image = render(&scene.world, &self.bank, &camera, self.config.size, &opts);
+        if !self.config.photo_effects {
+            return Ok((image, camera));
+        }
+        // its own stream, keyed by the view's noise seed (drawn above either way)
+        let mut own = Rng::new(self.config.seed ^ STREAM_PHOTO, opts.noise_seed);
+        Ok((photo::PhotoEffects::draw(&mut own).apply(image), camera))
     }
 
     /// The scene and the two views of sample `index` (no rendering).

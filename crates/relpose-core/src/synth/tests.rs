@@ -265,3 +265,29 @@ fn bad_settings_are_errors() {
     assert!(msg.contains("dtu50") && msg.contains("dtu49"), "{msg}");
     assert!("room".parse::<Family>().is_err());
 }
+
+#[test]
+fn photo_effects_change_the_pixels_only() {
+    let plain = SceneSampler::new(small_config().with_family(Family::Free)).unwrap();
+    let photo =
+        SceneSampler::new(small_config().with_family(Family::Free).with_photo_effects(true))
+            .unwrap();
+    let mut changed = 0;
+    for index in 0..6 {
+        let (a, b) = (plain.sample(index).unwrap(), photo.sample(index).unwrap());
+        assert_eq!((a.relative, a.camera_a, a.camera_b), (b.relative, b.camera_a, b.camera_b));
+        assert_eq!(a.tag, b.tag);
+        changed += usize::from(a.image_a != b.image_a) + usize::from(a.image_b != b.image_b);
+    }
+    // (a view may draw none of the effects)
+    assert!(changed >= 8, "{changed} of 12 views changed");
+    // off is the default and repeats itself
+    assert_eq!(
+        plain.sample(3).unwrap().image_a,
+        SceneSampler::new(small_config().with_family(Family::Free))
+            .unwrap()
+            .sample(3)
+            .unwrap()
+            .image_a
+    );
+}
