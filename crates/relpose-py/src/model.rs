@@ -77,11 +77,7 @@ fn input_image<'a>(
     image: &'a RgbImage,
     k: Option<relpose_core::nalgebra::Matrix3<f64>>,
 ) -> InputImage<'a> {
-    let path = match input {
-        Input::Path(p) => Some(p.as_path()),
-        Input::Array(_) => None,
-    };
-    InputImage { image, path, k }
+    InputImage { image, path: input.path(), k }
 }
 
 pub(crate) fn extract_input(obj: &Bound<'_, PyAny>) -> PyResult<Input> {

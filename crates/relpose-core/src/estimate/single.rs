@@ -12,12 +12,12 @@ use rayon::prelude::*;
 
 use super::intrinsics::{ImageRef, resolve_pair_intrinsics};
 use super::two_stage::{
-    CachedFeatures, FeatureCache, Method, MethodOptions, Networks, PairEstimate, estimate_pair,
-    is_too_small,
+    CachedFeatures, FeatureCache, Method, MethodOptions, Networks, PairEstimate,
+    estimate_detected_pair, estimate_pair, is_too_small,
 };
 use super::{Cancel, EstimateError, PairListOptions};
 use crate::camera::ImageSize;
-use crate::features::{FeatureError, Features};
+use crate::features::FeatureError;
 use crate::model::{ImageSource, ModelError, PairOptions, PairOutcome, Progress};
 use crate::records::{EstimateRecord, PairRecord};
 
@@ -90,14 +90,6 @@ pub fn estimate_images(
     let k = resolve_pair_intrinsics(pair, &ia, &ib, &method.intrinsics)?;
     let e = estimate_pair(&fa, &fb, k.as_ref(), cnn.as_ref(), &method.two_stage, glue)?;
     Ok(e.record(record_method, pair, started.elapsed().as_secs_f64() * 1e3))
-}
-
-fn image_ref_of<'a>(
-    name: &'a Option<String>,
-    path: Option<&'a Path>,
-    features: &Features,
-) -> ImageRef<'a> {
-    ImageRef { name: name.as_deref().unwrap_or_default(), path, size: features.image_size, k: None }
 }
 
 /// The estimate records of `method` on the pairs `jobs` (positions in `images`), each image
@@ -192,15 +184,9 @@ pub fn estimate_image_pairs<S: ImageSource>(
                     Ok(Some(PairEstimate::cnn_only(cnn_pose)))
                 }
                 (Some(CachedFeatures::Ready(fa)), Some(CachedFeatures::Ready(fb))) => {
+                    let paths = (images[a].path(), images[b].path());
                     let pair = pair_record(&(a, b));
-                    let ia = image_ref_of(&pair.image_a, images[a].path(), fa);
-                    let ib = image_ref_of(&pair.image_b, images[b].path(), fb);
-                    resolve_pair_intrinsics(&pair, &ia, &ib, &method.intrinsics)
-                        .map_err(EstimateError::from)
-                        .and_then(|k| {
-                            estimate_pair(fa, fb, k.as_ref(), cnn_pose, &method.two_stage, glue)
-                        })
-                        .map(Some)
+                    estimate_detected_pair(&pair, (fa, fb), paths, cnn_pose, method, glue).map(Some)
                 }
                 // unreadable under keep_going (compute returned the error otherwise)
                 _ => Ok(None),

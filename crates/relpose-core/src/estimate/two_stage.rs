@@ -18,7 +18,7 @@
 //! (`confidence`) and which intrinsics it used ([`IntrinsicsSource`]).
 
 use std::collections::HashMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::str::FromStr;
 use std::time::Instant;
 
@@ -773,15 +773,29 @@ impl FeatureCache {
         Ok(Self { features, total_s: started.elapsed().as_secs_f64() })
     }
 
-    /// Whether image `i` is too small for XFeat (it has no features).
-    pub fn too_small(&self, i: usize) -> bool {
-        matches!(self.features.get(i), Some(CachedFeatures::TooSmall))
-    }
-
     /// What the cache holds for image `i` (`None` past the end of its list).
     pub fn get(&self, i: usize) -> Option<&CachedFeatures> {
         self.features.get(i)
     }
+}
+
+/// The estimate of a pair whose features are at hand: its intrinsics (the pair record's
+/// `k_a`/`k_b`, then `method.intrinsics`, then the EXIF of the files `paths`; the record's
+/// image names are the keys of the intrinsics file), then [`estimate_pair`].
+pub(crate) fn estimate_detected_pair(
+    pair: &PairRecord,
+    (fa, fb): (&Features, &Features),
+    (path_a, path_b): (Option<&Path>, Option<&Path>),
+    cnn: Option<&RelativePose>,
+    method: &MethodOptions,
+    glue: Option<&LighterGlue>,
+) -> Result<PairEstimate, EstimateError> {
+    let (name_a, name_b) =
+        (pair.image_a.as_deref().unwrap_or_default(), pair.image_b.as_deref().unwrap_or_default());
+    let ia = ImageRef { name: name_a, path: path_a, size: fa.image_size, k: None };
+    let ib = ImageRef { name: name_b, path: path_b, size: fb.image_size, k: None };
+    let k = resolve_pair_intrinsics(pair, &ia, &ib, &method.intrinsics)?;
+    estimate_pair(fa, fb, k.as_ref(), cnn, &method.two_stage, glue)
 }
 
 /// Runs of consecutive pairs (`jobs`: each pair's image positions, `None` for a pair without
@@ -925,27 +939,13 @@ pub fn run_pair_list_method(
                 if options.cancel.is_cancelled() {
                     return Err(fail("cancelled".to_owned()));
                 }
-                let ia = ImageRef {
-                    name: pair.image_a.as_deref().unwrap_or_default(),
-                    path: Some(images[a].as_path()),
-                    size: fa.image_size,
-                    k: None,
-                };
-                let ib = ImageRef {
-                    name: pair.image_b.as_deref().unwrap_or_default(),
-                    path: Some(images[b].as_path()),
-                    size: fb.image_size,
-                    k: None,
-                };
-                let failed = |e: EstimateError| {
-                    Box::new((FailedPair { pair: i, reason: e.to_string(), error: true }, Some(e)))
-                };
-                let k = resolve_pair_intrinsics(pair, &ia, &ib, &method.intrinsics)
-                    .map_err(|e| failed(e.into()))?;
-                let e = estimate_pair(fa, fb, k.as_ref(), cnn.as_ref(), &method.two_stage, glue);
+                let paths = (Some(images[a].as_path()), Some(images[b].as_path()));
+                let e = estimate_detected_pair(pair, (fa, fb), paths, cnn.as_ref(), method, glue);
                 let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
                 progress(Progress { done: n, total: pairs.len() });
-                e.map_err(failed)
+                e.map_err(|e| {
+                    Box::new((FailedPair { pair: i, reason: e.to_string(), error: true }, Some(e)))
+                })
             })
             .collect();
         outcomes.extend(chunk);
