@@ -23,7 +23,8 @@ resumed). ``--sweep`` then simulates the decision on the sets whose name starts 
 inliers (or, with the score as a trigger, a mean probability under the threshold), the
 matches' pose when it has 30 inliers and a mean probability at or above the threshold, else
 the CNN's; it prints the share under 10 degrees ROE per scan and on average for each
-threshold. CNN-guided re-matching is not simulated (the CLI run through benches/two_stage.py
+threshold, then the same for the inlier count below which the first matching is matched
+again (at the default score test). CNN-guided re-matching is not simulated (the CLI run through benches/two_stage.py
 is the check of the chosen rule).
 """
 
@@ -145,10 +146,14 @@ def sweep(out: Path) -> None:
     def trusted(d: dict[str, Any], smin: float) -> bool:
         return d["inliers"] >= 30 and d.get("score_inl", 0.0) >= smin
 
-    def roe(r: dict[str, Any], smin: float, score_triggers: bool) -> float:
+    def second(r: dict[str, Any], smin: float, score_triggers: bool, bar: int) -> bool:
+        a = r["k1024"]
+        return a["inliers"] < bar or (score_triggers and a.get("score_inl", 0.0) < smin)
+
+    def roe(r: dict[str, Any], smin: float, score_triggers: bool, bar: int = 30) -> float:
         a = r["k1024"]
         d = a
-        if a["inliers"] < 30 or (score_triggers and a.get("score_inl", 0.0) < smin):
+        if second(r, smin, score_triggers, bar):
             b = r["k4096"]
 
             def key(x: dict[str, Any]) -> tuple[bool, int]:
@@ -167,6 +172,11 @@ def sweep(out: Path) -> None:
         for triggers in (False, True):
             label = f"score >= {smin:.2f}" + (" (+trigger)" if triggers else "")
             line(label, lambda r, s=smin, t=triggers: roe(r, s, t))
+    # the inlier count below which the first matching is matched again (30, the default),
+    # at the default score test (0.4, also a trigger), with the share of pairs matched twice
+    for bar in (30, 50, 75, 100, 150, 200, 300):
+        twice = np.mean([second(r, 0.4, True, bar) for r in rows if r["set"] in val])
+        line(f"again below {bar} ({twice:.0%} twice)", lambda r, b=bar: roe(r, 0.4, True, b))
 
 
 def main(argv: list[str] | None = None) -> int:
