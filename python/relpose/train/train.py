@@ -43,7 +43,13 @@ from relpose.train.data import (
     validation_set,
 )
 from relpose.train.losses import pose_errors_deg, pose_loss
-from relpose.train.models import EffNetLite0Branch, ModelConfig, SiamesePoseNet, build_model
+from relpose.train.models import (
+    EffNetLite0Branch,
+    ModelConfig,
+    SiamesePoseNet,
+    XFeatBranch,
+    build_model,
+)
 
 LOG_FIELDS = [
     "step",
@@ -114,6 +120,8 @@ def freeze(model: SiamesePoseNet, blocks: int) -> None:
         return
     if isinstance(branch, EffNetLite0Branch):
         modules: list[nn.Module] = [branch._conv_stem, branch._bn0, *list(branch._blocks)[:blocks]]
+    elif isinstance(branch, XFeatBranch):
+        modules = [branch.backbone]
     else:
         modules = list(branch.convs())[:blocks]  # type: ignore[operator]
     for m in modules:
@@ -603,7 +611,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     p.add_argument("--run", required=True, help="run folder (resumed if it holds last.pt)")
     p.add_argument(
-        "--branch", default=d.branch, help="cnnA, cnnB, cnnAspp, cnnBspp, effnet16, effnet32"
+        "--branch",
+        default=d.branch,
+        help="cnnA, cnnB, cnnAspp, cnnBspp, effnet16, effnet32, xfeat16",
     )
     p.add_argument("--head", default=d.head, help="linear (the paper's), mlp, corr")
     p.add_argument("--plan", default=d.plan, help="AlexNet channel plan: paper or torchvision")
