@@ -7,6 +7,9 @@
 #   scripts/train_all_scenes.sh [RUN_DIR] [MINUTES] [EXTRA TRAIN FLAGS...]
 # (needs make setup-dev and ../shared/data, or RELPOSE_SHARED_DATA). Run 2 of 15 Dec 2026
 # added --photo-effects.
+# BRANCH=xfeat16 INIT=DIR fine-tunes an exported xfeat16 model (e.g. the scene-held-out run of
+# scripts/scene_holdout.sh) instead of stage 2:
+#   BRANCH=xfeat16 INIT=runs/holdout-xfeat/model scripts/train_all_scenes.sh runs/all-xfeat 30
 set -euo pipefail
 cd "$(dirname "$0")/.."
 RUN=${1:-runs/all-scenes}
@@ -14,10 +17,16 @@ MINUTES=${2:-70}
 shift $(( $# < 2 ? $# : 2 ))
 S=${RELPOSE_SHARED_DATA:-../shared/data}
 PY=.venv/bin/python
-mkdir -p "$RUN/stage2"
-for f in encoder.onnx head.onnx; do git show "075c133:models/default/$f" > "$RUN/stage2/$f"; done
-$PY -m relpose.train --run "$RUN/train" --branch effnet16 --head corr --cache-blocks 11 \
-  --batch-size 32 --render-size 304x228 --init-model "$RUN/stage2" --lr 1e-4 --reuse 4 \
+BRANCH=${BRANCH:-effnet16}
+if [ "$BRANCH" = xfeat16 ]; then
+  ARCH_ARGS=(--branch xfeat16 --cache-blocks 1 --init-model "${INIT:?BRANCH=xfeat16 needs INIT}")
+else
+  mkdir -p "$RUN/stage2"
+  for f in encoder.onnx head.onnx; do git show "075c133:models/default/$f" > "$RUN/stage2/$f"; done
+  ARCH_ARGS=(--branch effnet16 --cache-blocks 11 --init-model "$RUN/stage2")
+fi
+$PY -m relpose.train --run "$RUN/train" --head corr "${ARCH_ARGS[@]}" \
+  --batch-size 32 --render-size 304x228 --lr 1e-4 --reuse 4 \
   --pool-pairs 3000 --real-share 0.5 --real-min-overlap 0.3 --real-holdout-every 2 \
   --val-pairs 24 --val-minutes 10 --checkpoint-minutes 3 --threads 2 --no-progress \
   --real "$S/dtu_scan24_384" --real "$S/middlebury_dino" --real "$S/strecha/fountain-P11" \

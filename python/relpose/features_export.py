@@ -93,8 +93,8 @@ class XFeatBackbone(nn.Module):
         x = x.reshape(b, 1, h // ws, ws, w // ws, ws).permute(0, 1, 3, 5, 2, 4)
         return x.reshape(b, ws * ws, h // ws, w // ws)
 
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Dense features (B, 64, H/8, W/8), keypoint logits (B, 65, ...), reliability (B, 1, ...)."""
+    def dense(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The grey, instance-normalised input and the fused dense features (B, 64, H/8, W/8)."""
         x = self.norm(x.mean(dim=1, keepdim=True))
         x1 = self.block1(x)
         x2 = self.block2(x1 + self.skip1(x))
@@ -104,7 +104,11 @@ class XFeatBackbone(nn.Module):
         size = (x3.shape[-2], x3.shape[-1])
         x4 = F.interpolate(x4, size, mode="bilinear", align_corners=False)
         x5 = F.interpolate(x5, size, mode="bilinear", align_corners=False)
-        feats = self.block_fusion(x3 + x4 + x5)
+        return x, self.block_fusion(x3 + x4 + x5)
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Dense features (B, 64, H/8, W/8), keypoint logits (B, 65, ...), reliability (B, 1, ...)."""
+        x, feats = self.dense(x)
         return feats, self.keypoint_head(self.space_to_depth(x)), self.heatmap_head(feats)
 
 
