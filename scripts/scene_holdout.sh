@@ -33,7 +33,7 @@ else
   ARCH_ARGS=(--branch effnet16 --cache-blocks 11 --init-model "$RUN/synth0" --lr 1e-4 --reuse 4
     --pool-pairs 3000)
 fi
-$PY -m relpose.train --run "$RUN/train" --head corr "${ARCH_ARGS[@]}" \
+$PY -m relpose.train --run "$RUN/train" --head "${HEAD:-corr}" "${ARCH_ARGS[@]}" \
   --batch-size 32 --render-size 304x228 --real-share 0.5 --real-min-overlap 0.3 --val-pairs 24 --val-minutes 7 \
   --checkpoint-minutes 3 --threads 2 --no-progress \
   --real "$S/dtu_scan24_384" --real "$S/middlebury_dino" --real "$S/strecha/fountain-P11" \

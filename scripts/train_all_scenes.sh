@@ -25,7 +25,7 @@ else
   for f in encoder.onnx head.onnx; do git show "075c133:models/default/$f" > "$RUN/stage2/$f"; done
   ARCH_ARGS=(--branch effnet16 --cache-blocks 11 --init-model "$RUN/stage2")
 fi
-$PY -m relpose.train --run "$RUN/train" --head corr "${ARCH_ARGS[@]}" \
+$PY -m relpose.train --run "$RUN/train" --head "${HEAD:-corr}" "${ARCH_ARGS[@]}" \
   --batch-size 32 --render-size 304x228 --lr 1e-4 --reuse 4 \
   --pool-pairs 3000 --real-share 0.5 --real-min-overlap 0.3 --real-holdout-every 2 \
   --val-pairs 24 --val-minutes 10 --checkpoint-minutes 3 --threads 2 --no-progress \

@@ -222,6 +222,31 @@ def test_xfeat_branch_is_xfeats_descriptors_pooled_and_stays_frozen() -> None:
     assert float((got - want).abs().max()) < 1e-5
 
 
+def test_flow_head_reads_a_shift_as_the_displacement_both_ways() -> None:
+    """One-hot descriptors, map b = map a moved one cell right: every position of a whose
+    content is in b gets displacement (+1 cell, 0), spread ~0, best similarity 1; b -> a the
+    opposite; the column that left the image has best similarity 0."""
+    h = w = 5
+    head = models.FlowHead(h, w, hidden=16)
+    a = torch.eye(h * w).reshape(1, h * w, h, w)
+    b = torch.zeros_like(a)
+    b[..., 1:] = a[..., :-1]
+    sim = torch.bmm(a.flatten(2).transpose(1, 2), b.flatten(2))
+    with torch.no_grad():
+        ab = head._flow(sim)[0]
+        ba = head._flow(sim.transpose(1, 2))[0]
+    cell = 2.0 / (w - 1)
+    assert torch.allclose(ab[2, :, :-1], torch.full((h, w - 1), cell), atol=1e-3)
+    assert torch.allclose(ab[3, :, :-1], torch.zeros(h, w - 1), atol=1e-3)
+    assert float(ab[4:6, :, :-1].max()) < 0.01
+    assert torch.allclose(ab[6, :, :-1], torch.ones(h, w - 1))
+    assert torch.allclose(ab[6, :, -1], torch.zeros(h))
+    assert torch.allclose(ba[2, :, 1:], torch.full((h, w - 1), -cell), atol=1e-3)
+    assert torch.allclose(ab[0], torch.linspace(-1, 1, w).expand(h, w))
+    q, t = head(a, b)
+    assert q.shape == (1, 4) and t.shape == (1, 3)
+
+
 def test_export_parity_spp_at_many_sizes(tmp_path: Path) -> None:
     cfg = ModelConfig(branch="cnnBspp", head="linear", pretrained=False, dynamic_input=True)
     net = build_model(cfg).eval()

@@ -30,6 +30,10 @@ Heads:
   concatenation, so the two images interact through the hidden layer.
 * ``corr``: a correlation layer between the two (reduced, L2-normalised) feature maps: every
   position of image a against every position of image b, followed by convolutions and an MLP.
+* ``flow``: the same correlation turned into soft correspondences (for each position of one
+  map, the expected position in the other, its spread and the best similarity; both
+  directions) and a small network on that flow field: the head sees where things went, not
+  how similar they looked.
 """
 
 from __future__ import annotations
@@ -48,7 +52,9 @@ PAPER_ARCHS = ("cnnA", "cnnB", "cnnAspp", "cnnBspp")
 EFFNET_ARCHS = ("effnet16", "effnet32")
 XFEAT_ARCHS = ("xfeat16",)
 BRANCHES = PAPER_ARCHS + EFFNET_ARCHS + XFEAT_ARCHS
-HEADS = ("linear", "mlp", "corr")
+HEADS = ("linear", "mlp", "corr", "flow")
+#: Heads that take the two (reduced, L2-normalised) feature maps and correlate them.
+MAP_HEADS = ("corr", "flow")
 
 #: Channel plans of the AlexNet-style branch: conv1..conv5 output channels and conv1 padding.
 CHANNEL_PLANS: dict[str, tuple[tuple[int, int, int, int, int], int]] = {
@@ -98,8 +104,10 @@ class ModelConfig:
             )
         if self.dynamic_input and self.branch not in SPP_LEVELS:
             raise ValueError(f"only SPP branches accept any input size, not {self.branch!r}")
-        if self.dynamic_input and self.head == "corr":
-            raise ValueError("the corr head needs a fixed feature-map size (dynamic_input=False)")
+        if self.dynamic_input and self.head in MAP_HEADS:
+            raise ValueError(
+                f"the {self.head} head needs a fixed feature-map size (dynamic_input=False)"
+            )
 
     @property
     def arch(self) -> str:
@@ -510,7 +518,7 @@ class Encoder(nn.Module):
             spp_bin(w, max(self.spp.levels))
         self.map_shape = (c, h, w)
         self.reduce: nn.Module | None = None
-        if config.head in ("mlp", "corr") and self.spp is None:
+        if config.head in ("mlp", *MAP_HEADS) and self.spp is None:
             self.reduce = nn.Conv2d(c, config.reduce, 1)
             if config.branch in XFEAT_ARCHS and config.reduce == c:
                 # start from XFeat's own descriptor similarity
@@ -549,7 +557,7 @@ class Encoder(nn.Module):
             return self.spp(x)
         if self.reduce is not None:
             x = self.reduce(x)
-            if self.config.head == "corr":
+            if self.config.head in MAP_HEADS:
                 if self.config.branch not in XFEAT_ARCHS:
                     x = F.relu(x)  # XFeat's descriptors are signed
                 x = F.normalize(x, dim=1, eps=1e-6)
@@ -618,6 +626,55 @@ class CorrelationHead(nn.Module):
         return y[:, :4], y[:, 4:]
 
 
+class FlowHead(nn.Module):
+    """Soft correspondences between the two maps, then a small network on the flow field.
+
+    From the similarity ``s[i, j] = <a_i, b_j>`` of every position i of map a and j of map b,
+    a softmax over j (a learnt temperature) gives for each i the expected position in b, its
+    spread (standard deviation per axis) and ``max_j s[i, j]``; the same from b to a. With
+    the positions in [-1, 1] that is 7 channels per direction on each map's grid (position,
+    displacement, spread, best similarity), 14 in all, for convolutions and an MLP.
+    """
+
+    def __init__(self, h: int, w: int, hidden: int) -> None:
+        super().__init__()
+        ys, xs = torch.meshgrid(
+            torch.linspace(-1.0, 1.0, h), torch.linspace(-1.0, 1.0, w), indexing="ij"
+        )
+        self.register_buffer("grid", torch.stack([xs.flatten(), ys.flatten()], 1))
+        self.shape = (h, w)
+        self.log_temperature = nn.Parameter(torch.tensor(math.log(20.0)))
+        self.conv1 = nn.Conv2d(14, 64, 3, padding=1)
+        self.conv2 = nn.Conv2d(64, 128, 3, stride=2, padding=1)
+        self.conv3 = nn.Conv2d(128, 128, 3, stride=2, padding=1)
+        h4, w4 = (((h + 1) // 2) + 1) // 2, (((w + 1) // 2) + 1) // 2
+        self.fc1 = nn.Linear(128 * h4 * w4, hidden)
+        self.out = nn.Linear(hidden, 7)
+        _init_pose_output(self.out)
+
+    def _flow(self, sim: torch.Tensor) -> torch.Tensor:
+        """``sim`` [N, source positions, target positions] -> [N, 7, h, w] on the source grid."""
+        n = sim.shape[0]
+        grid: torch.Tensor = self.grid  # type: ignore[assignment]
+        p = torch.softmax(sim * self.log_temperature.exp(), dim=2)
+        mean = p @ grid
+        spread = torch.sqrt(torch.clamp(p @ (grid * grid) - mean * mean, min=1e-6))
+        best = sim.max(dim=2, keepdim=True).values
+        src = grid.unsqueeze(0).expand(n, -1, -1)
+        feats = torch.cat([src, mean - src, spread, best], dim=2)
+        return feats.transpose(1, 2).reshape(n, 7, *self.shape)
+
+    def forward(self, a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        sim = torch.bmm(a.flatten(2).transpose(1, 2), b.flatten(2))  # [N, hw_a, hw_b]
+        x = torch.cat([self._flow(sim), self._flow(sim.transpose(1, 2))], dim=1)
+        x = F.relu(self.conv1(x))
+        x = F.relu(self.conv2(x))
+        x = F.relu(self.conv3(x))
+        x = F.relu(self.fc1(x.flatten(1)))
+        y = self.out(x)
+        return y[:, :4], y[:, 4:]
+
+
 def _init_pose_output(fc: nn.Linear) -> None:
     """Small output weights and an identity-quaternion bias, so training starts near identity."""
     with torch.no_grad():
@@ -642,9 +699,12 @@ class SiamesePoseNet(nn.Module):
         else:
             if len(shape) != 3:
                 raise ValueError(
-                    f"the corr head needs a feature map, the {config.branch} encoder gives a vector"
+                    f"the {config.head} head needs a feature map, the {config.branch} encoder gives a vector"
                 )
-            self.head = CorrelationHead(*shape, hidden=config.hidden)
+            if config.head == "flow":
+                self.head = FlowHead(shape[1], shape[2], hidden=config.hidden)
+            else:
+                self.head = CorrelationHead(*shape, hidden=config.hidden)
         if init is not None:
             if not isinstance(self.encoder.branch, AlexBranch):
                 raise ValueError(

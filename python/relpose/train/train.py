@@ -615,7 +615,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=d.branch,
         help="cnnA, cnnB, cnnAspp, cnnBspp, effnet16, effnet32, xfeat16",
     )
-    p.add_argument("--head", default=d.head, help="linear (the paper's), mlp, corr")
+    p.add_argument("--head", default=d.head, help="linear (the paper's), mlp, corr, flow")
     p.add_argument("--plan", default=d.plan, help="AlexNet channel plan: paper or torchvision")
     p.add_argument(
         "--init",
