@@ -45,7 +45,10 @@ def test_the_fixture_is_pytorchs_answer(data: Path, reference: dict) -> None:
         stored = np.asarray(case["matches"], np.int64).reshape(-1, 2)
         assert fe.same_matches(m, stored) >= 0.99, case["top_k"]
         diffs = fe.score_diffs(m, s, stored, np.asarray(case["scores"]))
-        assert diffs.max() < 1e-5, case["top_k"]
+        # The fixture was made on an AVX-512 Xeon; PyTorch's float32 kernels on another CPU
+        # sum in another order (an AMD EPYC, 18 Dec 2026: median 3-6e-6, max 1.7e-4 over the
+        # three cases), so the bounds are the Rust parity test's, not bit-equality.
+        assert np.median(diffs) < 1e-4 and diffs.max() < 1e-3, case["top_k"]
 
 
 def test_the_exported_graph_matches_pytorch(data: Path) -> None:
