@@ -292,6 +292,36 @@ def test_export_parity_and_metadata_round_trip(tmp_path: Path) -> None:
     assert [o.name for o in head.graph.output] == ["q", "t"]
 
 
+@pytest.mark.skipif(not HAS_PREPROCESS, reason="needs the core's preprocessing")
+def test_xfeat_flow_model_exports_and_the_core_runs_it_as_pytorch_does(tmp_path: Path) -> None:
+    """The xfeat16 encoder (its resize to 224 inside the graph) and the flow head survive the
+    export, and the core's Estimator on a real image pair gives PyTorch's pose of the core's
+    own preprocessing."""
+    import torch
+    from PIL import Image
+
+    cfg = ModelConfig(branch="xfeat16", head="flow", hidden=64)
+    net = build_model(cfg).eval()
+    out = export_model(net, tmp_path / "m", "a test model", "nothing")
+    assert check_parity(net, out)["max_abs_diff"] <= 1e-4
+    assert config_from_metadata(read_metadata(out)) == cfg
+    example = Path(__file__).resolve().parents[1] / "data" / "example"
+    paths = [example / "dtu_scan24_000.png", example / "dtu_scan24_010.png"]
+    images = [
+        torch.from_numpy(
+            _relpose.prepare_image(
+                np.asarray(Image.open(p).convert("RGB")), 227, 227, mean=cfg.mean, std=cfg.std
+            )
+        )[None]
+        for p in paths
+    ]
+    with torch.no_grad():
+        q, t = net(*images)
+    got = _relpose.Estimator(str(out), method="cnn").estimate(str(paths[0]), str(paths[1]))
+    assert np.asarray(got.q) == pytest.approx(q[0].numpy(), abs=1e-4)
+    assert np.asarray(got.t) == pytest.approx(t[0].numpy(), abs=1e-4)
+
+
 def _tiny_config() -> ModelConfig:
     return ModelConfig(
         branch="cnnB",
