@@ -10,7 +10,8 @@
 #   HOLDOUT="middlebury_dino castle-P30" \
 #   EVAL="$S/middlebury_dino@0.7 $S/strecha/castle-P30@0.3" scripts/scene_holdout.sh runs/holdout2 50
 # BRANCH=xfeat16 trains the XFeat-encoder model from scratch instead (no synthetic-only stage:
-# its frozen encoder is XFeat's, only the correlation head learns) and evaluates it alone:
+# its frozen encoder is XFeat's, only the head learns; HEAD=flow for the flow head) and
+# evaluates it alone:
 #   BRANCH=xfeat16 scripts/scene_holdout.sh runs/holdout-xfeat 60
 set -euo pipefail
 cd "$(dirname "$0")/.."
