@@ -13,6 +13,7 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("onnx")
 
 from relpose import _relpose  # noqa: E402
+from relpose.errors import ModelError  # noqa: E402
 from relpose.train import models  # noqa: E402
 from relpose.train.export import check_parity, config_from_metadata, export_model, read_metadata  # noqa: E402
 from relpose.train.models import InputTooSmallError, ModelConfig, build_model  # noqa: E402
@@ -224,14 +225,14 @@ def test_flow_head_reads_a_shift_as_the_displacement_both_ways() -> None:
     content is in b gets displacement (+1 cell, 0), spread ~0, best similarity 1; b -> a the
     opposite; the column that left the image has best similarity 0."""
     h = w = 5
-    head = models.FlowHead(h, w, hidden=16)
+    head = models.FlowHead(hidden=16)
     a = torch.eye(h * w).reshape(1, h * w, h, w)
     b = torch.zeros_like(a)
     b[..., 1:] = a[..., :-1]
     sim = torch.bmm(a.flatten(2).transpose(1, 2), b.flatten(2))
     with torch.no_grad():
-        ab = head._flow(sim)[0]
-        ba = head._flow(sim.transpose(1, 2))[0]
+        ab = head._field(sim, a, b)[0]
+        ba = head._field(sim.transpose(1, 2), b, a)[0]
     cell = 2.0 / (w - 1)
     assert torch.allclose(ab[2, :, :-1], torch.full((h, w - 1), cell), atol=1e-3)
     assert torch.allclose(ab[3, :, :-1], torch.zeros(h, w - 1), atol=1e-3)
@@ -319,6 +320,52 @@ def test_xfeat_flow_model_exports_and_the_core_runs_it_as_pytorch_does(tmp_path:
     got = _relpose.Estimator(str(out), method="cnn").estimate(str(paths[0]), str(paths[1]))
     assert np.asarray(got.q) == pytest.approx(q[0].numpy(), abs=1e-4)
     assert np.asarray(got.t) == pytest.approx(t[0].numpy(), abs=1e-4)
+
+
+@pytest.mark.skipif(not HAS_PREPROCESS, reason="needs the core's preprocessing")
+def test_a_flow_model_of_any_input_size_runs_in_the_core_as_in_pytorch(tmp_path: Path) -> None:
+    """An xfeat16-flow model exported for any input size: the core runs each image at its own
+    size (here 384x384 and 320x240 in one pair) and gives PyTorch's pose; its embeddings are
+    (C, h, w) maps in Python, and a flattened one is refused by name."""
+    from PIL import Image
+
+    cfg = ModelConfig(branch="xfeat16", head="flow", hidden=64, dynamic_input=True)
+    net = build_model(cfg).eval()
+    with torch.no_grad():
+        net.head.out.weight.mul_(30.0)  # a pose that depends on the images
+    out = export_model(net, tmp_path / "m", "a test model", "nothing")
+    report = check_parity(net, out)
+    assert report["max_abs_diff"] <= 1e-4 and len(report["mixed_sizes"]) >= 3
+    assert read_metadata(out)["relpose.input_size"] == "dynamic"
+    example = Path(__file__).resolve().parents[1] / "data" / "example"
+    small = tmp_path / "small.png"
+    Image.open(example / "dtu_scan24_010.png").convert("RGB").resize((320, 240)).save(small)
+    paths = [example / "dtu_scan24_000.png", small]
+    arrays = [np.asarray(Image.open(p).convert("RGB")) for p in paths]
+    images = [
+        torch.from_numpy(
+            _relpose.prepare_image(a, a.shape[1], a.shape[0], mean=cfg.mean, std=cfg.std)
+        )[None]
+        for a in arrays
+    ]
+    with torch.no_grad():
+        q, t = models.normalise_pose(*net.head(net.encoder(images[0]), net.encoder(images[1])))
+    assert float(torch.acos(t[0, 2].clamp(-1, 1))) > 0.05  # not the identity's answer
+    est = _relpose.Estimator(str(out), method="cnn")
+    got = est.estimate(str(paths[0]), str(paths[1]))
+    assert np.asarray(got.q) == pytest.approx(q[0].numpy(), abs=1e-4)
+    assert np.asarray(got.t) == pytest.approx(t[0].numpy(), abs=1e-4)
+    ea, eb = est.embed(str(paths[0])), est.embed(str(paths[1]))
+    assert ea.shape == (64, 24, 24) and eb.shape == (64, 16, 20)  # 240 rounds to 256
+    again = est.estimate_embedded(ea, eb)
+    assert np.asarray(again.t) == pytest.approx(t[0].numpy(), abs=1e-4)
+    two = est.estimate_embedded(np.stack([ea, ea]), np.stack([eb, eb]))
+    assert len(two) == 2 and np.asarray(two[1].q) == pytest.approx(q[0].numpy(), abs=1e-4)
+    with pytest.raises(ModelError, match="lost its map size"):
+        est.estimate_embedded(ea.ravel(), eb.ravel())
+    with pytest.raises(ValueError, match="different shapes"):
+        est.embed_batch([str(paths[0]), str(paths[1])])
+    assert est.embed_batch([str(paths[0])] * 2).shape == (2, 64, 24, 24)
 
 
 def _tiny_config() -> ModelConfig:

@@ -49,13 +49,53 @@ pub struct RawPose {
     pub t: [f64; 3],
 }
 
-/// An image's embedding, the encoder's output for it (flattened).
+/// An image's embedding, the encoder's output for it: its values (flattened, row-major)
+/// and its shape without the batch dimension (`[D]` for a vector, `[C, h, w]` for a map).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Embedding(pub Vec<f32>);
+pub struct Embedding {
+    values: Vec<f32>,
+    shape: Vec<usize>,
+}
+
+impl Embedding {
+    /// A flat embedding of `values.len()` values (shape `[D]`).
+    pub fn flat(values: Vec<f32>) -> Self {
+        let shape = vec![values.len()];
+        Self { values, shape }
+    }
+
+    /// An embedding of the given shape; `None` if the shape's product is not the length.
+    pub fn with_shape(values: Vec<f32>, shape: Vec<usize>) -> Option<Self> {
+        (shape.iter().product::<usize>() == values.len() && !shape.is_empty())
+            .then_some(Self { values, shape })
+    }
+
+    /// The values, flattened row-major.
+    pub fn values(&self) -> &[f32] {
+        &self.values
+    }
+
+    /// The shape without the batch dimension.
+    pub fn shape(&self) -> &[usize] {
+        &self.shape
+    }
+
+    /// The values, consumed.
+    pub fn into_values(self) -> Vec<f32> {
+        self.values
+    }
+}
 
 /// Pairs per head run for each image per encoder run (the head is much cheaper than the
 /// encoder, so it takes larger batches).
 pub const HEAD_BATCH_FACTOR: usize = 8;
+
+/// For a model whose embeddings are maps of any size (a flow head), the most
+/// `pairs x positions of map a x positions of map b` of one head run: such a head compares
+/// every position of one map with every position of the other, so its memory grows with that
+/// product (2^25 is 128 MiB of similarities; two 1536x1024 photographs give 64x42 maps, 4
+/// pairs per run; 227x227 images 14x14 maps, 873).
+pub const HEAD_SIMILARITY_BUDGET: usize = 1 << 25;
 
 /// A Siamese relative-pose model: encoder and head sessions plus the input policy.
 pub struct Model {
@@ -210,38 +250,114 @@ impl Model {
             || format!("[{n}, ...]"),
         )?;
         let per = data.len() / n;
-        Ok(data.chunks_exact(per).map(|c| Embedding(c.to_vec())).collect())
+        let dims = self.embedding_dims(&outputs, per)?;
+        Ok(data
+            .chunks_exact(per)
+            .map(|c| Embedding { values: c.to_vec(), shape: dims.clone() })
+            .collect())
     }
 
-    /// Runs the head on pairs of embeddings in one run; returns the raw outputs per pair.
+    /// The shape of one embedding in the encoder's output: its own dimensions for a map of
+    /// any size, else the declared ones (or `[per]`).
+    fn embedding_dims(
+        &self,
+        outputs: &ort::session::SessionOutputs<'_>,
+        per: usize,
+    ) -> Result<Vec<usize>, ModelError> {
+        if !self.takes_maps_of_any_size() {
+            return Ok(match self.embedding_len() {
+                Some(len) if len == per => {
+                    self.embedding_shape.iter().map(|&d| d as usize).collect()
+                }
+                _ => vec![per],
+            });
+        }
+        let got = outputs
+            .get("embedding")
+            .map(|v| v.shape().iter().copied().collect::<Vec<i64>>())
+            .unwrap_or_default();
+        let dims: Vec<usize> = got.iter().skip(1).map(|&d| d.max(0) as usize).collect();
+        if got.len() != self.embedding_shape.len() + 1 || dims.iter().product::<usize>() != per {
+            return Err(ModelError::OutputShape {
+                file: "encoder",
+                name: "embedding",
+                got,
+                expected: format!("[N, {}]", dims_text(&self.embedding_shape)),
+            });
+        }
+        Ok(dims)
+    }
+
+    /// Whether the embeddings are feature maps whose size follows the image's (a `dynamic`
+    /// model with a map head): the head then takes each pair's maps at their own sizes.
+    pub fn takes_maps_of_any_size(&self) -> bool {
+        self.embedding_shape.len() >= 3 && self.embedding_shape.iter().any(|&d| d < 0)
+    }
+
+    /// Runs the head on pairs of embeddings; returns the raw outputs per pair. One head run
+    /// for the lot, except for maps of any size: one run per stretch of pairs whose maps have
+    /// the same sizes, at most [`HEAD_SIMILARITY_BUDGET`] similarities each.
     pub fn head_raw(&self, pairs: &[(&Embedding, &Embedding)]) -> Result<Vec<RawPose>, ModelError> {
-        let Some(first) = pairs.first() else { return Ok(Vec::new()) };
-        let len = first.0.0.len();
-        if let Some(expected) = self.embedding_len()
-            && expected != len
-        {
-            return Err(ModelError::EmbeddingSize { expected, got: len });
+        if !self.takes_maps_of_any_size() {
+            return self.head_run(pairs);
+        }
+        let mut out = Vec::with_capacity(pairs.len());
+        for run in map_head_runs(pairs, HEAD_SIMILARITY_BUDGET) {
+            out.extend(self.head_run(&pairs[run])?);
+        }
+        Ok(out)
+    }
+
+    /// One head run on pairs whose embeddings a (and b) all have the same shape.
+    fn head_run(&self, pairs: &[(&Embedding, &Embedding)]) -> Result<Vec<RawPose>, ModelError> {
+        let Some(&(first_a, first_b)) = pairs.first() else { return Ok(Vec::new()) };
+        let maps = self.takes_maps_of_any_size();
+        for e in [first_a, first_b] {
+            let len = e.values.len();
+            if let Some(expected) = self.embedding_len()
+                && expected != len
+            {
+                return Err(ModelError::EmbeddingSize { expected, got: len });
+            }
+            if maps && e.shape.len() != self.embedding_shape.len() {
+                return Err(ModelError::EmbeddingShape {
+                    expected: dims_text(&self.embedding_shape),
+                    got: dims_text_usize(&e.shape),
+                });
+            }
         }
         let n = pairs.len();
-        let mut a = Vec::with_capacity(n * len);
-        let mut b = Vec::with_capacity(n * len);
+        let mut a = Vec::with_capacity(n * first_a.values.len());
+        let mut b = Vec::with_capacity(n * first_b.values.len());
         for (ea, eb) in pairs {
-            for e in [ea, eb] {
-                if e.0.len() != len {
-                    return Err(ModelError::EmbeddingSize { expected: len, got: e.0.len() });
+            for (e, first) in [(ea, first_a), (eb, first_b)] {
+                let same = if maps {
+                    e.shape == first.shape
+                } else {
+                    e.values.len() == first_a.values.len()
+                };
+                if !same {
+                    return Err(ModelError::EmbeddingSize {
+                        expected: first.values.len(),
+                        got: e.values.len(),
+                    });
                 }
             }
-            a.extend_from_slice(&ea.0);
-            b.extend_from_slice(&eb.0);
+            a.extend_from_slice(&ea.values);
+            b.extend_from_slice(&eb.values);
         }
-        let shape = self.head_input_shape(n, len);
-        let make = |data: Vec<f32>| {
-            Tensor::from_array((shape.clone(), data)).map_err(|source| ModelError::Runtime {
+        let make = |data: Vec<f32>, first: &Embedding| {
+            let shape = if maps {
+                std::iter::once(n as i64).chain(first.shape.iter().map(|&d| d as i64)).collect()
+            } else {
+                self.head_input_shape(n, first_a.values.len())
+            };
+            Tensor::from_array((shape, data)).map_err(|source| ModelError::Runtime {
                 context: "building the head input".into(),
                 source,
             })
         };
-        let (ta, tb) = (make(a)?, make(b)?);
+        let (ta, tb) = (make(a, first_a)?, make(b, first_b)?);
         let mut session = self.head.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         let outputs = session
             .run(ort::inputs!["embedding_a" => ta, "embedding_b" => tb])
@@ -303,6 +419,41 @@ impl Model {
         }
         shape
     }
+}
+
+/// The head runs for pairs of maps of any size: stretches of consecutive pairs whose maps a
+/// (and b) have one shape, each of at most `budget` `pairs x positions of a x positions of b`
+/// (at least one pair).
+fn map_head_runs(pairs: &[(&Embedding, &Embedding)], budget: usize) -> Vec<std::ops::Range<usize>> {
+    let cells = |e: &Embedding| e.shape.iter().skip(1).product::<usize>().max(1);
+    let mut runs = Vec::new();
+    let mut start = 0;
+    while start < pairs.len() {
+        let (a0, b0) = pairs[start];
+        let most = (budget / cells(a0).saturating_mul(cells(b0))).max(1);
+        let mut end = start + 1;
+        while end < pairs.len()
+            && end - start < most
+            && pairs[end].0.shape == a0.shape
+            && pairs[end].1.shape == b0.shape
+        {
+            end += 1;
+        }
+        runs.push(start..end);
+        start = end;
+    }
+    runs
+}
+
+fn dims_text(dims: &[i64]) -> String {
+    dims.iter()
+        .map(|&d| if d < 0 { "?".to_owned() } else { d.to_string() })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+fn dims_text_usize(dims: &[usize]) -> String {
+    dims.iter().map(usize::to_string).collect::<Vec<_>>().join(", ")
 }
 
 /// A normalised head output, or why it could not be normalised.

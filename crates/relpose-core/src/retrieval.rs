@@ -161,7 +161,7 @@ pub fn describe(model: &Model, images: &[PathBuf]) -> Result<Vec<Described>, Ret
         let refs: Vec<_> = prepared.iter().map(|(p, _)| p).collect();
         let embeddings = model.encode(&refs)?;
         for ((embedding, (_, size)), path) in embeddings.iter().zip(&prepared).zip(chunk) {
-            let descriptor = Descriptor::from_embedding(&embedding.0)
+            let descriptor = Descriptor::from_embedding(embedding.values())
                 .map_err(|what| RetrievalError::NoDescriptor { image: path.clone(), what })?;
             if let Some(first) = out.first()
                 && first.descriptor.0.len() != descriptor.0.len()

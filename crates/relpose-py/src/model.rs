@@ -8,8 +8,8 @@ use std::ops::ControlFlow;
 use std::path::PathBuf;
 use std::sync::Mutex;
 
-use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use numpy::ndarray::ArrayD;
+use numpy::{IntoPyArray, PyArray3, PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -120,15 +120,62 @@ fn embedding_from(array: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<Embeddin
     let shape = a.shape().to_vec();
     let view = a.as_array();
     let data: Vec<f32> = view.iter().copied().collect();
-    match shape.as_slice() {
-        [_] => Ok(vec![Embedding(data)]),
-        [n, d] if *n > 0 && *d > 0 => {
-            Ok(data.chunks_exact(*d).map(|c| Embedding(c.to_vec())).collect())
-        }
-        _ => Err(PyValueError::new_err(format!(
-            "{what} must have shape (D,) or (N, D), got {shape:?}"
-        ))),
+    let bad = || {
+        PyValueError::new_err(format!(
+            "{what} must have shape (D,) or (N, D), or (C, h, w) or (N, C, h, w) for a model \
+             whose embeddings are maps of any size; got {shape:?}"
+        ))
+    };
+    if shape.contains(&0) {
+        return Err(bad());
     }
+    let split = |n: usize, one: &[usize]| -> PyResult<Vec<Embedding>> {
+        let per: usize = one.iter().product();
+        data.chunks_exact(per)
+            .take(n)
+            .map(|c| Embedding::with_shape(c.to_vec(), one.to_vec()).ok_or_else(bad))
+            .collect()
+    };
+    match shape.as_slice() {
+        [_] => Ok(vec![Embedding::flat(data)]),
+        [n, d] => split(*n, &[*d]),
+        [_, _, _] => split(1, &shape),
+        [n, rest @ ..] if rest.len() == 3 => split(*n, rest),
+        _ => Err(bad()),
+    }
+}
+
+/// A numpy array of embeddings, each with `one`'s shape: (D,) or (N, D) for vectors and
+/// fixed-size maps (flattened), (C, h, w) or (N, C, h, w) for maps of any size.
+fn embeddings_to_array<'py>(
+    py: Python<'py>,
+    model: &Model,
+    embeddings: Vec<Embedding>,
+    batch: bool,
+) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
+    let one: Vec<usize> = match embeddings.first() {
+        Some(e) if model.takes_maps_of_any_size() => e.shape().to_vec(),
+        Some(e) => vec![e.values().len()],
+        None => vec![0],
+    };
+    let maps = model.takes_maps_of_any_size();
+    let differs = |e: &&Embedding| {
+        if maps { e.shape() != one.as_slice() } else { e.values().len() != one[0] }
+    };
+    if let Some(other) = embeddings.iter().find(differs) {
+        return Err(PyValueError::new_err(format!(
+            "the images give embeddings of different shapes ({:?} and {:?}: images of \
+             different sizes in a model that takes any size); embed them one at a time",
+            one,
+            other.shape()
+        )));
+    }
+    let mut dims = if batch { vec![embeddings.len()] } else { Vec::new() };
+    dims.extend(&one);
+    let flat: Vec<f32> = embeddings.into_iter().flat_map(Embedding::into_values).collect();
+    let array =
+        ArrayD::from_shape_vec(dims, flat).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok(array.into_pyarray(py))
 }
 
 impl Estimator {
@@ -416,12 +463,13 @@ impl Estimator {
             .collect())
     }
 
-    /// The embedding of one image: float32 (D,).
+    /// The embedding of one image: float32 (D,); (C, h, w) for a model whose embeddings are
+    /// feature maps of any size (their size follows the image's).
     fn embed<'py>(
         &self,
         py: Python<'py>,
         image: &Bound<'py, PyAny>,
-    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+    ) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
         let input = extract_input(image)?;
         let emb = py
             .detach(|| {
@@ -435,35 +483,33 @@ impl Estimator {
                 self.model.encode(&[&chw])
             })
             .map_err(to_pyerr)?;
-        let data = emb.into_iter().next().map(|e| e.0).unwrap_or_default();
-        Ok(PyArray1::from_vec(py, data))
+        embeddings_to_array(py, &self.model, emb, false)
     }
 
-    /// The embeddings of several images in batched encoder runs: float32 (N, D).
+    /// The embeddings of several images in batched encoder runs: float32 (N, D); (N, C, h, w)
+    /// for a model whose embeddings are maps of any size (the images then need one size).
     fn embed_batch<'py>(
         &self,
         py: Python<'py>,
         images: Vec<Bound<'py, PyAny>>,
-    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    ) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
         let inputs: Vec<Input> = images.iter().map(extract_input).collect::<PyResult<_>>()?;
         let embeddings = interruptible(py, |check| self.model.embed_images(&inputs, check))?;
-        let d = embeddings.first().map_or(0, |e| e.0.len());
-        let flat: Vec<f32> = embeddings.into_iter().flat_map(|e| e.0).collect();
-        let array = Array2::from_shape_vec((flat.len().checked_div(d).unwrap_or(0), d), flat)
-            .map_err(|e| PyValueError::new_err(e.to_string()))?;
-        Ok(array.into_pyarray(py))
+        embeddings_to_array(py, &self.model, embeddings, true)
     }
 
-    /// The relative pose from embeddings: `a`, `b` float32 (D,) give one RelativePose;
-    /// (N, D) give a list of N.
+    /// The relative pose from embeddings: `a`, `b` float32 (D,) (or (C, h, w) maps) give one
+    /// RelativePose; (N, D) (or (N, C, h, w)) give a list of N.
     fn estimate_embedded(
         &self,
         py: Python<'_>,
         a: &Bound<'_, PyAny>,
         b: &Bound<'_, PyAny>,
     ) -> PyResult<Py<PyAny>> {
-        let single =
-            a.extract::<PyReadonlyArrayDyn<'_, f32>>().map(|x| x.ndim() == 1).unwrap_or(false);
+        let single = a
+            .extract::<PyReadonlyArrayDyn<'_, f32>>()
+            .map(|x| x.ndim() == 1 || x.ndim() == 3)
+            .unwrap_or(false);
         let ea = embedding_from(a, "a")?;
         let eb = embedding_from(b, "b")?;
         if ea.len() != eb.len() {

@@ -145,16 +145,23 @@ def export_model(
     image = torch.zeros(2, 3, cfg.input_height, cfg.input_width)
     img_axes = {0: "batch", 2: "height", 3: "width"} if cfg.dynamic_input else {0: "batch"}
     enc_path, head_path = out / "encoder.onnx", out / "head.onnx"
+    with torch.no_grad():
+        emb = model.encoder(image)
+
+    def emb_axes(side: str) -> dict[int, str]:
+        # a map embedding of a model that takes any size has any map size
+        if cfg.dynamic_input and emb.dim() == 4:
+            return {0: "batch", 2: f"map_height{side}", 3: f"map_width{side}"}
+        return {0: "batch"}
+
     _export(
         model.encoder,
         (image,),
         enc_path,
         ["image"],
         ["embedding"],
-        {"image": img_axes, "embedding": {0: "batch"}},
+        {"image": img_axes, "embedding": emb_axes("")},
     )
-    with torch.no_grad():
-        emb = model.encoder(image)
     _export(
         _Head(model).eval(),
         (emb, emb),
@@ -162,8 +169,8 @@ def export_model(
         ["embedding_a", "embedding_b"],
         ["q", "t"],
         {
-            "embedding_a": {0: "batch"},
-            "embedding_b": {0: "batch"},
+            "embedding_a": emb_axes("_a"),
+            "embedding_b": emb_axes("_b"),
             "q": {0: "batch"},
             "t": {0: "batch"},
         },
@@ -211,30 +218,66 @@ def check_parity(
     )
     g = torch.Generator().manual_seed(seed)
     report: dict[str, Any] = {"sizes": [], "max_abs_diff": 0.0}
+    previous: tuple[str, torch.Tensor, np.ndarray] | None = None
+
+    def compare(
+        what: str, a: torch.Tensor, b: torch.Tensor, a_ort: np.ndarray, b_ort: np.ndarray
+    ) -> dict[str, float]:
+        with torch.no_grad():
+            q, t = model.head(a, b)
+        q_ort, t_ort = head.run(None, {"embedding_a": a_ort, "embedding_b": b_ort})
+        diffs = {
+            "embedding": float(
+                max(np.abs(a_ort - a.numpy()).max(), np.abs(b_ort - b.numpy()).max())
+            ),
+            "q": float(np.abs(q_ort - q.numpy()).max()),
+            "t": float(np.abs(t_ort - t.numpy()).max()),
+        }
+        worst = max(diffs.values())
+        report["max_abs_diff"] = max(report["max_abs_diff"], worst)
+        if worst > tolerance:
+            raise AssertionError(
+                f"at {what}: onnxruntime differs from PyTorch by {diffs} (> {tolerance})"
+            )
+        return diffs
+
     for w, h in sizes:
         x = torch.randn(2, 3, h, w, generator=g)
         with torch.no_grad():
             e = model.encoder(x)
-            q, t = model.head(e[:1], e[1:])
         e_ort = enc.run(None, {"image": x.numpy()})[0]
         if e_ort.shape != tuple(e.shape):
             raise AssertionError(
                 f"at {w}x{h}: onnxruntime embedding {e_ort.shape}, PyTorch {tuple(e.shape)}"
             )
-        q_ort, t_ort = head.run(None, {"embedding_a": e_ort[:1], "embedding_b": e_ort[1:]})
-        diffs = {
-            "embedding": float(np.abs(e_ort - e.numpy()).max()),
-            "q": float(np.abs(q_ort - q.numpy()).max()),
-            "t": float(np.abs(t_ort - t.numpy()).max()),
-        }
-        worst = max(diffs.values())
+        diffs = compare(f"{w}x{h}", e[:1], e[1:], e_ort[:1], e_ort[1:])
         report["sizes"].append({"width": w, "height": h, **diffs})
-        report["max_abs_diff"] = max(report["max_abs_diff"], worst)
-        if worst > tolerance:
-            raise AssertionError(
-                f"at {w}x{h}: onnxruntime differs from PyTorch by {diffs} (> {tolerance})"
-            )
+        if previous is not None and e.dim() == 4:
+            # maps of two sizes in one pair (a model that takes any size)
+            what, e_prev, e_prev_ort = previous
+            diffs = compare(f"{what} with {w}x{h}", e_prev, e[1:], e_prev_ort, e_ort[1:])
+            report.setdefault("mixed_sizes", []).append({"pair": f"{what}+{w}x{h}", **diffs})
+        previous = (f"{w}x{h}", e[:1], e_ort[:1])
     return report
+
+
+def _resized_config(config: dict[str, Any], size: str) -> dict[str, Any]:
+    """A checkpoint's model config for another input size (``WxH`` or ``dynamic``); raises
+    ValueError where the architecture's head depends on the size it was built at."""
+    if size == "dynamic":
+        out = {**config, "dynamic_input": True}
+    else:
+        try:
+            w, h = (int(v) for v in size.lower().split("x"))
+        except ValueError:
+            raise ValueError("expected WxH (e.g. 227x227) or `dynamic`") from None
+        if w < 32 or h < 32:
+            raise ValueError("each side must be at least 32 pixels")
+        if config.get("head") != "flow":
+            raise ValueError(f"only the flow head takes another size, not {config.get('head')!r}")
+        out = {**config, "input_width": w, "input_height": h, "dynamic_input": False}
+    ModelConfig.from_dict(out)  # the architecture's own checks
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -254,6 +297,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--fp16", action="store_true", help="store weights as float16 (halves the size)")
     p.add_argument(
+        "--input-size",
+        default=None,
+        metavar="WxH|dynamic",
+        help="export for another input size than the run trained at: WxH (flow-head models, "
+        "whose head takes any map size) or `dynamic`, any size (SPP and flow-head models; the "
+        "core then runs each image at its own size)",
+    )
+    p.add_argument(
         "--tolerance",
         type=float,
         default=None,
@@ -265,6 +316,12 @@ def main(argv: list[str] | None = None) -> int:
     except CheckpointError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
+    if a.input_size is not None:
+        try:
+            ck = {**ck, "config": _resized_config(ck["config"], a.input_size)}
+        except ValueError as e:
+            print(f"error: {a.checkpoint}: --input-size {a.input_size}: {e}", file=sys.stderr)
+            return 1
     model = model_from_checkpoint(ck)
     opts = ck["options"]
     training_data = f"synthetic {opts['sources']} rendered {opts['render_width']}x{opts['render_height']}, seed {opts['seed']}"

@@ -102,12 +102,13 @@ class ModelConfig:
             raise ValueError(
                 f"unknown channel plan {self.plan!r}; expected one of {tuple(CHANNEL_PLANS)}"
             )
-        if self.dynamic_input and self.branch not in SPP_LEVELS:
-            raise ValueError(f"only SPP branches accept any input size, not {self.branch!r}")
-        if self.dynamic_input and self.head in MAP_HEADS:
+        if self.dynamic_input and self.branch not in SPP_LEVELS and self.head != "flow":
             raise ValueError(
-                f"the {self.head} head needs a fixed feature-map size (dynamic_input=False)"
+                "only SPP branches and the flow head accept any input size, "
+                f"not {self.branch}-{self.head}"
             )
+        if self.dynamic_input and self.head == "corr":
+            raise ValueError("the corr head needs a fixed feature-map size (dynamic_input=False)")
 
     @property
     def arch(self) -> str:
@@ -440,9 +441,11 @@ class XFeatBranch(nn.Module):
     trained.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, dynamic: bool = False) -> None:
         super().__init__()
         from relpose.features_export import XFeatBackbone
+
+        self.dynamic = dynamic
 
         self.backbone = XFeatBackbone()
         # the keypoint and reliability heads are not used by the pose network
@@ -464,12 +467,35 @@ class XFeatBranch(nn.Module):
     def forward(self, x: torch.Tensor, start: int = 0, stop: int | None = None) -> torch.Tensor:
         if start >= 1 or stop == 0:
             return x
-        h, w = int(x.shape[-2]), int(x.shape[-1])  # constants in a traced (fixed-size) graph
-        size = (max(32, round(h / 32) * 32), max(32, round(w / 32) * 32))
-        if (h, w) != size:
-            x = F.interpolate(x, size, mode="bilinear", align_corners=False)
+        if self.dynamic:
+            x = _resize_for_xfeat(x)
+        else:
+            h, w = int(x.shape[-2]), int(x.shape[-1])  # constants in a traced fixed-size graph
+            size = (max(32, round(h / 32) * 32), max(32, round(w / 32) * 32))
+            if (h, w) != size:
+                x = F.interpolate(x, size, mode="bilinear", align_corners=False)
         _, feats = self.backbone.dense(x)
         return F.avg_pool2d(F.normalize(feats, dim=1), 2)
+
+
+#: Longest side XFeat sees in a model that takes any input size: larger images are scaled
+#: down (so a 1536x1024 photograph gives a 64x42 map, and the flow head's similarity matrix
+#: of two such maps has 2,688^2 entries).
+XFEAT_DYNAMIC_MAX_SIDE = 1024
+
+
+def _resize_for_xfeat(x: torch.Tensor) -> torch.Tensor:
+    """Scale to at most :data:`XFEAT_DYNAMIC_MAX_SIDE` a side, then round each side to a
+    multiple of 32 (at least 32), written with shape tensors so an exported graph keeps it
+    for every input size."""
+    hw = torch._shape_as_tensor(x)[2:].to(torch.float32)
+    scale = torch.clamp(XFEAT_DYNAMIC_MAX_SIDE / hw.max(), max=1.0)
+    size = torch.clamp(torch.round(hw * scale / 32) * 32, min=32).to(torch.int64)
+    if not torch.jit.is_tracing() and not torch.onnx.is_in_onnx_export():
+        if (int(size[0]), int(size[1])) == (int(x.shape[-2]), int(x.shape[-1])):
+            return x
+        return F.interpolate(x, (int(size[0]), int(size[1])), mode="bilinear", align_corners=False)
+    return F.interpolate(x, size=(size[0], size[1]), mode="bilinear", align_corners=False)
 
 
 def load_xfeat_weights(branch: XFeatBranch) -> int:
@@ -506,7 +532,7 @@ class Encoder(nn.Module):
                 config.plan, pool5=config.branch in ("cnnA", "cnnAspp")
             )
         elif config.branch in XFEAT_ARCHS:
-            self.branch = XFeatBranch()
+            self.branch = XFeatBranch(dynamic=config.dynamic_input)
         else:
             self.branch = EffNetLite0Branch(16 if config.branch == "effnet16" else 32)
         self.spp = (
@@ -626,6 +652,36 @@ class CorrelationHead(nn.Module):
         return y[:, :4], y[:, 4:]
 
 
+#: The grid the flow head's network works on: the flow fields of a larger map are averaged
+#: down to it (a 227x227 input gives exactly this grid, so there it is the identity).
+FLOW_GRID = (14, 14)
+
+
+def _grid_positions(h: Any, w: Any, like: torch.Tensor) -> torch.Tensor:
+    """``[h*w, 2]`` (x, y) positions of an h x w grid, row-major, spanning [-1, 1] per axis
+    (``linspace``); written with ``arange`` so a traced graph keeps it for any size."""
+
+    def axis(n: Any) -> torch.Tensor:
+        i = torch.arange(n, dtype=like.dtype, device=like.device)
+        return i * (2.0 / torch.clamp(torch.as_tensor(n, dtype=like.dtype) - 1.0, min=1.0)) - 1.0
+
+    ys, xs = torch.meshgrid(axis(h), axis(w), indexing="ij")
+    return torch.stack([xs.flatten(), ys.flatten()], 1)
+
+
+def _mean_bins(x: torch.Tensor, n: int, dim: int) -> torch.Tensor:
+    """Adaptive average pooling of axis ``dim`` to ``n`` bins (bin i averages
+    ``floor(i a / n) .. ceil((i + 1) a / n)``, a = the axis length), as slices whose bounds
+    come from the runtime shape (``adaptive_avg_pool2d`` is not exportable at dynamic sizes)."""
+    a = x.shape[dim]
+    parts = []
+    for i in range(n):
+        start = (a * i) // n
+        end = (a * (i + 1) + n - 1) // n
+        parts.append(x.narrow(dim, start, end - start).mean(dim=dim, keepdim=True))
+    return torch.cat(parts, dim=dim)
+
+
 class FlowHead(nn.Module):
     """Soft correspondences between the two maps, then a small network on the flow field.
 
@@ -633,16 +689,13 @@ class FlowHead(nn.Module):
     a softmax over j (a learnt temperature) gives for each i the expected position in b, its
     spread (standard deviation per axis) and ``max_j s[i, j]``; the same from b to a. With
     the positions in [-1, 1] that is 7 channels per direction on each map's grid (position,
-    displacement, spread, best similarity), 14 in all, for convolutions and an MLP.
+    displacement, spread, best similarity), 14 in all, averaged to :data:`FLOW_GRID` (any map
+    size works: the maps of two images may differ) for convolutions and an MLP.
     """
 
-    def __init__(self, h: int, w: int, hidden: int) -> None:
+    def __init__(self, hidden: int) -> None:
         super().__init__()
-        ys, xs = torch.meshgrid(
-            torch.linspace(-1.0, 1.0, h), torch.linspace(-1.0, 1.0, w), indexing="ij"
-        )
-        self.register_buffer("grid", torch.stack([xs.flatten(), ys.flatten()], 1))
-        self.shape = (h, w)
+        h, w = FLOW_GRID
         self.log_temperature = nn.Parameter(torch.tensor(math.log(20.0)))
         self.conv1 = nn.Conv2d(14, 64, 3, padding=1)
         self.conv2 = nn.Conv2d(64, 128, 3, stride=2, padding=1)
@@ -652,21 +705,36 @@ class FlowHead(nn.Module):
         self.out = nn.Linear(hidden, 7)
         _init_pose_output(self.out)
 
-    def _flow(self, sim: torch.Tensor) -> torch.Tensor:
-        """``sim`` [N, source positions, target positions] -> [N, 7, h, w] on the source grid."""
+    def _load_from_state_dict(self, state_dict: dict[str, Any], prefix: str, *args: Any) -> None:
+        # checkpoints before the head took any map size stored the 14x14 grid as a buffer
+        state_dict.pop(prefix + "grid", None)
+        super()._load_from_state_dict(state_dict, prefix, *args)
+
+    def _field(self, sim: torch.Tensor, src: torch.Tensor, dst: torch.Tensor) -> torch.Tensor:
+        """``sim`` [N, source positions, target positions] of the source map ``src`` and the
+        target map ``dst`` -> the flow field [N, 7, h, w] on the source map's grid."""
         n = sim.shape[0]
-        grid: torch.Tensor = self.grid  # type: ignore[assignment]
+        h, w = src.shape[-2], src.shape[-1]
+        target = _grid_positions(dst.shape[-2], dst.shape[-1], sim)
         p = torch.softmax(sim * self.log_temperature.exp(), dim=2)
-        mean = p @ grid
-        spread = torch.sqrt(torch.clamp(p @ (grid * grid) - mean * mean, min=1e-6))
+        mean = p @ target
+        spread = torch.sqrt(torch.clamp(p @ (target * target) - mean * mean, min=1e-6))
         best = sim.max(dim=2, keepdim=True).values
-        src = grid.unsqueeze(0).expand(n, -1, -1)
-        feats = torch.cat([src, mean - src, spread, best], dim=2)
-        return feats.transpose(1, 2).reshape(n, 7, *self.shape)
+        grid = _grid_positions(h, w, sim).unsqueeze(0).expand(n, -1, -1)
+        feats = torch.cat([grid, mean - grid, spread, best], dim=2)
+        return feats.transpose(1, 2).reshape(n, 7, h, w)
+
+    @staticmethod
+    def _to_grid(field: torch.Tensor) -> torch.Tensor:
+        if not torch.jit.is_tracing() and tuple(field.shape[-2:]) == FLOW_GRID:
+            return field
+        return _mean_bins(_mean_bins(field, FLOW_GRID[0], 2), FLOW_GRID[1], 3)
 
     def forward(self, a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         sim = torch.bmm(a.flatten(2).transpose(1, 2), b.flatten(2))  # [N, hw_a, hw_b]
-        x = torch.cat([self._flow(sim), self._flow(sim.transpose(1, 2))], dim=1)
+        ab = self._to_grid(self._field(sim, a, b))
+        ba = self._to_grid(self._field(sim.transpose(1, 2), b, a))
+        x = torch.cat([ab, ba], dim=1)
         x = F.relu(self.conv1(x))
         x = F.relu(self.conv2(x))
         x = F.relu(self.conv3(x))
@@ -702,7 +770,7 @@ class SiamesePoseNet(nn.Module):
                     f"the {config.head} head needs a feature map, the {config.branch} encoder gives a vector"
                 )
             if config.head == "flow":
-                self.head = FlowHead(shape[1], shape[2], hidden=config.hidden)
+                self.head = FlowHead(hidden=config.hidden)
             else:
                 self.head = CorrelationHead(*shape, hidden=config.hidden)
         if init is not None:

@@ -159,6 +159,17 @@ pub enum ModelError {
         /// The length given.
         got: usize,
     },
+    /// An embedding of the wrong rank was given to a head that takes maps of any size.
+    #[error(
+        "embedding has shape [{got}], the head takes maps shaped [{expected}] (a flat embedding \
+         has lost its map size: keep the shape the encoder gave)"
+    )]
+    EmbeddingShape {
+        /// The declared shape (`?` where any size).
+        expected: String,
+        /// The shape given.
+        got: String,
+    },
     /// An image could not be read or prepared.
     #[error("image {label}: {source}")]
     Image {

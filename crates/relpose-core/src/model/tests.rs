@@ -118,7 +118,7 @@ fn batched_encoding_matches_single() {
     let batch = m.encode(&prepared.iter().collect::<Vec<_>>()).unwrap();
     for (p, e) in prepared.iter().zip(&batch) {
         let single = m.encode(&[p]).unwrap();
-        for (x, y) in single[0].0.iter().zip(&e.0) {
+        for (x, y) in single[0].values().iter().zip(e.values()) {
             assert!((x - y).abs() < 1e-5);
         }
     }
@@ -159,7 +159,7 @@ fn wrong_sized_input_is_rejected() {
     let m = tiny();
     let chw = preprocess::prepare(&RgbImage::new(10, 10), &InputPolicy::squash(32, 32)).unwrap();
     assert!(matches!(m.encode(&[&chw]), Err(ModelError::InputSize { .. })));
-    let short = Embedding(vec![0.0; 5]);
+    let short = Embedding::flat(vec![0.0; 5]);
     assert!(matches!(
         m.head(&[(&short, &short)]),
         Err(ModelError::EmbeddingSize { expected: 16, got: 5 })
@@ -264,4 +264,63 @@ fn embedded_estimates_equal_the_cached_run_and_stop_when_asked() {
     std::fs::write(&paths[4], b"not an image").unwrap();
     let err = m.embed_images(&paths, &go).unwrap_err();
     assert!(matches!(err, ModelError::Image { .. }) && err.to_string().contains("img4"), "{err}");
+}
+
+#[test]
+fn maps_of_any_size_keep_their_shapes_and_pairs_of_mixed_sizes_run_as_one_by_one() {
+    // tests/fixtures/tiny_map_model: `dynamic`, embeddings [6, h, w] maps; its head reads the
+    // mean of each map and of its first row, so a wrong height/width would change the pose.
+    let m = Model::load(
+        &fixtures().join("tiny_map_model"),
+        &ModelOptions::default().with_threads(1).with_batch_size(2),
+    )
+    .unwrap();
+    assert!(m.takes_maps_of_any_size() && !tiny().takes_maps_of_any_size());
+    let dir = tempfile::tempdir().unwrap();
+    let paths = images(dir.path(), 4); // 90x50, 103x57, 116x64, 129x71
+    let go = |_: Progress| ControlFlow::Continue(());
+    let embeddings = m.embed_images(&paths, &go).unwrap();
+    let shapes: Vec<&[usize]> = embeddings.iter().map(Embedding::shape).collect();
+    assert_eq!(shapes, [&[6, 7, 12][..], &[6, 8, 13], &[6, 8, 15], &[6, 9, 17]]);
+    let pairs: Vec<(usize, usize)> = vec![(0, 1), (0, 1), (1, 0), (2, 3), (0, 3), (3, 3), (2, 1)];
+    let run = m.estimate_pairs(&paths, &pairs, &PairOptions::default(), &|_| {}).unwrap();
+    for (k, &(a, b)) in pairs.iter().enumerate() {
+        let one = m.estimate(&load(&paths[a]), &load(&paths[b])).unwrap();
+        let cached = run.estimates[k].pose().unwrap();
+        for (x, y) in one.q_wxyz().iter().zip(cached.q_wxyz()) {
+            assert!((x - y).abs() < 1e-6, "pair {k}: q {x} vs {y}");
+        }
+    }
+    // A flattened map has lost its size: refused by name, not run on a guessed shape.
+    let flat = Embedding::flat(embeddings[0].values().to_vec());
+    let err = m.head(&[(&flat, &embeddings[1])]).unwrap_err();
+    assert!(matches!(err, ModelError::EmbeddingShape { .. }), "{err}");
+    assert!(err.to_string().contains("[6, ?, ?]"), "{err}");
+    assert!(Embedding::with_shape(vec![0.0; 5], vec![2, 2]).is_none());
+}
+
+fn load(path: &Path) -> RgbImage {
+    image::open(path).unwrap().to_rgb8()
+}
+
+#[test]
+fn map_head_runs_split_by_shape_and_by_the_similarity_budget() {
+    let map =
+        |h: usize, w: usize| Embedding::with_shape(vec![0.0; 2 * h * w], vec![2, h, w]).unwrap();
+    let (small, other, big) = (map(3, 4), map(4, 3), map(64, 64));
+    let pairs = [
+        (&small, &small),
+        (&small, &small),
+        (&small, &other), // b changes shape
+        (&small, &other),
+        (&other, &other), // a changes shape
+        (&big, &big),     // 4096 x 4096 positions: 2 pairs per 2^25
+        (&big, &big),
+        (&big, &big),
+    ];
+    let runs = map_head_runs(&pairs, HEAD_SIMILARITY_BUDGET);
+    assert_eq!(runs, [0..2, 2..4, 4..5, 5..7, 7..8]);
+    // a budget smaller than one pair still runs every pair, one at a time
+    assert_eq!(map_head_runs(&pairs[..2], 1), [0..1, 1..2]);
+    assert!(map_head_runs(&[], 1).is_empty());
 }
