@@ -4,8 +4,8 @@
 # held out whole) fine-tuned at SIZE (default 448x336, the synthetic views rendered at that
 # size) and, as the control, for the same number of steps at 227x227 (rendered at 304x228, as
 # run 4); then every model exported at 227x227 and for any input size (`dynamic`: the core
-# runs each image at its own size, XFeat capped at 1024 px a side) and evaluated on the
-# held-out scenes. Resumable (each training run keeps its last.pt).
+# runs each image at its own size, XFeat capped at 1024 px a side), the tuned one also at
+# SIZE, and evaluated on the held-out scenes. Resumable (each training run keeps its last.pt).
 #   scripts/resolution_holdout.sh CHECKPOINT [RUN_DIR] [MINUTES] [SIZE]
 #   e.g. scripts/resolution_holdout.sh runs/holdout-xflow/last-50min.pt runs/resolution 35
 set -euo pipefail
@@ -35,7 +35,9 @@ SRC="--sources object:dtu49,free:random,forward:random,handheld:random"
 for m in init:"$CKPT" "tuned-227:$RUN/train-227/last.pt" "tuned-$SIZE:$RUN/train-$SIZE/last.pt"; do
   name=${m%%:*}
   ck=${m#*:}
-  for size in 227x227 dynamic; do
+  sizes="227x227 dynamic"
+  [ "$name" = "tuned-$SIZE" ] && sizes="$sizes $SIZE"  # also at the size it was tuned at
+  for size in $sizes; do
     $PY -m relpose.train.export --checkpoint "$ck" --out "$RUN/$name@$size" --input-size "$size" > /dev/null
     synth=(--synth-pairs 0)
     [ "$size" = 227x227 ] && synth=(--synth-pairs 30 $SRC --seed 0)
