@@ -20,15 +20,10 @@ W=${SIZE%x*}
 H=${SIZE#*x}
 mkdir -p "$RUN"
 $PY -m relpose.train.export --checkpoint "$CKPT" --out "$RUN/init" > /dev/null
-COMMON=(--branch xfeat16 --head flow --init-model "$RUN/init" --cache-blocks 1 --lr 1e-4
-  --reuse 8 --pool-pairs 6000 --batch-size 32 --real-share 0.5 --real-min-overlap 0.3
-  --val-pairs 24 --val-minutes 10 --checkpoint-minutes 3 --threads 2 --no-progress
-  --real "$S/dtu_scan24_384" --real "$S/middlebury_dino" --real "$S/strecha/fountain-P11"
-  --real "$S/strecha/castle-P30" --holdout-scene dtu_scan24_384 --holdout-scene fountain-P11)
-$PY -m relpose.train --run "$RUN/train-$SIZE" "${COMMON[@]}" --width "$W" --height "$H" \
+scripts/tune_holdout.sh "$RUN/init" "$RUN/train-$SIZE" --width "$W" --height "$H" \
   --render-size "$SIZE" --minutes "$MINUTES"
 STEPS=$($PY -c "import sys; from relpose.train.train import load_checkpoint as l; print(l(sys.argv[1])['step'])" "$RUN/train-$SIZE/last.pt")
-$PY -m relpose.train --run "$RUN/train-227" "${COMMON[@]}" --width 227 --height 227 \
+scripts/tune_holdout.sh "$RUN/init" "$RUN/train-227" --width 227 --height 227 \
   --render-size 304x228 --steps "$STEPS"
 SETS=(--scene "$S/dtu_scan24_384@0.5" --scene "$S/strecha/fountain-P11@0.3")
 SRC="--sources object:dtu49,free:random,forward:random,handheld:random"

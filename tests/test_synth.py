@@ -160,15 +160,17 @@ def test_samples_are_deterministic_in_seed_and_index():
     assert not np.array_equal(a["image_a"], c["image_a"])
 
 
-def test_photo_effects_change_pixels_not_poses():
-    plain = _relpose.synth_pairs(5, 0, 6, 96, 72, family="free")
-    photo = _relpose.synth_pairs(5, 0, 6, 96, 72, family="free", photo_effects=True)
+# (highlights need the light's mirror direction in view: most object scenes, some streets)
+@pytest.mark.parametrize(("option", "family"), [("photo_effects", "free"), ("specular", "object")])
+def test_photo_effects_and_highlights_change_pixels_not_poses(option: str, family: str):
+    plain = _relpose.synth_pairs(5, 0, 6, 96, 72, family=family)
+    photo = _relpose.synth_pairs(5, 0, 6, 96, 72, family=family, **{option: True})
     for key in ("q", "t", "k_a", "k_b", "pose_a", "baseline"):
         np.testing.assert_array_equal(plain[key], photo[key])
     changed = [not np.array_equal(a, b) for a, b in zip(plain["image_a"], photo["image_a"])]
     assert sum(changed) >= 4, changed
     # deterministic too
-    again = _relpose.synth_pairs(5, 0, 6, 96, 72, family="free", photo_effects=True)
+    again = _relpose.synth_pairs(5, 0, 6, 96, 72, family=family, **{option: True})
     np.testing.assert_array_equal(photo["image_a"], again["image_a"])
 
 

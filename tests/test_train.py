@@ -444,6 +444,9 @@ def test_training_run_checkpoints_and_resumes(tmp_path: Path, cache_blocks: int)
     )
     if cache_blocks:
         assert list((run / "cache").glob("shard_*.npz"))
+    # a finished run asked again for the same steps trains nothing
+    train(run, _tiny_config(), opts, max_steps=9, val_steps=3, progress=False)
+    assert torch.load(run / "last.pt", weights_only=False)["step"] == 9
     with (run / "log.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert [int(r["step"]) for r in rows] == [3, 6, 9]

@@ -294,6 +294,7 @@ def synth_pairs(
     noise: bool = True,
     photo_share: float = 0.5,
     photo_effects: bool = False,
+    specular: bool = False,
 ) -> dict[str, Any]: ...
 
 # Two-view geometry (relpose.geometry).

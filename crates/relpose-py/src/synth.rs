@@ -112,7 +112,8 @@ fn flatten(samples: Vec<PairSample>) -> Flat {
 ///     synth_pairs(seed: int, start: int, count: int, width: int = 227, height: int = 227,
 ///                 family: str = "mixed", rig: str = "random", textureless_share: float = 0.3,
 ///                 textures_dir: str | None = None, supersample: int = 2, noise: bool = True,
-///                 photo_share: float = 0.5, photo_effects: bool = False)
+///                 photo_share: float = 0.5, photo_effects: bool = False,
+///                 specular: bool = False)
 ///                 -> dict[str, numpy.ndarray | list[str]]
 ///
 /// Sample ``i`` of a call is sample ``start + i`` of the stream of ``seed``: the same
@@ -129,6 +130,9 @@ fn flatten(samples: Vec<PairSample>) -> Flat {
 /// photographs used as textures (e.g. ``skimage.data_dir``); ``photo_share`` of textured
 /// surfaces show a photograph then. ``photo_effects`` gives each view vignetting, blur and
 /// JPEG compression, drawn per view (off: the same pixels as before the option existed).
+/// ``specular`` gives 60 % of the surfaces specular highlights (Blinn-Phong, random strength
+/// and sharpness per surface; the same materials in both views), also without changing
+/// anything but the pixels.
 /// The images are rendered without holding the GIL.
 ///
 /// Returns a dict with (N = count, H = height, W = width):
@@ -156,7 +160,7 @@ fn flatten(samples: Vec<PairSample>) -> Flat {
 /// Raises ValueError for bad settings or sizes beyond the limits, FileNotFoundError/OSError
 /// for a bad textures_dir.
 #[pyfunction]
-#[pyo3(signature = (seed, start, count, width = 227, height = 227, family = "mixed", rig = "random", textureless_share = 0.3, textures_dir = None, supersample = 2, noise = true, photo_share = 0.5, photo_effects = false))]
+#[pyo3(signature = (seed, start, count, width = 227, height = 227, family = "mixed", rig = "random", textureless_share = 0.3, textures_dir = None, supersample = 2, noise = true, photo_share = 0.5, photo_effects = false, specular = false))]
 #[allow(clippy::too_many_arguments)]
 fn synth_pairs<'py>(
     py: Python<'py>,
@@ -173,6 +177,7 @@ fn synth_pairs<'py>(
     noise: bool,
     photo_share: f64,
     photo_effects: bool,
+    specular: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     crate::preprocess::catch_panic(|| {
         let config = SynthConfig::default()
@@ -185,6 +190,7 @@ fn synth_pairs<'py>(
             .with_supersample(supersample)
             .with_noise(noise)
             .with_photo_effects(photo_effects)
+            .with_specular(specular)
             .with_textures_dir(textures_dir);
         let flat = py
             .detach(move || -> Result<Flat, SynthError> {

@@ -124,9 +124,11 @@ def render_synth(
     textureless_share: float,
     supersample: int = 1,
     photo_effects: bool = False,
+    specular: bool = False,
 ) -> dict[str, np.ndarray]:
     """``count`` rendered pairs of ``source`` (indices ``start..start+count`` of ``seed``);
-    ``photo_effects``: vignetting, blur and JPEG per view (the core's ``synth::photo``)."""
+    ``photo_effects``: vignetting, blur and JPEG per view (the core's ``synth::photo``);
+    ``specular``: highlights on 60 % of the surfaces (the core's ``synth::world::Gloss``)."""
     return dict(
         _relpose.synth_pairs(
             seed,
@@ -140,6 +142,7 @@ def render_synth(
             textures_dir=textures_dir(),
             supersample=supersample,
             photo_effects=photo_effects,
+            specular=specular,
         )
     )
 
@@ -296,10 +299,12 @@ class SynthStream:
         real: RealPairs | None = None,
         supersample: int = 1,
         photo_effects: bool = False,
+        specular: bool = False,
     ) -> None:
         self.real = real
         self.supersample = supersample
         self.photo_effects = photo_effects
+        self.specular = specular
         self.sources = tuple(sources)
         self.spec = spec
         self.batch_size = batch_size
@@ -345,6 +350,7 @@ class SynthStream:
                         self.textureless_share,
                         self.supersample,
                         self.photo_effects,
+                        self.specular,
                     ),
                 )
             )

@@ -84,6 +84,7 @@ class TrainOptions:
     textureless_share: float = 0.3
     supersample: int = 1
     photo_effects: bool = False
+    specular: bool = False
     augment: bool = True
     val_pairs_per_source: int = 64
     freeze_blocks: int = 0
@@ -437,6 +438,7 @@ def train(
         real=real,
         supersample=options.supersample,
         photo_effects=options.photo_effects,
+        specular=options.specular,
     )
     start_stage = options.cache_blocks
     pool: FeaturePool | None = None
@@ -523,6 +525,9 @@ def train(
     window_loss, window_n, window_pairs, window_t = 0.0, 0, 0, time.monotonic()
     record: dict[str, Any] = {}
     try:
+        if max_steps is not None and step >= max_steps:
+            print(f"{run}: at step {step} already (--steps {max_steps})", file=sys.stderr)
+            return record
         for batch, new in batches():
             set_train_mode(model, options.freeze_bn)
             q, t = model(batch.image_a, batch.image_b, start_stage)
@@ -659,6 +664,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--photo-effects",
         action="store_true",
         help="vignetting, blur and JPEG on the synthetic training views (not on validation)",
+    )
+    p.add_argument(
+        "--specular",
+        action="store_true",
+        help="specular highlights on the synthetic training views (not on validation)",
     )
     p.add_argument(
         "--no-augment", action="store_true", help="squash only, no random shorter-side crops"
@@ -804,6 +814,7 @@ def main(argv: list[str] | None = None) -> int:
         textureless_share=a.textureless_share,
         supersample=a.supersample,
         photo_effects=a.photo_effects,
+        specular=a.specular,
         augment=not a.no_augment,
         val_pairs_per_source=a.val_pairs,
         freeze_blocks=a.freeze_blocks,

@@ -280,6 +280,10 @@ pub struct SynthConfig {
     /// blur, JPEG compression), drawn from a random stream of its own (off: the samples of
     /// earlier versions, unchanged).
     pub photo_effects: bool,
+    /// Whether surfaces get specular highlights ([`world::Gloss`]: 60 % of them, of random
+    /// strength and sharpness), drawn from a random stream of their own (off: matte
+    /// surfaces, the samples of earlier versions, unchanged).
+    pub specular: bool,
     /// A folder of photographs to use as textures.
     pub textures_dir: Option<PathBuf>,
     /// How many procedural textures to make.
@@ -300,6 +304,7 @@ impl Default for SynthConfig {
             supersample: 2,
             noise: true,
             photo_effects: false,
+            specular: false,
             textures_dir: None,
             procedural_textures: 60,
             bank_seed: 0x5EED,
@@ -346,6 +351,11 @@ impl SynthConfig {
     /// Turns the photographic effects ([`photo`]) on or off.
     pub fn with_photo_effects(mut self, on: bool) -> Self {
         self.photo_effects = on;
+        self
+    }
+    /// Turns specular highlights ([`world::Gloss`]) on or off.
+    pub fn with_specular(mut self, on: bool) -> Self {
+        self.specular = on;
         self
     }
     /// Turns sensor noise on or off.
@@ -474,6 +484,7 @@ pub struct SceneSampler {
 const STREAM_SAMPLE: u64 = 0;
 const STREAM_SCAN: u64 = 1 << 62;
 const STREAM_PHOTO: u64 = 0x9E37_79B9_7F4A_7C15;
+const STREAM_GLOSS: u64 = 0xC2B2_AE3D_27D4_EB4F;
 
 impl SceneSampler {
     /// A sampler; builds the texture bank (procedural textures and the folder's photos).
@@ -626,6 +637,14 @@ impl SceneSampler {
                 }
             }
         };
+        let mut world = world;
+        if self.config.specular {
+            // its own stream, keyed by the main stream's next number (not drawn from it)
+            let key = rng.clone().next_u64();
+            world.gloss = Some(world::Gloss {
+                seed: Rng::new(self.config.seed ^ STREAM_GLOSS, key).next_u64(),
+            });
+        }
         let wb = [rng.range(0.85, 1.15) as f32, 1.0, rng.range(0.85, 1.15) as f32];
         // Expose a mid-grey surface half lit to about mid-grey, then jitter.
         let typical = world.ambient + 0.5 * world.light;

@@ -205,7 +205,20 @@ fn shade(
     };
     let lambert = n.dot(&world.light_dir).max(0.0);
     let e = world.ambient + world.light * lambert;
-    [albedo[0] * e, albedo[1] * e, albedo[2] * e]
+    let highlight = match world.gloss {
+        Some(gloss) if lambert > 0.0 => {
+            let (strength, exponent) = gloss.of(i);
+            // Blinn-Phong: the half vector between the light and the way back to the camera
+            let half = (world.light_dir - ray.d / d_len).normalize();
+            if strength > 0.0 {
+                world.light * strength * n.dot(&half).max(0.0).powf(exponent)
+            } else {
+                0.0
+            }
+        }
+        _ => 0.0,
+    };
+    [albedo[0] * e + highlight, albedo[1] * e + highlight, albedo[2] * e + highlight]
 }
 
 /// Entries of the tone curve lookup table (linear value in [0, 1.5) to 8 bits).

@@ -3,6 +3,7 @@
 use nalgebra::{UnitQuaternion, Vector2, Vector3};
 
 use super::shape::{Frame, Shape, V3};
+use super::world::Gloss;
 use super::world::{Material, Surface};
 use super::*;
 use crate::pose::Pose;
@@ -39,6 +40,7 @@ fn known_world() -> World {
         background: [0.0; 3],
         up: -Vector3::y(),
         metres_per_unit: 1.0,
+        gloss: None,
     }
 }
 
@@ -290,4 +292,69 @@ fn photo_effects_change_the_pixels_only() {
             .unwrap()
             .image_a
     );
+}
+
+#[test]
+fn specular_highlights_change_the_pixels_only() {
+    let plain = SceneSampler::new(small_config().with_family(Family::Mixed)).unwrap();
+    let glossy =
+        SceneSampler::new(small_config().with_family(Family::Mixed).with_specular(true)).unwrap();
+    let mut changed = 0;
+    for index in 0..6 {
+        let (a, b) = (plain.sample(index).unwrap(), glossy.sample(index).unwrap());
+        assert_eq!((a.relative, a.camera_a, a.camera_b), (b.relative, b.camera_a, b.camera_b));
+        assert_eq!(a.tag, b.tag);
+        changed += usize::from(a.image_a != b.image_a) + usize::from(a.image_b != b.image_b);
+        assert_eq!(b.image_a, glossy.sample(index).unwrap().image_a); // repeats itself
+    }
+    assert!(changed >= 8, "{changed} of 12 views changed");
+}
+
+#[test]
+fn a_glossy_sphere_lit_from_the_camera_shines_at_its_centre_only() {
+    // One sphere straight ahead, the light behind the camera: the mirror direction is the
+    // sphere's centre, where the highlight adds strength x light; at the rim n.h ~ 0.
+    let gloss = (0..1000u64)
+        .map(|seed| Gloss { seed })
+        .find(|g| {
+            let (strength, exponent) = g.of(0);
+            strength > 0.3 && exponent > 60.0
+        })
+        .unwrap();
+    assert_eq!(Gloss { seed: 7 }.of(3), Gloss { seed: 7 }.of(3));
+    let shares: Vec<(f32, f32)> = (0..400).map(|i| gloss.of(i)).collect();
+    let matte = shares.iter().filter(|(s, _)| *s == 0.0).count();
+    assert!((120..200).contains(&matte), "{matte} of 400 matte");
+    assert!(
+        shares
+            .iter()
+            .all(|&(s, e)| s == 0.0 || ((0.05..=0.6).contains(&s) && (8.0..=256.0).contains(&e)))
+    );
+    let frame = Frame::from_z(V3::z(), 0.0);
+    let mut world = World {
+        surfaces: vec![Surface {
+            shape: Shape::Sphere { center: V3::new(0.0, 0.0, 6.0), radius: 2.0, frame },
+            material: Material::flat([0.3, 0.3, 0.3]),
+        }],
+        light_dir: V3::new(0.0, 0.0, -1.0),
+        light: 0.6,
+        ambient: 0.1,
+        background: [0.0; 3],
+        up: -Vector3::y(),
+        metres_per_unit: 1.0,
+        gloss: None,
+    };
+    let k = nalgebra::Matrix3::new(100.0, 0.0, 50.0, 0.0, 100.0, 50.0, 0.0, 0.0, 1.0);
+    let camera = Camera::new(k, Pose::identity()).unwrap();
+    let bank = TextureBank::new(0, 1, None).unwrap();
+    let size = ImageSize::new(101, 101);
+    let opts = RenderOptions { supersample: 1, ..RenderOptions::default() };
+    let matte = render(&world, &bank, &camera, size, &opts);
+    world.gloss = Some(gloss);
+    let shiny = render(&world, &bank, &camera, size, &opts);
+    let centre = (matte.get_pixel(50, 50).0[0], shiny.get_pixel(50, 50).0[0]);
+    assert!(centre.1 >= centre.0.saturating_add(40), "centre {centre:?}");
+    // near the rim (the sphere spans about 34 pixels a side from the centre)
+    let rim = (matte.get_pixel(50, 82).0[0], shiny.get_pixel(50, 82).0[0]);
+    assert!(rim.0 > 0 && rim.1.abs_diff(rim.0) <= 1, "rim {rim:?}");
 }

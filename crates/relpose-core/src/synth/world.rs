@@ -61,6 +61,33 @@ pub struct World {
     pub up: Vector3<f64>,
     /// Metres per world unit (1 for free scenes, 0.001 for the millimetre object scenes).
     pub metres_per_unit: f64,
+    /// Specular highlights of the surfaces, or `None`: every surface matte (Lambertian).
+    pub gloss: Option<Gloss>,
+}
+
+/// Specular reflection (Blinn-Phong) of a world's surfaces, drawn per surface from a seed,
+/// so both views of a scene see the same materials and only the highlights move with the view.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Gloss {
+    /// Seed of the per-surface draws.
+    pub seed: u64,
+}
+
+impl Gloss {
+    /// Share of surfaces without a highlight.
+    pub const MATTE_SHARE: f32 = 0.4;
+
+    /// Strength (of the directional light) and Blinn-Phong exponent of surface `index`'s
+    /// highlight: `MATTE_SHARE` of the surfaces have none (strength 0), the others 0.05-0.6
+    /// with an exponent of 8-256 (log-uniform: broad sheen to a sharp glint).
+    pub fn of(&self, index: usize) -> (f32, f32) {
+        let h = super::rng::hash64(self.seed ^ (index as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93));
+        let unit = |k: u32| ((h >> (k * 21)) & 0x1F_FFFF) as f32 / (1u32 << 21) as f32;
+        if unit(0) < Self::MATTE_SHARE {
+            return (0.0, 1.0);
+        }
+        (0.05 + 0.55 * unit(1), 8.0 * 32f32.powf(unit(2)))
+    }
 }
 
 impl World {
@@ -298,7 +325,16 @@ pub fn object_world(
     );
     let (light_dir, light, ambient) = random_light(rng, &up, towards_cameras);
     let grey = rng.range(0.02, 0.3) as f32;
-    World { surfaces, light_dir, light, ambient, background: [grey; 3], up, metres_per_unit }
+    World {
+        surfaces,
+        light_dir,
+        light,
+        ambient,
+        background: [grey; 3],
+        up,
+        metres_per_unit,
+        gloss: None,
+    }
 }
 
 /// The region free-motion cameras may move in.
@@ -432,5 +468,15 @@ pub fn free_world(rng: &mut Rng, look: &Appearance<'_>) -> (World, FreeSpace) {
     let (light_dir, light, mut ambient) = random_light(rng, &up, &towards);
     // Rooms and streets have walls facing away from any one light: more ambient light.
     ambient += rng.range(0.1, 0.25) as f32;
-    (World { surfaces, light_dir, light, ambient, background, up, metres_per_unit: 1.0 }, space)
+    let world = World {
+        surfaces,
+        light_dir,
+        light,
+        ambient,
+        background,
+        up,
+        metres_per_unit: 1.0,
+        gloss: None,
+    };
+    (world, space)
 }
