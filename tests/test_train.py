@@ -644,3 +644,20 @@ def test_evaluate_runs_the_core_estimator_and_writes_the_one_summary_schema(
     assert records[0]["q"] == pytest.approx(direct.q, abs=1e-5)
     for name in ("dinoSR_roe.svg", "dinoSR_roe.png", "dinoSR_rte.svg", "dinoSR_rte.png"):
         assert (out / "curves" / name).is_file(), name
+
+
+def test_only_capped_size_agnostic_models_take_any_input_size() -> None:
+    from relpose.train.export import _resized_config
+
+    for branch, head in (("effnet16", "corr"), ("effnet16", "flow"), ("xfeat16", "corr")):
+        with pytest.raises(ValueError, match="accept any input size"):
+            ModelConfig(branch=branch, head=head, dynamic_input=True)
+    flow = ModelConfig(branch="xfeat16", head="flow").to_dict()
+    assert _resized_config(flow, "dynamic")["dynamic_input"] is True
+    resized = _resized_config(flow, "448x336")
+    assert (resized["input_width"], resized["input_height"]) == (448, 336)
+    with pytest.raises(ValueError, match="only the flow head"):
+        _resized_config(ModelConfig(branch="effnet16", head="corr").to_dict(), "448x336")
+    for bad in ("448", "16x16", "axb"):
+        with pytest.raises(ValueError):
+            _resized_config(flow, bad)

@@ -102,13 +102,15 @@ class ModelConfig:
             raise ValueError(
                 f"unknown channel plan {self.plan!r}; expected one of {tuple(CHANNEL_PLANS)}"
             )
-        if self.dynamic_input and self.branch not in SPP_LEVELS and self.head != "flow":
+        # any size: an SPP branch (a fixed-length vector), or the flow head on XFeat, whose
+        # working size is capped (XFEAT_DYNAMIC_MAX_SIDE): the head compares every position of
+        # one map with every position of the other, so uncapped maps would not fit in memory
+        any_size = self.branch in SPP_LEVELS or (self.branch in XFEAT_ARCHS and self.head == "flow")
+        if self.dynamic_input and not any_size:
             raise ValueError(
-                "only SPP branches and the flow head accept any input size, "
+                "only SPP branches and xfeat16 with the flow head accept any input size, "
                 f"not {self.branch}-{self.head}"
             )
-        if self.dynamic_input and self.head == "corr":
-            raise ValueError("the corr head needs a fixed feature-map size (dynamic_input=False)")
 
     @property
     def arch(self) -> str:
