@@ -361,7 +361,7 @@ def test_a_flow_model_of_any_input_size_runs_in_the_core_as_in_pytorch(tmp_path:
     assert np.asarray(again.t) == pytest.approx(t[0].numpy(), abs=1e-4)
     two = est.estimate_embedded(np.stack([ea, ea]), np.stack([eb, eb]))
     assert len(two) == 2 and np.asarray(two[1].q) == pytest.approx(q[0].numpy(), abs=1e-4)
-    with pytest.raises(ModelError, match="lost its map size"):
+    with pytest.raises(ModelError, match="a flattened one has lost its size"):
         est.estimate_embedded(ea.ravel(), eb.ravel())
     with pytest.raises(ValueError, match="different shapes"):
         est.embed_batch([str(paths[0]), str(paths[1])])

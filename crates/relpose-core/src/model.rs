@@ -319,7 +319,9 @@ impl Model {
             {
                 return Err(ModelError::EmbeddingSize { expected, got: len });
             }
-            if maps && e.shape.len() != self.embedding_shape.len() {
+            let fits = e.shape.len() == self.embedding_shape.len()
+                && e.shape.iter().zip(&self.embedding_shape).all(|(&g, &d)| d < 0 || g as i64 == d);
+            if maps && !fits {
                 return Err(ModelError::EmbeddingShape {
                     expected: dims_text(&self.embedding_shape),
                     got: dims_text_usize(&e.shape),

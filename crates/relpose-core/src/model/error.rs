@@ -159,10 +159,11 @@ pub enum ModelError {
         /// The length given.
         got: usize,
     },
-    /// An embedding of the wrong rank was given to a head that takes maps of any size.
+    /// An embedding of another shape than a map of the model's channels was given to a head
+    /// that takes maps of any size (a flattened map, or another model's).
     #[error(
-        "embedding has shape [{got}], the head takes maps shaped [{expected}] (a flat embedding \
-         has lost its map size: keep the shape the encoder gave)"
+        "embedding has shape [{got}], the head takes maps shaped [{expected}] (pass the maps as \
+         the encoder gave them: a flattened one has lost its size)"
     )]
     EmbeddingShape {
         /// The declared shape (`?` where any size).

@@ -296,6 +296,10 @@ fn maps_of_any_size_keep_their_shapes_and_pairs_of_mixed_sizes_run_as_one_by_one
     let err = m.head(&[(&flat, &embeddings[1])]).unwrap_err();
     assert!(matches!(err, ModelError::EmbeddingShape { .. }), "{err}");
     assert!(err.to_string().contains("[6, ?, ?]"), "{err}");
+    // so is a map with another number of channels than the model's
+    let thin = Embedding::with_shape(vec![0.0; 4 * 7 * 12], vec![4, 7, 12]).unwrap();
+    let err = m.head(&[(&thin, &embeddings[1])]).unwrap_err();
+    assert!(matches!(err, ModelError::EmbeddingShape { .. }), "{err}");
     assert!(Embedding::with_shape(vec![0.0; 5], vec![2, 2]).is_none());
 }
 
