@@ -37,7 +37,7 @@ pub use format::{
 };
 pub use runtime::{INSTALL_HINT, loaded_library};
 pub use session::{MAX_THREADS, ModelOptions, check_threads};
-use session::{check_signatures, read_metadata};
+use session::{check_signatures, dims_text, read_metadata};
 pub(crate) use session::{output_f32, session};
 
 /// The head's raw outputs for one pair, before normalisation.
@@ -324,7 +324,7 @@ impl Model {
             if maps && !fits {
                 return Err(ModelError::EmbeddingShape {
                     expected: dims_text(&self.embedding_shape),
-                    got: dims_text_usize(&e.shape),
+                    got: dims_text(&e.shape.iter().map(|&d| d as i64).collect::<Vec<_>>()),
                 });
             }
         }
@@ -333,16 +333,15 @@ impl Model {
         let mut b = Vec::with_capacity(n * first_b.values.len());
         for (ea, eb) in pairs {
             for (e, first) in [(ea, first_a), (eb, first_b)] {
+                // maps: each side keeps its first map's shape; vectors: one length for all
                 let same = if maps {
                     e.shape == first.shape
                 } else {
                     e.values.len() == first_a.values.len()
                 };
                 if !same {
-                    return Err(ModelError::EmbeddingSize {
-                        expected: first.values.len(),
-                        got: e.values.len(),
-                    });
+                    let expected = if maps { first } else { first_a }.values.len();
+                    return Err(ModelError::EmbeddingSize { expected, got: e.values.len() });
                 }
             }
             a.extend_from_slice(&ea.values);
@@ -445,17 +444,6 @@ fn map_head_runs(pairs: &[(&Embedding, &Embedding)], budget: usize) -> Vec<std::
         start = end;
     }
     runs
-}
-
-fn dims_text(dims: &[i64]) -> String {
-    dims.iter()
-        .map(|&d| if d < 0 { "?".to_owned() } else { d.to_string() })
-        .collect::<Vec<_>>()
-        .join(", ")
-}
-
-fn dims_text_usize(dims: &[usize]) -> String {
-    dims.iter().map(usize::to_string).collect::<Vec<_>>().join(", ")
 }
 
 /// A normalised head output, or why it could not be normalised.

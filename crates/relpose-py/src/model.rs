@@ -153,21 +153,13 @@ fn embeddings_to_array<'py>(
     embeddings: Vec<Embedding>,
     batch: bool,
 ) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
-    let one: Vec<usize> = match embeddings.first() {
-        Some(e) if model.takes_maps_of_any_size() => e.shape().to_vec(),
-        Some(e) => vec![e.values().len()],
-        None => vec![0],
-    };
     let maps = model.takes_maps_of_any_size();
-    let differs = |e: &&Embedding| {
-        if maps { e.shape() != one.as_slice() } else { e.values().len() != one[0] }
-    };
-    if let Some(other) = embeddings.iter().find(differs) {
+    let shape_of = |e: &Embedding| if maps { e.shape().to_vec() } else { vec![e.values().len()] };
+    let one = embeddings.first().map_or_else(|| vec![0], shape_of);
+    if let Some(other) = embeddings.iter().map(shape_of).find(|s| *s != one) {
         return Err(PyValueError::new_err(format!(
-            "the images give embeddings of different shapes ({:?} and {:?}: images of \
-             different sizes in a model that takes any size); embed them one at a time",
-            one,
-            other.shape()
+            "the images give embeddings of different shapes ({one:?} and {other:?}: images of \
+             different sizes in a model that takes any size); embed them one at a time"
         )));
     }
     let mut dims = if batch { vec![embeddings.len()] } else { Vec::new() };

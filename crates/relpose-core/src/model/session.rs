@@ -153,12 +153,18 @@ pub(super) fn read_metadata(
 fn describe(t: &ValueType) -> String {
     match t {
         ValueType::Tensor { ty, shape, .. } => {
-            let dims: Vec<String> =
-                shape.iter().map(|d| if *d < 0 { "?".to_owned() } else { d.to_string() }).collect();
-            format!("{} [{}]", format!("{ty:?}").to_lowercase(), dims.join(", "))
+            format!("{} [{}]", format!("{ty:?}").to_lowercase(), dims_text(shape))
         }
         other => format!("{other:?}"),
     }
+}
+
+/// Dimensions as `3, ?, ?` (`?` where dynamic, i.e. negative).
+pub(super) fn dims_text(dims: &[i64]) -> String {
+    dims.iter()
+        .map(|&d| if d < 0 { "?".to_owned() } else { d.to_string() })
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 fn tensor_f32_dims(t: &ValueType) -> Option<Vec<i64>> {

@@ -13,10 +13,25 @@ fn small_config() -> SynthConfig {
 }
 
 /// A plane of one colour behind a red sphere and a green box.
+/// A world of `surfaces` on black, lit along +z (from behind a camera at the origin that
+/// looks along +z), matte.
+fn lit_world(surfaces: Vec<Surface>, light: f32, ambient: f32) -> World {
+    World {
+        surfaces,
+        light_dir: V3::new(0.0, 0.0, -1.0),
+        light,
+        ambient,
+        background: [0.0; 3],
+        up: -Vector3::y(),
+        metres_per_unit: 1.0,
+        gloss: None,
+    }
+}
+
 fn known_world() -> World {
     let frame = Frame::from_z(V3::z(), 0.0);
-    World {
-        surfaces: vec![
+    lit_world(
+        vec![
             Surface {
                 shape: Shape::Quad { center: V3::new(0.0, 0.0, 10.0), frame, half: [50.0, 50.0] },
                 material: Material::flat([0.1, 0.1, 0.8]),
@@ -34,14 +49,9 @@ fn known_world() -> World {
                 material: Material::flat([0.1, 0.9, 0.1]),
             },
         ],
-        light_dir: V3::new(0.0, 0.0, -1.0),
-        light: 0.0,
-        ambient: 1.0,
-        background: [0.0; 3],
-        up: -Vector3::y(),
-        metres_per_unit: 1.0,
-        gloss: None,
-    }
+        0.0,
+        1.0,
+    )
 }
 
 #[test]
@@ -331,19 +341,11 @@ fn a_glossy_sphere_lit_from_the_camera_shines_at_its_centre_only() {
             .all(|&(s, e)| s == 0.0 || ((0.05..=0.6).contains(&s) && (8.0..=256.0).contains(&e)))
     );
     let frame = Frame::from_z(V3::z(), 0.0);
-    let mut world = World {
-        surfaces: vec![Surface {
-            shape: Shape::Sphere { center: V3::new(0.0, 0.0, 6.0), radius: 2.0, frame },
-            material: Material::flat([0.3, 0.3, 0.3]),
-        }],
-        light_dir: V3::new(0.0, 0.0, -1.0),
-        light: 0.6,
-        ambient: 0.1,
-        background: [0.0; 3],
-        up: -Vector3::y(),
-        metres_per_unit: 1.0,
-        gloss: None,
+    let sphere = Surface {
+        shape: Shape::Sphere { center: V3::new(0.0, 0.0, 6.0), radius: 2.0, frame },
+        material: Material::flat([0.3, 0.3, 0.3]),
     };
+    let mut world = lit_world(vec![sphere], 0.6, 0.1);
     let k = nalgebra::Matrix3::new(100.0, 0.0, 50.0, 0.0, 100.0, 50.0, 0.0, 0.0, 1.0);
     let camera = Camera::new(k, Pose::identity()).unwrap();
     let bank = TextureBank::new(0, 1, None).unwrap();
