@@ -1,9 +1,10 @@
 # relpose: `make help` lists the targets.
-.PHONY: help setup setup-dev demo test test-rust test-python bench bench-list lint fmt fuzz
+.PHONY: lint-all help setup setup-dev demo test test-rust test-python bench bench-list lint fmt fuzz lock
 
 REL := target/release/relpose
 PY := .venv/bin/python
 FUZZ_SECONDS ?= 60
+PHASE := scripts/phase.sh
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-12s %s\n", $$1, $$2}'
@@ -20,13 +21,13 @@ demo: setup ## set up, then estimate the relative pose of the bundled image pair
 test: setup-dev test-rust test-python ## set up, then run every test (Rust and Python)
 
 test-rust: ## Rust unit, property and CLI end-to-end tests
-	cargo test --workspace --exclude relpose-py --locked --release
+	$(PHASE) "rust tests" cargo test --workspace --exclude relpose-py --locked --release
 
 test-python: ## pytest suite of the Python package, training and baselines
-	$(PY) -m pytest -q tests
+	$(PHASE) pytest $(PY) -m pytest -q tests
 
 fuzz: ## every parser and the image decoder under mutated real inputs, FUZZ_SECONDS (60) per target
-	RELPOSE_FUZZ_SECONDS=$(FUZZ_SECONDS) cargo test -p relpose-core --test fuzz --locked --release -- --test-threads 2
+	RELPOSE_FUZZ_SECONDS=$(FUZZ_SECONDS) $(PHASE) fuzz cargo test -p relpose-core --test fuzz --locked --release -- --test-threads 2
 
 bench: ## criterion benches of the core (crates/relpose-core/benches), then where the Python ones are
 	cargo bench -p relpose-core --locked
@@ -41,11 +42,17 @@ bench-list: ## where each bench lives and what it measures (benches/README.md ha
 		printf '  %-40s %s\n' "$$f" "$$(sed -n '1s|^""" *||p' $$f)"; done
 
 lint: ## rustfmt, clippy (warnings are errors), ruff (lint and format) and the stub check
+	$(PHASE) lint $(MAKE) --no-print-directory lint-all
+
+lint-all:
 	cargo fmt --all --check
-	cargo clippy --workspace --all-targets --locked -- -D warnings
+	cargo clippy --workspace --all-targets --locked --release -- -D warnings
 	$(PY) -m ruff check python tests benches
 	$(PY) -m ruff format --check python tests benches
 	$(PY) -m mypy.stubtest relpose._relpose
+
+lock: ## re-resolve the Python locks (requirements/*.lock) from pyproject.toml; UPGRADE=1 for the newest
+	scripts/lock.sh
 
 fmt: ## rewrite Rust and Python sources in the house style (rustfmt.toml, pyproject's [tool.ruff])
 	cargo fmt --all

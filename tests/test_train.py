@@ -181,7 +181,7 @@ def test_effnet_lite0_branch_reproduces_imagenet_classification() -> None:
 
     branch = models.EffNetLite0Branch(32)
     assert models.load_effnet_weights(branch) > 200
-    state = torch.load(models.effnet_weights_path(), map_location="cpu", weights_only=True)
+    state = models.read_effnet_weights()
     head = torch.nn.Conv2d(320, 1280, 1, bias=False)
     head.weight.data = state["_conv_head.weight"]
     bn = torch.nn.BatchNorm2d(1280, eps=1e-3)
