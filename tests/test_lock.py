@@ -3,6 +3,7 @@ requirements/dev.lock exactly, and pyproject.toml's ranges admit every locked ve
 
 import re
 import sys
+import sysconfig
 from importlib import metadata
 from pathlib import Path
 
@@ -55,9 +56,11 @@ def test_pyproject_ranges_admit_the_locked_versions() -> None:
 def test_the_environment_is_the_dev_lock_exactly() -> None:
     if Path(sys.prefix).resolve() != (REPO / ".venv").resolve():
         pytest.skip(f"not the project's .venv ({sys.prefix})")
+    # the venv's site-packages only: sys.path may hold more (Ray puts its vendored psutil and
+    # colorama there once imported), which pip did not install
+    site = sorted({sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]})
     installed = {
-        canonicalize_name(d.metadata["Name"]): d.version
-        for d in metadata.distributions(path=[p for p in sys.path if p.startswith(sys.prefix)])
+        canonicalize_name(d.metadata["Name"]): d.version for d in metadata.distributions(path=site)
     }
     installed.pop("relpose", None)
     assert installed == _pins(LOCKS / "dev.lock")

@@ -14,7 +14,7 @@ maps camera 1 to camera 2, ``x_2 = R x_1 + t`` with ``|t| = 1``; quaternions are
 >>> cnn = relpose.Estimator(method="cnn")  # the Siamese CNN alone (fastest; embed_batch etc.)
 """
 
-from relpose import datasets, errors, features, metrics, synth
+from relpose import datasets, errors, features, geometry, metrics, retrieval, synth
 from relpose._relpose import (
     Estimator,
     PoseEstimate,
@@ -35,9 +35,11 @@ __all__ = [
     "datasets",
     "errors",
     "features",
+    "geometry",
     "input_policy_metadata",
     "load_image",
     "metrics",
     "prepare_image",
+    "retrieval",
     "synth",
 ]

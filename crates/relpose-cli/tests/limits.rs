@@ -207,3 +207,18 @@ fn pair_lists_from_endless_input_are_errors() {
     let o = relpose(&["infer", "--method", "cnn", "--pairs", "/dev/zero"]);
     assert_clear_error(&o, &["/dev/zero", "not a text file"]);
 }
+
+#[test]
+fn batch_and_thread_counts_out_of_range_are_usage_errors_naming_the_range() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = png(dir.path(), "a.png", 64, 48);
+    for bad in ["18446744073709551615", "0", "-1", "1025", "99999999999999999999999999"] {
+        let o = relpose(&["infer", s(&a), s(&a), "--method", "cnn", "--batch", bad]);
+        assert_usage_error(&o, &["--batch", "from 1 to 1024", bad]);
+        assert!(!stderr(&o).contains("panicked"));
+    }
+    for bad in ["-1", "0", "257"] {
+        let o = relpose(&["infer", s(&a), s(&a), "--method", "cnn", "--threads", bad]);
+        assert_usage_error(&o, &["--threads", "from 1 to 256", bad]);
+    }
+}

@@ -113,6 +113,68 @@ pub fn check_intrinsics(k: &Matrix3<f64>) -> Result<(), CameraError> {
     Ok(())
 }
 
+/// The focal lengths K may have, as multiples of the image's longer side: from a 175-degree
+/// fisheye-like field of view (0.05) to a 0.6-degree telephoto (100).
+pub const PLAUSIBLE_FOCAL_RANGE: (f64, f64) = (0.05, 100.0);
+
+/// The most fx and fy of one K may differ: a factor of 10 either way.
+pub const PLAUSIBLE_ASPECT: f64 = 10.0;
+
+/// Checks that K is a valid intrinsic matrix ([`check_intrinsics`]) and plausible for an image
+/// of `size`: fx and fy within [`PLAUSIBLE_FOCAL_RANGE`] times the longer side, fx / fy within
+/// 1 / [`PLAUSIBLE_ASPECT`] to [`PLAUSIBLE_ASPECT`], and the principal point within the image
+/// extended by its own size on every side (`-w <= cx <= 2w`, `-h <= cy <= 2h`).
+pub fn check_plausible_intrinsics(k: &Matrix3<f64>, size: ImageSize) -> Result<(), CameraError> {
+    check_intrinsics(k)?;
+    let (w, h) = (f64::from(size.width), f64::from(size.height));
+    let long = w.max(h);
+    let (lo, hi) = PLAUSIBLE_FOCAL_RANGE;
+    let (fx, fy, cx, cy) = (k[(0, 0)], k[(1, 1)], k[(0, 2)], k[(1, 2)]);
+    let bad = |reason: String| Err(CameraError::InvalidIntrinsics { reason });
+    for (name, f) in [("fx", fx), ("fy", fy)] {
+        if !(lo * long..=hi * long).contains(&f) {
+            return bad(format!(
+                "{name} {} px is implausible for a {size} image (expected {} to {} px: \
+                 {lo} to {hi} times the longer side)",
+                short(f),
+                short(lo * long),
+                short(hi * long)
+            ));
+        }
+    }
+    let aspect = fx / fy;
+    if !(1.0 / PLAUSIBLE_ASPECT..=PLAUSIBLE_ASPECT).contains(&aspect) {
+        return bad(format!(
+            "fx {} and fy {} differ by more than a factor of {PLAUSIBLE_ASPECT}",
+            short(fx),
+            short(fy)
+        ));
+    }
+    if !((-w..=2.0 * w).contains(&cx) && (-h..=2.0 * h).contains(&cy)) {
+        return bad(format!(
+            "the principal point ({}, {}) is far outside the {size} image (expected \
+             {} <= cx <= {}, {} <= cy <= {})",
+            short(cx),
+            short(cy),
+            -w,
+            2.0 * w,
+            -h,
+            2.0 * h
+        ));
+    }
+    Ok(())
+}
+
+/// `v` for a message: at most three decimals, or in exponent form when very large or small.
+fn short(v: f64) -> String {
+    if v != 0.0 && !(1e-3..1e7).contains(&v.abs()) {
+        format!("{v:.3e}")
+    } else {
+        let s = format!("{v:.3}");
+        s.trim_end_matches('0').trim_end_matches('.').to_owned()
+    }
+}
+
 /// RQ decomposition of a 3x3 matrix: `m = r q` with r upper triangular, q orthogonal.
 fn rq3(m: &Matrix3<f64>) -> (Matrix3<f64>, Matrix3<f64>) {
     // With the exchange matrix F: QR of (F m)^T = Q' R' gives m = (F R'^T F) (F Q'^T).
@@ -262,6 +324,36 @@ mod tests {
     use approx::assert_relative_eq;
     use nalgebra::UnitQuaternion;
     use proptest::prelude::*;
+
+    #[test]
+    fn implausible_intrinsics_are_refused_with_the_reason() {
+        let size = ImageSize::new(1536, 1024);
+        let k = |fx: f64, fy: f64, cx: f64, cy: f64| {
+            Matrix3::new(fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0)
+        };
+        // at the edges of the range: 0.05 and 100 times the longer side, fx/fy 10
+        for ok in [
+            k(1200.0, 1200.0, 767.5, 511.5),
+            k(76.9, 76.9, 0.0, 0.0),
+            k(153_600.0, 153_600.0, 3072.0, 2048.0),
+            k(1000.0, 100.0, -1536.0, -1024.0),
+        ] {
+            assert!(check_plausible_intrinsics(&ok, size).is_ok(), "{ok}");
+        }
+        for (bad, needle) in [
+            (k(1e12, 1e12, 760.0, 503.0), "fx 1.000e12 px is implausible for a 1536x1024 image"),
+            (k(0.001, 0.001, 760.0, 503.0), "fx 0.001 px"),
+            (k(76.0, 76.0, 760.0, 503.0), "expected 76.8 to 153600 px"),
+            (k(100.0, 1500.0, 760.0, 503.0), "differ by more than a factor of 10"),
+            (k(1200.0, 1200.0, -1e6, 503.0), "principal point (-1000000, 503)"),
+            (k(1200.0, 1200.0, 760.0, 2049.0), "far outside"),
+            (k(f64::NAN, 1200.0, 760.0, 503.0), "non-finite"),
+            (k(-1200.0, 1200.0, 760.0, 503.0), "positive"),
+        ] {
+            let e = check_plausible_intrinsics(&bad, size).unwrap_err().to_string();
+            assert!(e.contains(needle), "{e}");
+        }
+    }
 
     #[test]
     fn sizes_parse_and_print_back() {

@@ -36,7 +36,7 @@ pub use format::{
     ENCODER_FILE, FORMAT_VERSION, HEAD_FILE, KEY_ARCH, KEY_DESCRIPTION, KEY_FORMAT, ModelInfo,
 };
 pub use runtime::{INSTALL_HINT, loaded_library};
-pub use session::{MAX_THREADS, ModelOptions, check_threads};
+pub use session::{MAX_BATCH_SIZE, MAX_THREADS, ModelOptions, check_batch_size, check_threads};
 use session::{check_signatures, dims_text, read_metadata};
 pub(crate) use session::{output_f32, session};
 
@@ -163,6 +163,7 @@ impl Model {
         source: String,
         options: &ModelOptions,
     ) -> Result<Self, ModelError> {
+        let batch_size = check_batch_size(i128::try_from(options.batch_size).unwrap_or(i128::MAX))?;
         let rt = runtime::runtime(
             options.runtime_library.as_deref(),
             options.host_runtime_library.as_deref(),
@@ -185,7 +186,7 @@ impl Model {
             head: Mutex::new(head),
             info,
             embedding_shape,
-            batch_size: options.batch_size.max(1),
+            batch_size,
         })
     }
 

@@ -118,7 +118,7 @@ impl PairOptions {
     }
 }
 
-/// The default minimum overlap (see the README for the pair counts it gives on DTU).
+/// The default minimum overlap (docs/GUIDE.md lists the pair counts it gives on DTU).
 pub const DEFAULT_MIN_OVERLAP: f64 = 0.5;
 
 /// A generated pair with its complete ground truth (written as one entry of the "Pair list"

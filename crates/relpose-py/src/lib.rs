@@ -3,6 +3,7 @@
 
 use pyo3::prelude::*;
 
+mod cli;
 mod datasets;
 mod errors;
 mod features;
@@ -20,6 +21,7 @@ mod synth;
 #[pymodule]
 fn _relpose(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    cli::register(m)?;
     errors::register(m)?;
     datasets::register(m)?;
     features::register(m)?;

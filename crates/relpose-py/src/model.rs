@@ -25,7 +25,7 @@ use relpose_core::estimate::{Cancel, PairListOptions};
 use relpose_core::features::{LighterGlue, XFeat};
 use relpose_core::model::{
     Embedding, ImageSource, Model, ModelError, ModelOptions, PairOptions, PairOutcome, Progress,
-    check_threads,
+    check_batch_size, check_threads,
 };
 use relpose_core::preprocess::{self, PreprocessError, RgbImage};
 use relpose_core::records::PairRecord;
@@ -194,7 +194,7 @@ impl Estimator {
         py: Python<'_>,
         model: Option<PathBuf>,
         threads: Option<i64>,
-        batch_size: usize,
+        batch_size: i64,
         runtime: Option<PathBuf>,
         method: &str,
         intrinsics: Option<[f64; 4]>,
@@ -216,6 +216,8 @@ impl Estimator {
             ..TwoStageOptions::default()
         };
         two_stage.check().map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let batch_size = check_batch_size(i128::from(batch_size))
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
         let mut options = ModelOptions::default().with_batch_size(batch_size);
         if let Some(t) = threads {
             let t = check_threads(t).map_err(|e| PyValueError::new_err(e.to_string()))?;

@@ -37,7 +37,7 @@ fn parse_max_deg(s: &str) -> Result<f64, String> {
 
 /// Arguments of `relpose eval`.
 #[derive(clap::Args, Debug)]
-#[command(after_help = "Example:\n  relpose pairs --dataset dtu ... --out pairs.json\n  \
+#[command(after_help = "Example:\n  relpose pairs --dtu ./Rectified/scan1 --out pairs.json\n  \
     relpose eval --pairs pairs.json --out-dir eval --compare sift.json")]
 pub struct Args {
     /// The pair list with ground truth (output of `relpose pairs`, JSON or CSV).

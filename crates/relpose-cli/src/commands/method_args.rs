@@ -173,6 +173,9 @@ impl MethodArgs {
         if let Some(r) = &model.runtime {
             options = options.with_runtime_library(r);
         }
+        if let Some(host) = crate::host_runtime_library() {
+            options = options.with_host_runtime_library(host);
+        }
         options
     }
 

@@ -3,7 +3,9 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use relpose_core::model::{MAX_THREADS, Model, ModelOptions, Progress, check_threads};
+use relpose_core::model::{
+    MAX_BATCH_SIZE, MAX_THREADS, Model, ModelOptions, Progress, check_batch_size, check_threads,
+};
 
 /// Model selection and runtime options.
 #[derive(clap::Args, Debug)]
@@ -15,19 +17,32 @@ pub struct ModelArgs {
     #[arg(long, value_name = "PATH")]
     pub runtime: Option<PathBuf>,
     /// Threads ONNX Runtime uses, 1-256 (default: all cores).
-    #[arg(long, value_parser = parse_threads)]
+    #[arg(long, value_parser = parse_threads, allow_negative_numbers = true)]
     pub threads: Option<usize>,
-    /// Images per encoder run.
-    #[arg(long, default_value_t = 16)]
+    /// Images per encoder run, 1-1024.
+    #[arg(long, default_value_t = 16, value_parser = parse_batch, allow_negative_numbers = true)]
     pub batch: usize,
 }
 
-fn parse_threads(s: &str) -> Result<usize, String> {
+/// `s` as a whole number that `check` accepts, else a message naming the range 1 to `max`.
+fn whole_number(
+    s: &str,
+    max: usize,
+    check: impl Fn(i128) -> Option<usize>,
+) -> Result<usize, String> {
     s.trim()
-        .parse::<i64>()
+        .parse::<i128>()
         .ok()
-        .and_then(|n| check_threads(n).ok())
-        .ok_or_else(|| format!("must be a whole number from 1 to {MAX_THREADS}, got '{s}'"))
+        .and_then(check)
+        .ok_or_else(|| format!("must be a whole number from 1 to {max}, got '{s}'"))
+}
+
+fn parse_batch(s: &str) -> Result<usize, String> {
+    whole_number(s, MAX_BATCH_SIZE, |n| check_batch_size(n).ok())
+}
+
+fn parse_threads(s: &str) -> Result<usize, String> {
+    whole_number(s, MAX_THREADS, |n| check_threads(i64::try_from(n).ok()?).ok())
 }
 
 impl ModelArgs {
@@ -39,6 +54,9 @@ impl ModelArgs {
         }
         if let Some(r) = &self.runtime {
             options = options.with_runtime_library(r);
+        }
+        if let Some(host) = crate::host_runtime_library() {
+            options = options.with_host_runtime_library(host);
         }
         match &self.model {
             Some(dir) => Model::load(dir, &options)

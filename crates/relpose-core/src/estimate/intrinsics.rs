@@ -27,7 +27,9 @@ use std::path::{Path, PathBuf};
 use nalgebra::Matrix3;
 use serde::Deserialize;
 
-use crate::camera::{CameraError, ImageSize, check_intrinsics, resized_intrinsics};
+use crate::camera::{
+    CameraError, ImageSize, check_intrinsics, check_plausible_intrinsics, resized_intrinsics,
+};
 use crate::records::PairRecord;
 
 /// Which intrinsics an estimate used.
@@ -291,7 +293,9 @@ fn for_stored(
 }
 
 /// The intrinsics of one image and where they came from; `pair_k`/`pair_size` are the pair
-/// list's for this side.
+/// list's for this side. Whatever the source, K must be plausible for the stored image
+/// ([`check_plausible_intrinsics`]): a K that is not is an error naming its source, never
+/// dropped.
 fn resolve_image(
     image: &ImageRef<'_>,
     pair_k: Option<[f64; 9]>,
@@ -302,33 +306,35 @@ fn resolve_image(
         image: format!("{} ({what})", image.name),
         source,
     };
-    if let Some(k) = pair_k {
+    let (k, source, what) = if let Some(k) = pair_k {
         let k = Matrix3::from_row_slice(&k);
         check_intrinsics(&k).map_err(|e| invalid("the pair list's K", e))?;
         let size = pair_size.map(|[w, h]| ImageSize::new(w, h));
-        return Ok(Some((
+        (
             for_stored(&k, size, image.size, image.name)?,
             IntrinsicsSource::PairList,
-        )));
-    }
-    if let Some(k) = image.k {
-        check_intrinsics(&k).map_err(|e| invalid("given K", e))?;
-        return Ok(Some((k, IntrinsicsSource::Given)));
-    }
-    if let Some((k, size)) = options.table.get(image.name) {
-        return Ok(Some((for_stored(k, *size, image.size, image.name)?, IntrinsicsSource::File)));
-    }
-    if let Some(p) = options.every {
-        let k = k_from_params(p);
-        check_intrinsics(&k).map_err(|e| invalid("--intrinsics", e))?;
-        return Ok(Some((k, IntrinsicsSource::Given)));
-    }
-    if options.exif
+            "the pair list's K",
+        )
+    } else if let Some(k) = image.k {
+        (k, IntrinsicsSource::Given, "given K")
+    } else if let Some((k, size)) = options.table.get(image.name) {
+        check_intrinsics(k).map_err(|e| invalid("the intrinsics file", e))?;
+        (
+            for_stored(k, *size, image.size, image.name)?,
+            IntrinsicsSource::File,
+            "the intrinsics file",
+        )
+    } else if let Some(p) = options.every {
+        (k_from_params(p), IntrinsicsSource::Given, "--intrinsics")
+    } else if options.exif
         && let Some(k) = image.path.and_then(|p| exif_intrinsics(p, image.size))
     {
-        return Ok(Some((k, IntrinsicsSource::Exif)));
-    }
-    Ok(None)
+        (k, IntrinsicsSource::Exif, "its EXIF focal length; --no-exif or exif=False ignores EXIF")
+    } else {
+        return Ok(None);
+    };
+    check_plausible_intrinsics(&k, image.size).map_err(|e| invalid(what, e))?;
+    Ok(Some((k, source)))
 }
 
 /// The intrinsics of `pair`'s images `a` and `b` (module docs: the order), or `None` when
@@ -359,7 +365,7 @@ const FRAME_35MM_DIAGONAL_MM: f64 = 43.266_615_305_567_87;
 /// `FocalLength` and `FocalPlaneX/YResolution` (scaled to the stored width when
 /// `PixelX/YDimension` says the image was resized), else from `FocalLengthIn35mmFilm` (over
 /// the diagonal); the principal point at the image centre. `None` when the file has no
-/// EXIF, unreadable EXIF, or no usable (finite, positive, plausible) focal length.
+/// EXIF, unreadable EXIF, or no finite, positive focal length.
 pub fn exif_intrinsics(path: &Path, size: ImageSize) -> Option<Matrix3<f64>> {
     let mut bytes = Vec::new();
     std::fs::File::open(path).ok()?.take(EXIF_READ_BYTES).read_to_end(&mut bytes).ok()?;
@@ -386,7 +392,9 @@ fn uint(exif: &exif::Exif, tag: exif::Tag) -> Option<u32> {
 /// The focal lengths (fx, fy) in pixels of an image of `size` that `exif` describes.
 fn exif_focal_px(exif: &exif::Exif, size: ImageSize) -> Option<(f64, f64)> {
     let (w, h) = (f64::from(size.width), f64::from(size.height));
-    let plausible = |f: f64| f.is_finite() && f > 0.05 * w.max(h) && f < 100.0 * w.max(h);
+    // finite and positive only: whether it is plausible is checked where K is resolved, which
+    // says so instead of dropping it
+    let plausible = |f: f64| f.is_finite() && f > 0.0;
     let from_plane = || -> Option<(f64, f64)> {
         let f_mm = rational(exif, exif::Tag::FocalLength)?;
         let unit_mm = match uint(exif, exif::Tag::FocalPlaneResolutionUnit).unwrap_or(2) {
@@ -499,6 +507,37 @@ mod tests {
         let bad = PairRecord { k_a: Some([0.0; 9]), ..pair };
         let err = resolve_pair_intrinsics(&bad, &half, &half, &options).unwrap_err();
         assert!(matches!(err, IntrinsicsError::Invalid { .. }), "{err}");
+    }
+
+    #[test]
+    fn implausible_k_from_any_source_is_an_error_naming_the_source() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("k.csv");
+        std::fs::write(&file, "image,fx,fy,cx,cy\na.png,1e9,1e9,320,240\n").unwrap();
+        let table = IntrinsicsTable::read(&file).unwrap();
+        let size = ImageSize::new(640, 480);
+        let absurd = k_from_params([1e12, 1e12, 320.0, 240.0]);
+        let a = image("a.png", size);
+        let given = ImageRef { k: Some(absurd), ..a };
+        let from_pair = PairRecord {
+            k_a: Some([1e12, 0.0, 320.0, 0.0, 1e12, 240.0, 0.0, 0.0, 1.0]),
+            ..PairRecord::default()
+        };
+        let every =
+            IntrinsicsOptions { every: Some([600.0, 6.0, 320.0, 240.0]), ..Default::default() };
+        let in_file = IntrinsicsOptions { table, ..Default::default() };
+        for (pair, img, options, needle) in [
+            (&from_pair, &a, &IntrinsicsOptions::default(), "a.png (the pair list's K)"),
+            (&PairRecord::default(), &given, &IntrinsicsOptions::default(), "a.png (given K)"),
+            (&PairRecord::default(), &a, &in_file, "a.png (the intrinsics file)"),
+            (&PairRecord::default(), &a, &every, "a.png (--intrinsics)"),
+        ] {
+            let e = resolve_pair_intrinsics(pair, img, img, options).unwrap_err().to_string();
+            assert!(
+                e.contains(needle) && (e.contains("implausible") || e.contains("factor")),
+                "{e}"
+            );
+        }
     }
 
     #[test]

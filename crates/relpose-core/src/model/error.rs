@@ -8,7 +8,7 @@ use crate::preprocess::PreprocessError;
 
 use super::format::FORMAT_VERSION;
 use super::runtime::INSTALL_HINT;
-use super::session::MAX_THREADS;
+use super::session::{MAX_BATCH_SIZE, MAX_THREADS};
 
 /// Why a model could not be loaded or run.
 #[derive(Debug, thiserror::Error)]
@@ -204,6 +204,12 @@ pub enum ModelError {
     Threads {
         /// The count given.
         threads: i64,
+    },
+    /// An encoder batch size is outside 1 to [`MAX_BATCH_SIZE`].
+    #[error("the batch size must be a whole number from 1 to {MAX_BATCH_SIZE}, got {batch}")]
+    BatchSize {
+        /// The size given, as a number's text (it may not fit any integer type).
+        batch: String,
     },
 }
 

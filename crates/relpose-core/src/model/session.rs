@@ -25,6 +25,18 @@ pub fn check_threads(threads: i64) -> Result<usize, ModelError> {
         .ok_or(ModelError::Threads { threads })
 }
 
+/// The most images one encoder run may take: 1,024 images of 227x227 are 633 MB of input.
+pub const MAX_BATCH_SIZE: usize = 1024;
+
+/// `batch` as an encoder batch size for [`ModelOptions::with_batch_size`], if it is one from 1
+/// to [`MAX_BATCH_SIZE`]: the one check of the CLI's `--batch` and the binding's `batch_size=`.
+pub fn check_batch_size(batch: i128) -> Result<usize, ModelError> {
+    usize::try_from(batch)
+        .ok()
+        .filter(|b| (1..=MAX_BATCH_SIZE).contains(b))
+        .ok_or_else(|| ModelError::BatchSize { batch: batch.to_string() })
+}
+
 /// How a model is loaded and run.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ModelOptions {
@@ -56,7 +68,7 @@ impl ModelOptions {
 
     /// These options with another encoder batch size (at least 1).
     pub fn with_batch_size(self, batch_size: usize) -> Self {
-        Self { batch_size: batch_size.max(1), ..self }
+        Self { batch_size, ..self }
     }
 
     /// These options with an explicit runtime library.
