@@ -26,8 +26,8 @@ test-rust: ## Rust unit, property and CLI end-to-end tests
 test-python: ## pytest suite of the Python package, training and baselines
 	$(PHASE) pytest $(PY) -m pytest -q tests
 
-fuzz: ## every parser and the image decoder under mutated real inputs, FUZZ_SECONDS (60) per target
-	RELPOSE_FUZZ_SECONDS=$(FUZZ_SECONDS) $(PHASE) fuzz cargo test -p relpose-core --test fuzz --locked --release -- --test-threads 2
+fuzz: ## every parser and the image decoder under mutated real inputs, FUZZ_SECONDS (60) per target (the test build's package selection, so its artifacts are reused)
+	RELPOSE_FUZZ_SECONDS=$(FUZZ_SECONDS) $(PHASE) fuzz cargo test --workspace --exclude relpose-py --test fuzz --locked --release -- --test-threads 2
 
 bench: ## criterion benches of the core (crates/relpose-core/benches), then where the Python ones are
 	cargo bench -p relpose-core --locked

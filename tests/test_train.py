@@ -630,9 +630,13 @@ def test_evaluate_runs_the_core_estimator_and_writes_the_one_summary_schema(
         "failures",
         "roe",
         "rte",
+        "auc_5",
+        "auc_10",
+        "auc_20",
         "time_ms_mean",
         "time_ms_median",
     }
+    assert 0.0 <= s["auc_5"] <= s["auc_10"] <= s["auc_20"] <= 1.0
     assert s["set"] == "dinoSR" and s["pairs"] == s["roe"]["count"] > 0
     assert {"median_deg", "under_10"} <= set(s["roe"])
     # The records are the core's, and the poses those of the Estimator run directly.

@@ -408,3 +408,31 @@ fn ctrl_c_stops_long_runs_cleanly_with_130() {
     assert_eq!(names.len(), 1, "{names:?}");
     assert!(temporaries(dir.path()).is_empty());
 }
+
+#[cfg(unix)]
+#[test]
+fn out_onto_a_link_a_pipe_or_a_device_writes_through_it() {
+    use std::os::unix::fs::FileTypeExt as _;
+    let dir = tempfile::tempdir().unwrap();
+    let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/example/example_par.txt");
+    let ex = example.to_str().unwrap();
+    let run = |args: &[&str]| relpose().args(args).output().unwrap();
+    // /dev/stdout (a link into /proc to the pipe the test reads): the pair list arrives there
+    let o = run(&["pairs", ex, "--min-overlap", "0", "--out", "/dev/stdout"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let listed: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(listed.as_array().unwrap().len(), 1);
+    // a link to a file: the file gets the list, the link stays
+    let real = dir.path().join("real.json");
+    std::fs::write(&real, "old").unwrap();
+    let link = dir.path().join("link.json");
+    std::os::unix::fs::symlink(&real, &link).unwrap();
+    let o = run(&["pairs", ex, "--min-overlap", "0", "--out", link.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink());
+    assert_eq!(records::read_pairs(&real).unwrap().len(), 1);
+    // /dev/null stays a character device
+    let o = run(&["pairs", ex, "--min-overlap", "0", "--out", "/dev/null"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(std::fs::metadata("/dev/null").unwrap().file_type().is_char_device());
+}

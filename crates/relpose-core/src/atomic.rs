@@ -2,6 +2,15 @@
 //! folder, which replaces the destination only once it is complete (flushed, synced, renamed).
 //! A full disk, an error half-way or Ctrl-C therefore leaves the previous file intact, never a
 //! truncated one. Every file relpose writes goes through [`AtomicFile`] or [`write_atomic`].
+//!
+//! What the destination is decides how it is written:
+//! - a regular file, or nothing yet: atomically, as above;
+//! - a symbolic link: followed (to any depth); its target is written atomically and the link
+//!   stays a link;
+//! - a FIFO or a character device (`/dev/stdout`, `/dev/null`, a named pipe): written directly,
+//!   as a shell's `>` would; no atomicity is possible there, so a failure half-way leaves what
+//!   was written;
+//! - a folder, a block device, a socket: refused with an error naming what it is.
 
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -10,8 +19,84 @@ use std::path::{Path, PathBuf};
 /// when dropped uncommitted.
 #[derive(Debug)]
 pub struct AtomicFile {
-    writer: BufWriter<tempfile::NamedTempFile>,
+    writer: Writer,
     path: PathBuf,
+}
+
+#[derive(Debug)]
+enum Writer {
+    /// A temporary file beside the destination (the resolved one, for a link).
+    Atomic { file: BufWriter<tempfile::NamedTempFile>, target: PathBuf },
+    /// A FIFO or character device, written in place.
+    Direct(BufWriter<std::fs::File>),
+}
+
+/// How a destination is written (module docs).
+#[derive(Debug, Clone, PartialEq, Eq)]
+enum Destination {
+    /// Atomically, to this path (the destination, or the file its links lead to).
+    Atomic(PathBuf),
+    /// Directly: a FIFO or a character device.
+    Direct,
+}
+
+/// The most links followed from a dangling link to the file it names.
+const MAX_LINKS: usize = 40;
+
+/// What `path` is and where its bytes go. The kernel follows links (so `/dev/stdout` and
+/// `/proc/self/fd/N` are what they point at); a link to nothing yet leads to the file it names.
+fn destination(path: &Path) -> io::Result<Destination> {
+    let meta = match std::fs::metadata(path) {
+        Ok(m) => m,
+        Err(e) if e.kind() == io::ErrorKind::NotFound => {
+            return Ok(Destination::Atomic(dangling_target(path)?));
+        }
+        Err(e) => return Err(e),
+    };
+    let kind = meta.file_type();
+    if kind.is_file() {
+        let is_link = std::fs::symlink_metadata(path)?.file_type().is_symlink();
+        return Ok(Destination::Atomic(if is_link {
+            std::fs::canonicalize(path)?
+        } else {
+            path.to_path_buf()
+        }));
+    }
+    if kind.is_dir() {
+        return Err(io::Error::new(io::ErrorKind::IsADirectory, "is a folder, not a file"));
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt as _;
+        if kind.is_fifo() || kind.is_char_device() {
+            return Ok(Destination::Direct);
+        }
+        let what = if kind.is_block_device() { "a block device" } else { "a socket" };
+        Err(io::Error::new(
+            io::ErrorKind::InvalidInput,
+            format!(
+                "is {what}; relpose writes regular files (atomically), FIFOs and character devices"
+            ),
+        ))
+    }
+    #[cfg(not(unix))]
+    Err(io::Error::new(io::ErrorKind::InvalidInput, "is not a regular file"))
+}
+
+/// The file a path that does not exist names: itself, or for a dangling link the end of its
+/// chain of links.
+fn dangling_target(path: &Path) -> io::Result<PathBuf> {
+    let mut target = path.to_path_buf();
+    for _ in 0..MAX_LINKS {
+        match std::fs::symlink_metadata(&target) {
+            Ok(m) if m.file_type().is_symlink() => {
+                let link = std::fs::read_link(&target)?;
+                target = folder_of(&target).join(link);
+            }
+            _ => return Ok(target),
+        }
+    }
+    Err(io::Error::new(io::ErrorKind::InvalidInput, "is a chain of more than 40 links"))
 }
 
 /// The folder `path` is in (`.` for a bare file name).
@@ -23,11 +108,8 @@ fn folder_of(path: &Path) -> &Path {
 }
 
 /// A temporary file next to `path` (hidden, named after it), with the permissions a new file
-/// gets (or those of the file it will replace).
+/// gets (or those of the file it will replace). `path` is a regular file or does not exist.
 fn temporary_beside(path: &Path) -> io::Result<tempfile::NamedTempFile> {
-    if path.is_dir() {
-        return Err(io::Error::new(io::ErrorKind::IsADirectory, "is a folder, not a file"));
-    }
     let dir = folder_of(path);
     std::fs::create_dir_all(dir)?;
     let name = path.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned());
@@ -45,10 +127,18 @@ fn temporary_beside(path: &Path) -> io::Result<tempfile::NamedTempFile> {
 }
 
 impl AtomicFile {
-    /// Starts writing `path`: creates its folder if needed and a temporary file in it.
+    /// Starts writing `path`: creates its folder if needed and a temporary file in it (for a
+    /// FIFO or character device, opens it for writing; module docs).
     pub fn create(path: &Path) -> io::Result<Self> {
-        let file = temporary_beside(path)?;
-        Ok(Self { writer: BufWriter::new(file), path: path.to_path_buf() })
+        let writer = match destination(path)? {
+            Destination::Atomic(target) => {
+                Writer::Atomic { file: BufWriter::new(temporary_beside(&target)?), target }
+            }
+            Destination::Direct => {
+                Writer::Direct(BufWriter::new(std::fs::OpenOptions::new().write(true).open(path)?))
+            }
+        };
+        Ok(Self { writer, path: path.to_path_buf() })
     }
 
     /// The destination.
@@ -56,26 +146,39 @@ impl AtomicFile {
         &self.path
     }
 
-    /// Flushes and syncs the temporary file and renames it over the destination.
+    /// Flushes and syncs the temporary file and renames it over the destination (for a FIFO
+    /// or character device: flushes).
     pub fn commit(self) -> io::Result<()> {
-        let file = self.writer.into_inner().map_err(io::IntoInnerError::into_error)?;
-        file.as_file().sync_all()?;
-        file.persist(&self.path).map_err(|e| e.error)?;
+        match self.writer {
+            Writer::Atomic { file, target } => {
+                let file = file.into_inner().map_err(io::IntoInnerError::into_error)?;
+                file.as_file().sync_all()?;
+                file.persist(&target).map_err(|e| e.error)?;
+            }
+            Writer::Direct(mut file) => file.flush()?,
+        }
         Ok(())
+    }
+
+    fn writer(&mut self) -> &mut dyn Write {
+        match &mut self.writer {
+            Writer::Atomic { file, .. } => file,
+            Writer::Direct(file) => file,
+        }
     }
 }
 
 impl Write for AtomicFile {
     fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
-        self.writer.write(buf)
+        self.writer().write(buf)
     }
 
     fn write_all(&mut self, buf: &[u8]) -> io::Result<()> {
-        self.writer.write_all(buf)
+        self.writer().write_all(buf)
     }
 
     fn flush(&mut self) -> io::Result<()> {
-        self.writer.flush()
+        self.writer().flush()
     }
 }
 
@@ -90,10 +193,15 @@ pub fn write_atomic<T>(
     Ok(value)
 }
 
-/// Checks, before any long work, that `path` can be written: it is not a folder, and its folder
-/// exists or can be created and takes a new file (a temporary one, removed again).
+/// Checks, before any long work, that `path` can be written: it is not a folder or another
+/// kind of file relpose refuses, and its folder exists or can be created and takes a new file
+/// (a temporary one, removed again). A FIFO or character device is not opened here (opening a
+/// FIFO waits for its reader).
 pub fn check_writable(path: &Path) -> io::Result<()> {
-    drop(temporary_beside(path)?);
+    match destination(path)? {
+        Destination::Atomic(target) => drop(temporary_beside(&target)?),
+        Destination::Direct => {}
+    }
     Ok(())
 }
 
@@ -207,5 +315,76 @@ mod tests {
             std::os::unix::fs::symlink(&a, &link).unwrap();
             assert!(same_file(&a, &link));
         }
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn links_are_followed_and_stay_links() {
+        let dir = tempfile::tempdir().unwrap();
+        let real = dir.path().join("real.json");
+        std::fs::write(&real, "old").unwrap();
+        let link = dir.path().join("link.json");
+        std::os::unix::fs::symlink("real.json", &link).unwrap();
+        let chain = dir.path().join("chain.json");
+        std::os::unix::fs::symlink(&link, &chain).unwrap();
+        write_atomic(&chain, |w| w.write_all(b"new")).unwrap();
+        assert_eq!(std::fs::read_to_string(&real).unwrap(), "new");
+        assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink());
+        assert!(std::fs::symlink_metadata(&chain).unwrap().file_type().is_symlink());
+        // a dangling link: its target is created, in the link's folder
+        let dangling = dir.path().join("dangling.json");
+        std::os::unix::fs::symlink("made.json", &dangling).unwrap();
+        check_writable(&dangling).unwrap();
+        write_atomic(&dangling, |w| w.write_all(b"made")).unwrap();
+        assert_eq!(std::fs::read_to_string(dir.path().join("made.json")).unwrap(), "made");
+        assert!(std::fs::symlink_metadata(&dangling).unwrap().file_type().is_symlink());
+        // a loop is an error, not a hang
+        let (x, y) = (dir.path().join("x"), dir.path().join("y"));
+        std::os::unix::fs::symlink(&y, &x).unwrap();
+        std::os::unix::fs::symlink(&x, &y).unwrap();
+        let e = write_atomic(&x, |w| w.write_all(b"?")).unwrap_err().to_string();
+        assert!(e.contains("symbolic links"), "{e}");
+        assert!(leftovers(dir.path()).is_empty());
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn fifos_and_character_devices_are_written_in_place() {
+        use std::os::unix::fs::FileTypeExt as _;
+        let dir = tempfile::tempdir().unwrap();
+        let fifo = dir.path().join("out.fifo");
+        let made = std::process::Command::new("mkfifo").arg(&fifo).status().unwrap();
+        assert!(made.success());
+        check_writable(&fifo).unwrap();
+        let reader = {
+            let fifo = fifo.clone();
+            std::thread::spawn(move || std::fs::read_to_string(fifo).unwrap())
+        };
+        write_atomic(&fifo, |w| w.write_all(b"through the pipe")).unwrap();
+        assert_eq!(reader.join().unwrap(), "through the pipe");
+        assert!(std::fs::symlink_metadata(&fifo).unwrap().file_type().is_fifo());
+        // /dev/null stays the device (as root, a rename would have replaced it)
+        let null = Path::new("/dev/null");
+        check_writable(null).unwrap();
+        write_atomic(null, |w| w.write_all(b"gone")).unwrap();
+        assert!(std::fs::symlink_metadata(null).unwrap().file_type().is_char_device());
+        assert!(leftovers(dir.path()).is_empty());
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn sockets_are_refused_by_kind() {
+        let dir = tempfile::tempdir().unwrap();
+        let sock = dir.path().join("s.sock");
+        let _listener = std::os::unix::net::UnixListener::bind(&sock).unwrap();
+        for err in [
+            check_writable(&sock).unwrap_err(),
+            write_atomic(&sock, |w| w.write_all(b"x")).unwrap_err(),
+        ] {
+            assert_eq!(err.kind(), io::ErrorKind::InvalidInput);
+            assert!(err.to_string().contains("is a socket"), "{err}");
+        }
+        use std::os::unix::fs::FileTypeExt as _;
+        assert!(std::fs::symlink_metadata(&sock).unwrap().file_type().is_socket());
     }
 }

@@ -35,6 +35,16 @@ pub struct MethodSummary {
     pub roe: ErrorSummary,
     /// RTE over the records with ground truth.
     pub rte: ErrorSummary,
+    /// AUC@5 of the pose error max(ROE, RTE) over the records with both ground truths, a share
+    /// in [0, 1] ([`crate::metrics::pose_auc`]); absent in summaries written before it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub auc_5: Option<f64>,
+    /// AUC@10, as `auc_5`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub auc_10: Option<f64>,
+    /// AUC@20, as `auc_5`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub auc_20: Option<f64>,
     /// Mean of the records' `time_ms`.
     pub time_ms_mean: f64,
     /// Median of the records' `time_ms`.
@@ -82,6 +92,12 @@ impl MethodSummary {
         };
         let roe = summary("ROE", &errors.roe)?;
         let rte = summary("RTE", &errors.rte)?;
+        let pose_errors: Vec<f64> = records
+            .iter()
+            .filter_map(|r| Some(r.roe_or_failure()?.max(r.rte_or_failure()?)))
+            .collect();
+        let [auc_5, auc_10, auc_20] =
+            crate::metrics::AUC_THRESHOLDS_DEG.map(|t| crate::metrics::pose_auc(&pose_errors, t));
         let mut times: Vec<f64> = records.iter().map(|r| r.time_ms).collect();
         times.sort_by(f64::total_cmp);
         Ok(Self {
@@ -91,6 +107,9 @@ impl MethodSummary {
             failures: records.iter().filter(|r| r.failed).count(),
             roe,
             rte,
+            auc_5,
+            auc_10,
+            auc_20,
             time_ms_mean: times.iter().sum::<f64>() / times.len().max(1) as f64,
             time_ms_median: median_sorted(&times),
         })

@@ -202,6 +202,39 @@ fn validated_sorted(errors: &[f64]) -> Result<Vec<f64>, MetricsError> {
 }
 
 /// Percentile `p` in [0, 100] of sorted data, with linear interpolation (numpy's default).
+/// The thresholds of the pose AUC, degrees: AUC@5, AUC@10 and AUC@20, the field's standard.
+pub const AUC_THRESHOLDS_DEG: [f64; 3] = [5.0, 10.0, 20.0];
+
+/// The area under the cumulative curve of pose errors (each pair's max(ROE, RTE), failures as
+/// 180 degrees) from 0 to `threshold_deg`, over `threshold_deg`: a share in [0, 1] (1 when every
+/// error is 0). The curve goes from (0, 0) through (e_i, i / n) for the sorted errors, linear
+/// between them and flat after the last error under the threshold, as in SuperGlue's
+/// evaluation (`pose_auc`). `None` for no errors, a non-finite or negative
+/// error, or a threshold that is not positive.
+pub fn pose_auc(errors: &[f64], threshold_deg: f64) -> Option<f64> {
+    if errors.is_empty()
+        || !(threshold_deg > 0.0 && threshold_deg.is_finite())
+        || errors.iter().any(|e| !(e.is_finite() && *e >= 0.0))
+    {
+        return None;
+    }
+    let mut sorted = errors.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let n = sorted.len() as f64;
+    let (mut area, mut prev_e, mut prev_r) = (0.0, 0.0, 0.0);
+    for (i, &e) in sorted.iter().enumerate() {
+        if e > threshold_deg {
+            break;
+        }
+        let r = (i + 1) as f64 / n;
+        // linear from (prev_e, prev_r) to (e, r): a trapezoid
+        area += 0.5 * (prev_r + r) * (e - prev_e);
+        (prev_e, prev_r) = (e, r);
+    }
+    area += prev_r * (threshold_deg - prev_e);
+    Some(area / threshold_deg)
+}
+
 fn percentile_sorted(sorted: &[f64], p: f64) -> f64 {
     let pos = (p / 100.0) * (sorted.len() - 1) as f64;
     let lo = pos.floor() as usize;
@@ -295,6 +328,20 @@ pub fn cumulative_curve(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn pose_auc_is_the_area_under_the_linear_recall_curve() {
+        // (0,0) -> (1,1/3) -> (2,2/3), flat to 5: 1/6 + 1/2 + 2 = 8/3 over 5
+        approx::assert_relative_eq!(pose_auc(&[30.0, 2.0, 1.0], 5.0).unwrap(), 8.0 / 15.0);
+        assert_eq!(pose_auc(&[0.0, 0.0], 10.0), Some(1.0));
+        assert_eq!(pose_auc(&[180.0, 25.0], 20.0), Some(0.0));
+        // one error at the threshold adds a trapezoid reaching it
+        approx::assert_relative_eq!(pose_auc(&[10.0], 10.0).unwrap(), 0.5);
+        for bad in [&[][..], &[f64::NAN], &[-1.0]] {
+            assert_eq!(pose_auc(bad, 5.0), None);
+        }
+        assert_eq!(pose_auc(&[1.0], 0.0), None);
+    }
     use approx::assert_relative_eq;
     use nalgebra::{UnitQuaternion, Vector3};
     use proptest::prelude::*;

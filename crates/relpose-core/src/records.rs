@@ -324,9 +324,14 @@ fn is_csv(path: &Path) -> bool {
 pub const MAX_RECORDS_BYTES: u64 = crate::datasets::MAX_TEXT_BYTES;
 
 pub(crate) fn read_text(path: &Path) -> Result<String, RecordsError> {
-    crate::io::max_file_bytes()
+    let text = crate::io::max_file_bytes()
         .and_then(|max| crate::io::read_text_limited(path, max.min(MAX_RECORDS_BYTES)))
-        .map_err(|source| RecordsError::Io { path: path.to_path_buf(), source })
+        .map_err(|source| RecordsError::Io { path: path.to_path_buf(), source })?;
+    // A UTF-8 byte-order mark (as some editors and spreadsheet exports write) is not content.
+    Ok(match text.strip_prefix('\u{feff}') {
+        Some(rest) => rest.to_owned(),
+        None => text,
+    })
 }
 
 /// Checks a vector that must be normalisable (a rotation or a direction).
@@ -996,6 +1001,13 @@ mod tests {
         let empty = dir.path().join("empty.json");
         std::fs::write(&empty, "[]").unwrap();
         assert!(matches!(read_pairs(&empty), Err(RecordsError::Empty { .. })));
+        // a UTF-8 byte-order mark before JSON or a CSV header is not content
+        let bom = dir.path().join("bom.json");
+        std::fs::write(&bom, "\u{feff}[{\"image_a\":\"a.png\",\"image_b\":\"b.png\"}]").unwrap();
+        assert_eq!(read_pairs(&bom).unwrap()[0].image_a.as_deref(), Some("a.png"));
+        let bom = dir.path().join("bom.csv");
+        std::fs::write(&bom, "\u{feff}image_a,image_b\na.png,b.png\n").unwrap();
+        assert_eq!(read_pairs(&bom).unwrap()[0].image_b.as_deref(), Some("b.png"));
     }
 
     const HEADER: &str = "image_a,image_b,q_w,q_x,q_y,q_z,t_x,t_y,t_z";

@@ -226,6 +226,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     )?;
     table(&mut text, "ROE", summary.iter().map(|s| (s.method.as_str(), &s.roe)))?;
     table(&mut text, "RTE", summary.iter().map(|s| (s.method.as_str(), &s.rte)))?;
+    writeln!(text)?;
+    writeln!(text, "{:<24} {:>6} {:>6} {:>6}", "AUC of max(ROE, RTE)", "@5", "@10", "@20")?;
+    for s in &summary {
+        let pct =
+            |v: Option<f64>| v.map_or_else(|| "-".to_owned(), |v| format!("{:.1}", 100.0 * v));
+        writeln!(
+            text,
+            "{:<24} {:>6} {:>6} {:>6}",
+            s.method,
+            pct(s.auc_5),
+            pct(s.auc_10),
+            pct(s.auc_20)
+        )?;
+    }
     writeln!(
         text,
         "wrote {} and roe/rte .svg/.png in {}",

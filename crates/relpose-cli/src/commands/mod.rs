@@ -24,7 +24,28 @@ pub fn one_sentence(e: &anyhow::Error) -> String {
             parts.push(s);
         }
     }
-    parts.join(": ")
+    elide(&parts.join(": "), MAX_MESSAGE_BYTES)
+}
+
+/// The longest error message printed, in bytes: a path or value longer than that (a 10 MB
+/// file name) is cut in the middle.
+const MAX_MESSAGE_BYTES: usize = 4096;
+
+/// `text`, or its start and end around a note of how much was left out, when it is longer
+/// than `max` bytes.
+fn elide(text: &str, max: usize) -> String {
+    if text.len() <= max {
+        return text.to_owned();
+    }
+    let floor = |mut i: usize| {
+        while !text.is_char_boundary(i) {
+            i -= 1;
+        }
+        i
+    };
+    let head = floor(max * 2 / 3);
+    let tail = floor(text.len() - max / 3);
+    format!("{} [... {} bytes left out ...] {}", &text[..head], tail - head, &text[tail..])
 }
 
 /// Writes `text` to standard output. A closed pipe (`relpose ... | head`) comes back as an
@@ -46,4 +67,24 @@ pub fn is_broken_pipe(e: &anyhow::Error) -> bool {
                 |c| matches!(c.kind(), csv::ErrorKind::Io(io) if io.kind() == BrokenPipe),
             )
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn long_messages_are_cut_in_the_middle_on_character_boundaries() {
+        let path = format!("/data/{}.png", "é".repeat(5_000_000));
+        let e = anyhow::anyhow!("no such file").context(format!("reading {path}"));
+        let msg = one_sentence(&e);
+        assert!(msg.len() < MAX_MESSAGE_BYTES + 100, "{}", msg.len());
+        assert!(
+            msg.starts_with("reading /data/é") && msg.ends_with(".png: no such file"),
+            "{msg:.80}"
+        );
+        assert!(msg.contains("bytes left out"));
+        let short = anyhow::anyhow!("b").context("a");
+        assert_eq!(one_sentence(&short), "a: b");
+    }
 }

@@ -959,6 +959,45 @@ pub enum ExportError {
         #[source]
         source: crate::pose::GeometryError,
     },
+    /// A pair of the pair list has a K that is not a valid intrinsic matrix.
+    #[error("pair {entry} of the pair list: {side}: {source}")]
+    Intrinsics {
+        /// 1-based entry of the pair list.
+        entry: usize,
+        /// `k_a` or `k_b`.
+        side: &'static str,
+        /// What is wrong.
+        #[source]
+        source: crate::camera::CameraError,
+    },
+    /// An image name COLMAP's text readers would misread (empty, a leading `#`, a space at
+    /// either end, a line break).
+    #[error(
+        "estimate {entry}: the image name {name:?} cannot stand in a COLMAP text file (empty, a \
+         leading '#', a space at either end or a line break); rename the file or pass \
+         --image-root"
+    )]
+    BadName {
+        /// 1-based entry of the estimates.
+        entry: usize,
+        /// The name.
+        name: String,
+    },
+    /// Two image paths get one COLMAP name (the same file name in two folders).
+    #[error(
+        "estimate {entry}: {path_a} and {path_b} would both be named {name:?} in COLMAP; pass \
+         --image-root (COLMAP's image folder) so that names keep their folders"
+    )]
+    NameClash {
+        /// 1-based entry of the estimates.
+        entry: usize,
+        /// The name.
+        name: String,
+        /// The first path given that name.
+        path_a: String,
+        /// The other path.
+        path_b: String,
+    },
     /// The file could not be written.
     #[error("cannot write {}: {source}", .path.display())]
     Io {
@@ -981,26 +1020,57 @@ fn image_name(path: &str, image_root: Option<&Path>) -> String {
         .unwrap_or_else(|| path.to_string())
 }
 
-/// The two-view geometries of estimate records (failures left out: the count is returned
-/// beside them). With the pair list the estimates are for, each pair's intrinsics give F.
+/// The two-view geometries of estimate records (failures, with or without a pose, left out:
+/// the count is returned beside them). With the pair list the estimates are for, each pair's
+/// intrinsics give F; they must be valid intrinsic matrices. Image names must be ones COLMAP's
+/// text readers take, and one name must not stand for two paths.
 pub fn two_view_geometries(
     estimates: &[crate::records::EstimateRecord],
     pairs: Option<&[crate::records::PairRecord]>,
     image_root: Option<&Path>,
 ) -> Result<(Vec<TwoViewGeometry>, usize), ExportError> {
     use crate::compare::PairKey;
-    let ks: HashMap<PairKey, (Matrix3<f64>, Matrix3<f64>)> = pairs
-        .unwrap_or_default()
-        .iter()
-        .filter_map(|p| {
-            let (a, b) = (p.k_a?, p.k_b?);
-            Some((PairKey::of_pair(p), (Matrix3::from_row_slice(&a), Matrix3::from_row_slice(&b))))
-        })
-        .collect();
+    let mut ks: HashMap<PairKey, (Matrix3<f64>, Matrix3<f64>)> = HashMap::new();
+    for (i, p) in pairs.unwrap_or_default().iter().enumerate() {
+        let (Some(a), Some(b)) = (p.k_a, p.k_b) else { continue };
+        let (a, b) = (Matrix3::from_row_slice(&a), Matrix3::from_row_slice(&b));
+        for (side, k) in [("k_a", &a), ("k_b", &b)] {
+            crate::camera::check_intrinsics(k).map_err(|source| ExportError::Intrinsics {
+                entry: i + 1,
+                side,
+                source,
+            })?;
+        }
+        ks.insert(PairKey::of_pair(p), (a, b));
+    }
+    let mut names: HashMap<String, String> = HashMap::new();
+    let mut name_of = |entry: usize, path: &str| -> Result<String, ExportError> {
+        let name = image_name(path, image_root);
+        let readable = !name.is_empty()
+            && !name.starts_with('#')
+            && name.trim() == name
+            && !name.contains(['\n', '\r']);
+        if !readable {
+            return Err(ExportError::BadName { entry, name });
+        }
+        match names.get(&name) {
+            Some(first) if first != path => Err(ExportError::NameClash {
+                entry,
+                name,
+                path_a: first.clone(),
+                path_b: path.to_owned(),
+            }),
+            Some(_) => Ok(name),
+            None => {
+                names.insert(name.clone(), path.to_owned());
+                Ok(name)
+            }
+        }
+    };
     let mut out = Vec::new();
     let mut failed = 0;
     for (i, r) in estimates.iter().enumerate() {
-        let (Some(q), Some(t)) = (r.q, r.t) else {
+        let (Some(q), Some(t), false) = (r.q, r.t, r.failed) else {
             failed += 1;
             continue;
         };
@@ -1011,8 +1081,8 @@ pub fn two_view_geometries(
             .map_err(|source| ExportError::Pose { entry: i + 1, source })?;
         let k = ks.get(&PairKey::of_record(r)).map(|(a, b)| (a, b));
         out.push(TwoViewGeometry::new(
-            image_name(a, image_root),
-            image_name(b, image_root),
+            name_of(i + 1, a)?,
+            name_of(i + 1, b)?,
             pose,
             k,
             r.inliers.map(|n| n as usize),
@@ -1275,6 +1345,44 @@ mod tests {
                 .to_string()
                 .contains("\"a b.jpg\"")
         );
+    }
+
+    #[test]
+    fn export_leaves_out_failures_and_refuses_what_colmap_would_misread() {
+        use crate::records::{EstimateRecord, PairRecord};
+        let pair = |a: &str, b: &str| PairRecord {
+            image_a: Some(a.into()),
+            image_b: Some(b.into()),
+            ..PairRecord::default()
+        };
+        let est = |p: &PairRecord| {
+            EstimateRecord::from_q_t("m", p, Some(([1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0])), 1.0)
+        };
+        let (p1, p2) = (pair("x/a.png", "x/b.png"), pair("x/a.png", "x/c.png"));
+        let mut marked = est(&p2);
+        marked.failed = true;
+        let (rows, failed) = two_view_geometries(&[est(&p1), marked], None, None).unwrap();
+        assert_eq!((rows.len(), failed), (1, 1));
+        assert_eq!((rows[0].name_a.as_str(), rows[0].name_b.as_str()), ("a.png", "b.png"));
+        // one file name in two folders, a name COLMAP reads as a comment
+        let clash = est(&pair("y/a.png", "x/b.png"));
+        let e = two_view_geometries(&[est(&p1), clash], None, None).unwrap_err().to_string();
+        assert!(e.contains("x/a.png and y/a.png would both be named \"a.png\""), "{e}");
+        let e = two_view_geometries(&[est(&pair("#a.png", "b.png"))], None, None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("leading '#'"), "{e}");
+        // pair-list K: a negative focal, K[2][2] = 7 and a lower-triangular K are refused
+        for k in [
+            [-500.0, 0.0, 10.0, 0.0, 500.0, 10.0, 0.0, 0.0, 1.0],
+            [500.0, 0.0, 10.0, 0.0, 500.0, 10.0, 0.0, 0.0, 7.0],
+            [500.0, 0.0, 0.0, 0.0, 500.0, 0.0, 10.0, 10.0, 1.0],
+        ] {
+            let with_k = PairRecord { k_a: Some(k), k_b: Some(k), ..p1.clone() };
+            let e =
+                two_view_geometries(&[est(&p1)], Some(&[with_k]), None).unwrap_err().to_string();
+            assert!(e.contains("pair 1 of the pair list: k_a: intrinsic matrix is invalid"), "{e}");
+        }
     }
 
     #[test]
