@@ -258,7 +258,12 @@ def test_readme_starts_with_the_two_make_targets() -> None:
     assert body[0].split()[:2] == ["```sh", NO_TEST]
     assert body[1].startswith("make demo   # ") and body[2].startswith("make test   # ")
     assert body[3] == "```"
-    assert body[4] == "<!-- fresh-clone-times -->"
+    # one line of each command's measured time on a fresh clone, with the machine and the date
+    assert re.fullmatch(
+        r"Measured from a fresh clone on .+ \(.+, \d{4}-\d\d-\d\d\): `make demo` \d+ min \d+ s, "
+        r"`make test` \d+ min \d+ s .*",
+        body[4],
+    ), body[4]
 
 
 def test_every_expectation_names_one_runnable_block() -> None:

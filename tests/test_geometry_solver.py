@@ -312,3 +312,10 @@ def test_degenerate_input_raises_one_sentence():
         geometry.estimate_relative_pose(x, x, k, k, loss="unknown")
     with pytest.raises(ValueError):
         geometry.estimate_relative_pose(x[:, :1], x[:, :1], k, k)
+
+
+@pytest.mark.parametrize("scale", [float("nan"), -1.0, 0.0, float("inf")])
+def test_a_loss_scale_that_is_not_a_positive_number_is_refused(scale):
+    s = make_scene(np.random.default_rng(3), 100, "orbit", 0.5, 0.0)
+    with pytest.raises(ValueError, match="loss_scale must be a finite number of pixels above 0"):
+        geometry.estimate_relative_pose(s["x1"], s["x2"], s["k1"], s["k2"], loss_scale=scale)

@@ -59,17 +59,7 @@ fn matrix_to_py<'py>(py: Python<'py>, m: &Matrix3<f64>) -> PyResult<Bound<'py, P
 }
 
 fn parse_loss(name: &str, scale: f64) -> PyResult<RobustLoss> {
-    Ok(match name {
-        "trivial" | "none" => RobustLoss::Trivial,
-        "huber" => RobustLoss::Huber { scale },
-        "cauchy" => RobustLoss::Cauchy { scale },
-        "truncated" => RobustLoss::Truncated { scale },
-        other => {
-            return Err(PyValueError::new_err(format!(
-                "unknown loss {other:?}; known: trivial, huber, cauchy, truncated"
-            )));
-        }
-    })
+    RobustLoss::from_name(name, scale).map_err(PyValueError::new_err)
 }
 
 fn stats_dict<'py>(py: Python<'py>, s: &RansacStats) -> PyResult<Bound<'py, PyDict>> {

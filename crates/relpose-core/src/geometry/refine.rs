@@ -34,6 +34,29 @@ pub enum RobustLoss {
 }
 
 impl RobustLoss {
+    /// The loss named `name` (`trivial` or `none`, `huber`, `cauchy`, `truncated`) with the
+    /// residual `scale` in pixels, which must be finite and positive (it is ignored by
+    /// `trivial`). The error says what is wrong.
+    pub fn from_name(name: &str, scale: f64) -> Result<Self, String> {
+        let needs_scale = !matches!(name, "trivial" | "none");
+        if needs_scale && !(scale.is_finite() && scale > 0.0) {
+            return Err(format!(
+                "loss_scale must be a finite number of pixels above 0, got {scale}"
+            ));
+        }
+        Ok(match name {
+            "trivial" | "none" => Self::Trivial,
+            "huber" => Self::Huber { scale },
+            "cauchy" => Self::Cauchy { scale },
+            "truncated" => Self::Truncated { scale },
+            other => {
+                return Err(format!(
+                    "unknown loss {other:?}; known: trivial, huber, cauchy, truncated"
+                ));
+            }
+        })
+    }
+
     /// The loss of a squared residual.
     #[inline]
     pub fn rho(&self, s: f64) -> f64 {
@@ -514,6 +537,17 @@ pub fn refine_shared_focal(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn losses_by_name_need_a_positive_finite_scale() {
+        assert_eq!(RobustLoss::from_name("cauchy", 2.0), Ok(RobustLoss::Cauchy { scale: 2.0 }));
+        assert_eq!(RobustLoss::from_name("none", f64::NAN), Ok(RobustLoss::Trivial));
+        for bad in [f64::NAN, -1.0, 0.0, f64::INFINITY] {
+            let e = RobustLoss::from_name("huber", bad).unwrap_err();
+            assert!(e.contains("loss_scale must be"), "{e}");
+        }
+        assert!(RobustLoss::from_name("l1", 1.0).unwrap_err().contains("known: trivial"));
+    }
     use crate::geometry::testdata::{random_rotation, random_scene};
     use crate::synth::rng::Rng;
     use proptest::prelude::*;
