@@ -89,7 +89,7 @@ def test_ray_pipeline_matches_relpose_infer(
     cluster: str, pair_list: Path, reference: list[dict]
 ) -> None:
     out = pair_list.with_name("ray.parquet")
-    stats = distributed.estimate_pairs(pair_list, out, actors=1, batch_size=8)
+    stats = distributed.estimate_pairs(pair_list, out, actors=1, batch_size=8, method="cnn")
     rows = _rows(out)
     assert stats.pairs == len(reference) == len(rows) > 100
     assert stats.images == 49
@@ -136,6 +136,8 @@ def test_command_line_on_a_running_cluster(
             cluster,
             "--actors",
             "1",
+            "--method",
+            "cnn",
         ],
         check=False,
         capture_output=True,
@@ -172,14 +174,50 @@ def test_errors_name_the_input_before_starting_ray(tmp_path: Path) -> None:
     assert not (tmp_path / "o.parquet").exists()
 
 
+def test_two_stage_and_features_give_the_records_of_relpose_infer(
+    cluster: str, pair_list: Path, cli: Path, tmp_path: Path
+) -> None:
+    # the default method is the CLI's; each stretch of the list runs through the core's
+    # estimator: the records of `relpose infer --pairs` on the same list (time aside)
+    lst = tmp_path / "few.json"
+    lst.write_text(json.dumps(json.loads(pair_list.read_text())[:10]))
+    for method in ("two-stage", "features"):
+        ref = tmp_path / f"{method}.json"
+        subprocess.run(
+            [str(cli), "infer", "--method", method, "--pairs", str(lst), "--out", str(ref)],
+            check=True,
+            capture_output=True,
+        )
+        want = json.loads(ref.read_text())
+        out = tmp_path / f"{method}.parquet"
+        kwargs = {} if method == "two-stage" else {"method": method}
+        stats = distributed.estimate_pairs(lst, out, actors=1, **kwargs)
+        rows = _rows(out)
+        assert stats.pairs == len(rows) == len(want) == 10 and stats.encode_s == 0.0
+        for row, ref_row in zip(rows, want, strict=True):
+            assert (
+                row["method"]
+                == ref_row["method"]
+                == f"{method}:" + ("default" if method == "two-stage" else "xfeat")
+            )
+            for key in ("image_a", "failed", "inliers", "source", "intrinsics"):
+                assert row.get(key) == ref_row.get(key), key
+            assert math.isclose(row["confidence"], ref_row["confidence"], abs_tol=1e-9)
+            np.testing.assert_allclose(_vector(row, "q"), ref_row["q"], atol=1e-9)
+            np.testing.assert_allclose(_vector(row, "t"), ref_row["t"], atol=1e-9)
+    with pytest.raises(ValueError, match="unknown method 'sift'"):
+        distributed.estimate_pairs(lst, tmp_path / "o.parquet", method="sift")
+
+
+@pytest.mark.parametrize("method", ["cnn", "two-stage"])
 def test_an_unreadable_image_is_the_cores_error_and_leaves_no_output(
-    cluster: str, pair_list: Path, tmp_path: Path
+    cluster: str, pair_list: Path, tmp_path: Path, method: str
 ) -> None:
     pairs = json.loads(pair_list.read_text())[:2]
     pairs[1]["image_b"] = str(tmp_path / "missing.png")
     lst = tmp_path / "bad.json"
     lst.write_text(json.dumps(pairs))
     with pytest.raises(FileNotFoundError, match=r"missing\.png") as info:
-        distributed.estimate_pairs(lst, tmp_path / "o.parquet", actors=1)
+        distributed.estimate_pairs(lst, tmp_path / "o.parquet", actors=1, method=method)
     assert isinstance(info.value, relpose.RelposeError)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.json"]

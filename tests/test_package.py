@@ -51,6 +51,68 @@ def test_the_default_method_is_the_clis(cli):
     assert (pose.source, pose.intrinsics) == (record["source"], record["intrinsics"])
     np.testing.assert_allclose(pose.q, record["q"], atol=1e-6)
     np.testing.assert_allclose(pose.t, record["t"], atol=1e-6)
+    # a repr in Python's spelling (no Rust Some(...))
+    shown = repr(pose)
+    assert "Some(" not in shown and shown.startswith("PoseEstimate(method='two-stage:default', ")
+    assert f"source='{record['source']}'" in shown and f"confidence={pose.confidence:.3f}" in shown
+    assert "source=None, confidence=None" in repr(relpose.Estimator(method="cnn").estimate(A, B))
+
+
+def test_every_option_gives_the_clis_record(cli):
+    # the CLI and Python build the same core configuration: non-default options, one record
+    flags = ["--matcher", "mnn", "--keypoints", "512", "--max-keypoints", "768"]
+    flags += ["--feature-max-side", "320", "--focal-support", "0.8", "--prior-focal", "1.2"]
+    out = subprocess.run(
+        [cli, "infer", A, B, "--json", *flags], capture_output=True, text=True, check=True
+    )
+    record = json.loads(out.stdout)
+    est = relpose.Estimator(
+        matcher="mnn",
+        keypoints=512,
+        max_keypoints=768,
+        feature_max_side=320,
+        focal_support=0.8,
+        prior_focal=1.2,
+    )
+    got = dict(est.estimate(A, B).record)
+    assert got.pop("time_ms") >= 0 and record.pop("time_ms") >= 0
+    for key in ("q", "t"):
+        np.testing.assert_allclose(got.pop(key), record.pop(key), atol=1e-6)
+    shared = {k: record[k] for k in got if k in record}
+    assert {"method", "source", "inliers", "intrinsics", "confidence"} <= set(shared), shared
+    assert {k: got[k] for k in shared} == shared
+    assert got["intrinsics"] in ("cnn_focal", "shared_focal", "prior_focal"), got
+
+
+def test_only_the_methods_networks_are_loaded():
+    # features runs no CNN: what needs one says so instead of loading it behind the user's back
+    features = relpose.Estimator(method="features")
+    assert features.info["arch"] is None and features.info["runtime"]
+    assert repr(features) == "Estimator(method='features', source=None, arch=None)"
+    for call in (
+        lambda: features.embed(A),
+        lambda: features.embed_batch([A]),
+        lambda: features.prepare(A),
+    ):
+        with pytest.raises(ValueError, match="loads no CNN"):
+            call()
+    assert relpose.Estimator(method="cnn").info["arch"]
+
+
+@pytest.mark.parametrize(
+    ("option", "value", "message"),
+    [
+        ("matcher", "sift", "mnn or lighterglue"),
+        ("focal_support", 0.0, "min_focal_support"),
+        ("focal_support", 1.5, "min_focal_support"),
+        ("prior_focal", float("nan"), "prior_focal"),
+        ("prior_focal", 100.0, "prior_focal"),
+        ("match_threshold", 1.0, "min_score"),
+    ],
+)
+def test_bad_options_are_value_errors(option, value, message):
+    with pytest.raises(ValueError, match=message):
+        relpose.Estimator(method="features", **{option: value})
 
 
 def test_input_kinds_agree(est):

@@ -151,6 +151,10 @@ class Estimator:
         max_keypoints: int = 4096,
         feature_max_side: int | None = ...,  # 1600 (None: the stored size)
         min_match_score: float = 0.4,
+        matcher: str = "lighterglue",
+        match_threshold: float | None = None,
+        focal_support: float = 0.9,
+        prior_focal: float = 1.0,
     ) -> Estimator: ...
     @property
     def info(self) -> dict[str, Any]: ...

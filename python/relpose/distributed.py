@@ -1,13 +1,20 @@
 """Scale-out inference on Ray Data: a pair list in, estimate records (Parquet) out.
 
-The same estimate as ``relpose infer --pairs`` (the Siamese CNN with its cache), spread over a
-Ray cluster: every distinct image is read and encoded once (``map_batches`` over the core's
-encoder, :meth:`relpose.Estimator.embed_batch`), the embedding table is joined to the
-candidate pairs as a broadcast join (put once in the object store, read without a copy by
-every actor of a node, while the pairs stream past), the head runs per pair
-(:meth:`relpose.Estimator.estimate_embedded`), and the records, built by the core
-(``relpose._relpose.estimate_record``, the records ``relpose infer --pairs`` writes), go to
-one Parquet file, written atomically.
+The same records as ``relpose infer --pairs --method M`` (default: the CLI's, two-stage),
+spread over a Ray cluster, in one of two shapes:
+
+- ``cnn``: every distinct image is read and encoded once (``map_batches`` over the core's
+  encoder, :meth:`relpose.Estimator.embed_batch`), the embedding table is joined to the
+  candidate pairs as a broadcast join (put once in the object store, read without a copy by
+  every actor of a node, while the pairs stream past), the head runs per pair
+  (:meth:`relpose.Estimator.estimate_embedded`), and the records are built by the core
+  (``relpose._relpose.estimate_record``).
+- ``features`` and ``two-stage``: the list is cut into stretches of consecutive pairs, and
+  each actor runs its stretch through the core's estimator as a pair list
+  (:meth:`relpose.Estimator.estimate_pairs`: each image of a stretch decoded, encoded and
+  detected once).
+
+The records go to one Parquet file, written atomically.
 
 Without an address a local Ray cluster is started (and stopped afterwards); with one
 (``--address auto``, ``ray://host:10001``, ``host:6379``) the run goes to that cluster
@@ -16,6 +23,7 @@ and must see the images at the paths the driver resolves (a shared file system).
 
     python -m relpose.distributed --pairs pairs.json --out estimates.parquet
     python -m relpose.distributed --pairs pairs.json --out estimates.parquet --address auto
+    python -m relpose.distributed --pairs pairs.json --out estimates.parquet --method cnn
 
 ``ray`` is an optional dependency: ``pip install relpose[distributed]``.
 """
@@ -25,6 +33,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import itertools
+import json
 import logging
 import os
 import sys
@@ -53,10 +62,11 @@ class RunStats:
     pairs: int
     images: int
     encode_s: float
-    """Reading and encoding the distinct images (a barrier: the embeddings are materialised)."""
+    """``cnn``: reading and encoding the distinct images (a barrier: the embeddings are
+    materialised); 0 for the other methods, whose images are read in their stretch."""
     head_s: float
-    """Gathering and broadcasting the embeddings, the head over the pairs (poses gathered
-    on the driver)."""
+    """``cnn``: gathering and broadcasting the embeddings, the head over the pairs (poses
+    gathered on the driver); the other methods: the whole estimate of every stretch."""
     total_s: float
     """From the start of the run until the file is written (Ray start-up not included)."""
 
@@ -145,6 +155,47 @@ class _Head:
         return {"pair": batch["pair"], "q": q, "t": t}
 
 
+class _Stretch:
+    """Ray Data callable class of the ``features`` and ``two-stage`` methods: a block of
+    pair-list positions in, the core's estimate records (JSON text) out, the block run as one
+    pair list. ``pairs`` holds the object reference of the whole list (in a list, so that Ray
+    passes the reference itself). An error (an unreadable image) gives one row whose
+    ``error`` is the core's, raised again on the driver."""
+
+    def __init__(
+        self,
+        method: str,
+        model: str | None,
+        threads: int,
+        batch_size: int,
+        pairs: list[Any],
+        images_dir: str,
+    ) -> None:
+        import ray
+
+        self.estimator = Estimator(model, threads=threads, batch_size=batch_size, method=method)
+        self.pairs: list[dict[str, Any]] = ray.get(pairs[0])
+        self.images_dir = images_dir
+
+    def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        idx = batch["pair"]
+        try:
+            records = self.estimator.estimate_pairs(
+                [self.pairs[int(i)] for i in idx], images_dir=self.images_dir
+            )
+        except RelposeError as e:
+            return {
+                "pair": idx[:1],
+                "record": np.array([""]),
+                "error": np.array([f"{type(e).__name__}:{e}"]),
+            }
+        return {
+            "pair": idx,
+            "record": np.array([json.dumps(r) for r in records]),
+            "error": np.array([""] * len(idx)),
+        }
+
+
 def _method(model: str | Path | None) -> str:
     """The method name of the records, as `relpose infer --model` names it."""
     if model is None:
@@ -186,9 +237,11 @@ def estimate_pairs(
     actors: int | None = None,
     threads: int = 1,
     batch_size: int = 16,
+    method: str = "two-stage",
 ) -> RunStats:
-    """Runs the CNN on every pair of the pair list ``pairs`` on Ray and writes the estimate
-    records, in list order, to the Parquet file ``out`` (atomically).
+    """Runs ``method`` (``cnn``, ``features`` or ``two-stage``, as ``relpose infer --method``)
+    on every pair of the pair list ``pairs`` on Ray and writes the estimate records, in list
+    order, to the Parquet file ``out`` (atomically).
 
     ``images_dir``: what relative image paths are relative to (default: the list's folder, as
     ``relpose infer --pairs``). ``address``: a running Ray cluster (default: a local one, or
@@ -199,6 +252,8 @@ def estimate_pairs(
     The embedding table (images x D float32; D = 14400 for the embedded model, 57.6 KB an
     image) must fit in each node's object store: about 5.8 GB for 100,000 images.
     """
+    if method not in ("cnn", "features", "two-stage"):
+        raise ValueError(f"unknown method '{method}' (expected cnn, features or two-stage)")
     ray = _import_ray()
     list_path = Path(pairs)
     out = Path(out)
@@ -235,16 +290,27 @@ def estimate_pairs(
         cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
         n_actors = actors or max(1, cpus // max(1, threads))
         started = time.perf_counter()
-        paths = np.array(list(index_of), dtype=object)
-        images = ray.data.from_arrow(
-            _blocks({"image": np.arange(len(paths)), "path": paths}, 4 * n_actors)
-        )
         stage = {
             "compute": ray.data.ActorPoolStrategy(size=n_actors),
             "num_cpus": threads,
             "batch_format": "numpy",
         }
         settings = {"model": model_arg, "threads": threads, "batch_size": batch_size}
+        if method != "cnn":
+            records = _run_stretches(ray, records_in, root, method, settings, stage, 4 * n_actors)
+            done = time.perf_counter()
+            _relpose.write_estimates(out, records)
+            return RunStats(
+                pairs=len(jobs),
+                images=len(index_of),
+                encode_s=0.0,
+                head_s=done - started,
+                total_s=time.perf_counter() - started,
+            )
+        paths = np.array(list(index_of), dtype=object)
+        images = ray.data.from_arrow(
+            _blocks({"image": np.arange(len(paths)), "path": paths}, 4 * n_actors)
+        )
         encoded_ds = images.map_batches(
             _Encoder, batch_size=batch_size, fn_constructor_kwargs=settings, **stage
         )
@@ -305,6 +371,42 @@ def estimate_pairs(
     )
 
 
+def _run_stretches(
+    ray: Any,
+    pairs: list[dict[str, Any]],
+    root: Path,
+    method: str,
+    settings: dict[str, Any],
+    stage: dict[str, Any],
+    blocks: int,
+) -> list[dict[str, Any]]:
+    """The records of ``features`` / ``two-stage``: the list cut into ``blocks`` stretches of
+    consecutive pairs (neighbouring pairs share images), each run by an actor."""
+    pairs_ref = ray.put(pairs)
+    rows = ray.data.from_arrow(_blocks({"pair": np.arange(len(pairs))}, blocks))
+    out = rows.map_batches(
+        _Stretch,
+        batch_size=None,
+        fn_constructor_kwargs={
+            **settings,
+            "method": method,
+            "pairs": [pairs_ref],
+            "images_dir": str(root.absolute()),
+        },
+        **stage,
+    )
+    records: list[dict[str, Any] | None] = [None] * len(pairs)
+    for batch in out.iter_batches(batch_format="numpy", batch_size=None):
+        if batch["error"][0]:
+            _raise_actor_error(str(batch["error"][0]))
+        for i, text in zip(batch["pair"], batch["record"], strict=True):
+            records[int(i)] = json.loads(str(text))
+    missing = [i for i, r in enumerate(records) if r is None]
+    if missing:  # pragma: no cover - every block comes back or raises
+        raise RuntimeError(f"no record came back for pairs {missing[:5]}")
+    return [r for r in records if r is not None]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m relpose.distributed``: the command line of :func:`estimate_pairs`."""
     ap = argparse.ArgumentParser(
@@ -320,6 +422,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument(
         "--address",
         help="a running Ray cluster (auto, HOST:PORT, ray://HOST:10001); default: local",
+    )
+    ap.add_argument(
+        "--method",
+        choices=("cnn", "features", "two-stage"),
+        default="two-stage",
+        help="the estimator, as relpose infer --method (default: two-stage)",
     )
     ap.add_argument("--model", type=Path, help="model folder (default: the embedded model)")
     ap.add_argument(
@@ -349,6 +457,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             actors=args.actors,
             threads=args.threads,
             batch_size=args.batch_size,
+            method=args.method,
         )
     except (OSError, ValueError, RuntimeError, ImportError) as e:
         print(f"error: {e}", file=sys.stderr)
@@ -356,7 +465,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(
         f"{stats.pairs} pairs over {stats.images} images in {stats.total_s:.2f} s "
         f"({stats.pairs / max(stats.total_s, 1e-9):.1f} pairs/s; encoding {stats.encode_s:.2f} s, "
-        f"join + head {stats.head_s:.2f} s) -> {args.out}",
+        f"{'join + head' if args.method == 'cnn' else args.method} {stats.head_s:.2f} s) "
+        f"-> {args.out}",
         file=sys.stderr,
     )
     return 0

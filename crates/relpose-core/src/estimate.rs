@@ -1,11 +1,14 @@
-//! Running a model over a pair list into estimate records (what `relpose infer --pairs` and
-//! `relpose eval` do), with the Siamese cache: each distinct image path is encoded once.
+//! Estimating relative poses: the [`Estimator`] every front end calls ([`estimator`]), and
+//! the CNN's pair-list runner with the Siamese cache (each distinct image path encoded once).
 //! [`two_stage`] runs the `features` and `two-stage` methods, [`intrinsics`] finds the
-//! images' intrinsics for them.
+//! images' intrinsics for them, [`single`] runs images in memory.
 
+pub mod estimator;
 pub mod intrinsics;
 pub mod single;
 pub mod two_stage;
+
+pub use estimator::{Estimator, EstimatorConfig};
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -51,6 +54,15 @@ pub enum EstimateError {
     /// Features could not be matched (an invalid matcher option).
     #[error("matching features: {source}")]
     Matching {
+        /// What went wrong.
+        #[source]
+        source: Box<crate::features::FeatureError>,
+    },
+    /// A network of the method (XFeat, LighterGlue) could not be loaded.
+    #[error("loading {what}: {source}")]
+    Network {
+        /// The network.
+        what: &'static str,
         /// What went wrong.
         #[source]
         source: Box<crate::features::FeatureError>,

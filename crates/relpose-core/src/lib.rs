@@ -34,5 +34,6 @@ pub mod synth;
 
 pub use camera::{Camera, ImageSize};
 pub use error::{Error, Result};
+pub use estimate::{Estimator, EstimatorConfig};
 pub use nalgebra;
 pub use pose::{Pose, RelativePose};

@@ -229,7 +229,11 @@ pub fn class_of(e: &Error) -> Option<Class> {
         Error::Model(m) => Some(model_class(m)),
         Error::Estimate(EstimateError::Model(m)) => Some(model_class(m)),
         Error::Features(f) => Some(feature_class(f)),
-        Error::Estimate(EstimateError::Features { source, .. }) => Some(feature_class(source)),
+        Error::Estimate(
+            EstimateError::Features { source, .. }
+            | EstimateError::Network { source, .. }
+            | EstimateError::Matching { source },
+        ) => Some(feature_class(source)),
         Error::Estimate(EstimateError::MissingModel { .. }) => Some(Class::Model),
         Error::Estimate(EstimateError::Intrinsics(i)) => intrinsics_class(i),
         Error::Estimate(EstimateError::NoImage { .. } | EstimateError::Empty) => {

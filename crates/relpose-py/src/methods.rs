@@ -84,12 +84,15 @@ impl PyPoseEstimate {
 
     fn __repr__(slf: PyRef<'_, Self>) -> String {
         let r = &slf.record;
+        // Python's spelling: 'text', a number, or None
+        let text =
+            |v: &Option<String>| v.as_ref().map_or_else(|| "None".into(), |s| format!("'{s}'"));
+        let confidence = r.confidence.map_or_else(|| "None".into(), |c| format!("{c:.3}"));
         format!(
-            "PoseEstimate(method={:?}, source={:?}, confidence={:?}, intrinsics={:?}, {})",
+            "PoseEstimate(method='{}', source={}, confidence={confidence}, intrinsics={}, {})",
             r.method,
-            r.source,
-            r.confidence,
-            r.intrinsics,
+            text(&r.source),
+            text(&r.intrinsics),
             slf.as_super().fields()
         )
     }

@@ -14,18 +14,18 @@ use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use relpose_core::estimate::intrinsics::{IntrinsicsOptions, IntrinsicsTable};
-use relpose_core::estimate::single::{
-    InputImage, cnn_name, estimate_image_pairs, estimate_images, record_method_name,
-};
+use relpose_core::estimate::single::InputImage;
 use relpose_core::estimate::two_stage::{
-    DEFAULT_KEYPOINTS, DEFAULT_MAX_KEYPOINTS, DEFAULT_MAX_SIDE, MIN_MATCH_SCORE, Method,
-    MethodOptions, Networks, TwoStageOptions, run_pair_list_method,
+    DEFAULT_KEYPOINTS, DEFAULT_MAX_KEYPOINTS, DEFAULT_MAX_SIDE, MIN_FOCAL_SUPPORT, MIN_MATCH_SCORE,
+    Matcher, Method, PRIOR_FOCAL, TwoStageOptions,
 };
-use relpose_core::estimate::{Cancel, PairListOptions};
-use relpose_core::features::{LighterGlue, XFeat};
+use relpose_core::estimate::{
+    Cancel, Estimator as CoreEstimator, EstimatorConfig, PairListOptions,
+};
+use relpose_core::features::LighterGlueOptions;
 use relpose_core::model::{
-    Embedding, ImageSource, Model, ModelError, ModelOptions, PairOptions, PairOutcome, Progress,
-    check_batch_size, check_threads,
+    Embedding, ImageSource, Model, ModelError, ModelOptions, Progress, check_batch_size,
+    check_threads,
 };
 use relpose_core::preprocess::{self, PreprocessError, RgbImage};
 use relpose_core::records::PairRecord;
@@ -94,23 +94,23 @@ pub(crate) fn extract_input(obj: &Bound<'_, PyAny>) -> PyResult<Input> {
     )))
 }
 
-/// A relative-pose estimator on ONNX Runtime. `model` is a model folder (encoder.onnx +
+/// A relative-pose estimator on ONNX Runtime, the core's `Estimator` (the one the CLI runs:
+/// same options, same defaults, same records). `model` is a model folder (encoder.onnx +
 /// head.onnx) or None for the model embedded in relpose; `method` is ``"cnn"`` (the Siamese
 /// CNN), ``"features"`` (XFeat matches + the robust solver) or ``"two-stage"`` (the CNN's
 /// pose as the prior of matching, the CNN where matching fails; the default, as ``relpose
-/// infer --method``); `embed`, `embed_batch` and `estimate_embedded` run the CNN whatever
-/// the method; `intrinsics` (fx, fy, cx, cy of every image), `intrinsics_file` and `exif`
-/// as ``--intrinsics``, ``--intrinsics-file`` and ``--no-exif``; `keypoints`,
-/// `max_keypoints`, `feature_max_side` (None: the stored size) and `min_match_score` as
-/// ``--keypoints``, ``--max-keypoints``, ``--feature-max-side`` and ``--min-match-score``.
+/// infer --method``). Only the networks of the method are loaded: `embed`, `embed_batch`,
+/// `estimate_embedded`, `prepare` and retrieval need the CNN (``"cnn"``, ``"two-stage"``).
+/// `intrinsics` (fx, fy, cx, cy of every image), `intrinsics_file` and `exif` as
+/// ``--intrinsics``, ``--intrinsics-file`` and ``--no-exif``; `keypoints`, `max_keypoints`,
+/// `feature_max_side` (None: the stored size), `min_match_score`, `matcher` (``"lighterglue"``
+/// or ``"mnn"``), `match_threshold` (None: LighterGlue's default), `focal_support` and
+/// `prior_focal` as ``--keypoints``, ``--max-keypoints``, ``--feature-max-side``,
+/// ``--min-match-score``, ``--matcher``, ``--match-threshold``, ``--focal-support`` and
+/// ``--prior-focal``.
 #[pyclass(frozen, module = "relpose._relpose")]
 pub struct Estimator {
-    pub(crate) model: Model,
-    xfeat: Option<XFeat>,
-    glue: Option<LighterGlue>,
-    method: MethodOptions,
-    /// The method name of the records.
-    name: String,
+    pub(crate) inner: CoreEstimator,
 }
 
 fn embedding_from(array: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<Embedding>> {
@@ -171,14 +171,21 @@ fn embeddings_to_array<'py>(
 }
 
 impl Estimator {
-    fn networks(&self) -> Networks<'_> {
-        Networks { cnn: Some(&self.model), xfeat: self.xfeat.as_ref(), glue: self.glue.as_ref() }
+    /// The CNN, or why there is none: `embed`, `prepare` and retrieval need it.
+    pub(crate) fn cnn(&self) -> PyResult<&Model> {
+        self.inner.cnn().ok_or_else(|| {
+            PyValueError::new_err(
+                "the features method loads no CNN; embeddings and retrieval need \
+                 Estimator(method=\"cnn\") or method=\"two-stage\"",
+            )
+        })
     }
 }
 
 // The keyword defaults above are literals (so that Python's signature shows them): the core's.
 const _: () = assert!(DEFAULT_KEYPOINTS == 1024 && DEFAULT_MAX_KEYPOINTS == 4096);
 const _: () = assert!(DEFAULT_MAX_SIDE == 1600 && MIN_MATCH_SCORE == 0.4);
+const _: () = assert!(MIN_FOCAL_SUPPORT == 0.9 && PRIOR_FOCAL == 1.0);
 
 #[pymethods]
 impl Estimator {
@@ -187,7 +194,8 @@ impl Estimator {
         model = None, threads = None, batch_size = 16, runtime = None, method = "two-stage",
         intrinsics = None, intrinsics_file = None, exif = true,
         keypoints = 1024, max_keypoints = 4096, feature_max_side = Some(1600),
-        min_match_score = 0.4
+        min_match_score = 0.4, matcher = "lighterglue", match_threshold = None,
+        focal_support = 0.9, prior_focal = 1.0
     ))]
     #[allow(clippy::too_many_arguments)] // Python keyword arguments
     fn new(
@@ -204,32 +212,44 @@ impl Estimator {
         max_keypoints: usize,
         feature_max_side: Option<u32>,
         min_match_score: f64,
+        matcher: &str,
+        match_threshold: Option<f32>,
+        focal_support: f64,
+        prior_focal: f64,
     ) -> PyResult<Self> {
         let method: Method = method.parse().map_err(PyValueError::new_err)?;
-        // the CLI's --keypoints, --max-keypoints, --feature-max-side (None: the stored size)
-        // and --min-match-score
+        let matcher: Matcher = matcher.parse().map_err(PyValueError::new_err)?;
+        // the CLI's --keypoints, --max-keypoints, --feature-max-side (None: the stored size),
+        // --min-match-score, --matcher, --match-threshold, --focal-support, --prior-focal
+        let mut lighterglue = LighterGlueOptions::default();
+        if let Some(p) = match_threshold {
+            lighterglue.min_score = p;
+        }
         let two_stage = TwoStageOptions {
+            matcher,
             keypoints,
             max_keypoints,
             max_side: feature_max_side,
             min_match_score,
+            lighterglue,
+            min_focal_support: focal_support,
+            prior_focal,
             ..TwoStageOptions::default()
         };
-        two_stage.check().map_err(|e| PyValueError::new_err(e.to_string()))?;
         let batch_size = check_batch_size(i128::from(batch_size))
             .map_err(|e| PyValueError::new_err(e.to_string()))?;
-        let mut options = ModelOptions::default().with_batch_size(batch_size);
+        let mut runtime_options = ModelOptions::default().with_batch_size(batch_size);
         if let Some(t) = threads {
             let t = check_threads(t).map_err(|e| PyValueError::new_err(e.to_string()))?;
-            options = options.with_threads(t);
+            runtime_options = runtime_options.with_threads(t);
         }
         if let Some(r) = runtime {
-            options = options.with_runtime_library(r);
+            runtime_options = runtime_options.with_runtime_library(r);
         }
         // Inside Python, the onnxruntime package of this interpreter is the natural runtime
         // (after an explicit one and ORT_DYLIB_PATH).
         if let Some(host) = this_pythons_onnxruntime(py) {
-            options = options.with_host_runtime_library(host);
+            runtime_options = runtime_options.with_host_runtime_library(host);
         }
         let table = match &intrinsics_file {
             Some(f) => py
@@ -237,48 +257,35 @@ impl Estimator {
                 .map_err(|e| to_pyerr(relpose_core::estimate::EstimateError::from(e)))?,
             None => IntrinsicsTable::default(),
         };
-        let name = record_method_name(method, &cnn_name(model.as_deref()));
-        let (xfeat, glue) = match method {
-            Method::Cnn => (None, None),
-            _ => py
-                .detach(|| {
-                    let top_k = two_stage.xfeat_options();
-                    Ok::<_, relpose_core::features::FeatureError>((
-                        Some(XFeat::embedded(&options, top_k)?),
-                        Some(LighterGlue::embedded(&options)?),
-                    ))
-                })
-                .map_err(to_pyerr)?,
-        };
-        let model = py
-            .detach(move || Model::load_or_default(model.as_deref(), &options))
-            .map_err(to_pyerr)?;
-        let method = MethodOptions {
+        let config = EstimatorConfig {
             method,
+            model,
+            runtime: runtime_options,
             two_stage,
             intrinsics: IntrinsicsOptions { every: intrinsics, table, exif },
         };
-        Ok(Self { model, xfeat, glue, method, name })
+        let inner = py.detach(move || CoreEstimator::load(config)).map_err(to_pyerr)?;
+        Ok(Self { inner })
     }
 
     /// The method: ``"cnn"``, ``"features"`` or ``"two-stage"``.
     #[getter]
     fn method(&self) -> &'static str {
-        self.method.method.name()
+        self.inner.method().name()
     }
 
     /// Where the model came from, its architecture, description, input policy, metadata and
     /// the ONNX Runtime library loaded.
     #[getter]
     fn info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let info = self.model.info();
+        let info = self.inner.cnn_info();
         let d = PyDict::new(py);
-        d.set_item("source", &info.source)?;
-        d.set_item("arch", &info.arch)?;
-        d.set_item("description", &info.description)?;
-        d.set_item("input_size", info.policy.size.map(|s| (s.width, s.height)))?;
+        d.set_item("source", info.map(|i| &i.source))?;
+        d.set_item("arch", info.map(|i| &i.arch))?;
+        d.set_item("description", info.map(|i| &i.description))?;
+        d.set_item("input_size", info.and_then(|i| i.policy.size.map(|s| (s.width, s.height))))?;
         let meta = PyDict::new(py);
-        for (k, v) in &info.metadata {
+        for (k, v) in info.iter().flat_map(|i| &i.metadata) {
             meta.set_item(k, v)?;
         }
         d.set_item("metadata", meta)?;
@@ -293,9 +300,9 @@ impl Estimator {
         image: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray3<f32>>> {
         let input = extract_input(image)?;
-        let chw = py
-            .detach(|| input.load().and_then(|img| self.model.prepare(&img)))
-            .map_err(to_pyerr)?;
+        let model = self.cnn()?;
+        let chw =
+            py.detach(|| input.load().and_then(|img| model.prepare(&img))).map_err(to_pyerr)?;
         chw_to_numpy(py, chw)
     }
 
@@ -314,7 +321,7 @@ impl Estimator {
         K_a: Option<&Bound<'_, PyAny>>,
         K_b: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Py<PyPoseEstimate>> {
-        if self.method.method == Method::Cnn && (K_a.is_some() || K_b.is_some()) {
+        if self.inner.method() == Method::Cnn && (K_a.is_some() || K_b.is_some()) {
             return Err(PyValueError::new_err(
                 "K_a / K_b are used by the features and two-stage methods; the cnn method \
                  takes none (Estimator(method=\"two-stage\"))",
@@ -336,7 +343,7 @@ impl Estimator {
                 let (ia, ib) = rayon::join(|| load(&a), || load(&b));
                 let (ia, ib) = (ia?, ib?);
                 let (ia, ib) = (input_image(&a, &ia, k_a), input_image(&b, &ib, k_b));
-                estimate_images(self.networks(), &self.method, &self.name, &pair, &ia, &ib)
+                self.inner.estimate(&pair, &ia, &ib)
             })
             .map_err(to_pyerr)?;
         let why = format!(
@@ -365,7 +372,7 @@ impl Estimator {
         let (list, dir) = pairs_from_py(py, pairs, images_dir)?;
         let cancel = Cancel::new();
         let options = PairListOptions {
-            method: self.name.clone(),
+            method: self.inner.name().to_owned(),
             images_dir: dir,
             keep_going,
             cache: true,
@@ -380,9 +387,7 @@ impl Estimator {
                 }
             });
         };
-        let run = py.detach(|| {
-            run_pair_list_method(self.networks(), &list, &options, &self.method, &check)
-        });
+        let run = py.detach(|| self.inner.run_pair_list(&list, &options, &check));
         if let Some(e) = interrupt.into_inner().unwrap_or_else(std::sync::PoisonError::into_inner) {
             return Err(e);
         }
@@ -424,35 +429,14 @@ impl Estimator {
         for (a, b) in &pairs {
             jobs.push((index(a)?, index(b)?));
         }
-        if self.method.method != Method::Cnn {
-            let records = interruptible(py, |check| {
-                estimate_image_pairs(
-                    self.networks(),
-                    &self.method,
-                    &self.name,
-                    &inputs,
-                    &jobs,
-                    keep_going,
-                    check,
-                )
-            })?;
-            return Ok(records
-                .into_iter()
-                .map(|r| {
-                    let (q, t) = (r.as_ref()?.q?, r.as_ref()?.t?);
-                    RelativePose::from_raw(q, t).ok().map(|inner| PyRelativePose { inner })
-                })
-                .collect());
-        }
-        let run = interruptible(py, |check| {
-            self.model.estimate_pairs_until(&inputs, &jobs, &PairOptions { keep_going }, check)
+        let records = interruptible(py, |check| {
+            self.inner.estimate_image_pairs(&inputs, &jobs, keep_going, check)
         })?;
-        Ok(run
-            .estimates
+        Ok(records
             .into_iter()
-            .map(|o| match o {
-                PairOutcome::Estimated(pose) => Some(PyRelativePose { inner: pose }),
-                PairOutcome::Failed(_) => None,
+            .map(|r| {
+                let (q, t) = (r.as_ref()?.q?, r.as_ref()?.t?);
+                RelativePose::from_raw(q, t).ok().map(|inner| PyRelativePose { inner })
             })
             .collect())
     }
@@ -465,19 +449,19 @@ impl Estimator {
         image: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
         let input = extract_input(image)?;
+        let model = self.cnn()?;
         let emb = py
             .detach(|| {
                 let img = input
                     .load()
                     .map_err(|source| ModelError::Image { label: input.label(), source })?;
-                let chw = self
-                    .model
+                let chw = model
                     .prepare(&img)
                     .map_err(|source| ModelError::Image { label: input.label(), source })?;
-                self.model.encode(&[&chw])
+                model.encode(&[&chw])
             })
             .map_err(to_pyerr)?;
-        embeddings_to_array(py, &self.model, emb, false)
+        embeddings_to_array(py, model, emb, false)
     }
 
     /// The embeddings of several images in batched encoder runs: float32 (N, D); (N, C, h, w)
@@ -488,8 +472,9 @@ impl Estimator {
         images: Vec<Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
         let inputs: Vec<Input> = images.iter().map(extract_input).collect::<PyResult<_>>()?;
-        let embeddings = interruptible(py, |check| self.model.embed_images(&inputs, check))?;
-        embeddings_to_array(py, &self.model, embeddings, true)
+        let model = self.cnn()?;
+        let embeddings = interruptible(py, |check| model.embed_images(&inputs, check))?;
+        embeddings_to_array(py, model, embeddings, true)
     }
 
     /// The relative pose from embeddings: `a`, `b` float32 (D,) (or (C, h, w) maps) give one
@@ -514,7 +499,8 @@ impl Estimator {
             )));
         }
         let pairs: Vec<(&Embedding, &Embedding)> = ea.iter().zip(&eb).collect();
-        let poses = interruptible(py, |check| self.model.estimate_embedded(&pairs, check))?;
+        let model = self.cnn()?;
+        let poses = interruptible(py, |check| model.estimate_embedded(&pairs, check))?;
         let mut results: Vec<PyRelativePose> =
             poses.into_iter().map(|pose| PyRelativePose { inner: pose }).collect();
         if single && results.len() == 1 {
@@ -526,12 +512,13 @@ impl Estimator {
     }
 
     fn __repr__(&self) -> String {
-        let info = self.model.info();
+        let text = |v: Option<&String>| v.map_or_else(|| "None".to_owned(), |s| format!("'{s}'"));
+        let info = self.inner.cnn_info();
         format!(
-            "Estimator(source={:?}, arch={:?}, method={:?})",
-            info.source,
-            info.arch,
-            self.method.method.name()
+            "Estimator(method='{}', source={}, arch={})",
+            self.inner.method().name(),
+            text(info.map(|i| &i.source)),
+            text(info.map(|i| &i.arch)),
         )
     }
 }

@@ -34,8 +34,9 @@ fn retrieval_pairs<'py>(
     let scene = scene.unwrap_or(default_scene);
     let images: Vec<RetrievalImage> = paths.into_iter().map(RetrievalImage::from_path).collect();
     let options = RetrievalOptions::new(k).with_exact_max(exact_max);
+    let model = estimator.cnn()?;
     let pairs = py
-        .detach(|| retrieval::retrieve_pairs(&estimator.model, &scene, &images, &options))
+        .detach(|| retrieval::retrieve_pairs(model, &scene, &images, &options))
         .map_err(to_pyerr)?;
     crate::records::to_list(py, &pairs)
 }

@@ -6,14 +6,14 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use relpose_core::estimate::intrinsics::{IntrinsicsOptions, IntrinsicsTable, k_from_params};
-use relpose_core::estimate::single::{InputImage, estimate_images, record_method_name};
+use relpose_core::estimate::single::{InputImage, record_method_name};
 use relpose_core::estimate::two_stage::{
     DEFAULT_KEYPOINTS, DEFAULT_MAX_KEYPOINTS, DEFAULT_MAX_SIDE, MIN_FOCAL_SUPPORT, MIN_MATCH_SCORE,
-    Matcher, Method, MethodOptions, Networks, PRIOR_FOCAL, TwoStageOptions, run_pair_list_method,
+    Matcher, Method, PRIOR_FOCAL, PRIOR_FOCAL_RANGE, TwoStageOptions,
 };
-use relpose_core::estimate::{PairListOptions, PairListRun};
-use relpose_core::features::{LighterGlue, LighterGlueOptions, XFeat};
-use relpose_core::model::{Model, ModelOptions, Progress};
+use relpose_core::estimate::{Estimator, EstimatorConfig, PairListOptions, PairListRun};
+use relpose_core::features::LighterGlueOptions;
+use relpose_core::model::Progress;
 use relpose_core::preprocess::RgbImage;
 use relpose_core::records::{EstimateRecord, PairRecord};
 
@@ -102,7 +102,7 @@ fn parse_share(s: &str) -> Result<f64, String> {
 /// Parses a focal length in multiples of the long side: finite, in [0.05, 50].
 fn parse_prior_focal(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {
-        Ok(v) if (0.05..=50.0).contains(&v) => Ok(v),
+        Ok(v) if PRIOR_FOCAL_RANGE.contains(&v) => Ok(v),
         _ => Err(format!("expected a multiple of the long side in [0.05, 50], got '{s}'")),
     }
 }
@@ -142,17 +142,30 @@ impl MethodArgs {
         }
     }
 
-    /// The method's options, with the intrinsics file read.
-    fn options(&self) -> anyhow::Result<MethodOptions> {
+    /// The estimator's configuration: these flags, `model`'s CNN and runtime, the
+    /// intrinsics file read.
+    pub fn config(&self, model: &ModelArgs) -> anyhow::Result<EstimatorConfig> {
         let table = match &self.intrinsics_file {
             Some(f) => IntrinsicsTable::read(f).context("reading --intrinsics-file")?,
             None => IntrinsicsTable::default(),
         };
-        Ok(MethodOptions {
+        Ok(EstimatorConfig {
             method: self.method,
+            model: model.model.clone(),
+            runtime: model.runtime_options(),
             two_stage: self.two_stage(),
             intrinsics: IntrinsicsOptions { every: self.intrinsics, table, exif: !self.no_exif },
         })
+    }
+
+    /// Loads the estimator (the networks of the method only).
+    pub fn load(&self, model: &ModelArgs) -> anyhow::Result<Estimator> {
+        let config = self.config(model)?;
+        let what = match (&config.model, config.needs_cnn()) {
+            (Some(dir), true) => format!("loading model {}", dir.display()),
+            _ => "loading the estimator's networks".to_owned(),
+        };
+        Estimator::load(config).context(what)
     }
 
     /// The same options with another method (`relpose eval --compare-method`).
@@ -163,48 +176,6 @@ impl MethodArgs {
     /// Inputs `relpose infer/eval` must not write over: the intrinsics file.
     pub fn inputs(&self) -> Vec<(&'static str, &Path)> {
         self.intrinsics_file.iter().map(|f| ("--intrinsics-file", f.as_path())).collect()
-    }
-
-    fn model_options(model: &ModelArgs) -> ModelOptions {
-        let mut options = ModelOptions::default();
-        if let Some(t) = model.threads {
-            options = options.with_threads(t);
-        }
-        if let Some(r) = &model.runtime {
-            options = options.with_runtime_library(r);
-        }
-        if let Some(host) = crate::host_runtime_library() {
-            options = options.with_host_runtime_library(host);
-        }
-        options
-    }
-
-    /// The CNN, when the method needs it.
-    pub fn cnn(&self, model: &ModelArgs) -> anyhow::Result<Option<Model>> {
-        (self.method != Method::Features).then(|| model.load()).transpose()
-    }
-
-    /// XFeat, when the method needs it.
-    pub fn xfeat(&self, model: &ModelArgs) -> anyhow::Result<Option<XFeat>> {
-        if self.method == Method::Cnn {
-            return Ok(None);
-        }
-        let two_stage = self.two_stage();
-        two_stage.check()?;
-        XFeat::embedded(&Self::model_options(model), two_stage.xfeat_options())
-            .map(Some)
-            .context("loading the embedded XFeat")
-    }
-
-    /// LighterGlue, when the method and the matcher need it.
-    pub fn lighterglue(&self, model: &ModelArgs) -> anyhow::Result<Option<LighterGlue>> {
-        if self.method == Method::Cnn || self.matcher != Matcher::LighterGlue {
-            return Ok(None);
-        }
-        self.two_stage().lighterglue.check()?;
-        LighterGlue::embedded(&Self::model_options(model))
-            .map(Some)
-            .context("loading the embedded LighterGlue")
     }
 
     /// The method name written into the records: `cnn:<model>`, `features:xfeat`,
@@ -221,12 +192,7 @@ impl MethodArgs {
         options: &PairListOptions,
         progress: &(dyn Fn(Progress) + Sync),
     ) -> anyhow::Result<PairListRun> {
-        let method = self.options()?;
-        let cnn = self.cnn(model)?;
-        let xfeat = self.xfeat(model)?;
-        let glue = self.lighterglue(model)?;
-        let nets = Networks { cnn: cnn.as_ref(), xfeat: xfeat.as_ref(), glue: glue.as_ref() };
-        let run = run_pair_list_method(nets, pairs, options, &method, progress)?;
+        let run = self.load(model)?.run_pair_list(pairs, options, progress)?;
         warn_estimated_focal(&run.records);
         Ok(run)
     }
@@ -239,19 +205,13 @@ impl MethodArgs {
         pair: &PairRecord,
         images: [(&RgbImage, &Path, Option<[f64; 4]>); 2],
     ) -> anyhow::Result<EstimateRecord> {
-        let method = self.options()?;
-        let cnn = self.cnn(model)?;
-        let xfeat = self.xfeat(model)?;
+        let estimator = self.load(model)?;
         let [a, b] = images.map(|(image, path, k)| InputImage {
             image,
             path: Some(path),
             k: k.map(k_from_params),
         });
-        let name = self.name(model);
-        let glue = self.lighterglue(model)?;
-        let nets = Networks { cnn: cnn.as_ref(), xfeat: xfeat.as_ref(), glue: glue.as_ref() };
-        let record = estimate_images(nets, &method, &name, pair, &a, &b)
-            .context("estimating the relative pose")?;
+        let record = estimator.estimate(pair, &a, &b).context("estimating the relative pose")?;
         warn_estimated_focal(std::slice::from_ref(&record));
         Ok(record)
     }

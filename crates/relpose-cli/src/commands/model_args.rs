@@ -46,8 +46,9 @@ fn parse_threads(s: &str) -> Result<usize, String> {
 }
 
 impl ModelArgs {
-    /// Loads the model.
-    pub fn load(&self) -> anyhow::Result<Model> {
+    /// How the networks are loaded and run: --runtime, --threads, --batch, and the host's
+    /// runtime library when relpose runs inside Python.
+    pub fn runtime_options(&self) -> ModelOptions {
         let mut options = ModelOptions::default().with_batch_size(self.batch);
         if let Some(t) = self.threads {
             options = options.with_threads(t);
@@ -58,6 +59,12 @@ impl ModelArgs {
         if let Some(host) = crate::host_runtime_library() {
             options = options.with_host_runtime_library(host);
         }
+        options
+    }
+
+    /// Loads the CNN alone (`relpose pairs --retrieval`'s embeddings).
+    pub fn load(&self) -> anyhow::Result<Model> {
+        let options = self.runtime_options();
         match &self.model {
             Some(dir) => Model::load(dir, &options)
                 .with_context(|| format!("loading model {}", dir.display())),

@@ -262,8 +262,9 @@ impl TwoStageOptions {
         0.5 * (scale(a) + scale(b))
     }
 
-    /// Checks the counts: `keypoints` at least 1 (`max_keypoints` below it means no second
-    /// matching) and the matcher's options.
+    /// Checks the options: `keypoints` at least 1 (`max_keypoints` below it means no second
+    /// matching), the working resolution, the thresholds, the focal-length options and the
+    /// matcher's options.
     pub fn check(&self) -> Result<(), FeatureError> {
         if self.keypoints == 0 {
             return Err(FeatureError::InvalidOption {
@@ -288,6 +289,20 @@ impl TwoStageOptions {
                 reason: "must be a probability in [0, 1]",
             });
         }
+        if !(self.min_focal_support > 0.0 && self.min_focal_support <= 1.0) {
+            return Err(FeatureError::InvalidOption {
+                name: "min_focal_support",
+                value: self.min_focal_support,
+                reason: "must be a share in (0, 1]",
+            });
+        }
+        if !PRIOR_FOCAL_RANGE.contains(&self.prior_focal) {
+            return Err(FeatureError::InvalidOption {
+                name: "prior_focal",
+                value: self.prior_focal,
+                reason: "must be a multiple of the long side in [0.05, 50]",
+            });
+        }
         self.lighterglue.check()
     }
 }
@@ -302,6 +317,9 @@ pub const MIN_FOCAL_SUPPORT: f64 = 0.9;
 /// [`TwoStageOptions::prior_focal`]'s default: a 53-degree field of view across the long
 /// side, between phone cameras and indoor datasets (0.75-0.9) and COLMAP's prior (1.2).
 pub const PRIOR_FOCAL: f64 = 1.0;
+
+/// The values [`TwoStageOptions::prior_focal`] may take, multiples of the long side.
+pub const PRIOR_FOCAL_RANGE: std::ops::RangeInclusive<f64> = 0.05..=50.0;
 
 /// The focal lengths tried without intrinsics, as multiples of the image's long side: fields
 /// of view of 108 to 14 degrees across it, in steps of a factor of 1.41.

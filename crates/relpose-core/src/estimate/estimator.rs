@@ -1,0 +1,264 @@
+//! The estimator: one configuration ([`EstimatorConfig`]), the networks its method needs
+//! loaded once, and the entry points every front end calls (the CLI's `infer` and `eval`,
+//! the Python `Estimator`): two images, many pairs over a set of images, a pair list.
+
+use std::ops::ControlFlow;
+use std::path::PathBuf;
+
+use super::intrinsics::IntrinsicsOptions;
+use super::single::{
+    InputImage, cnn_name, estimate_image_pairs, estimate_images, record_method_name,
+};
+use super::two_stage::{
+    Matcher, Method, MethodOptions, Networks, TwoStageOptions, run_pair_list_method,
+};
+use super::{EstimateError, PairListOptions, PairListRun};
+use crate::features::{FeatureError, LighterGlue, XFeat};
+use crate::model::{ImageSource, Model, ModelInfo, ModelOptions, Progress};
+use crate::records::{EstimateRecord, PairRecord};
+
+/// Everything that decides what an [`Estimator`] does: the method, the CNN, how the
+/// networks run, the matching and solving options and where intrinsics come from. The CLI
+/// builds it from its flags, the Python `Estimator` from its keyword arguments; the
+/// defaults are the same.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EstimatorConfig {
+    /// The method (default: two-stage).
+    pub method: Method,
+    /// The CNN's model folder (`encoder.onnx` + `head.onnx`); `None`: the embedded default.
+    pub model: Option<PathBuf>,
+    /// How the networks are loaded and run (runtime library, threads, encoder batch).
+    pub runtime: ModelOptions,
+    /// Matching and solving options of `features` and `two-stage`.
+    pub two_stage: TwoStageOptions,
+    /// Where the images' intrinsics come from beyond those given with a pair.
+    pub intrinsics: IntrinsicsOptions,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        Self {
+            method: Method::TwoStage,
+            model: None,
+            runtime: ModelOptions::default(),
+            two_stage: TwoStageOptions::default(),
+            intrinsics: IntrinsicsOptions::default(),
+        }
+    }
+}
+
+impl EstimatorConfig {
+    /// Checks the options before anything is loaded: the matching options (keypoint counts,
+    /// working resolution, thresholds, the focal-length options) and the encoder batch.
+    pub fn validate(&self) -> Result<(), EstimateError> {
+        crate::model::check_batch_size(
+            i128::try_from(self.runtime.batch_size).unwrap_or(i128::MAX),
+        )?;
+        if let Some(t) = self.runtime.threads {
+            crate::model::check_threads(i64::try_from(t).unwrap_or(i64::MAX))?;
+        }
+        self.two_stage
+            .check()
+            .map_err(|source| EstimateError::Matching { source: Box::new(source) })
+    }
+
+    /// The method name written into the records: `cnn:<model>`, `features:xfeat` or
+    /// `two-stage:<model>`.
+    pub fn record_method(&self) -> String {
+        record_method_name(self.method, &cnn_name(self.model.as_deref()))
+    }
+
+    /// Whether the method runs the CNN (`cnn`, `two-stage`).
+    pub fn needs_cnn(&self) -> bool {
+        self.method != Method::Features
+    }
+
+    /// Whether the method runs XFeat (`features`, `two-stage`).
+    pub fn needs_xfeat(&self) -> bool {
+        self.method != Method::Cnn
+    }
+
+    /// Whether the method runs LighterGlue (XFeat's, with [`Matcher::LighterGlue`]).
+    pub fn needs_lighterglue(&self) -> bool {
+        self.needs_xfeat() && self.two_stage.matcher == Matcher::LighterGlue
+    }
+}
+
+/// A loaded estimator: the networks of its method (and no others) and its options.
+#[derive(Debug)]
+pub struct Estimator {
+    method: MethodOptions,
+    model: Option<PathBuf>,
+    cnn: Option<Model>,
+    xfeat: Option<XFeat>,
+    glue: Option<LighterGlue>,
+    name: String,
+}
+
+fn loading(what: &'static str) -> impl Fn(FeatureError) -> EstimateError {
+    move |e| match e {
+        FeatureError::Model(m) => EstimateError::Model(m),
+        other => EstimateError::Network { what, source: Box::new(other) },
+    }
+}
+
+impl Estimator {
+    /// Validates `config` and loads the networks its method runs: the CNN for `cnn` and
+    /// `two-stage`, XFeat for `features` and `two-stage`, LighterGlue where it matches. The
+    /// sessions are built concurrently.
+    pub fn load(config: EstimatorConfig) -> Result<Self, EstimateError> {
+        config.validate()?;
+        let options = &config.runtime;
+        let load_cnn =
+            || config.needs_cnn().then(|| Model::load_or_default(config.model.as_deref(), options));
+        let load_features = || {
+            let xfeat = config
+                .needs_xfeat()
+                .then(|| XFeat::embedded(options, config.two_stage.xfeat_options()))
+                .transpose()
+                .map_err(loading("XFeat"))?;
+            let glue = config
+                .needs_lighterglue()
+                .then(|| LighterGlue::embedded(options))
+                .transpose()
+                .map_err(loading("LighterGlue"))?;
+            Ok::<_, EstimateError>((xfeat, glue))
+        };
+        let (cnn, features) = rayon::join(load_cnn, load_features);
+        let cnn = cnn.transpose()?;
+        let (xfeat, glue) = features?;
+        let name = config.record_method();
+        let EstimatorConfig { method, model, two_stage, intrinsics, .. } = config;
+        Ok(Self {
+            method: MethodOptions { method, two_stage, intrinsics },
+            model,
+            cnn,
+            xfeat,
+            glue,
+            name,
+        })
+    }
+
+    /// The method.
+    pub fn method(&self) -> Method {
+        self.method.method
+    }
+
+    /// The method's options (matching, solving, intrinsics).
+    pub fn options(&self) -> &MethodOptions {
+        &self.method
+    }
+
+    /// The method name of its records (`two-stage:default`, ...).
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The CNN's model folder (`None`: the embedded default).
+    pub fn model_dir(&self) -> Option<&std::path::Path> {
+        self.model.as_deref()
+    }
+
+    /// The CNN, loaded for `cnn` and `two-stage` (`None` for `features`).
+    pub fn cnn(&self) -> Option<&Model> {
+        self.cnn.as_ref()
+    }
+
+    /// The CNN's description, where the method loads it.
+    pub fn cnn_info(&self) -> Option<&ModelInfo> {
+        self.cnn.as_ref().map(Model::info)
+    }
+
+    fn networks(&self) -> Networks<'_> {
+        Networks { cnn: self.cnn.as_ref(), xfeat: self.xfeat.as_ref(), glue: self.glue.as_ref() }
+    }
+
+    /// The estimate record of images `a` and `b` of `pair` (whose `image_a` / `image_b` name
+    /// them and whose `k_a` / `k_b` come first). A method that finds no pose gives a failed
+    /// record (`q`, `t` null), not an error.
+    pub fn estimate(
+        &self,
+        pair: &PairRecord,
+        a: &InputImage<'_>,
+        b: &InputImage<'_>,
+    ) -> Result<EstimateRecord, EstimateError> {
+        estimate_images(self.networks(), &self.method, &self.name, pair, a, b)
+    }
+
+    /// The estimate records of the pairs `jobs` (positions in `images`), each image decoded,
+    /// encoded and detected once; `None` for a pair skipped under `keep_going`. Breaking from
+    /// `progress` cancels the run.
+    pub fn estimate_image_pairs<S: ImageSource>(
+        &self,
+        images: &[S],
+        jobs: &[(usize, usize)],
+        keep_going: bool,
+        progress: &(dyn Fn(Progress) -> ControlFlow<()> + Sync),
+    ) -> Result<Vec<Option<EstimateRecord>>, EstimateError> {
+        estimate_image_pairs(
+            self.networks(),
+            &self.method,
+            &self.name,
+            images,
+            jobs,
+            keep_going,
+            progress,
+        )
+    }
+
+    /// Runs the method over a pair list (`relpose infer --pairs`, `relpose eval`); the
+    /// records carry this estimator's method name, whatever `options.method` says.
+    pub fn run_pair_list(
+        &self,
+        pairs: &[PairRecord],
+        options: &PairListOptions,
+        progress: &(dyn Fn(Progress) + Sync),
+    ) -> Result<PairListRun, EstimateError> {
+        let options = PairListOptions { method: self.name.clone(), ..options.clone() };
+        run_pair_list_method(self.networks(), pairs, &options, &self.method, progress)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_the_networks_of_the_method_are_loaded() {
+        let runtime = ModelOptions::default().with_threads(1);
+        let load = |method, matcher| {
+            let mut config =
+                EstimatorConfig { method, runtime: runtime.clone(), ..Default::default() };
+            config.two_stage.matcher = matcher;
+            Estimator::load(config).unwrap()
+        };
+        let e = load(Method::Cnn, Matcher::LighterGlue);
+        assert!(e.cnn.is_some() && e.xfeat.is_none() && e.glue.is_none());
+        assert_eq!(e.name(), "cnn:default");
+        let e = load(Method::Features, Matcher::LighterGlue);
+        assert!(e.cnn.is_none() && e.xfeat.is_some() && e.glue.is_some());
+        assert_eq!(e.name(), "features:xfeat");
+        let e = load(Method::TwoStage, Matcher::Mnn);
+        assert!(e.cnn.is_some() && e.xfeat.is_some() && e.glue.is_none());
+        assert_eq!(e.name(), "two-stage:default");
+    }
+
+    #[test]
+    fn invalid_options_are_refused_before_loading() {
+        let mut config = EstimatorConfig::default();
+        config.two_stage.keypoints = 0;
+        let err = Estimator::load(config).unwrap_err();
+        assert!(err.to_string().contains("keypoints"), "{err}");
+        let mut config = EstimatorConfig::default();
+        config.two_stage.prior_focal = f64::NAN;
+        assert!(Estimator::load(config).unwrap_err().to_string().contains("prior_focal"));
+        let mut config = EstimatorConfig::default();
+        config.two_stage.min_focal_support = 0.0;
+        assert!(Estimator::load(config).unwrap_err().to_string().contains("focal_support"));
+        let config = EstimatorConfig {
+            runtime: ModelOptions::default().with_batch_size(0),
+            ..Default::default()
+        };
+        assert!(Estimator::load(config).is_err());
+    }
+}
