@@ -84,6 +84,17 @@ def test_every_option_gives_the_clis_record(cli):
     assert got["intrinsics"] in ("cnn_focal", "shared_focal", "prior_focal"), got
 
 
+def test_the_same_image_twice_is_flagged():
+    # the rotation (none) is determined, the translation direction is not: said, and the
+    # confidence is low; a real pair is not flagged so
+    est = relpose.Estimator()
+    same = est.estimate(A, A)
+    assert (same.source, same.degeneracy) == ("matches", "pure_rotation"), same
+    assert same.confidence <= 0.2 and same.rotation_deg < 0.1
+    assert same.record["degeneracy"] == "pure_rotation"
+    assert est.estimate(A, B).degeneracy != "pure_rotation"
+
+
 def test_only_the_methods_networks_are_loaded():
     # features runs no CNN: what needs one says so instead of loading it behind the user's back
     features = relpose.Estimator(method="features")

@@ -157,8 +157,9 @@ fn eval_with_a_method_and_csv_columns() {
     assert!(o.status.success(), "{}", stderr(&o));
     let text = std::fs::read_to_string(&csv).unwrap();
     let header = text.lines().next().unwrap();
-    assert!(header.ends_with("time_ms,source,confidence,intrinsics"), "{header}");
-    assert!(text.lines().nth(1).unwrap().ends_with(",pair_list"), "{text}");
+    assert!(header.ends_with("time_ms,source,confidence,intrinsics,degeneracy"), "{header}");
+    let row = text.lines().nth(1).unwrap();
+    assert!(row.ends_with(",pair_list,none") || row.ends_with(",pair_list,planar"), "{text}");
 }
 
 /// The bundled demo pair (DTU positions 1 and 11, the robot arm looking at the object: the
@@ -478,4 +479,39 @@ fn two_stage_falls_back_to_the_cnn_on_images_too_small_for_xfeat() {
     assert_eq!(o.status.code(), Some(1));
     let err = stderr(&o);
     assert!(err.contains("24x20 is too small for XFeat") && !err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn the_same_image_twice_is_a_rotation_without_a_translation() {
+    // identical images: the rotation (none) is determined, the translation direction is not;
+    // the record says so and its confidence is low, with K and without
+    let a = scan24().join("images/000000.png");
+    let dir = tempfile::tempdir().unwrap();
+    let list = pair_list(dir.path(), 1);
+    let k: Vec<f64> = serde_json::from_value(estimates(&list)[0]["k_a"].clone()).unwrap();
+    let given = format!("{},{},{},{}", k[0], k[4], k[2], k[5]);
+    for args in [vec![], vec!["--intrinsics", given.as_str()], vec!["--method", "features"]] {
+        let o = relpose().arg("infer").arg(&a).arg(&a).args(&args).arg("--json").output().unwrap();
+        assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(
+            (v["source"].as_str(), v["degeneracy"].as_str()),
+            (Some("matches"), Some("pure_rotation")),
+            "{v}"
+        );
+        assert!(v["confidence"].as_f64().unwrap() <= 0.2, "{v}");
+        assert!(v["rotation_angle_deg"].as_f64().unwrap() < 0.1, "{v}");
+        assert!(stderr(&o).contains("translation direction is not"), "{}", stderr(&o));
+    }
+    // two different views with their K: determined
+    let b = scan24().join("images/000001.png");
+    let o = relpose()
+        .arg("infer")
+        .arg(&a)
+        .arg(&b)
+        .args(["--intrinsics", &given, "--json"])
+        .output()
+        .unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["degeneracy"], "none", "{v}");
 }

@@ -224,6 +224,10 @@ pub struct EstimateRecord {
     /// `none`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub intrinsics: Option<String>,
+    /// `features` / `two-stage`, a pose from matches: what the matches leave undetermined
+    /// (`none`, `planar`, `pure_rotation`, `focal_unknown`, `not_checked`; docs/FORMATS.md).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub degeneracy: Option<String>,
 }
 
 impl EstimateRecord {
@@ -280,6 +284,7 @@ impl EstimateRecord {
             source: None,
             confidence: None,
             intrinsics: None,
+            degeneracy: None,
         }
     }
 
@@ -407,6 +412,14 @@ impl EstimateRecord {
             && !(0.0..=1.0).contains(&c)
         {
             return Err(format!("confidence {c} is not in [0, 1]"));
+        }
+        if let Some(d) = &self.degeneracy
+            && !crate::estimate::two_stage::PoseDegeneracy::ALL.iter().any(|k| k.name() == d)
+        {
+            return Err(format!(
+                "degeneracy '{d}' is not one of none, planar, pure_rotation, focal_unknown, \
+                 not_checked"
+            ));
         }
         if !self.failed && (self.q.is_none() || self.t.is_none()) {
             return Err("failed is false but q or t is null".into());
@@ -626,7 +639,7 @@ pub fn write_pair_records(
 }
 
 /// The columns of the estimates CSV, in order (as `relpose.baselines.records` writes them).
-pub const ESTIMATE_COLUMNS: [&str; 27] = [
+pub const ESTIMATE_COLUMNS: [&str; 28] = [
     "method",
     "id_a",
     "id_b",
@@ -654,6 +667,7 @@ pub const ESTIMATE_COLUMNS: [&str; 27] = [
     "source",
     "confidence",
     "intrinsics",
+    "degeneracy",
 ];
 
 fn opt<T: ToString>(v: &Option<T>) -> String {
@@ -683,6 +697,7 @@ fn estimate_row(r: &EstimateRecord) -> Vec<String> {
         opt(&r.source),
         opt(&r.confidence),
         opt(&r.intrinsics),
+        opt(&r.degeneracy),
     ]);
     row
 }
@@ -913,6 +928,7 @@ fn read_estimates_csv(path: &Path) -> Result<Vec<EstimateRecord>, RecordsError> 
             source: r.string("source"),
             confidence: r.number("confidence")?,
             intrinsics: r.string("intrinsics"),
+            degeneracy: r.string("degeneracy"),
         };
         record.check().map_err(|message| r.invalid(message))?;
         Ok(record)

@@ -19,7 +19,8 @@ use crate::records::{records_from_py, to_py};
 
 /// A `RelativePose` with its estimate record: which method made it, where the pose came
 /// from (`source`: ``"matches"`` or ``"cnn"``; None for the CNN method), its `confidence`,
-/// the `intrinsics` used and the solver's `inliers` — the fields of `relpose infer`'s records.
+/// the `intrinsics` used, its `degeneracy` and the solver's `inliers` — the fields of
+/// `relpose infer`'s records.
 #[pyclass(name = "PoseEstimate", module = "relpose", frozen, extends = PyRelativePose)]
 pub struct PyPoseEstimate {
     record: EstimateRecord,
@@ -62,6 +63,14 @@ impl PyPoseEstimate {
     #[getter]
     fn intrinsics(&self) -> Option<&str> {
         self.record.intrinsics.as_deref()
+    }
+
+    /// What the matches leave undetermined in a pose from matches: ``"none"``, ``"planar"``,
+    /// ``"pure_rotation"`` (the rotation is determined, the translation direction is not),
+    /// ``"focal_unknown"`` or ``"not_checked"``; None for the CNN's pose.
+    #[getter]
+    fn degeneracy(&self) -> Option<&str> {
+        self.record.degeneracy.as_deref()
     }
 
     /// Inliers of the matches' pose (features and two-stage).

@@ -125,6 +125,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             ("source", serde_json::json!(record.source)),
             ("confidence", serde_json::json!(record.confidence)),
             ("intrinsics", serde_json::json!(record.intrinsics)),
+            ("degeneracy", serde_json::json!(record.degeneracy)),
             ("inliers", serde_json::json!(record.inliers)),
         ] {
             if !value.is_null() {
@@ -143,6 +144,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 text,
                 "source:         {source} ({n} inliers, confidence {c:.2}, intrinsics {k})"
             )?;
+        }
+        if let Some(d) = record.degeneracy.as_deref().filter(|d| *d != "none") {
+            writeln!(text, "degeneracy:     {d}")?;
         }
     }
     print(&text)

@@ -194,6 +194,7 @@ impl MethodArgs {
     ) -> anyhow::Result<PairListRun> {
         let run = self.load(model)?.run_pair_list(pairs, options, progress)?;
         warn_estimated_focal(&run.records);
+        warn_undetermined_translation(&run.records);
         Ok(run)
     }
 
@@ -213,7 +214,23 @@ impl MethodArgs {
         });
         let record = estimator.estimate(pair, &a, &b).context("estimating the relative pose")?;
         warn_estimated_focal(std::slice::from_ref(&record));
+        warn_undetermined_translation(std::slice::from_ref(&record));
         Ok(record)
+    }
+}
+
+/// Says on stderr how many poses have a translation direction the matches do not determine
+/// (`degeneracy: pure_rotation`).
+fn warn_undetermined_translation(records: &[EstimateRecord]) {
+    let n = records.iter().filter(|r| r.degeneracy.as_deref() == Some("pure_rotation")).count();
+    if n > 0 {
+        eprintln!(
+            "note: in {n} of {} poses the matches fit a rotation alone (identical images, a \
+             camera turning in place, a tiny baseline): the rotation is determined, the \
+             translation direction is not (degeneracy pure_rotation, confidence at most {})",
+            records.len(),
+            relpose_core::estimate::two_stage::UNDETERMINED_CONFIDENCE
+        );
     }
 }
 

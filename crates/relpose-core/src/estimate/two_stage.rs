@@ -325,6 +325,55 @@ pub const PRIOR_FOCAL_RANGE: std::ops::RangeInclusive<f64> = 0.05..=50.0;
 /// of view of 108 to 14 degrees across it, in steps of a factor of 1.41.
 pub const FOCAL_HYPOTHESES: [f64; 7] = [0.5, 0.707, 1.0, 1.414, 2.0, 2.828, 4.0];
 
+/// What the matches leave undetermined in a pose from matches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum PoseDegeneracy {
+    /// The matches determine the pose.
+    None,
+    /// A homography explains the inliers (a dominant plane) but they have parallax: the
+    /// pose is still determined with intrinsics.
+    Planar,
+    /// The rotation alone explains the inliers (identical images, a pure rotation, a tiny
+    /// baseline): the rotation is determined, the translation direction is not.
+    PureRotation,
+    /// Solved without intrinsics, and the matches support focal lengths a factor of two or
+    /// more apart: the focal length, hence the rotation angle, was chosen, not measured.
+    FocalUnknown,
+    /// Too few inliers to check.
+    NotChecked,
+}
+
+impl PoseDegeneracy {
+    /// Every value, in [`Self::name`] order of the docs.
+    pub const ALL: [Self; 5] =
+        [Self::None, Self::Planar, Self::PureRotation, Self::FocalUnknown, Self::NotChecked];
+
+    /// `none`, `planar`, `pure_rotation`, `focal_unknown` or `not_checked`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Planar => "planar",
+            Self::PureRotation => "pure_rotation",
+            Self::FocalUnknown => "focal_unknown",
+            Self::NotChecked => "not_checked",
+        }
+    }
+
+    fn of(solved: &Solved) -> Self {
+        match solved.degeneracy {
+            geometry::Degeneracy::PureRotation => Self::PureRotation,
+            _ if solved.focal_ambiguous => Self::FocalUnknown,
+            geometry::Degeneracy::Planar => Self::Planar,
+            geometry::Degeneracy::None => Self::None,
+            geometry::Degeneracy::NotChecked => Self::NotChecked,
+        }
+    }
+}
+
+/// The most confidence a pose whose translation the matches do not determine
+/// ([`PoseDegeneracy::PureRotation`]) is given: its translation direction is arbitrary.
+pub const UNDETERMINED_CONFIDENCE: f64 = 0.05;
+
 /// One pair's estimate by `features` or `two-stage`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PairEstimate {
@@ -346,6 +395,8 @@ pub struct PairEstimate {
     /// LighterGlue's mean matching probability over those inliers (`None` for other matches
     /// and without a pose from matches).
     pub match_score: Option<f64>,
+    /// What the matches leave undetermined (`None` for the CNN's pose).
+    pub degeneracy: Option<PoseDegeneracy>,
 }
 
 impl PairEstimate {
@@ -360,6 +411,7 @@ impl PairEstimate {
             inliers: 0,
             guided: false,
             match_score: None,
+            degeneracy: None,
         }
     }
 
@@ -370,6 +422,7 @@ impl PairEstimate {
         r.source = self.pose.map(|_| self.source.name().to_owned());
         r.confidence = self.pose.map(|_| self.confidence);
         r.intrinsics = Some(self.intrinsics.name().to_owned());
+        r.degeneracy = self.pose.and(self.degeneracy).map(|d| d.name().to_owned());
         r
     }
 
@@ -395,6 +448,10 @@ struct Solved {
     intrinsics: Option<IntrinsicsSource>,
     /// The inliers' mean LighterGlue probability (`None` for matches scored otherwise).
     score: Option<f64>,
+    /// What the solver's guard found.
+    degeneracy: geometry::Degeneracy,
+    /// Without intrinsics: the matches support focal lengths a factor of 2 or more apart.
+    focal_ambiguous: bool,
 }
 
 impl Solved {
@@ -466,6 +523,8 @@ fn solve(
             matches: n,
             intrinsics: source,
             score: score(&e.inliers),
+            degeneracy: e.degeneracy,
+            focal_ambiguous: false,
         })
     };
     if let Some(k) = k {
@@ -487,6 +546,8 @@ fn solve(
             matches: n,
             intrinsics: Some(IntrinsicsSource::SharedFocal),
             score: score(&e.inliers),
+            degeneracy: geometry::Degeneracy::NotChecked,
+            focal_ambiguous: false,
         };
         candidates.push((e.focal / long_side, solved));
     }
@@ -504,6 +565,22 @@ fn solve(
     let supported: Vec<(f64, Solved)> = candidates
         .into_iter()
         .filter(|(_, s)| s.inliers as f64 >= opts.min_focal_support * support as f64)
+        .collect();
+    // What every supported pose shares: a rotation-only fit at any of them leaves the
+    // translation undetermined; focal lengths a factor of 2 apart leave the focal length open.
+    let (lo, hi) = supported
+        .iter()
+        .fold((f64::INFINITY, 0.0_f64), |(lo, hi), (ratio, _)| (lo.min(*ratio), hi.max(*ratio)));
+    let focal_ambiguous = hi >= 2.0 * lo;
+    let rotation_only =
+        supported.iter().any(|(_, s)| s.degeneracy == geometry::Degeneracy::PureRotation);
+    let supported: Vec<(f64, Solved)> = supported
+        .into_iter()
+        .map(|(ratio, s)| {
+            let degeneracy =
+                if rotation_only { geometry::Degeneracy::PureRotation } else { s.degeneracy };
+            (ratio, Solved { degeneracy, focal_ambiguous, ..s })
+        })
         .collect();
     let nearest = |key: &dyn Fn(&(f64, Solved)) -> f64| {
         supported.iter().map(|c| (key(c), c)).min_by(|a, b| a.0.total_cmp(&b.0))
@@ -657,16 +734,24 @@ pub fn estimate_pair(
         (None, None) => IntrinsicsSource::SharedFocal,
     };
     Ok(match best {
-        Some(b) if b.trusted(opts) => PairEstimate {
-            pose: Some(b.pose),
-            source: EstimateSource::Matches,
-            confidence: b.inliers as f64 / (b.inliers as f64 + 25.0),
-            intrinsics: intrinsics(Some(&b)),
-            matches: b.matches,
-            inliers: b.inliers,
-            guided,
-            match_score: b.score,
-        },
+        Some(b) if b.trusted(opts) => {
+            let degeneracy = PoseDegeneracy::of(&b);
+            let mut confidence = b.inliers as f64 / (b.inliers as f64 + 25.0);
+            if degeneracy == PoseDegeneracy::PureRotation {
+                confidence = confidence.min(UNDETERMINED_CONFIDENCE);
+            }
+            PairEstimate {
+                pose: Some(b.pose),
+                source: EstimateSource::Matches,
+                confidence,
+                intrinsics: intrinsics(Some(&b)),
+                matches: b.matches,
+                inliers: b.inliers,
+                guided,
+                match_score: b.score,
+                degeneracy: Some(degeneracy),
+            }
+        }
         other => {
             let source = intrinsics(other.as_ref());
             let (matches, inliers, match_score) =
@@ -680,6 +765,7 @@ pub fn estimate_pair(
                 inliers,
                 guided,
                 match_score,
+                degeneracy: None,
             }
         }
     })

@@ -92,6 +92,13 @@ impl RansacOptions {
     }
 }
 
+/// How far, in inlier thresholds, a match may lie from where the best rotation alone puts it
+/// and still count as explained by that rotation (the guard's [`Degeneracy::PureRotation`]):
+/// the transfer error is two-dimensional and carries the keypoint noise of both images, where
+/// the inlier threshold bounds a one-dimensional epipolar distance, so the rotation-only test
+/// at one threshold missed pure rotations above about 0.3 px of noise.
+pub const ROTATION_ONLY_TOLERANCE: f64 = 3.0;
+
 /// What the homography guard concluded.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Degeneracy {
@@ -537,9 +544,10 @@ pub fn estimate_relative_pose(
             // The rotation that best explains the matches alone (not the pose's, which the
             // translation may have bent): does it leave them within the threshold?
             let r_rot = fit_rotation(&corr.y1, &corr.y2, &epipolar).unwrap_or(r);
+            let near = (ROTATION_ONLY_TOLERANCE * tau).powi(2);
             let rot_only = epipolar
                 .iter()
-                .filter(|&&i| transfer_error_sq(&r_rot, &corr.y1[i], &corr.y2[i], &s2) < tau2)
+                .filter(|&&i| transfer_error_sq(&r_rot, &corr.y1[i], &corr.y2[i], &s2) < near)
                 .count() as f64
                 / epipolar.len() as f64;
             if rot_only >= 0.9 {

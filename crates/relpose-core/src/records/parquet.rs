@@ -201,6 +201,7 @@ pub(super) fn estimates_bytes(records: &[EstimateRecord]) -> Result<Vec<u8>, Par
     t.str("source", strings(records, |r| r.source.as_deref()));
     t.float("confidence", records.iter().map(|r| r.confidence).collect());
     t.str("intrinsics", strings(records, |r| r.intrinsics.as_deref()));
+    t.str("degeneracy", strings(records, |r| r.degeneracy.as_deref()));
     t.to_bytes()
 }
 
@@ -445,6 +446,7 @@ pub(super) fn read_estimates(path: &Path) -> Result<Vec<EstimateRecord>, Records
                 source: c.string("source")?,
                 confidence: c.number("confidence")?,
                 intrinsics: c.string("intrinsics")?,
+                degeneracy: c.string("degeneracy")?,
             };
             record.check().map_err(|message| RecordsError::Invalid {
                 path: path.to_path_buf(),
@@ -480,6 +482,7 @@ mod tests {
             source: (!failed).then(|| "matches".into()),
             confidence: (!failed).then_some(0.25),
             intrinsics: Some("pair_list".into()),
+            degeneracy: (!failed).then(|| ["none", "pure_rotation"][i % 2].into()),
         }
     }
 

@@ -157,32 +157,53 @@ fn a_prior_filters_and_takes_over_when_matches_are_few() {
     assert_eq!(err.to_string(), "3 correspondences given, at least 5 are needed");
 }
 
-#[test]
-fn a_pure_rotation_is_reported() {
-    let mut rng = crate::synth::rng::Rng::new(4, 4);
-    let r = random_rotation(&mut rng, 0.2).into_inner();
+/// Matches of points 2-10 units away seen from two cameras related by `r` and a
+/// translation `t`, with `noise` pixels of Gaussian noise in each image.
+fn rotating_camera(
+    seed: u64,
+    r: &Matrix3<f64>,
+    t: Vector3<f64>,
+    noise: f64,
+) -> (Vec<Vector2<f64>>, Vec<Vector2<f64>>, Matrix3<f64>) {
+    let mut rng = crate::synth::rng::Rng::new(seed, 4);
     let k = Matrix3::new(800.0, 0.0, 320.0, 0.0, 800.0, 240.0, 0.0, 0.0, 1.0);
     let mut x1 = Vec::new();
     let mut x2 = Vec::new();
     while x1.len() < 300 {
         let p =
             Vector3::new(rng.range(-0.5, 0.5), rng.range(-0.4, 0.4), 1.0) * rng.range(2.0, 10.0);
-        let q = r * p + Vector3::new(1e-5, 0.0, 0.0);
+        let q = r * p + t;
         if q.z < 0.1 {
             continue;
         }
         let u1 = k * p;
         let u2 = k * q;
-        x1.push(Vector2::new(u1.x / u1.z + 0.3 * rng.normal(), u1.y / u1.z + 0.3 * rng.normal()));
-        x2.push(Vector2::new(u2.x / u2.z + 0.3 * rng.normal(), u2.y / u2.z + 0.3 * rng.normal()));
+        let mut jitter = || noise * rng.normal();
+        x1.push(Vector2::new(u1.x / u1.z + jitter(), u1.y / u1.z + jitter()));
+        x2.push(Vector2::new(u2.x / u2.z + jitter(), u2.y / u2.z + jitter()));
     }
+    (x1, x2, k)
+}
+
+#[test]
+fn a_pure_rotation_is_reported() {
+    let mut rng = crate::synth::rng::Rng::new(4, 4);
+    let r = random_rotation(&mut rng, 0.2).into_inner();
+    // keypoint noise of 0.3 to 1 px (an inlier threshold of 1 px): still a rotation alone
+    for noise in [0.3, 0.6, 1.0] {
+        let (x1, x2, k) = rotating_camera(4, &r, Vector3::new(1e-5, 0.0, 0.0), noise);
+        let est = estimate_relative_pose(&x1, &x2, &k, &k, None, None, &fast()).unwrap();
+        assert_eq!(est.degeneracy, Degeneracy::PureRotation, "{noise}: {:?}", est.stats);
+        let roe = (((est.pose.rotation_matrix() * r.transpose()).trace() - 1.0) / 2.0)
+            .clamp(-1.0, 1.0)
+            .acos()
+            .to_degrees();
+        assert!(roe < 0.5, "{noise}: {roe}");
+    }
+    // a baseline of 5 % of the nearest depth (parallax of 4-20 px) determines the translation
+    let (x1, x2, k) = rotating_camera(5, &r, Vector3::new(0.1, 0.0, 0.0), 1.0);
     let est = estimate_relative_pose(&x1, &x2, &k, &k, None, None, &fast()).unwrap();
-    assert_eq!(est.degeneracy, Degeneracy::PureRotation, "{:?}", est.stats);
-    let roe = (((est.pose.rotation_matrix() * r.transpose()).trace() - 1.0) / 2.0)
-        .clamp(-1.0, 1.0)
-        .acos()
-        .to_degrees();
-    assert!(roe < 0.5, "{roe}");
+    assert_ne!(est.degeneracy, Degeneracy::PureRotation, "{:?}", est.stats);
     // A general scene is not flagged.
     let scene = random_scene(5, 300, 2, 0.5, 0.2);
     let est =
