@@ -157,6 +157,7 @@ class Estimator:
         match_threshold: float | None = None,
         focal_support: float = 0.9,
         prior_focal: float = 1.0,
+        min_inliers: int = 0,
     ) -> Estimator: ...
     @property
     def info(self) -> dict[str, Any]: ...

@@ -157,9 +157,22 @@ fn eval_with_a_method_and_csv_columns() {
     assert!(o.status.success(), "{}", stderr(&o));
     let text = std::fs::read_to_string(&csv).unwrap();
     let header = text.lines().next().unwrap();
-    assert!(header.ends_with("time_ms,source,confidence,intrinsics,degeneracy"), "{header}");
-    let row = text.lines().nth(1).unwrap();
-    assert!(row.ends_with(",pair_list,none") || row.ends_with(",pair_list,planar"), "{text}");
+    assert!(
+        header.ends_with(
+            "degeneracy,matches,match_score,cnn_deg,parallax_deg,rotation_sigma_deg,translation_sigma_deg"
+        ),
+        "{header}"
+    );
+    let row: Vec<&str> = text.lines().nth(1).unwrap().split(',').collect();
+    assert_eq!(row[26], "pair_list", "{text}");
+    assert!(["none", "planar"].contains(&row[27]), "{text}");
+    // features: the matches and their LighterGlue score, no CNN to compare with
+    assert!(row[28].parse::<u64>().unwrap() >= row[22].parse::<u64>().unwrap(), "{text}");
+    assert!((0.0..=1.0).contains(&row[29].parse::<f64>().unwrap()), "{text}");
+    assert_eq!(row[30], "", "{text}");
+    assert!(row[31].parse::<f64>().unwrap() > 0.0, "{text}");
+    let sigmas = [row[32].parse::<f64>().unwrap(), row[33].parse::<f64>().unwrap()];
+    assert!(sigmas.iter().all(|s| (0.0..10.0).contains(s)), "{text}");
 }
 
 /// The bundled demo pair (DTU positions 1 and 11, the robot arm looking at the object: the
@@ -361,9 +374,10 @@ fn exif_focal_lengths_reach_the_records() {
         .arg(&list)
         .arg("--images")
         .arg(&exif)
-        .args(["--method", "features", "--threads", "1", "--keep-going"])
+        .args(["--method", "features", "--threads", "1", "--keep-going", "--min-inliers", "30"])
         .output()
         .unwrap();
+    // (--min-inliers 30: features returns its best pose, however weak, unless asked not to)
     // no input error: the method finding no pose is not a failure of the run
     assert!(o.status.success(), "{}", stderr(&o));
     let err = stderr(&o);

@@ -3,6 +3,8 @@
 //! [`two_stage`] runs the `features` and `two-stage` methods, [`intrinsics`] finds the
 //! images' intrinsics for them, [`single`] runs images in memory.
 
+pub mod confidence;
+pub mod confidence_fit;
 pub mod estimator;
 pub mod intrinsics;
 pub mod single;

@@ -228,6 +228,27 @@ pub struct EstimateRecord {
     /// (`none`, `planar`, `pure_rotation`, `focal_unknown`, `not_checked`; docs/FORMATS.md).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub degeneracy: Option<String>,
+    /// `features` / `two-stage`: putative matches of the solved set.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub matches: Option<u64>,
+    /// `features` / `two-stage` with LighterGlue: the mean matching probability over the
+    /// inliers of the pose from matches.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub match_score: Option<f64>,
+    /// `two-stage`, a pose from matches: the angle between its rotation and the CNN's, degrees.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cnn_deg: Option<f64>,
+    /// `features` / `two-stage`, a pose from matches: its inliers' median
+    /// rotation-compensated parallax, degrees (near 0: the translation is barely determined).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub parallax_deg: Option<f64>,
+    /// `features` / `two-stage`, a pose from matches: the standard deviation of its rotation
+    /// along the worst-determined axis, degrees (the inliers' Gauss-Newton covariance).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotation_sigma_deg: Option<f64>,
+    /// The same for its translation direction, degrees.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub translation_sigma_deg: Option<f64>,
 }
 
 impl EstimateRecord {
@@ -285,6 +306,12 @@ impl EstimateRecord {
             confidence: None,
             intrinsics: None,
             degeneracy: None,
+            matches: None,
+            match_score: None,
+            cnn_deg: None,
+            parallax_deg: None,
+            rotation_sigma_deg: None,
+            translation_sigma_deg: None,
         }
     }
 
@@ -413,6 +440,15 @@ impl EstimateRecord {
         {
             return Err(format!("confidence {c} is not in [0, 1]"));
         }
+        if let Some(p) = self.match_score
+            && !(0.0..=1.0).contains(&p)
+        {
+            return Err(format!("match_score {p} is not in [0, 1]"));
+        }
+        check_angle("cnn_deg", self.cnn_deg)?;
+        check_angle("parallax_deg", self.parallax_deg)?;
+        check_angle("rotation_sigma_deg", self.rotation_sigma_deg)?;
+        check_angle("translation_sigma_deg", self.translation_sigma_deg)?;
         if let Some(d) = &self.degeneracy
             && !crate::estimate::two_stage::PoseDegeneracy::ALL.iter().any(|k| k.name() == d)
         {
@@ -639,7 +675,7 @@ pub fn write_pair_records(
 }
 
 /// The columns of the estimates CSV, in order (as `relpose.baselines.records` writes them).
-pub const ESTIMATE_COLUMNS: [&str; 28] = [
+pub const ESTIMATE_COLUMNS: [&str; 34] = [
     "method",
     "id_a",
     "id_b",
@@ -668,6 +704,12 @@ pub const ESTIMATE_COLUMNS: [&str; 28] = [
     "confidence",
     "intrinsics",
     "degeneracy",
+    "matches",
+    "match_score",
+    "cnn_deg",
+    "parallax_deg",
+    "rotation_sigma_deg",
+    "translation_sigma_deg",
 ];
 
 fn opt<T: ToString>(v: &Option<T>) -> String {
@@ -698,6 +740,12 @@ fn estimate_row(r: &EstimateRecord) -> Vec<String> {
         opt(&r.confidence),
         opt(&r.intrinsics),
         opt(&r.degeneracy),
+        opt(&r.matches),
+        opt(&r.match_score),
+        opt(&r.cnn_deg),
+        opt(&r.parallax_deg),
+        opt(&r.rotation_sigma_deg),
+        opt(&r.translation_sigma_deg),
     ]);
     row
 }
@@ -929,6 +977,12 @@ fn read_estimates_csv(path: &Path) -> Result<Vec<EstimateRecord>, RecordsError> 
             confidence: r.number("confidence")?,
             intrinsics: r.string("intrinsics"),
             degeneracy: r.string("degeneracy"),
+            matches: r.parse("matches", "an integer")?,
+            match_score: r.number("match_score")?,
+            cnn_deg: r.number("cnn_deg")?,
+            parallax_deg: r.number("parallax_deg")?,
+            rotation_sigma_deg: r.number("rotation_sigma_deg")?,
+            translation_sigma_deg: r.number("translation_sigma_deg")?,
         };
         record.check().map_err(|message| r.invalid(message))?;
         Ok(record)

@@ -78,6 +78,8 @@ fn stats_dict<'py>(py: Python<'py>, s: &RansacStats) -> PyResult<Bound<'py, PyDi
     d.set_item("homography_inlier_ratio", s.homography_inlier_ratio)?;
     d.set_item("rotation_only_ratio", s.rotation_only_ratio)?;
     d.set_item("median_parallax_deg", s.median_parallax_deg)?;
+    d.set_item("rotation_sigma_deg", s.rotation_sigma_deg)?;
+    d.set_item("translation_sigma_deg", s.translation_sigma_deg)?;
     Ok(d)
 }
 

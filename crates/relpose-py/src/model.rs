@@ -104,10 +104,10 @@ pub(crate) fn extract_input(obj: &Bound<'_, PyAny>) -> PyResult<Input> {
 /// `intrinsics` (fx, fy, cx, cy of every image), `intrinsics_file` and `exif` as
 /// ``--intrinsics``, ``--intrinsics-file`` and ``--no-exif``; `keypoints`, `max_keypoints`,
 /// `feature_max_side` (None: the stored size), `min_match_score`, `matcher` (``"lighterglue"``
-/// or ``"mnn"``), `match_threshold` (None: LighterGlue's default), `focal_support` and
-/// `prior_focal` as ``--keypoints``, ``--max-keypoints``, ``--feature-max-side``,
-/// ``--min-match-score``, ``--matcher``, ``--match-threshold``, ``--focal-support`` and
-/// ``--prior-focal``.
+/// or ``"mnn"``), `match_threshold` (None: LighterGlue's default), `focal_support`,
+/// `prior_focal` and `min_inliers` as ``--keypoints``, ``--max-keypoints``, ``--feature-max-side``,
+/// ``--min-match-score``, ``--matcher``, ``--match-threshold``, ``--focal-support``,
+/// ``--prior-focal`` and ``--min-inliers``.
 #[pyclass(frozen, module = "relpose._relpose")]
 pub struct Estimator {
     pub(crate) inner: CoreEstimator,
@@ -195,7 +195,7 @@ impl Estimator {
         intrinsics = None, intrinsics_file = None, exif = true,
         keypoints = 1024, max_keypoints = 4096, feature_max_side = Some(1600),
         min_match_score = 0.4, matcher = "lighterglue", match_threshold = None,
-        focal_support = 0.9, prior_focal = 1.0
+        focal_support = 0.9, prior_focal = 1.0, min_inliers = 0
     ))]
     #[allow(clippy::too_many_arguments)] // Python keyword arguments
     fn new(
@@ -216,6 +216,7 @@ impl Estimator {
         match_threshold: Option<f32>,
         focal_support: f64,
         prior_focal: f64,
+        min_inliers: usize,
     ) -> PyResult<Self> {
         let method: Method = method.parse().map_err(PyValueError::new_err)?;
         let matcher: Matcher = matcher.parse().map_err(PyValueError::new_err)?;
@@ -234,6 +235,7 @@ impl Estimator {
             lighterglue,
             min_focal_support: focal_support,
             prior_focal,
+            required_inliers: min_inliers,
             ..TwoStageOptions::default()
         };
         let batch_size = check_batch_size(i128::from(batch_size))
@@ -310,7 +312,7 @@ impl Estimator {
     /// estimator's method, as a `PoseEstimate`. `K_a`, `K_b`: intrinsics of each image (3x3
     /// or (fx, fy, cx, cy), stored-image pixels), first before the estimator's `intrinsics`,
     /// `intrinsics_file` and the EXIF (features and two-stage only). Raises `GeometryError`
-    /// when the features method finds no pose.
+    /// when the features method finds no pose (none at all, or one under `min_inliers`).
     #[pyo3(signature = (a, b, K_a = None, K_b = None))]
     #[allow(non_snake_case)] // K as in the docs
     fn estimate(

@@ -127,6 +127,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             ("intrinsics", serde_json::json!(record.intrinsics)),
             ("degeneracy", serde_json::json!(record.degeneracy)),
             ("inliers", serde_json::json!(record.inliers)),
+            ("matches", serde_json::json!(record.matches)),
+            ("match_score", serde_json::json!(record.match_score)),
+            ("cnn_deg", serde_json::json!(record.cnn_deg)),
+            ("parallax_deg", serde_json::json!(record.parallax_deg)),
+            ("rotation_sigma_deg", serde_json::json!(record.rotation_sigma_deg)),
+            ("translation_sigma_deg", serde_json::json!(record.translation_sigma_deg)),
         ] {
             if !value.is_null() {
                 out[key] = value;

@@ -67,6 +67,11 @@ pub struct MethodArgs {
     /// (two-stage), else the one nearest --prior-focal.
     #[arg(long, default_value_t = MIN_FOCAL_SUPPORT, value_name = "SHARE", value_parser = parse_share)]
     pub focal_support: f64,
+    /// Never return a pose from fewer inlier matches than this: the pair fails (features,
+    /// which otherwise returns its best pose, however weak, with a low confidence) or gets
+    /// the CNN's pose (two-stage, which does so below 30 anyway).
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub min_inliers: usize,
     /// Without intrinsics or a CNN (features): the preferred focal length, in multiples of the
     /// image's long side, where the matches do not determine it.
     #[arg(long, default_value_t = PRIOR_FOCAL, value_name = "RATIO", value_parser = parse_prior_focal)]
@@ -138,6 +143,7 @@ impl MethodArgs {
             lighterglue: LighterGlueOptions { min_score: self.match_threshold },
             min_focal_support: self.focal_support,
             prior_focal: self.prior_focal,
+            required_inliers: self.min_inliers,
             ..TwoStageOptions::default()
         }
     }

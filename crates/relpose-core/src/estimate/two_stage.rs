@@ -14,7 +14,8 @@
 //! with it too: a pose whose rotation is within [`TwoStageOptions::agree_sigmas`] sigmas of
 //! the CNN's is preferred, then the most inliers; (5) the decision: the matches' pose when it
 //! has at least [`TwoStageOptions::min_inliers`] inliers and is not weak by its scores, else
-//! the CNN's. Each estimate says where it came from ([`EstimateSource`]), how sure it is
+//! the CNN's (`features`, without a CNN: the best pose of the matches, unless it has fewer
+//! than [`TwoStageOptions::required_inliers`]). Each estimate says where it came from ([`EstimateSource`]), how sure it is
 //! (`confidence`) and which intrinsics it used ([`IntrinsicsSource`]).
 
 use std::collections::HashMap;
@@ -25,6 +26,7 @@ use std::time::Instant;
 use nalgebra::{Matrix3, Vector2, Vector3};
 use rayon::prelude::*;
 
+use super::confidence::{MatchEvidence, cnn_confidence};
 use super::intrinsics::{ImageRef, IntrinsicsOptions, resolve_pair_intrinsics};
 pub use super::intrinsics::{IntrinsicsSource, PairIntrinsics};
 use super::{
@@ -177,8 +179,12 @@ pub struct TwoStageOptions {
     /// The CNN prior's angular sigma, degrees.
     pub prior_sigma_deg: f64,
     /// Fewer inliers than this and the matches' pose is not trusted: the CNN's is used
-    /// (two-stage) or the pair fails (features).
+    /// (two-stage); `features`, which has no CNN, returns it with its (low) confidence.
     pub min_inliers: usize,
+    /// Fewer inliers than this and a pose from matches is never returned: the CNN's instead
+    /// (two-stage), a failed pair (features); 0 (the default) asks for nothing
+    /// (`--min-inliers`).
+    pub required_inliers: usize,
     /// A pose from LighterGlue matches whose inliers' mean matching probability is below
     /// this is not trusted either (nor counted as strong: it gets the second matching, not
     /// the CNN's guide). On shading without texture LighterGlue finds 30-200 consistent
@@ -221,6 +227,7 @@ impl Default for TwoStageOptions {
             ransac: RansacOptions { max_iterations: 10_000, ..RansacOptions::default() },
             prior_sigma_deg: 15.0,
             min_inliers: 30,
+            required_inliers: 0,
             min_match_score: MIN_MATCH_SCORE,
             // LighterGlue's matches are trusted from `min_inliers` on: re-matching guided by
             // the CNN (and its preference for poses near the CNN's) only for weaker pairs;
@@ -381,8 +388,7 @@ pub struct PairEstimate {
     pub pose: Option<RelativePose>,
     /// Where it came from.
     pub source: EstimateSource,
-    /// In [0, 1]: `inliers / (inliers + 25)` for a pose from matches; 0 for the CNN's (it
-    /// has no self-assessment; its typical errors are in models/MODEL_CARD.md).
+    /// The probability that the pose is within 10 degrees ([`super::confidence`]).
     pub confidence: f64,
     /// The intrinsics used.
     pub intrinsics: IntrinsicsSource,
@@ -397,6 +403,14 @@ pub struct PairEstimate {
     pub match_score: Option<f64>,
     /// What the matches leave undetermined (`None` for the CNN's pose).
     pub degeneracy: Option<PoseDegeneracy>,
+    /// A pose from matches with the CNN's at hand (two-stage): the angle between their
+    /// rotations, degrees.
+    pub cnn_deg: Option<f64>,
+    /// A pose from matches: its inliers' median rotation-compensated parallax, degrees.
+    pub parallax_deg: Option<f64>,
+    /// A pose from matches: the standard deviations of its rotation and translation
+    /// direction, degrees ([`geometry::refine::pose_sigmas_deg`]).
+    pub sigmas_deg: Option<(f64, f64)>,
 }
 
 impl PairEstimate {
@@ -405,13 +419,16 @@ impl PairEstimate {
         Self {
             pose: cnn.copied(),
             source: EstimateSource::Cnn,
-            confidence: 0.0,
+            confidence: cnn_confidence(true),
             intrinsics: IntrinsicsSource::None,
             matches: 0,
             inliers: 0,
             guided: false,
             match_score: None,
             degeneracy: None,
+            cnn_deg: None,
+            parallax_deg: None,
+            sigmas_deg: None,
         }
     }
 
@@ -423,6 +440,14 @@ impl PairEstimate {
         r.confidence = self.pose.map(|_| self.confidence);
         r.intrinsics = Some(self.intrinsics.name().to_owned());
         r.degeneracy = self.pose.and(self.degeneracy).map(|d| d.name().to_owned());
+        r.matches = Some(self.matches as u64);
+        let from_matches = self.pose.is_some() && self.source == EstimateSource::Matches;
+        r.match_score = self.match_score.filter(|_| from_matches);
+        r.cnn_deg = self.pose.and(self.cnn_deg);
+        r.parallax_deg = self.pose.and(self.parallax_deg);
+        let sigmas = self.pose.and(self.sigmas_deg);
+        r.rotation_sigma_deg = sigmas.map(|s| s.0);
+        r.translation_sigma_deg = sigmas.map(|s| s.1);
         r
     }
 
@@ -452,6 +477,12 @@ struct Solved {
     degeneracy: geometry::Degeneracy,
     /// Without intrinsics: the matches support focal lengths a factor of 2 or more apart.
     focal_ambiguous: bool,
+    /// The inliers' median rotation-compensated parallax, degrees (`None` where the guard
+    /// did not run).
+    parallax_deg: Option<f64>,
+    /// Standard deviations of the rotation and the translation direction, degrees
+    /// ([`geometry::refine::pose_sigmas_deg`]).
+    sigmas_deg: Option<(f64, f64)>,
 }
 
 impl Solved {
@@ -462,7 +493,7 @@ impl Solved {
 
     /// Whether this pose is kept rather than the CNN's (two-stage) or a failure (features).
     fn trusted(&self, opts: &TwoStageOptions) -> bool {
-        self.inliers >= opts.min_inliers && self.scored_well(opts)
+        self.inliers >= opts.min_inliers.max(opts.required_inliers) && self.scored_well(opts)
     }
 }
 
@@ -525,6 +556,11 @@ fn solve(
             score: score(&e.inliers),
             degeneracy: e.degeneracy,
             focal_ambiguous: false,
+            parallax_deg: (e.degeneracy != geometry::Degeneracy::NotChecked)
+                .then_some(e.stats.median_parallax_deg)
+                .filter(|p| p.is_finite()),
+            sigmas_deg: Some((e.stats.rotation_sigma_deg, e.stats.translation_sigma_deg))
+                .filter(|(r, t)| r.is_finite() && t.is_finite()),
         })
     };
     if let Some(k) = k {
@@ -548,6 +584,8 @@ fn solve(
             score: score(&e.inliers),
             degeneracy: geometry::Degeneracy::NotChecked,
             focal_ambiguous: false,
+            parallax_deg: None,
+            sigmas_deg: None,
         };
         candidates.push((e.focal / long_side, solved));
     }
@@ -574,12 +612,18 @@ fn solve(
     let focal_ambiguous = hi >= 2.0 * lo;
     let rotation_only =
         supported.iter().any(|(_, s)| s.degeneracy == geometry::Degeneracy::PureRotation);
+    // (the parallax, an angle, hardly depends on the focal length: the shared-focal pose,
+    // which the guard does not check, takes that of a calibrated one)
+    let some_parallax = supported.iter().find_map(|(_, s)| s.parallax_deg);
+    let some_sigmas = supported.iter().find_map(|(_, s)| s.sigmas_deg);
     let supported: Vec<(f64, Solved)> = supported
         .into_iter()
         .map(|(ratio, s)| {
             let degeneracy =
                 if rotation_only { geometry::Degeneracy::PureRotation } else { s.degeneracy };
-            (ratio, Solved { degeneracy, focal_ambiguous, ..s })
+            let parallax_deg = s.parallax_deg.or(some_parallax);
+            let sigmas_deg = s.sigmas_deg.or(some_sigmas);
+            (ratio, Solved { degeneracy, focal_ambiguous, parallax_deg, sigmas_deg, ..s })
         })
         .collect();
     let nearest = |key: &dyn Fn(&(f64, Solved)) -> f64| {
@@ -733,25 +777,37 @@ pub fn estimate_pair(
         (None, Some(source)) => source,
         (None, None) => IntrinsicsSource::SharedFocal,
     };
-    Ok(match best {
-        Some(b) if b.trusted(opts) => {
-            let degeneracy = PoseDegeneracy::of(&b);
-            let mut confidence = b.inliers as f64 / (b.inliers as f64 + 25.0);
-            if degeneracy == PoseDegeneracy::PureRotation {
-                confidence = confidence.min(UNDETERMINED_CONFIDENCE);
-            }
-            PairEstimate {
-                pose: Some(b.pose),
-                source: EstimateSource::Matches,
-                confidence,
-                intrinsics: intrinsics(Some(&b)),
-                matches: b.matches,
-                inliers: b.inliers,
-                guided,
-                match_score: b.score,
-                degeneracy: Some(degeneracy),
-            }
+    let from_matches = |b: &Solved| {
+        let evidence = MatchEvidence {
+            inliers: b.inliers,
+            matches: b.matches,
+            match_score: b.score,
+            intrinsics: intrinsics(Some(b)),
+            degeneracy: PoseDegeneracy::of(b),
+            cnn_deg: cnn.map(|c| rotation_angle_deg(&b.pose, c)),
+            parallax_deg: b.parallax_deg,
+            sigmas_deg: b.sigmas_deg,
+        };
+        PairEstimate {
+            pose: Some(b.pose),
+            source: EstimateSource::Matches,
+            confidence: evidence.confidence(),
+            intrinsics: evidence.intrinsics,
+            matches: b.matches,
+            inliers: b.inliers,
+            guided,
+            match_score: b.score,
+            degeneracy: Some(evidence.degeneracy),
+            cnn_deg: evidence.cnn_deg,
+            parallax_deg: evidence.parallax_deg,
+            sigmas_deg: evidence.sigmas_deg,
         }
+    };
+    Ok(match best {
+        Some(b) if b.trusted(opts) => from_matches(&b),
+        // Without the CNN's pose to fall back on (features): the best pose found, however
+        // weak, with its confidence, unless it has fewer inliers than asked for.
+        Some(b) if cnn.is_none() && b.inliers >= opts.required_inliers => from_matches(&b),
         other => {
             let source = intrinsics(other.as_ref());
             let (matches, inliers, match_score) =
@@ -759,13 +815,16 @@ pub fn estimate_pair(
             PairEstimate {
                 pose: cnn.copied(),
                 source: EstimateSource::Cnn,
-                confidence: 0.0,
+                confidence: cnn_confidence(k.is_none()),
                 intrinsics: if cnn.is_some() { IntrinsicsSource::None } else { source },
                 matches,
                 inliers,
                 guided,
                 match_score,
                 degeneracy: None,
+                cnn_deg: None,
+                parallax_deg: None,
+                sigmas_deg: None,
             }
         }
     })

@@ -175,6 +175,11 @@ pub struct RansacStats {
     pub rotation_only_ratio: f64,
     /// Median rotation-compensated parallax of the inliers, degrees (NaN when not checked).
     pub median_parallax_deg: f64,
+    /// Standard deviation of the rotation along its worst-determined axis, degrees, from the
+    /// inliers' Gauss-Newton covariance (NaN when not computed).
+    pub rotation_sigma_deg: f64,
+    /// The same for the translation direction: large where the matches barely constrain it.
+    pub translation_sigma_deg: f64,
 }
 
 impl RansacStats {
@@ -192,6 +197,8 @@ impl RansacStats {
             homography_inlier_ratio: f64::NAN,
             rotation_only_ratio: f64::NAN,
             median_parallax_deg: f64::NAN,
+            rotation_sigma_deg: f64::NAN,
+            translation_sigma_deg: f64::NAN,
         }
     }
 }
@@ -574,6 +581,12 @@ pub fn estimate_relative_pose(
         }
         stats.num_inliers = inl.len();
         stats.inlier_ratio = inl.len() as f64 / n_all as f64;
+        if let Some((rs, ts)) =
+            refine::pose_sigmas_deg(&r, &t, &corr.y1, &corr.y2, &corr.s1, &corr.s2, &inl)
+        {
+            stats.rotation_sigma_deg = rs;
+            stats.translation_sigma_deg = ts;
+        }
         let pose = to_relative_pose(&r, &t)
             .ok_or(SolveError::NoModel { inliers: inl.len(), total: n_all })?;
         stats.time_s = start.elapsed().as_secs_f64();

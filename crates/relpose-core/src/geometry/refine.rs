@@ -424,6 +424,43 @@ impl LmProblem<5> for PoseProblem<'_> {
     }
 }
 
+/// How well the correspondences `indices` (normalised points `y1`, `y2`, pixel scales `s1`,
+/// `s2`) determine the pose `(R, t)`: the standard deviations, degrees, of its rotation and of
+/// its translation direction along their worst-determined axes, from the Gauss-Newton
+/// covariance of the Sampson errors (the noise estimated from their residuals). A flat cost
+/// (a tiny baseline, a translation the matches barely constrain) gives large values; `None`
+/// with fewer than 6 correspondences or a singular system.
+pub fn pose_sigmas_deg(
+    r: &Matrix3<f64>,
+    t: &Vector3<f64>,
+    y1: &[Vector3<f64>],
+    y2: &[Vector3<f64>],
+    s1: &PixelScale,
+    s2: &PixelScale,
+    indices: &[usize],
+) -> Option<(f64, f64)> {
+    if indices.len() < 6 || indices.iter().any(|&i| i >= y1.len() || i >= y2.len()) {
+        return None;
+    }
+    let (e, gens) = pose_generators(r, t);
+    let mut h = SMatrix::<f64, 5, 5>::zeros();
+    let mut squares = 0.0;
+    for &i in indices {
+        let (res, j) = sampson_jacobian::<5>(&e, &gens, &y1[i], &y2[i], s1, s2);
+        h += j * j.transpose();
+        squares += res * res;
+    }
+    let noise = squares / (indices.len() - 5) as f64;
+    let cov = h.try_inverse()? * noise.max(1e-12);
+    let worst = |values: &[f64]| values.iter().copied().fold(0.0_f64, f64::max).sqrt().to_degrees();
+    let rotation =
+        worst(cov.fixed_view::<3, 3>(0, 0).clone_owned().symmetric_eigenvalues().as_slice());
+    let translation =
+        worst(cov.fixed_view::<2, 2>(3, 3).clone_owned().symmetric_eigenvalues().as_slice());
+    (rotation.is_finite() && translation.is_finite())
+        .then_some((rotation.min(180.0), translation.min(180.0)))
+}
+
 /// Refines `(R, t)` (unit t) on the correspondences `indices` of normalised points `y1`,
 /// `y2` with pixel scales `s1`, `s2`, minimising the robust loss of the Sampson error in
 /// pixels (plus the prior's penalty when given).

@@ -202,6 +202,15 @@ pub(super) fn estimates_bytes(records: &[EstimateRecord]) -> Result<Vec<u8>, Par
     t.float("confidence", records.iter().map(|r| r.confidence).collect());
     t.str("intrinsics", strings(records, |r| r.intrinsics.as_deref()));
     t.str("degeneracy", strings(records, |r| r.degeneracy.as_deref()));
+    t.int(
+        "matches",
+        records.iter().map(|r| r.matches.map(|n| i64::try_from(n).unwrap_or(i64::MAX))).collect(),
+    );
+    t.float("match_score", records.iter().map(|r| r.match_score).collect());
+    t.float("cnn_deg", records.iter().map(|r| r.cnn_deg).collect());
+    t.float("parallax_deg", records.iter().map(|r| r.parallax_deg).collect());
+    t.float("rotation_sigma_deg", records.iter().map(|r| r.rotation_sigma_deg).collect());
+    t.float("translation_sigma_deg", records.iter().map(|r| r.translation_sigma_deg).collect());
     t.to_bytes()
 }
 
@@ -447,6 +456,12 @@ pub(super) fn read_estimates(path: &Path) -> Result<Vec<EstimateRecord>, Records
                 confidence: c.number("confidence")?,
                 intrinsics: c.string("intrinsics")?,
                 degeneracy: c.string("degeneracy")?,
+                matches: c.integer("matches")?,
+                match_score: c.number("match_score")?,
+                cnn_deg: c.number("cnn_deg")?,
+                parallax_deg: c.number("parallax_deg")?,
+                rotation_sigma_deg: c.number("rotation_sigma_deg")?,
+                translation_sigma_deg: c.number("translation_sigma_deg")?,
             };
             record.check().map_err(|message| RecordsError::Invalid {
                 path: path.to_path_buf(),
@@ -483,6 +498,12 @@ mod tests {
             confidence: (!failed).then_some(0.25),
             intrinsics: Some("pair_list".into()),
             degeneracy: (!failed).then(|| ["none", "pure_rotation"][i % 2].into()),
+            matches: (!failed).then_some(40 + i as u64),
+            match_score: (!failed).then_some(0.5 + 0.1 * i as f64),
+            cnn_deg: i.is_multiple_of(2).then_some(3.25 * i as f64),
+            parallax_deg: (!failed).then_some(0.5 * i as f64),
+            rotation_sigma_deg: (!failed).then_some(0.01 * i as f64),
+            translation_sigma_deg: (!failed).then_some(0.75 + i as f64),
         }
     }
 
