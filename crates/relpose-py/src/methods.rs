@@ -51,8 +51,8 @@ impl PyPoseEstimate {
         self.record.source.as_deref()
     }
 
-    /// In [0, 1] (features and two-stage: inliers / (inliers + 25) from matches, 0 for the
-    /// CNN's pose); None for the CNN method.
+    /// The probability that the pose is within 10 degrees (the larger of ROE and RTE; features
+    /// and two-stage, docs/FORMATS.md); None for the CNN method.
     #[getter]
     fn confidence(&self) -> Option<f64> {
         self.record.confidence
