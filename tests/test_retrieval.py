@@ -98,3 +98,25 @@ def test_retrieval_pairs_of_a_folder(tmp_path: Path) -> None:
     assert len(listed) == 3 and {p["scene"] for p in listed} == {"x"}
     with pytest.raises(errors.PairsError):
         retrieval_pairs(tmp_path, 0, est)
+
+
+def test_retrieval_ids_stay_unique_and_unreadable_images_need_keep_going(tmp_path: Path) -> None:
+    # a.png and a.jpg share a stem: their ids are the file names; an unreadable image ends the
+    # search unless keep_going leaves it out with a warning.
+    shutil.copy(DEMO / "rect_001_3_r5000.png", tmp_path / "a.png")
+    shutil.copy(DEMO / "rect_002_3_r5000.png", tmp_path / "b.png")
+    from PIL import Image
+
+    Image.open(DEMO / "rect_003_3_r5000.png").save(tmp_path / "a.jpg")
+    (tmp_path / "notes.ppm").write_bytes(b"P6 not listed")
+    est = Estimator(method="cnn")
+    ids = {p["id_a"] for p in retrieval_pairs(tmp_path, 2, est)} | {
+        p["id_b"] for p in retrieval_pairs(tmp_path, 2, est)
+    }
+    assert ids == {"a.png", "a.jpg", "b"}
+    (tmp_path / "c.png").write_bytes(b"not a png")
+    with pytest.raises(ValueError, match=r"c\.png"):
+        retrieval_pairs(tmp_path, 2, est)
+    with pytest.warns(UserWarning, match="1 of 4 images could not be read"):
+        pairs = retrieval_pairs(tmp_path, 2, est, keep_going=True)
+    assert len(pairs) == 3 and all("c.png" not in p["image_a"] + p["image_b"] for p in pairs)

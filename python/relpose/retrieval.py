@@ -33,10 +33,17 @@ def retrieval_pairs(
     *,
     exact_max: int = DEFAULT_EXACT_MAX,
     scene: str | None = None,
+    keep_going: bool = False,
 ) -> list[dict[str, Any]]:
-    """Candidate pairs of ``images`` (a folder, its png/jpg/ppm files in name order, or a list
-    of image paths): pair-list dicts with ``image_a``/``image_b``, ids (file stems), indices and
-    image sizes, and no ground truth or intrinsics. ``estimator`` defaults to the embedded model."""
+    """Candidate pairs of ``images`` (a folder, its png/jpg files in name order, or a list
+    of image paths): pair-list dicts with ``image_a``/``image_b``, ids (file stems; file names
+    where two stems are equal), indices and image sizes, and no ground truth or intrinsics.
+    ``estimator`` defaults to the embedded model. With ``keep_going`` an image that cannot be
+    read is left out with a warning instead of raising."""
     est = estimator if estimator is not None else Estimator(method="cnn")
     target: Any = os.fspath(images) if isinstance(images, (str, os.PathLike)) else list(images)
-    return list(_relpose.retrieval_pairs(est, target, k, exact_max=exact_max, scene=scene))
+    return list(
+        _relpose.retrieval_pairs(
+            est, target, k, exact_max=exact_max, scene=scene, keep_going=keep_going
+        )
+    )

@@ -21,18 +21,25 @@ struct Cli {
     command: Command,
 }
 
+/// Every subcommand takes negative numbers as values (`--min-overlap -1` is then refused by
+/// the option's own range check, naming the range, not taken for a flag).
 #[derive(Subcommand)]
 #[allow(clippy::large_enum_variant)] // parsed once; the size does not matter
 enum Command {
     /// List the view pairs of a dataset whose frusta overlap, with ground-truth relative poses.
+    #[command(allow_negative_numbers = true)]
     Pairs(commands::pairs::Args),
     /// Render synthetic multi-view scenes with exact ground truth.
+    #[command(allow_negative_numbers = true)]
     Synth(commands::synth::Args),
     /// Estimate the relative pose of image pairs with a model.
+    #[command(allow_negative_numbers = true)]
     Infer(commands::infer::Args),
     /// Evaluate a model on a pair list with ground truth.
+    #[command(allow_negative_numbers = true)]
     Eval(commands::eval::Args),
     /// Write estimated relative poses as COLMAP two-view geometries (text).
+    #[command(allow_negative_numbers = true)]
     ExportColmap(commands::export_colmap::Args),
 }
 

@@ -222,3 +222,18 @@ fn batch_and_thread_counts_out_of_range_are_usage_errors_naming_the_range() {
         assert_usage_error(&o, &["--threads", "from 1 to 256", bad]);
     }
 }
+
+#[test]
+fn negative_values_are_refused_by_their_range_not_taken_for_flags() {
+    for (args, says) in [
+        (&["pairs", "--rig", "--min-overlap", "-1"][..], "minimum overlap -1 is not in [0, 1]"),
+        (&["infer", "--batch", "-1", "a.png", "b.png"][..], "from 1 to 1024, got '-1'"),
+        (&["eval", "--pairs", "p.json", "--max-deg", "-5"][..], "-5"),
+    ] {
+        let o = relpose(args);
+        let err = stderr(&o);
+        assert!(!err.contains("unexpected argument"), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+        assert_ne!(o.status.code(), Some(0), "{args:?}");
+    }
+}

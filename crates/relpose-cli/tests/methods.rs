@@ -358,6 +358,29 @@ fn an_intrinsics_file_is_rescaled_or_refused_and_keep_going_lists_the_pairs() {
 }
 
 #[test]
+fn an_intrinsics_file_that_names_none_of_the_images_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let (list, _) = list_without_k(dir.path(), 2, "384,384");
+    let file = dir.path().join("other.csv");
+    std::fs::write(&file, "image,fx,fy,cx,cy\nIMG_0001.JPG,500,500,191.5,191.5\n").unwrap();
+    let o = relpose()
+        .args(["infer", "--pairs"])
+        .arg(&list)
+        .arg("--images")
+        .arg(scan24())
+        .args(["--method", "cnn", "--intrinsics-file"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("other.csv: none of its 1 entries") && err.contains("IMG_0001.JPG"),
+        "{err}"
+    );
+}
+
+#[test]
 fn exif_focal_lengths_reach_the_records() {
     // the committed EXIF fixtures (tests/fixtures/exif/make_exif_fixtures.py): smooth 64x48
     // gradients, so XFeat finds no pose; the failed-pair list says which intrinsics it used

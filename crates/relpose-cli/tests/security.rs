@@ -188,3 +188,44 @@ fn a_development_checkout_finds_its_venv_above_the_executable() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains("rotation"), "{out:?}");
 }
+
+/// A "runtime" whose entry point returns null (or an API base whose GetApi does) is refused by
+/// name, with exit code 1, not a panic inside ort.
+#[test]
+fn a_runtime_whose_entry_point_returns_null_is_named_not_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    example_pair(dir.path());
+    for (name, body) in [
+        ("null base", "const void *OrtGetApiBase(void) { return 0; }"),
+        (
+            "null api",
+            "static const void *api(unsigned v) { (void)v; return 0; }\n\
+             static const char *version(void) { return \"1.31.1\"; }\n\
+             static const void *base[2] = { (const void *)api, (const void *)version };\n\
+             const void *OrtGetApiBase(void) { return base; }",
+        ),
+    ] {
+        let source = dir.path().join("broken.c");
+        std::fs::write(&source, body).unwrap();
+        let library = dir.path().join(LIBRARY);
+        let built =
+            Command::new("cc").args(["-shared", "-fPIC", "-o"]).arg(&library).arg(&source).output();
+        if !built.as_ref().is_ok_and(|o| o.status.success()) {
+            eprintln!("skipped: no working C compiler");
+            return;
+        }
+        let o = Command::new(env!("CARGO_BIN_EXE_relpose"))
+            .args(["infer", "--method", "cnn", "a.png", "b.png", "--runtime"])
+            .arg(&library)
+            .current_dir(dir.path())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{name}: {err}");
+        assert!(
+            err.contains("is not a working ONNX Runtime library") && err.contains(LIBRARY),
+            "{name}: {err}"
+        );
+        assert!(!err.contains("panicked"), "{name}: {err}");
+    }
+}

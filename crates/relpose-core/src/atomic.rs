@@ -149,15 +149,22 @@ impl AtomicFile {
     /// Flushes and syncs the temporary file and renames it over the destination (for a FIFO
     /// or character device: flushes).
     pub fn commit(self) -> io::Result<()> {
-        match self.writer {
+        self.complete()?.persist()
+    }
+
+    /// Flushes and syncs the temporary file, leaving the rename to [`Complete::persist`].
+    fn complete(self) -> io::Result<Complete> {
+        Ok(match self.writer {
             Writer::Atomic { file, target } => {
                 let file = file.into_inner().map_err(io::IntoInnerError::into_error)?;
                 file.as_file().sync_all()?;
-                file.persist(&target).map_err(|e| e.error)?;
+                Complete::Atomic { file, target }
             }
-            Writer::Direct(mut file) => file.flush()?,
-        }
-        Ok(())
+            Writer::Direct(mut file) => {
+                file.flush()?;
+                Complete::Direct
+            }
+        })
     }
 
     fn writer(&mut self) -> &mut dyn Write {
@@ -179,6 +186,57 @@ impl Write for AtomicFile {
 
     fn flush(&mut self) -> io::Result<()> {
         self.writer().flush()
+    }
+}
+
+/// A file written and synced, waiting for its rename.
+#[derive(Debug)]
+enum Complete {
+    Atomic { file: tempfile::NamedTempFile, target: PathBuf },
+    Direct,
+}
+
+impl Complete {
+    fn persist(self) -> io::Result<()> {
+        if let Self::Atomic { file, target } = self {
+            file.persist(&target).map_err(|e| e.error)?;
+        }
+        Ok(())
+    }
+}
+
+/// Files that go together (an output folder's estimates, summary and figures): each is written
+/// and synced to its temporary file by [`FileSet::add`], and only [`FileSet::commit`], once all
+/// are complete, renames them over their destinations. A failure while writing (a full disk,
+/// an error, Ctrl-C) leaves every destination as it was: all of the new files or none. Only a
+/// rename failing part-way (which needs no space) could leave a mix.
+#[derive(Debug, Default)]
+pub struct FileSet {
+    complete: Vec<Complete>,
+}
+
+impl FileSet {
+    /// An empty set.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Writes `path`'s new content with `write` into its temporary file (the destination is not
+    /// touched until [`FileSet::commit`]).
+    pub fn add<T, E: From<io::Error>>(
+        &mut self,
+        path: &Path,
+        write: impl FnOnce(&mut AtomicFile) -> Result<T, E>,
+    ) -> Result<T, E> {
+        let mut file = AtomicFile::create(path)?;
+        let value = write(&mut file)?;
+        self.complete.push(file.complete()?);
+        Ok(value)
+    }
+
+    /// Renames every file over its destination.
+    pub fn commit(self) -> io::Result<()> {
+        self.complete.into_iter().try_for_each(Complete::persist)
     }
 }
 
@@ -252,6 +310,105 @@ mod tests {
         f.write_all(b"partial").unwrap();
         drop(f);
         assert_eq!(std::fs::read_to_string(&out).unwrap(), "good old contents");
+        assert!(leftovers(dir.path()).is_empty());
+    }
+
+    /// What a destination is before a write (the special-file fuzz below).
+    #[derive(Debug, Clone, Copy)]
+    enum Kind {
+        Missing,
+        Regular,
+        Folder,
+        NullDevice,
+    }
+
+    #[cfg(unix)]
+    proptest::proptest! {
+        #![proptest_config(proptest::test_runner::Config { cases: 96, ..Default::default() })]
+        /// Any destination (nothing, a file, a folder, /dev/null) behind 0-3 links, written in
+        /// full or failing half-way: a file ends with the new bytes only on success, links stay
+        /// links, folders and devices stay what they were, no temporary is left.
+        #[test]
+        fn special_destinations_keep_their_kind(
+            kind in proptest::sample::select(vec![Kind::Missing, Kind::Regular, Kind::Folder, Kind::NullDevice]),
+            links in 0usize..4,
+            fail in proptest::bool::ANY,
+            bytes in proptest::collection::vec(proptest::num::u8::ANY, 0..64),
+        ) {
+            let dir = tempfile::tempdir().unwrap();
+            let target = match kind {
+                Kind::NullDevice => PathBuf::from("/dev/null"),
+                _ => dir.path().join("target"),
+            };
+            match kind {
+                Kind::Regular => std::fs::write(&target, b"old").unwrap(),
+                Kind::Folder => std::fs::create_dir(&target).unwrap(),
+                Kind::Missing | Kind::NullDevice => {}
+            }
+            let mut path = target.clone();
+            for i in 0..links {
+                let link = dir.path().join(format!("link{i}"));
+                std::os::unix::fs::symlink(&path, &link).unwrap();
+                path = link;
+            }
+            let result = write_atomic(&path, |w| {
+                w.write_all(&bytes)?;
+                if fail { Err(io::Error::other("disk full")) } else { Ok(()) }
+            });
+            for i in 0..links {
+                let link = dir.path().join(format!("link{i}"));
+                proptest::prop_assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink());
+            }
+            match kind {
+                Kind::Folder => {
+                    proptest::prop_assert!(result.is_err() && target.is_dir());
+                }
+                Kind::NullDevice => {
+                    use std::os::unix::fs::FileTypeExt;
+                    proptest::prop_assert_eq!(result.is_ok(), !fail);
+                    let meta = std::fs::metadata("/dev/null").unwrap();
+                    proptest::prop_assert!(meta.file_type().is_char_device());
+                }
+                Kind::Missing | Kind::Regular => {
+                    proptest::prop_assert_eq!(result.is_ok(), !fail);
+                    let now = std::fs::read(&target).ok();
+                    let before = matches!(kind, Kind::Regular).then(|| b"old".to_vec());
+                    proptest::prop_assert_eq!(now, if fail { before } else { Some(bytes.clone()) });
+                }
+            }
+            proptest::prop_assert!(leftovers(dir.path()).is_empty());
+        }
+    }
+
+    #[test]
+    fn a_file_set_writes_all_of_its_files_or_none() {
+        let dir = tempfile::tempdir().unwrap();
+        let (a, b, c) = (dir.path().join("a.json"), dir.path().join("b.svg"), dir.path().join("c"));
+        std::fs::write(&a, "old a").unwrap();
+        std::fs::write(&b, "old b").unwrap();
+        // The third file fails (a full disk): the first two keep their old contents.
+        let mut set = FileSet::new();
+        set.add(&a, |w| w.write_all(b"new a")).unwrap();
+        set.add(&b, |w| w.write_all(b"new b")).unwrap();
+        let err = set.add(&c, |w| {
+            w.write_all(b"half")?;
+            Err::<(), _>(io::Error::other("disk full"))
+        });
+        assert!(err.is_err());
+        drop(set);
+        assert_eq!(std::fs::read_to_string(&a).unwrap(), "old a");
+        assert_eq!(std::fs::read_to_string(&b).unwrap(), "old b");
+        assert!(!c.exists() && leftovers(dir.path()).is_empty(), "{:?}", leftovers(dir.path()));
+        // All written: all replaced on commit, not before.
+        let mut set = FileSet::new();
+        for (p, text) in [(&a, "new a"), (&b, "new b"), (&c, "new c")] {
+            set.add(p, |w| w.write_all(text.as_bytes())).unwrap();
+        }
+        assert_eq!(std::fs::read_to_string(&a).unwrap(), "old a");
+        set.commit().unwrap();
+        for (p, text) in [(&a, "new a"), (&b, "new b"), (&c, "new c")] {
+            assert_eq!(std::fs::read_to_string(p).unwrap(), text);
+        }
         assert!(leftovers(dir.path()).is_empty());
     }
 

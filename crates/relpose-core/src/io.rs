@@ -61,6 +61,17 @@ fn too_large(max_bytes: u64) -> std::io::Error {
     )
 }
 
+/// Reads a whole file of at most [`max_file_bytes`] (the one limit of every file relpose reads
+/// into memory).
+pub fn read_bounded(path: &Path) -> std::io::Result<Vec<u8>> {
+    read_limited(path, max_file_bytes()?)
+}
+
+/// Reads a whole UTF-8 text file of at most [`max_file_bytes`], as [`read_text_limited`].
+pub fn read_text_bounded(path: &Path) -> std::io::Result<String> {
+    read_text_limited(path, max_file_bytes()?)
+}
+
 /// Reads a whole file of at most `max_bytes`. A regular file larger than that fails before
 /// anything is read; a stream (device, FIFO) fails once it has delivered more.
 pub fn read_limited(path: &Path, max_bytes: u64) -> std::io::Result<Vec<u8>> {

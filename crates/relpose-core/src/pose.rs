@@ -24,10 +24,15 @@ pub enum GeometryError {
         values: Vec<f64>,
     },
     /// A vector or quaternion that must be normalised had (nearly) zero length.
-    #[error("{what} has zero length and cannot be normalised: {values:?}")]
+    #[error(
+        "{what} {values:?} has length {length:e}, too short to have a direction (the least \
+         normalised is {MIN_NORM:e})"
+    )]
     ZeroLength {
         /// What was being built.
         what: &'static str,
+        /// Its length.
+        length: f64,
         /// The offending values.
         values: Vec<f64>,
     },
@@ -72,7 +77,7 @@ pub fn normalized<const N: usize>(
     check_finite(what, &raw)?;
     let norm = safe_norm(&raw);
     if !(norm >= MIN_NORM) {
-        return Err(GeometryError::ZeroLength { what, values: raw.to_vec() });
+        return Err(GeometryError::ZeroLength { what, length: norm, values: raw.to_vec() });
     }
     let m = raw.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     let scaled = raw.map(|v| v / m);
@@ -371,6 +376,8 @@ mod tests {
         assert_relative_eq!(small[0], 0.6, epsilon = 1e-15);
         assert_relative_eq!(small[1], 0.8, epsilon = 1e-15);
         assert!(matches!(normalized("v", [1e-13, 0.0]), Err(GeometryError::ZeroLength { .. })));
+        let msg = normalized("quaternion", [1e-300; 4]).unwrap_err().to_string();
+        assert!(msg.contains("has length 2e-300, too short"), "{msg}");
         assert!(normalized("v", [f64::INFINITY, 0.0]).is_err());
         assert_eq!(safe_norm(&[1e300, 1e300]), 1e300 * 2f64.sqrt());
         assert_eq!(safe_norm(&[0.0, 0.0]), 0.0);

@@ -352,12 +352,8 @@ fn is_csv(path: &Path) -> bool {
     Format::from_path(path) == Format::Csv
 }
 
-/// The largest pair list or estimates file read.
-pub const MAX_RECORDS_BYTES: u64 = crate::datasets::MAX_TEXT_BYTES;
-
 pub(crate) fn read_text(path: &Path) -> Result<String, RecordsError> {
-    let text = crate::io::max_file_bytes()
-        .and_then(|max| crate::io::read_text_limited(path, max.min(MAX_RECORDS_BYTES)))
+    let text = crate::io::read_text_bounded(path)
         .map_err(|source| RecordsError::Io { path: path.to_path_buf(), source })?;
     // A UTF-8 byte-order mark (as some editors and spreadsheet exports write) is not content.
     Ok(match text.strip_prefix('\u{feff}') {
@@ -403,6 +399,14 @@ impl PairRecord {
     pub fn check(&self) -> Result<(), String> {
         check_unit("q", "quaternion", &self.q)?;
         check_unit("t", "translation direction", &self.t)?;
+        if let (Some(a), Some(b)) = (self.index_a, self.index_b)
+            && a == b
+            && self.image_a == self.image_b
+        {
+            return Err(format!(
+                "index_a and index_b are both {a}: a pair of one view with itself"
+            ));
+        }
         for (field, k) in [("k_a", &self.k_a), ("k_b", &self.k_b)] {
             check_finite(field, k.as_ref().map_or(&[][..], |k| &k[..]))?;
         }
@@ -540,15 +544,28 @@ fn check_estimates(path: &Path, records: &[EstimateRecord]) -> Result<(), Record
 /// [`EstimateRecord::check`] refuses are an error (nothing is written), so that no NaN is
 /// written as null and no invalid ground truth as a score.
 pub fn write_estimates(path: &Path, records: &[EstimateRecord]) -> Result<(), RecordsError> {
+    let io = |source| RecordsError::Io { path: path.to_path_buf(), source };
+    check_estimates(path, records)?;
+    let mut file = AtomicFile::create(path).map_err(io)?;
+    write_estimates_into(&mut file, records)?;
+    file.commit().map_err(io)
+}
+
+/// [`write_estimates`] into a file being written (one of a [`crate::atomic::FileSet`]), in the
+/// format its path names; the caller commits it.
+pub fn write_estimates_into(
+    file: &mut AtomicFile,
+    records: &[EstimateRecord],
+) -> Result<(), RecordsError> {
+    let path = &file.path().to_path_buf();
     check_estimates(path, records)?;
     let io = |source| RecordsError::Io { path: path.to_path_buf(), source };
-    let mut file = AtomicFile::create(path).map_err(io)?;
     if Format::from_path(path) == Format::Parquet {
         let bytes = parquet::estimates_bytes(records)
             .map_err(|source| RecordsError::Parquet { path: path.to_path_buf(), source })?;
         file.write_all(&bytes).map_err(io)?;
     } else if is_csv(path) {
-        let mut w = csv::Writer::from_writer(&mut file);
+        let mut w = csv::Writer::from_writer(&mut *file);
         let csv_err = |source| RecordsError::Csv { path: path.to_path_buf(), source };
         w.write_record(ESTIMATE_COLUMNS).map_err(csv_err)?;
         for r in records {
@@ -556,11 +573,11 @@ pub fn write_estimates(path: &Path, records: &[EstimateRecord]) -> Result<(), Re
         }
         w.flush().map_err(io)?;
     } else {
-        serde_json::to_writer_pretty(&mut file, records)
+        serde_json::to_writer_pretty(&mut *file, records)
             .map_err(|source| RecordsError::Json { path: path.to_path_buf(), source })?;
         writeln!(file).map_err(io)?;
     }
-    file.commit().map_err(io)
+    Ok(())
 }
 
 /// The columns of the pair-list CSV, in order (vectors flattened as the reader expects).
@@ -1022,6 +1039,11 @@ mod tests {
         assert_eq!(f.roe_or_failure(), Some(180.0));
         let no_gt = EstimateRecord::new("cnn:test", &PairRecord::default(), Some(&est), 1.0);
         assert_eq!(no_gt.roe_deg, None);
+        // A pair of one view with itself is refused; a reversed pair is a pair (b to a).
+        let same = PairRecord { index_a: Some(3), index_b: Some(3), ..pair() };
+        let same = PairRecord { image_b: same.image_a.clone(), ..same };
+        assert!(same.check().unwrap_err().contains("both 3: a pair of one view with itself"));
+        assert!(PairRecord { index_a: Some(5), index_b: Some(2), ..pair() }.check().is_ok());
     }
 
     #[test]
@@ -1224,7 +1246,7 @@ mod tests {
         let d = tempfile::tempdir().unwrap();
         let p = d.path().join("big.json");
         let f = std::fs::File::create(&p).unwrap();
-        f.set_len(MAX_RECORDS_BYTES + 1).unwrap();
+        f.set_len(crate::io::DEFAULT_MAX_FILE_BYTES + 1).unwrap();
         // A regular file over the limit fails on its size, before any byte is read.
         let msg = read_pairs(&p).unwrap_err().to_string();
         assert!(msg.contains("bytes") && !msg.contains("NUL"), "{msg}");

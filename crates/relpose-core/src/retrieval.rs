@@ -60,12 +60,27 @@ pub enum RetrievalError {
     /// `K` is zero.
     #[error("K must be at least 1")]
     ZeroK,
+    /// An image path is not UTF-8, which a pair list (text) cannot name exactly.
+    #[error(
+        "{}: the path is not UTF-8, and a pair list stores paths as text (rename the file)",
+        .path.display()
+    )]
+    NotUtf8 {
+        /// The path.
+        path: PathBuf,
+    },
+    /// The same image is named twice.
+    #[error("{}: the image is named twice", .path.display())]
+    Duplicate {
+        /// The path.
+        path: PathBuf,
+    },
     /// An image's embedding is all zeros or not finite, so it has no direction to compare.
     #[error("{}: the encoder's embedding is {what}, no descriptor", .image.display())]
     NoDescriptor {
         /// The image.
         image: PathBuf,
-        /// `all zeros` or `not finite`.
+        /// `all zeros`, `not finite` or `missing` (the model gave fewer embeddings than images).
         what: &'static str,
     },
     /// Two images gave descriptors of different lengths (a `dynamic` model on images of
@@ -82,7 +97,7 @@ pub enum RetrievalError {
 }
 
 /// The image file extensions [`list_images`] takes.
-pub const IMAGE_EXTENSIONS: [&str; 4] = ["png", "jpg", "jpeg", "ppm"];
+pub const IMAGE_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
 
 /// The image files directly in `dir` (by extension, case-insensitive), sorted by name.
 pub fn list_images(dir: &Path) -> Result<Vec<PathBuf>, RetrievalError> {
@@ -146,33 +161,57 @@ pub struct Described {
 }
 
 /// Describes images with `model`'s encoder, each once, in batches of the model's batch size
-/// (images decoded and prepared in parallel).
+/// (images decoded and prepared in parallel). The first image that cannot be read or described
+/// is an error.
 pub fn describe(model: &Model, images: &[PathBuf]) -> Result<Vec<Described>, RetrievalError> {
-    let mut out: Vec<Described> = Vec::with_capacity(images.len());
+    describe_each(model, images)?.into_iter().collect()
+}
+
+/// [`describe`], with an image that cannot be read, prepared or described as its own error in
+/// its place (the model failing on a batch, or descriptors of different lengths, end it all).
+pub fn describe_each(
+    model: &Model,
+    images: &[PathBuf],
+) -> Result<Vec<Result<Described, RetrievalError>>, RetrievalError> {
+    let mut out: Vec<Result<Described, RetrievalError>> = Vec::with_capacity(images.len());
+    let mut length = None;
     for chunk in images.chunks(model.batch_size().max(1)) {
-        let prepared = chunk
+        let prepared: Vec<Result<_, PreprocessError>> = chunk
             .par_iter()
             .map(|path| {
                 let image = crate::preprocess::load_rgb(path)?;
                 let size = [image.width(), image.height()];
                 Ok((model.prepare(&image)?, size))
             })
-            .collect::<Result<Vec<_>, PreprocessError>>()?;
-        let refs: Vec<_> = prepared.iter().map(|(p, _)| p).collect();
-        let embeddings = model.encode(&refs)?;
-        for ((embedding, (_, size)), path) in embeddings.iter().zip(&prepared).zip(chunk) {
-            let descriptor = Descriptor::from_embedding(embedding.values())
-                .map_err(|what| RetrievalError::NoDescriptor { image: path.clone(), what })?;
-            if let Some(first) = out.first()
-                && first.descriptor.0.len() != descriptor.0.len()
-            {
-                return Err(RetrievalError::DescriptorLength {
-                    image: path.clone(),
-                    expected: first.descriptor.0.len(),
-                    got: descriptor.0.len(),
-                });
+            .collect();
+        let refs: Vec<_> =
+            prepared.iter().filter_map(|p| p.as_ref().ok()).map(|(p, _)| p).collect();
+        let mut embeddings = model.encode(&refs)?.into_iter();
+        for (prepared, path) in prepared.into_iter().zip(chunk) {
+            let (_, size) = match prepared {
+                Ok(p) => p,
+                Err(e) => {
+                    out.push(Err(e.into()));
+                    continue;
+                }
+            };
+            let Some(embedding) = embeddings.next() else {
+                return Err(RetrievalError::NoDescriptor { image: path.clone(), what: "missing" });
+            };
+            let described = Descriptor::from_embedding(embedding.values())
+                .map_err(|what| RetrievalError::NoDescriptor { image: path.clone(), what })
+                .map(|descriptor| Described { descriptor, size });
+            if let Ok(d) = &described {
+                let expected = *length.get_or_insert(d.descriptor.0.len());
+                if expected != d.descriptor.0.len() {
+                    return Err(RetrievalError::DescriptorLength {
+                        image: path.clone(),
+                        expected,
+                        got: d.descriptor.0.len(),
+                    });
+                }
             }
-            out.push(Described { descriptor, size: *size });
+            out.push(described);
         }
     }
     Ok(out)
@@ -189,6 +228,9 @@ pub struct RetrievalOptions {
     pub index_dims: usize,
     /// Seed of the projection and the index.
     pub seed: u64,
+    /// An image that cannot be read or described is left out (and listed) instead of ending
+    /// the search.
+    pub keep_going: bool,
 }
 
 /// The default [`RetrievalOptions::exact_max`].
@@ -198,7 +240,7 @@ impl RetrievalOptions {
     /// `k` neighbours per image, exact up to [`DEFAULT_EXACT_MAX`] images, a 512-dimensional
     /// index above, seed 0.
     pub fn new(k: usize) -> Self {
-        Self { k, exact_max: DEFAULT_EXACT_MAX, index_dims: 512, seed: 0 }
+        Self { k, exact_max: DEFAULT_EXACT_MAX, index_dims: 512, seed: 0, keep_going: false }
     }
 
     /// With another exact/approximate threshold.
@@ -209,6 +251,11 @@ impl RetrievalOptions {
     /// With another seed.
     pub fn with_seed(self, seed: u64) -> Self {
         Self { seed, ..self }
+    }
+
+    /// Leaving out images that cannot be read or described.
+    pub fn with_keep_going(self, keep_going: bool) -> Self {
+        Self { keep_going, ..self }
     }
 }
 
@@ -361,10 +408,43 @@ pub struct RetrievalImage {
 }
 
 impl RetrievalImage {
-    /// An image of a folder: its stem as id, no intrinsics.
-    pub fn from_path(path: PathBuf) -> Self {
-        let id = path.file_stem().map_or_else(String::new, |s| s.to_string_lossy().into_owned());
-        Self { path, id, k: None, size: None }
+    /// The images of a folder or a list of paths, without intrinsics. The id is the file stem,
+    /// or the file name where two images share a stem (`a.png`, `a.jpg`), or the whole path
+    /// where they share a name. A path that is not UTF-8 (a pair list could not name it
+    /// exactly) or is given twice is an error.
+    pub fn from_paths(paths: Vec<PathBuf>) -> Result<Vec<Self>, RetrievalError> {
+        let mut seen = std::collections::HashSet::with_capacity(paths.len());
+        for path in &paths {
+            if path.to_str().is_none() {
+                return Err(RetrievalError::NotUtf8 { path: path.clone() });
+            }
+            if !seen.insert(path.as_path()) {
+                return Err(RetrievalError::Duplicate { path: path.clone() });
+            }
+        }
+        let part = |p: &Path, stem: bool| {
+            let part = if stem { p.file_stem() } else { p.file_name() };
+            part.and_then(|s| s.to_str()).unwrap_or_default().to_owned()
+        };
+        let mut stems: std::collections::HashMap<String, usize> = Default::default();
+        let mut names: std::collections::HashMap<String, usize> = Default::default();
+        for p in &paths {
+            *stems.entry(part(p, true)).or_default() += 1;
+            *names.entry(part(p, false)).or_default() += 1;
+        }
+        Ok(paths
+            .into_iter()
+            .map(|path| {
+                let id = if stems[&part(&path, true)] == 1 {
+                    part(&path, true)
+                } else if names[&part(&path, false)] == 1 {
+                    part(&path, false)
+                } else {
+                    path.to_str().unwrap_or_default().to_owned()
+                };
+                Self { path, id, k: None, size: None }
+            })
+            .collect())
     }
 }
 
@@ -390,45 +470,88 @@ impl RetrievalImage {
     }
 }
 
+/// Candidate pairs of a set of images, and the images left out.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Retrieved {
+    /// The pair list (indices into the images given).
+    pub pairs: Vec<PairRecord>,
+    /// The images that could not be read or described, with why (only with
+    /// [`RetrievalOptions::keep_going`]).
+    pub skipped: Vec<(PathBuf, String)>,
+}
+
+impl Retrieved {
+    /// One sentence on the images left out, or `None`.
+    pub fn skipped_note(&self, total: usize) -> Option<String> {
+        let (_, why) = self.skipped.first()?;
+        Some(format!(
+            "{} of {total} images could not be read or described and were left out (first: {why})",
+            self.skipped.len(),
+        ))
+    }
+}
+
 /// The candidate pairs of a set of images, as a pair list without ground truth: for every
 /// image its `options.k` most similar others by [`describe`], each unordered pair once
 /// (sorted by the first image, then the second); intrinsics only where `images` give them.
+/// Paths must be UTF-8 (as [`RetrievalImage::from_paths`] makes them).
 pub fn retrieve_pairs(
     model: &Model,
     scene: &str,
     images: &[RetrievalImage],
     options: &RetrievalOptions,
-) -> Result<Vec<PairRecord>, RetrievalError> {
+) -> Result<Retrieved, RetrievalError> {
     if options.k == 0 {
         return Err(RetrievalError::ZeroK);
     }
     if images.len() < 2 {
         return Err(RetrievalError::TooFewImages { what: scene.to_owned(), count: images.len() });
     }
+    let text = |p: &Path| {
+        p.to_str()
+            .map(str::to_owned)
+            .ok_or_else(|| RetrievalError::NotUtf8 { path: p.to_path_buf() })
+    };
     let paths: Vec<PathBuf> = images.iter().map(|i| i.path.clone()).collect();
-    let described = describe(model, &paths)?;
-    let descriptors: Vec<Descriptor> = described.iter().map(|d| d.descriptor.clone()).collect();
+    let mut skipped = Vec::new();
+    let mut kept = Vec::with_capacity(images.len());
+    for (i, described) in describe_each(model, &paths)?.into_iter().enumerate() {
+        match described {
+            Ok(d) => kept.push((i, d)),
+            Err(e) if options.keep_going => skipped.push((paths[i].clone(), e.to_string())),
+            Err(e) => return Err(e),
+        }
+    }
+    if kept.len() < 2 {
+        return Err(RetrievalError::TooFewImages {
+            what: format!("{scene} (readable images)"),
+            count: kept.len(),
+        });
+    }
+    let descriptors: Vec<Descriptor> = kept.iter().map(|(_, d)| d.descriptor.clone()).collect();
     let lists = neighbours(&descriptors, options)?;
-    Ok(candidate_pairs(&lists)
+    let pairs = candidate_pairs(&lists)
         .into_iter()
         .map(|(a, b, _)| {
-            let (ia, ib) = (&images[a], &images[b]);
-            PairRecord {
+            let ((a, da), (b, db)) = (&kept[a], &kept[b]);
+            let (ia, ib) = (&images[*a], &images[*b]);
+            Ok(PairRecord {
                 scene: Some(scene.to_owned()),
-                index_a: Some(a),
-                index_b: Some(b),
+                index_a: Some(*a),
+                index_b: Some(*b),
                 id_a: Some(ia.id.clone()),
                 id_b: Some(ib.id.clone()),
-                image_a: Some(ia.path.display().to_string()),
-                image_b: Some(ib.path.display().to_string()),
-                size_a: Some(ia.size.unwrap_or(described[a].size)),
-                size_b: Some(ib.size.unwrap_or(described[b].size)),
+                image_a: Some(text(&ia.path)?),
+                image_b: Some(text(&ib.path)?),
+                size_a: Some(ia.size.unwrap_or(da.size)),
+                size_b: Some(ib.size.unwrap_or(db.size)),
                 k_a: ia.k,
                 k_b: ib.k,
                 ..PairRecord::default()
-            }
+            })
         })
-        .collect())
+        .collect::<Result<_, RetrievalError>>()?;
+    Ok(Retrieved { pairs, skipped })
 }
 
 #[cfg(test)]
@@ -445,6 +568,26 @@ mod tests {
         assert!((x.0[0] - 0.6).abs() < 1e-6 && (x.0[1] - 0.8).abs() < 1e-6);
         assert_eq!(Descriptor::from_embedding(&[0.0, 0.0]), Err("all zeros"));
         assert_eq!(Descriptor::from_embedding(&[1.0, f32::NAN]), Err("not finite"));
+    }
+
+    #[test]
+    fn ids_are_unique_and_paths_text() {
+        let paths = ["/x/a.png", "/x/a.jpg", "/x/b.png", "/y/b.png", "/x/c.ppm"].map(PathBuf::from);
+        let ids: Vec<String> =
+            RetrievalImage::from_paths(paths.to_vec()).unwrap().into_iter().map(|i| i.id).collect();
+        assert_eq!(ids, ["a.png", "a.jpg", "/x/b.png", "/y/b.png", "c"]);
+        let twice = vec![PathBuf::from("/x/a.png"), PathBuf::from("/x/a.png")];
+        let msg = RetrievalImage::from_paths(twice).unwrap_err().to_string();
+        assert!(msg.contains("named twice"), "{msg}");
+        #[cfg(unix)]
+        {
+            use std::os::unix::ffi::OsStrExt;
+            let bad = |b: &[u8]| PathBuf::from(std::ffi::OsStr::from_bytes(b));
+            let msg = RetrievalImage::from_paths(vec![bad(b"/x/\xff.png"), bad(b"/x/\xfe.png")])
+                .unwrap_err()
+                .to_string();
+            assert!(msg.contains("not UTF-8"), "{msg}");
+        }
     }
 
     #[test]
@@ -473,7 +616,8 @@ mod tests {
                 d(&c.iter().map(|v| v + 0.05 * rng.range(-1.0, 1.0) as f32).collect::<Vec<_>>())
             })
             .collect();
-        let options = RetrievalOptions { k: 5, exact_max: 0, index_dims: 32, seed: 3 };
+        let options =
+            RetrievalOptions { k: 5, exact_max: 0, index_dims: 32, seed: 3, keep_going: false };
         let approx = neighbours(&ds, &options).unwrap();
         let exact = exact_neighbours(&ds, 5);
         let mut same = 0;

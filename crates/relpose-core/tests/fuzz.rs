@@ -3,7 +3,8 @@
 //! Targets: DTU `pos_XXX.txt`, Middlebury `*_par.txt`, MVSNet `*_cam.txt` and `pair.txt`,
 //! Bundler `bundle.out` and `list.txt`, Strecha `*.camera`, COLMAP `cameras`/`images`/`points3D`
 //! (`.txt` and `.bin`), pair lists and estimate records in
-//! JSON and CSV, and image decoding + preprocessing.
+//! JSON (with and without a byte-order mark), CSV and Parquet (also one of many rows in few
+//! bytes), and image decoding + preprocessing; every seed also runs under a memory cap.
 //!
 //! Each target mutates the real seed files in `fuzz/corpus/<target>/` (bit flips, byte edits,
 //! insertions, deletions, truncation, numbers replaced by extreme values, duplicated lines),
@@ -356,6 +357,50 @@ fn fuzz_records_parquet() {
         drop(records::read_pairs(p));
         drop(records::read_estimates(p));
     });
+}
+
+#[test]
+fn fuzz_parquet_many_rows() {
+    // Seed: 200,000 rows in 26 KB (row amplification). Rows are converted as decoded, so a
+    // read holds about 1 KB a row; `every_corpus_stays_under_a_memory_cap` runs this seed
+    // under a 512 MiB address-space limit (the rows decoded first took about 1.3 GB).
+    fuzz_records("parquet_rows", "rows.parquet", |p| {
+        if let Ok(pairs) = records::read_pairs(p) {
+            assert!(pairs.len() <= 10_000_000);
+        }
+    });
+}
+
+/// The address-space cap of `every_corpus_stays_under_a_memory_cap`, KiB: 512 MiB.
+const CAP_KIB: u64 = 512 << 10;
+
+/// Runs every target's seeds (no mutations) in a child of this test binary whose address
+/// space is capped at [`CAP_KIB`] (`ulimit -v`), so that a reader whose memory is not
+/// proportional to what its input holds fails here (an allocation failure aborts the child).
+#[test]
+#[cfg(unix)]
+fn every_corpus_stays_under_a_memory_cap() {
+    if std::env::var_os("RELPOSE_FUZZ_CAPPED").is_some() {
+        return; // the child itself
+    }
+    let exe = std::env::current_exe().unwrap();
+    let script = format!(
+        "ulimit -v {} && exec \"$0\" --test-threads 1 --skip every_corpus_stays_under",
+        CAP_KIB
+    );
+    let o = std::process::Command::new("sh")
+        .args(["-c", &script])
+        .arg(&exe)
+        .env("RELPOSE_FUZZ_CAPPED", "1")
+        .env("RELPOSE_FUZZ_SECONDS", "0")
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "seeds under a {CAP_KIB} KiB cap: {}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
 }
 
 #[test]

@@ -1,6 +1,6 @@
 //! Bindings of `relpose_core::geometry`: robust two-view estimation and the minimal solvers.
 
-use numpy::{AllowTypeChange, PyArray1, PyArray2, PyArrayLike1, PyArrayLike2, PyArrayMethods};
+use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -10,10 +10,11 @@ use relpose_core::geometry::{
 };
 use relpose_core::nalgebra::{Matrix3, Vector2, Vector3};
 
+use crate::arrays::{FloatArray1, FloatArray2};
 use crate::errors::to_pyerr;
 use crate::pose::PyRelativePose;
 
-type Points<'py> = PyArrayLike2<'py, f64, AllowTypeChange>;
+type Points<'py> = FloatArray2<'py>;
 
 fn points2(a: &Points<'_>, what: &str) -> PyResult<Vec<Vector2<f64>>> {
     let v = a.as_array();
@@ -196,7 +197,7 @@ fn estimate_relative_pose(
     threshold: f64,
     prior: Option<PyRef<'_, PyRelativePose>>,
     seed: u64,
-    scores: Option<PyArrayLike1<'_, f64, AllowTypeChange>>,
+    scores: Option<FloatArray1<'_>>,
     prior_sigma_deg: f64,
     prior_weight: f64,
     prior_filter_sigmas: f64,
@@ -267,7 +268,7 @@ fn estimate_shared_focal_relative_pose(
     pp2: (f64, f64),
     threshold: f64,
     seed: u64,
-    scores: Option<PyArrayLike1<'_, f64, AllowTypeChange>>,
+    scores: Option<FloatArray1<'_>>,
     max_iterations: usize,
     min_iterations: usize,
     success_probability: f64,

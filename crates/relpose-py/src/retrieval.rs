@@ -9,13 +9,14 @@ use relpose_core::retrieval::{self, RetrievalImage, RetrievalOptions};
 use crate::errors::to_pyerr;
 use crate::model::Estimator;
 
-/// Candidate pairs of ``images`` (a folder, whose png/jpg/ppm files are taken in name order, or
+/// Candidate pairs of ``images`` (a folder, whose png/jpg files are taken in name order, or
 /// a list of image paths) by the similarity of ``estimator``'s encoder embeddings: for every
 /// image its ``k`` most similar others, each unordered pair once, as pair-list dicts without
 /// ground truth or intrinsics (``relpose pairs --images DIR --retrieval K``). Exact up to
-/// ``exact_max`` images, approximate (HNSW) above.
+/// ``exact_max`` images, approximate (HNSW) above. With ``keep_going`` an image that cannot be
+/// read is left out with a warning instead of raising.
 #[pyfunction]
-#[pyo3(signature = (estimator, images, k, exact_max = retrieval::DEFAULT_EXACT_MAX, scene = None))]
+#[pyo3(signature = (estimator, images, k, exact_max = retrieval::DEFAULT_EXACT_MAX, scene = None, keep_going = false))]
 fn retrieval_pairs<'py>(
     py: Python<'py>,
     estimator: &Estimator,
@@ -23,6 +24,7 @@ fn retrieval_pairs<'py>(
     k: usize,
     exact_max: usize,
     scene: Option<String>,
+    keep_going: bool,
 ) -> PyResult<Bound<'py, PyList>> {
     let (default_scene, paths): (String, Vec<PathBuf>) = match images.extract::<PathBuf>() {
         Ok(dir) => {
@@ -32,13 +34,17 @@ fn retrieval_pairs<'py>(
         Err(_) => (String::new(), images.extract::<Vec<PathBuf>>()?),
     };
     let scene = scene.unwrap_or(default_scene);
-    let images: Vec<RetrievalImage> = paths.into_iter().map(RetrievalImage::from_path).collect();
-    let options = RetrievalOptions::new(k).with_exact_max(exact_max);
+    let images = RetrievalImage::from_paths(paths).map_err(to_pyerr)?;
+    let options = RetrievalOptions::new(k).with_exact_max(exact_max).with_keep_going(keep_going);
     let model = estimator.cnn()?;
-    let pairs = py
+    let retrieved = py
         .detach(|| retrieval::retrieve_pairs(model, &scene, &images, &options))
         .map_err(to_pyerr)?;
-    crate::records::to_list(py, &pairs)
+    if let Some(note) = retrieved.skipped_note(images.len()) {
+        let warnings = py.import("warnings")?;
+        warnings.call_method1("warn", (note,))?;
+    }
+    crate::records::to_list(py, &retrieved.pairs)
 }
 
 /// Registers the functions.

@@ -6,14 +6,15 @@
 //! output is computed before the first one is written, each written atomically.
 
 use std::fmt::Write as _;
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
+use relpose_core::atomic::FileSet;
 use relpose_core::compare::{self, MethodOnList};
 use relpose_core::estimate::PairListOptions;
 use relpose_core::evaluate::{self, MethodErrors, MethodSummary};
 use relpose_core::metrics::ErrorSummary;
-use relpose_core::plot;
 use relpose_core::records::{self, EstimateRecord, PairRecord};
 
 use relpose_core::estimate::two_stage::Method;
@@ -198,18 +199,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     )?;
     interrupt::check(&cancel)?;
 
+    // The folder's files all together or none (a full disk half-way leaves the old ones).
+    let mut files = FileSet::new();
     let estimates = args.out_dir.join("estimates.json");
-    records::write_estimates(&estimates, &run.records).context("writing the estimates")?;
+    let mut outputs: Vec<(PathBuf, &[EstimateRecord])> = vec![(estimates.clone(), &run.records)];
     for (method, _, records) in &extra_runs {
-        let file = args.out_dir.join(compared_file(*method));
-        records::write_estimates(&file, records)
-            .with_context(|| format!("writing {}", file.display()))?;
+        outputs.push((args.out_dir.join(compared_file(*method)), records));
     }
-    plot::write_file(&args.out_dir.join("summary.json"), summary_text.as_bytes())
-        .context("writing summary.json")?;
-    for (path, bytes) in &figures {
-        plot::write_file(path, bytes)?;
+    for (path, records) in &outputs {
+        files
+            .add(path, |f| records::write_estimates_into(f, records).map_err(anyhow::Error::from))
+            .with_context(|| format!("writing {}", path.display()))?;
     }
+    let mut bytes_files =
+        vec![(args.out_dir.join("summary.json"), summary_text.clone().into_bytes())];
+    bytes_files.extend(figures);
+    for (path, bytes) in &bytes_files {
+        files
+            .add(path, |f| f.write_all(bytes).map_err(anyhow::Error::from))
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    files.commit().with_context(|| format!("writing into {}", args.out_dir.display()))?;
 
     let done = failed.map_or(Ok(()), |f| Err(f.into()));
     if args.json {

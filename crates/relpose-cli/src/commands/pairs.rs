@@ -87,7 +87,7 @@ pub struct Args {
     /// Far plane of every frustum (dataset units).
     #[arg(long, requires = "near")]
     far: Option<f64>,
-    /// A folder of images (png, jpg, ppm) without poses, for --retrieval.
+    /// A folder of images (png, jpg) without poses, for --retrieval.
     #[arg(long, value_name = "DIR", requires = "retrieval")]
     images: Option<PathBuf>,
     /// Candidate pairs by image retrieval instead of ground-truth overlap: for every image the
@@ -106,12 +106,16 @@ pub struct Args {
     /// Output file (default: standard output).
     #[arg(long, short)]
     out: Option<PathBuf>,
+    /// Leave out images that cannot be read (a COLMAP model's, or --retrieval's) instead of
+    /// stopping at the first; stderr says how many.
+    #[arg(long)]
+    keep_going: bool,
 }
 
 /// Reads a COLMAP model, saying on stderr which views have distortion and which images are
 /// missing; returns the scene and the co-visibility of its views (when it has points3D).
 fn colmap_scene(rec: colmap::Reconstruction) -> (Scene, Option<Covisibility>) {
-    if let Some(note) = rec.missing_images_note() {
+    for note in [rec.missing_images_note(), rec.unreadable_images_note()].into_iter().flatten() {
         eprintln!("note: {note}");
     }
     (rec.scene, rec.covisibility)
@@ -119,12 +123,12 @@ fn colmap_scene(rec: colmap::Reconstruction) -> (Scene, Option<Covisibility>) {
 
 fn load_scene(args: &Args) -> Result<(Scene, Option<Covisibility>)> {
     if let Some(dir) = &args.colmap {
-        let rec =
-            colmap::read(dir).with_context(|| format!("reading COLMAP model {}", dir.display()))?;
+        let rec = colmap::read_with(dir, args.keep_going)
+            .with_context(|| format!("reading COLMAP model {}", dir.display()))?;
         return Ok(colmap_scene(rec));
     }
     if let Some(path) = &args.path
-        && let Some(rec) = colmap::read_if_model(path)
+        && let Some(rec) = colmap::read_if_model_with(path, args.keep_going)
             .with_context(|| format!("reading COLMAP model {}", path.display()))?
     {
         return Ok(colmap_scene(rec));
@@ -246,7 +250,7 @@ fn run_retrieval(args: &Args, k: usize, format: records::Format) -> Result<()> {
                 .with_context(|| format!("resolving {}", dir.display()))?;
             let images = retrieval::list_images(&dir).context("listing the images")?;
             let name = dir.file_name().map_or_else(String::new, |n| n.to_string_lossy().into());
-            (name, images.into_iter().map(RetrievalImage::from_path).collect())
+            (name, RetrievalImage::from_paths(images).context("the folder's images")?)
         }
         None => {
             let (mut scene, _) = load_scene(args)?;
@@ -258,12 +262,17 @@ fn run_retrieval(args: &Args, k: usize, format: records::Format) -> Result<()> {
         }
     };
     let model = args.model.load()?;
-    let options = RetrievalOptions::new(k).with_exact_max(args.exact_max);
-    let pairs = retrieval::retrieve_pairs(&model, &name, &images, &options)
+    let options =
+        RetrievalOptions::new(k).with_exact_max(args.exact_max).with_keep_going(args.keep_going);
+    let retrieved = retrieval::retrieve_pairs(&model, &name, &images, &options)
         .context("retrieving candidate pairs")?;
+    if let Some(note) = retrieved.skipped_note(images.len()) {
+        eprintln!("note: {note}");
+    }
+    let pairs = retrieved.pairs;
     eprintln!(
         "{name}: {} images, {} candidate pairs ({} search, K = {k})",
-        images.len(),
+        images.len() - retrieved.skipped.len(),
         pairs.len(),
         if images.len() <= args.exact_max { "exact" } else { "approximate" }
     );

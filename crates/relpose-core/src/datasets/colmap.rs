@@ -28,8 +28,8 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Matrix3, Vector3};
 
 use super::{
-    DatasetError, Distortion, MAX_TEXT_BYTES, Scene, View, bundler::depth_range_of, fit_to_image,
-    image_size_of, parse_count, read_text, strecha::check_aspect,
+    DatasetError, Distortion, Scene, View, bundler::depth_range_of, fit_to_image, image_size_of,
+    parse_count, read_text, strecha::check_aspect,
 };
 use crate::camera::{Camera, ImageSize};
 use crate::pairs::{PairSet, PairsError, pair_record};
@@ -229,6 +229,9 @@ pub struct Reconstruction {
     pub image_ids: Vec<u32>,
     /// Names (as in the model) of the images that were not found; their views have no image.
     pub missing_images: Vec<String>,
+    /// Names and errors of the images that were found but could not be read (only with
+    /// [`read_with`]'s `keep_going`); their views have no image.
+    pub unreadable_images: Vec<(String, String)>,
     /// The co-visibility of the views, when the model has a `points3D` file.
     pub covisibility: Option<Covisibility>,
 }
@@ -238,6 +241,17 @@ impl Reconstruction {
     /// their models), or `None` when every camera is a plain pinhole.
     pub fn distortion_note(&self) -> Option<String> {
         distortion_note(&self.scene)
+    }
+
+    /// One sentence on the images that were found but could not be read, or `None`.
+    pub fn unreadable_images_note(&self) -> Option<String> {
+        let (name, error) = self.unreadable_images.first()?;
+        Some(format!(
+            "{}: {} of {} images could not be read and were left out (first: {name}: {error})",
+            self.scene.name,
+            self.unreadable_images.len(),
+            self.scene.views.len()
+        ))
     }
 
     /// One sentence on the images that were not found, or `None`.
@@ -285,8 +299,16 @@ pub fn distortion_note(scene: &Scene) -> Option<String> {
 /// Reads `path` as a COLMAP model when [`super::detect`] finds one there (`None` for any other
 /// layout, or no dataset: the caller then uses [`super::load`]).
 pub fn read_if_model(path: &Path) -> Result<Option<Reconstruction>, DatasetError> {
+    read_if_model_with(path, false)
+}
+
+/// [`read_if_model`] with [`read_with`]'s `keep_going`.
+pub fn read_if_model_with(
+    path: &Path,
+    keep_going: bool,
+) -> Result<Option<Reconstruction>, DatasetError> {
     match super::detect(path) {
-        Ok(super::Layout::Colmap(model)) => read(&model).map(Some),
+        Ok(super::Layout::Colmap(model)) => read_with(&model, keep_going).map(Some),
         _ => Ok(None),
     }
 }
@@ -296,8 +318,16 @@ pub fn load(path: &Path) -> Result<Scene, DatasetError> {
     read(path).map(|r| r.scene)
 }
 
-/// Reads a COLMAP model folder (or a project folder with `sparse/0` or `sparse`).
+/// Reads a COLMAP model folder (or a project folder with `sparse/0` or `sparse`); an image that
+/// is found but cannot be read is an error (see [`read_with`]).
 pub fn read(path: &Path) -> Result<Reconstruction, DatasetError> {
+    read_with(path, false)
+}
+
+/// [`read`], where `keep_going` makes an image that is found but cannot be read (its size
+/// unreadable) a view without an image, listed in [`Reconstruction::unreadable_images`],
+/// instead of an error.
+pub fn read_with(path: &Path, keep_going: bool) -> Result<Reconstruction, DatasetError> {
     let model_dir = find_model(path).ok_or_else(|| DatasetError::Missing {
         message: format!(
             "{} holds no COLMAP model: looked for cameras.bin + images.bin or cameras.txt + \
@@ -324,7 +354,7 @@ pub fn read(path: &Path) -> Result<Reconstruction, DatasetError> {
             if files.points.is_file() { Some(text::points(&files.points, &images)?) } else { None };
         (cameras, images, tracks)
     };
-    build(&model_dir, files.binary, &cameras, images, tracks)
+    build(&model_dir, files.binary, &cameras, images, tracks, keep_going)
 }
 
 /// The 3D points: positions and the image ids of their tracks (each id once).
@@ -336,6 +366,7 @@ fn build(
     cameras: &HashMap<u32, ColmapCamera>,
     images: BTreeMap<u32, ColmapImage>,
     tracks: Option<Tracks>,
+    keep_going: bool,
 ) -> Result<Reconstruction, DatasetError> {
     if images.is_empty() {
         return Err(DatasetError::Missing {
@@ -345,6 +376,8 @@ fn build(
     let index: HashMap<u32, usize> = images.keys().enumerate().map(|(i, id)| (*id, i)).collect();
     let mut views = Vec::with_capacity(images.len());
     let mut missing_images = Vec::new();
+    let mut unreadable_images = Vec::new();
+    let mut names: HashMap<&str, u32> = HashMap::with_capacity(images.len());
     for image in images.values() {
         let (file, line) = (&image.at.0, image.at.1);
         let cam = cameras.get(&image.camera_id).ok_or_else(|| {
@@ -357,36 +390,69 @@ fn build(
                 ),
             )
         })?;
-        let rotation =
-            unit_quaternion_from_wxyz(image.q).map_err(|e| DatasetError::camera(file, line, e))?;
+        check_name(file, line, image)?;
+        if let Some(first) = names.insert(&image.name, image.id) {
+            return Err(DatasetError::parse(
+                file,
+                line,
+                format!(
+                    "images {first} and {} have the same name {} (one file cannot be two views)",
+                    image.id, image.name
+                ),
+            ));
+        }
+        let rotation = unit_quaternion_from_wxyz(image.q).map_err(|e| {
+            if line == 0 {
+                DatasetError::parse(file, 0, format!("image {} ({}): {e}", image.id, image.name))
+            } else {
+                DatasetError::camera(file, line, e)
+            }
+        })?;
         let pose = Pose::new(rotation, Vector3::from(image.t));
         let (k, distortion) = intrinsics(cam)?;
-        let camera =
-            Camera::new(k, pose).map_err(|e| DatasetError::camera(&cam.at.0, cam.at.1, e))?;
+        let camera = Camera::new(k, pose).map_err(|e| {
+            if cam.at.1 == 0 {
+                DatasetError::parse(
+                    &cam.at.0,
+                    0,
+                    format!("camera {} (of image {}): {e}", image.camera_id, image.id),
+                )
+            } else {
+                DatasetError::camera(&cam.at.0, cam.at.1, e)
+            }
+        })?;
         let found = image_for(model_dir, &image.name);
-        let (camera, image_size) = match &found {
-            Some(p) => {
-                let actual = image_size_of(p)?;
-                check_aspect(&cam.at.0, cam.size, actual, p)?;
-                (fit_to_image(camera, cam.size, actual), actual)
+        let mut actual = None;
+        if let Some(p) = &found {
+            match image_size_of(p) {
+                Ok(size) => actual = Some(size),
+                Err(e) if keep_going => unreadable_images.push((image.name.clone(), e.to_string())),
+                Err(e) => return Err(e),
             }
-            None => {
+        }
+        let (camera, image_size, found) = match (found, actual) {
+            (Some(p), Some(actual)) => {
+                check_aspect(&cam.at.0, cam.size, actual, &p)?;
+                (fit_to_image(camera, cam.size, actual), actual, Some(p))
+            }
+            (None, _) => {
                 missing_images.push(image.name.clone());
-                (camera, cam.size)
+                (camera, cam.size, None)
             }
-        };
-        let id = match image.name.rfind('.') {
-            Some(dot) if dot > 0 && !image.name[dot..].contains('/') => &image.name[..dot],
-            _ => image.name.as_str(),
+            // Unreadable, listed above.
+            (Some(_), None) => (camera, cam.size, None),
         };
         views.push(View {
-            id: id.to_string(),
+            id: String::new(),
             image: found,
             camera,
             image_size,
             depth_range: None,
             distortion,
         });
+    }
+    for (view, id) in views.iter_mut().zip(view_ids(images.values().map(|i| i.name.as_str()))) {
+        view.id = id;
     }
     let covisibility = tracks.map(|tracks| {
         let mut depths: Vec<Vec<f64>> = vec![Vec::new(); views.len()];
@@ -415,8 +481,44 @@ fn build(
         binary,
         image_ids: images.keys().copied().collect(),
         missing_images,
+        unreadable_images,
         covisibility,
     })
+}
+
+/// The view id of each image name: the name without its extension, or the whole name where
+/// two names share a stem (`a.png` and `a.jpg`), so that ids are unique as the names are.
+fn view_ids<'a>(names: impl Iterator<Item = &'a str> + Clone) -> Vec<String> {
+    let stem = |name: &'a str| match name.rfind('.') {
+        Some(dot) if dot > 0 && !name[dot..].contains('/') => &name[..dot],
+        _ => name,
+    };
+    let mut count: HashMap<&str, usize> = HashMap::new();
+    for name in names.clone() {
+        *count.entry(stem(name)).or_insert(0) += 1;
+    }
+    names.map(|name| if count[stem(name)] > 1 { name } else { stem(name) }.to_string()).collect()
+}
+
+/// An image name must be a relative path that stays inside the image folder: no root, no
+/// drive, no `..` (COLMAP writes names relative to its image path).
+fn check_name(file: &Path, line: usize, image: &ColmapImage) -> Result<(), DatasetError> {
+    use std::path::Component;
+    let inside = Path::new(&image.name).components().all(|c| matches!(c, Component::Normal(_)))
+        && !image.name.contains('\\');
+    if inside {
+        Ok(())
+    } else {
+        Err(DatasetError::parse(
+            file,
+            line,
+            format!(
+                "image {}'s name {:?} is not a relative path inside the image folder (no leading \
+                 /, no .., no backslash)",
+                image.id, image.name
+            ),
+        ))
+    }
 }
 
 /// K (the pinhole part, in relpose's pixel convention) and the distortion of a camera.
@@ -613,6 +715,7 @@ mod text {
     ) -> Result<Tracks, DatasetError> {
         let text = read_text(path)?;
         let mut out = Vec::new();
+        let mut point_ids = std::collections::HashSet::new();
         for (no, line) in lines(&text).filter(|(_, l)| !l.is_empty()) {
             let toks: Vec<&str> = line.split_whitespace().collect();
             if toks.len() < 8 || !(toks.len() - 8).is_multiple_of(2) {
@@ -626,7 +729,14 @@ mod text {
                     ),
                 ));
             }
-            parse_count(path, no, toks[0])?;
+            let point_id = parse_count(path, no, toks[0])?;
+            if !point_ids.insert(point_id) {
+                return Err(DatasetError::parse(
+                    path,
+                    no,
+                    format!("point3D id {point_id} appears twice"),
+                ));
+            }
             let v = parse_numbers(path, no, &toks[1..8].join(" "))?;
             let mut ids = Vec::with_capacity((toks.len() - 8) / 2);
             for pair in toks[8..].chunks(2) {
@@ -657,8 +767,7 @@ mod binary {
 
     impl<'a> Reader<'a> {
         fn open(path: &'a Path) -> Result<Self, DatasetError> {
-            let bytes = crate::io::read_limited(path, MAX_TEXT_BYTES)
-                .map_err(|e| DatasetError::io(path, e))?;
+            let bytes = crate::io::read_bounded(path).map_err(|e| DatasetError::io(path, e))?;
             Ok(Self { path, bytes, pos: 0 })
         }
 
@@ -808,8 +917,12 @@ mod binary {
         // id, xyz, rgb, error, track length.
         let n = r.count(8 + 24 + 3 + 8 + 8, "point count")?;
         let mut out = Vec::new();
+        let mut point_ids = std::collections::HashSet::with_capacity(n);
         for _ in 0..n {
-            r.u64("a point id")?;
+            let point_id = r.u64("a point id")?;
+            if !point_ids.insert(point_id) {
+                return Err(r.error(format!("point3D id {point_id} appears twice")));
+            }
             let x = Vector3::new(r.f64("x")?, r.f64("y")?, r.f64("z")?);
             r.skip(3, "a colour")?;
             r.f64("an error")?;
@@ -1252,6 +1365,88 @@ mod tests {
         assert!(msg.contains("points3D.txt:1") && msg.contains("image 3"), "{msg}");
         std::fs::write(d.path().join("points3D.txt"), "1 0 0 5 1 2 3 0.5 1 0 2\n").unwrap();
         assert!(read(d.path()).unwrap_err().to_string().contains("points3D.txt:1"));
+    }
+
+    #[test]
+    fn names_must_be_unique_and_inside_the_image_folder() {
+        let d = tempfile::tempdir().unwrap();
+        write_model(d.path(), "1 PINHOLE 100 80 100 100 50 40");
+        let images = d.path().join("images.txt");
+        let good = std::fs::read_to_string(&images).unwrap();
+        let with_b = |name: &str| good.replace(" b.png", &format!(" {name}"));
+        for (b, says) in [
+            ("a.png", "images 1 and 2 have the same name a.png"),
+            ("/etc/passwd", "not a relative path"),
+            ("../outside.png", "not a relative path"),
+            ("sub/../../x.png", "not a relative path"),
+            ("c:\\x.png", "not a relative path"),
+        ] {
+            std::fs::write(&images, with_b(b)).unwrap();
+            let msg = read(d.path()).unwrap_err().to_string();
+            assert!(msg.contains("images.txt:4") && msg.contains(says), "{b}: {msg}");
+        }
+        // a.png and a.jpg: both ids keep their extension; a lone stem loses it.
+        std::fs::write(&images, with_b("a.jpg")).unwrap();
+        let ids: Vec<String> =
+            read(d.path()).unwrap().scene.views.into_iter().map(|v| v.id).collect();
+        assert_eq!(ids, ["a.png", "a.jpg"]);
+        std::fs::write(&images, with_b("sub/b.png")).unwrap();
+        let ids: Vec<String> =
+            read(d.path()).unwrap().scene.views.into_iter().map(|v| v.id).collect();
+        assert_eq!(ids, ["a", "sub/b"]);
+        // Duplicate point ids.
+        std::fs::write(&images, &good).unwrap();
+        std::fs::write(
+            d.path().join("points3D.txt"),
+            "7 0 0 5 1 2 3 0.5 1 0 2 0\n7 0 1 5 1 2 3 0.5 1 1 2 1\n",
+        )
+        .unwrap();
+        let msg = read(d.path()).unwrap_err().to_string();
+        assert!(
+            msg.contains("points3D.txt:2") && msg.contains("point3D id 7 appears twice"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn an_unreadable_image_is_an_error_or_with_keep_going_a_view_without_image() {
+        let d = tempfile::tempdir().unwrap();
+        let model = d.path().join("sparse");
+        std::fs::create_dir_all(&model).unwrap();
+        std::fs::create_dir_all(d.path().join("images")).unwrap();
+        write_model(&model, "1 PINHOLE 100 80 100 100 50 40");
+        image::RgbImage::new(100, 80).save(d.path().join("images/a.png")).unwrap();
+        std::fs::write(d.path().join("images/b.png"), b"not a png").unwrap();
+        let msg = read(&model).unwrap_err().to_string();
+        assert!(msg.contains("b.png"), "{msg}");
+        let rec = read_with(&model, true).unwrap();
+        assert!(rec.scene.views[0].image.is_some() && rec.scene.views[1].image.is_none());
+        assert_eq!(rec.unreadable_images.len(), 1);
+        assert!(rec.missing_images.is_empty());
+        let note = rec.unreadable_images_note().unwrap();
+        assert!(
+            note.contains("1 of 2 images could not be read") && note.contains("b.png"),
+            "{note}"
+        );
+    }
+
+    #[test]
+    fn a_binary_models_bad_pose_names_the_image_not_line_0() {
+        let d = tempfile::tempdir().unwrap();
+        let src = fixture("1");
+        for f in ["cameras.bin", "images.bin"] {
+            std::fs::copy(src.join(f), d.path().join(f)).unwrap();
+        }
+        let images = d.path().join("images.bin");
+        let mut bytes = std::fs::read(&images).unwrap();
+        // The first image's quaternion (after the count and its id): 1e-300 in every part.
+        for i in 0..4 {
+            let at = 8 + 4 + 8 * i;
+            bytes[at..at + 8].copy_from_slice(&1e-300f64.to_le_bytes());
+        }
+        std::fs::write(&images, &bytes).unwrap();
+        let msg = read(d.path()).unwrap_err().to_string();
+        assert!(msg.contains("images.bin: image ") && !msg.contains(":0"), "{msg}");
     }
 
     #[test]

@@ -30,7 +30,7 @@ pub enum DatasetError {
         source: std::io::Error,
     },
     /// A file's content is malformed.
-    #[error("{path}:{line}: {message}")]
+    #[error("{}: {message}", located(path, *line))]
     Parse {
         /// The file.
         path: PathBuf,
@@ -40,7 +40,7 @@ pub enum DatasetError {
         message: String,
     },
     /// A camera in a file is invalid (singular projection, not a rotation, ...).
-    #[error("{path}:{line}: invalid camera: {source}")]
+    #[error("{}: invalid camera: {source}", located(path, *line))]
     Camera {
         /// The file.
         path: PathBuf,
@@ -70,6 +70,11 @@ pub enum DatasetError {
         /// What was looked for, and where.
         message: String,
     },
+}
+
+/// `path:line`, or the path alone for line 0 (the file as a whole, or a binary file).
+fn located(path: &Path, line: usize) -> String {
+    if line == 0 { path.display().to_string() } else { format!("{}:{line}", path.display()) }
 }
 
 impl DatasetError {
@@ -131,12 +136,9 @@ pub fn image_size_of(path: &Path) -> Result<ImageSize, DatasetError> {
     Ok(ImageSize::new(width, height))
 }
 
-/// The largest text file a dataset reader reads (pair lists, bundle files, camera files).
-pub const MAX_TEXT_BYTES: u64 = 512 << 20;
-
-/// Reads a whole text file (at most [`MAX_TEXT_BYTES`]).
+/// Reads a whole text file (at most [`crate::io::max_file_bytes`]).
 pub(crate) fn read_text(path: &Path) -> Result<String, DatasetError> {
-    crate::io::read_text_limited(path, MAX_TEXT_BYTES).map_err(|e| DatasetError::io(path, e))
+    crate::io::read_text_bounded(path).map_err(|e| DatasetError::io(path, e))
 }
 
 /// The largest camera file read (one camera: a few hundred bytes).

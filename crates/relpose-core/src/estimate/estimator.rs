@@ -169,6 +169,15 @@ impl Estimator {
         self.cnn.as_ref().map(Model::info)
     }
 
+    /// An intrinsics file that names none of a run's images is an error
+    /// ([`super::intrinsics::IntrinsicsTable::check_names_any`]).
+    fn check_intrinsics_names<'a>(
+        &self,
+        images: impl IntoIterator<Item = &'a str>,
+    ) -> Result<(), EstimateError> {
+        Ok(self.method.intrinsics.table.check_names_any(images)?)
+    }
+
     fn networks(&self) -> Networks<'_> {
         Networks { cnn: self.cnn.as_ref(), xfeat: self.xfeat.as_ref(), glue: self.glue.as_ref() }
     }
@@ -182,6 +191,8 @@ impl Estimator {
         a: &InputImage<'_>,
         b: &InputImage<'_>,
     ) -> Result<EstimateRecord, EstimateError> {
+        let names = [&pair.image_a, &pair.image_b];
+        self.check_intrinsics_names(names.into_iter().flatten().map(String::as_str))?;
         estimate_images(self.networks(), &self.method, &self.name, pair, a, b)
     }
 
@@ -195,6 +206,8 @@ impl Estimator {
         keep_going: bool,
         progress: &(dyn Fn(Progress) -> ControlFlow<()> + Sync),
     ) -> Result<Vec<Option<EstimateRecord>>, EstimateError> {
+        let labels: Vec<String> = images.iter().map(ImageSource::label).collect();
+        self.check_intrinsics_names(labels.iter().map(String::as_str))?;
         estimate_image_pairs(
             self.networks(),
             &self.method,
@@ -214,6 +227,8 @@ impl Estimator {
         options: &PairListOptions,
         progress: &(dyn Fn(Progress) + Sync),
     ) -> Result<PairListRun, EstimateError> {
+        let names = pairs.iter().flat_map(|p| [&p.image_a, &p.image_b]).flatten();
+        self.check_intrinsics_names(names.map(String::as_str))?;
         let options = PairListOptions { method: self.name.clone(), ..options.clone() };
         run_pair_list_method(self.networks(), pairs, &options, &self.method, progress)
     }

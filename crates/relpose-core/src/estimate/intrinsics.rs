@@ -123,6 +123,23 @@ pub enum IntrinsicsError {
         #[source]
         source: std::io::Error,
     },
+    /// The intrinsics file names none of the run's images.
+    #[error(
+        "{}: none of its {entries} entries names an image of this run (its first is {entry:?}, \
+         the run's first image {image:?}); an entry's image must be the path as the pair list \
+         or command line writes it, or the file name alone",
+        .path.display()
+    )]
+    Unused {
+        /// The file.
+        path: PathBuf,
+        /// How many entries it has.
+        entries: usize,
+        /// Its first entry (in name order).
+        entry: String,
+        /// The run's first image.
+        image: String,
+    },
     /// An entry of the intrinsics file is malformed.
     #[error("{}: {location}: {message}", .path.display())]
     File {
@@ -161,6 +178,8 @@ struct Entry {
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct IntrinsicsTable {
     entries: HashMap<String, (Matrix3<f64>, Option<ImageSize>)>,
+    /// The file it was read from.
+    path: PathBuf,
 }
 
 impl IntrinsicsTable {
@@ -168,8 +187,7 @@ impl IntrinsicsTable {
     /// (`.csv`), else a JSON array of objects with those fields.
     pub fn read(path: &Path) -> Result<Self, IntrinsicsError> {
         let io = |source| IntrinsicsError::Io { path: path.to_path_buf(), source };
-        let text =
-            crate::io::read_text_limited(path, crate::datasets::MAX_TEXT_BYTES).map_err(io)?;
+        let text = crate::io::read_text_bounded(path).map_err(io)?;
         let bad = |location: String, message: String| IntrinsicsError::File {
             path: path.to_path_buf(),
             location,
@@ -201,7 +219,7 @@ impl IntrinsicsTable {
         if entries.is_empty() {
             return Err(bad("file".into(), "no entries".into()));
         }
-        let mut table = Self::default();
+        let mut table = Self { path: path.to_path_buf(), ..Self::default() };
         for (location, e) in entries {
             let k = k_from_params([e.fx, e.fy, e.cx, e.cy]);
             check_intrinsics(&k)
@@ -229,6 +247,28 @@ impl IntrinsicsTable {
     /// Whether the table has no entries.
     pub fn is_empty(&self) -> bool {
         self.entries.is_empty()
+    }
+
+    /// Checks that the table names at least one of `images` (pair-list image paths as
+    /// written), so that an intrinsics file keyed by other names is an error, not silently
+    /// ignored. A run without images, or an empty table, passes.
+    pub fn check_names_any<'a>(
+        &self,
+        images: impl IntoIterator<Item = &'a str>,
+    ) -> Result<(), IntrinsicsError> {
+        let mut images = images.into_iter().peekable();
+        let Some(&first) = images.peek() else { return Ok(()) };
+        if self.entries.is_empty() || images.any(|i| self.get(i).is_some()) {
+            return Ok(());
+        }
+        let mut names: Vec<&str> = self.entries.keys().map(String::as_str).collect();
+        names.sort_unstable();
+        Err(IntrinsicsError::Unused {
+            path: self.path.clone(),
+            entries: names.len(),
+            entry: names[0].to_owned(),
+            image: first.to_owned(),
+        })
     }
 
     /// The entry for the pair-list image `image`: by the path as written, else by file name.
@@ -555,6 +595,16 @@ mod tests {
         let t = IntrinsicsTable::read(&json).unwrap();
         // an entry with a folder matches that path only, rescaled to the stored size
         assert!(t.get("a.png").is_none());
+        // a table that names none of a run's images is an error naming both
+        assert!(t.check_names_any(["y/b.png", "x/a.png"]).is_ok());
+        assert!(t.check_names_any([]).is_ok());
+        let msg = t.check_names_any(["a.png", "y/b.png"]).unwrap_err().to_string();
+        assert!(
+            msg.contains("k.json: none of its 1 entries")
+                && msg.contains("\"x/a.png\"")
+                && msg.contains("\"a.png\""),
+            "{msg}"
+        );
         let a = image("x/a.png", ImageSize::new(800, 600));
         let (k, source) =
             resolve_image(&a, None, None, &IntrinsicsOptions { table: t, ..Default::default() })

@@ -38,15 +38,29 @@ pub enum FeatureError {
     #[error(transparent)]
     Model(#[from] ModelError),
     /// The image is smaller than the network's 32-pixel cell.
-    #[error(
-        "image of {size} is too small for XFeat (each side must be at least 32 pixels after \
-         the working-resolution resize, {input} here)"
-    )]
+    #[error("{}", too_small(*size, *input))]
     ImageTooSmall {
         /// The image size.
         size: ImageSize,
         /// The network input size (after the working-resolution resize, in 32-pixel cells).
         input: ImageSize,
+    },
+    /// The network input would be larger than XFeat may run on ([`MAX_DETECT_PIXELS`]).
+    #[error(
+        "image of {size} would run XFeat on {input} ({} megapixels, about {} GiB of memory; the \
+         most is {} megapixels): give a working size of at most {max_side} pixels a side \
+         (--feature-max-side, Python feature_max_side)",
+        .input.width as u64 * .input.height as u64 / 1_000_000,
+        (.input.width as u64 * .input.height as u64 * DETECT_BYTES_PER_PIXEL) >> 30,
+        MAX_DETECT_PIXELS / 1_000_000
+    )]
+    ImageTooLarge {
+        /// The image size.
+        size: ImageSize,
+        /// The network input size it would have.
+        input: ImageSize,
+        /// The largest working size (longer side) within the limit for this image's shape.
+        max_side: u32,
     },
     /// An option is out of range.
     #[error("XFeat option {name} = {value} {reason}")]
@@ -58,6 +72,19 @@ pub enum FeatureError {
         /// What it must be.
         reason: &'static str,
     },
+}
+
+/// Why an image is too small for XFeat, in words that fit the image.
+fn too_small(size: ImageSize, input: ImageSize) -> String {
+    if size.width < 32 || size.height < 32 {
+        format!("image of {size} is too small for XFeat, which needs at least 32 pixels a side")
+    } else {
+        format!(
+            "image of {size} is too small for XFeat at the working size: scaled to it and \
+             rounded down to multiples of 32 it is {input}, and XFeat needs at least 32 pixels \
+             a side (give a larger --feature-max-side)"
+        )
+    }
 }
 
 /// A session of an embedded network (`<embedded>/<name>`) whose inputs must be `inputs`, in
@@ -86,6 +113,15 @@ fn embedded_session(
     }
     Ok(session)
 }
+
+/// The most network input pixels XFeat runs on: 16.8 megapixels (4096 x 4096), about 2.7 GiB
+/// of memory (its activations take about [`DETECT_BYTES_PER_PIXEL`] bytes an input pixel, as
+/// measured on a 99-megapixel input: 16.4 GB). Above it detection is refused before any
+/// allocation, naming the working size that fits.
+pub const MAX_DETECT_PIXELS: u64 = 4096 * 4096;
+
+/// Bytes of memory XFeat takes per network input pixel (measured, rounded up).
+pub const DETECT_BYTES_PER_PIXEL: u64 = 170;
 
 /// How keypoints are extracted.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -223,8 +259,21 @@ impl XFeat {
         ImageSize::new(down(w), down(h))
     }
 
+    /// Refuses an image whose network input would exceed [`MAX_DETECT_PIXELS`].
+    fn check_input_size(&self, size: ImageSize) -> Result<(), FeatureError> {
+        let input = self.input_size(size);
+        if u64::from(input.width) * u64::from(input.height) <= MAX_DETECT_PIXELS {
+            return Ok(());
+        }
+        let (w, h) = (f64::from(size.width), f64::from(size.height));
+        let scale = (MAX_DETECT_PIXELS as f64 / (w * h)).sqrt();
+        let max_side = ((w.max(h) * scale).floor() as u32).max(32);
+        Err(FeatureError::ImageTooLarge { size, input, max_side })
+    }
+
     /// Keypoints and descriptors of an RGB image.
     pub fn detect(&self, image: &RgbImage) -> Result<Features, FeatureError> {
+        self.check_input_size(ImageSize::new(image.width(), image.height()))?;
         let (w, h) = (image.width() as usize, image.height() as usize);
         let mut chw = vec![0.0f32; 3 * w * h];
         for (i, p) in image.pixels().enumerate() {
@@ -244,6 +293,7 @@ impl XFeat {
         if input.width < 32 || input.height < 32 {
             return Err(FeatureError::ImageTooSmall { size, input });
         }
+        self.check_input_size(size)?;
         let (iw, ih) = (input.width as usize, input.height as usize);
         let resized = extract::resize_bilinear(chw, 3, (w, h), (iw, ih));
         let dense = self.run(resized, (iw, ih))?;
@@ -370,6 +420,23 @@ mod tests {
     }
 
     #[test]
+    fn an_input_beyond_the_detection_limit_is_refused_naming_a_size_that_fits() {
+        let net = xfeat(XFeatOptions::default());
+        // 12,000 x 8,250 (99 megapixels) at full resolution: refused before any allocation.
+        let big = ImageSize::new(12_000, 8_250);
+        let msg = net.check_input_size(big).unwrap_err().to_string();
+        assert!(
+            msg.contains("at most 4939 pixels a side") && msg.contains("--feature-max-side"),
+            "{msg}"
+        );
+        let fits = xfeat(XFeatOptions::default().with_max_side(Some(4939)));
+        assert!(fits.check_input_size(big).is_ok());
+        assert!(
+            xfeat(XFeatOptions::default().with_max_side(Some(1600))).check_input_size(big).is_ok()
+        );
+    }
+
+    #[test]
     fn working_resolution_scales_keypoints_back() {
         let net = xfeat(XFeatOptions::default().with_max_side(Some(320)));
         assert_eq!(net.input_size(ImageSize::new(640, 480)), ImageSize::new(320, 224));
@@ -382,8 +449,11 @@ mod tests {
     #[test]
     fn small_images_and_bad_options_are_errors() {
         let net = xfeat(XFeatOptions::default());
-        let err = net.detect(&image(40, 31)).unwrap_err();
-        assert!(err.to_string().contains("too small"), "{err}");
+        let err = net.detect(&image(40, 31)).unwrap_err().to_string();
+        assert!(err.ends_with("needs at least 32 pixels a side") && !err.contains("0x"), "{err}");
+        let capped = xfeat(XFeatOptions::default().with_max_side(Some(64)));
+        let err = capped.detect(&image(400, 40)).unwrap_err().to_string();
+        assert!(err.contains("it is 64x0") && err.contains("--feature-max-side"), "{err}");
         let bad = XFeat::embedded(&ModelOptions::default(), XFeatOptions::default().with_top_k(0));
         assert!(bad.unwrap_err().to_string().contains("top_k"));
     }

@@ -16,6 +16,7 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::RelativePose;
 
+mod distinct;
 pub mod essential;
 pub mod focal;
 pub mod homography;

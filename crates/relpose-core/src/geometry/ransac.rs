@@ -470,7 +470,25 @@ struct Hypothesis {
 /// `prior` filters matches, penalises hypotheses and takes over when too few inliers remain
 /// (see [`PosePrior`]). Errors, as one sentence each, on fewer than five correspondences
 /// (without a prior), non-finite values, identical points, or an invalid K.
+///
+/// A correspondence given more than once counts once (inliers, statistics; its inlier flag is
+/// its first copy's): see `geometry::distinct`.
 pub fn estimate_relative_pose(
+    x1: &[Vector2<f64>],
+    x2: &[Vector2<f64>],
+    k1: &Matrix3<f64>,
+    k2: &Matrix3<f64>,
+    scores: Option<&[f64]>,
+    prior: Option<&PosePrior>,
+    opts: &RansacOptions,
+) -> Result<PoseEstimate, SolveError> {
+    let solve =
+        |x1: &_, x2: &_, s: Option<&_>| relative_pose_of_distinct(x1, x2, k1, k2, s, prior, opts);
+    on_distinct(x1, x2, scores, solve, |e| &mut e.inliers)
+}
+
+/// [`estimate_relative_pose`] of correspondences without repeats.
+fn relative_pose_of_distinct(
     x1: &[Vector2<f64>],
     x2: &[Vector2<f64>],
     k1: &Matrix3<f64>,
@@ -753,7 +771,44 @@ pub fn estimate_relative_pose(
 ///
 /// The focal length is not determined when the optical axes meet (a fixating pair); the
 /// estimate is then poor.
+///
+/// A correspondence given more than once counts once, as for [`estimate_relative_pose`].
 pub fn estimate_shared_focal_relative_pose(
+    x1: &[Vector2<f64>],
+    x2: &[Vector2<f64>],
+    pp1: &Vector2<f64>,
+    pp2: &Vector2<f64>,
+    scores: Option<&[f64]>,
+    opts: &RansacOptions,
+) -> Result<FocalPoseEstimate, SolveError> {
+    let solve = |x1: &_, x2: &_, s: Option<&_>| shared_focal_of_distinct(x1, x2, pp1, pp2, s, opts);
+    on_distinct(x1, x2, scores, solve, |e| &mut e.inliers)
+}
+
+/// Runs `solve` on the distinct correspondences (`geometry::distinct`) and spreads the
+/// result's inlier flags (one per distinct correspondence, where `inliers` finds them) back to
+/// every copy.
+fn on_distinct<T>(
+    x1: &[Vector2<f64>],
+    x2: &[Vector2<f64>],
+    scores: Option<&[f64]>,
+    solve: impl FnOnce(&[Vector2<f64>], &[Vector2<f64>], Option<&[f64]>) -> Result<T, SolveError>,
+    inliers: fn(&mut T) -> &mut Vec<bool>,
+) -> Result<T, SolveError> {
+    check_points(x1, x2, 0)?;
+    check_scores(scores, x1.len())?;
+    let Some(d) = super::distinct::distinct(x1, x2) else {
+        return solve(x1, x2, scores);
+    };
+    let scores = scores.map(|s| d.pick(s));
+    let mut value = solve(&d.pick(x1), &d.pick(x2), scores.as_deref())?;
+    let flags = inliers(&mut value);
+    *flags = d.spread(flags);
+    Ok(value)
+}
+
+/// [`estimate_shared_focal_relative_pose`] of correspondences without repeats.
+fn shared_focal_of_distinct(
     x1: &[Vector2<f64>],
     x2: &[Vector2<f64>],
     pp1: &Vector2<f64>,

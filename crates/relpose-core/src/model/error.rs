@@ -55,6 +55,14 @@ pub enum ModelError {
         #[source]
         source: ort::LoadDynamicError,
     },
+    /// A runtime library exports ONNX Runtime's entry point, but it does not work.
+    #[error("{} is not a working ONNX Runtime library: {reason}; {INSTALL_HINT}", .path.display())]
+    RuntimeBroken {
+        /// The library.
+        path: PathBuf,
+        /// What it did wrong.
+        reason: String,
+    },
     /// ONNX Runtime failed outside of loading a model file.
     #[error("{context}: {source}")]
     Runtime {

@@ -67,6 +67,9 @@ pub(crate) fn runtime(
     };
     let mut last_error = None;
     for path in &candidates {
+        if path.is_absolute() && path.exists() {
+            check_entry_points(path)?;
+        }
         match ort::init_from(path) {
             Ok(builder) => {
                 let environment =
@@ -95,6 +98,43 @@ pub(crate) fn runtime(
         tried: candidates,
         last_error: last_error.map(|e| e.to_string()),
     })
+}
+
+/// Checks what `ort` asserts instead of reporting: that the library's `OrtGetApiBase` returns
+/// an API base, whose version string and API of the version `ort` was built for are not null.
+/// A library that cannot be opened or lacks the symbol passes (ort reports those).
+#[allow(unsafe_code)]
+fn check_entry_points(path: &Path) -> Result<(), ModelError> {
+    use ort::sys::{ORT_API_VERSION, OrtApiBase};
+    let broken = |reason: String| ModelError::RuntimeBroken { path: path.to_path_buf(), reason };
+    // SAFETY: this is the library ort loads next (the trust decision was made when it was
+    // chosen, docs/SECURITY.md); opening it twice runs its initialisers once.
+    let Ok(library) = (unsafe { libloading::Library::new(path) }) else { return Ok(()) };
+    // SAFETY: `OrtGetApiBase` has this signature in every ONNX Runtime version.
+    let get_base =
+        unsafe { library.get::<unsafe extern "C" fn() -> *const OrtApiBase>(b"OrtGetApiBase\0") };
+    let Ok(get_base) = get_base else { return Ok(()) };
+    // SAFETY: calling the entry point as ONNX Runtime documents it; every pointer it returns is
+    // checked for null before it is read.
+    let base = unsafe { get_base() };
+    if base.is_null() {
+        return Err(broken("its OrtGetApiBase() returned null".into()));
+    }
+    // SAFETY: `base` is a non-null OrtApiBase of the library, which stays loaded here.
+    let (version, api) =
+        unsafe { (((*base).GetVersionString)(), ((*base).GetApi)(ORT_API_VERSION)) };
+    if version.is_null() {
+        return Err(broken("its GetVersionString() returned null".into()));
+    }
+    if api.is_null() {
+        // SAFETY: a non-null version string is NUL-terminated (ONNX Runtime's contract).
+        let version = unsafe { std::ffi::CStr::from_ptr(version) }.to_string_lossy();
+        return Err(broken(format!(
+            "its version {version:?} has no API of version {ORT_API_VERSION} (GetApi returned \
+             null; relpose needs ONNX Runtime 1.{ORT_API_VERSION})"
+        )));
+    }
+    Ok(())
 }
 
 /// `rt`, unless `asked` names a different library than the one loaded.

@@ -20,7 +20,7 @@ use parquet::schema::types::Type;
 use super::{EstimateRecord, PairRecord, RecordsError, entry_location};
 
 /// The most rows a Parquet pair list or estimates file may hold.
-pub const MAX_ROWS: i64 = 50_000_000;
+pub const MAX_ROWS: i64 = 10_000_000;
 
 /// One column of a table to write.
 enum Values {
@@ -214,13 +214,14 @@ pub(super) fn estimates_bytes(records: &[EstimateRecord]) -> Result<Vec<u8>, Par
     t.to_bytes()
 }
 
-/// The rows of a Parquet file (at most [`MAX_ROWS`]), read whole into memory within
-/// [`super::MAX_RECORDS_BYTES`].
-fn read_rows(path: &Path) -> Result<Vec<Row>, RecordsError> {
-    let max = crate::io::max_file_bytes()
-        .map_err(|source| RecordsError::Io { path: path.to_path_buf(), source })?
-        .min(super::MAX_RECORDS_BYTES);
-    let bytes = crate::io::read_limited(path, max)
+/// Each row of a Parquet file (at most [`MAX_ROWS`]) converted by `convert` as it is decoded,
+/// so that memory holds the file's bytes and the converted values, never the decoded rows
+/// (a decoded row is a vector of named fields, several times a record's size).
+fn map_rows<T>(
+    path: &Path,
+    convert: impl Fn(usize, &Row) -> Result<T, RecordsError>,
+) -> Result<Vec<T>, RecordsError> {
+    let bytes = crate::io::read_bounded(path)
         .map_err(|source| RecordsError::Io { path: path.to_path_buf(), source })?;
     let parquet = |source| RecordsError::Parquet { path: path.to_path_buf(), source };
     let invalid = |message: String| RecordsError::Invalid {
@@ -230,7 +231,7 @@ fn read_rows(path: &Path) -> Result<Vec<Row>, RecordsError> {
     };
     // The decoder is third-party code fed by the file: a panic in it on a malformed file is
     // reported as an invalid file, never as a crash.
-    let read = || -> Result<Vec<Row>, RecordsError> {
+    let read = || -> Result<Vec<T>, RecordsError> {
         let reader = SerializedFileReader::new(bytes::Bytes::from(bytes)).map_err(parquet)?;
         let meta = reader.metadata().file_metadata();
         if !(0..=MAX_ROWS).contains(&meta.num_rows()) {
@@ -238,13 +239,21 @@ fn read_rows(path: &Path) -> Result<Vec<Row>, RecordsError> {
         }
         let uncompressed: i64 =
             reader.metadata().row_groups().iter().map(|g| g.total_byte_size().max(0)).sum();
-        if u64::try_from(uncompressed).unwrap_or(u64::MAX) > super::MAX_RECORDS_BYTES {
+        let limit = crate::io::max_file_bytes()
+            .map_err(|source| RecordsError::Io { path: path.to_path_buf(), source })?;
+        if u64::try_from(uncompressed).unwrap_or(u64::MAX) > limit {
             return Err(invalid(format!(
-                "{uncompressed} bytes uncompressed (the most read is {})",
-                super::MAX_RECORDS_BYTES
+                "{uncompressed} bytes uncompressed, more than the limit of {limit} bytes (set {} \
+                 to read larger files)",
+                crate::io::MAX_FILE_BYTES_ENV
             )));
         }
-        reader.get_row_iter(None).map_err(parquet)?.map(|r| r.map_err(parquet)).collect()
+        let rows = usize::try_from(meta.num_rows()).unwrap_or(0);
+        let mut out = Vec::with_capacity(rows.min(1 << 20));
+        for (i, row) in reader.get_row_iter(None).map_err(parquet)?.enumerate() {
+            out.push(convert(i, &row.map_err(parquet)?)?);
+        }
+        Ok(out)
     };
     std::panic::catch_unwind(std::panic::AssertUnwindSafe(read)).unwrap_or_else(|panic| {
         let what = panic
@@ -394,83 +403,75 @@ const DIGITS: [&str; 9] = ["0", "1", "2", "3", "4", "5", "6", "7", "8"];
 
 /// Reads a Parquet pair list; every row must pass [`PairRecord::check`].
 pub(super) fn read_pairs(path: &Path) -> Result<Vec<PairRecord>, RecordsError> {
-    let rows = read_rows(path)?;
-    rows.iter()
-        .enumerate()
-        .map(|(i, row)| {
-            let c = Cells::new(path, i, row);
-            let pair = PairRecord {
-                scene: c.string("scene")?,
-                index_a: c.integer("index_a")?,
-                index_b: c.integer("index_b")?,
-                id_a: c.string("id_a")?,
-                id_b: c.string("id_b")?,
-                image_a: c.string("image_a")?,
-                image_b: c.string("image_b")?,
-                size_a: c.size("a")?,
-                size_b: c.size("b")?,
-                k_a: c.vector("k_a", DIGITS)?,
-                k_b: c.vector("k_b", DIGITS)?,
-                q: c.vector("q", ["w", "x", "y", "z"])?,
-                t: c.vector("t", ["x", "y", "z"])?,
-                overlap: c.number("overlap")?,
-                baseline: c.number("baseline")?,
-                axis_angle_deg: c.number("axis_angle_deg")?,
-            };
-            pair.check().map_err(|m| c.invalid(m))?;
-            Ok(pair)
-        })
-        .collect()
+    map_rows(path, |i, row| {
+        let c = Cells::new(path, i, row);
+        let pair = PairRecord {
+            scene: c.string("scene")?,
+            index_a: c.integer("index_a")?,
+            index_b: c.integer("index_b")?,
+            id_a: c.string("id_a")?,
+            id_b: c.string("id_b")?,
+            image_a: c.string("image_a")?,
+            image_b: c.string("image_b")?,
+            size_a: c.size("a")?,
+            size_b: c.size("b")?,
+            k_a: c.vector("k_a", DIGITS)?,
+            k_b: c.vector("k_b", DIGITS)?,
+            q: c.vector("q", ["w", "x", "y", "z"])?,
+            t: c.vector("t", ["x", "y", "z"])?,
+            overlap: c.number("overlap")?,
+            baseline: c.number("baseline")?,
+            axis_angle_deg: c.number("axis_angle_deg")?,
+        };
+        pair.check().map_err(|m| c.invalid(m))?;
+        Ok(pair)
+    })
 }
 
 /// Reads Parquet estimate records; every row must pass [`EstimateRecord::check`].
 pub(super) fn read_estimates(path: &Path) -> Result<Vec<EstimateRecord>, RecordsError> {
-    let rows = read_rows(path)?;
-    rows.iter()
-        .enumerate()
-        .map(|(i, row)| {
-            let c = Cells::new(path, i, row);
-            let required = |column: &str| {
-                if c.cells.contains_key(column) {
-                    c.invalid(format!("{column} is null"))
-                } else {
-                    RecordsError::MissingColumn { path: path.to_path_buf(), column: column.into() }
-                }
-            };
-            let record = EstimateRecord {
-                method: c.string("method")?.ok_or_else(|| required("method"))?,
-                id_a: c.string("id_a")?,
-                id_b: c.string("id_b")?,
-                image_a: c.string("image_a")?,
-                image_b: c.string("image_b")?,
-                q: c.vector("q", ["w", "x", "y", "z"])?,
-                t: c.vector("t", ["x", "y", "z"])?,
-                q_gt: c.vector("q_gt", ["w", "x", "y", "z"])?,
-                t_gt: c.vector("t_gt", ["x", "y", "z"])?,
-                roe_deg: c.number("roe_deg")?,
-                rte_deg: c.number("rte_deg")?,
-                failed: c.boolean("failed")?.ok_or_else(|| required("failed"))?,
-                inliers: c.integer("inliers")?,
-                time_ms: c.number("time_ms")?.unwrap_or(0.0),
-                source: c.string("source")?,
-                confidence: c.number("confidence")?,
-                intrinsics: c.string("intrinsics")?,
-                degeneracy: c.string("degeneracy")?,
-                matches: c.integer("matches")?,
-                match_score: c.number("match_score")?,
-                cnn_deg: c.number("cnn_deg")?,
-                parallax_deg: c.number("parallax_deg")?,
-                rotation_sigma_deg: c.number("rotation_sigma_deg")?,
-                translation_sigma_deg: c.number("translation_sigma_deg")?,
-            };
-            record.check().map_err(|message| RecordsError::Invalid {
-                path: path.to_path_buf(),
-                location: entry_location(i, &record.id_a, &record.id_b).replacen("entry", "row", 1),
-                message,
-            })?;
-            Ok(record)
-        })
-        .collect()
+    map_rows(path, |i, row| {
+        let c = Cells::new(path, i, row);
+        let required = |column: &str| {
+            if c.cells.contains_key(column) {
+                c.invalid(format!("{column} is null"))
+            } else {
+                RecordsError::MissingColumn { path: path.to_path_buf(), column: column.into() }
+            }
+        };
+        let record = EstimateRecord {
+            method: c.string("method")?.ok_or_else(|| required("method"))?,
+            id_a: c.string("id_a")?,
+            id_b: c.string("id_b")?,
+            image_a: c.string("image_a")?,
+            image_b: c.string("image_b")?,
+            q: c.vector("q", ["w", "x", "y", "z"])?,
+            t: c.vector("t", ["x", "y", "z"])?,
+            q_gt: c.vector("q_gt", ["w", "x", "y", "z"])?,
+            t_gt: c.vector("t_gt", ["x", "y", "z"])?,
+            roe_deg: c.number("roe_deg")?,
+            rte_deg: c.number("rte_deg")?,
+            failed: c.boolean("failed")?.ok_or_else(|| required("failed"))?,
+            inliers: c.integer("inliers")?,
+            time_ms: c.number("time_ms")?.unwrap_or(0.0),
+            source: c.string("source")?,
+            confidence: c.number("confidence")?,
+            intrinsics: c.string("intrinsics")?,
+            degeneracy: c.string("degeneracy")?,
+            matches: c.integer("matches")?,
+            match_score: c.number("match_score")?,
+            cnn_deg: c.number("cnn_deg")?,
+            parallax_deg: c.number("parallax_deg")?,
+            rotation_sigma_deg: c.number("rotation_sigma_deg")?,
+            translation_sigma_deg: c.number("translation_sigma_deg")?,
+        };
+        record.check().map_err(|message| RecordsError::Invalid {
+            path: path.to_path_buf(),
+            location: entry_location(i, &record.id_a, &record.id_b).replacen("entry", "row", 1),
+            message,
+        })?;
+        Ok(record)
+    })
 }
 
 #[cfg(test)]

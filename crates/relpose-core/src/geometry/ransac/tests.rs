@@ -284,3 +284,40 @@ fn shared_focal_pose_is_metric() {
         assert!(roe < 2.0 && rte < 5.0, "seed {seed}: {roe} {rte}");
     }
 }
+
+#[test]
+fn repeated_correspondences_count_once() {
+    // Five distinct matches, each given twenty times: five inliers at most, never 100, and the
+    // pose and inlier flags of the distinct five; the same with the shared-focal solver.
+    let scene = random_scene(11, 40, 0, 0.0, 0.0);
+    let (x1, x2): (Vec<_>, Vec<_>) = (0..100).map(|i| (scene.px1[i % 5], scene.px2[i % 5])).unzip();
+    let est = estimate_relative_pose(&x1, &x2, &scene.k1, &scene.k2, None, None, &fast()).unwrap();
+    assert!(est.stats.num_inliers <= 5, "{}", est.stats.num_inliers);
+    assert_eq!(est.stats.num_correspondences, 5);
+    assert_eq!(est.inliers.len(), 100);
+    assert!((0..100).all(|i| est.inliers[i] == est.inliers[i % 5]));
+    assert_ne!(est.degeneracy, Degeneracy::None);
+    // Ten distinct ones, each given ten times, with scores: the result of the ten alone.
+    let (x1, x2): (Vec<_>, Vec<_>) =
+        (0..100).map(|i| (scene.px1[i % 10], scene.px2[i % 10])).unzip();
+    let scores: Vec<f64> = (0..100).map(|i| 1.0 - (i % 10) as f64 * 0.01).collect();
+    let once = estimate_relative_pose(
+        &scene.px1[..10],
+        &scene.px2[..10],
+        &scene.k1,
+        &scene.k2,
+        Some(&scores[..10]),
+        None,
+        &fast(),
+    )
+    .unwrap();
+    let many = estimate_relative_pose(&x1, &x2, &scene.k1, &scene.k2, Some(&scores), None, &fast())
+        .unwrap();
+    assert_eq!(once.pose, many.pose);
+    assert_eq!(once.stats.num_inliers, many.stats.num_inliers);
+    let pp = Vector2::new(scene.k1[(0, 2)], scene.k1[(1, 2)]);
+    let (x1, x2): (Vec<_>, Vec<_>) = (0..140).map(|i| (scene.px1[i % 7], scene.px2[i % 7])).unzip();
+    if let Ok(f) = estimate_shared_focal_relative_pose(&x1, &x2, &pp, &pp, None, &fast()) {
+        assert!(f.stats.num_inliers <= 7 && f.inliers.len() == 140);
+    }
+}
