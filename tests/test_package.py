@@ -201,3 +201,45 @@ def test_error_hierarchy_matches_builtins():
     assert issubclass(errors.ModelError, RuntimeError)
     for name in errors.__all__:
         assert issubclass(getattr(errors, name), errors.RelposeError)
+
+
+def test_the_estimators_signature_shows_the_defaults_it_uses() -> None:
+    # The text signature is written out by hand (pyo3 shows Some(1600) as ...): its defaults,
+    # passed explicitly, must give what no arguments give.
+    import inspect
+
+    params = inspect.signature(relpose.Estimator).parameters
+    assert all(p.default is not Ellipsis for p in params.values())
+    assert params["feature_max_side"].default == 1600
+    defaults = {name: p.default for name, p in params.items()}
+    implicit = relpose.Estimator(threads=2).estimate(A, B).record
+    explicit = relpose.Estimator(**(defaults | {"threads": 2})).estimate(A, B).record
+    implicit.pop("time_ms")
+    explicit.pop("time_ms")
+    assert explicit == implicit
+    assert relpose.Estimator(**(defaults | {"threads": 2, "feature_max_side": None}))
+
+
+def test_anything_with_array_is_an_image() -> None:
+    # An object numpy views as an array (a CPU torch tensor, a dask array) is taken by the
+    # array rules: the same record as the array itself.
+    class Wrapped:
+        def __init__(self, a: np.ndarray) -> None:
+            self.a = a
+
+        def __array__(self, dtype=None, copy=None) -> np.ndarray:
+            return self.a
+
+    a, b = np.asarray(Image.open(A)), np.asarray(Image.open(B))
+    est = relpose.Estimator(method="cnn", threads=2)
+    direct = est.estimate(a, b).record
+    wrapped = est.estimate(Wrapped(a), Wrapped(b)).record
+    direct.pop("time_ms")
+    wrapped.pop("time_ms")
+    assert wrapped == direct
+    torch = pytest.importorskip("torch")
+    tensor = est.estimate(torch.from_numpy(a.copy()), torch.from_numpy(b.copy())).record
+    tensor.pop("time_ms")
+    assert tensor == direct
+    with pytest.raises(TypeError, match="__array__"):
+        est.estimate(object(), b)

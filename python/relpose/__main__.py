@@ -1,6 +1,7 @@
 """The ``relpose`` command (and ``python -m relpose``): the Rust core's command line, run
 inside this interpreter, with this interpreter's ONNX Runtime. ``relpose --help`` lists the
-subcommands; exit codes are the binary's (0 ok, 1 error, 2 usage or failed pairs, 130 Ctrl-C).
+subcommands; exit codes are the binary's (0 ok, 1 error, 2 usage, 3 input left out under
+--keep-going, 130 Ctrl-C).
 """
 
 import sys

@@ -151,7 +151,7 @@ class Estimator:
         exif: bool = True,
         keypoints: int = 1024,
         max_keypoints: int = 4096,
-        feature_max_side: int | None = ...,  # 1600 (None: the stored size)
+        feature_max_side: int | None = 1600,  # None: the stored size
         min_match_score: float = 0.4,
         matcher: str = "lighterglue",
         match_threshold: float | None = None,

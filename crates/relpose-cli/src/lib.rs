@@ -3,9 +3,10 @@
 //! package's `relpose` command (`python -m relpose`), through the extension module.
 //!
 //! Each subcommand parses its arguments, calls the core and formats the result. Errors reach
-//! the user as one sentence and exit code 1; usage errors exit 2; `--keep-going` runs with
-//! failed pairs write their outputs, list the pairs and exit 2; Ctrl-C during a long run exits
-//! 130 having written nothing; a closed output pipe ends the run quietly.
+//! the user as one sentence and exit code 1; usage errors exit 2; `--keep-going` runs that
+//! left input out (failed pairs, unreadable images) write their outputs, say what was left out
+//! and exit 3; Ctrl-C during a long run exits 130 having written nothing; a closed output pipe
+//! ends the run quietly.
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used, clippy::panic))]
 
@@ -88,9 +89,12 @@ where
             eprintln!("interrupted: stopped before the next batch; nothing was written");
             commands::interrupt::EXIT_INTERRUPTED
         }
-        Err(e) if e.downcast_ref::<commands::model_args::PairsFailed>().is_some() => {
+        Err(e)
+            if e.downcast_ref::<commands::model_args::PairsFailed>().is_some()
+                || e.downcast_ref::<commands::ImagesSkipped>().is_some() =>
+        {
             eprintln!("error: {}", commands::one_sentence(&e));
-            commands::model_args::PairsFailed::EXIT_CODE
+            commands::EXIT_PARTIAL
         }
         Err(e) => {
             eprintln!("error: {}", commands::one_sentence(&e));

@@ -227,7 +227,7 @@ fn failures_are_one_sentence_and_nonzero() {
         .arg(tiny_model())
         .output()
         .unwrap();
-    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
     assert!(stderr(&o).contains("skipped 1 unreadable image"), "{}", stderr(&o));
     assert!(stderr(&o).contains("2 of the 3 pairs failed"), "{}", stderr(&o));
     let recs =

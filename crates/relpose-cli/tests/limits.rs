@@ -237,3 +237,21 @@ fn negative_values_are_refused_by_their_range_not_taken_for_flags() {
         assert_ne!(o.status.code(), Some(0), "{args:?}");
     }
 }
+
+#[test]
+fn an_out_extension_that_names_no_format_or_another_one_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = |name: &str| dir.path().join(name).to_str().unwrap().to_owned();
+    let txt = out("pairs.txt");
+    let o = relpose(&["pairs", "--rig", "--out", &txt]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains(".txt names no records format"), "{}", stderr(&o));
+    let json = out("pairs.json");
+    let o = relpose(&["pairs", "--rig", "--format", "csv", "--out", &json]);
+    assert!(stderr(&o).contains("--format csv and --out"), "{}", stderr(&o));
+    assert!(!Path::new(&txt).exists() && !Path::new(&json).exists());
+    let o = relpose(&["pairs", "--rig", "--format", "csv", "--out", &out("pairs.csv")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = relpose(&["infer", "a.png", "b.png", "--out", &txt]);
+    assert!(stderr(&o).contains(".txt names no records format"), "{}", stderr(&o));
+}

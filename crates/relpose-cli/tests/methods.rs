@@ -341,9 +341,9 @@ fn an_intrinsics_file_is_rescaled_or_refused_and_keep_going_lists_the_pairs() {
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(stderr(&o).contains("768x500") && stderr(&o).contains("384x384"), "{}", stderr(&o));
     assert!(!out.exists(), "nothing is written after an error");
-    // --keep-going: the other pairs are estimated, the failed ones listed, exit code 2
+    // --keep-going: the other pairs are estimated, the failed ones listed, exit code 3
     let o = run(&["--keep-going"], &cropped);
-    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
     let err = stderr(&o);
     assert!(err.contains("pairs have no estimate:") && err.contains("not a resize"), "{err}");
     assert!(err.contains("pair 1 (") && err.contains("of the 3 pairs failed"), "{err}");

@@ -85,7 +85,7 @@ fn keep_going_works_with_no_cache() {
     let out = dir.path().join("est.json");
     let o = infer_list(&list, &["--no-cache", "--keep-going", "--out", out.to_str().unwrap()]);
     // the outputs are written; the failed pairs are listed and the exit code says so
-    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
     assert!(stderr(&o).contains("skipped 1 unreadable image"), "{}", stderr(&o));
     assert!(stderr(&o).contains("2 of the 3 pairs have no estimate:"), "{}", stderr(&o));
     assert!(stderr(&o).contains("pair 1 (images/000.png, images/001.png): "), "{}", stderr(&o));

@@ -19,6 +19,17 @@ use crate::pose::RelativePose;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum RecordsError {
+    /// A records file to write has an extension that names no records format.
+    #[error(
+        "{}: .{extension} names no records format; use .json, .csv or .parquet (or .pq)",
+        .path.display()
+    )]
+    UnknownExtension {
+        /// The file.
+        path: PathBuf,
+        /// Its extension.
+        extension: String,
+    },
     /// The file could not be read or written.
     #[error("{}: {source}", .path.display())]
     Io {
@@ -348,6 +359,23 @@ impl Format {
     }
 }
 
+impl Format {
+    /// The format of a records file to write, by its extension: `.json`, `.csv`, `.parquet` or
+    /// `.pq`, and JSON for a path without one (`/dev/stdout`). Any other extension is an
+    /// error, so that `estimates.txt` is not silently JSON.
+    pub fn for_output(path: &Path) -> Result<Self, RecordsError> {
+        match path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()) {
+            None => Ok(Self::Json),
+            Some(e) if ["json", "csv", "parquet", "pq"].contains(&e.as_str()) => {
+                Ok(Self::from_path(path))
+            }
+            Some(extension) => {
+                Err(RecordsError::UnknownExtension { path: path.to_path_buf(), extension })
+            }
+        }
+    }
+}
+
 fn is_csv(path: &Path) -> bool {
     Format::from_path(path) == Format::Csv
 }
@@ -545,6 +573,7 @@ fn check_estimates(path: &Path, records: &[EstimateRecord]) -> Result<(), Record
 /// written as null and no invalid ground truth as a score.
 pub fn write_estimates(path: &Path, records: &[EstimateRecord]) -> Result<(), RecordsError> {
     let io = |source| RecordsError::Io { path: path.to_path_buf(), source };
+    Format::for_output(path)?;
     check_estimates(path, records)?;
     let mut file = AtomicFile::create(path).map_err(io)?;
     write_estimates_into(&mut file, records)?;
@@ -558,6 +587,7 @@ pub fn write_estimates_into(
     records: &[EstimateRecord],
 ) -> Result<(), RecordsError> {
     let path = &file.path().to_path_buf();
+    Format::for_output(path)?;
     check_estimates(path, records)?;
     let io = |source| RecordsError::Io { path: path.to_path_buf(), source };
     if Format::from_path(path) == Format::Parquet {

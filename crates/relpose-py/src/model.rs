@@ -89,7 +89,8 @@ pub(crate) fn extract_input(obj: &Bound<'_, PyAny>) -> PyResult<Input> {
     }
     Err(PyTypeError::new_err(format!(
         "an image is a path (str or os.PathLike), a numpy array (H, W) / (H, W, 3) / (H, W, 4) of \
-         uint8 or of floats in [0, 1], or a PIL image; got {}",
+         uint8 or of floats in [0, 1] (or anything with __array__, such as a CPU torch tensor in \
+         that layout), or a PIL image; got {}",
         obj.get_type().name()?
     )))
 }
@@ -196,7 +197,13 @@ impl Estimator {
         keypoints = 1024, max_keypoints = 4096, feature_max_side = Some(1600),
         min_match_score = 0.4, matcher = "lighterglue", match_threshold = None,
         focal_support = 0.9, prior_focal = 1.0, min_inliers = 0
-    ))]
+    ),
+    // As the signature above, with feature_max_side's default as Python writes it (pyo3 shows
+    // `Some(1600)` as `...`); tests/test_package.py checks the two agree.
+    text_signature = "(model=None, threads=None, batch_size=16, runtime=None, \
+        method='two-stage', intrinsics=None, intrinsics_file=None, exif=True, keypoints=1024, \
+        max_keypoints=4096, feature_max_side=1600, min_match_score=0.4, matcher='lighterglue', \
+        match_threshold=None, focal_support=0.9, prior_focal=1.0, min_inliers=0)")]
     #[allow(clippy::too_many_arguments)] // Python keyword arguments
     fn new(
         py: Python<'_>,

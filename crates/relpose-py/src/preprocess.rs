@@ -139,6 +139,14 @@ pub fn image_from_py(obj: &Bound<'_, PyAny>) -> PyResult<Option<RgbImage>> {
     if obj.hasattr("convert")? && obj.hasattr("size")? && obj.hasattr("mode")? {
         return rgb_from_pil(obj).map(Some);
     }
+    // Anything numpy can view as an array (`__array__`: a CPU torch tensor, a dask or xarray
+    // array), by the array rules above; not strings and paths, which name files.
+    if obj.hasattr("__array__")? && !obj.is_instance_of::<pyo3::types::PyString>() {
+        let array = obj.py().import("numpy")?.call_method1("asarray", (obj,))?;
+        if !array.is(obj) {
+            return image_from_py(&array);
+        }
+    }
     Ok(None)
 }
 

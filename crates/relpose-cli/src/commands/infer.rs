@@ -81,7 +81,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(out) = &args.out {
         let mut inputs = vec![("first image", a.as_path()), ("second image", b.as_path())];
         inputs.extend(args.method.inputs());
-        outputs::check("--out", out, &inputs)?;
+        outputs::check_records("--out", out, &inputs)?;
     }
     let (ia, ib) = rayon::join(|| preprocess::load_rgb(a), || preprocess::load_rgb(b));
     let (ia, ib) = (ia?, ib?);
@@ -176,7 +176,7 @@ fn check_out(
         }
     }
     let inputs: Vec<(&str, &Path)> = inputs.iter().map(|(w, p)| (*w, p.as_path())).collect();
-    outputs::check("--out", out, &inputs)
+    outputs::check_records("--out", out, &inputs)
 }
 
 fn run_list(args: &Args, list: &Path) -> anyhow::Result<()> {

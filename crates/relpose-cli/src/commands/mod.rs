@@ -14,6 +14,31 @@ use std::io::Write as _;
 
 use anyhow::Context as _;
 
+/// The exit code of a run that finished under `--keep-going` with some of its input left out
+/// (pairs failed by an input error, images that could not be read): its outputs are written.
+/// Distinct from 2, clap's usage errors.
+pub const EXIT_PARTIAL: u8 = 3;
+
+/// `--keep-going` left out images (`relpose pairs`): the outputs are written, the exit code is
+/// [`EXIT_PARTIAL`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ImagesSkipped {
+    /// Images left out.
+    pub count: usize,
+    /// Images given.
+    pub total: usize,
+}
+
+impl std::fmt::Display for ImagesSkipped {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (n, total) = (self.count, self.total);
+        let s = if total == 1 { "" } else { "s" };
+        write!(f, "{n} of the {total} image{s} could not be read and were left out (--keep-going)")
+    }
+}
+
+impl std::error::Error for ImagesSkipped {}
+
 /// An error and its causes as one line: "reading X: line 2 has 3 numbers, expected 4".
 pub fn one_sentence(e: &anyhow::Error) -> String {
     let mut parts: Vec<String> = Vec::new();

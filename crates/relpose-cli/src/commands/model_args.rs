@@ -141,18 +141,13 @@ pub fn report_failures(
 }
 
 /// `--keep-going` finished with pairs failed by input errors: the outputs are written, the
-/// exit code is [`PairsFailed::EXIT_CODE`].
+/// exit code is [`super::EXIT_PARTIAL`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PairsFailed {
     /// Pairs failed by an input error.
     pub count: usize,
     /// Pairs in the list.
     pub total: usize,
-}
-
-impl PairsFailed {
-    /// The exit code of a run with failed pairs.
-    pub const EXIT_CODE: u8 = 2;
 }
 
 impl std::fmt::Display for PairsFailed {

@@ -21,3 +21,11 @@ pub fn check(flag: &str, out: &Path, inputs: &[(&str, &Path)]) -> anyhow::Result
     atomic::check_writable(out)
         .with_context(|| format!("{flag} {} cannot be written", out.display()))
 }
+
+/// [`check`] for an output of records (`--out` of `pairs` and `infer`): also refuses an
+/// extension that names no records format (`x.txt` would otherwise be written as JSON).
+pub fn check_records(flag: &str, out: &Path, inputs: &[(&str, &Path)]) -> anyhow::Result<()> {
+    check(flag, out, inputs)?;
+    relpose_core::records::Format::for_output(out).with_context(|| flag.to_owned())?;
+    Ok(())
+}

@@ -27,13 +27,23 @@ pub enum Format {
 
 impl Format {
     /// The format to write: the one given, else the one `--out`'s extension names, else JSON.
-    pub fn resolve(given: Option<Self>, out: Option<&std::path::Path>) -> records::Format {
-        match (given, out) {
-            (Some(Self::Json), _) => records::Format::Json,
-            (Some(Self::Csv), _) => records::Format::Csv,
-            (Some(Self::Parquet), _) => records::Format::Parquet,
-            (None, Some(out)) => records::Format::from_path(out),
-            (None, None) => records::Format::Json,
+    /// A format given and an `--out` extension naming another one are an error.
+    pub fn resolve(given: Option<Self>, out: Option<&std::path::Path>) -> Result<records::Format> {
+        let named = out.and_then(|o| records::Format::for_output(o).ok());
+        let given = given.map(|f| match f {
+            Self::Json => records::Format::Json,
+            Self::Csv => records::Format::Csv,
+            Self::Parquet => records::Format::Parquet,
+        });
+        match (given, named, out) {
+            (Some(g), Some(n), Some(out)) if g != n && out.extension().is_some() => bail!(
+                "--format {} and --out {} name different formats; give one of them",
+                format!("{g:?}").to_lowercase(),
+                out.display()
+            ),
+            (Some(g), _, _) => Ok(g),
+            (None, Some(n), _) => Ok(n),
+            (None, None, _) => Ok(records::Format::Json),
         }
     }
 }
@@ -112,16 +122,26 @@ pub struct Args {
     keep_going: bool,
 }
 
+/// A dataset as `relpose pairs` reads it.
+struct Loaded {
+    scene: Scene,
+    /// The co-visibility of a COLMAP model's views (when it has points3D).
+    covisibility: Option<Covisibility>,
+    /// Images left out under --keep-going because they could not be read.
+    unreadable: usize,
+}
+
 /// Reads a COLMAP model, saying on stderr which views have distortion and which images are
-/// missing; returns the scene and the co-visibility of its views (when it has points3D).
-fn colmap_scene(rec: colmap::Reconstruction) -> (Scene, Option<Covisibility>) {
+/// missing or unreadable.
+fn colmap_scene(rec: colmap::Reconstruction) -> Loaded {
     for note in [rec.missing_images_note(), rec.unreadable_images_note()].into_iter().flatten() {
         eprintln!("note: {note}");
     }
-    (rec.scene, rec.covisibility)
+    let unreadable = rec.unreadable_images.len();
+    Loaded { scene: rec.scene, covisibility: rec.covisibility, unreadable }
 }
 
-fn load_scene(args: &Args) -> Result<(Scene, Option<Covisibility>)> {
+fn load_scene(args: &Args) -> Result<Loaded> {
     if let Some(dir) = &args.colmap {
         let rec = colmap::read_with(dir, args.keep_going)
             .with_context(|| format!("reading COLMAP model {}", dir.display()))?;
@@ -159,7 +179,7 @@ fn load_scene(args: &Args) -> Result<(Scene, Option<Covisibility>)> {
     } else {
         bail!("no dataset given")
     };
-    Ok((scene, None))
+    Ok(Loaded { scene, covisibility: None, unreadable: 0 })
 }
 
 /// A dataset error, saying which flags name the calibration folder when that is what is
@@ -188,13 +208,17 @@ pub fn run(args: Args) -> Result<()> {
             .flatten()
             .map(|p| ("input", p.as_path()))
             .collect();
-        super::outputs::check("--out", out, &inputs)?;
+        if args.format.is_none() {
+            super::outputs::check_records("--out", out, &inputs)?;
+        } else {
+            super::outputs::check("--out", out, &inputs)?;
+        }
     }
-    let format = Format::resolve(args.format, args.out.as_deref());
+    let format = Format::resolve(args.format, args.out.as_deref())?;
     if let Some(k) = args.retrieval {
         return run_retrieval(&args, k, format);
     }
-    let (mut scene, covisibility) = load_scene(&args)?;
+    let Loaded { mut scene, covisibility, unreadable } = load_scene(&args)?;
     if args.covisibility && covisibility.is_none() {
         bail!(
             "--covisibility needs a COLMAP model with a points3D file (give it as the dataset or \
@@ -226,7 +250,12 @@ pub fn run(args: Args) -> Result<()> {
         if args.covisibility { "co-visibility" } else { "frustum" },
         args.min_overlap
     );
-    records::write_pairs(args.out.as_deref(), &set.pairs, format).context("writing the pair list")
+    records::write_pairs(args.out.as_deref(), &set.pairs, format)
+        .context("writing the pair list")?;
+    match unreadable {
+        0 => Ok(()),
+        count => Err(super::ImagesSkipped { count, total: scene.views.len() }.into()),
+    }
 }
 
 /// Absolute image paths, so that the list works from any folder.
@@ -253,7 +282,7 @@ fn run_retrieval(args: &Args, k: usize, format: records::Format) -> Result<()> {
             (name, RetrievalImage::from_paths(images).context("the folder's images")?)
         }
         None => {
-            let (mut scene, _) = load_scene(args)?;
+            let mut scene = load_scene(args)?.scene;
             absolute_images(&mut scene)?;
             (
                 scene.name.clone(),
@@ -277,5 +306,9 @@ fn run_retrieval(args: &Args, k: usize, format: records::Format) -> Result<()> {
         if images.len() <= args.exact_max { "exact" } else { "approximate" }
     );
     records::write_pair_records(args.out.as_deref(), &pairs, format)
-        .context("writing the pair list")
+        .context("writing the pair list")?;
+    match retrieved.skipped.len() {
+        0 => Ok(()),
+        count => Err(super::ImagesSkipped { count, total: images.len() }.into()),
+    }
 }

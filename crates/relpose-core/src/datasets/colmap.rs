@@ -1409,6 +1409,22 @@ mod tests {
     }
 
     #[test]
+    fn covisible_views_that_share_a_centre_are_listed_not_dropped() {
+        let d = tempfile::tempdir().unwrap();
+        write_model(d.path(), "1 PINHOLE 100 80 100 100 50 40");
+        let images = d.path().join("images.txt");
+        let good = std::fs::read_to_string(&images).unwrap();
+        // b rotated about a's centre: no baseline.
+        std::fs::write(&images, good.replace("0 -1 0 0 1 b.png", "0 0 0 0 1 b.png")).unwrap();
+        std::fs::write(d.path().join("points3D.txt"), "7 0 0 5 1 2 3 0.5 1 0 2 0\n").unwrap();
+        let rec = read(d.path()).unwrap();
+        let set = rec.covisibility.as_ref().unwrap().pairs(&rec.scene, 0.0).unwrap();
+        assert!(set.pairs.is_empty());
+        assert_eq!(set.no_baseline, [(0, 1)]);
+        assert!(set.no_baseline_note(&rec.scene).unwrap().contains("a-b"));
+    }
+
+    #[test]
     fn an_unreadable_image_is_an_error_or_with_keep_going_a_view_without_image() {
         let d = tempfile::tempdir().unwrap();
         let model = d.path().join("sparse");

@@ -450,7 +450,7 @@ mod tests {
     fn small_images_and_bad_options_are_errors() {
         let net = xfeat(XFeatOptions::default());
         let err = net.detect(&image(40, 31)).unwrap_err().to_string();
-        assert!(err.ends_with("needs at least 32 pixels a side") && !err.contains("0x"), "{err}");
+        assert!(err.ends_with("needs at least 32 pixels a side") && !err.contains("here"), "{err}");
         let capped = xfeat(XFeatOptions::default().with_max_side(Some(64)));
         let err = capped.detect(&image(400, 40)).unwrap_err().to_string();
         assert!(err.contains("it is 64x0") && err.contains("--feature-max-side"), "{err}");
