@@ -243,3 +243,21 @@ def test_anything_with_array_is_an_image() -> None:
     assert tensor == direct
     with pytest.raises(TypeError, match="__array__"):
         est.estimate(object(), b)
+
+
+def test_bgr_arrays_give_the_rgb_result() -> None:
+    # OpenCV's channel order, said with channels="bgr": the record of the RGB array; a path is
+    # read as it is; anything but rgb/bgr is refused.
+    a, b = np.asarray(Image.open(A)), np.asarray(Image.open(B))
+    est = relpose.Estimator(method="cnn", threads=2)
+    rgb = est.estimate(a, b).record
+    bgr = est.estimate(a[..., ::-1], b[..., ::-1], channels="bgr").record
+    path = est.estimate(A, B, channels="bgr").record
+    for r in (rgb, bgr, path):
+        r.pop("time_ms")
+        r.pop("image_a")
+        r.pop("image_b")
+    assert bgr == rgb == path
+    assert np.array_equal(est.embed(a[..., ::-1].copy(), channels="bgr"), est.embed(a))
+    with pytest.raises(ValueError, match="channels must be 'rgb' or 'bgr'"):
+        est.estimate(a, b, channels="RGBA")

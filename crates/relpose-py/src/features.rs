@@ -11,7 +11,7 @@ use relpose_core::features::{
 use relpose_core::model::{ImageSource, ModelError, ModelOptions};
 
 use crate::errors::to_pyerr;
-use crate::model::{extract_input, this_pythons_onnxruntime};
+use crate::model::{extract_input_in, this_pythons_onnxruntime};
 
 fn features_err(e: FeatureError) -> PyErr {
     match e {
@@ -99,9 +99,16 @@ impl PyXFeat {
         Ok(Self { inner })
     }
 
-    /// Keypoints and descriptors of an image (a path, an array or a PIL image).
-    fn detect(&self, py: Python<'_>, image: &Bound<'_, PyAny>) -> PyResult<Features> {
-        let input = extract_input(image)?;
+    /// Keypoints and descriptors of an image (a path, an array or a PIL image); `channels`
+    /// ``"bgr"`` for an array in OpenCV's order.
+    #[pyo3(signature = (image, channels = "rgb"))]
+    fn detect(
+        &self,
+        py: Python<'_>,
+        image: &Bound<'_, PyAny>,
+        channels: &str,
+    ) -> PyResult<Features> {
+        let input = extract_input_in(image, channels)?;
         let result = py.detach(|| {
             let rgb = input
                 .load()

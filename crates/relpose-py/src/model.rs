@@ -33,7 +33,7 @@ use relpose_core::records::PairRecord;
 use crate::errors::to_pyerr;
 use crate::methods::{PyPoseEstimate, k_from_py, pairs_from_py};
 use crate::pose::PyRelativePose;
-use crate::preprocess::{chw_to_numpy, image_from_py};
+use crate::preprocess::chw_to_numpy;
 use crate::records::to_py;
 use relpose_core::pose::RelativePose;
 
@@ -80,8 +80,19 @@ fn input_image<'a>(
     InputImage { image, path: input.path(), k }
 }
 
-pub(crate) fn extract_input(obj: &Bound<'_, PyAny>) -> PyResult<Input> {
-    if let Some(image) = image_from_py(obj)? {
+/// A path, an array (its last axis in `channels` order: `"rgb"`, or `"bgr"` as OpenCV gives
+/// images) or a PIL image, as the core's input.
+pub(crate) fn extract_input_in(obj: &Bound<'_, PyAny>, channels: &str) -> PyResult<Input> {
+    let bgr = match channels {
+        "rgb" => false,
+        "bgr" => true,
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "channels must be 'rgb' or 'bgr' (the order of an array's last axis), got {other:?}"
+            )));
+        }
+    };
+    if let Some(image) = crate::preprocess::image_from_py_in(obj, bgr)? {
         return Ok(Input::Array(image));
     }
     if let Ok(path) = obj.extract::<PathBuf>() {
@@ -302,13 +313,16 @@ impl Estimator {
         Ok(d)
     }
 
-    /// The image as the model sees it: float32 (3, H, W).
+    /// The image as the model sees it: float32 (3, H, W). `channels`: the order of an
+    /// array's last axis, ``"rgb"`` or ``"bgr"`` (OpenCV's), as for every image argument.
+    #[pyo3(signature = (image, channels = "rgb"))]
     fn prepare<'py>(
         &self,
         py: Python<'py>,
         image: &Bound<'py, PyAny>,
+        channels: &str,
     ) -> PyResult<Bound<'py, PyArray3<f32>>> {
-        let input = extract_input(image)?;
+        let input = extract_input_in(image, channels)?;
         let model = self.cnn()?;
         let chw =
             py.detach(|| input.load().and_then(|img| model.prepare(&img))).map_err(to_pyerr)?;
@@ -320,7 +334,9 @@ impl Estimator {
     /// or (fx, fy, cx, cy), stored-image pixels), first before the estimator's `intrinsics`,
     /// `intrinsics_file` and the EXIF (features and two-stage only). Raises `GeometryError`
     /// when the features method finds no pose (none at all, or one under `min_inliers`).
-    #[pyo3(signature = (a, b, K_a = None, K_b = None))]
+    /// `channels`: ``"bgr"`` for arrays in OpenCV's order (files and PIL images are read as
+    /// they are).
+    #[pyo3(signature = (a, b, K_a = None, K_b = None, channels = "rgb"))]
     #[allow(non_snake_case)] // K as in the docs
     fn estimate(
         &self,
@@ -329,6 +345,7 @@ impl Estimator {
         b: &Bound<'_, PyAny>,
         K_a: Option<&Bound<'_, PyAny>>,
         K_b: Option<&Bound<'_, PyAny>>,
+        channels: &str,
     ) -> PyResult<Py<PyPoseEstimate>> {
         if self.inner.method() == Method::Cnn && (K_a.is_some() || K_b.is_some()) {
             return Err(PyValueError::new_err(
@@ -338,7 +355,7 @@ impl Estimator {
         }
         let k_a = K_a.map(|k| k_from_py(k, "K_a")).transpose()?;
         let k_b = K_b.map(|k| k_from_py(k, "K_b")).transpose()?;
-        let (a, b) = (extract_input(a)?, extract_input(b)?);
+        let (a, b) = (extract_input_in(a, channels)?, extract_input_in(b, channels)?);
         let pair = PairRecord {
             image_a: Some(a.label()),
             image_b: Some(b.label()),
@@ -408,12 +425,13 @@ impl Estimator {
     /// distinct path, or array object, decoded, encoded (the Siamese cache) and, for
     /// `features` and `two-stage`, detected once. With `keep_going`, pairs whose images cannot
     /// be read give None instead of raising; a pair `features` finds no pose for gives None.
-    #[pyo3(signature = (pairs, keep_going = false))]
+    #[pyo3(signature = (pairs, keep_going = false, channels = "rgb"))]
     fn estimate_batch(
         &self,
         py: Python<'_>,
         pairs: Vec<(Bound<'_, PyAny>, Bound<'_, PyAny>)>,
         keep_going: bool,
+        channels: &str,
     ) -> PyResult<Vec<Option<PyRelativePose>>> {
         let mut inputs: Vec<Input> = Vec::new();
         // Paths are shared by value (the path itself, not its display string), arrays and
@@ -429,7 +447,7 @@ impl Estimator {
             }
             inputs.push(match &key {
                 InputKey::Path(p) => Input::Path(p.clone()),
-                InputKey::Object(_) => extract_input(obj)?,
+                InputKey::Object(_) => extract_input_in(obj, channels)?,
             });
             seen.insert(key, inputs.len() - 1);
             Ok(inputs.len() - 1)
@@ -452,12 +470,14 @@ impl Estimator {
 
     /// The embedding of one image: float32 (D,); (C, h, w) for a model whose embeddings are
     /// feature maps of any size (their size follows the image's).
+    #[pyo3(signature = (image, channels = "rgb"))]
     fn embed<'py>(
         &self,
         py: Python<'py>,
         image: &Bound<'py, PyAny>,
+        channels: &str,
     ) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
-        let input = extract_input(image)?;
+        let input = extract_input_in(image, channels)?;
         let model = self.cnn()?;
         let emb = py
             .detach(|| {
@@ -475,12 +495,15 @@ impl Estimator {
 
     /// The embeddings of several images in batched encoder runs: float32 (N, D); (N, C, h, w)
     /// for a model whose embeddings are maps of any size (the images then need one size).
+    #[pyo3(signature = (images, channels = "rgb"))]
     fn embed_batch<'py>(
         &self,
         py: Python<'py>,
         images: Vec<Bound<'py, PyAny>>,
+        channels: &str,
     ) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
-        let inputs: Vec<Input> = images.iter().map(extract_input).collect::<PyResult<_>>()?;
+        let inputs: Vec<Input> =
+            images.iter().map(|i| extract_input_in(i, channels)).collect::<PyResult<_>>()?;
         let model = self.cnn()?;
         let embeddings = interruptible(py, |check| model.embed_images(&inputs, check))?;
         embeddings_to_array(py, model, embeddings, true)

@@ -121,9 +121,18 @@ where
 /// array with values in [0, 1], or a PIL image (converted to RGB as the core's decoder converts
 /// the same file). `None` for anything else
 /// (for example a path).
-pub fn image_from_py(obj: &Bound<'_, PyAny>) -> PyResult<Option<RgbImage>> {
+///
+/// With `bgr`, the last axis of an array is in blue, green, red order (as OpenCV gives images);
+/// a PIL image is RGB whatever `bgr` says.
+pub fn image_from_py_in(obj: &Bound<'_, PyAny>, bgr: bool) -> PyResult<Option<RgbImage>> {
+    let swap = |mut image: RgbImage| {
+        if bgr {
+            image.pixels_mut().for_each(|p| p.0.swap(0, 2));
+        }
+        image
+    };
     if let Ok(array) = obj.extract::<PyReadonlyArrayDyn<'_, u8>>() {
-        return rgb_from_array(&array).map(Some);
+        return rgb_from_array(&array).map(swap).map(Some);
     }
     let floats = if let Ok(array) = obj.extract::<PyReadonlyArrayDyn<'_, f32>>() {
         Some(float_to_u8(&array)?)
@@ -133,7 +142,7 @@ pub fn image_from_py(obj: &Bound<'_, PyAny>) -> PyResult<Option<RgbImage>> {
         None
     };
     if let Some((shape, bytes)) = floats {
-        return rgb_from_bytes(&shape, &bytes).map(Some);
+        return rgb_from_bytes(&shape, &bytes).map(swap).map(Some);
     }
     // PIL images (anything with `convert`, `size` and `mode`, such as PIL.Image.Image).
     if obj.hasattr("convert")? && obj.hasattr("size")? && obj.hasattr("mode")? {
@@ -144,7 +153,7 @@ pub fn image_from_py(obj: &Bound<'_, PyAny>) -> PyResult<Option<RgbImage>> {
     if obj.hasattr("__array__")? && !obj.is_instance_of::<pyo3::types::PyString>() {
         let array = obj.py().import("numpy")?.call_method1("asarray", (obj,))?;
         if !array.is(obj) {
-            return image_from_py(&array);
+            return image_from_py_in(&array, bgr);
         }
     }
     Ok(None)
