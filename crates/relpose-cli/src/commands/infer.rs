@@ -26,30 +26,30 @@ pub struct Args {
     /// A pair list (JSON or CSV, docs/FORMATS.md) to run instead of two images.
     // Not `conflicts_with = "images"`: clap then lets `requires = "pairs"` pass whenever the
     // images are given (clap-rs/clap#4520); the conflict is checked in `run`.
-    #[arg(long, value_name = "FILE")]
+    #[arg(help_heading = "Input", long, value_name = "FILE")]
     pairs: Option<PathBuf>,
     /// Folder relative image paths of the pair list are relative to (default: the list's folder).
-    #[arg(long = "images", value_name = "DIR", requires = "pairs")]
+    #[arg(help_heading = "Input", long = "images", value_name = "DIR", requires = "pairs")]
     images_dir: Option<PathBuf>,
     /// Where to write the estimate records (.csv or .json, written whole or not at all); with
     /// --pairs the default is JSON on stdout; with two images the record is written in
     /// addition to the printed pose.
-    #[arg(long, short, value_name = "FILE")]
+    #[arg(help_heading = "Output", long, short, value_name = "FILE")]
     out: Option<PathBuf>,
     /// Print JSON instead of text (two images).
-    #[arg(long)]
+    #[arg(help_heading = "Output", long)]
     json: bool,
     /// Skip unreadable images (their pairs are recorded as failed) instead of stopping.
-    #[arg(long, requires = "pairs")]
+    #[arg(help_heading = "Pair lists", long, requires = "pairs")]
     keep_going: bool,
     /// Encode both images of every pair anew instead of each distinct image once (for benchmarks).
-    #[arg(long, requires = "pairs")]
+    #[arg(help_heading = "Pair lists", long, requires = "pairs")]
     no_cache: bool,
     /// Intrinsics of the first image (two images): fx,fy,cx,cy, pixels of the stored image.
-    #[arg(long, value_name = "FX,FY,CX,CY", value_parser = parse_intrinsics, conflicts_with = "pairs")]
+    #[arg(help_heading = "Intrinsics", long, value_name = "FX,FY,CX,CY", value_parser = parse_intrinsics, conflicts_with = "pairs")]
     intrinsics_a: Option<[f64; 4]>,
     /// Intrinsics of the second image (two images): fx,fy,cx,cy.
-    #[arg(long, value_name = "FX,FY,CX,CY", value_parser = parse_intrinsics, conflicts_with = "pairs")]
+    #[arg(help_heading = "Intrinsics", long, value_name = "FX,FY,CX,CY", value_parser = parse_intrinsics, conflicts_with = "pairs")]
     intrinsics_b: Option<[f64; 4]>,
     #[command(flatten)]
     model: ModelArgs,

@@ -26,55 +26,55 @@ pub struct MethodArgs {
     /// the guide, the CNN where matching fails; the default), cnn (the Siamese CNN alone,
     /// fastest) or features (matches and the robust solver, no CNN). Without intrinsics the
     /// focal length comes from the matches, or, where they do not fix it, the CNN chooses.
-    #[arg(long, default_value = "two-stage", value_name = "METHOD")]
+    #[arg(help_heading = "Method", long, default_value = "two-stage", value_name = "METHOD")]
     pub method: Method,
     /// Intrinsics of every image, pixels of the stored images: fx,fy,cx,cy (for images without
     /// K in the pair list or the --intrinsics-file; docs/FORMATS.md has the order).
-    #[arg(long, value_name = "FX,FY,CX,CY", value_parser = parse_intrinsics)]
+    #[arg(help_heading = "Intrinsics", long, value_name = "FX,FY,CX,CY", value_parser = parse_intrinsics)]
     pub intrinsics: Option<[f64; 4]>,
     /// Per-image intrinsics: CSV (image,fx,fy,cx,cy[,width,height]) or JSON (docs/FORMATS.md).
-    #[arg(long, value_name = "FILE")]
+    #[arg(help_heading = "Intrinsics", long, value_name = "FILE")]
     pub intrinsics_file: Option<PathBuf>,
     /// Do not read focal lengths from the images' EXIF.
-    #[arg(long)]
+    #[arg(help_heading = "Intrinsics", long)]
     pub no_exif: bool,
     /// How features and two-stage match XFeat keypoints: lighterglue (XFeat's learned
     /// matcher) or mnn (mutual nearest neighbours). CNN-guided re-matching is always mnn.
-    #[arg(long, default_value = "lighterglue", value_name = "MATCHER")]
+    #[arg(help_heading = "Matching", long, default_value = "lighterglue", value_name = "MATCHER")]
     pub matcher: Matcher,
     /// LighterGlue's match threshold: keep mutual matches whose probability is above it.
-    #[arg(long, default_value_t = LighterGlueOptions::default().min_score, value_name = "P")]
+    #[arg(help_heading = "Matching", long, default_value_t = LighterGlueOptions::default().min_score, value_name = "P")]
     pub match_threshold: f32,
     /// XFeat keypoints per image matched first, the best scored (features and two-stage).
-    #[arg(long, default_value_t = DEFAULT_KEYPOINTS, value_name = "N")]
+    #[arg(help_heading = "Matching", long, default_value_t = DEFAULT_KEYPOINTS, value_name = "N")]
     pub keypoints: usize,
     /// Keypoints per image matched again when the first matching gives a weak pose (wide
     /// baselines, little texture); at most --keypoints turns the second matching off.
-    #[arg(long, default_value_t = DEFAULT_MAX_KEYPOINTS, value_name = "N")]
+    #[arg(help_heading = "Matching", long, default_value_t = DEFAULT_MAX_KEYPOINTS, value_name = "N")]
     pub max_keypoints: usize,
     /// XFeat's working resolution: images whose longer side exceeds this many pixels are
     /// downscaled to it for feature detection (keypoints are scaled back); 0 detects at the
     /// stored size (slow and memory-hungry on large photographs).
-    #[arg(long, default_value_t = DEFAULT_MAX_SIDE, value_name = "PIXELS", value_parser = parse_max_side)]
+    #[arg(help_heading = "Matching", long, default_value_t = DEFAULT_MAX_SIDE, value_name = "PIXELS", value_parser = parse_max_side)]
     pub feature_max_side: u32,
     /// LighterGlue's mean matching probability over a pose's inliers below which the pose is
     /// not trusted (textureless shading, repeated structure): it is matched again and, under
     /// two-stage, replaced by the CNN's when nothing better is found; 0 turns it off.
-    #[arg(long, default_value_t = MIN_MATCH_SCORE, value_name = "P", value_parser = parse_probability)]
+    #[arg(help_heading = "Matching", long, default_value_t = MIN_MATCH_SCORE, value_name = "P", value_parser = parse_probability)]
     pub min_match_score: f64,
     /// Without intrinsics: a focal length counts as supported by the matches when its pose
     /// has at least this share of the best pose's inliers; the CNN chooses among them
     /// (two-stage), else the one nearest --prior-focal.
-    #[arg(long, default_value_t = MIN_FOCAL_SUPPORT, value_name = "SHARE", value_parser = parse_share)]
+    #[arg(help_heading = "Matching", long, default_value_t = MIN_FOCAL_SUPPORT, value_name = "SHARE", value_parser = parse_share)]
     pub focal_support: f64,
     /// Never return a pose from fewer inlier matches than this: the pair fails (features,
     /// which otherwise returns its best pose, however weak, with a low confidence) or gets
     /// the CNN's pose (two-stage, which does so below 30 anyway).
-    #[arg(long, default_value_t = 0, value_name = "N")]
+    #[arg(help_heading = "Matching", long, default_value_t = 0, value_name = "N")]
     pub min_inliers: usize,
     /// Without intrinsics or a CNN (features): the preferred focal length, in multiples of the
     /// image's long side, where the matches do not determine it.
-    #[arg(long, default_value_t = PRIOR_FOCAL, value_name = "RATIO", value_parser = parse_prior_focal)]
+    #[arg(help_heading = "Matching", long, default_value_t = PRIOR_FOCAL, value_name = "RATIO", value_parser = parse_prior_focal)]
     pub prior_focal: f64,
 }
 

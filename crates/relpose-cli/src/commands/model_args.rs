@@ -11,16 +11,16 @@ use relpose_core::model::{
 #[derive(clap::Args, Debug)]
 pub struct ModelArgs {
     /// Model folder (encoder.onnx + head.onnx); default: the model embedded in relpose.
-    #[arg(long, value_name = "DIR")]
+    #[arg(help_heading = "Model and runtime", long, value_name = "DIR")]
     pub model: Option<PathBuf>,
     /// ONNX Runtime library file or folder (default: ORT_DYLIB_PATH, the onnxruntime Python package, system paths).
-    #[arg(long, value_name = "PATH")]
+    #[arg(help_heading = "Model and runtime", long, value_name = "PATH")]
     pub runtime: Option<PathBuf>,
     /// Threads ONNX Runtime uses, 1-256 (default: all cores).
-    #[arg(long, value_parser = parse_threads, allow_negative_numbers = true)]
+    #[arg(help_heading = "Model and runtime", long, value_parser = parse_threads, allow_negative_numbers = true)]
     pub threads: Option<usize>,
     /// Images per encoder run, 1-1024.
-    #[arg(long, default_value_t = 16, value_parser = parse_batch, allow_negative_numbers = true)]
+    #[arg(help_heading = "Model and runtime", long, default_value_t = 16, value_parser = parse_batch, allow_negative_numbers = true)]
     pub batch: usize,
 }
 
