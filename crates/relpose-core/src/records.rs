@@ -573,10 +573,10 @@ fn check_estimates(path: &Path, records: &[EstimateRecord]) -> Result<(), Record
 /// written as null and no invalid ground truth as a score.
 pub fn write_estimates(path: &Path, records: &[EstimateRecord]) -> Result<(), RecordsError> {
     let io = |source| RecordsError::Io { path: path.to_path_buf(), source };
-    Format::for_output(path)?;
-    check_estimates(path, records)?;
+    // Checked before the file (and its folders) is created.
+    let format = checked_format(path, records)?;
     let mut file = AtomicFile::create(path).map_err(io)?;
-    write_estimates_into(&mut file, records)?;
+    write_checked(&mut file, path, format, records)?;
     file.commit().map_err(io)
 }
 
@@ -586,15 +586,31 @@ pub fn write_estimates_into(
     file: &mut AtomicFile,
     records: &[EstimateRecord],
 ) -> Result<(), RecordsError> {
-    let path = &file.path().to_path_buf();
-    Format::for_output(path)?;
+    let path = file.path().to_path_buf();
+    let format = checked_format(&path, records)?;
+    write_checked(file, &path, format, records)
+}
+
+/// The format `path` names for output, once every record has passed its check.
+fn checked_format(path: &Path, records: &[EstimateRecord]) -> Result<Format, RecordsError> {
+    let format = Format::for_output(path)?;
     check_estimates(path, records)?;
+    Ok(format)
+}
+
+/// Writes records [`checked_format`] passed, in `format`, into `file` (for `path`).
+fn write_checked(
+    file: &mut AtomicFile,
+    path: &Path,
+    format: Format,
+    records: &[EstimateRecord],
+) -> Result<(), RecordsError> {
     let io = |source| RecordsError::Io { path: path.to_path_buf(), source };
-    if Format::from_path(path) == Format::Parquet {
+    if format == Format::Parquet {
         let bytes = parquet::estimates_bytes(records)
             .map_err(|source| RecordsError::Parquet { path: path.to_path_buf(), source })?;
         file.write_all(&bytes).map_err(io)?;
-    } else if is_csv(path) {
+    } else if format == Format::Csv {
         let mut w = csv::Writer::from_writer(&mut *file);
         let csv_err = |source| RecordsError::Csv { path: path.to_path_buf(), source };
         w.write_record(ESTIMATE_COLUMNS).map_err(csv_err)?;

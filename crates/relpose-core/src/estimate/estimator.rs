@@ -206,8 +206,10 @@ impl Estimator {
         keep_going: bool,
         progress: &(dyn Fn(Progress) -> ControlFlow<()> + Sync),
     ) -> Result<Vec<Option<EstimateRecord>>, EstimateError> {
-        let labels: Vec<String> = images.iter().map(ImageSource::label).collect();
-        self.check_intrinsics_names(labels.iter().map(String::as_str))?;
+        if !self.method.intrinsics.table.is_empty() {
+            let labels: Vec<String> = images.iter().map(ImageSource::label).collect();
+            self.check_intrinsics_names(labels.iter().map(String::as_str))?;
+        }
         estimate_image_pairs(
             self.networks(),
             &self.method,

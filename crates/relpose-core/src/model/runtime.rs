@@ -134,8 +134,14 @@ fn check_entry_points(path: &Path) -> Result<(), ModelError> {
              null; relpose needs ONNX Runtime 1.{ORT_API_VERSION})"
         )));
     }
+    // Kept loaded for the process (as ort keeps it), so that ort's own load of the same file
+    // finds it open instead of mapping and relocating it a second time.
+    let _ = CHECKED_LIBRARY.set(library);
     Ok(())
 }
+
+/// The library [`check_entry_points`] opened, held for the process.
+static CHECKED_LIBRARY: OnceLock<libloading::Library> = OnceLock::new();
 
 /// `rt`, unless `asked` names a different library than the one loaded.
 fn same_as_loaded(
