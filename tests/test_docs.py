@@ -113,7 +113,7 @@ EXPECTATIONS = (
     Expect(
         "README.md",
         "relpose eval --pairs pairs.json --out-dir eval",
-        ("intrinsics given", '"method": "two-stage:default"', "1 pairs (1 with ground truth)"),
+        ("intrinsics given", '"method": "two-stage:default"', "1 pair (1 with ground truth)"),
         ("pairs.json", "estimates.csv", "eval/summary.json", "eval/roe.png"),
     ),
     Expect("README.md", "est.estimate_batch", ("matches",)),

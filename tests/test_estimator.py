@@ -278,6 +278,57 @@ def test_two_stage_with_given_k_is_the_pair_list_run(two_stage: _relpose.Estimat
         assert relpose.metrics.rotation_error_deg(e.q, pair["q"]) < 5.0, e
 
 
+def _rgb(path: Path) -> np.ndarray:
+    with Image.open(path) as im:
+        return np.asarray(im.convert("RGB"))
+
+
+def test_an_estimate_carries_its_matches_inliers_and_k(
+    two_stage: _relpose.Estimator, tmp_path: Path
+) -> None:
+    k_a, k_b = _example_k()
+    e = two_stage.estimate(EXAMPLE_A, EXAMPLE_B, K_a=k_a, K_b=k_b)
+    assert e.source == "matches", e
+    m, mask, scores = e.matches, e.inlier_mask, e.match_scores
+    assert m.shape == (e.record["matches"], 4) and m.dtype == np.float64
+    assert mask.shape == scores.shape == (len(m),) and mask.dtype == np.bool_
+    assert int(mask.sum()) == e.inliers and ((scores >= 0) & (scores <= 1)).all()
+    with Image.open(EXAMPLE_A) as im:
+        w, h = im.size
+    assert (m[:, [0, 2]] <= w).all() and (m[:, [1, 3]] <= h).all() and (m >= 0).all()
+    np.testing.assert_allclose(e.K_a, k_a, atol=1e-9)
+    np.testing.assert_allclose(e.K_b, k_b, atol=1e-9)
+    assert e.record["k_a"] == pytest.approx(list(k_a.ravel()))
+    # the pose explains its inliers: their Sampson distance under F = K_b^-T [t]x R K_a^-1
+    t = e.t
+    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
+    f = np.linalg.inv(e.K_b).T @ tx @ e.R @ np.linalg.inv(e.K_a)
+    xa = np.c_[m[:, :2], np.ones(len(m))]
+    xb = np.c_[m[:, 2:], np.ones(len(m))]
+    fa, fb = xa @ f.T, xb @ f
+    num = np.einsum("ij,ij->i", xb, fa) ** 2
+    sampson = np.sqrt(num / (fa[:, 0] ** 2 + fa[:, 1] ** 2 + fb[:, 0] ** 2 + fb[:, 1] ** 2))
+    assert np.median(sampson[mask]) < 1.0 and np.median(sampson[~mask]) > np.median(sampson[mask])
+    # the picture of it, from its files or from the arrays it was made of
+    e.draw(tmp_path / "m.png", height=200)
+    with Image.open(tmp_path / "m.png") as im:
+        assert im.size == (200 + 8 + 200, 200 + 52)
+    a, b = (_rgb(p) for p in (EXAMPLE_A, EXAMPLE_B))
+    from_arrays = two_stage.estimate(a, b, K_a=k_a, K_b=k_b)
+    np.testing.assert_allclose(from_arrays.matches, m)
+    with pytest.raises(ValueError, match="give the images"):
+        from_arrays.draw(tmp_path / "n.png")
+    from_arrays.draw(tmp_path / "n.png", a, b)
+    with pytest.raises(errors.RelposeError, match="does not hold the estimate's matches"):
+        from_arrays.draw(tmp_path / "n.png", a[:50, :50], b)
+    with pytest.raises(errors.RelposeError, match=r"\.png"):
+        e.draw(tmp_path / "m.jpg")
+    # the CNN's pose has no matches; neither do the records of batches
+    cnn = _relpose.Estimator(threads=2, method="cnn").estimate(EXAMPLE_A, EXAMPLE_B)
+    assert (cnn.matches, cnn.inlier_mask, cnn.K_a) == (None, None, None)
+    cnn.draw(tmp_path / "cnn.png")
+
+
 def test_the_cnn_method_keeps_its_record_fields(two_stage: _relpose.Estimator) -> None:
     cnn = _relpose.Estimator(threads=2, method="cnn")
     e = cnn.estimate(EXAMPLE_A, EXAMPLE_B)

@@ -163,15 +163,22 @@ fn eval_with_a_method_and_csv_columns() {
         ),
         "{header}"
     );
-    let row: Vec<&str> = text.lines().nth(1).unwrap().split(',').collect();
-    assert_eq!(row[26], "pair_list", "{text}");
-    assert!(["none", "planar"].contains(&row[27]), "{text}");
+    let cells: Vec<&str> = text.lines().nth(1).unwrap().split(',').collect();
+    let columns: Vec<&str> = header.split(',').collect();
+    let cell = |name: &str| cells[columns.iter().position(|c| *c == name).unwrap()];
+    assert_eq!(cell("intrinsics"), "pair_list", "{text}");
+    assert!(["none", "planar"].contains(&cell("degeneracy")), "{text}");
+    // the K used: the pair list's, 3x3 row-major
+    assert_eq!((cell("k_a_6"), cell("k_a_7"), cell("k_a_8")), ("0", "0", "1"), "{text}");
+    assert!((cell("k_a_0").parse::<f64>().unwrap() - 925.5).abs() < 0.1, "{text}");
     // features: the matches and their LighterGlue score, no CNN to compare with
-    assert!(row[28].parse::<u64>().unwrap() >= row[22].parse::<u64>().unwrap(), "{text}");
-    assert!((0.0..=1.0).contains(&row[29].parse::<f64>().unwrap()), "{text}");
-    assert_eq!(row[30], "", "{text}");
-    assert!(row[31].parse::<f64>().unwrap() > 0.0, "{text}");
-    let sigmas = [row[32].parse::<f64>().unwrap(), row[33].parse::<f64>().unwrap()];
+    let count = |name: &str| cell(name).parse::<u64>().unwrap();
+    assert!(count("matches") >= count("inliers"), "{text}");
+    assert!((0.0..=1.0).contains(&cell("match_score").parse::<f64>().unwrap()), "{text}");
+    assert_eq!(cell("cnn_deg"), "", "{text}");
+    assert!(cell("parallax_deg").parse::<f64>().unwrap() > 0.0, "{text}");
+    let sigmas =
+        ["rotation_sigma_deg", "translation_sigma_deg"].map(|c| cell(c).parse::<f64>().unwrap());
     assert!(sigmas.iter().all(|s| (0.0..10.0).contains(s)), "{text}");
 }
 
@@ -235,17 +242,31 @@ fn two_images_with_given_or_unknown_intrinsics() {
         .map(|v| v.parse().unwrap())
         .collect();
     let given = format!("{},{},{},{}", k[0], k[4], k[2], k[5]);
+    let dir = tempfile::tempdir().unwrap();
+    let picture = dir.path().join("matches.png");
     let o = relpose()
         .arg("infer")
         .arg(&a)
         .arg(&b)
-        .args(["--method", "features", "--intrinsics", &given, "--json"])
+        .args(["--method", "features", "--intrinsics", &given, "--json", "--draw"])
+        .arg(&picture)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(!stderr(&o).contains("without intrinsics"), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!((v["source"].as_str(), v["intrinsics"].as_str()), (Some("matches"), Some("given")));
+    // the K used is reported, 3x3 row-major as in pair lists
+    let used: Vec<f64> = serde_json::from_value(v["k_a"].clone()).unwrap();
+    assert_eq!(used, [k[0], 0.0, k[2], 0.0, k[4], k[5], 0.0, 0.0, 1.0]);
+    // the picture: both 384x384 images side by side (8 px apart) over a 52 px caption
+    let drawn = image::open(&picture).unwrap();
+    assert_eq!((drawn.width(), drawn.height()), (384 + 8 + 384, 384 + 52));
+    // a picture path that is no PNG, or beside a pair list, is refused before any work
+    let o = relpose().arg("infer").arg(&a).arg(&b).args(["--draw", "m.jpg"]).output().unwrap();
+    assert!(!o.status.success() && stderr(&o).contains(".png"), "{}", stderr(&o));
+    let o = relpose().args(["infer", "--pairs", "p.json", "--draw", "m.png"]).output().unwrap();
+    assert!(!o.status.success() && stderr(&o).contains("--draw"), "{}", stderr(&o));
     // without intrinsics (and without --method: two-stage): the focal length from the
     // matches, or chosen by the CNN where they do not fix it, said in the text output
     let o = relpose().arg("infer").arg(&a).arg(&b).output().unwrap();

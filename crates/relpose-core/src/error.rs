@@ -33,6 +33,9 @@ pub enum Error {
     /// A pair list could not be run.
     #[error(transparent)]
     Estimate(#[from] crate::estimate::EstimateError),
+    /// A picture of an estimate could not be drawn or written.
+    #[error(transparent)]
+    Draw(#[from] crate::draw::DrawError),
     /// A plot could not be drawn or written.
     #[error(transparent)]
     Plot(#[from] crate::plot::PlotError),

@@ -5,11 +5,13 @@
 
 pub mod confidence;
 pub mod confidence_fit;
+pub mod correspondences;
 pub mod estimator;
 pub mod intrinsics;
 pub mod single;
 pub mod two_stage;
 
+pub use correspondences::{Correspondences, Estimate};
 pub use estimator::{Estimator, EstimatorConfig};
 
 use std::collections::HashMap;

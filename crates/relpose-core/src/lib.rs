@@ -15,6 +15,7 @@ pub mod atomic;
 pub mod camera;
 pub mod compare;
 pub mod datasets;
+pub mod draw;
 pub mod error;
 pub mod estimate;
 pub mod evaluate;

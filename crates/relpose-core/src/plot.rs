@@ -16,7 +16,7 @@ use plotters::style::FontStyle;
 use crate::metrics::{self, CurvePoint, MetricsError};
 
 static FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans-subset.ttf");
-const FONT_NAME: &str = "relpose-sans";
+pub(crate) const FONT_NAME: &str = "relpose-sans";
 
 /// Why a plot could not be drawn or written.
 #[derive(Debug, thiserror::Error)]
@@ -97,7 +97,7 @@ pub struct CumulativePlot {
 /// Size of written figures in pixels.
 const SIZE: (u32, u32) = (800, 560);
 
-fn register_font() -> Result<(), PlotError> {
+pub(crate) fn register_font() -> Result<(), PlotError> {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
     let ok = *REGISTERED
         .get_or_init(|| plotters::style::register_font(FONT_NAME, FontStyle::Normal, FONT).is_ok());

@@ -235,6 +235,14 @@ pub struct EstimateRecord {
     /// `none`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub intrinsics: Option<String>,
+    /// `features` / `two-stage`, a pose from matches: the K it was solved with for image a,
+    /// 3x3 row-major as in pair lists (without intrinsics: the focal length the solver
+    /// settled on, at the image centre).
+    #[serde(default, skip_serializing_if = "Option::is_none", serialize_with = "seq")]
+    pub k_a: Option<[f64; 9]>,
+    /// The same for image b.
+    #[serde(default, skip_serializing_if = "Option::is_none", serialize_with = "seq")]
+    pub k_b: Option<[f64; 9]>,
     /// `features` / `two-stage`, a pose from matches: what the matches leave undetermined
     /// (`none`, `planar`, `pure_rotation`, `focal_unknown`, `not_checked`; docs/FORMATS.md).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -316,6 +324,8 @@ impl EstimateRecord {
             source: None,
             confidence: None,
             intrinsics: None,
+            k_a: None,
+            k_b: None,
             degeneracy: None,
             matches: None,
             match_score: None,
@@ -481,6 +491,9 @@ impl EstimateRecord {
         check_angle("parallax_deg", self.parallax_deg)?;
         check_angle("rotation_sigma_deg", self.rotation_sigma_deg)?;
         check_angle("translation_sigma_deg", self.translation_sigma_deg)?;
+        for (field, k) in [("k_a", &self.k_a), ("k_b", &self.k_b)] {
+            check_finite(field, k.as_ref().map_or(&[][..], |k| &k[..]))?;
+        }
         if let Some(d) = &self.degeneracy
             && !crate::estimate::two_stage::PoseDegeneracy::ALL.iter().any(|k| k.name() == d)
         {
@@ -738,7 +751,7 @@ pub fn write_pair_records(
 }
 
 /// The columns of the estimates CSV, in order (as `relpose.baselines.records` writes them).
-pub const ESTIMATE_COLUMNS: [&str; 34] = [
+pub const ESTIMATE_COLUMNS: [&str; 52] = [
     "method",
     "id_a",
     "id_b",
@@ -766,6 +779,24 @@ pub const ESTIMATE_COLUMNS: [&str; 34] = [
     "source",
     "confidence",
     "intrinsics",
+    "k_a_0",
+    "k_a_1",
+    "k_a_2",
+    "k_a_3",
+    "k_a_4",
+    "k_a_5",
+    "k_a_6",
+    "k_a_7",
+    "k_a_8",
+    "k_b_0",
+    "k_b_1",
+    "k_b_2",
+    "k_b_3",
+    "k_b_4",
+    "k_b_5",
+    "k_b_6",
+    "k_b_7",
+    "k_b_8",
     "degeneracy",
     "matches",
     "match_score",
@@ -802,6 +833,10 @@ fn estimate_row(r: &EstimateRecord) -> Vec<String> {
         opt(&r.source),
         opt(&r.confidence),
         opt(&r.intrinsics),
+    ]);
+    row.extend(vec_cells(&r.k_a));
+    row.extend(vec_cells(&r.k_b));
+    row.extend([
         opt(&r.degeneracy),
         opt(&r.matches),
         opt(&r.match_score),
@@ -1021,6 +1056,8 @@ fn read_estimates_csv(path: &Path) -> Result<Vec<EstimateRecord>, RecordsError> 
                 });
             }
         };
+        let k =
+            |side: &str| r.vector(std::array::from_fn::<String, 9, _>(|i| format!("k_{side}_{i}")));
         let record = EstimateRecord {
             method,
             id_a: r.string("id_a"),
@@ -1039,6 +1076,8 @@ fn read_estimates_csv(path: &Path) -> Result<Vec<EstimateRecord>, RecordsError> 
             source: r.string("source"),
             confidence: r.number("confidence")?,
             intrinsics: r.string("intrinsics"),
+            k_a: k("a")?,
+            k_b: k("b")?,
             degeneracy: r.string("degeneracy"),
             matches: r.parse("matches", "an integer")?,
             match_score: r.number("match_score")?,

@@ -246,8 +246,8 @@ pub fn class_of(e: &Error) -> Option<Class> {
         Error::Io { source, .. } if source.kind() == ErrorKind::NotFound => {
             Some(Class::FileNotFound)
         }
-        // No finer class than the base: a failed write, a cancelled run, a plot.
-        Error::Io { .. } | Error::Estimate(_) | Error::Plot(_) => None,
+        // No finer class than the base: a failed write, a cancelled run, a plot, a picture.
+        Error::Io { .. } | Error::Estimate(_) | Error::Plot(_) | Error::Draw(_) => None,
         // `Error` is non-exhaustive: a family added to the core is a `RelposeError` until it
         // gets its own arm here.
         _ => None,

@@ -5,36 +5,63 @@
 
 use std::path::PathBuf;
 
+use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PySequence;
 use relpose_core::RelativePose;
+use relpose_core::draw::DrawOptions;
 use relpose_core::estimate::intrinsics::k_from_params;
+use relpose_core::estimate::{Correspondences, Estimate};
+use relpose_core::model::{ImageSource as _, ModelError};
 use relpose_core::nalgebra::Matrix3;
 use relpose_core::records::{EstimateRecord, PairRecord};
 
 use crate::errors::{Class, to_pyerr};
+use crate::model::{Input, extract_input_in};
 use crate::pose::PyRelativePose;
 use crate::records::{records_from_py, to_py};
 
 /// A `RelativePose` with its estimate record: which method made it, where the pose came
 /// from (`source`: ``"matches"`` or ``"cnn"``; None for the CNN method), its `confidence`,
 /// the `intrinsics` used, its `degeneracy` and the solver's `inliers` — the fields of
-/// `relpose infer`'s records.
+/// `relpose infer`'s records — and, for a pose from matches of `Estimator.estimate`, the
+/// matches it was solved on (`matches`, `inlier_mask`, `match_scores`, `K_a`, `K_b`).
 #[pyclass(name = "PoseEstimate", module = "relpose", frozen, extends = PyRelativePose)]
 pub struct PyPoseEstimate {
     record: EstimateRecord,
+    correspondences: Option<Correspondences>,
+    /// The image files it was estimated from (for `draw`), when both were files.
+    files: Option<[PathBuf; 2]>,
 }
 
 impl PyPoseEstimate {
     /// The estimate of `record` (which has a pose), or None for a failed record.
     pub fn from_record(py: Python<'_>, record: EstimateRecord) -> PyResult<Option<Py<Self>>> {
+        Self::from_estimate(py, Estimate { record, correspondences: None }, None)
+    }
+
+    /// The estimate of `estimate` (made from `files`, when both images were files), or None
+    /// for a failed record.
+    pub fn from_estimate(
+        py: Python<'_>,
+        estimate: Estimate,
+        files: Option<[PathBuf; 2]>,
+    ) -> PyResult<Option<Py<Self>>> {
+        let Estimate { record, correspondences } = estimate;
         let (Some(q), Some(t)) = (record.q, record.t) else { return Ok(None) };
         let pose = RelativePose::from_raw(q, t).map_err(to_pyerr)?;
-        let init =
-            PyClassInitializer::from(PyRelativePose { inner: pose }).add_subclass(Self { record });
+        let this = Self { record, correspondences, files };
+        let init = PyClassInitializer::from(PyRelativePose { inner: pose }).add_subclass(this);
         Py::new(py, init).map(Some)
     }
+}
+
+fn k_to_py<'py>(
+    py: Python<'py>,
+    k: Option<[f64; 9]>,
+) -> PyResult<Option<Bound<'py, PyArray2<f64>>>> {
+    k.map(|k| PyArray1::from_slice(py, &k).reshape([3, 3])).transpose()
 }
 
 #[pymethods]
@@ -89,6 +116,85 @@ impl PyPoseEstimate {
     #[getter]
     fn record<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         to_py(py, &self.record)
+    }
+
+    /// The matches the pose was solved on, an (N, 4) array of pixels: x, y in image a, then
+    /// x, y in image b (the images as decoded); None for the CNN's pose and for estimates of
+    /// batches and pair lists.
+    #[getter]
+    fn matches<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyArray2<f64>>>> {
+        let Some(c) = &self.correspondences else { return Ok(None) };
+        let flat: Vec<f64> = c.points.iter().flatten().copied().collect();
+        PyArray1::from_vec(py, flat).reshape([c.len(), 4]).map(Some)
+    }
+
+    /// Which of `matches` the pose explains, an (N,) bool array; None where `matches` is.
+    #[getter]
+    fn inlier_mask<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<bool>>> {
+        self.correspondences.as_ref().map(|c| PyArray1::from_slice(py, &c.inliers))
+    }
+
+    /// Each match's score, an (N,) float32 array: LighterGlue's probability, or the
+    /// descriptors' cosine similarity with ``matcher="mnn"``; None where `matches` is.
+    #[getter]
+    fn match_scores<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f32>>> {
+        self.correspondences.as_ref().map(|c| PyArray1::from_slice(py, &c.scores))
+    }
+
+    /// The 3x3 K the pose from matches was solved with for image a (given, read, or the
+    /// focal length the solver settled on without intrinsics); None for the CNN's pose.
+    #[getter(K_a)]
+    fn k_a<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyArray2<f64>>>> {
+        k_to_py(py, self.record.k_a)
+    }
+
+    /// The same for image b.
+    #[getter(K_b)]
+    fn k_b<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyArray2<f64>>>> {
+        k_to_py(py, self.record.k_b)
+    }
+
+    /// Draws the two images side by side with the inlier matches (coloured by score, red to
+    /// green), a few epipolar lines and the pose into the PNG file `path` (what
+    /// ``relpose infer a b --draw path`` writes). `a` and `b` are the images the estimate was
+    /// made from: needed for arrays, taken from the estimate's files otherwise.
+    #[pyo3(signature = (path, a=None, b=None, channels="rgb", height=600))]
+    fn draw(
+        &self,
+        py: Python<'_>,
+        path: PathBuf,
+        a: Option<&Bound<'_, PyAny>>,
+        b: Option<&Bound<'_, PyAny>>,
+        channels: &str,
+        height: u32,
+    ) -> PyResult<()> {
+        let inputs = match (a, b, &self.files) {
+            (Some(a), Some(b), _) => {
+                [extract_input_in(a, channels)?, extract_input_in(b, channels)?]
+            }
+            (None, None, Some([a, b])) => [Input::Path(a.clone()), Input::Path(b.clone())],
+            (None, None, None) => {
+                return Err(PyValueError::new_err(
+                    "this estimate was not made from two image files: give the images, \
+                     draw(path, a, b)",
+                ));
+            }
+            _ => return Err(PyValueError::new_err("give both images (a and b) or neither")),
+        };
+        let estimate =
+            Estimate { record: self.record.clone(), correspondences: self.correspondences.clone() };
+        let options = DrawOptions { height, ..DrawOptions::default() };
+        py.detach(|| -> Result<(), Box<relpose_core::Error>> {
+            let load = |i: &Input| {
+                i.load().map_err(|source| {
+                    Box::new(ModelError::Image { label: i.label(), source }.into())
+                })
+            };
+            let (a, b) = (load(&inputs[0])?, load(&inputs[1])?);
+            relpose_core::draw::write_png(&path, &a, &b, &estimate, &options)
+                .map_err(|e| Box::new(e.into()))
+        })
+        .map_err(|e| to_pyerr(*e))
     }
 
     fn __repr__(slf: PyRef<'_, Self>) -> String {

@@ -361,7 +361,11 @@ impl Estimator {
             image_b: Some(b.label()),
             ..PairRecord::default()
         };
-        let record = py
+        let files = match (&a, &b) {
+            (Input::Path(a), Input::Path(b)) => Some([a.clone(), b.clone()]),
+            _ => None,
+        };
+        let estimate = py
             .detach(|| {
                 let load = |i: &Input| {
                     i.load().map_err(|source| ModelError::Image { label: i.label(), source })
@@ -374,10 +378,10 @@ impl Estimator {
             .map_err(to_pyerr)?;
         let why = format!(
             "{} found no pose: {} inliers among the matches (try method=\"two-stage\", or give K_a and K_b)",
-            record.method,
-            record.inliers.unwrap_or(0)
+            estimate.record.method,
+            estimate.record.inliers.unwrap_or(0)
         );
-        PyPoseEstimate::from_record(py, record)?
+        PyPoseEstimate::from_estimate(py, estimate, files)?
             .ok_or_else(|| crate::errors::Class::Geometry.err(why))
     }
 

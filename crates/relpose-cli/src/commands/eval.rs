@@ -159,7 +159,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         cache: !args.no_cache,
         cancel: cancel.clone(),
     };
-    let bar = progress_bar("eval");
+    let bar = progress_bar("eval", pairs.len());
     let run = args.method.run_list(&args.model, &pairs, &options, &|p| update(&bar, p));
     bar.finish_and_clear();
     let run = run?;
@@ -169,7 +169,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     for &method in &args.compare_methods {
         let also = args.method.with_method(method);
         let options = PairListOptions { method: also.name(&args.model), ..options.clone() };
-        let bar = progress_bar(method.name());
+        let bar = progress_bar(method.name(), pairs.len());
         let run = also.run_list(&args.model, &pairs, &options, &|p| update(&bar, p));
         bar.finish_and_clear();
         let run = run?;
@@ -229,8 +229,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut text = String::new();
     writeln!(
         text,
-        "{} pairs ({} with ground truth), method {}",
-        pairs.len(),
+        "{} ({} with ground truth), method {}",
+        super::count(pairs.len(), "pair"),
         with_gt,
         options.method
     )?;

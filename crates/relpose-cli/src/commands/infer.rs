@@ -39,6 +39,10 @@ pub struct Args {
     /// Print JSON instead of text (two images).
     #[arg(help_heading = "Output", long)]
     json: bool,
+    /// Draw the two images side by side with the inlier matches (coloured by score, red to
+    /// green), a few epipolar lines and the pose, into a PNG file (two images).
+    #[arg(help_heading = "Output", long, value_name = "FILE.png", conflicts_with = "pairs")]
+    draw: Option<PathBuf>,
     /// Skip unreadable images (their pairs are recorded as failed) instead of stopping.
     #[arg(help_heading = "Pair lists", long, requires = "pairs")]
     keep_going: bool,
@@ -78,10 +82,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let [a, b] = args.images.as_slice() else {
         bail!("give two images (relpose infer a.jpg b.jpg) or a pair list (--pairs FILE)");
     };
+    let mut inputs = vec![("first image", a.as_path()), ("second image", b.as_path())];
+    inputs.extend(args.method.inputs());
     if let Some(out) = &args.out {
-        let mut inputs = vec![("first image", a.as_path()), ("second image", b.as_path())];
-        inputs.extend(args.method.inputs());
         outputs::check_records("--out", out, &inputs)?;
+    }
+    if let Some(draw) = &args.draw {
+        relpose_core::draw::check_path(draw)?;
+        if let Some(out) = &args.out {
+            inputs.push(("--out", out.as_path()));
+        }
+        outputs::check("--draw", draw, &inputs)?;
     }
     let (ia, ib) = rayon::join(|| preprocess::load_rgb(a), || preprocess::load_rgb(b));
     let (ia, ib) = (ia?, ib?);
@@ -90,14 +101,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         image_b: Some(b.display().to_string()),
         ..PairRecord::default()
     };
-    let record = args.method.run_two(
+    let estimate = args.method.run_two(
         &args.model,
         &pair,
         [(&ia, a.as_path(), args.intrinsics_a), (&ib, b.as_path(), args.intrinsics_b)],
     )?;
+    let record = &estimate.record;
     if let Some(out) = &args.out {
-        records::write_estimates(out, std::slice::from_ref(&record))
+        records::write_estimates(out, std::slice::from_ref(record))
             .context("writing the estimate")?;
+    }
+    if let Some(draw) = &args.draw {
+        let options = relpose_core::draw::DrawOptions::default();
+        relpose_core::draw::write_png(draw, &ia, &ib, &estimate, &options)?;
     }
     let (Some(q), Some(t)) = (record.q, record.t) else {
         bail!(
@@ -125,6 +141,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             ("source", serde_json::json!(record.source)),
             ("confidence", serde_json::json!(record.confidence)),
             ("intrinsics", serde_json::json!(record.intrinsics)),
+            ("k_a", serde_json::json!(record.k_a)),
+            ("k_b", serde_json::json!(record.k_b)),
             ("degeneracy", serde_json::json!(record.degeneracy)),
             ("inliers", serde_json::json!(record.inliers)),
             ("matches", serde_json::json!(record.matches)),
@@ -193,7 +211,7 @@ fn run_list(args: &Args, list: &Path) -> anyhow::Result<()> {
         cache: !args.no_cache,
         cancel: cancel.clone(),
     };
-    let bar = progress_bar("infer");
+    let bar = progress_bar("infer", pairs.len());
     let run = args.method.run_list(&args.model, &pairs, &options, &|p| update(&bar, p));
     bar.finish_and_clear();
     let run = run?;
@@ -202,17 +220,17 @@ fn run_list(args: &Args, list: &Path) -> anyhow::Result<()> {
     let s = run.stats;
     if args.method.method != relpose_core::estimate::two_stage::Method::Cnn {
         eprintln!(
-            "{} pairs in {:.2} s ({:.1} pairs/s; {}, features computed once per image)",
-            pairs.len(),
+            "{} in {:.2} s ({:.1} pairs/s; {}, features computed once per image)",
+            super::count(pairs.len(), "pair"),
             s.total_s,
             pairs.len() as f64 / s.total_s.max(1e-9),
             options.method
         );
     } else {
         eprintln!(
-            "{} pairs over {} images in {:.2} s ({:.1} pairs/s; {} encoder runs; decoding {:.2} s, encoder {:.2} s, head {:.2} s)",
-            pairs.len(),
-            s.images_encoded,
+            "{} over {} in {:.2} s ({:.1} pairs/s; {} encoder runs; decoding {:.2} s, encoder {:.2} s, head {:.2} s)",
+            super::count(pairs.len(), "pair"),
+            super::count(s.images_encoded, "image"),
             s.total_s,
             pairs.len() as f64 / s.total_s.max(1e-9),
             s.encoder_runs,

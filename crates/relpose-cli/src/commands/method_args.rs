@@ -11,7 +11,7 @@ use relpose_core::estimate::two_stage::{
     DEFAULT_KEYPOINTS, DEFAULT_MAX_KEYPOINTS, DEFAULT_MAX_SIDE, MIN_FOCAL_SUPPORT, MIN_MATCH_SCORE,
     Matcher, Method, PRIOR_FOCAL, PRIOR_FOCAL_RANGE, TwoStageOptions,
 };
-use relpose_core::estimate::{Estimator, EstimatorConfig, PairListOptions, PairListRun};
+use relpose_core::estimate::{Estimate, Estimator, EstimatorConfig, PairListOptions, PairListRun};
 use relpose_core::features::LighterGlueOptions;
 use relpose_core::model::Progress;
 use relpose_core::preprocess::RgbImage;
@@ -204,24 +204,24 @@ impl MethodArgs {
         Ok(run)
     }
 
-    /// The estimate record of two images (`relpose infer a b`, read from `paths`), with K
-    /// given for each (`--intrinsics-a/-b`).
+    /// The estimate of two images (`relpose infer a b`, read from `paths`), with K given for
+    /// each (`--intrinsics-a/-b`): its record and the correspondences of a pose from matches.
     pub fn run_two(
         &self,
         model: &ModelArgs,
         pair: &PairRecord,
         images: [(&RgbImage, &Path, Option<[f64; 4]>); 2],
-    ) -> anyhow::Result<EstimateRecord> {
+    ) -> anyhow::Result<Estimate> {
         let estimator = self.load(model)?;
         let [a, b] = images.map(|(image, path, k)| InputImage {
             image,
             path: Some(path),
             k: k.map(k_from_params),
         });
-        let record = estimator.estimate(pair, &a, &b).context("estimating the relative pose")?;
-        warn_estimated_focal(std::slice::from_ref(&record));
-        warn_undetermined_translation(std::slice::from_ref(&record));
-        Ok(record)
+        let estimate = estimator.estimate(pair, &a, &b).context("estimating the relative pose")?;
+        warn_estimated_focal(std::slice::from_ref(&estimate.record));
+        warn_undetermined_translation(std::slice::from_ref(&estimate.record));
+        Ok(estimate)
     }
 }
 

@@ -73,6 +73,11 @@ fn elide(text: &str, max: usize) -> String {
     format!("{} [... {} bytes left out ...] {}", &text[..head], tail - head, &text[tail..])
 }
 
+/// `n` and the noun, singular or plural: "1 pair", "55 pairs".
+pub fn count(n: usize, noun: &str) -> String {
+    if n == 1 { format!("1 {noun}") } else { format!("{n} {noun}s") }
+}
+
 /// Writes `text` to standard output. A closed pipe (`relpose ... | head`) comes back as an
 /// error that [`is_broken_pipe`] recognises, never as a panic.
 pub fn print(text: &str) -> anyhow::Result<()> {
@@ -97,6 +102,14 @@ pub fn is_broken_pipe(e: &anyhow::Error) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn counts_say_one_pair_and_two_pairs() {
+        assert_eq!(
+            (count(1, "pair"), count(0, "pair"), count(55, "pair")),
+            ("1 pair".into(), "0 pairs".into(), "55 pairs".into())
+        );
+    }
 
     #[test]
     fn long_messages_are_cut_in_the_middle_on_character_boundaries() {

@@ -79,15 +79,15 @@ impl ModelArgs {
 }
 
 /// A progress bar on stderr (hidden when stderr is not a terminal).
-pub fn progress_bar(message: &str) -> indicatif::ProgressBar {
+pub fn progress_bar(message: &str, pairs: usize) -> indicatif::ProgressBar {
     let bar = indicatif::ProgressBar::new(0);
-    let style = indicatif::ProgressStyle::with_template(
-        "{msg} [{bar:40}] {pos}/{len} ({per_sec}, eta {eta})",
-    )
-    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-    .progress_chars("=> ");
+    // the run's steps are its distinct images and its pairs: the bar shows a share, not steps
+    let style =
+        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {percent:>3}% (eta {eta})")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> ");
     bar.set_style(style);
-    bar.set_message(message.to_owned());
+    bar.set_message(format!("{message}: {}", super::count(pairs, "pair")));
     bar
 }
 

@@ -243,10 +243,10 @@ pub fn run(args: Args) -> Result<()> {
         eprintln!("note: {note}");
     }
     eprintln!(
-        "{}: {} views, {} pairs with {} overlap >= {}",
+        "{}: {}, {} with {} overlap >= {}",
         scene.name,
-        scene.views.len(),
-        set.pairs.len(),
+        super::count(scene.views.len(), "view"),
+        super::count(set.pairs.len(), "pair"),
         if args.covisibility { "co-visibility" } else { "frustum" },
         args.min_overlap
     );

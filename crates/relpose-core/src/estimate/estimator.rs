@@ -12,7 +12,7 @@ use super::single::{
 use super::two_stage::{
     Matcher, Method, MethodOptions, Networks, TwoStageOptions, run_pair_list_method,
 };
-use super::{EstimateError, PairListOptions, PairListRun};
+use super::{Estimate, EstimateError, PairListOptions, PairListRun};
 use crate::features::{FeatureError, LighterGlue, XFeat};
 use crate::model::{ImageSource, Model, ModelInfo, ModelOptions, Progress};
 use crate::records::{EstimateRecord, PairRecord};
@@ -182,15 +182,16 @@ impl Estimator {
         Networks { cnn: self.cnn.as_ref(), xfeat: self.xfeat.as_ref(), glue: self.glue.as_ref() }
     }
 
-    /// The estimate record of images `a` and `b` of `pair` (whose `image_a` / `image_b` name
-    /// them and whose `k_a` / `k_b` come first). A method that finds no pose gives a failed
-    /// record (`q`, `t` null), not an error.
+    /// The estimate of images `a` and `b` of `pair` (whose `image_a` / `image_b` name them
+    /// and whose `k_a` / `k_b` come first): its record and, for a pose from matches, the
+    /// correspondences it was solved on. A method that finds no pose gives a failed record
+    /// (`q`, `t` null), not an error.
     pub fn estimate(
         &self,
         pair: &PairRecord,
         a: &InputImage<'_>,
         b: &InputImage<'_>,
-    ) -> Result<EstimateRecord, EstimateError> {
+    ) -> Result<Estimate, EstimateError> {
         let names = [&pair.image_a, &pair.image_b];
         self.check_intrinsics_names(names.into_iter().flatten().map(String::as_str))?;
         estimate_images(self.networks(), &self.method, &self.name, pair, a, b)

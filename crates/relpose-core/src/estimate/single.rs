@@ -15,7 +15,7 @@ use super::two_stage::{
     CachedFeatures, FeatureCache, Method, MethodOptions, Networks, PairEstimate,
     estimate_detected_pair, estimate_pair, is_too_small,
 };
-use super::{Cancel, EstimateError, PairListOptions};
+use super::{Cancel, Estimate, EstimateError, PairListOptions};
 use crate::camera::ImageSize;
 use crate::features::FeatureError;
 use crate::model::{ImageSource, ModelError, PairOptions, PairOutcome, Progress};
@@ -41,10 +41,10 @@ fn image_ref<'a>(i: &InputImage<'a>, name: &'a Option<String>) -> ImageRef<'a> {
     }
 }
 
-/// The estimate record of `method` on images `a` and `b` of `pair` (whose `image_a` /
-/// `image_b` name them, and whose `k_a` / `k_b` are used first), with the [`Networks`] the
-/// method needs. A method that finds no pose gives a failed record (`q`, `t` null), not an
-/// error.
+/// The estimate of `method` on images `a` and `b` of `pair` (whose `image_a` / `image_b`
+/// name them, and whose `k_a` / `k_b` are used first), with the [`Networks`] the method
+/// needs: its record and, for a pose from matches, the correspondences it was solved on. A
+/// method that finds no pose gives a failed record (`q`, `t` null), not an error.
 pub fn estimate_images(
     nets: Networks<'_>,
     method: &MethodOptions,
@@ -52,7 +52,7 @@ pub fn estimate_images(
     pair: &PairRecord,
     a: &InputImage<'_>,
     b: &InputImage<'_>,
-) -> Result<EstimateRecord, EstimateError> {
+) -> Result<Estimate, EstimateError> {
     let Networks { cnn: model, xfeat, glue } = nets;
     let started = Instant::now();
     let cnn = match method.method {
@@ -64,7 +64,8 @@ pub fn estimate_images(
     };
     if method.method == Method::Cnn {
         let ms = started.elapsed().as_secs_f64() * 1e3;
-        return Ok(EstimateRecord::new(record_method, pair, cnn.as_ref(), ms));
+        let record = EstimateRecord::new(record_method, pair, cnn.as_ref(), ms);
+        return Ok(Estimate { record, correspondences: None });
     }
     let xfeat = xfeat.ok_or(EstimateError::MissingModel { what: "XFeat" })?;
     let detect = |i: &InputImage<'_>, name: &Option<String>| {
@@ -82,14 +83,14 @@ pub fn estimate_images(
         // an image below XFeat's 32-pixel cell: two-stage falls back to the CNN's pose
         (Err(e), _) | (_, Err(e)) if method.method == Method::TwoStage && is_too_small(&e) => {
             let ms = started.elapsed().as_secs_f64() * 1e3;
-            return Ok(PairEstimate::cnn_only(cnn.as_ref()).record(record_method, pair, ms));
+            return Ok(PairEstimate::cnn_only(cnn.as_ref()).into_estimate(record_method, pair, ms));
         }
         (fa, fb) => (fa?, fb?),
     };
     let (ia, ib) = (image_ref(a, &pair.image_a), image_ref(b, &pair.image_b));
     let k = resolve_pair_intrinsics(pair, &ia, &ib, &method.intrinsics)?;
     let e = estimate_pair(&fa, &fb, k.as_ref(), cnn.as_ref(), &method.two_stage, glue)?;
-    Ok(e.record(record_method, pair, started.elapsed().as_secs_f64() * 1e3))
+    Ok(e.into_estimate(record_method, pair, started.elapsed().as_secs_f64() * 1e3))
 }
 
 /// The estimate records of `method` on the pairs `jobs` (positions in `images`), each image
@@ -283,7 +284,8 @@ mod tests {
                 &InputImage { image: &ix, path: Some(x), k: None },
                 &InputImage { image: &iy, path: Some(y), k: None },
             )
-            .unwrap();
+            .unwrap()
+            .record;
             assert_eq!((&record.source, record.inliers), (&one.source, one.inliers));
             assert_eq!(record.image_a, one.image_a);
             for (u, v) in record.q.unwrap().iter().zip(one.q.unwrap().iter()) {

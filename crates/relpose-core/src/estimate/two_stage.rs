@@ -27,6 +27,7 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 use rayon::prelude::*;
 
 use super::confidence::{MatchEvidence, cnn_confidence};
+use super::correspondences::{Correspondences, Estimate};
 use super::intrinsics::{ImageRef, IntrinsicsOptions, resolve_pair_intrinsics};
 pub use super::intrinsics::{IntrinsicsSource, PairIntrinsics};
 use super::{
@@ -411,6 +412,8 @@ pub struct PairEstimate {
     /// A pose from matches: the standard deviations of its rotation and translation
     /// direction, degrees ([`geometry::refine::pose_sigmas_deg`]).
     pub sigmas_deg: Option<(f64, f64)>,
+    /// A pose from matches: the matches it was solved on, its inlier mask and the K used.
+    pub correspondences: Option<Correspondences>,
 }
 
 impl PairEstimate {
@@ -429,6 +432,7 @@ impl PairEstimate {
             cnn_deg: None,
             parallax_deg: None,
             sigmas_deg: None,
+            correspondences: None,
         }
     }
 
@@ -448,7 +452,18 @@ impl PairEstimate {
         let sigmas = self.pose.and(self.sigmas_deg);
         r.rotation_sigma_deg = sigmas.map(|s| s.0);
         r.translation_sigma_deg = sigmas.map(|s| s.1);
+        let k = self.correspondences.as_ref().filter(|_| from_matches).map(|c| c.k);
+        r.k_a = k.map(|k| crate::pairs::row_major(&k[0]));
+        r.k_b = k.map(|k| crate::pairs::row_major(&k[1]));
         r
+    }
+
+    /// The typed estimate of `pair`: [`PairEstimate::record`] and the correspondences of a
+    /// pose from matches.
+    pub fn into_estimate(self, method: &str, pair: &PairRecord, time_ms: f64) -> Estimate {
+        let record = self.record(method, pair, time_ms);
+        let from_matches = self.pose.is_some() && self.source == EstimateSource::Matches;
+        Estimate { record, correspondences: self.correspondences.filter(|_| from_matches) }
     }
 
     /// Why there is no pose (for the failed-pairs report): the matches' count and inliers.
@@ -465,9 +480,11 @@ impl PairEstimate {
     }
 }
 
-#[derive(Clone, Copy)]
+#[derive(Clone)]
 struct Solved {
     pose: RelativePose,
+    /// The matches it was solved on, its inlier mask and the K it used.
+    fit: Correspondences,
     inliers: usize,
     matches: usize,
     intrinsics: Option<IntrinsicsSource>,
@@ -537,6 +554,12 @@ fn solve(
     let scores: Vec<f64> = matches.iter().map(|m| f64::from(m.similarity)).collect();
     let n = matches.len();
     let score = |inliers: &[bool]| probabilities.then(|| inlier_mean(&scores, inliers));
+    let fit = |inliers: &[bool], k_a: &Matrix3<f64>, k_b: &Matrix3<f64>| Correspondences {
+        points: x1.iter().zip(&x2).map(|(a, b)| [a.x, a.y, b.x, b.y]).collect(),
+        scores: matches.iter().map(|m| m.similarity).collect(),
+        inliers: inliers.to_vec(),
+        k: [*k_a, *k_b],
+    };
     let ransac = RansacOptions {
         max_epipolar_error: opts.ransac.max_epipolar_error
             * opts.working_scale(fa.image_size, fb.image_size),
@@ -550,6 +573,7 @@ fn solve(
             .ok()?;
         (e.source != geometry::PoseSource::Prior).then(|| Solved {
             pose: e.pose,
+            fit: fit(&e.inliers, k_a, k_b),
             inliers: e.stats.num_inliers,
             matches: n,
             intrinsics: source,
@@ -576,8 +600,10 @@ fn solve(
     if let Ok(e) =
         geometry::estimate_shared_focal_relative_pose(&x1, &x2, &ca, &cb, Some(&scores), &ransac)
     {
+        let k = |c: Vector2<f64>| Matrix3::new(e.focal, 0.0, c.x, 0.0, e.focal, c.y, 0.0, 0.0, 1.0);
         let solved = Solved {
             pose: e.pose,
+            fit: fit(&e.inliers, &k(ca), &k(cb)),
             inliers: e.stats.num_inliers,
             matches: n,
             intrinsics: Some(IntrinsicsSource::SharedFocal),
@@ -635,10 +661,11 @@ fn solve(
         && let Some((angle, (_, s))) = nearest(&|(_, s)| rotation_angle_deg(&s.pose, cnn))
         && angle <= opts.prior_sigma_deg
     {
-        return Some(Solved { intrinsics: s.intrinsics.map(|_| IntrinsicsSource::CnnFocal), ..*s });
+        let intrinsics = s.intrinsics.map(|_| IntrinsicsSource::CnnFocal);
+        return Some(Solved { intrinsics, ..s.clone() });
     }
     // (labelled `shared_focal` or `prior_focal` as made above)
-    nearest(&|(ratio, _)| (ratio / opts.prior_focal).ln().abs()).map(|(_, (_, s))| *s)
+    nearest(&|(ratio, _)| (ratio / opts.prior_focal).ln().abs()).map(|(_, (_, s))| s.clone())
 }
 
 /// The angle between two poses' rotations, degrees.
@@ -801,6 +828,7 @@ pub fn estimate_pair(
             cnn_deg: evidence.cnn_deg,
             parallax_deg: evidence.parallax_deg,
             sigmas_deg: evidence.sigmas_deg,
+            correspondences: Some(b.fit.clone()),
         }
     };
     Ok(match best {
@@ -825,6 +853,7 @@ pub fn estimate_pair(
                 cnn_deg: None,
                 parallax_deg: None,
                 sigmas_deg: None,
+                correspondences: None,
             }
         }
     })

@@ -167,9 +167,8 @@ pub(super) fn pairs_bytes(pairs: &[PairRecord]) -> Result<Vec<u8>, ParquetError>
             );
         }
     }
-    let digits = ["0", "1", "2", "3", "4", "5", "6", "7", "8"];
-    t.vector(pairs, "k_a", digits, |p| p.k_a);
-    t.vector(pairs, "k_b", digits, |p| p.k_b);
+    t.vector(pairs, "k_a", DIGITS, |p| p.k_a);
+    t.vector(pairs, "k_b", DIGITS, |p| p.k_b);
     t.vector(pairs, "q", ["w", "x", "y", "z"], |p| p.q);
     t.vector(pairs, "t", ["x", "y", "z"], |p| p.t);
     t.float("overlap", pairs.iter().map(|p| p.overlap).collect());
@@ -201,6 +200,8 @@ pub(super) fn estimates_bytes(records: &[EstimateRecord]) -> Result<Vec<u8>, Par
     t.str("source", strings(records, |r| r.source.as_deref()));
     t.float("confidence", records.iter().map(|r| r.confidence).collect());
     t.str("intrinsics", strings(records, |r| r.intrinsics.as_deref()));
+    t.vector(records, "k_a", DIGITS, |r| r.k_a);
+    t.vector(records, "k_b", DIGITS, |r| r.k_b);
     t.str("degeneracy", strings(records, |r| r.degeneracy.as_deref()));
     t.int(
         "matches",
@@ -457,6 +458,8 @@ pub(super) fn read_estimates(path: &Path) -> Result<Vec<EstimateRecord>, Records
             source: c.string("source")?,
             confidence: c.number("confidence")?,
             intrinsics: c.string("intrinsics")?,
+            k_a: c.vector("k_a", DIGITS)?,
+            k_b: c.vector("k_b", DIGITS)?,
             degeneracy: c.string("degeneracy")?,
             matches: c.integer("matches")?,
             match_score: c.number("match_score")?,
@@ -498,6 +501,19 @@ mod tests {
             source: (!failed).then(|| "matches".into()),
             confidence: (!failed).then_some(0.25),
             intrinsics: Some("pair_list".into()),
+            k_a: (!failed).then_some([
+                500.0 + i as f64,
+                0.0,
+                320.0,
+                0.0,
+                501.0,
+                240.5,
+                0.0,
+                0.0,
+                1.0,
+            ]),
+            k_b: (!failed && i.is_multiple_of(3))
+                .then_some([700.0, 0.0, 1.5, 0.0, 700.0, 2.5, 0.0, 0.0, 1.0]),
             degeneracy: (!failed).then(|| ["none", "pure_rotation"][i % 2].into()),
             matches: (!failed).then_some(40 + i as u64),
             match_score: (!failed).then_some(0.5 + 0.1 * i as f64),
