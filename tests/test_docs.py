@@ -114,9 +114,10 @@ EXPECTATIONS = (
         "README.md",
         "relpose eval --pairs pairs.json --out-dir eval",
         ("intrinsics given", '"method": "two-stage:default"', "1 pair (1 with ground truth)"),
-        ("pairs.json", "estimates.csv", "eval/summary.json", "eval/roe.png"),
+        ("pairs.json", "estimates.csv", "eval/summary.json", "eval/roe.png", "matches.png"),
     ),
-    Expect("README.md", "est.estimate_batch", ("matches",)),
+    Expect("README.md", "est.estimate_batch", ("matches",), ("matches.png",)),
+    Expect("docs/GUIDE.md", "--draw matches.png --json", ('"k_a"',), ("matches.png",)),
     Expect(
         "docs/GUIDE.md",
         "relpose infer a.jpg b.jpg --json",
