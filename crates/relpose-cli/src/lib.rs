@@ -11,6 +11,7 @@
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used, clippy::panic))]
 
 mod commands;
+#[cfg(test)]
 mod reference;
 
 use clap::{Parser, Subcommand};
