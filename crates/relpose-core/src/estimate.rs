@@ -7,7 +7,9 @@ pub mod confidence;
 pub mod confidence_fit;
 pub mod correspondences;
 pub mod estimator;
+pub mod feature_cache;
 pub mod intrinsics;
+pub mod method;
 pub mod single;
 pub mod two_stage;
 

@@ -14,11 +14,11 @@ use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use relpose_core::estimate::intrinsics::{IntrinsicsOptions, IntrinsicsTable};
-use relpose_core::estimate::single::InputImage;
-use relpose_core::estimate::two_stage::{
+use relpose_core::estimate::method::{
     DEFAULT_KEYPOINTS, DEFAULT_MAX_KEYPOINTS, DEFAULT_MAX_SIDE, MIN_FOCAL_SUPPORT, MIN_MATCH_SCORE,
     Matcher, Method, PRIOR_FOCAL, TwoStageOptions,
 };
+use relpose_core::estimate::single::InputImage;
 use relpose_core::estimate::{
     Cancel, Estimator as CoreEstimator, EstimatorConfig, PairListOptions,
 };

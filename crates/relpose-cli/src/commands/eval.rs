@@ -17,7 +17,7 @@ use relpose_core::evaluate::{self, MethodErrors, MethodSummary};
 use relpose_core::metrics::ErrorSummary;
 use relpose_core::records::{self, EstimateRecord, PairRecord};
 
-use relpose_core::estimate::two_stage::Method;
+use relpose_core::estimate::method::Method;
 
 use super::method_args::MethodArgs;
 use super::model_args::{ModelArgs, images_dir, progress_bar, report_failures, update};

@@ -218,7 +218,7 @@ fn run_list(args: &Args, list: &Path) -> anyhow::Result<()> {
     interrupt::check(&cancel)?;
     let failed = report_failures(&run, &pairs, args.keep_going);
     let s = run.stats;
-    if args.method.method != relpose_core::estimate::two_stage::Method::Cnn {
+    if args.method.method != relpose_core::estimate::method::Method::Cnn {
         eprintln!(
             "{} in {:.2} s ({:.1} pairs/s; {}, features computed once per image)",
             super::count(pairs.len(), "pair"),

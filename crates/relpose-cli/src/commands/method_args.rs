@@ -6,11 +6,11 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use relpose_core::estimate::intrinsics::{IntrinsicsOptions, IntrinsicsTable, k_from_params};
-use relpose_core::estimate::single::{InputImage, record_method_name};
-use relpose_core::estimate::two_stage::{
+use relpose_core::estimate::method::{
     DEFAULT_KEYPOINTS, DEFAULT_MAX_KEYPOINTS, DEFAULT_MAX_SIDE, MIN_FOCAL_SUPPORT, MIN_MATCH_SCORE,
     Matcher, Method, PRIOR_FOCAL, PRIOR_FOCAL_RANGE, TwoStageOptions,
 };
+use relpose_core::estimate::single::{InputImage, record_method_name};
 use relpose_core::estimate::{Estimate, Estimator, EstimatorConfig, PairListOptions, PairListRun};
 use relpose_core::features::LighterGlueOptions;
 use relpose_core::model::Progress;

@@ -5,12 +5,11 @@
 use std::ops::ControlFlow;
 use std::path::PathBuf;
 
+use super::feature_cache::run_pair_list_method;
 use super::intrinsics::IntrinsicsOptions;
+use super::method::{Matcher, Method, MethodOptions, Networks, TwoStageOptions};
 use super::single::{
     InputImage, cnn_name, estimate_image_pairs, estimate_images, record_method_name,
-};
-use super::two_stage::{
-    Matcher, Method, MethodOptions, Networks, TwoStageOptions, run_pair_list_method,
 };
 use super::{Estimate, EstimateError, PairListOptions, PairListRun};
 use crate::features::{FeatureError, LighterGlue, XFeat};

@@ -10,11 +10,10 @@ use image::RgbImage;
 use nalgebra::Matrix3;
 use rayon::prelude::*;
 
+use super::feature_cache::{CachedFeatures, FeatureCache, estimate_detected_pair, is_too_small};
 use super::intrinsics::{ImageRef, resolve_pair_intrinsics};
-use super::two_stage::{
-    CachedFeatures, FeatureCache, Method, MethodOptions, Networks, PairEstimate,
-    estimate_detected_pair, estimate_pair, is_too_small,
-};
+use super::method::{Method, MethodOptions, Networks};
+use super::two_stage::{PairEstimate, estimate_pair};
 use super::{Cancel, Estimate, EstimateError, PairListOptions};
 use crate::camera::ImageSize;
 use crate::features::FeatureError;
