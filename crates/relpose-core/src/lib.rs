@@ -24,6 +24,7 @@ pub mod geometry;
 pub mod io;
 pub mod metrics;
 pub mod model;
+pub mod orientation;
 pub mod pairs;
 pub mod plot;
 pub mod pose;

@@ -28,6 +28,7 @@ use std::path::{Path, PathBuf};
 
 use fast_image_resize::images::Image as FirImage;
 use fast_image_resize::{FilterType, PixelType, ResizeAlg, ResizeOptions, Resizer};
+use image::ImageDecoder as _;
 pub use image::RgbImage;
 
 use crate::camera::ImageSize;
@@ -410,7 +411,9 @@ pub fn check_image_size(size: ImageSize, what: &str) -> Result<(), PreprocessErr
 }
 
 /// Reads and decodes an image file (JPEG or PNG; grayscale, RGBA and 16-bit are converted) to
-/// 8-bit RGB. The format is detected from the content, not the extension. The file is read
+/// 8-bit RGB, upright: its EXIF orientation applied ([`crate::orientation`]), as OpenCV's
+/// `imread` and PIL's `ImageOps.exif_transpose` do. The format is detected from the content,
+/// not the extension. The file is read
 /// with [`crate::io::max_file_bytes`] as its limit, after its first bytes showed a PNG or
 /// JPEG signature (so `/dev/zero` fails at once); truncated files and images beyond the
 /// limits are errors.
@@ -438,7 +441,8 @@ pub fn load_rgb(path: &Path) -> Result<RgbImage, PreprocessError> {
     decode_rgb_named(&head, path)
 }
 
-/// Decodes an encoded image (JPEG or PNG) from memory to 8-bit RGB.
+/// Decodes an encoded image (JPEG or PNG) from memory to 8-bit RGB, upright (its EXIF
+/// orientation applied, as [`load_rgb`]).
 pub fn decode_rgb(bytes: &[u8]) -> Result<RgbImage, PreprocessError> {
     decode_rgb_named(bytes, Path::new("<memory>"))
 }
@@ -480,12 +484,17 @@ fn decode_rgb_named(bytes: &[u8], path: &Path) -> Result<RgbImage, PreprocessErr
     // 16-bit RGBA is 8 bytes a pixel, plus the decoders' working memory.
     limits.max_alloc = Some(max_pixels.saturating_mul(8).saturating_add(1 << 26));
     let mut reader = reader();
-    reader.limits(limits);
-    let decoded = reader.decode().map_err(decode_err)?;
-    Ok(match decoded {
-        image::DynamicImage::ImageRgb8(rgb) => rgb,
-        other => other.to_rgb8(),
-    })
+    reader.limits(limits.clone());
+    let mut decoder = reader.into_decoder().map_err(decode_err)?;
+    // An unreadable EXIF block is no orientation (crate::orientation): decoded as stored.
+    let orientation =
+        decoder.orientation().unwrap_or(crate::orientation::Orientation::NoTransforms);
+    limits.reserve(decoder.total_bytes()).map_err(decode_err)?;
+    let decoded = image::DynamicImage::from_decoder(decoder).map_err(decode_err)?;
+    // Turned after the conversion to 8-bit RGB, the smallest copy.
+    let mut rgb = image::DynamicImage::ImageRgb8(decoded.into_rgb8());
+    rgb.apply_orientation(orientation);
+    Ok(rgb.into_rgb8())
 }
 
 /// Whether PNG data holds its chunks up to `IEND` (data after it is allowed). The decoder

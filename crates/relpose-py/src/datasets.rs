@@ -201,20 +201,22 @@ fn wrap(
     py: Python<'_>,
     f: impl FnOnce() -> Result<Scene, datasets::DatasetError> + Send,
 ) -> PyResult<PyScene> {
-    py.detach(f).map(|inner| PyScene { inner, covisibility: None }).map_err(|e| match e {
-        DatasetError::NoCalibration { .. } => {
-            to_pyerr_with_hint(e, "give it with load_dtu(scan, calib=...)")
-        }
-        e => to_pyerr(e),
-    })
+    py.detach(|| f().and_then(datasets::orientation::upright))
+        .map(|inner| PyScene { inner, covisibility: None })
+        .map_err(|e| match e {
+            DatasetError::NoCalibration { .. } => {
+                to_pyerr_with_hint(e, "give it with load_dtu(scan, calib=...)")
+            }
+            e => to_pyerr(e),
+        })
 }
 
 /// Loads a dataset folder (or Middlebury ``*_par.txt``), detecting its layout.
 #[pyfunction]
 fn load(py: Python<'_>, path: PathBuf) -> PyResult<PyScene> {
     match py.detach(|| colmap::read_if_model(&path)).map_err(to_pyerr)? {
-        Some(rec) => Ok(PyScene { inner: rec.scene, covisibility: rec.covisibility }),
-        None => wrap(py, || datasets::load(&path)),
+        Some(rec) => Ok(PyScene { inner: upright(py, rec.scene)?, covisibility: rec.covisibility }),
+        None => wrap(py, || datasets::load_stored(&path)),
     }
 }
 
@@ -224,7 +226,13 @@ fn load(py: Python<'_>, path: PathBuf) -> PyResult<PyScene> {
 #[pyfunction]
 fn load_colmap(py: Python<'_>, path: PathBuf) -> PyResult<PyScene> {
     let rec = py.detach(|| colmap::read(&path)).map_err(to_pyerr)?;
-    Ok(PyScene { inner: rec.scene, covisibility: rec.covisibility })
+    Ok(PyScene { inner: upright(py, rec.scene)?, covisibility: rec.covisibility })
+}
+
+/// The scene in the upright frame of its images (EXIF orientation applied, as every image is
+/// decoded).
+fn upright(py: Python<'_>, scene: Scene) -> PyResult<Scene> {
+    py.detach(|| datasets::orientation::upright(scene)).map_err(to_pyerr)
 }
 
 /// Loads a DTU scan folder (``Rectified/scanN``); ``calib`` defaults to two levels up;

@@ -141,7 +141,15 @@ fn colmap_scene(rec: colmap::Reconstruction) -> Loaded {
     Loaded { scene: rec.scene, covisibility: rec.covisibility, unreadable }
 }
 
+/// The scene of the arguments, in the upright frame of its images (EXIF orientation applied,
+/// as every image is decoded: `datasets::orientation`).
 fn load_scene(args: &Args) -> Result<Loaded> {
+    let mut loaded = load_stored_scene(args)?;
+    loaded.scene = datasets::orientation::upright(loaded.scene)?;
+    Ok(loaded)
+}
+
+fn load_stored_scene(args: &Args) -> Result<Loaded> {
     if let Some(dir) = &args.colmap {
         let rec = colmap::read_with(dir, args.keep_going)
             .with_context(|| format!("reading COLMAP model {}", dir.display()))?;
@@ -173,7 +181,7 @@ fn load_scene(args: &Args) -> Result<Loaded> {
         datasets::bundler::load(dir)
             .with_context(|| format!("reading Bundler folder {}", dir.display()))?
     } else if let Some(path) = &args.path {
-        datasets::load(path)
+        datasets::load_stored(path)
             .map_err(|e| calibration_hint(e, "--dtu SCAN --calib DIR"))
             .with_context(|| format!("reading {}", path.display()))?
     } else {

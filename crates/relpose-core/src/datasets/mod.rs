@@ -1,12 +1,18 @@
 //! Dataset readers. Each returns a [`Scene`]: images with calibrated cameras in the project
 //! convention (world -> camera, OpenCV axes). Converters from other conventions live here
 //! and nowhere else.
+//!
+//! The readers give cameras for the images as stored; [`orientation::upright`] moves the views
+//! of images stored turned (EXIF orientation 3, 6, 8) into the upright frame relpose decodes
+//! them in, and refuses mirrored ones. [`load`] applies it; a caller of one reader's own
+//! `load`/`read` applies it too.
 
 pub mod bundler;
 pub mod colmap;
 pub mod dtu;
 pub mod middlebury;
 pub mod mvsnet;
+pub mod orientation;
 pub mod strecha;
 
 use std::path::{Path, PathBuf};
@@ -57,6 +63,21 @@ pub enum DatasetError {
         path: PathBuf,
         /// Why.
         message: String,
+    },
+    /// A view's image is stored mirrored (EXIF orientation 2, 4, 5 or 7): no camera sees the
+    /// upright image, so the view's ground truth cannot be put in the frame relpose decodes it
+    /// in ([`orientation`]).
+    #[error(
+        "{}: its EXIF orientation {orientation} mirrors the image, and no camera pose gives a \
+         mirror image: the dataset's camera cannot be turned into the upright frame relpose \
+         decodes the image in (un-mirror the image and its camera, or leave the view out)",
+        .path.display()
+    )]
+    Mirrored {
+        /// The image.
+        path: PathBuf,
+        /// Its EXIF orientation value.
+        orientation: u8,
     },
     /// A DTU scan's calibration folder does not exist (the caller may name another).
     #[error("no DTU calibration folder at {path}")]
@@ -129,7 +150,10 @@ pub struct Scene {
     pub views: Vec<View>,
 }
 
-/// The size of an image file, read from its header only.
+/// The size of an image file as stored, read from its header only: its EXIF orientation is
+/// not applied, since readers compare it with the sizes their cameras (for the stored pixels)
+/// are calibrated for; [`orientation::upright`] turns both afterwards.
+/// [`crate::orientation::read_header`] gives the upright size.
 pub fn image_size_of(path: &Path) -> Result<ImageSize, DatasetError> {
     let (width, height) = image::image_dimensions(path)
         .map_err(|e| DatasetError::Image { path: path.to_path_buf(), message: e.to_string() })?;
@@ -268,8 +292,15 @@ pub fn detect(path: &Path) -> Result<Layout, DatasetError> {
     })
 }
 
-/// Loads a scene with the detected layout and each reader's defaults.
+/// Loads a scene with the detected layout and each reader's defaults, in the upright frame of
+/// its images ([`orientation::upright`]).
 pub fn load(path: &Path) -> Result<Scene, DatasetError> {
+    orientation::upright(load_stored(path)?)
+}
+
+/// [`load`] without the orientation pass: cameras for the images as stored (for a caller that
+/// applies [`orientation::upright`] itself, once, to whichever reader it ran).
+pub fn load_stored(path: &Path) -> Result<Scene, DatasetError> {
     match detect(path)? {
         Layout::Dtu => dtu::load_scan(path, None, None),
         Layout::MvsNet => mvsnet::load(path),

@@ -15,6 +15,10 @@
 //! and where it fails the CNN alone ([`IntrinsicsSource::SharedFocal`],
 //! [`IntrinsicsSource::None`]).
 //!
+//! Images are taken upright, their EXIF orientation applied ([`crate::orientation`]): every K
+//! (given, from a file or a pair list, from EXIF) is for the image in that frame, and the sizes
+//! below are its upright size.
+//!
 //! K stated for another image size (the pair list's `size_a` / `size_b`, the intrinsics
 //! file's `width` / `height`) is rescaled when the stored image is a resize of it (the same
 //! aspect ratio up to a pixel of rounding); any other size (a crop) is rejected with
@@ -95,7 +99,8 @@ pub enum IntrinsicsError {
     /// K was stated for an image size that the stored image is not a resize of.
     #[error(
         "{image}: its intrinsics are for a {given} image but the image is {stored}, which is \
-         not a resize of it (another aspect ratio: a crop?); give K for the stored image"
+         not a resize of it (another aspect ratio: a crop, or K for the image as stored while \
+         its EXIF orientation turns it?); give K for the image upright, as displayed"
     )]
     SizeMismatch {
         /// The image.
@@ -406,13 +411,29 @@ const FRAME_35MM_DIAGONAL_MM: f64 = 43.266_615_305_567_87;
 /// `PixelX/YDimension` says the image was resized), else from `FocalLengthIn35mmFilm` (over
 /// the diagonal); the principal point at the image centre. `None` when the file has no
 /// EXIF, unreadable EXIF, or no finite, positive focal length.
+///
+/// `size` is the image as relpose decodes it, upright ([`crate::orientation`]); the EXIF
+/// focal-plane resolutions are of the stored image's axes, so for an orientation that swaps
+/// the sides (EXIF 5 to 8) they are computed for the stored size and fx and fy swapped.
 pub fn exif_intrinsics(path: &Path, size: ImageSize) -> Option<Matrix3<f64>> {
     let mut bytes = Vec::new();
     std::fs::File::open(path).ok()?.take(EXIF_READ_BYTES).read_to_end(&mut bytes).ok()?;
     let exif = exif::Reader::new().read_from_container(&mut std::io::Cursor::new(bytes)).ok()?;
-    let (fx, fy) = exif_focal_px(&exif, size)?;
+    let (fx, fy) = if swaps_sides(&exif) {
+        let (fx, fy) = exif_focal_px(&exif, ImageSize::new(size.height, size.width))?;
+        (fy, fx)
+    } else {
+        exif_focal_px(&exif, size)?
+    };
     let centre = |side: u32| (f64::from(side) - 1.0) / 2.0;
     Some(k_from_params([fx, fy, centre(size.width), centre(size.height)]))
+}
+
+/// Whether IFD0's `Orientation` swaps the image's sides (5 to 8), read as the decoder reads
+/// it ([`crate::orientation`]: one SHORT; anything else is no orientation).
+fn swaps_sides(exif: &exif::Exif) -> bool {
+    let field = exif.get_field(exif::Tag::Orientation, exif::In::PRIMARY);
+    matches!(field.map(|f| &f.value), Some(exif::Value::Short(v)) if v.len() == 1 && (5..=8).contains(&v[0]))
 }
 
 fn rational(exif: &exif::Exif, tag: exif::Tag) -> Option<f64> {
@@ -673,5 +694,68 @@ mod tests {
         assert_eq!(k.source, IntrinsicsSource::Exif);
         let off = IntrinsicsOptions { exif: false, ..Default::default() };
         assert!(resolve_pair_intrinsics(&PairRecord::default(), &a, &b, &off).unwrap().is_none());
+    }
+
+    /// A 64x48 JPEG (as stored) whose EXIF says orientation `value`, FocalLength 4 mm and
+    /// focal-plane resolutions of 10 px/mm across and 12 px/mm down the stored image.
+    fn oriented_jpeg(path: &Path, value: u16) {
+        use exif::{Field, In, Rational, Tag, Value};
+        use image::ImageEncoder as _;
+        let fields = [
+            Field { tag: Tag::Orientation, ifd_num: In::PRIMARY, value: Value::Short(vec![value]) },
+            Field {
+                tag: Tag::FocalLength,
+                ifd_num: In::PRIMARY,
+                value: Value::Rational(vec![Rational::from((4, 1))]),
+            },
+            Field {
+                tag: Tag::FocalPlaneXResolution,
+                ifd_num: In::PRIMARY,
+                value: Value::Rational(vec![Rational::from((100, 1))]),
+            },
+            Field {
+                tag: Tag::FocalPlaneYResolution,
+                ifd_num: In::PRIMARY,
+                value: Value::Rational(vec![Rational::from((120, 1))]),
+            },
+            Field {
+                tag: Tag::FocalPlaneResolutionUnit,
+                ifd_num: In::PRIMARY,
+                value: Value::Short(vec![3]),
+            },
+        ];
+        let mut writer = exif::experimental::Writer::new();
+        for f in &fields {
+            writer.push_field(f);
+        }
+        let mut block = std::io::Cursor::new(Vec::new());
+        writer.write(&mut block, false).unwrap();
+        let mut out = Vec::new();
+        let mut encoder = image::codecs::jpeg::JpegEncoder::new(&mut out);
+        encoder.set_exif_metadata(block.into_inner()).unwrap();
+        encoder.write_image(&[90u8; 64 * 48 * 3], 64, 48, image::ExtendedColorType::Rgb8).unwrap();
+        std::fs::write(path, out).unwrap();
+    }
+
+    #[test]
+    fn exif_focal_lengths_follow_the_orientation() {
+        let dir = tempfile::tempdir().unwrap();
+        for value in 1..=8u16 {
+            let path = dir.path().join(format!("{value}.jpg"));
+            oriented_jpeg(&path, value);
+            let decoded = crate::preprocess::load_rgb(&path).unwrap();
+            let size = ImageSize::new(decoded.width(), decoded.height());
+            let k = exif_intrinsics(&path, size).unwrap();
+            // 4 mm at 10 px/mm across the stored image, 12 px/mm down it
+            let (fx, fy) = if value >= 5 { (48.0, 40.0) } else { (40.0, 48.0) };
+            approx::assert_relative_eq!(k[(0, 0)], fx, epsilon = 1e-9);
+            approx::assert_relative_eq!(k[(1, 1)], fy, epsilon = 1e-9);
+            let centre = |side: u32| (f64::from(side) - 1.0) / 2.0;
+            assert_eq!((k[(0, 2)], k[(1, 2)]), (centre(size.width), centre(size.height)));
+            assert_eq!(
+                size,
+                if value >= 5 { ImageSize::new(48, 64) } else { ImageSize::new(64, 48) }
+            );
+        }
     }
 }
