@@ -4,6 +4,8 @@
 //! - A camera pose maps world to camera: `x_cam = R x_world + t`, centre `c = -R^T t`,
 //!   OpenCV axes (x right, y down, z forward), pixels from the top-left with the centre of
 //!   the first pixel at (0, 0).
+//! - Images are taken upright, as displayed: an image file's EXIF orientation is applied on
+//!   decode ([`orientation`]), and every K and pixel refers to that upright frame.
 //! - The relative pose of a pair (1, 2) maps camera 1 to camera 2: `x_2 = R x_1 + t`, so
 //!   `R = R2 R1^T`, `t = t2 - R t1`, reported with `|t| = 1` (as OpenCV `recoverPose`).
 //! - Quaternions are Hamilton, ordered (w, x, y, z), sign fixed to `w >= 0`.

@@ -331,11 +331,12 @@ impl Estimator {
 
     /// The relative pose from image `a` to image `b` (paths, arrays or PIL images) by the
     /// estimator's method, as a `PoseEstimate`. `K_a`, `K_b`: intrinsics of each image (3x3
-    /// or (fx, fy, cx, cy), stored-image pixels), first before the estimator's `intrinsics`,
-    /// `intrinsics_file` and the EXIF (features and two-stage only). Raises `GeometryError`
-    /// when the features method finds no pose (none at all, or one under `min_inliers`).
-    /// `channels`: ``"bgr"`` for arrays in OpenCV's order (files and PIL images are read as
-    /// they are).
+    /// or (fx, fy, cx, cy), in pixels of the image upright: a path's EXIF orientation is
+    /// applied on decode, arrays and PIL images are taken as given), first before the
+    /// estimator's `intrinsics`, `intrinsics_file` and the EXIF (features and two-stage only).
+    /// Raises `GeometryError` when the features method finds no pose (none at all, or one
+    /// under `min_inliers`). `channels`: ``"bgr"`` for arrays in OpenCV's order (files and PIL
+    /// images are read as they are).
     #[pyo3(signature = (a, b, K_a = None, K_b = None, channels = "rgb"))]
     #[allow(non_snake_case)] // K as in the docs
     fn estimate(

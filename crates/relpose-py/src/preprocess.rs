@@ -276,7 +276,8 @@ pub fn chw_to_numpy(
 }
 
 /// Reads an image file (JPEG or PNG; grayscale, RGBA and 16-bit are converted) as uint8 RGB of
-/// shape (H, W, 3). Raises ImageError for a truncated file, data that is not PNG or JPEG, an
+/// shape (H, W, 3), upright: its EXIF orientation applied (as ``PIL.ImageOps.exif_transpose``).
+/// Raises ImageError for a truncated file, data that is not PNG or JPEG, an
 /// image beyond the limits of `prepare_image` or a file over 1 GiB (RELPOSE_MAX_FILE_BYTES
 /// raises it), RelposeFileNotFoundError for a missing file.
 #[pyfunction]

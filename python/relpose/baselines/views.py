@@ -68,7 +68,8 @@ def resize_view(
 
 
 def load_image(path: str | Path) -> np.ndarray:
-    """A colour image as ``H x W x 3`` BGR ``uint8``; raises ``FileNotFoundError``."""
+    """A colour image as ``H x W x 3`` BGR ``uint8``, upright (``cv2.imread`` applies the EXIF
+    orientation, as the core's decoder does); raises ``FileNotFoundError``."""
     image = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if image is None:
         raise FileNotFoundError(f"cannot read image {path}")

@@ -35,7 +35,8 @@ pub struct MethodArgs {
     /// Per-image intrinsics: CSV (image,fx,fy,cx,cy[,width,height]) or JSON (docs/FORMATS.md).
     #[arg(help_heading = "Intrinsics", long, value_name = "FILE")]
     pub intrinsics_file: Option<PathBuf>,
-    /// Do not read focal lengths from the images' EXIF.
+    /// Do not read focal lengths from the images' EXIF (their EXIF orientation is applied all
+    /// the same: images are taken upright, as displayed).
     #[arg(help_heading = "Intrinsics", long)]
     pub no_exif: bool,
     /// How features and two-stage match XFeat keypoints: lighterglue (XFeat's learned

@@ -23,7 +23,8 @@ use std::path::Path;
 use super::{DatasetError, Scene, View};
 use crate::orientation::{self, Orientation};
 
-/// The scene with every view in the upright frame of its image (module documentation).
+/// The scene with every view in the upright frame of its image (module documentation). Apply
+/// it once, to views as a reader returned them: a view already upright is turned again.
 pub fn upright(mut scene: Scene) -> Result<Scene, DatasetError> {
     for view in &mut scene.views {
         upright_view(view)?;

@@ -28,7 +28,7 @@ pub struct InputImage<'a> {
     pub image: &'a RgbImage,
     /// Its file, for the EXIF focal length (`None` for an image that is not a file).
     pub path: Option<&'a Path>,
-    /// K given for it (stored-image pixels).
+    /// K given for it (pixels of the image upright, as decoded: EXIF orientation applied).
     pub k: Option<Matrix3<f64>>,
 }
 
