@@ -93,7 +93,8 @@ fn ground_truth_of_a_turned_image_is_turned_with_it() {
     let scene = relpose_core::datasets::middlebury::load(&example.join("example_par.txt")).unwrap();
     // the stored image and its camera: the upright one turned 90 degrees counter-clockwise
     let b = &scene.views[1];
-    let stored_camera = upright_camera(&b.camera, Orientation::Rotate270, b.image_size).unwrap();
+    let stored_camera =
+        upright_camera(&b.camera, Orientation::Rotate270, b.image_size).unwrap().unwrap();
     std::fs::copy(example.join("dtu_scan24_000.png"), dir.path().join("dtu_scan24_000.png"))
         .unwrap();
     store_turned(

@@ -28,7 +28,7 @@ pub use image::metadata::Orientation;
 use image::{ImageDecoder as _, ImageReader};
 use nalgebra::{Matrix3, UnitQuaternion};
 
-use crate::camera::{Camera, ImageSize};
+use crate::camera::{Camera, CameraError, ImageSize};
 use crate::pose::Pose;
 use crate::preprocess::PreprocessError;
 
@@ -98,15 +98,16 @@ pub fn camera_rotation(orientation: Orientation) -> Option<Matrix3<f64>> {
 
 /// The camera of the upright image, given the camera of an image stored as `stored` (the size
 /// its K is for): `K' = A K Rz^T`, `R' = Rz R`, `t' = Rz t`, so that it projects every point
-/// to the upright pixel of its stored pixel. `None` for the mirrored orientations. A skewed K
-/// turned by 90 degrees has its skew below the diagonal; that camera is re-decomposed from
-/// `A K [R | t]`.
+/// to the upright pixel of its stored pixel. `Ok(None)` for the mirrored orientations. A skewed
+/// K turned by 90 degrees has its skew below the diagonal; that camera is re-decomposed from
+/// `A K [R | t]` (its rotation then differs from `Rz R` by the skew's small angle). An error
+/// only where `camera` itself is invalid (a K that [`Camera::new`] would refuse).
 pub fn upright_camera(
     camera: &Camera,
     orientation: Orientation,
     stored: ImageSize,
-) -> Option<Camera> {
-    let rz = camera_rotation(orientation)?;
+) -> Result<Option<Camera>, CameraError> {
+    let Some(rz) = camera_rotation(orientation) else { return Ok(None) };
     let a = pixel_map(orientation, stored);
     let k = a * camera.k * rz.transpose();
     let turn = Pose::new(
@@ -115,9 +116,9 @@ pub fn upright_camera(
     );
     let pose = turn.compose(&camera.pose);
     if k[(1, 0)] == 0.0 {
-        return Camera::new(k, pose).ok();
+        return Camera::new(k, pose).map(Some);
     }
-    Camera::from_projection(&(a * camera.projection())).ok()
+    Camera::from_projection(&(a * camera.projection())).map(Some)
 }
 
 /// What an image file's header says: its stored size and its EXIF orientation.

@@ -39,10 +39,12 @@ fn upright_view(view: &mut View) -> Result<(), DatasetError> {
     if orientation == Orientation::NoTransforms {
         return Ok(());
     }
-    let camera =
-        orientation::upright_camera(&view.camera, orientation, view.image_size).ok_or_else(
-            || DatasetError::Mirrored { path: path.clone(), orientation: orientation.to_exif() },
-        )?;
+    let camera = orientation::upright_camera(&view.camera, orientation, view.image_size)
+        .map_err(|e| DatasetError::camera(path, 0, e))?
+        .ok_or_else(|| DatasetError::Mirrored {
+            path: path.clone(),
+            orientation: orientation.to_exif(),
+        })?;
     view.camera = camera;
     view.image_size = orientation::upright_size(orientation, view.image_size);
     Ok(())

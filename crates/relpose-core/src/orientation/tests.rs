@@ -192,7 +192,7 @@ fn mirrored_orientations_have_no_camera() {
     for o in ALL {
         assert_eq!(camera_rotation(o).is_none(), is_mirrored(o));
         assert_eq!(
-            upright_camera(&camera, o, ImageSize::new(640, 480)).is_none(),
+            upright_camera(&camera, o, ImageSize::new(640, 480)).unwrap().is_none(),
             is_mirrored(o),
             "EXIF {}",
             o.to_exif()
@@ -206,7 +206,7 @@ fn a_centred_principal_point_stays_centred() {
     let k = Matrix3::new(500.0, 0.0, 319.5, 0.0, 510.0, 239.5, 0.0, 0.0, 1.0);
     let camera = Camera::new(k, Pose::identity()).unwrap();
     for o in [Orientation::Rotate90, Orientation::Rotate180, Orientation::Rotate270] {
-        let up = upright_camera(&camera, o, stored).unwrap();
+        let up = upright_camera(&camera, o, stored).unwrap().unwrap();
         let size = upright_size(o, stored);
         assert_eq!(up.k[(0, 2)], (f64::from(size.width) - 1.0) / 2.0);
         assert_eq!(up.k[(1, 2)], (f64::from(size.height) - 1.0) / 2.0);
@@ -260,7 +260,7 @@ proptest! {
     ) {
         let pixel = Vector2::new(u * f64::from(size.width), v * f64::from(size.height));
         let x = camera.unproject(&pixel, depth);
-        let up = upright_camera(&camera, o, size).unwrap();
+        let up = upright_camera(&camera, o, size).unwrap().unwrap();
         prop_assert!(check_intrinsics(&up.k).is_ok());
         let a = pixel_map(o, size);
         let expected = a * Vector3::new(pixel.x, pixel.y, 1.0);
@@ -289,8 +289,8 @@ proptest! {
         // upright camera still projects as the stored one: the test above).
         prop_assume!(c1.k[(0, 1)] == 0.0 && c2.k[(0, 1)] == 0.0);
         let stored = RelativePose::between(&c1.pose, &c2.pose).unwrap();
-        let u1 = upright_camera(&c1, o1, s1).unwrap();
-        let u2 = upright_camera(&c2, o2, s2).unwrap();
+        let u1 = upright_camera(&c1, o1, s1).unwrap().unwrap();
+        let u2 = upright_camera(&c2, o2, s2).unwrap().unwrap();
         let upright = RelativePose::between(&u1.pose, &u2.pose).unwrap();
         let (rz1, rz2) = (camera_rotation(o1).unwrap(), camera_rotation(o2).unwrap());
         let r = stored.rotation.to_rotation_matrix().into_inner();
