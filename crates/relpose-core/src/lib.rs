@@ -18,6 +18,7 @@ pub mod datasets;
 pub mod error;
 pub mod estimate;
 pub mod evaluate;
+pub mod export;
 pub mod features;
 pub mod frustum;
 pub mod geometry;

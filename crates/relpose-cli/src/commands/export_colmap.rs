@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use relpose_core::datasets::colmap;
+use relpose_core::export::colmap;
 use relpose_core::records;
 
 /// Arguments of `relpose export-colmap`.

@@ -1,0 +1,3 @@
+//! Writers of relpose's estimates in other tools' formats.
+
+pub mod colmap;
