@@ -6,7 +6,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use relpose_core::geometry::{RansacOptions, essential, estimate_relative_pose};
 use relpose_core::nalgebra::{Matrix3, Rotation3, Unit, Vector2, Vector3};
-use relpose_core::synth::rng::Rng;
+use relpose_core::rng::Rng;
 use std::hint::black_box;
 
 struct Data {

@@ -31,6 +31,7 @@ pub mod pose;
 pub mod preprocess;
 pub mod records;
 pub mod retrieval;
+pub mod rng;
 pub mod synth;
 
 pub use camera::{Camera, ImageSize};

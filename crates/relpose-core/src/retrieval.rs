@@ -20,7 +20,7 @@ use rayon::prelude::*;
 use crate::model::{Model, ModelError};
 use crate::preprocess::PreprocessError;
 use crate::records::PairRecord;
-use crate::synth::rng::Rng;
+use crate::rng::Rng;
 
 /// Why candidate pairs could not be found.
 #[derive(Debug, thiserror::Error)]

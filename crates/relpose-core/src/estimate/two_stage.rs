@@ -1163,7 +1163,7 @@ mod tests {
     /// centres, the same unit descriptor for both projections of a point, so that mutual
     /// nearest neighbours find every correspondence) for the pose (r, c2) of camera 2.
     fn two_views(r: nalgebra::Rotation3<f64>, c2: Vector3<f64>) -> (Features, Features) {
-        let mut rng = crate::synth::rng::Rng::new(7, 1);
+        let mut rng = crate::rng::Rng::new(7, 1);
         let k = Matrix3::new(800.0, 0.0, 319.5, 0.0, 800.0, 239.5, 0.0, 0.0, 1.0);
         let size = ImageSize::new(640, 480);
         let empty = || Features {
@@ -1339,7 +1339,7 @@ mod tests {
             nalgebra::Rotation3::from_euler_angles(0.0, 0.1, 0.0),
             Vector3::new(1.0, 0.0, 0.0),
         );
-        let mut rng = crate::synth::rng::Rng::new(11, 1);
+        let mut rng = crate::rng::Rng::new(11, 1);
         for f in [&mut fa, &mut fb] {
             f.image_size = ImageSize::new(5120, 3840);
             for p in &mut f.keypoints {

@@ -5,7 +5,7 @@
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
 use super::PixelScale;
-use crate::synth::rng::Rng;
+use crate::rng::Rng;
 
 fn dlt_rows(a: &Vector3<f64>, b: &Vector3<f64>) -> [SVector<f64, 9>; 2] {
     // b x (H a) = 0: two independent rows.

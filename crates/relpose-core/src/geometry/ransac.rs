@@ -16,7 +16,7 @@ use super::prior::PosePrior;
 use super::refine::{self, RefineOptions, RefineStats, RobustLoss};
 use super::{Correspondences, PixelScale, SolveError, check_points, to_relative_pose};
 use crate::RelativePose;
-use crate::synth::rng::Rng;
+use crate::rng::Rng;
 
 /// Options of the robust estimators (defaults follow PoseLib's `RansacOptions`).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -586,7 +586,7 @@ mod tests {
         assert!(RobustLoss::from_name("l1", 1.0).unwrap_err().contains("known: trivial"));
     }
     use crate::geometry::testdata::{random_rotation, random_scene};
-    use crate::synth::rng::Rng;
+    use crate::rng::Rng;
     use proptest::prelude::*;
 
     fn angle(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {

@@ -2,7 +2,7 @@
 
 use nalgebra::{Matrix3, Rotation3, Unit, Vector2, Vector3};
 
-use crate::synth::rng::Rng;
+use crate::rng::Rng;
 
 /// A two-view scene: the true relative pose, both K, and the correspondences.
 pub struct Scene {

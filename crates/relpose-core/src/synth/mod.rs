@@ -21,7 +21,6 @@
 pub mod photo;
 pub mod render;
 pub mod rig;
-pub mod rng;
 pub mod shape;
 pub mod sheet;
 pub mod texture;
@@ -42,7 +41,7 @@ pub use world::World;
 
 use crate::camera::{Camera, ImageSize};
 use crate::pose::{GeometryError, RelativePose};
-use rng::Rng;
+use crate::rng::Rng;
 use world::Appearance;
 
 /// Why synthetic data could not be made.

@@ -8,7 +8,7 @@ use std::io::Cursor;
 use image::codecs::jpeg::JpegEncoder;
 use image::{ImageFormat, RgbImage};
 
-use super::rng::Rng;
+use crate::rng::Rng;
 
 /// The effects of one view.
 #[derive(Debug, Clone, Copy, PartialEq)]

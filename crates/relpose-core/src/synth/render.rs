@@ -5,11 +5,11 @@
 use image::RgbImage;
 use rayon::prelude::*;
 
-use super::rng::hash64;
 use super::shape::{Hit, Ray, Shape, V3};
 use super::texture::{TEXTURE_SIZE, TextureBank, fast_floor};
 use super::world::World;
 use crate::camera::{Camera, ImageSize};
+use crate::rng::hash64;
 
 /// How an image is exposed and filtered.
 #[derive(Debug, Clone, Copy, PartialEq)]

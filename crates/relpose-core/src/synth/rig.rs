@@ -10,12 +10,12 @@ use std::sync::OnceLock;
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
 use super::SynthError;
-use super::rng::Rng;
 use super::shape::Ray;
 use super::world::{FreeSpace, World, v3};
 use crate::camera::{Camera, ImageSize};
 use crate::datasets::dtu::CALIBRATION_SIZE;
 use crate::pose::Pose;
+use crate::rng::Rng;
 
 /// A camera with the image size its intrinsics are for.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 
 use super::SynthError;
-use super::rng::{Rng, hash64};
+use crate::rng::{Rng, hash64};
 
 /// Side length of every texture's base level.
 pub const TEXTURE_SIZE: usize = 256;

@@ -3,9 +3,9 @@
 
 use nalgebra::Vector3;
 
-use super::rng::Rng;
 use super::shape::{Frame, Hit, Ray, Shape, V3};
 use super::texture::{TEXTURE_SIZE, TextureBank};
+use crate::rng::Rng;
 
 /// How a surface looks.
 #[derive(Debug, Clone, Copy)]
@@ -81,7 +81,7 @@ impl Gloss {
     /// highlight: `MATTE_SHARE` of the surfaces have none (strength 0), the others 0.05-0.6
     /// with an exponent of 8-256 (log-uniform: broad sheen to a sharp glint).
     pub fn of(&self, index: usize) -> (f32, f32) {
-        let h = super::rng::hash64(self.seed ^ (index as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93));
+        let h = crate::rng::hash64(self.seed ^ (index as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93));
         let unit = |k: u32| ((h >> (k * 21)) & 0x1F_FFFF) as f32 / (1u32 << 21) as f32;
         if unit(0) < Self::MATTE_SHARE {
             return (0.0, 1.0);

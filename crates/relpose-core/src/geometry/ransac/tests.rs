@@ -116,7 +116,7 @@ fn prosac_ordering_finds_the_model_with_few_samples() {
 }
 
 fn prior_of(scene: &Scene, angle: f64, sigma: f64) -> PosePrior {
-    let mut rng = crate::synth::rng::Rng::new(1, 1);
+    let mut rng = crate::rng::Rng::new(1, 1);
     let r = random_rotation(&mut rng, angle.to_radians()).into_inner() * scene.r;
     let t = random_rotation(&mut rng, angle.to_radians()) * scene.t;
     let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
@@ -165,7 +165,7 @@ fn rotating_camera(
     t: Vector3<f64>,
     noise: f64,
 ) -> (Vec<Vector2<f64>>, Vec<Vector2<f64>>, Matrix3<f64>) {
-    let mut rng = crate::synth::rng::Rng::new(seed, 4);
+    let mut rng = crate::rng::Rng::new(seed, 4);
     let k = Matrix3::new(800.0, 0.0, 320.0, 0.0, 800.0, 240.0, 0.0, 0.0, 1.0);
     let mut x1 = Vec::new();
     let mut x2 = Vec::new();
@@ -187,7 +187,7 @@ fn rotating_camera(
 
 #[test]
 fn a_pure_rotation_is_reported() {
-    let mut rng = crate::synth::rng::Rng::new(4, 4);
+    let mut rng = crate::rng::Rng::new(4, 4);
     let r = random_rotation(&mut rng, 0.2).into_inner();
     // keypoint noise of 0.3 to 1 px (an inlier threshold of 1 px): still a rotation alone
     for noise in [0.3, 0.6, 1.0] {
@@ -245,7 +245,7 @@ fn degenerate_input_is_a_typed_error() {
         Err(SolveError::InvalidOption { .. })
     ));
     // Random points with no geometry: an answer or a NoModel error, never a panic.
-    let mut rng = crate::synth::rng::Rng::new(2, 2);
+    let mut rng = crate::rng::Rng::new(2, 2);
     let r1: Vec<Vector2<f64>> =
         (0..50).map(|_| Vector2::new(rng.range(0.0, 640.0), rng.range(0.0, 480.0))).collect();
     let r2: Vec<Vector2<f64>> =
@@ -271,7 +271,7 @@ fn shared_focal_pose_is_metric() {
         k[(1, 1)] = k[(0, 0)];
         let px = |y: &Vector3<f64>, i: usize, view: u8| {
             let p = k * y;
-            let mut rng = crate::synth::rng::Rng::new(seed, (i as u64) * 2 + view as u64);
+            let mut rng = crate::rng::Rng::new(seed, (i as u64) * 2 + view as u64);
             Vector2::new(p.x / p.z + 0.5 * rng.normal(), p.y / p.z + 0.5 * rng.normal())
         };
         let x1: Vec<Vector2<f64>> = clean.y1.iter().enumerate().map(|(i, y)| px(y, i, 1)).collect();

@@ -2,7 +2,9 @@
 //!
 //! The generator lives here rather than coming from a crate so that the stream of numbers
 //! for a given seed and sample index never changes with a dependency update: a training
-//! set is reproducible from `(seed, index)` alone.
+//! set is reproducible from `(seed, index)` alone, and so are the solver's samples (RANSAC,
+//! homography fits) and retrieval's graph for a given seed. It is used by [`crate::synth`],
+//! [`crate::geometry`] and [`crate::retrieval`].
 
 use nalgebra::Vector3;
 
