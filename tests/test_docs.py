@@ -140,6 +140,12 @@ EXPECTATIONS = (
     ),
     Expect(
         "docs/GUIDE.md",
+        "--out pairs.txt",
+        ("3 images, 3 candidate pairs", "the hloc list names images relative to", "3 pairs over"),
+        ("pairs.txt", "estimates.json"),
+    ),
+    Expect(
+        "docs/GUIDE.md",
         "--compare-method cnn",
         ("3 pairs (3 with ground truth)", "cnn:default", "scan24: 49 views", "scan1: 49 views"),
         ("eval/summary.json", "eval/estimates-cnn.json", "demo.json", "colmap.json"),

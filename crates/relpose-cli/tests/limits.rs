@@ -242,14 +242,19 @@ fn negative_values_are_refused_by_their_range_not_taken_for_flags() {
 fn an_out_extension_that_names_no_format_or_another_one_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let out = |name: &str| dir.path().join(name).to_str().unwrap().to_owned();
+    let yaml = out("pairs.yaml");
+    let o = relpose(&["pairs", "--rig", "--out", &yaml]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains(".yaml names no records format"), "{}", stderr(&o));
+    // .txt is an hloc pair list, which names images: the rig has none.
     let txt = out("pairs.txt");
     let o = relpose(&["pairs", "--rig", "--out", &txt]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
-    assert!(stderr(&o).contains(".txt names no records format"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("pair 1 has no image_a"), "{}", stderr(&o));
     let json = out("pairs.json");
     let o = relpose(&["pairs", "--rig", "--format", "csv", "--out", &json]);
     assert!(stderr(&o).contains("--format csv and --out"), "{}", stderr(&o));
-    assert!(!Path::new(&txt).exists() && !Path::new(&json).exists());
+    assert!(![&yaml, &txt, &json].iter().any(|p| Path::new(p).exists()));
     let o = relpose(&["pairs", "--rig", "--format", "csv", "--out", &out("pairs.csv")]);
     assert!(o.status.success(), "{}", stderr(&o));
     let o = relpose(&["infer", "a.png", "b.png", "--out", &txt]);

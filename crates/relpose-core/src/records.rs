@@ -1,9 +1,12 @@
 //! Reading pair lists and reading/writing estimate records (docs/FORMATS.md), as JSON arrays
 //! or CSV with vectors flattened (`q_w,q_x,q_y,q_z`, `t_x,t_y,t_z`, `q_gt_w..`, `t_gt_x..`,
 //! `k_a_0..k_a_8`, `size_a_w,size_a_h`; null is an empty cell). The format is chosen by the
-//! file extension: `.csv` is CSV, `.parquet` Parquet ([`parquet`]), anything else JSON.
+//! file extension: `.csv` is CSV, `.parquet` Parquet ([`parquet`]), anything else JSON; a pair
+//! list may also be an hloc `pairs.txt` ([`hloc`]).
 
+pub mod hloc;
 mod parquet;
+pub use hloc::HlocError;
 pub use parquet::MAX_ROWS as MAX_PARQUET_ROWS;
 
 use std::io::Write as _;
@@ -105,6 +108,9 @@ pub enum RecordsError {
         /// The file.
         path: PathBuf,
     },
+    /// An hloc pair list could not be read or written.
+    #[error(transparent)]
+    Hloc(#[from] HlocError),
 }
 
 /// Serialises a record's vector (`q`, `t`, `k_a`, `size_a` ...) as a sequence, not as the
@@ -346,14 +352,18 @@ pub enum Format {
     Csv,
     /// Parquet, the columns of the CSV (docs/FORMATS.md).
     Parquet,
+    /// An hloc pair list (`.txt`, pair lists only: [`hloc`]).
+    Hloc,
 }
 
 impl Format {
-    /// The format a path's extension names: `.csv` CSV, `.parquet` / `.pq` Parquet, else JSON.
+    /// The format a path's extension names: `.csv` CSV, `.parquet` / `.pq` Parquet, `.txt` an
+    /// hloc pair list, else JSON.
     pub fn from_path(path: &Path) -> Self {
         match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
             Some("csv") => Self::Csv,
             Some("parquet" | "pq") => Self::Parquet,
+            Some("txt") => Self::Hloc,
             _ => Self::Json,
         }
     }
@@ -511,13 +521,16 @@ fn entry_location(i: usize, id_a: &Option<String>, id_b: &Option<String>) -> Str
     }
 }
 
-/// Reads a pair list (JSON array, or CSV or Parquet by extension). An empty list is an error, and so is
-/// an entry that [`PairRecord::check`] refuses (named by its CSV line or JSON entry).
+/// Reads a pair list (JSON array, or CSV, Parquet or an hloc `.txt` by extension). An empty list
+/// is an error, and so is an entry that [`PairRecord::check`] refuses (named by its CSV line or
+/// JSON entry).
 pub fn read_pairs(path: &Path) -> Result<Vec<PairRecord>, RecordsError> {
     let pairs = if is_csv(path) {
         read_pairs_csv(path)?
     } else if Format::from_path(path) == Format::Parquet {
         parquet::read_pairs(path)?
+    } else if Format::from_path(path) == Format::Hloc {
+        hloc::read(path)?
     } else {
         let pairs: Vec<PairRecord> = serde_json::from_str(&read_text(path)?)
             .map_err(|source| RecordsError::Json { path: path.to_path_buf(), source })?;
@@ -704,6 +717,9 @@ pub fn write_pair_records(
 ) -> Result<(), RecordsError> {
     let label = out.map_or_else(|| PathBuf::from("<stdout>"), Path::to_path_buf);
     let io = |source| RecordsError::Io { path: label.clone(), source };
+    if format == Format::Hloc {
+        hloc::check(&label, pairs)?;
+    }
     let mut file = out.map(AtomicFile::create).transpose().map_err(io)?;
     let mut stdout = std::io::stdout().lock();
     let writer: &mut dyn std::io::Write = match &mut file {
@@ -730,6 +746,7 @@ pub fn write_pair_records(
                 .map_err(|source| RecordsError::Json { path: label.clone(), source })?;
             writeln!(writer).and_then(|()| writer.flush()).map_err(io)?;
         }
+        Format::Hloc => hloc::write(writer, pairs).map_err(io)?,
     }
     match file {
         Some(f) => f.commit().map_err(io),
@@ -1290,12 +1307,15 @@ mod tests {
     #[test]
     fn oversized_files_are_refused_without_reading_them_whole() {
         let d = tempfile::tempdir().unwrap();
-        let p = d.path().join("big.json");
-        let f = std::fs::File::create(&p).unwrap();
-        f.set_len(crate::io::DEFAULT_MAX_FILE_BYTES + 1).unwrap();
-        // A regular file over the limit fails on its size, before any byte is read.
-        let msg = read_pairs(&p).unwrap_err().to_string();
-        assert!(msg.contains("bytes") && !msg.contains("NUL"), "{msg}");
+        // JSON, and an hloc list (its own reader, the same bound).
+        for name in ["big.json", "big.txt"] {
+            let p = d.path().join(name);
+            let f = std::fs::File::create(&p).unwrap();
+            f.set_len(crate::io::DEFAULT_MAX_FILE_BYTES + 1).unwrap();
+            // A regular file over the limit fails on its size, before any byte is read.
+            let msg = read_pairs(&p).unwrap_err().to_string();
+            assert!(msg.contains("bytes") && !msg.contains("NUL"), "{name}: {msg}");
+        }
     }
 
     #[test]

@@ -68,8 +68,8 @@ pub(crate) fn records_from_py<T: DeserializeOwned>(
     Ok(list)
 }
 
-/// Reads a pair list (JSON array, or CSV / Parquet by the ``.csv`` / ``.parquet`` extension)
-/// as a list of dicts. With
+/// Reads a pair list (JSON array, or CSV / Parquet / an hloc ``pairs.txt`` by the ``.csv`` /
+/// ``.parquet`` / ``.txt`` extension) as a list of dicts. With
 /// ``images_dir``, relative image paths are resolved against it as ``relpose infer --images``
 /// does (the core's ``estimate::resolve_image``).
 #[pyfunction]
@@ -192,7 +192,8 @@ fn write_curves(
 }
 
 /// Writes a pair list (dicts with the fields of docs/FORMATS.md, any of them null) as JSON, or
-/// CSV / Parquet by the ``.csv`` / ``.parquet`` extension; parent folders are created.
+/// CSV / Parquet by the ``.csv`` / ``.parquet`` extension, or an hloc ``pairs.txt`` (``.txt``:
+/// ``image_a image_b`` a line, the paths as given); parent folders are created.
 #[pyfunction]
 fn write_pairs(py: Python<'_>, path: PathBuf, pairs: &Bound<'_, PyAny>) -> PyResult<()> {
     let parsed = records_from_py(pairs, "pairs", PairRecord::check)?;

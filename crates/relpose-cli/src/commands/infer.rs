@@ -23,7 +23,8 @@ pub struct Args {
     /// The two images (first, second): the pose maps camera a to camera b.
     #[arg(num_args = 0..=2, value_name = "IMAGE")]
     images: Vec<PathBuf>,
-    /// A pair list (JSON or CSV, docs/FORMATS.md) to run instead of two images.
+    /// A pair list (JSON, CSV, Parquet or an hloc pairs.txt, docs/FORMATS.md) to run instead of
+    /// two images.
     // Not `conflicts_with = "images"`: clap then lets `requires = "pairs"` pass whenever the
     // images are given (clap-rs/clap#4520); the conflict is checked in `run`.
     #[arg(help_heading = "Input", long, value_name = "FILE")]

@@ -29,3 +29,11 @@ pub fn check_records(flag: &str, out: &Path, inputs: &[(&str, &Path)]) -> anyhow
     relpose_core::records::Format::for_output(out).with_context(|| flag.to_owned())?;
     Ok(())
 }
+
+/// [`check_records`] for a pair list (`relpose pairs --out`), which may also be an hloc
+/// `pairs.txt`.
+pub fn check_pair_records(flag: &str, out: &Path, inputs: &[(&str, &Path)]) -> anyhow::Result<()> {
+    check(flag, out, inputs)?;
+    relpose_core::records::Format::for_pair_output(out).with_context(|| flag.to_owned())?;
+    Ok(())
+}

@@ -9,7 +9,7 @@ use relpose_core::datasets::colmap::{self, Covisibility};
 use relpose_core::datasets::{self, DatasetError, Scene, dtu};
 use relpose_core::frustum::DepthRange;
 use relpose_core::pairs::{self, PairOptions, PairsError};
-use relpose_core::records;
+use relpose_core::records::{self, PairRecord, hloc};
 use relpose_core::retrieval::{self, RetrievalImage, RetrievalOptions};
 
 use super::model_args::ModelArgs;
@@ -23,17 +23,20 @@ pub enum Format {
     Csv,
     /// Parquet with the CSV's columns.
     Parquet,
+    /// An hloc pairs.txt: two image names a line, relative to --image-root (no poses).
+    Hloc,
 }
 
 impl Format {
     /// The format to write: the one given, else the one `--out`'s extension names, else JSON.
     /// A format given and an `--out` extension naming another one are an error.
     pub fn resolve(given: Option<Self>, out: Option<&std::path::Path>) -> Result<records::Format> {
-        let named = out.and_then(|o| records::Format::for_output(o).ok());
+        let named = out.and_then(|o| records::Format::for_pair_output(o).ok());
         let given = given.map(|f| match f {
             Self::Json => records::Format::Json,
             Self::Csv => records::Format::Csv,
             Self::Parquet => records::Format::Parquet,
+            Self::Hloc => records::Format::Hloc,
         });
         match (given, named, out) {
             (Some(g), Some(n), Some(out)) if g != n && out.extension().is_some() => bail!(
@@ -110,9 +113,14 @@ pub struct Args {
     exact_max: usize,
     #[command(flatten)]
     model: ModelArgs,
-    /// Output format (default: by --out's extension, .csv / .parquet, else JSON).
+    /// Output format (default: by --out's extension, .csv / .parquet / .txt (hloc), else JSON).
     #[arg(long, value_enum)]
     format: Option<Format>,
+    /// With an hloc list (--format hloc, --out pairs.txt): the image folder names are relative
+    /// to (default: --images, else the deepest folder holding every image); read the list back
+    /// with `relpose infer --pairs pairs.txt --images DIR`.
+    #[arg(long, value_name = "DIR")]
+    image_root: Option<PathBuf>,
     /// Output file (default: standard output).
     #[arg(long, short)]
     out: Option<PathBuf>,
@@ -209,7 +217,7 @@ pub fn run(args: Args) -> Result<()> {
             .map(|p| ("input", p.as_path()))
             .collect();
         if args.format.is_none() {
-            super::outputs::check_records("--out", out, &inputs)?;
+            super::outputs::check_pair_records("--out", out, &inputs)?;
         } else {
             super::outputs::check("--out", out, &inputs)?;
         }
@@ -250,12 +258,40 @@ pub fn run(args: Args) -> Result<()> {
         if args.covisibility { "co-visibility" } else { "frustum" },
         args.min_overlap
     );
-    records::write_pairs(args.out.as_deref(), &set.pairs, format)
-        .context("writing the pair list")?;
+    write_list(&args, set.pairs.iter().map(PairRecord::from).collect(), format)?;
     match unreadable {
         0 => Ok(()),
         count => Err(super::ImagesSkipped { count, total: scene.views.len() }.into()),
     }
+}
+
+/// Writes the pair list to --out (or stdout) in `format`; an hloc list names its images relative
+/// to --image-root, --images or the folder holding them all, which stderr names.
+fn write_list(args: &Args, pairs: Vec<PairRecord>, format: records::Format) -> Result<()> {
+    let pairs = if format == records::Format::Hloc {
+        let root = match args.image_root.as_ref().or(args.images.as_ref()) {
+            Some(dir) => Some(
+                std::fs::canonicalize(dir)
+                    .with_context(|| format!("resolving {}", dir.display()))?,
+            ),
+            None => hloc::common_folder(&pairs),
+        };
+        match root {
+            Some(root) => {
+                eprintln!(
+                    "note: the hloc list names images relative to {0} (read it back with \
+                     --images {0})",
+                    root.display()
+                );
+                hloc::relative_to(&pairs, &root)
+            }
+            None => pairs,
+        }
+    } else {
+        pairs
+    };
+    records::write_pair_records(args.out.as_deref(), &pairs, format)
+        .context("writing the pair list")
 }
 
 /// Absolute image paths, so that the list works from any folder.
@@ -305,8 +341,7 @@ fn run_retrieval(args: &Args, k: usize, format: records::Format) -> Result<()> {
         pairs.len(),
         if images.len() <= args.exact_max { "exact" } else { "approximate" }
     );
-    records::write_pair_records(args.out.as_deref(), &pairs, format)
-        .context("writing the pair list")?;
+    write_list(args, pairs, format)?;
     match retrieved.skipped.len() {
         0 => Ok(()),
         count => Err(super::ImagesSkipped { count, total: images.len() }.into()),
