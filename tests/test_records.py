@@ -106,3 +106,20 @@ def test_bad_pairs_are_refused_before_anything_is_written(pair: dict, tmp_path: 
     with pytest.raises(errors.RecordsError, match=r"^pairs: "):
         _relpose.write_pairs(out, 5)
     assert not out.exists()
+
+
+def test_an_hloc_pairs_txt_round_trips_and_resolves_against_images_dir(tmp_path: Path) -> None:
+    path = tmp_path / "pairs.txt"
+    _relpose.write_pairs(path, [{"image_a": "a.png", "image_b": "sub/b.png"}])
+    assert path.read_text() == "a.png sub/b.png\n"
+    (back,) = _relpose.read_pairs(path, images_dir=tmp_path / "images")
+    assert back["image_a"] == str(tmp_path / "images" / "a.png")
+    assert back["image_b"] == str(tmp_path / "images" / "sub" / "b.png")
+    assert back["q"] is None and back["k_a"] is None
+    bad = tmp_path / "bad.txt"
+    with pytest.raises(errors.RecordsError, match=r"'a b.png'|\"a b.png\" holds whitespace"):
+        _relpose.write_pairs(bad, [{"image_a": "a b.png", "image_b": "c.png"}])
+    assert not bad.exists()
+    path.write_text("# hloc\na.png b.png c.png\n")
+    with pytest.raises(errors.RecordsError, match=r"pairs.txt:2: 3 field"):
+        _relpose.read_pairs(path)
