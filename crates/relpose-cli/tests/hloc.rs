@@ -78,6 +78,11 @@ fn txt_is_refused_for_estimates_and_formats_must_agree() {
     let o = write_pairs(&dir.path().join("pairs.json"), &["--format", "hloc"]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("--format hloc and --out"), "{}", stderr(&o));
+    // --image-root is not silently ignored for other formats.
+    let o = write_pairs(&dir.path().join("pairs.json"), &["--image-root", "."]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("--image-root is for an hloc list"), "{}", stderr(&o));
+    assert!(!dir.path().join("pairs.json").exists());
     // --format hloc to standard output.
     let o = relpose()
         .arg("pairs")

@@ -223,6 +223,9 @@ pub fn run(args: Args) -> Result<()> {
         }
     }
     let format = Format::resolve(args.format, args.out.as_deref())?;
+    if args.image_root.is_some() && format != records::Format::Hloc {
+        bail!("--image-root is for an hloc list (--format hloc or --out pairs.txt)");
+    }
     if let Some(k) = args.retrieval {
         return run_retrieval(&args, k, format);
     }
