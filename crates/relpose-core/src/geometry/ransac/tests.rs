@@ -321,3 +321,71 @@ fn repeated_correspondences_count_once() {
         assert!(f.stats.num_inliers <= 7 && f.inliers.len() == 140);
     }
 }
+
+/// A digest of everything a run returns that the loop decides: the pose's and focal's bits,
+/// the inlier flags, the iteration and refinement counts and the score's bits.
+fn digest(pose: &RelativePose, focal: f64, inliers: &[bool], stats: &RansacStats) -> u64 {
+    let mut words: Vec<u64> =
+        pose.q_wxyz().iter().chain(pose.t().iter()).map(|v| v.to_bits()).collect();
+    words.extend([focal.to_bits(), stats.model_score.to_bits()]);
+    words.extend([stats.iterations, stats.refinements, stats.num_inliers].map(|v| v as u64));
+    words.extend(inliers.iter().map(|&b| u64::from(b)));
+    words.iter().fold(0, |h, w| crate::rng::hash64(h ^ w))
+}
+
+#[test]
+fn seeded_problems_give_pinned_outputs() {
+    // Pinned on 2026-12-22 before the two LO-RANSAC loops became one: the loop must decide
+    // exactly as before (calibrated with and without PROSAC scores, with a prior, and shared
+    // focal).
+    let mut got = Vec::new();
+    for (seed, kind, outliers) in [(401u64, 0u8, 0.3), (402, 1, 0.6), (403, 2, 0.5)] {
+        let s = random_scene(seed, 300, kind, 0.5, outliers);
+        let scores: Vec<f64> = (0..s.px1.len())
+            .map(|i| if s.inlier[i] { 1.0 } else { 0.3 } + (i % 7) as f64 * 0.01)
+            .collect();
+        for (with_scores, with_prior) in [(false, false), (true, false), (false, true)] {
+            let prior = with_prior.then(|| prior_of(&s, 2.0, 3.0));
+            let e = estimate_relative_pose(
+                &s.px1,
+                &s.px2,
+                &s.k1,
+                &s.k2,
+                with_scores.then_some(&scores[..]),
+                prior.as_ref(),
+                &fast(),
+            )
+            .unwrap();
+            got.push(digest(&e.pose, 0.0, &e.inliers, &e.stats));
+        }
+        let mut k = s.k1;
+        k[(1, 1)] = k[(0, 0)];
+        let x = |ys: &[Vector3<f64>]| -> Vec<Vector2<f64>> {
+            ys.iter()
+                .map(|y| {
+                    let p = k * y;
+                    Vector2::new(p.x / p.z, p.y / p.z)
+                })
+                .collect()
+        };
+        let (x1, x2) = (x(&s.y1), x(&s.y2));
+        let pp = Vector2::new(k[(0, 2)], k[(1, 2)]);
+        let e = estimate_shared_focal_relative_pose(&x1, &x2, &pp, &pp, None, &fast()).unwrap();
+        got.push(digest(&e.pose, e.focal, &e.inliers, &e.stats));
+    }
+    let pinned: [u64; 12] = [
+        16120540539151121990,
+        16849275868844813422,
+        10133817253843038929,
+        15522826054752715038,
+        8791840962999067393,
+        6638459548853279388,
+        14942011952712625888,
+        624375192132871523,
+        14727222382375476343,
+        6026831127705895394,
+        13676334152747812759,
+        2948632759542516201,
+    ];
+    assert_eq!(got, pinned);
+}
