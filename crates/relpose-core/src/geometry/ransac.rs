@@ -4,13 +4,16 @@
 //! Matas 2005) when matches carry a score, a seed for determinism, and a final robust
 //! refinement on the inliers. An optional [`PosePrior`] filters, penalises and, when too
 //! few matches remain, becomes the starting point.
+//!
+//! Both estimators run the one LO-RANSAC loop of `lo` (sampling, minimal models, local
+//! optimisation, adaptive stopping) with their problem as a parameter (`solvers`: five-point
+//! calibrated, seven-point shared focal), as PoseLib's `ransac<Solver>`.
 
 use std::time::Instant;
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 
 use super::essential::{self, essential_from_pose};
-use super::focal;
 use super::homography::{self, transfer_error_sq};
 use super::prior::PosePrior;
 use super::refine::{self, RefineOptions, RefineStats, RobustLoss};
@@ -635,96 +638,26 @@ fn relative_pose_of_distinct(
     }
 
     let mut sampler = Sampler::new(opts.seed, n, 5, sub_scores.as_deref());
-    let mut best: Option<Hypothesis> = None;
-    let mut best_inliers = 0usize;
-    let mut best_minimal = f64::INFINITY;
-    let mut dynamic_max = opts.max_iterations;
-    let mut sample = [0usize; 5];
     let lo_opts = RefineOptions {
         loss: RobustLoss::Truncated { scale: tau },
         max_iterations: opts.lo_iterations,
         ..RefineOptions::default()
     };
-    while stats.iterations < opts.max_iterations {
-        if stats.iterations >= opts.min_iterations && stats.iterations >= dynamic_max {
-            break;
-        }
-        stats.iterations += 1;
-        sampler.sample(&mut sample);
-        let a: [Vector3<f64>; 5] = std::array::from_fn(|k| y1[sample[k]]);
-        let b: [Vector3<f64>; 5] = std::array::from_fn(|k| y2[sample[k]]);
-        let mut improved: Option<(Hypothesis, usize)> = None;
-        for e in essential::five_point_with(&a, &b, false) {
-            for (r, t) in essential::poses_in_front(&e, &a, &b) {
-                let base = penalty(&r, &t);
-                let bail = improved.map_or(best_minimal, |(h, _)| h.score.min(best_minimal));
-                let (score, inl) =
-                    msac_score(&fund(&r, &t), Some((&r, &t)), &act, tau2, base, bail);
-                if score < bail {
-                    improved = Some((Hypothesis { r, t, score }, inl));
-                }
-            }
-        }
-        let Some((mut h, mut h_inliers)) = improved else {
-            continue;
-        };
-        // As PoseLib: a minimal model is locally optimised whenever it beats the best
-        // *minimal* model so far (not the optimised best), so new basins keep being explored.
-        best_minimal = h.score;
-        if opts.local_optimisation {
-            for round in 0..3 {
-                let f = fund(&h.r, &h.t);
-                // As PoseLib: the truncated-loss refinement runs over the matches within
-                // sqrt(5) thresholds, so that near-inliers can join.
-                let near = inlier_indices(&f, Some((&h.r, &h.t)), &act, 5.0 * tau2);
-                if near.len() < 6 {
-                    break;
-                }
-                stats.refinements += 1;
-                let mut cands = Vec::with_capacity(2);
-                let (r, t, _) = refine::refine_relative_pose(
-                    &h.r, &h.t, &y1, &y2, s1, s2, &near, prior_term, &lo_opts,
-                );
-                let (r, t) = fix_cheirality(r, t, &y1, &y2, &near);
-                cands.push((r, t));
-                let inl = inlier_indices(&f, Some((&h.r, &h.t)), &act, tau2);
-                if round == 0 && inl.len() >= 16 {
-                    let (a8, b8): (Vec<Vector3<f64>>, Vec<Vector3<f64>>) =
-                        inl.iter().map(|&i| (y1[i], y2[i])).unzip();
-                    if let Some(((r8, t8), _)) = essential::eight_point(&a8, &b8, None)
-                        .and_then(|e8| essential::best_factorisation(&e8, &a8, &b8))
-                    {
-                        cands.push((r8, t8));
-                    }
-                }
-                let before = h.score;
-                for (r, t) in cands {
-                    let (score, inl) = msac_score(
-                        &fund(&r, &t),
-                        Some((&r, &t)),
-                        &act,
-                        tau2,
-                        penalty(&r, &t),
-                        h.score,
-                    );
-                    if score < h.score {
-                        h = Hypothesis { r, t, score };
-                        h_inliers = inl;
-                    }
-                }
-                if h.score >= before * (1.0 - 1e-6) {
-                    break;
-                }
-            }
-        }
-        if best.is_none_or(|b| h.score < b.score) {
-            best = Some(h);
-            best_inliers = h_inliers;
-            dynamic_max = adaptive_iterations(best_inliers, n, 5, opts);
-        }
-    }
-
-    let Some(h) = best else {
+    let solver = Calibrated {
+        y1: &y1,
+        y2: &y2,
+        act,
+        k1i,
+        k2it,
+        prior,
+        prior_term,
+        tau,
+        tau2,
+        s1,
+        s2,
+        lo_opts,
+    };
+    let Some((h, best_inliers)) = lo::lo_ransac(&solver, &mut sampler, n, opts, &mut stats) else {
         return match prior {
             Some(p) => from_prior(p, stats),
             None => Err(SolveError::NoModel { inliers: 0, total: n_all }),
@@ -846,83 +779,15 @@ fn shared_focal_of_distinct(
     let tau2 = tau * tau;
     let cm = Matches { px1: &c1, px2: &c2, y1: &c1, y2: &c2 };
     let mut stats = RansacStats::new(n);
-    let fmat = |r: &Matrix3<f64>, t: &Vector3<f64>, f: f64| {
-        let ki = Matrix3::new(1.0 / f, 0.0, 0.0, 0.0, 1.0 / f, 0.0, 0.0, 0.0, 1.0);
-        ki * essential_from_pose(r, t) * ki
-    };
+    let fmat = focal_fundamental;
     let mut sampler = Sampler::new(opts.seed, n, 7, scores.filter(|_| opts.progressive_sampling));
-    let mut best: Option<(Hypothesis, f64)> = None;
-    let mut best_inliers = 0usize;
-    let mut dynamic_max = opts.max_iterations;
-    let mut sample = [0usize; 7];
     let lo_opts = RefineOptions {
         loss: RobustLoss::Truncated { scale: tau },
         max_iterations: opts.lo_iterations,
         ..RefineOptions::default()
     };
-    while stats.iterations < opts.max_iterations {
-        if stats.iterations >= opts.min_iterations && stats.iterations >= dynamic_max {
-            break;
-        }
-        stats.iterations += 1;
-        sampler.sample(&mut sample);
-        let a: [Vector3<f64>; 7] = std::array::from_fn(|k| c1[sample[k]]);
-        let b: [Vector3<f64>; 7] = std::array::from_fn(|k| c2[sample[k]]);
-        let mut improved: Option<(Hypothesis, f64)> = None;
-        for fm in focal::seven_point(&a, &b) {
-            let Some(f) = focal::shared_focal_from_fundamental(&fm) else {
-                continue;
-            };
-            if !(0.05..=50.0).contains(&f) {
-                continue;
-            }
-            let k = Matrix3::new(f, 0.0, 0.0, 0.0, f, 0.0, 0.0, 0.0, 1.0);
-            let e = k * fm * k;
-            let ya: Vec<Vector3<f64>> =
-                a.iter().map(|p| Vector3::new(p.x / f, p.y / f, 1.0)).collect();
-            let yb: Vec<Vector3<f64>> =
-                b.iter().map(|p| Vector3::new(p.x / f, p.y / f, 1.0)).collect();
-            let Some(((r, t), count)) = essential::best_factorisation(&e, &ya, &yb) else {
-                continue;
-            };
-            if count < 7 {
-                continue;
-            }
-            let bail = best.map_or(f64::INFINITY, |(h, _)| h.score);
-            let bail = improved.map_or(bail, |(h, _)| h.score.min(bail));
-            let (score, inl) = msac_score(&fmat(&r, &t, f), None, &cm, tau2, 0.0, bail);
-            if score < bail {
-                improved = Some((Hypothesis { r, t, score }, f));
-                best_inliers = inl;
-            }
-        }
-        let Some((mut h, mut f)) = improved else {
-            continue;
-        };
-        if opts.local_optimisation {
-            for _ in 0..3 {
-                let inl = inlier_indices(&fmat(&h.r, &h.t, f), None, &cm, tau2);
-                if inl.len() < 8 {
-                    break;
-                }
-                stats.refinements += 1;
-                let (r, t, f2, _) =
-                    refine::refine_shared_focal(&h.r, &h.t, f, &c1, &c2, &inl, &lo_opts);
-                let (r, t) = fix_cheirality(r, t, &at_focal(&c1, f2), &at_focal(&c2, f2), &inl);
-                let (score, inl) = msac_score(&fmat(&r, &t, f2), None, &cm, tau2, 0.0, h.score);
-                if score < h.score * (1.0 - 1e-6) {
-                    h = Hypothesis { r, t, score };
-                    f = f2;
-                    best_inliers = inl;
-                } else {
-                    break;
-                }
-            }
-        }
-        best = Some((h, f));
-        dynamic_max = adaptive_iterations(best_inliers, n, 7, opts);
-    }
-    let Some((h, mut f)) = best else {
+    let solver = SharedFocal { c1: &c1, c2: &c2, cm, tau2, lo_opts };
+    let Some(((h, mut f), _)) = lo::lo_ransac(&solver, &mut sampler, n, opts, &mut stats) else {
         return Err(SolveError::NoModel { inliers: 0, total: n });
     };
     let (mut r, mut t) = (h.r, h.t);
@@ -952,6 +817,10 @@ fn shared_focal_of_distinct(
     stats.time_s = start.elapsed().as_secs_f64();
     Ok(FocalPoseEstimate { pose, focal: f * scale, inliers: mask, stats })
 }
+
+mod lo;
+mod solvers;
+use solvers::{Calibrated, SharedFocal, focal_fundamental};
 
 #[cfg(test)]
 mod tests;
