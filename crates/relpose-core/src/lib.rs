@@ -21,6 +21,7 @@ pub mod draw;
 pub mod error;
 pub mod estimate;
 pub mod evaluate;
+pub mod export;
 pub mod features;
 pub mod frustum;
 pub mod geometry;
@@ -34,6 +35,7 @@ pub mod pose;
 pub mod preprocess;
 pub mod records;
 pub mod retrieval;
+pub mod rng;
 pub mod synth;
 
 pub use camera::{Camera, ImageSize};

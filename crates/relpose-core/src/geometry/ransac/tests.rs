@@ -116,7 +116,7 @@ fn prosac_ordering_finds_the_model_with_few_samples() {
 }
 
 fn prior_of(scene: &Scene, angle: f64, sigma: f64) -> PosePrior {
-    let mut rng = crate::synth::rng::Rng::new(1, 1);
+    let mut rng = crate::rng::Rng::new(1, 1);
     let r = random_rotation(&mut rng, angle.to_radians()).into_inner() * scene.r;
     let t = random_rotation(&mut rng, angle.to_radians()) * scene.t;
     let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
@@ -165,7 +165,7 @@ fn rotating_camera(
     t: Vector3<f64>,
     noise: f64,
 ) -> (Vec<Vector2<f64>>, Vec<Vector2<f64>>, Matrix3<f64>) {
-    let mut rng = crate::synth::rng::Rng::new(seed, 4);
+    let mut rng = crate::rng::Rng::new(seed, 4);
     let k = Matrix3::new(800.0, 0.0, 320.0, 0.0, 800.0, 240.0, 0.0, 0.0, 1.0);
     let mut x1 = Vec::new();
     let mut x2 = Vec::new();
@@ -187,7 +187,7 @@ fn rotating_camera(
 
 #[test]
 fn a_pure_rotation_is_reported() {
-    let mut rng = crate::synth::rng::Rng::new(4, 4);
+    let mut rng = crate::rng::Rng::new(4, 4);
     let r = random_rotation(&mut rng, 0.2).into_inner();
     // keypoint noise of 0.3 to 1 px (an inlier threshold of 1 px): still a rotation alone
     for noise in [0.3, 0.6, 1.0] {
@@ -245,7 +245,7 @@ fn degenerate_input_is_a_typed_error() {
         Err(SolveError::InvalidOption { .. })
     ));
     // Random points with no geometry: an answer or a NoModel error, never a panic.
-    let mut rng = crate::synth::rng::Rng::new(2, 2);
+    let mut rng = crate::rng::Rng::new(2, 2);
     let r1: Vec<Vector2<f64>> =
         (0..50).map(|_| Vector2::new(rng.range(0.0, 640.0), rng.range(0.0, 480.0))).collect();
     let r2: Vec<Vector2<f64>> =
@@ -271,7 +271,7 @@ fn shared_focal_pose_is_metric() {
         k[(1, 1)] = k[(0, 0)];
         let px = |y: &Vector3<f64>, i: usize, view: u8| {
             let p = k * y;
-            let mut rng = crate::synth::rng::Rng::new(seed, (i as u64) * 2 + view as u64);
+            let mut rng = crate::rng::Rng::new(seed, (i as u64) * 2 + view as u64);
             Vector2::new(p.x / p.z + 0.5 * rng.normal(), p.y / p.z + 0.5 * rng.normal())
         };
         let x1: Vec<Vector2<f64>> = clean.y1.iter().enumerate().map(|(i, y)| px(y, i, 1)).collect();
@@ -320,4 +320,72 @@ fn repeated_correspondences_count_once() {
     if let Ok(f) = estimate_shared_focal_relative_pose(&x1, &x2, &pp, &pp, None, &fast()) {
         assert!(f.stats.num_inliers <= 7 && f.inliers.len() == 140);
     }
+}
+
+/// A digest of everything a run returns that the loop decides: the pose's and focal's bits,
+/// the inlier flags, the iteration and refinement counts and the score's bits.
+fn digest(pose: &RelativePose, focal: f64, inliers: &[bool], stats: &RansacStats) -> u64 {
+    let mut words: Vec<u64> =
+        pose.q_wxyz().iter().chain(pose.t().iter()).map(|v| v.to_bits()).collect();
+    words.extend([focal.to_bits(), stats.model_score.to_bits()]);
+    words.extend([stats.iterations, stats.refinements, stats.num_inliers].map(|v| v as u64));
+    words.extend(inliers.iter().map(|&b| u64::from(b)));
+    words.iter().fold(0, |h, w| crate::rng::hash64(h ^ w))
+}
+
+#[test]
+fn seeded_problems_give_pinned_outputs() {
+    // Pinned on 2026-12-22 before the two LO-RANSAC loops became one: the loop must decide
+    // exactly as before (calibrated with and without PROSAC scores, with a prior, and shared
+    // focal).
+    let mut got = Vec::new();
+    for (seed, kind, outliers) in [(401u64, 0u8, 0.3), (402, 1, 0.6), (403, 2, 0.5)] {
+        let s = random_scene(seed, 300, kind, 0.5, outliers);
+        let scores: Vec<f64> = (0..s.px1.len())
+            .map(|i| if s.inlier[i] { 1.0 } else { 0.3 } + (i % 7) as f64 * 0.01)
+            .collect();
+        for (with_scores, with_prior) in [(false, false), (true, false), (false, true)] {
+            let prior = with_prior.then(|| prior_of(&s, 2.0, 3.0));
+            let e = estimate_relative_pose(
+                &s.px1,
+                &s.px2,
+                &s.k1,
+                &s.k2,
+                with_scores.then_some(&scores[..]),
+                prior.as_ref(),
+                &fast(),
+            )
+            .unwrap();
+            got.push(digest(&e.pose, 0.0, &e.inliers, &e.stats));
+        }
+        let mut k = s.k1;
+        k[(1, 1)] = k[(0, 0)];
+        let x = |ys: &[Vector3<f64>]| -> Vec<Vector2<f64>> {
+            ys.iter()
+                .map(|y| {
+                    let p = k * y;
+                    Vector2::new(p.x / p.z, p.y / p.z)
+                })
+                .collect()
+        };
+        let (x1, x2) = (x(&s.y1), x(&s.y2));
+        let pp = Vector2::new(k[(0, 2)], k[(1, 2)]);
+        let e = estimate_shared_focal_relative_pose(&x1, &x2, &pp, &pp, None, &fast()).unwrap();
+        got.push(digest(&e.pose, e.focal, &e.inliers, &e.stats));
+    }
+    let pinned: [u64; 12] = [
+        16120540539151121990,
+        16849275868844813422,
+        10133817253843038929,
+        15522826054752715038,
+        8791840962999067393,
+        6638459548853279388,
+        14942011952712625888,
+        624375192132871523,
+        14727222382375476343,
+        6026831127705895394,
+        13676334152747812759,
+        2948632759542516201,
+    ];
+    assert_eq!(got, pinned);
 }
