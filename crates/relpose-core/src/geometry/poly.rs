@@ -286,8 +286,14 @@ mod tests {
             let c = from_roots(&rs);
             let found = real_roots(&c);
             prop_assert_eq!(found.len(), rs.len());
-            for (a, b) in found.iter().zip(&rs) {
-                prop_assert!((a - b).abs() < 1e-6 * (1.0 + b.abs()), "{} vs {}", a, b);
+            for (i, (a, b)) in found.iter().zip(&rs).enumerate() {
+                // The coefficients in f64 already move a root by about eps times its
+                // condition number (sum |c_k| |b|^k / |p'(b)|, large for roots close together
+                // among large ones): the solver is asked for that, not for more.
+                let size: f64 = c.iter().enumerate().map(|(k, ck)| ck.abs() * b.abs().powi(k as i32)).sum();
+                let slope: f64 = rs.iter().enumerate().filter(|&(j, _)| j != i).map(|(_, r)| (b - r).abs()).product();
+                let tolerance = 1e-6 * (1.0 + b.abs()) + 64.0 * f64::EPSILON * size / slope;
+                prop_assert!((a - b).abs() < tolerance, "{} vs {} (tolerance {})", a, b, tolerance);
             }
         }
     }
