@@ -285,12 +285,16 @@ fn clip_line(l: &Vector3<f64>, w: f64, h: f64) -> Option<((f64, f64), (f64, f64)
     (far != first).then_some((first, far))
 }
 
-fn caption(estimate: &Estimate) -> [String; 2] {
-    let r = &estimate.record;
-    let pose = match (r.q, r.t) {
+/// The record's pose; `None` for a failure.
+fn pose_of(estimate: &Estimate) -> Option<RelativePose> {
+    match (estimate.record.q, estimate.record.t) {
         (Some(q), Some(t)) => RelativePose::from_raw(q, t).ok(),
         _ => None,
-    };
+    }
+}
+
+fn caption(estimate: &Estimate, pose: Option<&RelativePose>) -> [String; 2] {
+    let r = &estimate.record;
     let Some(pose) = pose else {
         let n = r.inliers.unwrap_or(0);
         return [format!("{}: no pose ({n} inliers)", r.method), String::new()];
@@ -334,6 +338,7 @@ where
     let err = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     let a_point = |p: &[f64; 4]| (px(p[0] * scene.fa), px(p[1] * scene.fa));
     let b_point = |p: &[f64; 4]| (px(scene.x_b + p[2] * scene.fb), px(p[3] * scene.fb));
+    let pose = pose_of(estimate);
     if let Some(c) = &estimate.correspondences {
         let inliers: Vec<usize> = (0..c.len()).filter(|&i| c.inliers[i]).collect();
         for i in spread(inliers.len(), options.max_matches).map(|j| inliers[j]) {
@@ -345,10 +350,6 @@ where
                 root.draw(&Circle::new(p, 2, colour.filled())).map_err(err)?;
             }
         }
-        let pose = match (estimate.record.q, estimate.record.t) {
-            (Some(q), Some(t)) => RelativePose::from_raw(q, t).ok(),
-            _ => None,
-        };
         if let Some(f) = pose.as_ref().and_then(|p| fundamental(p, &c.k)) {
             let (w, h) = (f64::from(scene.b_size.0), f64::from(scene.b_size.1));
             for i in spread(inliers.len(), options.epipolar_lines).map(|j| inliers[j]) {
@@ -370,7 +371,7 @@ where
     let (_, height) = root.dim_in_pixel();
     let top = height.saturating_sub(CAPTION) as i32;
     let font = (FONT_NAME, FONT_SIZE).into_font().color(&BLACK);
-    for (i, line) in caption(estimate).iter().enumerate() {
+    for (i, line) in caption(estimate, pose.as_ref()).iter().enumerate() {
         let y = top + 6 + i as i32 * (FONT_SIZE as i32 + 6);
         root.draw(&Text::new(line.clone(), (8, y), font.clone())).map_err(err)?;
     }
@@ -413,11 +414,11 @@ mod tests {
         // a's and b's pixels where no match is drawn, the caption band white but for text
         assert_eq!(picture.get_pixel(78, 58), &Rgb([10, 10, 10]));
         assert_eq!(picture.get_pixel(80 + GAP + 118, 2), &Rgb([200, 200, 200]));
-        let caption = (0..picture.width())
+        let text_pixels = (0..picture.width())
             .flat_map(|x| (60..60 + CAPTION).map(move |y| (x, y)))
             .filter(|&(x, y)| picture.get_pixel(x, y) != &Rgb([255, 255, 255]))
             .count();
-        assert!(caption > 100, "caption text drawn: {caption} dark pixels");
+        assert!(text_pixels > 100, "caption text drawn: {text_pixels} dark pixels");
         // the first inlier's line starts at its point in a, in its score's colour
         let RGBColor(r, g, bl) = score_colour(0.9);
         let near = |p: &Rgb<u8>| {
@@ -431,11 +432,8 @@ mod tests {
         let mut failed = estimate(false);
         failed.record.q = None;
         failed.record.t = None;
-        assert_eq!(caption_of(&failed)[0], "two-stage:default: no pose (0 inliers)");
-    }
-
-    fn caption_of(e: &Estimate) -> [String; 2] {
-        caption(e)
+        assert_eq!(pose_of(&failed), None);
+        assert_eq!(caption(&failed, None)[0], "two-stage:default: no pose (0 inliers)");
     }
 
     #[test]

@@ -440,6 +440,14 @@ fn check_angle(field: &str, v: Option<f64>) -> Result<(), String> {
     }
 }
 
+/// Checks that the `k_a` / `k_b` a record holds are finite.
+fn check_intrinsics(k_a: &Option<[f64; 9]>, k_b: &Option<[f64; 9]>) -> Result<(), String> {
+    for (field, k) in [("k_a", k_a), ("k_b", k_b)] {
+        check_finite(field, k.as_ref().map_or(&[][..], |k| &k[..]))?;
+    }
+    Ok(())
+}
+
 impl PairRecord {
     /// Checks the values a pair list may hold: the ground truth `q` (a nonzero quaternion)
     /// and `t` (a nonzero direction), finite intrinsics, positive sizes, an overlap in [0, 1],
@@ -455,9 +463,7 @@ impl PairRecord {
                 "index_a and index_b are both {a}: a pair of one view with itself"
             ));
         }
-        for (field, k) in [("k_a", &self.k_a), ("k_b", &self.k_b)] {
-            check_finite(field, k.as_ref().map_or(&[][..], |k| &k[..]))?;
-        }
+        check_intrinsics(&self.k_a, &self.k_b)?;
         for (field, size) in [("size_a", self.size_a), ("size_b", self.size_b)] {
             if let Some([w, h]) = size.filter(|[w, h]| *w == 0 || *h == 0) {
                 return Err(format!("{field} [{w}, {h}] is not a positive image size"));
@@ -501,9 +507,7 @@ impl EstimateRecord {
         check_angle("parallax_deg", self.parallax_deg)?;
         check_angle("rotation_sigma_deg", self.rotation_sigma_deg)?;
         check_angle("translation_sigma_deg", self.translation_sigma_deg)?;
-        for (field, k) in [("k_a", &self.k_a), ("k_b", &self.k_b)] {
-            check_finite(field, k.as_ref().map_or(&[][..], |k| &k[..]))?;
-        }
+        check_intrinsics(&self.k_a, &self.k_b)?;
         if let Some(d) = &self.degeneracy
             && !crate::estimate::two_stage::PoseDegeneracy::ALL.iter().any(|k| k.name() == d)
         {
@@ -930,6 +934,11 @@ impl Row<'_> {
 
     /// A vector flattened into columns: all cells set, or all empty (null). Part of the
     /// columns in the header, or part of the cells set, is an error.
+    /// `k_{side}_0..k_{side}_8`: a 3x3 K, row-major.
+    fn intrinsics(&self, side: &str) -> Result<Option<[f64; 9]>, RecordsError> {
+        self.vector(std::array::from_fn(|i| format!("k_{side}_{i}")))
+    }
+
     fn vector<const N: usize>(&self, names: [String; N]) -> Result<Option<[f64; N]>, RecordsError> {
         flattened_vector(
             self.path,
@@ -1026,8 +1035,6 @@ fn read_pairs_csv(path: &Path) -> Result<Vec<PairRecord>, RecordsError> {
                 _ => Err(r.invalid(format!("size_{side} has a width or a height but not both"))),
             }
         };
-        let k =
-            |side: &str| r.vector(std::array::from_fn::<String, 9, _>(|i| format!("k_{side}_{i}")));
         let pair = PairRecord {
             scene: r.string("scene"),
             index_a: r.parse("index_a", "an integer")?,
@@ -1038,8 +1045,8 @@ fn read_pairs_csv(path: &Path) -> Result<Vec<PairRecord>, RecordsError> {
             image_b: r.string("image_b"),
             size_a: size("a")?,
             size_b: size("b")?,
-            k_a: k("a")?,
-            k_b: k("b")?,
+            k_a: r.intrinsics("a")?,
+            k_b: r.intrinsics("b")?,
             q: r.vector(names("q", ["w", "x", "y", "z"]))?,
             t: r.vector(names("t", ["x", "y", "z"]))?,
             overlap: r.number("overlap")?,
@@ -1073,8 +1080,6 @@ fn read_estimates_csv(path: &Path) -> Result<Vec<EstimateRecord>, RecordsError> 
                 });
             }
         };
-        let k =
-            |side: &str| r.vector(std::array::from_fn::<String, 9, _>(|i| format!("k_{side}_{i}")));
         let record = EstimateRecord {
             method,
             id_a: r.string("id_a"),
@@ -1093,8 +1098,8 @@ fn read_estimates_csv(path: &Path) -> Result<Vec<EstimateRecord>, RecordsError> 
             source: r.string("source"),
             confidence: r.number("confidence")?,
             intrinsics: r.string("intrinsics"),
-            k_a: k("a")?,
-            k_b: k("b")?,
+            k_a: r.intrinsics("a")?,
+            k_b: r.intrinsics("b")?,
             degeneracy: r.string("degeneracy"),
             matches: r.parse("matches", "an integer")?,
             match_score: r.number("match_score")?,

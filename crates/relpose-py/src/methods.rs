@@ -11,15 +11,15 @@ use pyo3::prelude::*;
 use pyo3::types::PySequence;
 use relpose_core::RelativePose;
 use relpose_core::draw::DrawOptions;
+use relpose_core::estimate::Estimate;
 use relpose_core::estimate::intrinsics::k_from_params;
-use relpose_core::estimate::{Correspondences, Estimate};
 use relpose_core::model::{ImageSource as _, ModelError};
 use relpose_core::nalgebra::Matrix3;
 use relpose_core::records::{EstimateRecord, PairRecord};
 
 use crate::errors::{Class, to_pyerr};
 use crate::model::{Input, extract_input_in};
-use crate::pose::PyRelativePose;
+use crate::pose::{PyRelativePose, matrix_to_py};
 use crate::records::{records_from_py, to_py};
 
 /// A `RelativePose` with its estimate record: which method made it, where the pose came
@@ -29,8 +29,7 @@ use crate::records::{records_from_py, to_py};
 /// matches it was solved on (`matches`, `inlier_mask`, `match_scores`, `K_a`, `K_b`).
 #[pyclass(name = "PoseEstimate", module = "relpose", frozen, extends = PyRelativePose)]
 pub struct PyPoseEstimate {
-    record: EstimateRecord,
-    correspondences: Option<Correspondences>,
+    estimate: Estimate,
     /// The image files it was estimated from (for `draw`), when both were files.
     files: Option<[PathBuf; 2]>,
 }
@@ -48,10 +47,9 @@ impl PyPoseEstimate {
         estimate: Estimate,
         files: Option<[PathBuf; 2]>,
     ) -> PyResult<Option<Py<Self>>> {
-        let Estimate { record, correspondences } = estimate;
-        let (Some(q), Some(t)) = (record.q, record.t) else { return Ok(None) };
+        let (Some(q), Some(t)) = (estimate.record.q, estimate.record.t) else { return Ok(None) };
         let pose = RelativePose::from_raw(q, t).map_err(to_pyerr)?;
-        let this = Self { record, correspondences, files };
+        let this = Self { estimate, files };
         let init = PyClassInitializer::from(PyRelativePose { inner: pose }).add_subclass(this);
         Py::new(py, init).map(Some)
     }
@@ -61,7 +59,7 @@ fn k_to_py<'py>(
     py: Python<'py>,
     k: Option<[f64; 9]>,
 ) -> PyResult<Option<Bound<'py, PyArray2<f64>>>> {
-    k.map(|k| PyArray1::from_slice(py, &k).reshape([3, 3])).transpose()
+    k.map(|k| matrix_to_py(py, &Matrix3::from_row_slice(&k))).transpose()
 }
 
 #[pymethods]
@@ -69,27 +67,27 @@ impl PyPoseEstimate {
     /// The method, e.g. ``"two-stage:default"``.
     #[getter]
     fn method(&self) -> &str {
-        &self.record.method
+        &self.estimate.record.method
     }
 
     /// ``"matches"`` or ``"cnn"`` (features and two-stage); None for the CNN method.
     #[getter]
     fn source(&self) -> Option<&str> {
-        self.record.source.as_deref()
+        self.estimate.record.source.as_deref()
     }
 
     /// The probability that the pose is within 10 degrees (the larger of ROE and RTE; features
     /// and two-stage, docs/FORMATS.md); None for the CNN method.
     #[getter]
     fn confidence(&self) -> Option<f64> {
-        self.record.confidence
+        self.estimate.record.confidence
     }
 
     /// Which intrinsics were used: ``"pair_list"``, ``"given"``, ``"file"``, ``"exif"``,
     /// ``"shared_focal"`` or ``"none"``; None for the CNN method.
     #[getter]
     fn intrinsics(&self) -> Option<&str> {
-        self.record.intrinsics.as_deref()
+        self.estimate.record.intrinsics.as_deref()
     }
 
     /// What the matches leave undetermined in a pose from matches: ``"none"``, ``"planar"``,
@@ -97,25 +95,25 @@ impl PyPoseEstimate {
     /// ``"focal_unknown"`` or ``"not_checked"``; None for the CNN's pose.
     #[getter]
     fn degeneracy(&self) -> Option<&str> {
-        self.record.degeneracy.as_deref()
+        self.estimate.record.degeneracy.as_deref()
     }
 
     /// Inliers of the matches' pose (features and two-stage).
     #[getter]
     fn inliers(&self) -> Option<u64> {
-        self.record.inliers
+        self.estimate.record.inliers
     }
 
     /// Milliseconds the estimate took.
     #[getter]
     fn time_ms(&self) -> f64 {
-        self.record.time_ms
+        self.estimate.record.time_ms
     }
 
     /// The estimate record as a dict (the fields of docs/FORMATS.md).
     #[getter]
     fn record<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        to_py(py, &self.record)
+        to_py(py, &self.estimate.record)
     }
 
     /// The matches the pose was solved on, an (N, 4) array of pixels: x, y in image a, then
@@ -123,7 +121,7 @@ impl PyPoseEstimate {
     /// batches and pair lists.
     #[getter]
     fn matches<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyArray2<f64>>>> {
-        let Some(c) = &self.correspondences else { return Ok(None) };
+        let Some(c) = &self.estimate.correspondences else { return Ok(None) };
         let flat: Vec<f64> = c.points.iter().flatten().copied().collect();
         PyArray1::from_vec(py, flat).reshape([c.len(), 4]).map(Some)
     }
@@ -131,27 +129,27 @@ impl PyPoseEstimate {
     /// Which of `matches` the pose explains, an (N,) bool array; None where `matches` is.
     #[getter]
     fn inlier_mask<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<bool>>> {
-        self.correspondences.as_ref().map(|c| PyArray1::from_slice(py, &c.inliers))
+        self.estimate.correspondences.as_ref().map(|c| PyArray1::from_slice(py, &c.inliers))
     }
 
     /// Each match's score, an (N,) float32 array: LighterGlue's probability, or the
     /// descriptors' cosine similarity with ``matcher="mnn"``; None where `matches` is.
     #[getter]
     fn match_scores<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f32>>> {
-        self.correspondences.as_ref().map(|c| PyArray1::from_slice(py, &c.scores))
+        self.estimate.correspondences.as_ref().map(|c| PyArray1::from_slice(py, &c.scores))
     }
 
     /// The 3x3 K the pose from matches was solved with for image a (given, read, or the
     /// focal length the solver settled on without intrinsics); None for the CNN's pose.
     #[getter(K_a)]
     fn k_a<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyArray2<f64>>>> {
-        k_to_py(py, self.record.k_a)
+        k_to_py(py, self.estimate.record.k_a)
     }
 
     /// The same for image b.
     #[getter(K_b)]
     fn k_b<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyArray2<f64>>>> {
-        k_to_py(py, self.record.k_b)
+        k_to_py(py, self.estimate.record.k_b)
     }
 
     /// Draws the two images side by side with the inlier matches (coloured by score, red to
@@ -181,8 +179,7 @@ impl PyPoseEstimate {
             }
             _ => return Err(PyValueError::new_err("give both images (a and b) or neither")),
         };
-        let estimate =
-            Estimate { record: self.record.clone(), correspondences: self.correspondences.clone() };
+        let estimate = &self.estimate;
         let options = DrawOptions { height, ..DrawOptions::default() };
         py.detach(|| -> Result<(), Box<relpose_core::Error>> {
             let load = |i: &Input| {
@@ -191,14 +188,14 @@ impl PyPoseEstimate {
                 })
             };
             let (a, b) = (load(&inputs[0])?, load(&inputs[1])?);
-            relpose_core::draw::write_png(&path, &a, &b, &estimate, &options)
+            relpose_core::draw::write_png(&path, &a, &b, estimate, &options)
                 .map_err(|e| Box::new(e.into()))
         })
         .map_err(|e| to_pyerr(*e))
     }
 
     fn __repr__(slf: PyRef<'_, Self>) -> String {
-        let r = &slf.record;
+        let r = &slf.estimate.record;
         // Python's spelling: 'text', a number, or None
         let text =
             |v: &Option<String>| v.as_ref().map_or_else(|| "None".into(), |s| format!("'{s}'"));

@@ -17,7 +17,10 @@ pub struct PyRelativePose {
     pub inner: RelativePose,
 }
 
-fn matrix_to_py<'py>(py: Python<'py>, m: &Matrix3<f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+pub(crate) fn matrix_to_py<'py>(
+    py: Python<'py>,
+    m: &Matrix3<f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let rows: Vec<f64> = m.transpose().as_slice().to_vec();
     PyArray1::from_vec(py, rows).reshape([3, 3])
 }

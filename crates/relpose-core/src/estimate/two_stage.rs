@@ -18,6 +18,8 @@
 //! than [`TwoStageOptions::required_inliers`]). Each estimate says where it came from ([`EstimateSource`]), how sure it is
 //! (`confidence`) and which intrinsics it used ([`IntrinsicsSource`]).
 
+use std::sync::Arc;
+
 use nalgebra::{Matrix3, Vector2, Vector3};
 
 use super::EstimateError;
@@ -178,11 +180,32 @@ impl PairEstimate {
     }
 }
 
+/// The matches a pose was solved on (shared by every candidate of one solve), its inlier
+/// mask and the K it used: made into [`Correspondences`] for the pose that is kept only.
+#[derive(Clone)]
+struct Fit {
+    points: Arc<[[f64; 4]]>,
+    scores: Arc<[f32]>,
+    inliers: Vec<bool>,
+    k: [Matrix3<f64>; 2],
+}
+
+impl Fit {
+    fn correspondences(&self) -> Correspondences {
+        Correspondences {
+            points: self.points.to_vec(),
+            scores: self.scores.to_vec(),
+            inliers: self.inliers.clone(),
+            k: self.k,
+        }
+    }
+}
+
 #[derive(Clone)]
 struct Solved {
     pose: RelativePose,
     /// The matches it was solved on, its inlier mask and the K it used.
-    fit: Correspondences,
+    fit: Fit,
     inliers: usize,
     matches: usize,
     intrinsics: Option<IntrinsicsSource>,
@@ -252,10 +275,12 @@ fn solve(
     let scores: Vec<f64> = matches.iter().map(|m| f64::from(m.similarity)).collect();
     let n = matches.len();
     let score = |inliers: &[bool]| probabilities.then(|| inlier_mean(&scores, inliers));
-    let fit = |inliers: &[bool], k_a: &Matrix3<f64>, k_b: &Matrix3<f64>| Correspondences {
-        points: x1.iter().zip(&x2).map(|(a, b)| [a.x, a.y, b.x, b.y]).collect(),
-        scores: matches.iter().map(|m| m.similarity).collect(),
-        inliers: inliers.to_vec(),
+    let pixels: Arc<[[f64; 4]]> = x1.iter().zip(&x2).map(|(a, b)| [a.x, a.y, b.x, b.y]).collect();
+    let similarities: Arc<[f32]> = matches.iter().map(|m| m.similarity).collect();
+    let fit = |inliers: Vec<bool>, k_a: &Matrix3<f64>, k_b: &Matrix3<f64>| Fit {
+        points: Arc::clone(&pixels),
+        scores: Arc::clone(&similarities),
+        inliers,
         k: [*k_a, *k_b],
     };
     let ransac = RansacOptions {
@@ -271,11 +296,11 @@ fn solve(
             .ok()?;
         (e.source != geometry::PoseSource::Prior).then(|| Solved {
             pose: e.pose,
-            fit: fit(&e.inliers, k_a, k_b),
+            score: score(&e.inliers),
+            fit: fit(e.inliers, k_a, k_b),
             inliers: e.stats.num_inliers,
             matches: n,
             intrinsics: source,
-            score: score(&e.inliers),
             degeneracy: e.degeneracy,
             focal_ambiguous: false,
             parallax_deg: (e.degeneracy != geometry::Degeneracy::NotChecked)
@@ -301,11 +326,11 @@ fn solve(
         let k = |c: Vector2<f64>| Matrix3::new(e.focal, 0.0, c.x, 0.0, e.focal, c.y, 0.0, 0.0, 1.0);
         let solved = Solved {
             pose: e.pose,
-            fit: fit(&e.inliers, &k(ca), &k(cb)),
+            score: score(&e.inliers),
+            fit: fit(e.inliers, &k(ca), &k(cb)),
             inliers: e.stats.num_inliers,
             matches: n,
             intrinsics: Some(IntrinsicsSource::SharedFocal),
-            score: score(&e.inliers),
             degeneracy: geometry::Degeneracy::NotChecked,
             focal_ambiguous: false,
             parallax_deg: None,
@@ -526,7 +551,7 @@ pub fn estimate_pair(
             cnn_deg: evidence.cnn_deg,
             parallax_deg: evidence.parallax_deg,
             sigmas_deg: evidence.sigmas_deg,
-            correspondences: Some(b.fit.clone()),
+            correspondences: Some(b.fit.correspondences()),
         }
     };
     Ok(match best {
