@@ -26,5 +26,5 @@ if cmp -s "$tool/before" "$tool/after"; then
     echo "locks unchanged"
 else
     echo "lock changes (- before, + after):"
-    diff "$tool/before" "$tool/after" | grep '^[<>]' | sed 's/^</  -/; s/^>/  +/'
+    { diff "$tool/before" "$tool/after" || true; } | grep '^[<>]' | sed 's/^</  -/; s/^>/  +/'
 fi

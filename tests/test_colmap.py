@@ -1,7 +1,13 @@
 """COLMAP sparse models through the Python package, on the real reconstruction in
-tests/fixtures/data/colmap_strecha (pycolmap's model of three Strecha fountain-P11 views)."""
+tests/fixtures/data/colmap_strecha (pycolmap's model of three Strecha fountain-P11 views), and
+COLMAP's mapper on the database `relpose export-colmap` writes (the 49 real DTU scan-24 views
+of tests/fixtures/data/dtu_scan24_384)."""
+
+import json
+import subprocess
 
 import numpy as np
+import pycolmap
 import pytest
 
 from relpose import datasets, metrics
@@ -69,7 +75,6 @@ def test_bad_models_raise_dataset_errors_naming_the_line(tmp_path, data):
 
 
 def test_reader_agrees_with_pycolmap(data):
-    pycolmap = pytest.importorskip("pycolmap", reason="pycolmap (optional) is not installed")
     for form in ["sparse/0", "sparse/1"]:
         rec = pycolmap.Reconstruction(str(data / "colmap_strecha" / form))
         scene = datasets.load_colmap(data / "colmap_strecha" / form)
@@ -84,3 +89,38 @@ def test_reader_agrees_with_pycolmap(data):
             np.testing.assert_allclose(view.K[:2, :2], k[:2, :2], atol=1e-12)
             np.testing.assert_allclose(view.K[:2, 2], k[:2, 2] - 0.5, atol=1e-12)
             assert view.distortion["coefficients"] == list(cam.params[3:])
+
+
+def _angle_deg(r):
+    return np.degrees(np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1)))
+
+
+def test_colmap_maps_every_dtu_view_from_the_exported_database(tmp_path, data, cli):
+    """relpose's matches alone (no SIFT) are enough for COLMAP's incremental mapper to
+    register all 49 views; its relative poses agree with the DTU calibration."""
+    scan = data / "dtu_scan24_384"
+    pairs = tmp_path / "pairs.json"
+    run = lambda *args: subprocess.run(  # noqa: E731
+        [str(cli), *map(str, args)], check=True, capture_output=True, text=True
+    )
+    run("pairs", scan / "scan24_par.txt", "--min-overlap", "0.75", "--out", pairs)
+    listed = json.loads(pairs.read_text())
+    db = tmp_path / "database.db"
+    out = run("export-colmap", "--pairs", pairs, "--out", db)
+    assert "49 images (49 with known intrinsics)" in out.stderr, out.stderr
+    maps = pycolmap.incremental_mapping(str(db), str(scan / "images"), str(tmp_path / "sparse"))
+    assert len(maps) == 1, {i: r.num_reg_images() for i, r in maps.items()}
+    rec = maps[0]
+    assert rec.num_reg_images() == 49
+    pose = {im.name: im.cam_from_world() for im in rec.images.values()}
+    roe, rte = [], []
+    for p in listed:
+        a, b = (pose[p[k].rsplit("/", 1)[-1]] for k in ("image_a", "image_b"))
+        r = b.rotation.matrix() @ a.rotation.matrix().T
+        t = b.translation - r @ a.translation
+        w, x, y, z = p["q"]
+        roe.append(_angle_deg(r.T @ pycolmap.Rotation3d(np.array([x, y, z, w])).matrix()))
+        rte.append(metrics.translation_angle_error_deg(t / np.linalg.norm(t), np.array(p["t"])))
+    # measured 2026-12-25: ROE median 0.15, max 0.5 deg; RTE median 1.9 deg
+    assert np.median(roe) < 0.5 and max(roe) < 2.0, (np.median(roe), max(roe))
+    assert np.median(rte) < 5.0, np.median(rte)

@@ -129,9 +129,15 @@ EXPECTATIONS = (
     ),
     Expect(
         "docs/GUIDE.md",
-        "relpose export-colmap",
+        "relpose export-colmap --estimates",
         ("co-visibility overlap >= 0.3", "3 two-view geometries (3 with F)"),
         ("two_view_geometries.txt",),
+    ),
+    Expect(
+        "docs/GUIDE.md",
+        "--out database.db",
+        ("3 images (3 with known intrinsics), 3 pairs with matches", "num_reg_frames = 3"),
+        ("database.db", "sparse/0/cameras.bin"),
     ),
     Expect(
         "docs/GUIDE.md",

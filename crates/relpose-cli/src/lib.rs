@@ -41,7 +41,7 @@ enum Command {
     /// Evaluate a model on a pair list with ground truth.
     #[command(allow_negative_numbers = true)]
     Eval(commands::eval::Args),
-    /// Write estimated relative poses as COLMAP two-view geometries (text).
+    /// Write a COLMAP database of matches and two-view geometries (or text two-view geometries).
     #[command(allow_negative_numbers = true)]
     ExportColmap(commands::export_colmap::Args),
 }

@@ -149,3 +149,71 @@ fn export_two_view_geometries() {
         .unwrap();
     assert_eq!(out.status.code(), Some(1));
 }
+
+#[test]
+fn export_colmap_writes_a_database_of_the_pairs_matches() {
+    let dir = tempfile::tempdir().unwrap();
+    let list = dir.path().join("pairs.json");
+    let out = relpose()
+        .args(["pairs", project().to_str().unwrap(), "--min-overlap", "0", "--out"])
+        .arg(&list)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let db = dir.path().join("database.db");
+    let out = relpose()
+        .args(["export-colmap", "--pairs", list.to_str().unwrap(), "--out"])
+        .arg(&db)
+        .args(["--image-root", project().join("images").to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("3 images (3 with known intrinsics), 3 pairs with matches"),
+        "{}",
+        stderr(&out)
+    );
+    let conn = rusqlite::Connection::open(&db).unwrap();
+    let count = |table: &str| -> i64 {
+        conn.query_row(&format!("SELECT count(*) FROM {table}"), [], |r| r.get(0)).unwrap()
+    };
+    assert_eq!([count("images"), count("cameras"), count("frames")], [3, 3, 3]);
+    let names: Vec<String> = conn
+        .prepare("SELECT name FROM images ORDER BY image_id")
+        .unwrap()
+        .query_map([], |r| r.get(0))
+        .unwrap()
+        .map(Result::unwrap)
+        .collect();
+    assert_eq!(names, ["0000.jpg", "0001.jpg", "0002.jpg"]);
+    // every pair calibrated (the model's K), with inliers among its matches
+    let rows: Vec<(i64, i64, i64)> = conn
+        .prepare(
+            "SELECT g.config, g.rows, m.rows FROM two_view_geometries g JOIN matches m \
+             ON g.pair_id = m.pair_id",
+        )
+        .unwrap()
+        .query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
+        .unwrap()
+        .map(Result::unwrap)
+        .collect();
+    assert_eq!(rows.len(), 3);
+    assert!(rows.iter().all(|&(config, inl, n)| config == 2 && inl >= 30 && inl <= n), "{rows:?}");
+}
+
+#[test]
+fn export_colmap_refuses_what_a_database_cannot_hold() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("database.db");
+    let fails = |args: &[&str], message: &str| {
+        let out = relpose().arg("export-colmap").args(args).output().unwrap();
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {}", stderr(&out));
+        assert!(stderr(&out).contains(message), "{args:?}: {}", stderr(&out));
+    };
+    let db = db.to_str().unwrap();
+    fails(&["--estimates", "e.json", "--out", db], "records do not hold");
+    fails(&["--out", db], "give --pairs FILE");
+    fails(&["--pairs", "p.json", "--format", "text", "--out", db], "name different formats");
+    fails(&["--out", "g.txt"], "--estimates FILE");
+    assert!(!std::path::Path::new(db).exists());
+}

@@ -251,6 +251,21 @@ pub fn write_atomic<T>(
     Ok(value)
 }
 
+/// Writes `path` atomically through a library that writes files by path (SQLite): `write`
+/// fills the temporary file at the path it is given (beside `path`, with a new file's
+/// permissions), which is synced and renamed over `path` once `write` succeeds; otherwise it is
+/// removed and `path` is untouched.
+pub fn write_atomic_at<T, E: From<io::Error>>(
+    path: &Path,
+    write: impl FnOnce(&Path) -> Result<T, E>,
+) -> Result<T, E> {
+    let temp = temporary_beside(path)?;
+    let value = write(temp.path())?;
+    temp.as_file().sync_all()?;
+    temp.persist(path).map_err(|e| e.error)?;
+    Ok(value)
+}
+
 /// Checks, before any long work, that `path` can be written: it is not a folder or another
 /// kind of file relpose refuses, and its folder exists or can be created and takes a new file
 /// (a temporary one, removed again). A FIFO or character device is not opened here (opening a

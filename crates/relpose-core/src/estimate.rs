@@ -191,6 +191,10 @@ pub struct PairListRun {
     pub failed_pairs: Vec<FailedPair>,
     /// Counts and timings of the model run.
     pub stats: RunStats,
+    /// Asked for ([`estimator::Estimator::run_pair_list_with_matches`]): per pair, the matches
+    /// a pose from matches was solved on (`None` for the CNN's pose and failures); otherwise
+    /// empty.
+    pub correspondences: Vec<Option<correspondences::Correspondences>>,
 }
 
 /// The uncached run: every pair encodes both its images. With `keep_going` an unreadable
@@ -346,6 +350,7 @@ pub fn run_pair_list(
         pairs_without_images,
         failed_pairs,
         stats: run.stats,
+        correspondences: Vec::new(),
     })
 }
 

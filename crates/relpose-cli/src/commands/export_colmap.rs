@@ -1,42 +1,126 @@
-//! `relpose export-colmap`: estimated relative poses as COLMAP two-view geometries (text).
+//! `relpose export-colmap`: relpose's pairs for COLMAP. Either a COLMAP database (cameras,
+//! images, keypoints, matches and two-view geometries, estimated here from a pair list: what
+//! COLMAP's mapper reads), or estimated relative poses as text two-view geometries.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
-use relpose_core::export::colmap;
-use relpose_core::records;
+use anyhow::{Context, Result, bail};
+use relpose_core::estimate::{PairListOptions, resolve_image};
+use relpose_core::export::{colmap, colmap_database};
+use relpose_core::records::{self, hloc};
+
+use super::method_args::MethodArgs;
+use super::model_args::{ModelArgs, images_dir, progress_bar, report_failures, update};
+use super::{interrupt, outputs};
+
+/// What `export-colmap` writes.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    /// A COLMAP database (SQLite) that COLMAP's mapper reads; estimated from --pairs.
+    Database,
+    /// Text two-view geometries of --estimates (docs/FORMATS.md).
+    Text,
+}
+
+impl Format {
+    /// The format `out`'s extension names: `.db`, `.sqlite`, `.sqlite3` a database, `.txt`
+    /// text; none for other extensions.
+    fn of_extension(out: &Path) -> Option<Self> {
+        let ext = out.extension()?.to_str()?.to_ascii_lowercase();
+        match ext.as_str() {
+            "db" | "sqlite" | "sqlite3" => Some(Self::Database),
+            "txt" => Some(Self::Text),
+            _ => None,
+        }
+    }
+
+    /// The format given, else the one `out`'s extension names, else text; a format given and
+    /// an extension naming the other are an error.
+    fn resolve(given: Option<Self>, out: &Path) -> Result<Self> {
+        match (given, Self::of_extension(out)) {
+            (Some(g), Some(named)) if g != named => bail!(
+                "--format {} and --out {} name different formats; give one of them",
+                g.name(),
+                out.display()
+            ),
+            (Some(g), _) => Ok(g),
+            (None, named) => Ok(named.unwrap_or(Self::Text)),
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Self::Database => "database",
+            Self::Text => "text",
+        }
+    }
+}
 
 /// Arguments of `relpose export-colmap`.
 #[derive(clap::Args)]
+#[command(after_help = "Examples:\n  \
+    relpose export-colmap --pairs pairs.txt --images photos --out database.db\n  \
+    relpose export-colmap --estimates estimates.json --pairs pairs.json --out geometries.txt")]
 pub struct Args {
-    /// Estimate records (`relpose infer --pairs`, `relpose eval`, the baselines), JSON or CSV.
-    #[arg(long, value_name = "FILE")]
-    estimates: PathBuf,
-    /// The pair list the estimates are for: its intrinsics give each pair's F (without it, F
-    /// is written as nan).
-    #[arg(long, value_name = "FILE")]
+    /// The pair list: estimated here for a database; for text, its intrinsics give each
+    /// pair's F (without it, F is written as nan).
+    #[arg(help_heading = "Input", long, value_name = "FILE")]
     pairs: Option<PathBuf>,
-    /// COLMAP's image folder: images are named relative to it (default: by file name).
-    #[arg(long, value_name = "DIR")]
+    /// Folder relative image paths of the pair list are relative to (default: the list's
+    /// folder).
+    #[arg(help_heading = "Input", long = "images", value_name = "DIR", requires = "pairs")]
+    images_dir: Option<PathBuf>,
+    /// Text only: estimate records (`relpose infer --pairs`, `relpose eval`, the baselines),
+    /// JSON, CSV or Parquet. A database needs the matches, which records do not hold.
+    #[arg(help_heading = "Input", long, value_name = "FILE")]
+    estimates: Option<PathBuf>,
+    /// COLMAP's image folder: images are named relative to it (database default: the folder
+    /// that holds every image; text default: by file name).
+    #[arg(help_heading = "Output", long, value_name = "DIR")]
     image_root: Option<PathBuf>,
-    /// The text file to write (format: docs/FORMATS.md, "COLMAP two-view geometries").
-    #[arg(long, short)]
+    /// The file to write: `database.db` (a COLMAP database) or a text file (two-view
+    /// geometries; docs/FORMATS.md).
+    #[arg(help_heading = "Output", long, short)]
     out: PathBuf,
+    /// What to write (default: by --out's extension, .db / .sqlite a database, else text).
+    #[arg(help_heading = "Output", long, value_enum)]
+    format: Option<Format>,
+    /// Database: skip unreadable images (their pairs get no matches) instead of stopping.
+    #[arg(help_heading = "Pair lists", long, requires = "pairs")]
+    keep_going: bool,
+    #[command(flatten)]
+    model: ModelArgs,
+    #[command(flatten)]
+    method: MethodArgs,
 }
 
 /// Runs `relpose export-colmap`.
 pub fn run(args: Args) -> Result<()> {
-    let mut inputs = vec![("estimates", args.estimates.as_path())];
+    match Format::resolve(args.format, &args.out)? {
+        Format::Text => run_text(&args),
+        Format::Database => run_database(&args),
+    }
+}
+
+/// Text two-view geometries of `--estimates`.
+fn run_text(args: &Args) -> Result<()> {
+    let Some(estimates_file) = &args.estimates else {
+        bail!(
+            "text two-view geometries are written from --estimates FILE; for a COLMAP \
+             database, name it database.db (or give --format database) with --pairs"
+        );
+    };
+    let mut inputs = vec![("estimates", estimates_file.as_path())];
     if let Some(p) = &args.pairs {
         inputs.push(("pair list", p.as_path()));
     }
-    super::outputs::check("--out", &args.out, &inputs)?;
-    let estimates = records::read_estimates(&args.estimates).context("reading the estimates")?;
+    outputs::check("--out", &args.out, &inputs)?;
+    let estimates = records::read_estimates(estimates_file).context("reading the estimates")?;
     let pairs =
         args.pairs.as_deref().map(records::read_pairs).transpose().context("reading the pairs")?;
     let (rows, failed) =
         colmap::two_view_geometries(&estimates, pairs.as_deref(), args.image_root.as_deref())
-            .with_context(|| format!("reading {}", args.estimates.display()))?;
+            .with_context(|| format!("reading {}", estimates_file.display()))?;
     colmap::write_two_view_geometries(&args.out, &rows)?;
     let with_f = rows.iter().filter(|r| r.f.is_some()).count();
     eprintln!(
@@ -45,4 +129,174 @@ pub fn run(args: Args) -> Result<()> {
         rows.len()
     );
     Ok(())
+}
+
+/// The name of `image` (an absolute path) under `root`, as spelt or, failing that, with the
+/// links of both resolved.
+fn name_under(image: &Path, root: &Path) -> Result<String> {
+    let under = |image: &Path, root: &Path| {
+        image
+            .strip_prefix(root)
+            .ok()
+            .filter(|rel| !rel.as_os_str().is_empty())
+            .map(|rel| rel.to_string_lossy().into_owned())
+    };
+    let resolved = || under(&image.canonicalize().ok()?, &root.canonicalize().ok()?);
+    match under(image, root).or_else(resolved) {
+        Some(name) => Ok(name),
+        None => bail!(
+            "image {} is not under the image folder {} (--image-root)",
+            image.display(),
+            root.display()
+        ),
+    }
+}
+
+/// A COLMAP database estimated from `--pairs`.
+fn run_database(args: &Args) -> Result<()> {
+    if args.estimates.is_some() {
+        bail!(
+            "a COLMAP database needs the matches, which estimate records do not hold: give \
+             --pairs without --estimates, and export-colmap estimates the pairs itself"
+        );
+    }
+    let Some(list) = &args.pairs else {
+        bail!("a COLMAP database is estimated from a pair list: give --pairs FILE");
+    };
+    let mut inputs = vec![("pair list", list.as_path())];
+    inputs.extend(args.method.inputs());
+    outputs::check("--out", &args.out, &inputs)?;
+    let pairs = records::read_pairs(list).context("reading the pair list")?;
+    let dir = images_dir(args.images_dir.as_deref(), list);
+    // every image by its absolute path, named under the image root
+    let absolute = |name: &str| {
+        let path = resolve_image(&dir, name);
+        std::path::absolute(&path).with_context(|| format!("resolving {}", path.display()))
+    };
+    let mut located = Vec::with_capacity(pairs.len());
+    for (i, p) in pairs.iter().enumerate() {
+        let (Some(a), Some(b)) = (&p.image_a, &p.image_b) else {
+            bail!("pair {} of {} has no image path", i + 1, list.display());
+        };
+        located.push([absolute(a)?, absolute(b)?]);
+    }
+    let root = match &args.image_root {
+        Some(r) => std::path::absolute(r).with_context(|| format!("resolving {}", r.display()))?,
+        None => {
+            let listed: Vec<records::PairRecord> = located
+                .iter()
+                .map(|[a, b]| records::PairRecord {
+                    image_a: Some(a.display().to_string()),
+                    image_b: Some(b.display().to_string()),
+                    ..Default::default()
+                })
+                .collect();
+            let root = hloc::common_folder(&listed)
+                .context("the images have no common folder; give --image-root")?;
+            eprintln!("images named relative to {} (--image-root)", root.display());
+            root
+        }
+    };
+    let names: Vec<[String; 2]> = located
+        .iter()
+        .map(|[a, b]| Ok([name_under(a, &root)?, name_under(b, &root)?]))
+        .collect::<Result<_>>()?;
+
+    let cancel = interrupt::cancel_on_ctrl_c()?;
+    let options = PairListOptions {
+        method: args.method.name(&args.model),
+        images_dir: dir,
+        keep_going: args.keep_going,
+        cache: true,
+        cancel: cancel.clone(),
+    };
+    let bar = progress_bar("export-colmap", pairs.len());
+    let run =
+        args.method.run_list_with_matches(&args.model, &pairs, &options, &|p| update(&bar, p));
+    bar.finish_and_clear();
+    let run = run?;
+    interrupt::check(&cancel)?;
+    let failed = report_failures(&run, &pairs, args.keep_going);
+
+    // the upright size of every image that could be read (an unreadable one, under
+    // --keep-going, leaves its pairs out)
+    let mut sizes = std::collections::HashMap::new();
+    let mut turned = Vec::new();
+    for path in located.iter().flatten() {
+        if !sizes.contains_key(path) {
+            let header = relpose_core::orientation::read_header(path);
+            if let Ok(h) = &header
+                && h.orientation != relpose_core::orientation::Orientation::NoTransforms
+            {
+                turned.push(path.display().to_string());
+            }
+            sizes.insert(path.clone(), header.map(|h| h.upright_size()));
+        }
+    }
+    if !turned.is_empty() {
+        eprintln!(
+            "note: {} stored with an EXIF orientation: the database holds {} upright frame, \
+             which COLMAP's mapper uses as it is; COLMAP steps that read the pixels see the \
+             stored frame (write the images upright first for those): {}",
+            super::count(turned.len(), "image"),
+            if turned.len() == 1 { "its" } else { "their" },
+            turned.join(", ")
+        );
+    }
+    let mut estimated = Vec::with_capacity(pairs.len());
+    for (i, (paths, record)) in located.iter().zip(&run.records).enumerate() {
+        let size = |p: &PathBuf| match &sizes[p] {
+            Ok(s) => Ok(Some(*s)),
+            Err(_) if args.keep_going => Ok(None),
+            Err(e) => Err(anyhow::anyhow!("{e}")),
+        };
+        let (Some(sa), Some(sb)) = (size(&paths[0])?, size(&paths[1])?) else { continue };
+        estimated.push(colmap_database::EstimatedPair {
+            names: [names[i][0].as_str(), names[i][1].as_str()],
+            sizes: [sa, sb],
+            record,
+            correspondences: run.correspondences.get(i).and_then(Option::as_ref),
+        });
+    }
+    let (images, db_pairs) = colmap_database::from_estimates(&estimated)?;
+    let s = colmap_database::write_database(&args.out, &images, &db_pairs)
+        .context("writing the COLMAP database")?;
+    let mut note = format!(
+        "{}: {} images ({} with known intrinsics), {} pairs with matches ({} matches, {} inliers)",
+        args.out.display(),
+        s.images,
+        s.calibrated_images,
+        s.pairs,
+        s.matches,
+        s.inliers
+    );
+    let without = pairs.len() - s.pairs - s.repeated_pairs - s.same_image_pairs;
+    if without > 0 {
+        note += &format!("; {} without a pose from matches", super::count(without, "pair"));
+    }
+    if s.repeated_pairs > 0 {
+        note += &format!("; {} repeated, left out", super::count(s.repeated_pairs, "pair"));
+    }
+    if s.same_image_pairs > 0 {
+        note += &format!("; {} of one image, left out", super::count(s.same_image_pairs, "pair"));
+    }
+    eprintln!("{note}");
+    failed.map_or(Ok(()), |f| Err(f.into()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_extension_and_the_format_agree() {
+        let p = Path::new;
+        assert_eq!(Format::resolve(None, p("x/database.db")).unwrap(), Format::Database);
+        assert_eq!(Format::resolve(None, p("d.SQLITE")).unwrap(), Format::Database);
+        assert_eq!(Format::resolve(None, p("g.txt")).unwrap(), Format::Text);
+        assert_eq!(Format::resolve(None, p("g.out")).unwrap(), Format::Text);
+        assert_eq!(Format::resolve(Some(Format::Database), p("g.out")).unwrap(), Format::Database);
+        let err = Format::resolve(Some(Format::Text), p("database.db")).unwrap_err();
+        assert!(err.to_string().contains("name different formats"), "{err}");
+    }
 }

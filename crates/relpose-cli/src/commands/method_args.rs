@@ -199,7 +199,34 @@ impl MethodArgs {
         options: &PairListOptions,
         progress: &(dyn Fn(Progress) + Sync),
     ) -> anyhow::Result<PairListRun> {
-        let run = self.load(model)?.run_pair_list(pairs, options, progress)?;
+        self.run_pairs(model, pairs, options, false, progress)
+    }
+
+    /// [`MethodArgs::run_list`], keeping each pair's matches (the run's `correspondences`).
+    pub fn run_list_with_matches(
+        &self,
+        model: &ModelArgs,
+        pairs: &[PairRecord],
+        options: &PairListOptions,
+        progress: &(dyn Fn(Progress) + Sync),
+    ) -> anyhow::Result<PairListRun> {
+        self.run_pairs(model, pairs, options, true, progress)
+    }
+
+    fn run_pairs(
+        &self,
+        model: &ModelArgs,
+        pairs: &[PairRecord],
+        options: &PairListOptions,
+        keep_matches: bool,
+        progress: &(dyn Fn(Progress) + Sync),
+    ) -> anyhow::Result<PairListRun> {
+        let estimator = self.load(model)?;
+        let run = if keep_matches {
+            estimator.run_pair_list_with_matches(pairs, options, progress)?
+        } else {
+            estimator.run_pair_list(pairs, options, progress)?
+        };
         warn_estimated_focal(&run.records);
         warn_undetermined_translation(&run.records);
         Ok(run)

@@ -229,10 +229,44 @@ impl Estimator {
         options: &PairListOptions,
         progress: &(dyn Fn(Progress) + Sync),
     ) -> Result<PairListRun, EstimateError> {
+        self.run_list(pairs, options, false, progress)
+    }
+
+    /// [`Estimator::run_pair_list`], also keeping each pair's matches (the run's
+    /// `correspondences`, one per pair): for writers that need them, such as the COLMAP
+    /// database. They are held in memory for the whole list.
+    pub fn run_pair_list_with_matches(
+        &self,
+        pairs: &[PairRecord],
+        options: &PairListOptions,
+        progress: &(dyn Fn(Progress) + Sync),
+    ) -> Result<PairListRun, EstimateError> {
+        self.run_list(pairs, options, true, progress)
+    }
+
+    fn run_list(
+        &self,
+        pairs: &[PairRecord],
+        options: &PairListOptions,
+        keep_matches: bool,
+        progress: &(dyn Fn(Progress) + Sync),
+    ) -> Result<PairListRun, EstimateError> {
         let names = pairs.iter().flat_map(|p| [&p.image_a, &p.image_b]).flatten();
         self.check_intrinsics_names(names.map(String::as_str))?;
         let options = PairListOptions { method: self.name.clone(), ..options.clone() };
-        run_pair_list_method(self.networks(), pairs, &options, &self.method, progress)
+        let mut run = run_pair_list_method(
+            self.networks(),
+            pairs,
+            &options,
+            &self.method,
+            keep_matches,
+            progress,
+        )?;
+        if keep_matches && run.correspondences.is_empty() {
+            // the CNN alone: no matches
+            run.correspondences = vec![None; run.records.len()];
+        }
+        Ok(run)
     }
 }
 

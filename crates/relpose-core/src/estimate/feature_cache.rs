@@ -155,12 +155,14 @@ fn feature_runs(jobs: &[Option<(usize, usize)>], max_images: usize) -> Vec<std::
 /// Runs `features` or `two-stage` (or `cnn`, the plain [`run_pair_list`]) on a pair list.
 /// `time_ms` of each record is the run's wall time over the number of pairs. `model` is
 /// needed by `cnn` and `two-stage`, `xfeat` by `features` and `two-stage`, `glue` by
-/// [`Matcher::LighterGlue`].
+/// [`Matcher::LighterGlue`]. With `keep_matches`, the run's `correspondences` hold each
+/// pair's matches.
 pub fn run_pair_list_method(
     nets: Networks<'_>,
     pairs: &[PairRecord],
     options: &PairListOptions,
     method: &MethodOptions,
+    keep_matches: bool,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<PairListRun, EstimateError> {
     let Networks { cnn: model, xfeat, glue } = nets;
@@ -286,6 +288,7 @@ pub fn run_pair_list_method(
     let per_pair_ms = total_s * 1e3 / pairs.len() as f64;
     let mut records = Vec::with_capacity(pairs.len());
     let mut failed_pairs = Vec::new();
+    let mut correspondences = Vec::with_capacity(if keep_matches { pairs.len() } else { 0 });
     for (i, (pair, outcome)) in pairs.iter().zip(outcomes).enumerate() {
         match outcome {
             Ok(e) => {
@@ -296,11 +299,18 @@ pub fn run_pair_list_method(
                         error: false,
                     });
                 }
-                records.push(e.record(&options.method, pair, per_pair_ms));
+                let estimate = e.into_estimate(&options.method, pair, per_pair_ms);
+                records.push(estimate.record);
+                if keep_matches {
+                    correspondences.push(estimate.correspondences);
+                }
             }
             Err(failure) => match *failure {
                 (_, Some(e)) if !options.keep_going => return Err(e),
                 (failure, _) => {
+                    if keep_matches {
+                        correspondences.push(None);
+                    }
                     failed_pairs.push(failure);
                     records.push(EstimateRecord::new(&options.method, pair, None, per_pair_ms));
                 }
@@ -309,7 +319,14 @@ pub fn run_pair_list_method(
     }
     let image_failures: Vec<ImageFailure> = cnn_run.map(|r| r.image_failures).unwrap_or_default();
     let stats = RunStats { total_s, ..RunStats::default() };
-    Ok(PairListRun { records, image_failures, pairs_without_images, failed_pairs, stats })
+    Ok(PairListRun {
+        records,
+        image_failures,
+        pairs_without_images,
+        failed_pairs,
+        stats,
+        correspondences,
+    })
 }
 
 #[cfg(test)]
@@ -363,10 +380,10 @@ mod tests {
             cache: true,
             cancel: super::super::Cancel::new(),
         };
-        let whole = run_pair_list_method(nets, &pairs, &list, &method, &|_| ()).unwrap();
+        let whole = run_pair_list_method(nets, &pairs, &list, &method, false, &|_| ()).unwrap();
         // two images at a time: five stretches, images detected again in each
         method.two_stage.feature_cache_bytes = 0;
-        let runs = run_pair_list_method(nets, &pairs, &list, &method, &|_| ()).unwrap();
+        let runs = run_pair_list_method(nets, &pairs, &list, &method, false, &|_| ()).unwrap();
         for (a, b) in whole.records.iter().zip(&runs.records) {
             assert_eq!((&a.source, a.inliers, a.q), (&b.source, b.inliers, b.q));
         }
