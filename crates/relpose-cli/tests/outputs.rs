@@ -9,26 +9,15 @@ use std::io::Read as _;
 use std::path::Path;
 use std::process::{Output, Stdio};
 
-use common::{one_line_failure, relpose, scene, scene_sized, stderr, tiny_model};
+use common::{
+    eval_tiny as eval, one_line_failure, relpose, scene, scene_sized, stderr, tiny_model,
+};
 use relpose_core::records::{self, EstimateRecord};
 
 fn infer_list(list: &Path, extra: &[&str]) -> Output {
     relpose()
         .args(["infer", "--method", "cnn", "--pairs"])
         .arg(list)
-        .arg("--model")
-        .arg(tiny_model())
-        .args(extra)
-        .output()
-        .unwrap()
-}
-
-fn eval(list: &Path, out_dir: &Path, extra: &[&str]) -> Output {
-    relpose()
-        .args(["eval", "--method", "cnn", "--pairs"])
-        .arg(list)
-        .arg("--out-dir")
-        .arg(out_dir)
         .arg("--model")
         .arg(tiny_model())
         .args(extra)

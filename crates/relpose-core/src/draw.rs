@@ -8,7 +8,7 @@
 use std::path::{Path, PathBuf};
 
 use image::imageops::{self, FilterType};
-use image::{ImageEncoder as _, Rgb, RgbImage};
+use image::{Rgb, RgbImage};
 use nalgebra::{Matrix3, Vector3};
 use plotters::prelude::*;
 
@@ -56,6 +56,9 @@ pub enum DrawError {
         /// The path.
         path: PathBuf,
     },
+    /// A contact sheet of no pairs ([`crate::contact_sheet`]).
+    #[error("no pairs to draw")]
+    NoPairs,
     /// Drawing failed.
     #[error("drawing the picture: {reason}")]
     Draw {
@@ -194,17 +197,13 @@ pub fn render_png(
     estimate: &Estimate,
     options: &DrawOptions,
 ) -> Result<Vec<u8>, DrawError> {
-    let picture = render(a, b, estimate, options)?;
-    let mut png = Vec::new();
-    image::codecs::png::PngEncoder::new(&mut png)
-        .write_image(
-            picture.as_raw(),
-            picture.width(),
-            picture.height(),
-            image::ExtendedColorType::Rgb8,
-        )
-        .map_err(|source| DrawError::Encode { source })?;
-    Ok(png)
+    encode_png(&render(a, b, estimate, options)?)
+}
+
+/// A picture as PNG file bytes.
+pub(crate) fn encode_png(picture: &RgbImage) -> Result<Vec<u8>, DrawError> {
+    crate::plot::encode_png(picture.as_raw(), picture.dimensions())
+        .map_err(|source| DrawError::Encode { source })
 }
 
 /// Checks that `path` names a PNG file (`.png`, any case).
@@ -286,14 +285,16 @@ fn clip_line(l: &Vector3<f64>, w: f64, h: f64) -> Option<((f64, f64), (f64, f64)
 }
 
 /// The record's pose; `None` for a failure.
-fn pose_of(estimate: &Estimate) -> Option<RelativePose> {
+pub(crate) fn pose_of(estimate: &Estimate) -> Option<RelativePose> {
     match (estimate.record.q, estimate.record.t) {
         (Some(q), Some(t)) => RelativePose::from_raw(q, t).ok(),
         _ => None,
     }
 }
 
-fn caption(estimate: &Estimate, pose: Option<&RelativePose>) -> [String; 2] {
+/// The caption's two lines: the method, where the pose came from, inliers and confidence;
+/// the pose, the intrinsics and what the matches leave undetermined.
+pub(crate) fn caption(estimate: &Estimate, pose: Option<&RelativePose>) -> [String; 2] {
     let r = &estimate.record;
     let Some(pose) = pose else {
         let n = r.inliers.unwrap_or(0);

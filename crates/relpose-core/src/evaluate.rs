@@ -14,6 +14,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::histogram::{ErrorHistogram, HistogramPlot};
 use crate::metrics::{ErrorSummary, MetricsError};
 use crate::plot::{self, CumulativePlot, Curve, PlotError};
 use crate::records::{EstimateRecord, RecordsError};
@@ -61,6 +62,8 @@ pub struct MethodErrors {
     pub roe: Vec<f64>,
     /// RTE of each record with ground truth.
     pub rte: Vec<f64>,
+    /// The pose error max(ROE, RTE) of each record with both ground truths.
+    pub pose: Vec<f64>,
 }
 
 impl MethodErrors {
@@ -70,8 +73,15 @@ impl MethodErrors {
             method: method.to_owned(),
             roe: records.iter().filter_map(EstimateRecord::roe_or_failure).collect(),
             rte: records.iter().filter_map(EstimateRecord::rte_or_failure).collect(),
+            pose: records.iter().filter_map(pose_error).collect(),
         }
     }
+}
+
+/// A record's pose error max(ROE, RTE), failures as 180 degrees; `None` without both ground
+/// truths.
+pub fn pose_error(record: &EstimateRecord) -> Option<f64> {
+    Some(record.roe_or_failure()?.max(record.rte_or_failure()?))
 }
 
 impl MethodSummary {
@@ -92,12 +102,8 @@ impl MethodSummary {
         };
         let roe = summary("ROE", &errors.roe)?;
         let rte = summary("RTE", &errors.rte)?;
-        let pose_errors: Vec<f64> = records
-            .iter()
-            .filter_map(|r| Some(r.roe_or_failure()?.max(r.rte_or_failure()?)))
-            .collect();
         let [auc_5, auc_10, auc_20] =
-            crate::metrics::AUC_THRESHOLDS_DEG.map(|t| crate::metrics::pose_auc(&pose_errors, t));
+            crate::metrics::AUC_THRESHOLDS_DEG.map(|t| crate::metrics::pose_auc(&errors.pose, t));
         let mut times: Vec<f64> = records.iter().map(|r| r.time_ms).collect();
         times.sort_by(f64::total_cmp);
         Ok(Self {
@@ -186,6 +192,26 @@ pub fn render_curves(
     Ok(out)
 }
 
+/// The histogram of the pose errors of `methods` ([`crate::histogram`]), rendered:
+/// `<stem>.svg` and `<stem>.png` in `dir` with their bytes.
+pub fn render_histogram(
+    dir: &Path,
+    stem: &str,
+    methods: &[MethodErrors],
+) -> Result<Vec<(std::path::PathBuf, Vec<u8>)>, PlotError> {
+    let figure = HistogramPlot {
+        title: "Pose error max(ROE, RTE) per pair".to_owned(),
+        histograms: methods
+            .iter()
+            .map(|m| ErrorHistogram::from_errors(&m.method, &m.pose))
+            .collect(),
+    };
+    Ok(vec![
+        (dir.join(format!("{stem}.svg")), plot::render_svg(&figure)?.into_bytes()),
+        (dir.join(format!("{stem}.png")), plot::render_png(&figure)?),
+    ])
+}
+
 /// Draws and writes the curves of `methods` (see [`curve_figures`], [`render_curves`]), each
 /// file atomically; returns the files written.
 pub fn write_curves(
@@ -230,6 +256,9 @@ mod tests {
             // No ground truth: a pair, not an error.
             EstimateRecord::new("m", &PairRecord::default(), Some(&exact), 1.0),
         ];
+        let errors = MethodErrors::from_records("m", &records);
+        assert_eq!(errors.pose, [0.0, FAILURE_ERROR_DEG, 0.0]);
+        assert_eq!(pose_error(&records[3]), None);
         let s = MethodSummary::from_records("m", Some("set"), &records).unwrap();
         assert_eq!((s.pairs, s.failures, s.roe.count, s.rte.count), (4, 1, 3, 3));
         assert_eq!(s.roe.max_deg, FAILURE_ERROR_DEG);
@@ -258,8 +287,13 @@ mod tests {
     #[test]
     fn curves_are_written_for_each_error() {
         let methods = [
-            MethodErrors { method: "alpha".into(), roe: vec![1.0, 5.0], rte: vec![2.0, 180.0] },
-            MethodErrors { method: "beta".into(), roe: vec![3.0], rte: vec![4.0] },
+            MethodErrors {
+                method: "alpha".into(),
+                roe: vec![1.0, 5.0],
+                rte: vec![2.0, 180.0],
+                pose: vec![2.0, 180.0],
+            },
+            MethodErrors { method: "beta".into(), roe: vec![3.0], rte: vec![4.0], pose: vec![4.0] },
         ];
         let dir = tempfile::tempdir().unwrap();
         let files = write_curves(dir.path(), ["roe", "rte"], &methods, 90.0, Some("s")).unwrap();
@@ -267,5 +301,11 @@ mod tests {
         let svg = std::fs::read_to_string(dir.path().join("rte.svg")).unwrap();
         assert!(svg.contains("s: Translation direction error") && svg.contains("beta"), "{svg}");
         assert!(write_curves(dir.path(), ["x", "y"], &[], 90.0, None).is_err());
+        let files = render_histogram(dir.path(), "errors", &methods).unwrap();
+        let names: Vec<_> = files.iter().map(|(p, _)| p.file_name().unwrap()).collect();
+        assert_eq!(names, ["errors.svg", "errors.png"]);
+        let svg = String::from_utf8(files[0].1.clone()).unwrap();
+        assert!(svg.contains("alpha (2 pairs)") && svg.contains("beta (1 pair)"), "{svg}");
+        assert!(matches!(render_histogram(dir.path(), "e", &[]), Err(PlotError::NoHistograms)));
     }
 }

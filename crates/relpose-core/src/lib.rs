@@ -16,6 +16,7 @@
 pub mod atomic;
 pub mod camera;
 pub mod compare;
+pub mod contact_sheet;
 pub mod datasets;
 pub mod draw;
 pub mod error;
@@ -25,6 +26,7 @@ pub mod export;
 pub mod features;
 pub mod frustum;
 pub mod geometry;
+pub mod histogram;
 pub mod io;
 pub mod metrics;
 pub mod model;

@@ -34,6 +34,9 @@ pub enum PlotError {
     /// There was nothing to plot.
     #[error("no curves to plot")]
     NoCurves,
+    /// A histogram was asked of no method.
+    #[error("no methods to draw a histogram of")]
+    NoHistograms,
     /// The embedded font could not be registered.
     #[error("the embedded plot font is invalid")]
     Font,
@@ -95,7 +98,7 @@ pub struct CumulativePlot {
 }
 
 /// Size of written figures in pixels.
-const SIZE: (u32, u32) = (800, 560);
+pub(crate) const SIZE: (u32, u32) = (800, 560);
 
 pub(crate) fn register_font() -> Result<(), PlotError> {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
@@ -116,14 +119,48 @@ const COLOURS: [RGBColor; 8] = [
     RGBColor(127, 127, 127),
 ];
 
-fn draw<DB: DrawingBackend>(
-    root: DrawingArea<DB, plotters::coord::Shift>,
-    plot: &CumulativePlot,
-) -> Result<(), String>
+/// The drawing area a figure is drawn on.
+pub type Root<DB> = DrawingArea<DB, plotters::coord::Shift>;
+
+/// A figure [`render_svg`] and [`render_png`] draw: the cumulative curves
+/// ([`CumulativePlot`]) or the error histogram ([`crate::histogram::HistogramPlot`]).
+pub trait Figure {
+    /// Refuses a figure with nothing to draw.
+    fn check(&self) -> Result<(), PlotError>;
+
+    /// Draws the figure on `root` (of [`SIZE`]); an error is the backend's message.
+    fn draw<DB: DrawingBackend>(&self, root: Root<DB>) -> Result<(), String>
+    where
+        DB::ErrorType: 'static;
+}
+
+/// The colour of the `i`-th series (curve or bar), cycling through [`COLOURS`].
+pub(crate) fn colour(i: usize) -> RGBColor {
+    COLOURS[i % COLOURS.len()]
+}
+
+/// The font of the figures at `size` pixels.
+pub(crate) fn font(size: u32) -> FontDesc<'static> {
+    (FONT_NAME, size).into_font()
+}
+
+impl Figure for CumulativePlot {
+    fn check(&self) -> Result<(), PlotError> {
+        if self.curves.is_empty() { Err(PlotError::NoCurves) } else { Ok(()) }
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: Root<DB>) -> Result<(), String>
+    where
+        DB::ErrorType: 'static,
+    {
+        draw_curves(root, self)
+    }
+}
+
+fn draw_curves<DB: DrawingBackend>(root: Root<DB>, plot: &CumulativePlot) -> Result<(), String>
 where
     DB::ErrorType: 'static,
 {
-    let font = |size: u32| (FONT_NAME, size).into_font();
     root.fill(&WHITE).map_err(|e| e.to_string())?;
     let max = if plot.max_deg.is_finite() && plot.max_deg > 0.0 { plot.max_deg } else { 180.0 };
     let mut chart = ChartBuilder::on(&root)
@@ -144,7 +181,7 @@ where
         .draw()
         .map_err(|e| e.to_string())?;
     for (i, curve) in plot.curves.iter().enumerate() {
-        let colour = COLOURS[i % COLOURS.len()];
+        let colour = colour(i);
         let points: Vec<(f64, f64)> = curve
             .points
             .iter()
@@ -170,35 +207,39 @@ where
     root.present().map_err(|e| e.to_string())
 }
 
-/// The plot as an SVG document.
-pub fn render_svg(plot: &CumulativePlot) -> Result<String, PlotError> {
-    if plot.curves.is_empty() {
-        return Err(PlotError::NoCurves);
-    }
+/// The figure as an SVG document.
+pub fn render_svg(figure: &impl Figure) -> Result<String, PlotError> {
+    figure.check()?;
     register_font()?;
     let mut text = String::new();
     {
         let root = SVGBackend::with_string(&mut text, SIZE).into_drawing_area();
-        draw(root, plot).map_err(|reason| PlotError::Draw { format: "SVG", reason })?;
+        figure.draw(root).map_err(|reason| PlotError::Draw { format: "SVG", reason })?;
     }
     Ok(text)
 }
 
-/// The plot as PNG file bytes.
-pub fn render_png(plot: &CumulativePlot) -> Result<Vec<u8>, PlotError> {
-    if plot.curves.is_empty() {
-        return Err(PlotError::NoCurves);
-    }
+/// The figure as PNG file bytes.
+pub fn render_png(figure: &impl Figure) -> Result<Vec<u8>, PlotError> {
+    figure.check()?;
     register_font()?;
     let mut buffer = vec![0u8; SIZE.0 as usize * SIZE.1 as usize * 3];
     {
         let root = BitMapBackend::with_buffer(&mut buffer, SIZE).into_drawing_area();
-        draw(root, plot).map_err(|reason| PlotError::Draw { format: "PNG", reason })?;
+        figure.draw(root).map_err(|reason| PlotError::Draw { format: "PNG", reason })?;
     }
+    encode_png(&buffer, SIZE).map_err(|source| PlotError::Encode { source })
+}
+
+/// PNG file bytes of an 8-bit RGB bitmap of `size` (width, height).
+pub(crate) fn encode_png(rgb: &[u8], size: (u32, u32)) -> Result<Vec<u8>, image::ImageError> {
     let mut png = Vec::new();
-    image::codecs::png::PngEncoder::new(&mut png)
-        .write_image(&buffer, SIZE.0, SIZE.1, image::ExtendedColorType::Rgb8)
-        .map_err(|source| PlotError::Encode { source })?;
+    image::codecs::png::PngEncoder::new(&mut png).write_image(
+        rgb,
+        size.0,
+        size.1,
+        image::ExtendedColorType::Rgb8,
+    )?;
     Ok(png)
 }
 
@@ -208,14 +249,14 @@ pub fn write_file(path: &Path, bytes: &[u8]) -> Result<(), PlotError> {
         .map_err(|source| PlotError::Write { path: path.to_path_buf(), source })
 }
 
-/// Writes the plot as SVG, atomically.
-pub fn write_svg(plot: &CumulativePlot, path: &Path) -> Result<(), PlotError> {
-    write_file(path, render_svg(plot)?.as_bytes())
+/// Writes the figure as SVG, atomically.
+pub fn write_svg(figure: &impl Figure, path: &Path) -> Result<(), PlotError> {
+    write_file(path, render_svg(figure)?.as_bytes())
 }
 
-/// Writes the plot as PNG, atomically.
-pub fn write_png(plot: &CumulativePlot, path: &Path) -> Result<(), PlotError> {
-    write_file(path, &render_png(plot)?)
+/// Writes the figure as PNG, atomically.
+pub fn write_png(figure: &impl Figure, path: &Path) -> Result<(), PlotError> {
+    write_file(path, &render_png(figure)?)
 }
 
 #[cfg(test)]

@@ -1,5 +1,6 @@
 //! `relpose eval`: run a model on a pair list with ground truth, summarise ROE and RTE, and
-//! draw the paper's cumulative error curves (optionally with other methods' records).
+//! draw the paper's cumulative error curves (optionally with other methods' records), a
+//! histogram of the pose errors and thumbnails of the worst pairs.
 //!
 //! Everything that can be checked is checked before the model runs (the curves' range, the
 //! `--compare` files and whether they are for this pair list, the output folder), and every
@@ -12,6 +13,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use relpose_core::atomic::FileSet;
 use relpose_core::compare::{self, MethodOnList};
+use relpose_core::contact_sheet;
 use relpose_core::estimate::PairListOptions;
 use relpose_core::evaluate::{self, MethodErrors, MethodSummary};
 use relpose_core::metrics::ErrorSummary;
@@ -21,7 +23,7 @@ use relpose_core::estimate::method::Method;
 
 use super::method_args::MethodArgs;
 use super::model_args::{ModelArgs, images_dir, progress_bar, report_failures, update};
-use super::{interrupt, outputs, print};
+use super::{format, interrupt, outputs, print};
 
 /// The range `--max-deg` accepts: at least one 0.5-degree bin, at most the largest error.
 const MAX_DEG_RANGE: (f64, f64) = (0.5, 180.0);
@@ -47,7 +49,8 @@ pub struct Args {
     /// Folder relative image paths are relative to (default: the pair list's folder).
     #[arg(long = "images", value_name = "DIR")]
     images_dir: Option<PathBuf>,
-    /// Folder for estimates.json, summary.json and the roe/rte curves (.svg, .png).
+    /// Folder for estimates.json, summary.json, the roe/rte curves and the errors histogram
+    /// (.svg, .png) and worst.png.
     #[arg(long, value_name = "DIR", default_value = "eval")]
     out_dir: PathBuf,
     /// Other methods' estimate records (JSON or CSV) on the same pair list, to overlay on the
@@ -66,8 +69,16 @@ pub struct Args {
     /// Skip unreadable images (their pairs count as failures, 180 degrees) instead of stopping.
     #[arg(long)]
     keep_going: bool,
-    /// Print the summary as JSON.
-    #[arg(long)]
+    /// Thumbnails of this many worst pairs of the method (by max(ROE, RTE)) in worst.png;
+    /// 0 writes none.
+    #[arg(long, value_name = "N", default_value_t = 6, value_parser = clap::value_parser!(u16).range(0..=100))]
+    worst: u16,
+    /// The summary on stdout: text, tables to read (the default), or json, the summary.json
+    /// array.
+    #[arg(long, value_enum)]
+    format: Option<SummaryFormat>,
+    /// Same as --format json (kept for scripts).
+    #[arg(long, hide = true, conflicts_with = "format")]
     json: bool,
     /// Encode both images of every pair anew instead of each distinct image once (for benchmarks).
     #[arg(long)]
@@ -78,9 +89,29 @@ pub struct Args {
     method: MethodArgs,
 }
 
-/// The output files, in the order they are written.
-const OUTPUTS: [&str; 6] =
-    ["estimates.json", "summary.json", "roe.svg", "roe.png", "rte.svg", "rte.png"];
+/// What `relpose eval` prints (`--format`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum SummaryFormat {
+    /// Tables to read.
+    Text,
+    /// The summary.json array.
+    Json,
+}
+
+/// The output files, in the order they are written (and [`WORST`] unless `--worst 0`).
+const OUTPUTS: [&str; 8] = [
+    "estimates.json",
+    "summary.json",
+    "roe.svg",
+    "roe.png",
+    "rte.svg",
+    "rte.png",
+    "errors.svg",
+    "errors.png",
+];
+
+/// The thumbnails of the worst pairs.
+const WORST: &str = "worst.png";
 
 /// Reads the `--compare` files and puts their methods on the pair list, saying on stderr how
 /// many pairs each covers; a method that covers none is an error (another list's records).
@@ -128,7 +159,8 @@ fn check_outputs(args: &Args) -> anyhow::Result<()> {
     inputs.extend(args.compare.iter().map(|c| ("--compare file", c.as_path())));
     inputs.extend(args.method.inputs());
     let extra = args.compare_methods.iter().map(|m| compared_file(*m));
-    for name in OUTPUTS.iter().map(|s| (*s).to_owned()).chain(extra) {
+    let worst = (args.worst > 0).then(|| WORST.to_owned());
+    for name in OUTPUTS.iter().map(|s| (*s).to_owned()).chain(worst).chain(extra) {
         outputs::check("--out-dir output", &args.out_dir.join(name), &inputs)?;
     }
     Ok(())
@@ -141,6 +173,8 @@ fn compared_file(method: Method) -> String {
 
 /// Runs `relpose eval`.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    let given = format::with_json_alias(args.format, args.json, SummaryFormat::Json);
+    let printed = format::resolve(given, None, None, SummaryFormat::Text)?;
     let pairs = records::read_pairs(&args.pairs).context("reading the pair list")?;
     let with_gt = pairs.iter().filter(|p| p.q.is_some() && p.t.is_some()).count();
     if with_gt == 0 {
@@ -192,11 +226,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .iter()
         .map(|(method, records)| MethodErrors::from_records(method, records))
         .collect();
-    let figures = evaluate::render_curves(
+    let mut figures = evaluate::render_curves(
         &args.out_dir,
         ["roe", "rte"],
         &evaluate::curve_figures(&errors, args.max_deg, None)?,
     )?;
+    figures.extend(evaluate::render_histogram(&args.out_dir, "errors", &errors)?);
+    let worst = contact_sheet::worst(&run.records, usize::from(args.worst));
+    if !worst.is_empty() {
+        let rows = contact_sheet::load_rows(&worst, &options.images_dir);
+        figures.push((args.out_dir.join(WORST), contact_sheet::render_png(&rows)?));
+    }
     interrupt::check(&cancel)?;
 
     // The folder's files all together or none (a full disk half-way leaves the old ones).
@@ -222,7 +262,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     files.commit().with_context(|| format!("writing into {}", args.out_dir.display()))?;
 
     let done = failed.map_or(Ok(()), |f| Err(f.into()));
-    if args.json {
+    // (Not "errors.svg": a closed-pipe test reads "error" on stderr as a failure.)
+    let worst_png = if worst.is_empty() { "" } else { " and worst.png" };
+    eprintln!(
+        "wrote {}, summary.json, the roe/rte curves and the histogram (.svg, .png){worst_png} \
+         in {}",
+        estimates.display(),
+        args.out_dir.display()
+    );
+    if printed == SummaryFormat::Json {
         print(&summary_text)?;
         return done;
     }
@@ -250,12 +298,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             pct(s.auc_20)
         )?;
     }
-    writeln!(
-        text,
-        "wrote {} and roe/rte .svg/.png in {}",
-        estimates.display(),
-        args.out_dir.display()
-    )?;
     print(&text)?;
     done
 }

@@ -10,12 +10,47 @@ use relpose_core::records::{self, PairRecord};
 
 use super::method_args::{MethodArgs, parse_intrinsics};
 use super::model_args::{ModelArgs, images_dir, progress_bar, report_failures, update};
-use super::{interrupt, outputs, print};
+use super::{format, interrupt, outputs, print};
+
+/// What `relpose infer` prints or writes (`--format`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Format {
+    /// Text to read: the pose of two images, a table of a pair list's estimates.
+    Text,
+    /// JSON.
+    Json,
+    /// CSV, one row a record.
+    Csv,
+    /// Parquet, the CSV's columns.
+    Parquet,
+}
+
+impl Format {
+    /// The records format, `None` for text.
+    fn records(self) -> Option<records::Format> {
+        match self {
+            Self::Text => None,
+            Self::Json => Some(records::Format::Json),
+            Self::Csv => Some(records::Format::Csv),
+            Self::Parquet => Some(records::Format::Parquet),
+        }
+    }
+
+    /// The format `--out`'s extension names (JSON without one), `None` for an extension
+    /// that names none.
+    fn of_out(out: Option<&Path>) -> Option<Self> {
+        match records::Format::for_output(out?).ok()? {
+            records::Format::Csv => Some(Self::Csv),
+            records::Format::Parquet => Some(Self::Parquet),
+            _ => Some(Self::Json),
+        }
+    }
+}
 
 /// Arguments of `relpose infer`.
 #[derive(clap::Args, Debug)]
 #[command(
-    after_help = "Examples:\n  relpose infer a.jpg b.jpg\n  relpose infer a.jpg b.jpg --json\n  \
+    after_help = "Examples:\n  relpose infer a.jpg b.jpg\n  relpose infer a.jpg b.jpg --format json\n  \
     relpose infer a.jpg b.jpg --out estimate.json\n  \
     relpose infer --pairs pairs.json --images DIR --out estimates.csv"
 )]
@@ -32,13 +67,20 @@ pub struct Args {
     /// Folder relative image paths of the pair list are relative to (default: the list's folder).
     #[arg(help_heading = "Input", long = "images", value_name = "DIR", requires = "pairs")]
     images_dir: Option<PathBuf>,
-    /// Where to write the estimate records (.csv or .json, written whole or not at all); with
-    /// --pairs the default is JSON on stdout; with two images the record is written in
+    /// Where to write the estimate records (.json, .csv or .parquet, written whole or not at
+    /// all) instead of standard output (--pairs); with two images the record is written in
     /// addition to the printed pose.
     #[arg(help_heading = "Output", long, short, value_name = "FILE")]
     out: Option<PathBuf>,
-    /// Print JSON instead of text (two images).
-    #[arg(help_heading = "Output", long)]
+    /// What is printed or written. With --pairs: the records as json (the default, or the
+    /// format --out's extension names), csv or parquet, or text, a table one line a pair
+    /// (stdout only). With two images: text (the default), the pose; json, the pose and the
+    /// record's fields; csv or parquet, the record. An --out extension naming another format
+    /// is an error.
+    #[arg(help_heading = "Output", long, value_enum)]
+    format: Option<Format>,
+    /// Same as --format json (kept for scripts).
+    #[arg(help_heading = "Output", long, hide = true, conflicts_with = "format")]
     json: bool,
     /// Draw the two images side by side with the inlier matches (coloured by score, red to
     /// green), a few epipolar lines and the pose, into a PNG file (two images).
@@ -83,6 +125,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let [a, b] = args.images.as_slice() else {
         bail!("give two images (relpose infer a.jpg b.jpg) or a pair list (--pairs FILE)");
     };
+    // Text is what is printed; a records format given must agree with --out's extension.
+    let printed = match format::with_json_alias(args.format, args.json, Format::Json) {
+        None | Some(Format::Text) => Format::Text,
+        Some(f) => {
+            format::resolve(Some(f), args.out.as_deref(), Format::of_out(args.out.as_deref()), f)?
+        }
+    };
     let mut inputs = vec![("first image", a.as_path()), ("second image", b.as_path())];
     inputs.extend(args.method.inputs());
     if let Some(out) = &args.out {
@@ -126,8 +175,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let pose = relpose_core::RelativePose::from_raw(q, t).context("the estimate")?;
     let (method, time_ms) = (record.method.clone(), record.time_ms);
     let (q, t) = (pose.q_wxyz(), pose.t());
+    if let Some(records_format) = printed.records().filter(|f| *f != records::Format::Json) {
+        return format::write_estimates(None, std::slice::from_ref(record), records_format);
+    }
     let mut text = String::new();
-    if args.json {
+    if printed == Format::Json {
         let out = serde_json::json!({
             "method": method,
             "image_a": a.display().to_string(),
@@ -177,13 +229,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     print(&text)
 }
 
-/// Refuses an `--out` that is the pair list or one of its images, or that cannot be written.
+/// Refuses an `--out` that is the pair list or one of its images, or that cannot be written,
+/// or (without a `--format`) whose extension names no records format.
 fn check_out(
     out: &Path,
     list: &Path,
     extra: &[(&'static str, &Path)],
     pairs: &[PairRecord],
     dir: &Path,
+    format_given: bool,
 ) -> anyhow::Result<()> {
     let mut inputs: Vec<(&str, PathBuf)> = vec![("pair list", list.to_path_buf())];
     inputs.extend(extra.iter().map(|(w, p)| (*w, p.to_path_buf())));
@@ -195,14 +249,68 @@ fn check_out(
         }
     }
     let inputs: Vec<(&str, &Path)> = inputs.iter().map(|(w, p)| (*w, p.as_path())).collect();
-    outputs::check_records("--out", out, &inputs)
+    if format_given {
+        outputs::check("--out", out, &inputs)
+    } else {
+        outputs::check_records("--out", out, &inputs)
+    }
+}
+
+/// The estimates as a table to read, one line a pair: images, q, t, source, confidence,
+/// inliers ("-" where a record has none; "no pose" for a failure).
+fn table(estimates: &[records::EstimateRecord]) -> String {
+    let dash = || "-".to_owned();
+    let numbers = |v: &[f64]| v.iter().map(|x| format!("{x:.4}")).collect::<Vec<_>>().join(" ");
+    let mut rows = vec![
+        ["image_a", "image_b", "q (w x y z)", "t", "source", "confidence", "inliers"]
+            .map(str::to_owned),
+    ];
+    for r in estimates {
+        let (q, t) = match (r.q, r.t) {
+            (Some(q), Some(t)) => (numbers(&q), numbers(&t)),
+            _ => ("no pose".to_owned(), dash()),
+        };
+        rows.push([
+            r.image_a.clone().or_else(|| r.id_a.clone()).unwrap_or_else(dash),
+            r.image_b.clone().or_else(|| r.id_b.clone()).unwrap_or_else(dash),
+            q,
+            t,
+            r.source.clone().unwrap_or_else(dash),
+            r.confidence.map_or_else(dash, |c| format!("{c:.2}")),
+            r.inliers.map_or_else(dash, |n| n.to_string()),
+        ]);
+    }
+    let mut widths = [0; 7];
+    for row in &rows {
+        for (w, cell) in widths.iter_mut().zip(row) {
+            *w = (*w).max(cell.chars().count());
+        }
+    }
+    let mut text = String::new();
+    for row in &rows {
+        let cells: Vec<String> =
+            row.iter().zip(widths).map(|(cell, w)| format!("{cell:<w$}")).collect();
+        text += cells.join("  ").trim_end();
+        text.push('\n');
+    }
+    text
 }
 
 fn run_list(args: &Args, list: &Path) -> anyhow::Result<()> {
+    let out = args.out.as_deref();
+    let given = format::with_json_alias(args.format, args.json, Format::Json);
+    let chosen = format::resolve(given, out, Format::of_out(out), Format::Json)?;
+    if let (Format::Text, Some(out)) = (chosen, out) {
+        bail!(
+            "--format text prints a table to read; --out {} writes records (.json, .csv or \
+             .parquet): give one of them",
+            out.display()
+        );
+    }
     let pairs = records::read_pairs(list).context("reading the pair list")?;
     let dir = images_dir(args.images_dir.as_deref(), list);
-    if let Some(out) = &args.out {
-        check_out(out, list, &args.method.inputs(), &pairs, &dir)?;
+    if let Some(out) = out {
+        check_out(out, list, &args.method.inputs(), &pairs, &dir, given.is_some())?;
     }
     let cancel = interrupt::cancel_on_ctrl_c()?;
     let options = PairListOptions {
@@ -240,11 +348,11 @@ fn run_list(args: &Args, list: &Path) -> anyhow::Result<()> {
             s.head_s
         );
     }
-    match &args.out {
-        Some(out) => {
-            records::write_estimates(out, &run.records).context("writing the estimates")?
+    match chosen.records() {
+        Some(f) => {
+            format::write_estimates(out, &run.records, f).context("writing the estimates")?
         }
-        None => print(&(serde_json::to_string_pretty(&run.records)? + "\n"))?,
+        None => print(&table(&run.records))?,
     }
     failed.map_or(Ok(()), |f| Err(f.into()))
 }

@@ -2,6 +2,7 @@
 
 pub mod eval;
 pub mod export_colmap;
+pub mod format;
 pub mod infer;
 pub mod interrupt;
 pub mod method_args;
@@ -81,8 +82,13 @@ pub fn count(n: usize, noun: &str) -> String {
 /// Writes `text` to standard output. A closed pipe (`relpose ... | head`) comes back as an
 /// error that [`is_broken_pipe`] recognises, never as a panic.
 pub fn print(text: &str) -> anyhow::Result<()> {
+    print_bytes(text.as_bytes())
+}
+
+/// [`print`] for bytes (a Parquet file on standard output).
+pub fn print_bytes(bytes: &[u8]) -> anyhow::Result<()> {
     let mut out = std::io::stdout().lock();
-    out.write_all(text.as_bytes()).and_then(|()| out.flush()).context("writing to standard output")
+    out.write_all(bytes).and_then(|()| out.flush()).context("writing to standard output")
 }
 
 /// Whether `e` comes from writing into a closed pipe (the reader, e.g. `head`, has quit).

@@ -28,25 +28,29 @@ pub enum Format {
 }
 
 impl Format {
-    /// The format to write: the one given, else the one `--out`'s extension names, else JSON.
-    /// A format given and an `--out` extension naming another one are an error.
+    /// The format to write: the one given, else the one `--out`'s extension names, else JSON
+    /// ([`super::format::resolve`]: a format given and an `--out` extension naming another
+    /// one are an error).
     pub fn resolve(given: Option<Self>, out: Option<&std::path::Path>) -> Result<records::Format> {
-        let named = out.and_then(|o| records::Format::for_pair_output(o).ok());
-        let given = given.map(|f| match f {
+        let named = out.and_then(|o| records::Format::for_pair_output(o).ok()).map(Self::of);
+        Ok(super::format::resolve(given, out, named, Self::Json)?.records())
+    }
+
+    fn of(format: records::Format) -> Self {
+        match format {
+            records::Format::Json => Self::Json,
+            records::Format::Csv => Self::Csv,
+            records::Format::Parquet => Self::Parquet,
+            records::Format::Hloc => Self::Hloc,
+        }
+    }
+
+    fn records(self) -> records::Format {
+        match self {
             Self::Json => records::Format::Json,
             Self::Csv => records::Format::Csv,
             Self::Parquet => records::Format::Parquet,
             Self::Hloc => records::Format::Hloc,
-        });
-        match (given, named, out) {
-            (Some(g), Some(n), Some(out)) if g != n && out.extension().is_some() => bail!(
-                "--format {} and --out {} name different formats; give one of them",
-                format!("{g:?}").to_lowercase(),
-                out.display()
-            ),
-            (Some(g), _, _) => Ok(g),
-            (None, Some(n), _) => Ok(n),
-            (None, None, _) => Ok(records::Format::Json),
         }
     }
 }

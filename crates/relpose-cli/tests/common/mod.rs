@@ -20,6 +20,20 @@ pub fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
+/// `relpose eval --method cnn` on `list` with the tiny model, into `out_dir`, with `extra`.
+pub fn eval_tiny(list: &Path, out_dir: &Path, extra: &[&str]) -> Output {
+    relpose()
+        .args(["eval", "--method", "cnn", "--pairs"])
+        .arg(list)
+        .arg("--out-dir")
+        .arg(out_dir)
+        .arg("--model")
+        .arg(tiny_model())
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
 /// Writes `n` non-square PNGs of `width` + 10 k by `height` pixels and a pair list over all
 /// pairs with made-up ground truth (rotation by 0.05 (b - a) rad about y, translation x).
 pub fn scene_sized(dir: &Path, n: usize, width: u32, height: u32) -> PathBuf {
