@@ -9,7 +9,7 @@ mod parquet;
 pub use hloc::HlocError;
 pub use parquet::MAX_ROWS as MAX_PARQUET_ROWS;
 
-use std::io::Write as _;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -621,6 +621,29 @@ pub fn write_estimates_into(
     write_checked(file, &path, format, records)
 }
 
+/// Estimate records as `format` writes them (the bytes of the file [`write_estimates`] would
+/// write; `label` names the destination in errors), for standard output or a destination whose
+/// name gives no format. The same checks as [`write_estimates`].
+pub fn estimates_bytes(
+    label: &Path,
+    records: &[EstimateRecord],
+    format: Format,
+) -> Result<Vec<u8>, RecordsError> {
+    if format == Format::Hloc {
+        return Err(RecordsError::Io {
+            path: label.to_path_buf(),
+            source: std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                "an hloc list holds pairs, not estimates",
+            ),
+        });
+    }
+    check_estimates(label, records)?;
+    let mut bytes = Vec::new();
+    write_checked(&mut bytes, label, format, records)?;
+    Ok(bytes)
+}
+
 /// The format `path` names for output, once every record has passed its check.
 fn checked_format(path: &Path, records: &[EstimateRecord]) -> Result<Format, RecordsError> {
     let format = Format::for_output(path)?;
@@ -630,7 +653,7 @@ fn checked_format(path: &Path, records: &[EstimateRecord]) -> Result<Format, Rec
 
 /// Writes records [`checked_format`] passed, in `format`, into `file` (for `path`).
 fn write_checked(
-    file: &mut AtomicFile,
+    file: &mut dyn Write,
     path: &Path,
     format: Format,
     records: &[EstimateRecord],
@@ -739,7 +762,7 @@ pub fn write_pair_records(
     }
     let mut file = out.map(AtomicFile::create).transpose().map_err(io)?;
     let mut stdout = std::io::stdout().lock();
-    let writer: &mut dyn std::io::Write = match &mut file {
+    let writer: &mut dyn Write = match &mut file {
         Some(f) => f,
         None => &mut stdout,
     };

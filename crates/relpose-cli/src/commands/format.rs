@@ -3,8 +3,7 @@
 //! `--out`), messages to standard error.
 
 use std::io::Write as _;
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::path::Path;
 
 use anyhow::{Context as _, bail};
 use relpose_core::records::{self, EstimateRecord};
@@ -42,22 +41,12 @@ pub fn with_json_alias<F>(format: Option<F>, json: bool, json_format: F) -> Opti
 }
 
 /// Estimate records as `format` writes them, for standard output or an `--out` whose
-/// extension names another format than the one given: [`records::write_estimates`] takes
-/// the format from a path's extension, so they are written into a folder of this process's
-/// own under the system's temporary folder and read back.
+/// extension names another format than the one given.
 pub fn estimates_bytes(
     estimates: &[EstimateRecord],
     format: records::Format,
 ) -> anyhow::Result<Vec<u8>> {
-    let extension = match format {
-        records::Format::Csv => "csv",
-        records::Format::Parquet => "parquet",
-        _ => "json",
-    };
-    let folder = TemporaryFolder::new()?;
-    let path = folder.0.join(format!("estimates.{extension}"));
-    records::write_estimates(&path, estimates)?;
-    std::fs::read(&path).with_context(|| format!("reading back {}", path.display()))
+    Ok(records::estimates_bytes(Path::new("<stdout>"), estimates, format)?)
 }
 
 /// Writes estimate records in `format` to `out` (atomically) or, without one, to standard
@@ -82,32 +71,6 @@ pub fn write_estimates(
         None => super::print_bytes(&estimates_bytes(estimates, format)?)?,
     }
     Ok(())
-}
-
-/// A folder made for this process under the system's temporary folder (a new one, never one
-/// that was there), removed with what it holds when dropped.
-struct TemporaryFolder(PathBuf);
-
-impl TemporaryFolder {
-    fn new() -> anyhow::Result<Self> {
-        static MADE: AtomicUsize = AtomicUsize::new(0);
-        let n = MADE.fetch_add(1, Ordering::Relaxed);
-        let nanos = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.subsec_nanos());
-        let path =
-            std::env::temp_dir().join(format!(".relpose-{}-{n}-{nanos:08x}", std::process::id()));
-        std::fs::create_dir(&path)
-            .with_context(|| format!("making a temporary folder {}", path.display()))?;
-        Ok(Self(path))
-    }
-}
-
-impl Drop for TemporaryFolder {
-    fn drop(&mut self) {
-        // Nothing to do about a folder that cannot be removed (its files are ours, small).
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
 }
 
 #[cfg(test)]
@@ -137,7 +100,7 @@ mod tests {
     }
 
     #[test]
-    fn estimates_come_back_in_each_format_and_the_folder_goes() {
+    fn estimates_come_back_in_each_format() {
         let pair = records::PairRecord { image_a: Some("a.png".into()), ..Default::default() };
         let estimates = vec![EstimateRecord::new("m", &pair, None, 1.0)];
         let csv = String::from_utf8(estimates_bytes(&estimates, records::Format::Csv).unwrap());
@@ -148,11 +111,5 @@ mod tests {
         let out = dir.path().join("estimates");
         write_estimates(Some(&out), &estimates, records::Format::Csv).unwrap();
         assert!(std::fs::read_to_string(&out).unwrap().starts_with("method,"));
-        let mine = format!(".relpose-{}-", std::process::id());
-        let left = std::fs::read_dir(std::env::temp_dir())
-            .unwrap()
-            .filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().starts_with(&mine))
-            .count();
-        assert_eq!(left, 0, "temporary folders left behind");
     }
 }
