@@ -47,8 +47,8 @@ lint: ## rustfmt, clippy (warnings are errors), ruff (lint and format) and the s
 lint-all:
 	cargo fmt --all --check
 	cargo clippy --workspace --all-targets --locked --release -- -D warnings
-	$(PY) -m ruff check python tests benches
-	$(PY) -m ruff format --check python tests benches
+	$(PY) -m ruff check python tests benches docs/results scripts
+	$(PY) -m ruff format --check python tests benches docs/results scripts
 	$(PY) -m mypy.stubtest relpose._relpose
 
 lock: ## re-resolve the Python locks (requirements/*.lock) from pyproject.toml; UPGRADE=1 for the newest
@@ -56,5 +56,5 @@ lock: ## re-resolve the Python locks (requirements/*.lock) from pyproject.toml; 
 
 fmt: ## rewrite Rust and Python sources in the house style (rustfmt.toml, pyproject's [tool.ruff])
 	cargo fmt --all
-	$(PY) -m ruff check --fix python tests benches
-	$(PY) -m ruff format python tests benches
+	$(PY) -m ruff check --fix python tests benches docs/results scripts
+	$(PY) -m ruff format python tests benches docs/results scripts

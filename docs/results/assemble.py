@@ -1,10 +1,12 @@
-"""Copies the final reports (runs/final_227x227, runs/final_full: step 4 of docs/RESULTS.md) into
-docs/figures and writes docs/RESULTS.md from docs/results/RESULTS.template.md, the hand-written
-summary docs/results/summary.md and the commands docs/results/commands.md.
+"""Copies the final reports of the mixed test set (runs/final_227x227, runs/final_full: step 4
+of docs/RESULTS.md "How these were made") into docs/figures and prints their sections
+("## 227x227 ...", "## Full size") as Markdown, to paste over those sections of docs/RESULTS.md.
+The rest of that page is written by hand.
 
-    .venv/bin/python docs/results/assemble.py
+    .venv/bin/python docs/results/assemble.py > /tmp/mixed.md
 """
-import json, shutil, sys
+
+import shutil
 from pathlib import Path
 
 sizes = ["227x227", "full"]
@@ -16,7 +18,16 @@ for size in sizes:
     if dst.exists():
         shutil.rmtree(dst)
     dst.mkdir(parents=True)
-    for f in ["summary.md", "summary.json", "per_pair.csv", "pairs.json", "roe_curve.png", "roe_curve.svg", "rte_curve.png", "rte_curve.svg"]:
+    for f in [
+        "summary.md",
+        "summary.json",
+        "per_pair.csv",
+        "pairs.json",
+        "roe_curve.png",
+        "roe_curve.svg",
+        "rte_curve.png",
+        "rte_curve.svg",
+    ]:
         shutil.copy(src / f, dst / f)
     for f in src.glob("hybrid_rule*.json"):
         shutil.copy(f, dst / f.name)
@@ -29,14 +40,19 @@ for size in sizes:
     md = (src / "summary.md").read_text().split("\n### ")
     overall = md[0].strip()
     part += [overall.replace("### ", "### All test pairs: "), ""]
-    part += [f"![ROE, all pairs at {size}](figures/mixed_{size}/roe_curve.png) ![RTE, all pairs at {size}](figures/mixed_{size}/rte_curve.png)", ""]
+    part += [
+        f"![ROE, all pairs at {size}](figures/mixed_{size}/roe_curve.png) ![RTE, all pairs at {size}](figures/mixed_{size}/rte_curve.png)",
+        "",
+    ]
     for s, block in zip(scenes, md[1:]):
         part += ["### " + block.strip(), ""]
-        part += [f"![ROE {s}](figures/mixed_{size}/{s}/roe_curve.png) ![RTE {s}](figures/mixed_{size}/{s}/rte_curve.png)", ""]
-    part += [f"SVG versions, raw per-pair records (`per_pair.csv`, vectors flattened as docs/FORMATS.md) and the hybrids' fitted rules with every rule tried on validation (`hybrid_rule*.json`) are in `docs/figures/mixed_{size}/`.", ""]
+        part += [
+            f"![ROE {s}](figures/mixed_{size}/{s}/roe_curve.png) ![RTE {s}](figures/mixed_{size}/{s}/rte_curve.png)",
+            "",
+        ]
+    part += [
+        f"SVG versions, raw per-pair records (`per_pair.csv`, vectors flattened as docs/FORMATS.md) and the hybrids' fitted rules with every rule tried on validation (`hybrid_rule*.json`) are in `docs/figures/mixed_{size}/`.",
+        "",
+    ]
     tables.append("\n".join(part))
-text = Path("docs/results/RESULTS.template.md").read_text()
-text = text.replace("@@TABLES@@", "\n".join(tables))
-text = text.replace("@@COMMANDS@@", Path("docs/results/commands.md").read_text())
-text = text.replace("@@STATUS@@", Path("docs/results/summary.md").read_text().strip())
-Path("docs/RESULTS.md").write_text(text)
+print("\n".join(tables))
