@@ -127,6 +127,71 @@ pub(crate) fn estimate_detected_pair(
     estimate_pair(fa, fb, k.as_ref(), cnn, &method.two_stage, glue)
 }
 
+/// Why a pair of [`estimate_cached`] has no estimate: the reason (for the failed-pairs
+/// report) and, where the method itself failed on the pair, its error (which stops a run
+/// without `keep_going`); `None` where one of its images has no features.
+pub(crate) type JobFailure = Box<(String, Option<EstimateError>)>;
+
+/// The engine of pair lists and image batches: the pairs `jobs` (positions in `cache`, whose
+/// images' files are `paths`) estimated on every core from the cached features — the CNN's
+/// pose (`cnn`, by job) where an image is too small for XFeat, [`estimate_detected_pair`]
+/// otherwise, `pair` giving each job's record (its names, K). Calls `progress` once a job and
+/// stops early (its remaining jobs failed) once `cancel` is set.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn estimate_cached(
+    cache: &FeatureCache,
+    paths: &[Option<&Path>],
+    jobs: &[(usize, usize)],
+    pair: &(dyn Fn(usize) -> PairRecord + Sync),
+    cnn: &(dyn Fn(usize) -> Option<RelativePose> + Sync),
+    method: &MethodOptions,
+    glue: Option<&LighterGlue>,
+    cancel: &super::Cancel,
+    progress: &(dyn Fn() + Sync),
+) -> Vec<Result<PairEstimate, JobFailure>> {
+    jobs.par_iter()
+        .enumerate()
+        .map(|(j, &(a, b))| {
+            if cancel.is_cancelled() {
+                return Err(Box::new(("cancelled".to_owned(), None)));
+            }
+            let features = |k: usize| match cache.get(k) {
+                Some(CachedFeatures::Ready(f)) => Ok(f),
+                Some(CachedFeatures::Failed(e)) => Err(Box::new((e.clone(), None))),
+                Some(CachedFeatures::TooSmall) | None => {
+                    let name = paths.get(k).copied().flatten();
+                    let name =
+                        name.map_or_else(|| format!("image {k}"), |p| p.display().to_string());
+                    Err(Box::new((format!("{name}: no features"), None)))
+                }
+            };
+            let too_small = |k: usize| matches!(cache.get(k), Some(CachedFeatures::TooSmall));
+            let outcome = if too_small(a) || too_small(b) {
+                Ok(PairEstimate::cnn_only(cnn(j).as_ref()))
+            } else {
+                match (features(a), features(b)) {
+                    (Ok(fa), Ok(fb)) => {
+                        let files =
+                            (paths.get(a).copied().flatten(), paths.get(b).copied().flatten());
+                        estimate_detected_pair(
+                            &pair(j),
+                            (fa, fb),
+                            files,
+                            cnn(j).as_ref(),
+                            method,
+                            glue,
+                        )
+                        .map_err(|e| Box::new((e.to_string(), Some(e))))
+                    }
+                    (Err(e), _) | (_, Err(e)) => Err(e),
+                }
+            };
+            progress();
+            outcome
+        })
+        .collect()
+}
+
 /// Runs of consecutive pairs (`jobs`: each pair's image positions, `None` for a pair without
 /// images) such that no run uses more than `max_images` distinct images (at least 2): the
 /// feature cache of a long pair list is held one run at a time.
@@ -236,47 +301,49 @@ pub fn run_pair_list_method(
         let local: HashMap<usize, usize> = used.iter().enumerate().map(|(l, &g)| (g, l)).collect();
         let some: Vec<PathBuf> = used.iter().map(|&g| images[g].clone()).collect();
         let cache = FeatureCache::compute(xfeat, &some, options, keep_small, progress)?;
-        let at = |g: usize| local.get(&g).and_then(|&l| cache.get(l));
-        let chunk: Vec<Outcome> = pairs[run.clone()]
-            .par_iter()
-            .zip(&jobs[run.clone()])
-            .enumerate()
-            .map(|(j, (pair, job))| {
-                let i = run.start + j;
+        let paths: Vec<Option<&Path>> = some.iter().map(|p| Some(p.as_path())).collect();
+        // the run's pairs with images, as positions in its cache
+        let with_images: Vec<usize> = run.clone().filter(|&i| jobs[i].is_some()).collect();
+        let local_jobs: Vec<(usize, usize)> = with_images
+            .iter()
+            .filter_map(|&i| jobs[i].map(|(a, b)| (local[&a], local[&b])))
+            .collect();
+        let cnn = |j: usize| {
+            let rec = &cnn_run.as_ref()?.records[with_images[j]];
+            RelativePose::from_raw(rec.q?, rec.t?).ok()
+        };
+        let tick = || {
+            let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+            progress(Progress { done: n, total: pairs.len() });
+        };
+        let mut estimated = estimate_cached(
+            &cache,
+            &paths,
+            &local_jobs,
+            &|j| pairs[with_images[j]].clone(),
+            &cnn,
+            method,
+            glue,
+            &options.cancel,
+            &tick,
+        )
+        .into_iter();
+        let chunk: Vec<Outcome> = run
+            .clone()
+            .map(|i| {
                 let fail =
-                    |reason: String| Box::new((FailedPair { pair: i, reason, error: true }, None));
-                let Some(&(a, b)) = job.as_ref() else {
-                    return Err(fail("no image path".to_owned()));
-                };
-                let features = |k: usize| match at(k) {
-                    Some(CachedFeatures::Ready(f)) => Ok(f),
-                    Some(CachedFeatures::Failed(e)) => Err(fail(e.clone())),
-                    Some(CachedFeatures::TooSmall) | None => {
-                        Err(fail(format!("{}: no features", images[k].display())))
+                    |reason: String, e| Box::new((FailedPair { pair: i, reason, error: true }, e));
+                if jobs[i].is_none() {
+                    return Err(fail("no image path".to_owned(), None));
+                }
+                match estimated.next() {
+                    Some(Ok(e)) => Ok(e),
+                    Some(Err(f)) => {
+                        let (reason, e) = *f;
+                        Err(fail(reason, e))
                     }
-                };
-                let cnn = cnn_run.as_ref().and_then(|r| {
-                    let rec = &r.records[i];
-                    let (q, t) = (rec.q?, rec.t?);
-                    RelativePose::from_raw(q, t).ok()
-                });
-                let too_small = |k: usize| matches!(at(k), Some(CachedFeatures::TooSmall));
-                if too_small(a) || too_small(b) {
-                    let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
-                    progress(Progress { done: n, total: pairs.len() });
-                    return Ok(PairEstimate::cnn_only(cnn.as_ref()));
+                    None => Err(fail("not estimated".to_owned(), None)),
                 }
-                let (fa, fb) = (features(a)?, features(b)?);
-                if options.cancel.is_cancelled() {
-                    return Err(fail("cancelled".to_owned()));
-                }
-                let paths = (Some(images[a].as_path()), Some(images[b].as_path()));
-                let e = estimate_detected_pair(pair, (fa, fb), paths, cnn.as_ref(), method, glue);
-                let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
-                progress(Progress { done: n, total: pairs.len() });
-                e.map_err(|e| {
-                    Box::new((FailedPair { pair: i, reason: e.to_string(), error: true }, Some(e)))
-                })
             })
             .collect();
         outcomes.extend(chunk);

@@ -8,9 +8,8 @@ use std::time::Instant;
 
 use image::RgbImage;
 use nalgebra::Matrix3;
-use rayon::prelude::*;
 
-use super::feature_cache::{CachedFeatures, FeatureCache, estimate_detected_pair, is_too_small};
+use super::feature_cache::{FeatureCache, estimate_cached, is_too_small};
 use super::intrinsics::{ImageRef, resolve_pair_intrinsics};
 use super::method::{Method, MethodOptions, Networks};
 use super::two_stage::{PairEstimate, estimate_pair};
@@ -171,32 +170,33 @@ pub fn estimate_image_pairs<S: ImageSource>(
     let two_stage = method.method == Method::TwoStage;
     let cache = FeatureCache::compute(xfeat, images, &options, two_stage, &report)?;
     let done = std::sync::atomic::AtomicUsize::new(0);
-    let outcomes: Vec<Result<Option<PairEstimate>, EstimateError>> = jobs
-        .par_iter()
-        .enumerate()
-        .map(|(i, &(a, b))| {
-            if cancel.is_cancelled() {
-                return Err(EstimateError::Cancelled);
-            }
-            let cnn_pose = cnn.as_ref().and_then(|c| c[i].pose());
-            let outcome = match (cache.get(a), cache.get(b)) {
-                (Some(CachedFeatures::TooSmall), _) | (_, Some(CachedFeatures::TooSmall)) => {
-                    Ok(Some(PairEstimate::cnn_only(cnn_pose)))
-                }
-                (Some(CachedFeatures::Ready(fa)), Some(CachedFeatures::Ready(fb))) => {
-                    let paths = (images[a].path(), images[b].path());
-                    let pair = pair_record(&(a, b));
-                    estimate_detected_pair(&pair, (fa, fb), paths, cnn_pose, method, glue).map(Some)
-                }
-                // unreadable under keep_going (compute returned the error otherwise)
+    let tick = || {
+        let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+        report(Progress { done: n, total: jobs.len() });
+    };
+    let paths: Vec<Option<&Path>> = images.iter().map(ImageSource::path).collect();
+    let cnn_pose = |j: usize| cnn.as_ref().and_then(|c| c[j].pose().copied());
+    let outcomes = estimate_cached(
+        &cache,
+        &paths,
+        jobs,
+        &|j| pair_record(&jobs[j]),
+        &cnn_pose,
+        method,
+        glue,
+        &cancel,
+        &tick,
+    );
+    // an image unreadable under keep_going (compute returned the error otherwise) or, with
+    // keep_going, a pair the method failed on: no record
+    let outcomes: Vec<Result<Option<PairEstimate>, EstimateError>> = outcomes
+        .into_iter()
+        .map(|o| match o {
+            Ok(e) => Ok(Some(e)),
+            Err(f) => match f.1 {
+                Some(e) if !keep_going || matches!(e, EstimateError::Cancelled) => Err(e),
                 _ => Ok(None),
-            };
-            let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
-            report(Progress { done: n, total: jobs.len() });
-            match outcome {
-                Err(e) if keep_going && !matches!(e, EstimateError::Cancelled) => Ok(None),
-                other => other,
-            }
+            },
         })
         .collect();
     if cancel.is_cancelled() {
