@@ -10,6 +10,7 @@ import numpy as np
 import pycolmap
 import pytest
 
+import relpose
 from relpose import datasets, metrics
 from relpose.errors import DatasetError
 
@@ -124,3 +125,20 @@ def test_colmap_maps_every_dtu_view_from_the_exported_database(tmp_path, data, c
     # measured 2026-12-25: ROE median 0.15, max 0.5 deg; RTE median 1.9 deg
     assert np.median(roe) < 0.5 and max(roe) < 2.0, (np.median(roe), max(roe))
     assert np.median(rte) < 5.0, np.median(rte)
+
+
+def test_python_exports_the_same_database(tmp_path, data):
+    """`Estimator.export_colmap` is the CLI's export: the same summary, and a database
+    pycolmap maps all three Strecha views from."""
+    est = relpose.Estimator()
+    project = data / "colmap_strecha"
+    pairs = datasets.load(project).pairs(min_overlap=0.0)
+    db = tmp_path / "database.db"
+    s = est.export_colmap(pairs, db, image_root=project / "images")
+    assert (s["images"], s["calibrated_images"], s["pairs"]) == (3, 3, 3), s
+    assert s["inliers"] <= s["matches"] and len(s["records"]) == 3 and s["turned"] == []
+    rec = pycolmap.incremental_mapping(str(db), str(project / "images"), str(tmp_path / "sparse"))
+    assert rec[0].num_reg_images() == 3
+    with pytest.raises(ValueError, match="not under the image folder"):
+        est.export_colmap(pairs, tmp_path / "other.db", image_root=tmp_path)
+    assert not (tmp_path / "other.db").exists()

@@ -196,6 +196,14 @@ class Estimator:
         images_dir: _Path | None = None,
         keep_going: bool = False,
     ) -> list[dict[str, Any]]: ...
+    def export_colmap(
+        self,
+        pairs: _Path | Sequence[dict[str, Any]],
+        out: _Path,
+        images_dir: _Path | None = None,
+        image_root: _Path | None = None,
+        keep_going: bool = False,
+    ) -> dict[str, Any]: ...
     def estimate_batch(
         self,
         pairs: Sequence[tuple[_Image, _Image]],

@@ -51,6 +51,9 @@ pub enum Error {
     /// Synthetic data could not be made.
     #[error(transparent)]
     Synth(#[from] crate::synth::SynthError),
+    /// A pair list could not be exported as a COLMAP database.
+    #[error(transparent)]
+    Export(#[from] crate::export::colmap_database::ExportError),
     /// A file could not be read or written.
     #[error("{path}: {source}")]
     Io {

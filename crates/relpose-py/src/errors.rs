@@ -18,6 +18,7 @@ use relpose_core::Error;
 use relpose_core::datasets::DatasetError;
 use relpose_core::estimate::EstimateError;
 use relpose_core::estimate::intrinsics::IntrinsicsError;
+use relpose_core::export::colmap_database::ExportError;
 use relpose_core::features::FeatureError;
 use relpose_core::model::ModelError;
 use relpose_core::preprocess::PreprocessError;
@@ -227,18 +228,12 @@ pub fn class_of(e: &Error) -> Option<Class> {
         Error::Metrics(_) => Some(Class::Metrics),
         Error::Pairs(_) => Some(Class::Pairs),
         Error::Model(m) => Some(model_class(m)),
-        Error::Estimate(EstimateError::Model(m)) => Some(model_class(m)),
         Error::Features(f) => Some(feature_class(f)),
-        Error::Estimate(
-            EstimateError::Features { source, .. }
-            | EstimateError::Network { source, .. }
-            | EstimateError::Matching { source },
-        ) => Some(feature_class(source)),
-        Error::Estimate(EstimateError::MissingModel { .. }) => Some(Class::Model),
-        Error::Estimate(EstimateError::Intrinsics(i)) => intrinsics_class(i),
-        Error::Estimate(EstimateError::NoImage { .. } | EstimateError::Empty) => {
-            Some(Class::Records)
-        }
+        Error::Estimate(e) => estimate_class(e),
+        Error::Export(ExportError::Estimate(e)) => estimate_class(e),
+        Error::Export(ExportError::Image(p)) => Some(preprocess_class(p)),
+        Error::Export(ExportError::Database(_)) => None,
+        Error::Export(_) => Some(Class::Records),
         Error::Records(r) => Some(records_class(r)),
         Error::Retrieval(r) => Some(retrieval_class(r)),
         Error::Preprocess(p) => Some(preprocess_class(p)),
@@ -247,7 +242,7 @@ pub fn class_of(e: &Error) -> Option<Class> {
             Some(Class::FileNotFound)
         }
         // No finer class than the base: a failed write, a cancelled run, a plot, a picture.
-        Error::Io { .. } | Error::Estimate(_) | Error::Plot(_) | Error::Draw(_) => None,
+        Error::Io { .. } | Error::Plot(_) | Error::Draw(_) => None,
         // `Error` is non-exhaustive: a family added to the core is a `RelposeError` until it
         // gets its own arm here.
         _ => None,
@@ -302,6 +297,20 @@ fn intrinsics_class(e: &IntrinsicsError) -> Option<Class> {
         IntrinsicsError::Io { .. } => None,
         IntrinsicsError::File { .. } => Some(Class::Records),
         _ => Some(Class::Geometry),
+    }
+}
+
+/// The class of an estimation error (`None`: the base class, as for a cancelled run).
+fn estimate_class(e: &EstimateError) -> Option<Class> {
+    match e {
+        EstimateError::Model(m) => Some(model_class(m)),
+        EstimateError::Features { source, .. }
+        | EstimateError::Network { source, .. }
+        | EstimateError::Matching { source } => Some(feature_class(source)),
+        EstimateError::MissingModel { .. } => Some(Class::Model),
+        EstimateError::Intrinsics(i) => intrinsics_class(i),
+        EstimateError::NoImage { .. } | EstimateError::Empty => Some(Class::Records),
+        _ => None,
     }
 }
 

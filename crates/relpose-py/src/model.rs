@@ -183,6 +183,20 @@ fn embeddings_to_array<'py>(
 }
 
 impl Estimator {
+    /// How a pair list is run from Python: this estimator's method name, images under `dir`,
+    /// the cache on, and a cancel flag of its own (set on Ctrl-C).
+    fn list_options(&self, dir: PathBuf, keep_going: bool) -> (PairListOptions, Cancel) {
+        let cancel = Cancel::new();
+        let options = PairListOptions {
+            method: self.inner.name().to_owned(),
+            images_dir: dir,
+            keep_going,
+            cache: true,
+            cancel: cancel.clone(),
+        };
+        (options, cancel)
+    }
+
     /// The CNN, or why there is none: `embed`, `prepare` and retrieval need it.
     pub(crate) fn cnn(&self) -> PyResult<&Model> {
         self.inner.cnn().ok_or_else(|| {
@@ -401,29 +415,46 @@ impl Estimator {
         keep_going: bool,
     ) -> PyResult<Vec<Bound<'py, PyAny>>> {
         let (list, dir) = pairs_from_py(py, pairs, images_dir)?;
-        let cancel = Cancel::new();
-        let options = PairListOptions {
-            method: self.inner.name().to_owned(),
-            images_dir: dir,
-            keep_going,
-            cache: true,
-            cancel: cancel.clone(),
-        };
-        let interrupt: Mutex<Option<PyErr>> = Mutex::new(None);
-        let check = |_: Progress| {
-            Python::attach(|py| {
-                if let Err(e) = py.check_signals() {
-                    *interrupt.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(e);
-                    cancel.cancel();
-                }
-            });
-        };
-        let run = py.detach(|| self.inner.run_pair_list(&list, &options, &check));
-        if let Some(e) = interrupt.into_inner().unwrap_or_else(std::sync::PoisonError::into_inner) {
-            return Err(e);
-        }
-        let run = run.map_err(to_pyerr)?;
+        let (options, cancel) = self.list_options(dir, keep_going);
+        let run = interruptible(py, |check| {
+            self.inner.run_pair_list(&list, &options, &cancel_on_break(check, &cancel))
+        })?;
         run.records.iter().map(|r| to_py(py, r)).collect()
+    }
+
+    /// Runs the estimator's method over a pair list (as :meth:`estimate_pairs`) and writes a
+    /// COLMAP database `out` of its matches, as ``relpose export-colmap --out database.db``
+    /// does (docs/FORMATS.md, "COLMAP database"): one camera per image, keypoints, matches and
+    /// two-view geometries, which ``pycolmap.incremental_mapping`` reads. Images are named
+    /// relative to `image_root` (default: the folder that holds them all). Returns what the
+    /// database holds: a dict of ``images``, ``calibrated_images``, ``pairs``, ``matches``,
+    /// ``inliers``, ``repeated_pairs``, ``same_image_pairs``, ``image_root``, ``turned``
+    /// (images stored with an EXIF orientation) and ``records`` (one estimate record a pair).
+    #[pyo3(signature = (pairs, out, images_dir = None, image_root = None, keep_going = false))]
+    fn export_colmap<'py>(
+        &self,
+        py: Python<'py>,
+        pairs: &Bound<'py, PyAny>,
+        out: PathBuf,
+        images_dir: Option<PathBuf>,
+        image_root: Option<PathBuf>,
+        keep_going: bool,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        use relpose_core::export::colmap_database::export_pairs;
+        let (list, dir) = pairs_from_py(py, pairs, images_dir)?;
+        let (options, cancel) = self.list_options(dir, keep_going);
+        let exported = interruptible(py, |check| {
+            let report = cancel_on_break(check, &cancel);
+            export_pairs(&self.inner, &list, &options, image_root.as_deref(), &out, &report)
+        })?;
+        let d = to_py(py, &exported.summary)?.cast_into::<PyDict>()?;
+        d.set_item("image_root", exported.image_root.display().to_string())?;
+        let turned: Vec<String> = exported.turned.iter().map(|p| p.display().to_string()).collect();
+        d.set_item("turned", turned)?;
+        let records: Vec<Bound<'py, PyAny>> =
+            exported.run.records.iter().map(|r| to_py(py, r)).collect::<PyResult<_>>()?;
+        d.set_item("records", records)?;
+        Ok(d)
     }
 
     /// The relative poses of many pairs `[(a, b), ...]` by the estimator's method, each
@@ -583,6 +614,18 @@ fn interruptible<T: Send, E: Into<relpose_core::Error> + Send>(
         return Err(e);
     }
     result.map_err(to_pyerr)
+}
+
+/// A pair-list progress callback for [`interruptible`]'s `check`: a break sets `cancel`.
+fn cancel_on_break<'a>(
+    check: &'a (dyn Fn(Progress) -> ControlFlow<()> + Sync),
+    cancel: &'a Cancel,
+) -> impl Fn(Progress) + Sync + 'a {
+    move |p| {
+        if check(p).is_break() {
+            cancel.cancel();
+        }
+    }
 }
 
 /// The ONNX Runtime library of this interpreter's `onnxruntime` package, if installed (found

@@ -5,11 +5,11 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use relpose_core::estimate::{PairListOptions, resolve_image};
+use relpose_core::estimate::PairListOptions;
 use relpose_core::export::{colmap, colmap_database};
-use relpose_core::records::{self, hloc};
+use relpose_core::records;
 
-use super::method_args::MethodArgs;
+use super::method_args::{MethodArgs, warn_about};
 use super::model_args::{ModelArgs, images_dir, progress_bar, report_failures, update};
 use super::{interrupt, outputs};
 
@@ -131,27 +131,6 @@ fn run_text(args: &Args) -> Result<()> {
     Ok(())
 }
 
-/// The name of `image` (an absolute path) under `root`, as spelt or, failing that, with the
-/// links of both resolved.
-fn name_under(image: &Path, root: &Path) -> Result<String> {
-    let under = |image: &Path, root: &Path| {
-        image
-            .strip_prefix(root)
-            .ok()
-            .filter(|rel| !rel.as_os_str().is_empty())
-            .map(|rel| rel.to_string_lossy().into_owned())
-    };
-    let resolved = || under(&image.canonicalize().ok()?, &root.canonicalize().ok()?);
-    match under(image, root).or_else(resolved) {
-        Some(name) => Ok(name),
-        None => bail!(
-            "image {} is not under the image folder {} (--image-root)",
-            image.display(),
-            root.display()
-        ),
-    }
-}
-
 /// A COLMAP database estimated from `--pairs`.
 fn run_database(args: &Args) -> Result<()> {
     if args.estimates.is_some() {
@@ -167,100 +146,45 @@ fn run_database(args: &Args) -> Result<()> {
     inputs.extend(args.method.inputs());
     outputs::check("--out", &args.out, &inputs)?;
     let pairs = records::read_pairs(list).context("reading the pair list")?;
-    let dir = images_dir(args.images_dir.as_deref(), list);
-    // every image by its absolute path, named under the image root
-    let absolute = |name: &str| {
-        let path = resolve_image(&dir, name);
-        std::path::absolute(&path).with_context(|| format!("resolving {}", path.display()))
-    };
-    let mut located = Vec::with_capacity(pairs.len());
-    for (i, p) in pairs.iter().enumerate() {
-        let (Some(a), Some(b)) = (&p.image_a, &p.image_b) else {
-            bail!("pair {} of {} has no image path", i + 1, list.display());
-        };
-        located.push([absolute(a)?, absolute(b)?]);
-    }
-    let root = match &args.image_root {
-        Some(r) => std::path::absolute(r).with_context(|| format!("resolving {}", r.display()))?,
-        None => {
-            let listed: Vec<records::PairRecord> = located
-                .iter()
-                .map(|[a, b]| records::PairRecord {
-                    image_a: Some(a.display().to_string()),
-                    image_b: Some(b.display().to_string()),
-                    ..Default::default()
-                })
-                .collect();
-            let root = hloc::common_folder(&listed)
-                .context("the images have no common folder; give --image-root")?;
-            eprintln!("images named relative to {} (--image-root)", root.display());
-            root
-        }
-    };
-    let names: Vec<[String; 2]> = located
-        .iter()
-        .map(|[a, b]| Ok([name_under(a, &root)?, name_under(b, &root)?]))
-        .collect::<Result<_>>()?;
-
+    let estimator = args.method.load(&args.model)?;
     let cancel = interrupt::cancel_on_ctrl_c()?;
     let options = PairListOptions {
-        method: args.method.name(&args.model),
-        images_dir: dir,
+        method: estimator.name().to_owned(),
+        images_dir: images_dir(args.images_dir.as_deref(), list),
         keep_going: args.keep_going,
         cache: true,
         cancel: cancel.clone(),
     };
     let bar = progress_bar("export-colmap", pairs.len());
-    let run =
-        args.method.run_list_with_matches(&args.model, &pairs, &options, &|p| update(&bar, p));
+    let exported = colmap_database::export_pairs(
+        &estimator,
+        &pairs,
+        &options,
+        args.image_root.as_deref(),
+        &args.out,
+        &|p| update(&bar, p),
+    );
     bar.finish_and_clear();
-    let run = run?;
     interrupt::check(&cancel)?;
-    let failed = report_failures(&run, &pairs, args.keep_going);
-
-    // the upright size of every image that could be read (an unreadable one, under
-    // --keep-going, leaves its pairs out)
-    let mut sizes = std::collections::HashMap::new();
-    let mut turned = Vec::new();
-    for path in located.iter().flatten() {
-        if !sizes.contains_key(path) {
-            let header = relpose_core::orientation::read_header(path);
-            if let Ok(h) = &header
-                && h.orientation != relpose_core::orientation::Orientation::NoTransforms
-            {
-                turned.push(path.display().to_string());
-            }
-            sizes.insert(path.clone(), header.map(|h| h.upright_size()));
-        }
+    let exported = exported.context("writing the COLMAP database")?;
+    let failed = report_failures(&exported.run, &pairs, args.keep_going);
+    warn_about(&exported.run.records);
+    if args.image_root.is_none() {
+        eprintln!("images named relative to {} (--image-root)", exported.image_root.display());
     }
+    let turned = &exported.turned;
     if !turned.is_empty() {
+        let names: Vec<String> = turned.iter().map(|p| p.display().to_string()).collect();
         eprintln!(
             "note: {} stored with an EXIF orientation: the database holds {} upright frame, \
              which COLMAP's mapper uses as it is; COLMAP steps that read the pixels see the \
              stored frame (write the images upright first for those): {}",
             super::count(turned.len(), "image"),
             if turned.len() == 1 { "its" } else { "their" },
-            turned.join(", ")
+            names.join(", ")
         );
     }
-    let mut estimated = Vec::with_capacity(pairs.len());
-    for (i, (paths, record)) in located.iter().zip(&run.records).enumerate() {
-        let size = |p: &PathBuf| match &sizes[p] {
-            Ok(s) => Ok(Some(*s)),
-            Err(_) if args.keep_going => Ok(None),
-            Err(e) => Err(anyhow::anyhow!("{e}")),
-        };
-        let (Some(sa), Some(sb)) = (size(&paths[0])?, size(&paths[1])?) else { continue };
-        estimated.push(colmap_database::EstimatedPair {
-            names: [names[i][0].as_str(), names[i][1].as_str()],
-            sizes: [sa, sb],
-            record,
-            correspondences: run.correspondences.get(i).and_then(Option::as_ref),
-        });
-    }
-    let (images, db_pairs) = colmap_database::from_estimates(&estimated)?;
-    let s = colmap_database::write_database(&args.out, &images, &db_pairs)
-        .context("writing the COLMAP database")?;
+    let s = exported.summary;
     let mut note = format!(
         "{}: {} images ({} with known intrinsics), {} pairs with matches ({} matches, {} inliers)",
         args.out.display(),

@@ -199,36 +199,8 @@ impl MethodArgs {
         options: &PairListOptions,
         progress: &(dyn Fn(Progress) + Sync),
     ) -> anyhow::Result<PairListRun> {
-        self.run_pairs(model, pairs, options, false, progress)
-    }
-
-    /// [`MethodArgs::run_list`], keeping each pair's matches (the run's `correspondences`).
-    pub fn run_list_with_matches(
-        &self,
-        model: &ModelArgs,
-        pairs: &[PairRecord],
-        options: &PairListOptions,
-        progress: &(dyn Fn(Progress) + Sync),
-    ) -> anyhow::Result<PairListRun> {
-        self.run_pairs(model, pairs, options, true, progress)
-    }
-
-    fn run_pairs(
-        &self,
-        model: &ModelArgs,
-        pairs: &[PairRecord],
-        options: &PairListOptions,
-        keep_matches: bool,
-        progress: &(dyn Fn(Progress) + Sync),
-    ) -> anyhow::Result<PairListRun> {
-        let estimator = self.load(model)?;
-        let run = if keep_matches {
-            estimator.run_pair_list_with_matches(pairs, options, progress)?
-        } else {
-            estimator.run_pair_list(pairs, options, progress)?
-        };
-        warn_estimated_focal(&run.records);
-        warn_undetermined_translation(&run.records);
+        let run = self.load(model)?.run_pair_list(pairs, options, progress)?;
+        warn_about(&run.records);
         Ok(run)
     }
 
@@ -255,6 +227,13 @@ impl MethodArgs {
 
 /// Says on stderr how many poses have a translation direction the matches do not determine
 /// (`degeneracy: pure_rotation`).
+/// The notes on stderr about a run's records: poses solved without intrinsics, translations
+/// the matches leave undetermined.
+pub fn warn_about(records: &[EstimateRecord]) {
+    warn_estimated_focal(records);
+    warn_undetermined_translation(records);
+}
+
 fn warn_undetermined_translation(records: &[EstimateRecord]) {
     let n = records.iter().filter(|r| r.degeneracy.as_deref() == Some("pure_rotation")).count();
     if n > 0 {

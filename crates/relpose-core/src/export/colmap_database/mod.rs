@@ -22,7 +22,10 @@ use crate::estimate::correspondences::Correspondences;
 use crate::pose::RelativePose;
 use crate::records::EstimateRecord;
 
+mod export;
 mod sqlite;
+
+pub use export::{ExportError, Exported, export_pairs};
 
 /// COLMAP's `TwoViewGeometry` configuration of a pair with both intrinsics known (E).
 const CALIBRATED: i64 = 2;
@@ -140,7 +143,7 @@ pub struct DatabasePair<'a> {
 }
 
 /// What a written database holds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 pub struct DatabaseSummary {
     /// Images (each its own camera).
     pub images: usize,
