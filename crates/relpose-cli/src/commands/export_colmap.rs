@@ -33,27 +33,12 @@ impl Format {
             _ => None,
         }
     }
+}
 
-    /// The format given, else the one `out`'s extension names, else text; a format given and
-    /// an extension naming the other are an error.
-    fn resolve(given: Option<Self>, out: &Path) -> Result<Self> {
-        match (given, Self::of_extension(out)) {
-            (Some(g), Some(named)) if g != named => bail!(
-                "--format {} and --out {} name different formats; give one of them",
-                g.name(),
-                out.display()
-            ),
-            (Some(g), _) => Ok(g),
-            (None, named) => Ok(named.unwrap_or(Self::Text)),
-        }
-    }
-
-    fn name(self) -> &'static str {
-        match self {
-            Self::Database => "database",
-            Self::Text => "text",
-        }
-    }
+/// The format given, else the one `out`'s extension names, else text; a format given and an
+/// extension naming the other are an error.
+fn resolve(given: Option<Format>, out: &Path) -> Result<Format> {
+    super::format::resolve(given, Some(out), Format::of_extension(out), Format::Text)
 }
 
 /// Arguments of `relpose export-colmap`.
@@ -96,7 +81,7 @@ pub struct Args {
 
 /// Runs `relpose export-colmap`.
 pub fn run(args: Args) -> Result<()> {
-    match Format::resolve(args.format, &args.out)? {
+    match resolve(args.format, &args.out)? {
         Format::Text => run_text(&args),
         Format::Database => run_database(&args),
     }
@@ -215,12 +200,12 @@ mod tests {
     #[test]
     fn the_extension_and_the_format_agree() {
         let p = Path::new;
-        assert_eq!(Format::resolve(None, p("x/database.db")).unwrap(), Format::Database);
-        assert_eq!(Format::resolve(None, p("d.SQLITE")).unwrap(), Format::Database);
-        assert_eq!(Format::resolve(None, p("g.txt")).unwrap(), Format::Text);
-        assert_eq!(Format::resolve(None, p("g.out")).unwrap(), Format::Text);
-        assert_eq!(Format::resolve(Some(Format::Database), p("g.out")).unwrap(), Format::Database);
-        let err = Format::resolve(Some(Format::Text), p("database.db")).unwrap_err();
+        assert_eq!(resolve(None, p("x/database.db")).unwrap(), Format::Database);
+        assert_eq!(resolve(None, p("d.SQLITE")).unwrap(), Format::Database);
+        assert_eq!(resolve(None, p("g.txt")).unwrap(), Format::Text);
+        assert_eq!(resolve(None, p("g.out")).unwrap(), Format::Text);
+        assert_eq!(resolve(Some(Format::Database), p("g.out")).unwrap(), Format::Database);
+        let err = resolve(Some(Format::Text), p("database.db")).unwrap_err();
         assert!(err.to_string().contains("name different formats"), "{err}");
     }
 }

@@ -40,6 +40,21 @@ fn colmap_k(k: &Matrix3<f64>) -> Matrix3<f64> {
     k
 }
 
+/// E = `[t]x R` of `pose` and, with both K (relpose's pixels), F = `K_b^-T E K_a^-1` in
+/// COLMAP's pixels (`None` without K or for a singular one): what both COLMAP writers store.
+pub(crate) fn essential_and_fundamental(
+    pose: &RelativePose,
+    ks: Option<(&Matrix3<f64>, &Matrix3<f64>)>,
+) -> (Matrix3<f64>, Option<Matrix3<f64>>) {
+    let e = Vector3::from(pose.t()).cross_matrix() * pose.rotation_matrix();
+    let f = ks.and_then(|(ka, kb)| {
+        let ia = colmap_k(ka).try_inverse()?;
+        let ib = colmap_k(kb).try_inverse()?;
+        Some(ib.transpose() * e * ia)
+    });
+    (e, f)
+}
+
 impl TwoViewGeometry {
     /// The geometry of a relative pose between images `name_a` and `name_b` with intrinsics
     /// `k_a`, `k_b` in relpose's pixel convention (None when unknown: no F).
@@ -50,13 +65,7 @@ impl TwoViewGeometry {
         ks: Option<(&Matrix3<f64>, &Matrix3<f64>)>,
         inliers: Option<usize>,
     ) -> Self {
-        let t = Vector3::from(pose.t());
-        let e = t.cross_matrix() * pose.rotation_matrix();
-        let f = ks.and_then(|(ka, kb)| {
-            let ia = colmap_k(ka).try_inverse()?;
-            let ib = colmap_k(kb).try_inverse()?;
-            Some(ib.transpose() * e * ia)
-        });
+        let (e, f) = essential_and_fundamental(&pose, ks);
         Self { name_a, name_b, pose, e, f, inliers }
     }
 

@@ -15,7 +15,7 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Matrix3;
 
 use crate::camera::ImageSize;
 use crate::estimate::correspondences::Correspondences;
@@ -28,7 +28,7 @@ mod sqlite;
 pub use export::{ExportError, Exported, export_pairs};
 
 /// COLMAP's `TwoViewGeometry` configuration of a pair with both intrinsics known (E).
-const CALIBRATED: i64 = 2;
+const CALIBRATED: i64 = super::colmap::CALIBRATED as i64;
 /// The configuration of a pair whose intrinsics were estimated (F only).
 const UNCALIBRATED: i64 = 3;
 /// COLMAP's camera models used here.
@@ -310,14 +310,6 @@ struct PairRows {
     t: [f64; 3],
 }
 
-/// K in COLMAP's pixels.
-fn colmap_k(k: &Matrix3<f64>) -> Matrix3<f64> {
-    let mut k = *k;
-    k[(0, 2)] += 0.5;
-    k[(1, 2)] += 0.5;
-    k
-}
-
 /// Checks that every point of `c` lies in its image (to half a pixel) and that its lists agree.
 fn check_matches(
     c: &Correspondences,
@@ -367,11 +359,8 @@ fn pair_rows(pair: &DatabasePair<'_>, (id_a, id_b): (i64, i64), kps: &mut [Keypo
     }
     let (pose, (k1, k2)) =
         if swap { (pair.pose.inverse(), (c.k[1], c.k[0])) } else { (pair.pose, (c.k[0], c.k[1])) };
-    let e = Vector3::from(pose.t()).cross_matrix() * pose.rotation_matrix();
-    let f = match (colmap_k(&k1).try_inverse(), colmap_k(&k2).try_inverse()) {
-        (Some(i1), Some(i2)) => i2.transpose() * e * i1,
-        _ => Matrix3::zeros(),
-    };
+    let (e, f) = super::colmap::essential_and_fundamental(&pose, Some((&k1, &k2)));
+    let f = f.unwrap_or_else(Matrix3::zeros);
     let (lo, hi) = (id_a.min(id_b), id_a.max(id_b));
     PairRows {
         pair_id: lo * MAX_IMAGE_ID + hi,
@@ -440,6 +429,7 @@ pub fn write_database(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Vector3;
     use rusqlite::Connection;
 
     fn image(name: &str, k: Option<Matrix3<f64>>) -> DatabaseImage {
