@@ -23,8 +23,8 @@ test: setup-dev test-rust test-python ## set up, then run every test (Rust and P
 test-rust: ## Rust unit, property and CLI end-to-end tests
 	$(PHASE) "rust tests" cargo test --workspace --exclude relpose-py --locked --release
 
-test-python: ## pytest suite of the Python package, training and baselines
-	$(PHASE) pytest $(PY) -m pytest -q tests
+test-python: ## pytest suite of the Python package, training and baselines (two workers, a test file each at a time)
+	$(PHASE) pytest $(PY) -m pytest -q -n 2 --dist loadfile tests
 
 fuzz: ## every parser and the image decoder under mutated real inputs, FUZZ_SECONDS (60) per target (the test build's package selection, so its artifacts are reused)
 	RELPOSE_FUZZ_SECONDS=$(FUZZ_SECONDS) $(PHASE) fuzz cargo test --workspace --exclude relpose-py --test fuzz --locked --release -- --test-threads 2

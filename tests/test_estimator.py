@@ -224,8 +224,10 @@ def test_threads_are_bounded_like_the_cli() -> None:
     for bad in (0, -1, 257, 10**12):
         with pytest.raises(ValueError, match=f"1 to 256, got {bad}$"):
             _relpose.Estimator(TINY, threads=bad)
-    est = _relpose.Estimator(TINY, threads=256)
-    assert est.info["arch"]
+    # 256 passes the check, which comes before the model is read (a session of 256 threads
+    # on a 2-core machine takes half a minute to build, so none is built here)
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        _relpose.Estimator(TINY / "missing", threads=256)
 
 
 # --- Estimator(method=...): the features and two-stage methods on the real example pair ---
