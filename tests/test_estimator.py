@@ -536,3 +536,14 @@ def test_two_stage_options_are_the_clis(cli: Path) -> None:
     for (name, value), says in zip(bad.items(), ("keypoints", "min_match_score", "max_side")):
         with pytest.raises(ValueError, match=says):
             _relpose.Estimator(method="two-stage", **{name: value})
+
+
+def test_a_focal_length_estimated_from_matches_is_finite(two_stage: _relpose.Estimator) -> None:
+    # Without K this DTU pair's shared-focal refinement ran off to an infinite focal length,
+    # which became the record's k_a and stopped `relpose eval` when it wrote the estimates.
+    images = Path(__file__).resolve().parent / "fixtures" / "data" / "dtu_scan24_384" / "images"
+    e = two_stage.estimate(images / "000016.png", images / "000022.png")
+    assert e.source == "matches" and e.intrinsics != "given"
+    for k in (e.K_a, e.K_b):
+        assert k is not None and np.isfinite(k).all()
+        assert 0.05 * 384 <= k[0, 0] <= 100 * 384 and k[0, 0] == k[1, 1]

@@ -320,8 +320,10 @@ fn solve(
     let long_side = f64::from(fa.image_size.width.max(fa.image_size.height));
     // (focal length / long side of image a, the pose)
     let mut candidates: Vec<(f64, Solved)> = Vec::new();
+    let (lowest, highest) = crate::camera::PLAUSIBLE_FOCAL_RANGE;
     if let Ok(e) =
         geometry::estimate_shared_focal_relative_pose(&x1, &x2, &ca, &cb, Some(&scores), &ransac)
+        && (lowest..=highest).contains(&(e.focal / long_side))
     {
         let k = |c: Vector2<f64>| Matrix3::new(e.focal, 0.0, c.x, 0.0, e.focal, c.y, 0.0, 0.0, 1.0);
         let solved = Solved {

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use nalgebra::{Vector2, Vector3};
 
-use super::solvers::{SharedFocal, focal_fundamental};
+use super::solvers::{SharedFocal, focal_fundamental, focal_in_range};
 use super::{
     FocalPoseEstimate, Matches, RansacOptions, RansacStats, Sampler, check_scores, fix_cheirality,
     inlier_indices, lo, msac_score,
@@ -80,8 +80,10 @@ pub(super) fn shared_focal_of_distinct(
             let (r2, t2, f2, rs) = refine::refine_shared_focal(&r, &t, f, &c1, &c2, &inl, &ropts);
             stats.refinements += 1;
             stats.refine = rs;
-            (r, t) = fix_cheirality(r2, t2, &at_focal(&c1, f2), &at_focal(&c2, f2), &inl);
-            f = f2;
+            if focal_in_range(f2) {
+                (r, t) = fix_cheirality(r2, t2, &at_focal(&c1, f2), &at_focal(&c2, f2), &inl);
+                f = f2;
+            }
         }
     }
     let fm = fmat(&r, &t, f);

@@ -132,6 +132,12 @@ pub(super) fn focal_fundamental(r: &Matrix3<f64>, t: &Vector3<f64>, f: f64) -> M
     ki * essential_from_pose(r, t) * ki
 }
 
+/// Whether a shared focal length (centred, scaled pixels) is one the estimator keeps: a
+/// refinement towards parallel optical axes can drive it to infinity.
+pub(super) fn focal_in_range(f: f64) -> bool {
+    (0.05..=50.0).contains(&f)
+}
+
 /// One camera of unknown focal length: centred, scaled pixels, epipolar errors only.
 pub(super) struct SharedFocal<'a> {
     pub c1: &'a [Vector3<f64>],
@@ -157,7 +163,7 @@ impl Solver<7> for SharedFocal<'_> {
             let Some(f) = focal::shared_focal_from_fundamental(&fm) else {
                 continue;
             };
-            if !(0.05..=50.0).contains(&f) {
+            if !focal_in_range(f) {
                 continue;
             }
             let k = Matrix3::new(f, 0.0, 0.0, 0.0, f, 0.0, 0.0, 0.0, 1.0);
@@ -197,6 +203,9 @@ impl Solver<7> for SharedFocal<'_> {
             stats.refinements += 1;
             let (r, t, f2, _) =
                 refine::refine_shared_focal(&h.r, &h.t, f, c1, c2, &inl, &self.lo_opts);
+            if !focal_in_range(f2) {
+                break;
+            }
             let (r, t) = fix_cheirality(r, t, &at_focal(c1, f2), &at_focal(c2, f2), &inl);
             let (score, inl) =
                 msac_score(&focal_fundamental(&r, &t, f2), None, cm, tau2, 0.0, h.score);
