@@ -30,6 +30,7 @@ pub mod histogram;
 pub mod io;
 pub mod metrics;
 pub mod model;
+pub mod onnx;
 pub mod orientation;
 pub mod pairs;
 pub mod plot;

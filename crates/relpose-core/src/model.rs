@@ -4,10 +4,10 @@
 //! pairs it is in (P pairs over N images cost N encoder runs, not 2P).
 //!
 //! The parts, one file each: [`ModelError`] (`model/error.rs`); the folder format and every
-//! metadata key ([`format`]); session building, options and signature checks
-//! (`model/session.rs`); the Siamese cache over many images and pairs ([`Model::estimate_pairs`],
-//! `model/cache.rs`); finding ONNX Runtime (`model/runtime.rs`). This file holds [`Model`]
-//! itself: loading, one encoder run, one head run.
+//! metadata key ([`format`]); the options and the signature checks (`model/session.rs`); the
+//! Siamese cache over many images and pairs ([`Model::estimate_pairs`], `model/cache.rs`). This
+//! file holds [`Model`] itself: loading, one encoder run, one head run. The runtime and the
+//! sessions it runs on are [`crate::onnx`]'s.
 //!
 //! `ort::Session::run` takes `&mut self`, so each session sits behind a `Mutex`: a [`Model`] is
 //! `Send + Sync` and can be shared between threads (runs on one model are serialised; ONNX
@@ -16,7 +16,6 @@
 mod cache;
 mod error;
 pub mod format;
-pub(crate) mod runtime;
 mod session;
 
 use std::path::Path;
@@ -25,9 +24,11 @@ use std::sync::Mutex;
 use ort::session::Session;
 use ort::value::Tensor;
 
+use crate::onnx::{output_f32, read_metadata, session};
 use crate::pose::{GeometryError, RelativePose};
 use crate::preprocess::{self, ChwImage, InputPolicy, PreprocessError, RgbImage};
 
+pub use crate::onnx::{MAX_THREADS, check_threads, loaded_library};
 pub use cache::{
     ImageFailure, ImageSource, PairFailure, PairOptions, PairOutcome, PairRun, Progress, RunStats,
 };
@@ -35,10 +36,8 @@ pub use error::ModelError;
 pub use format::{
     ENCODER_FILE, FORMAT_VERSION, HEAD_FILE, KEY_ARCH, KEY_DESCRIPTION, KEY_FORMAT, ModelInfo,
 };
-pub use runtime::{INSTALL_HINT, loaded_library};
-pub use session::{MAX_BATCH_SIZE, MAX_THREADS, ModelOptions, check_batch_size, check_threads};
-use session::{check_signatures, dims_text, read_metadata};
-pub(crate) use session::{output_f32, session};
+pub use session::{MAX_BATCH_SIZE, ModelOptions, check_batch_size};
+use session::{check_signatures, dims_text};
 
 /// The head's raw outputs for one pair, before normalisation.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -164,7 +163,7 @@ impl Model {
         options: &ModelOptions,
     ) -> Result<Self, ModelError> {
         let batch_size = check_batch_size(i128::try_from(options.batch_size).unwrap_or(i128::MAX))?;
-        let rt = runtime::runtime(
+        let rt = crate::onnx::runtime(
             options.runtime_library.as_deref(),
             options.host_runtime_library.as_deref(),
         )?;

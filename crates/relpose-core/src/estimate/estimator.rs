@@ -54,7 +54,7 @@ impl EstimatorConfig {
             i128::try_from(self.runtime.batch_size).unwrap_or(i128::MAX),
         )?;
         if let Some(t) = self.runtime.threads {
-            crate::model::check_threads(i64::try_from(t).unwrap_or(i64::MAX))?;
+            crate::onnx::check_threads(i64::try_from(t).unwrap_or(i64::MAX))?;
         }
         self.two_stage
             .check()

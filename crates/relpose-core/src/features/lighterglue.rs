@@ -175,7 +175,7 @@ impl LighterGlue {
             }
             Ok(data.to_vec())
         };
-        let score0 = crate::model::output_f32(
+        let score0 = crate::onnx::output_f32(
             &outputs,
             FILE,
             "score0",

@@ -95,12 +95,12 @@ fn embedded_session(
     inputs: &[&str],
     model: &ModelOptions,
 ) -> Result<Session, FeatureError> {
-    let rt = crate::model::runtime::runtime(
+    let rt = crate::onnx::runtime(
         model.runtime_library.as_deref(),
         model.host_runtime_library.as_deref(),
     )?;
     let path = Path::new("<embedded>").join(name);
-    let session = crate::model::session(&rt.environment, bytes, &path, None, model)?;
+    let session = crate::onnx::session(&rt.environment, bytes, &path, None, model)?;
     let names: Vec<&str> = session.inputs().iter().map(|o| o.name()).collect();
     if names != inputs {
         return Err(ModelError::Signature {
@@ -312,7 +312,7 @@ impl XFeat {
             .map_err(|source| ModelError::Runtime { context: "running XFeat".into(), source })?;
         let get = |name: &'static str, c: i64, scale: usize| -> Result<Vec<f32>, ModelError> {
             let expected = [1, c, (h / scale) as i64, (w / scale) as i64];
-            let data = crate::model::output_f32(
+            let data = crate::onnx::output_f32(
                 &outputs,
                 "xfeat",
                 name,

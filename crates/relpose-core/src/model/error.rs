@@ -7,8 +7,8 @@ use crate::pose::GeometryError;
 use crate::preprocess::PreprocessError;
 
 use super::format::FORMAT_VERSION;
-use super::runtime::INSTALL_HINT;
-use super::session::{MAX_BATCH_SIZE, MAX_THREADS};
+use super::session::MAX_BATCH_SIZE;
+use crate::onnx::{INSTALL_HINT, MAX_THREADS};
 
 /// Why a model could not be loaded or run.
 #[derive(Debug, thiserror::Error)]

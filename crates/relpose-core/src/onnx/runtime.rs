@@ -25,7 +25,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, OnceLock};
 
-use super::ModelError;
+use crate::model::ModelError;
 
 /// The command that installs a runtime this crate works with.
 pub const INSTALL_HINT: &str =
