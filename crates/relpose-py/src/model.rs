@@ -20,7 +20,7 @@ use relpose_core::estimate::method::{
 };
 use relpose_core::estimate::single::InputImage;
 use relpose_core::estimate::{
-    Cancel, Estimator as CoreEstimator, EstimatorConfig, PairListOptions,
+    Cancel, Estimate, Estimator as CoreEstimator, EstimatorConfig, PairListOptions,
 };
 use relpose_core::features::LighterGlueOptions;
 use relpose_core::model::{
@@ -35,7 +35,6 @@ use crate::methods::{PyPoseEstimate, k_from_py, pairs_from_py};
 use crate::pose::PyRelativePose;
 use crate::preprocess::chw_to_numpy;
 use crate::records::to_py;
-use relpose_core::pose::RelativePose;
 
 /// What `estimate_batch` shares an encoding by: a path by value, anything else by identity.
 #[derive(PartialEq, Eq, Hash)]
@@ -457,7 +456,8 @@ impl Estimator {
         Ok(d)
     }
 
-    /// The relative poses of many pairs `[(a, b), ...]` by the estimator's method, each
+    /// The estimates of many pairs `[(a, b), ...]` by the estimator's method, as
+    /// :meth:`estimate` gives them (a `PoseEstimate` with its record; without the matches), each
     /// distinct path, or array object, decoded, encoded (the Siamese cache) and, for
     /// `features` and `two-stage`, detected once. With `keep_going`, pairs whose images cannot
     /// be read give None instead of raising; a pair `features` finds no pose for gives None.
@@ -468,7 +468,7 @@ impl Estimator {
         pairs: Vec<(Bound<'_, PyAny>, Bound<'_, PyAny>)>,
         keep_going: bool,
         channels: &str,
-    ) -> PyResult<Vec<Option<PyRelativePose>>> {
+    ) -> PyResult<Vec<Option<Py<PyPoseEstimate>>>> {
         let mut inputs: Vec<Input> = Vec::new();
         // Paths are shared by value (the path itself, not its display string), arrays and
         // images by identity (the objects live in `pairs` for the whole call).
@@ -495,13 +495,21 @@ impl Estimator {
         let records = interruptible(py, |check| {
             self.inner.estimate_image_pairs(&inputs, &jobs, keep_going, check)
         })?;
-        Ok(records
-            .into_iter()
-            .map(|r| {
-                let (q, t) = (r.as_ref()?.q?, r.as_ref()?.t?);
-                RelativePose::from_raw(q, t).ok().map(|inner| PyRelativePose { inner })
-            })
-            .collect())
+        let file = |i: usize| match &inputs[i] {
+            Input::Path(p) => Some(p.clone()),
+            _ => None,
+        };
+        let mut estimates = Vec::with_capacity(records.len());
+        for (record, &(a, b)) in records.into_iter().zip(&jobs) {
+            let Some(record) = record else {
+                estimates.push(None);
+                continue;
+            };
+            let files = file(a).zip(file(b)).map(|(a, b)| [a, b]);
+            let estimate = Estimate { record, correspondences: None };
+            estimates.push(PyPoseEstimate::from_estimate(py, estimate, files)?);
+        }
+        Ok(estimates)
     }
 
     /// The embedding of one image: float32 (D,); (C, h, w) for a model whose embeddings are
