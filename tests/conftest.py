@@ -16,6 +16,12 @@ DATA = REPO / "tests" / "fixtures" / "data"
 SHARED = Path(os.environ.get("RELPOSE_SHARED_DATA") or REPO.parent / "shared" / "data")
 CLI = REPO / "target" / "release" / "relpose"
 
+# Each pytest-xdist worker gets its own Ray folder (sockets, session logs), inherited by the
+# CLI and `python -m relpose.distributed` it runs: two local Ray clusters sharing /tmp/ray
+# (one per worker) reconfigure each other's session logs.
+if "PYTEST_XDIST_WORKER" in os.environ:
+    os.environ.setdefault("RAY_TMPDIR", f"/tmp/ray-relpose-{os.environ['PYTEST_XDIST_WORKER']}")
+
 
 @pytest.fixture(scope="session")
 def data() -> Path:

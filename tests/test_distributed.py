@@ -25,6 +25,10 @@ from relpose import distributed  # noqa: E402
 REPO = Path(__file__).resolve().parent.parent
 SCAN = REPO / "data" / "demo_scan" / "Rectified" / "scan1"
 
+# Ray Data opens a log file per dataset and leaves it to the garbage collector, which then
+# warns (ResourceWarning) inside whatever test runs: Ray's file, not ours.
+pytestmark = pytest.mark.filterwarnings("ignore:unclosed file .*ray-data:ResourceWarning")
+
 
 @pytest.fixture(scope="module")
 def cluster() -> Iterator[str]:
