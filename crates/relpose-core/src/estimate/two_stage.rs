@@ -258,8 +258,9 @@ fn centre(size: ImageSize) -> Vector2<f64> {
 /// [`SCREENING_ITERATIONS`] samples; of the poses with [`TwoStageOptions::min_focal_support`]
 /// of the best one's inliers, the one whose rotation is nearest the CNN's (`cnn`) when that is
 /// within one prior sigma of it, else the one whose focal length is nearest
-/// [`TwoStageOptions::prior_focal`], solved again with all the options' samples. `probabilities`: the
-/// matches' scores are LighterGlue's (the pose's [`Solved::score`] is then their inliers' mean).
+/// [`TwoStageOptions::prior_focal`], solved again with all the options' samples.
+/// `probabilities`: the matches' scores are LighterGlue's (the pose's [`Solved::score`] is then
+/// their inliers' mean).
 #[allow(clippy::too_many_arguments)]
 fn solve(
     fa: &Features,
