@@ -365,14 +365,17 @@ def test_two_stage_batches_are_its_single_estimates(
     )
     assert len(batch) == 4 and batch[3] is None
     for got, want in zip(batch[:3], (forward, backward, forward), strict=True):
-        # one result type: the PoseEstimate of estimate(), record and all, without the matches
+        # one result type: the PoseEstimate of estimate(), record, matches and all
         assert isinstance(got, relpose.PoseEstimate)
         np.testing.assert_allclose(got.q, want.q, atol=1e-4)
         np.testing.assert_allclose(got.t, want.t, atol=1e-4)
         for field in ("source", "intrinsics", "degeneracy", "inliers", "method"):
             assert getattr(got, field) == getattr(want, field), field
         assert got.confidence == pytest.approx(want.confidence, abs=1e-6)
-        assert got.matches is None and got.inlier_mask is None
+        if want.source == "matches":
+            np.testing.assert_array_equal(got.matches, want.matches)
+            np.testing.assert_array_equal(got.inlier_mask, want.inlier_mask)
+            np.testing.assert_array_equal(got.K_a, want.K_a)
     assert batch[0].record["image_a"] == str(EXAMPLE_A)
     with pytest.raises(errors.RelposeFileNotFoundError):
         two_stage.estimate_batch([(EXAMPLE_A, missing)])

@@ -20,7 +20,7 @@ use relpose_core::estimate::method::{
 };
 use relpose_core::estimate::single::InputImage;
 use relpose_core::estimate::{
-    Cancel, Estimate, Estimator as CoreEstimator, EstimatorConfig, PairListOptions,
+    Cancel, Estimator as CoreEstimator, EstimatorConfig, PairListOptions,
 };
 use relpose_core::features::LighterGlueOptions;
 use relpose_core::model::{
@@ -457,7 +457,7 @@ impl Estimator {
     }
 
     /// The estimates of many pairs `[(a, b), ...]` by the estimator's method, as
-    /// :meth:`estimate` gives them (a `PoseEstimate` with its record; without the matches), each
+    /// :meth:`estimate` gives them (a `PoseEstimate` with its record and matches), each
     /// distinct path, or array object, decoded, encoded (the Siamese cache) and, for
     /// `features` and `two-stage`, detected once. With `keep_going`, pairs whose images cannot
     /// be read give None instead of raising; a pair `features` finds no pose for gives None.
@@ -492,21 +492,20 @@ impl Estimator {
         for (a, b) in &pairs {
             jobs.push((index(a)?, index(b)?));
         }
-        let records = interruptible(py, |check| {
+        let found = interruptible(py, |check| {
             self.inner.estimate_image_pairs(&inputs, &jobs, keep_going, check)
         })?;
         let file = |i: usize| match &inputs[i] {
             Input::Path(p) => Some(p.clone()),
             _ => None,
         };
-        let mut estimates = Vec::with_capacity(records.len());
-        for (record, &(a, b)) in records.into_iter().zip(&jobs) {
-            let Some(record) = record else {
+        let mut estimates = Vec::with_capacity(found.len());
+        for (estimate, &(a, b)) in found.into_iter().zip(&jobs) {
+            let Some(estimate) = estimate else {
                 estimates.push(None);
                 continue;
             };
             let files = file(a).zip(file(b)).map(|(a, b)| [a, b]);
-            let estimate = Estimate { record, correspondences: None };
             estimates.push(PyPoseEstimate::from_estimate(py, estimate, files)?);
         }
         Ok(estimates)

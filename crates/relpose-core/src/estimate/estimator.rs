@@ -14,7 +14,7 @@ use super::single::{
 use super::{Estimate, EstimateError, PairListOptions, PairListRun};
 use crate::features::{FeatureError, LighterGlue, XFeat};
 use crate::model::{ImageSource, Model, ModelInfo, ModelOptions, Progress};
-use crate::records::{EstimateRecord, PairRecord};
+use crate::records::PairRecord;
 
 /// Everything that decides what an [`Estimator`] does: the method, the CNN, how the
 /// networks run, the matching and solving options and where intrinsics come from. The CLI
@@ -196,8 +196,8 @@ impl Estimator {
         estimate_images(self.networks(), &self.method, &self.name, pair, a, b)
     }
 
-    /// The estimate records of the pairs `jobs` (positions in `images`), each image decoded,
-    /// encoded and detected once; `None` for a pair skipped under `keep_going`. Breaking from
+    /// The estimates of the pairs `jobs` (positions in `images`: records, and the matches of
+    /// poses from matches), each image decoded, encoded and detected once; `None` for a pair skipped under `keep_going`. Breaking from
     /// `progress` cancels the run.
     pub fn estimate_image_pairs<S: ImageSource>(
         &self,
@@ -205,7 +205,7 @@ impl Estimator {
         jobs: &[(usize, usize)],
         keep_going: bool,
         progress: &(dyn Fn(Progress) -> ControlFlow<()> + Sync),
-    ) -> Result<Vec<Option<EstimateRecord>>, EstimateError> {
+    ) -> Result<Vec<Option<Estimate>>, EstimateError> {
         if !self.method.intrinsics.table.is_empty() {
             let labels: Vec<String> = images.iter().map(ImageSource::label).collect();
             self.check_intrinsics_names(labels.iter().map(String::as_str))?;

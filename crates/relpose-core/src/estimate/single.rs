@@ -91,7 +91,8 @@ pub fn estimate_images(
     Ok(e.into_estimate(record_method, pair, started.elapsed().as_secs_f64() * 1e3))
 }
 
-/// The estimate records of `method` on the pairs `jobs` (positions in `images`), each image
+/// The estimates of `method` (records, and the matches of poses from matches) on the pairs
+/// `jobs` (positions in `images`), each image
 /// decoded, encoded by the CNN and detected by XFeat once: what [`estimate_images`] gives
 /// per pair, for many pairs over shared images. Intrinsics come from `method.intrinsics`
 /// and the EXIF of images that are files (there is no pair list). With `keep_going`, a pair
@@ -108,7 +109,7 @@ pub fn estimate_image_pairs<S: ImageSource>(
     jobs: &[(usize, usize)],
     keep_going: bool,
     progress: &(dyn Fn(Progress) -> ControlFlow<()> + Sync),
-) -> Result<Vec<Option<EstimateRecord>>, EstimateError> {
+) -> Result<Vec<Option<Estimate>>, EstimateError> {
     let Networks { cnn: model, xfeat, glue } = nets;
     let started = Instant::now();
     for (i, &(a, b)) in jobs.iter().enumerate() {
@@ -143,7 +144,9 @@ pub fn estimate_image_pairs<S: ImageSource>(
             .zip(outcomes)
             .map(|(job, outcome)| match outcome {
                 PairOutcome::Estimated(pose) => {
-                    Some(EstimateRecord::new(record_method, &pair_record(job), Some(&pose), ms))
+                    let record =
+                        EstimateRecord::new(record_method, &pair_record(job), Some(&pose), ms);
+                    Some(Estimate { record, correspondences: None })
                 }
                 PairOutcome::Failed(_) => None,
             })
@@ -205,7 +208,9 @@ pub fn estimate_image_pairs<S: ImageSource>(
     let ms = per_pair_ms(started);
     jobs.iter()
         .zip(outcomes)
-        .map(|(job, outcome)| Ok(outcome?.map(|e| e.record(record_method, &pair_record(job), ms))))
+        .map(|(job, outcome)| {
+            Ok(outcome?.map(|e| e.into_estimate(record_method, &pair_record(job), ms)))
+        })
         .collect()
 }
 
@@ -266,8 +271,8 @@ mod tests {
                 .unwrap();
         assert_eq!(batch.len(), 3);
         assert!(batch[2].is_none(), "the unreadable image's pair");
-        for (record, (x, y)) in batch.iter().zip([(&a, &b), (&b, &a)]) {
-            let record = record.as_ref().unwrap();
+        for (estimate, (x, y)) in batch.iter().zip([(&a, &b), (&b, &a)]) {
+            let Estimate { record, correspondences } = estimate.as_ref().unwrap();
             let (ix, iy) =
                 (crate::preprocess::load_rgb(x).unwrap(), crate::preprocess::load_rgb(y).unwrap());
             let pair = PairRecord {
@@ -275,7 +280,7 @@ mod tests {
                 image_b: Some(y.display().to_string()),
                 ..PairRecord::default()
             };
-            let one = estimate_images(
+            let single = estimate_images(
                 nets,
                 &method,
                 "m",
@@ -283,8 +288,10 @@ mod tests {
                 &InputImage { image: &ix, path: Some(x), k: None },
                 &InputImage { image: &iy, path: Some(y), k: None },
             )
-            .unwrap()
-            .record;
+            .unwrap();
+            // the matches of the pose come with it, as in a single estimate
+            assert_eq!(correspondences, &single.correspondences);
+            let one = single.record;
             assert_eq!((&record.source, record.inliers), (&one.source, one.inliers));
             assert_eq!(record.image_a, one.image_a);
             for (u, v) in record.q.unwrap().iter().zip(one.q.unwrap().iter()) {
