@@ -550,7 +550,7 @@ def test_two_stage_options_are_the_clis(cli: Path) -> None:
 def test_a_focal_length_estimated_from_matches_is_finite(two_stage: _relpose.Estimator) -> None:
     # Without K this DTU pair's shared-focal refinement ran off to an infinite focal length,
     # which became the record's k_a and stopped `relpose eval` when it wrote the estimates.
-    images = Path(__file__).resolve().parent / "fixtures" / "data" / "dtu_scan24_384" / "images"
+    images = FIXTURES / "data" / "dtu_scan24_384" / "images"
     e = two_stage.estimate(images / "000016.png", images / "000022.png")
     assert e.source == "matches" and e.intrinsics != "given"
     for k in (e.K_a, e.K_b):

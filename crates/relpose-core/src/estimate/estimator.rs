@@ -197,8 +197,8 @@ impl Estimator {
     }
 
     /// The estimates of the pairs `jobs` (positions in `images`: records, and the matches of
-    /// poses from matches), each image decoded, encoded and detected once; `None` for a pair skipped under `keep_going`. Breaking from
-    /// `progress` cancels the run.
+    /// poses from matches), each image decoded, encoded and detected once; `None` for a pair
+    /// skipped under `keep_going`. Breaking from `progress` cancels the run.
     pub fn estimate_image_pairs<S: ImageSource>(
         &self,
         images: &[S],

@@ -92,9 +92,8 @@ pub fn estimate_images(
 }
 
 /// The estimates of `method` (records, and the matches of poses from matches) on the pairs
-/// `jobs` (positions in `images`), each image
-/// decoded, encoded by the CNN and detected by XFeat once: what [`estimate_images`] gives
-/// per pair, for many pairs over shared images. Intrinsics come from `method.intrinsics`
+/// `jobs` (positions in `images`), each image decoded, encoded by the CNN and detected by
+/// XFeat once: what [`estimate_images`] gives per pair, for many pairs over shared images. Intrinsics come from `method.intrinsics`
 /// and the EXIF of images that are files (there is no pair list). With `keep_going`, a pair
 /// whose image cannot be read, or that the method cannot estimate for any other reason than
 /// finding no pose, gives `None`; otherwise that is the error. A pair the method finds no

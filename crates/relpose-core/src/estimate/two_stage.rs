@@ -379,16 +379,15 @@ fn solve(
     // which the guard does not check, takes that of a calibrated one)
     let some_parallax = supported.iter().find_map(|(_, s)| s.parallax_deg);
     let some_sigmas = supported.iter().find_map(|(_, s)| s.sigmas_deg);
-    let supported: Vec<(f64, Solved)> = supported
-        .into_iter()
-        .map(|(ratio, s)| {
-            let degeneracy =
-                if rotation_only { geometry::Degeneracy::PureRotation } else { s.degeneracy };
-            let parallax_deg = s.parallax_deg.or(some_parallax);
-            let sigmas_deg = s.sigmas_deg.or(some_sigmas);
-            (ratio, Solved { degeneracy, focal_ambiguous, parallax_deg, sigmas_deg, ..s })
-        })
-        .collect();
+    let shared = |s: Solved| {
+        let degeneracy =
+            if rotation_only { geometry::Degeneracy::PureRotation } else { s.degeneracy };
+        let parallax_deg = s.parallax_deg.or(some_parallax);
+        let sigmas_deg = s.sigmas_deg.or(some_sigmas);
+        Solved { degeneracy, focal_ambiguous, parallax_deg, sigmas_deg, ..s }
+    };
+    let supported: Vec<(f64, Solved)> =
+        supported.into_iter().map(|(ratio, s)| (ratio, shared(s))).collect();
     let nearest = |key: &dyn Fn(&(f64, Solved)) -> f64| {
         supported.iter().map(|c| (key(c), c)).min_by(|a, b| a.0.total_cmp(&b.0))
     };
@@ -412,18 +411,8 @@ fn solve(
     // The chosen focal length solved with every sample of the options; what the screening
     // found of all focal lengths (a rotation only, the focal length open) stays.
     let (k_a, k_b) = (k_at(ratio, fa.image_size, ca), k_at(ratio, fb.image_size, cb));
-    let full = calibrated(&k_a, &k_b, chosen.intrinsics, &ransac).unwrap_or(chosen.clone());
-    Some(Solved {
-        degeneracy: if rotation_only {
-            geometry::Degeneracy::PureRotation
-        } else {
-            full.degeneracy
-        },
-        focal_ambiguous,
-        parallax_deg: full.parallax_deg.or(some_parallax),
-        sigmas_deg: full.sigmas_deg.or(some_sigmas),
-        ..full
-    })
+    let full = calibrated(&k_a, &k_b, chosen.intrinsics, &ransac).map_or(chosen, shared);
+    Some(full)
 }
 
 /// The fewest samples each focal length is screened with where the intrinsics are not known
