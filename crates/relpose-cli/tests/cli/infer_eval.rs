@@ -1,11 +1,8 @@
 //! End-to-end tests of `relpose infer` and `relpose eval` on the tiny random fixture model.
 //! They need ONNX Runtime (found as in production: `.venv` above the repository,
 //! ORT_DYLIB_PATH, the onnxruntime package of `python3`, system paths).
-#![allow(clippy::unwrap_used)]
 
-mod common;
-
-use common::{one_line_failure, relpose, scene, stderr, stdout, tiny_model};
+use crate::common::{one_line_failure, relpose, scene, stderr, stdout, tiny_model};
 
 #[test]
 fn infer_two_images_text_and_json() {

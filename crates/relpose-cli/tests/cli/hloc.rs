@@ -1,12 +1,9 @@
 //! hloc pair lists end to end: `relpose pairs` writes a `pairs.txt`, `relpose infer --pairs`
 //! reads it back and estimates (the tiny fixture model; needs ONNX Runtime, as `outputs.rs`).
-#![allow(clippy::unwrap_used)]
-
-mod common;
 
 use std::path::{Path, PathBuf};
 
-use common::{relpose, stderr, tiny_model};
+use crate::common::{relpose, stderr, tiny_model};
 
 fn example() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/example").canonicalize().unwrap()

@@ -2,14 +2,11 @@
 //! eval_pictures.rs, pairs' in limits.rs): `--format json|csv|parquet|text`, an `--out`
 //! extension that names another format refused before any work, results alone on stdout.
 //! On the tiny fixture model; they need ONNX Runtime, as infer_eval.rs.
-#![allow(clippy::unwrap_used)]
-
-mod common;
 
 use std::path::Path;
 use std::process::Output;
 
-use common::{relpose, scene, stderr, stdout, tiny_model};
+use crate::common::{relpose, scene, stderr, stdout, tiny_model};
 
 fn infer(args: &[&std::ffi::OsStr]) -> Output {
     relpose()

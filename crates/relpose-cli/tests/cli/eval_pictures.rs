@@ -1,13 +1,10 @@
 //! End-to-end tests of `relpose eval`'s pictures (the errors histogram, the worst pairs'
 //! thumbnails) and its output grammar (--format, messages on stderr), on the real DTU images
 //! of the fixtures and the tiny fixture model. They need ONNX Runtime, as infer_eval.rs.
-#![allow(clippy::unwrap_used)]
-
-mod common;
 
 use std::path::{Path, PathBuf};
 
-use common::{eval_tiny as eval, relpose, scene, stderr, stdout};
+use crate::common::{eval_tiny as eval, relpose, scene, stderr, stdout};
 use relpose_core::contact_sheet::{ROW_HEIGHT, WIDTH};
 
 /// The first `n` pairs of the DTU scan 24 fixture (49 real 384x384 images), as a list in `dir`.

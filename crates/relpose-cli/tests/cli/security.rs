@@ -2,7 +2,6 @@
 //! relpose load its code. Each test runs a copy of the binary outside the repository (as after
 //! `cargo install`), with `VIRTUAL_ENV` and `ORT_DYLIB_PATH` removed, and plants a "runtime"
 //! whose constructor writes a marker file: the marker shows whether the planted code ran.
-#![allow(clippy::unwrap_used)]
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

@@ -1,12 +1,9 @@
 //! End-to-end tests of `--method features|two-stage` and `--intrinsics` on real images: DTU
 //! scan 24 at 384x384 with its calibration (tests/fixtures/data).
-#![allow(clippy::unwrap_used)]
-
-mod common;
 
 use std::path::{Path, PathBuf};
 
-use common::{relpose, stderr, stdout};
+use crate::common::{relpose, stderr, stdout};
 
 fn scan24() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/data/dtu_scan24_384")

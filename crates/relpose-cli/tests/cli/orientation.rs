@@ -1,13 +1,10 @@
 //! End-to-end: an image stored turned with an EXIF orientation gives the record of the upright
 //! image (issue 30: stored rotated with orientation 6, the CNN was 9.9 degrees off against
 //! 24.2 upright and two-stage fell back to the CNN).
-#![allow(clippy::unwrap_used)]
-
-mod common;
 
 use std::path::Path;
 
-use common::{relpose, stderr};
+use crate::common::{relpose, stderr};
 use image::ImageEncoder as _;
 
 /// `rgb` turned 90 degrees counter-clockwise and stored as a PNG whose EXIF orientation 6

@@ -1,12 +1,9 @@
-#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 //! End-to-end tests of `relpose pairs` on a real COLMAP model (pycolmap's reconstruction of
 //! three Strecha fountain-P11 views, tests/fixtures/data/colmap_strecha).
 
-mod common;
-
 use std::path::PathBuf;
 
-use common::{relpose, stderr, stdout};
+use crate::common::{relpose, stderr, stdout};
 
 fn project() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/data/colmap_strecha")

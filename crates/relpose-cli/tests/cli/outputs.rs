@@ -1,15 +1,12 @@
 //! End-to-end tests of what the CLI writes and when: no flag silently ignored, arguments and
 //! outputs checked before the work, outputs replaced whole, a closed pipe and Ctrl-C handled.
 //! They use the tiny fixture model and need ONNX Runtime (as `infer_eval.rs`).
-#![allow(clippy::unwrap_used, clippy::panic)]
-
-mod common;
 
 use std::io::Read as _;
 use std::path::Path;
 use std::process::{Output, Stdio};
 
-use common::{
+use crate::common::{
     eval_tiny as eval, one_line_failure, relpose, scene, scene_sized, stderr, tiny_model,
 };
 use relpose_core::records::{self, EstimateRecord};
@@ -50,7 +47,7 @@ fn infer_two_images_writes_out_as_the_list_does() {
         assert_eq!(r.image_a.as_deref(), Some(a.to_str().unwrap()));
         assert!(!r.failed && r.q.is_some() && r.t.is_some() && r.roe_deg.is_none());
         // The pose is still printed.
-        assert!(common::stdout(&o).contains("rotation angle:"));
+        assert!(crate::common::stdout(&o).contains("rotation angle:"));
     }
     // Flags that only mean something for a pair list are refused, not ignored.
     for flag in [&["--keep-going"][..], &["--no-cache"], &["--images", "."]] {

@@ -1,4 +1,3 @@
-#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 //! End-to-end tests of `relpose pairs` on the real DTU rig and Middlebury data.
 
 use std::path::PathBuf;

@@ -3,7 +3,6 @@
 //! abort, a grey image or an unbounded allocation), and `synth` refuses what it cannot do.
 //! The `infer` tests need ONNX Runtime (found as in production: `.venv` above the
 //! repository, ORT_DYLIB_PATH, the onnxruntime package of `python3`, system paths).
-#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
