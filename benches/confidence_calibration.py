@@ -5,13 +5,13 @@ and RTE), fitted and measured with every scene held out whole.
     .venv/bin/python benches/confidence_calibration.py --runs runs/calib \\
         --fit crates/relpose-core/src/estimate/confidence_fit.rs                    # refit
 
-Scenes: every real scene of ../shared/data (DTU scan 24, the Middlebury dino ring and
-hemisphere, Strecha fountain-P11 and castle-P30, the hand-held beer video) and synthetic
-families rendered by ``relpose synth`` (a free-flying rig, a car driving forward, a hand-held
-walk, a textureless cap of views). Each scene gives up to ``--pairs`` pairs (drawn with a fixed seed
-from its pairs with frustum overlap >= 0.3), run by ``relpose infer --pairs`` (default method,
-two-stage) with the pair list's K and again without any K. Records are kept in ``--runs``, so
-a rerun only evaluates (delete a scene's files to run it again).
+Scenes: every real scene of ../shared/data (DTU scan 24, the Middlebury dino, whose ring and
+hemisphere are held out together, Strecha fountain-P11 and castle-P30, the hand-held beer
+video) and three random worlds of each synthetic rig rendered by ``relpose synth`` (a
+free-flying rig, a car driving forward, a hand-held walk, a textureless cap of views). Each scene gives up to ``--pairs`` pairs (drawn with a
+fixed seed from its pairs with frustum overlap >= 0.3), run by ``relpose infer --pairs``
+(default method, two-stage) with the pair list's K and again without any K. Records are kept
+in ``--runs``, so a rerun only evaluates (delete a scene's files to run it again).
 
 The model is a logistic regression of "within 10 degrees" on what each record says about its
 pose: for a pose from matches, the log of its inliers, the inlier ratio, LighterGlue's mean
@@ -23,7 +23,7 @@ was fine-tuned on half of the views of every real scene here, so the CNN's own p
 modelled from the synthetic scenes only (rendered anew, never trained on).
 
 Printed: per scene, held out of the fit (leave one scene out: both its runs, with and without
-K), the pairs, the share within 10 degrees, the expected calibration error (ECE, 10 bins) and
+K, and the other views of its object), the pairs, the share within 10 degrees, the expected calibration error (ECE, 10 bins) and
 the share of poses with confidence >= 0.8 that are more than 10 degrees off, for the
 confidence before this model (inliers / (inliers + 25), 0 for the CNN's pose) and for the
 held-out fit; then the pooled reliability table.
@@ -57,37 +57,51 @@ class Scene:
     pairs_args: list[str]
     """`relpose pairs` arguments (the dataset); synthetic scenes render first."""
     synth_args: list[str] | None = None
+    group: str | None = None
+    """The scene it belongs to where that is not itself (views of one object held out
+    together)."""
+
+    def held_out_as(self, unit: str) -> str:
+        """What is held out with it: its scene (`scene`), or with `rig` every world of its
+        synthetic rig too (a stricter test: no scene of the same kind in the fit)."""
+        scene = self.group or self.name
+        if unit == "rig" and self.synth_args is not None:
+            return self.synth_args[self.synth_args.index("--rig") + 1]
+        return scene
 
 
 def scenes(runs: Path) -> list[Scene]:
     synth = runs / "synth"
+
+    def rendered(name: str, seed: int, *extra: str) -> Scene:
+        rig = name.removeprefix("synth_").split("_")[0]
+        return Scene(
+            name,
+            ["--dtu", str(synth / name.removeprefix("synth_") / "Rectified" / "scan1")],
+            ["--rig", rig, "--seed", str(seed), "--noise", "--size", "640x480", *extra],
+        )
+
     return [
         Scene("dtu_scan24", [str(SHARED / "dtu_scan24_384" / "scan24_par.txt")]),
-        Scene("dino_ring", [str(SHARED / "dino_sparse_ring" / "dinoSR_par.txt")]),
-        Scene("dino_hemisphere", [str(SHARED / "middlebury_dino" / "dino_par.txt")]),
+        # the ring and the hemisphere are views of one object: one scene, held out together
+        Scene("dino_ring", [str(SHARED / "dino_sparse_ring" / "dinoSR_par.txt")], group="dino"),
+        Scene("dino_hemisphere", [str(SHARED / "middlebury_dino" / "dino_par.txt")], group="dino"),
         Scene("fountain", [str(SHARED / "strecha" / "fountain-P11")]),
         Scene("castle", [str(SHARED / "strecha" / "castle-P30")]),
         Scene("beer_handheld", ["--colmap", str(SHARED / "beer_colmap")]),
-        Scene(
-            "synth_free",
-            ["--dtu", str(synth / "free" / "Rectified" / "scan1")],
-            ["--rig", "free", "--seed", "301", "--noise", "--size", "640x480"],
-        ),
-        Scene(
-            "synth_forward",
-            ["--dtu", str(synth / "forward" / "Rectified" / "scan1")],
-            ["--rig", "forward", "--seed", "302", "--noise", "--size", "640x480"],
-        ),
-        Scene(
-            "synth_handheld",
-            ["--dtu", str(synth / "handheld" / "Rectified" / "scan1")],
-            ["--rig", "handheld", "--seed", "303", "--noise", "--size", "640x480"],
-        ),
-        Scene(
-            "synth_cap_flat",
-            ["--dtu", str(synth / "cap_flat" / "Rectified" / "scan1")],
-            ["--rig", "cap", "--seed", "304", "--noise", "--textureless", "--size", "640x480"],
-        ),
+        # three random worlds of each synthetic rig: each its own scene
+        rendered("synth_free", 301),
+        rendered("synth_free_b", 311),
+        rendered("synth_free_c", 321),
+        rendered("synth_forward", 302),
+        rendered("synth_forward_b", 312),
+        rendered("synth_forward_c", 322),
+        rendered("synth_handheld", 303),
+        rendered("synth_handheld_b", 313),
+        rendered("synth_handheld_c", 323),
+        rendered("synth_cap_flat", 304, "--textureless"),
+        rendered("synth_cap_flat_b", 314, "--textureless"),
+        rendered("synth_cap_flat_c", 324, "--textureless"),
     ]
 
 
@@ -250,6 +264,21 @@ def fit(records: list[dict]) -> Model:
 # --- measures ---
 
 
+def pose_error(r: dict) -> float:
+    """max(ROE, RTE) in degrees, 180 for a failure (as `relpose eval`)."""
+    return 180.0 if r["failed"] else max(r["roe_deg"], r["rte_deg"])
+
+
+def auc(errors: np.ndarray, limit: float) -> float:
+    """The area under the share of poses with error <= x, x from 0 to `limit`, over `limit`,
+    in percent (AUC@limit, as `relpose eval`'s summary)."""
+    e = np.sort(errors)
+    e = e[e < limit]
+    x = np.concatenate([[0.0], e, [limit]])
+    share = np.arange(len(e) + 1) / len(errors)
+    return float(np.sum(np.diff(x) * share) / limit * 100)
+
+
 def ece(p: np.ndarray, y: np.ndarray, bins: int = 10) -> float:
     edges = np.linspace(0, 1, bins + 1)
     idx = np.clip(np.digitize(p, edges[1:-1]), 0, bins - 1)
@@ -323,11 +352,18 @@ def main() -> int:
     ap.add_argument("--pairs", type=int, default=80, help="pairs per scene (default 80)")
     ap.add_argument("--fit", type=Path, help="write the model fitted on every scene here")
     ap.add_argument("--only", nargs="*", help="scene names to run (default: all)")
+    ap.add_argument(
+        "--hold-out",
+        choices=["scene", "rig"],
+        default="scene",
+        help="held out of each fit: the scene (default), or every world of a synthetic rig",
+    )
     args = ap.parse_args()
     if not CLI.exists():
         print(f"build the CLI first: {CLI} is missing", file=sys.stderr)
         return 1
     data: dict[str, list[dict]] = {}
+    group_of: dict[str, str] = {}
     for scene in scenes(args.runs):
         if args.only and scene.name not in args.only:
             continue
@@ -342,20 +378,27 @@ def main() -> int:
             for r in recs
             if r.get("roe_deg") is not None
         ]
+        group_of[scene.name] = scene.held_out_as(args.hold_out)
         print(f"{scene.name}: {len(data[scene.name])} records", file=sys.stderr)
-    if len(data) < 2:
+    if len(set(group_of.values())) < 2:
         print("need at least two scenes", file=sys.stderr)
         return 1
-    print(f"confidence calibration, {date.today()}, threshold {THRESHOLD_DEG} deg, two-stage")
+    print(
+        f"confidence calibration, {date.today()}, threshold {THRESHOLD_DEG} deg, two-stage, "
+        f"held out: {args.hold_out}"
+    )
     print(
         f"{'held-out scene':<16} {'n':>4} {'right':>6} | {'ECE before':>10} {'>=0.8 wrong':>13} "
-        f"| {'ECE fit':>7} {'>=0.8 wrong':>13}"
+        f"| {'ECE fit':>7} {'>=0.8 wrong':>13} | AUC@10 AUC@20"
     )
-    pooled_now, pooled_fit, pooled_y = [], [], []
+    pooled_now, pooled_fit, pooled_y, pooled_errors = [], [], [], []
     eces: list[tuple[float, float]] = []
     for name, recs in data.items():
-        model = fit([r for other, rs in data.items() if other != name for r in rs])
+        held_out = group_of[name]
+        model = fit([r for other, rs in data.items() if group_of[other] != held_out for r in rs])
         y = np.array([correct(r) for r in recs], dtype=float)
+        errors = np.array([pose_error(r) for r in recs])
+        pooled_errors.append(errors)
         now = np.array([before(r) for r in recs])
         new = np.array([0.0 if r["failed"] else model.predict(r) for r in recs])
         pooled_now.append(now)
@@ -366,14 +409,18 @@ def main() -> int:
         eces.append((ece(now, y), ece(new, y)))
         print(
             f"{name:<16} {len(recs):>4} {y.mean():>6.2f} | {ece(now, y):>10.3f} "
-            f"{wn:>6.1%} ({nn:>4}) | {ece(new, y):>7.3f} {wf:>6.1%} ({nf:>4})"
+            f"{wn:>6.1%} ({nn:>4}) | {ece(new, y):>7.3f} {wf:>6.1%} ({nf:>4}) | "
+            f"{auc(errors, 10):>6.1f} {auc(errors, 20):>6.1f}"
         )
-    now, new, y = (np.concatenate(v) for v in (pooled_now, pooled_fit, pooled_y))
+    now, new, y, errors = (
+        np.concatenate(v) for v in (pooled_now, pooled_fit, pooled_y, pooled_errors)
+    )
     wn, nn = wrong_above(now, y)
     wf, nf = wrong_above(new, y)
     print(
         f"{'pooled':<16} {len(y):>4} {y.mean():>6.2f} | {ece(now, y):>10.3f} {wn:>6.1%} "
-        f"({nn:>4}) | {ece(new, y):>7.3f} {wf:>6.1%} ({nf:>4})"
+        f"({nn:>4}) | {ece(new, y):>7.3f} {wf:>6.1%} ({nf:>4}) | "
+        f"{auc(errors, 10):>6.1f} {auc(errors, 20):>6.1f}"
     )
     mean_before, mean_fit = np.mean(eces, axis=0)
     print(f"{'mean scene ECE':<28} | {mean_before:>10.3f} {'':>13} | {mean_fit:>7.3f}")

@@ -514,9 +514,9 @@ def test_large_images_are_detected_at_the_working_resolution(
 
 
 def test_two_stage_options_are_the_clis(cli: Path) -> None:
-    # the CLI's --keypoints / --max-keypoints / --min-match-score, as keywords: a match score
-    # of 1 hands every pose to the CNN, as `--min-match-score 1` does
-    strict = _relpose.Estimator(method="two-stage", threads=2, min_match_score=1.0)
+    # the CLI's --keypoints / --max-keypoints / --min-inliers, as keywords: more inliers
+    # asked for than any pose has hands every pose to the CNN, as `--min-inliers` does
+    strict = _relpose.Estimator(method="two-stage", threads=2, min_inliers=1_000_000)
     assert strict.estimate(EXAMPLE_A, EXAMPLE_B).source == "cnn"
     small = _relpose.Estimator(
         method="two-stage", threads=2, keypoints=256, max_keypoints=256, feature_max_side=None

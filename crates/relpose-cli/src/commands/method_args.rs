@@ -60,7 +60,8 @@ pub struct MethodArgs {
     pub feature_max_side: u32,
     /// LighterGlue's mean matching probability over a pose's inliers below which the pose is
     /// not trusted (textureless shading, repeated structure): it is matched again and, under
-    /// two-stage, replaced by the CNN's when nothing better is found; 0 turns it off.
+    /// two-stage, replaced by the CNN's when nothing better is found and its confidence is
+    /// no higher than the CNN's; 0 turns it off.
     #[arg(help_heading = "Matching", long, default_value_t = MIN_MATCH_SCORE, value_name = "P", value_parser = parse_probability)]
     pub min_match_score: f64,
     /// Without intrinsics: a focal length counts as supported by the matches when its pose
@@ -70,7 +71,8 @@ pub struct MethodArgs {
     pub focal_support: f64,
     /// Never return a pose from fewer inlier matches than this: the pair fails (features,
     /// which otherwise returns its best pose, however weak, with a low confidence) or gets
-    /// the CNN's pose (two-stage, which does so below 30 anyway).
+    /// the CNN's pose (two-stage, which also does so below 30 unless the pose's confidence is
+    /// higher than the CNN's).
     #[arg(help_heading = "Matching", long, default_value_t = 0, value_name = "N")]
     pub min_inliers: usize,
     /// Without intrinsics or a CNN (features): the preferred focal length, in multiples of the

@@ -79,27 +79,41 @@ fn features_and_two_stage_on_real_pairs() {
 }
 
 #[test]
-fn the_match_score_test_hands_unsure_poses_to_the_cnn() {
+fn unsure_poses_compete_with_the_cnn_by_confidence() {
     let dir = tempfile::tempdir().unwrap();
     let list = pair_list(dir.path(), 2);
-    // no pose can have a mean LighterGlue probability of 1: every pair gets the CNN's pose
-    let out = dir.path().join("strict.json");
-    let o = relpose()
-        .args(["infer", "--pairs"])
-        .arg(&list)
-        .arg("--images")
-        .arg(scan24())
-        .args(["--min-match-score", "1", "--threads", "2", "--out"])
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
-    for r in estimates(&out) {
-        assert_eq!(
-            (r["source"].as_str(), r["failed"].as_bool()),
-            (Some("cnn"), Some(false)),
-            "{r}"
-        );
+    let run = |name: &str, flags: &[&str]| {
+        let out = dir.path().join(name);
+        let o = relpose()
+            .args(["infer", "--pairs"])
+            .arg(&list)
+            .arg("--images")
+            .arg(scan24())
+            .args(flags)
+            .args(["--threads", "2", "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        estimates(&out)
+    };
+    // more inliers asked for than any pose has: every pair gets the CNN's pose
+    let cnn = run("cnn.json", &["--min-inliers", "1000000"]);
+    for r in &cnn {
+        assert_eq!((r["source"].as_str(), r["failed"].as_bool()), (Some("cnn"), Some(false)));
+    }
+    let cnn_confidence = cnn[0]["confidence"].as_f64().unwrap();
+    // no pose can have a mean LighterGlue probability of 1: none is trusted outright, and
+    // each is kept only where its confidence is higher than the CNN's (these neighbours'
+    // poses are: before, every one was handed to the CNN)
+    let strict = run("strict.json", &["--min-match-score", "1"]);
+    assert!(strict.iter().any(|r| r["source"] == "matches"), "{strict:?}");
+    for r in &strict {
+        let confidence = r["confidence"].as_f64().unwrap();
+        match r["source"].as_str() {
+            Some("matches") => assert!(confidence > cnn_confidence, "{r}"),
+            _ => assert_eq!((r["source"].as_str(), confidence), (Some("cnn"), cnn_confidence)),
+        }
     }
     let o = relpose()
         .args(["infer", "--pairs"])

@@ -149,8 +149,9 @@ pub struct TwoStageOptions {
     pub ransac: RansacOptions,
     /// The CNN prior's angular sigma, degrees.
     pub prior_sigma_deg: f64,
-    /// Fewer inliers than this and the matches' pose is not trusted: the CNN's is used
-    /// (two-stage); `features`, which has no CNN, returns it with its (low) confidence.
+    /// Fewer inliers than this and the matches' pose is not trusted outright: two-stage
+    /// keeps it only where its confidence is higher than the CNN's, else gives the CNN's;
+    /// `features`, which has no CNN, returns it with its (low) confidence.
     pub min_inliers: usize,
     /// Fewer inliers than this and a pose from matches is never returned: the CNN's instead
     /// (two-stage), a failed pair (features); 0 (the default) asks for nothing

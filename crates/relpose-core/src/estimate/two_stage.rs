@@ -583,11 +583,17 @@ pub fn estimate_pair(
             correspondences: Some(b.fit.correspondences()),
         }
     };
+    // A pose from matches that is not trusted outright (few inliers, LighterGlue unsure)
+    // still beats the CNN's where the fitted confidence gives it the better odds; without
+    // the CNN's pose to fall back on (features), the best pose found, however weak. Either
+    // way with its confidence, unless it has fewer inliers than asked for.
+    let cnn_odds = cnn_confidence(k.is_none());
+    let weak_but_better = |b: &Solved| {
+        b.inliers >= opts.required_inliers
+            && (cnn.is_none() || from_matches(b).confidence > cnn_odds)
+    };
     Ok(match best {
-        Some(b) if b.trusted(opts) => from_matches(&b),
-        // Without the CNN's pose to fall back on (features): the best pose found, however
-        // weak, with its confidence, unless it has fewer inliers than asked for.
-        Some(b) if cnn.is_none() && b.inliers >= opts.required_inliers => from_matches(&b),
+        Some(b) if b.trusted(opts) || weak_but_better(&b) => from_matches(&b),
         other => {
             let source = intrinsics(other.as_ref());
             let (matches, inliers, match_score) =
