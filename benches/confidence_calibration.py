@@ -8,10 +8,11 @@ and RTE), fitted and measured with every scene held out whole.
 Scenes: every real scene of ../shared/data (DTU scan 24, the Middlebury dino, whose ring and
 hemisphere are held out together, Strecha fountain-P11 and castle-P30, the hand-held beer
 video) and three random worlds of each synthetic rig rendered by ``relpose synth`` (a
-free-flying rig, a car driving forward, a hand-held walk, a textureless cap of views). Each scene gives up to ``--pairs`` pairs (drawn with a
-fixed seed from its pairs with frustum overlap >= 0.3), run by ``relpose infer --pairs``
-(default method, two-stage) with the pair list's K and again without any K. Records are kept
-in ``--runs``, so a rerun only evaluates (delete a scene's files to run it again).
+free-flying rig, a car driving forward, a hand-held walk, a textureless cap of views). Each
+scene gives up to ``--pairs`` pairs (drawn with a fixed seed from its pairs with frustum
+overlap >= 0.3), run by ``relpose infer --pairs`` (default method, two-stage) with the pair
+list's K and again without any K. Records are kept in ``--runs``, so a rerun only evaluates
+(delete a scene's files to run it again).
 
 The model is a logistic regression of "within 10 degrees" on what each record says about its
 pose: for a pose from matches, the log of its inliers, the inlier ratio, LighterGlue's mean
@@ -23,10 +24,12 @@ was fine-tuned on half of the views of every real scene here, so the CNN's own p
 modelled from the synthetic scenes only (rendered anew, never trained on).
 
 Printed: per scene, held out of the fit (leave one scene out: both its runs, with and without
-K, and the other views of its object), the pairs, the share within 10 degrees, the expected calibration error (ECE, 10 bins) and
-the share of poses with confidence >= 0.8 that are more than 10 degrees off, for the
-confidence before this model (inliers / (inliers + 25), 0 for the CNN's pose) and for the
-held-out fit; then the pooled reliability table.
+K, and the other views of its object), the pairs, the share within 10 degrees, the expected
+calibration error (ECE, 10 bins) and the share of poses with confidence >= 0.8 that are more
+than 10 degrees off, for the confidence before this model (inliers / (inliers + 25), 0 for the
+CNN's pose) and for the held-out fit, and the AUC@10 and AUC@20 of the records' poses; then the
+pooled reliability table. With ``--hold-out rig`` every world of a synthetic rig is held out
+together.
 """
 
 from __future__ import annotations
