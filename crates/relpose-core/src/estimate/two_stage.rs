@@ -13,10 +13,12 @@
 //! CNN's epipolar geometry (a band of [`TwoStageOptions::guide_sigmas`] prior sigmas) solved
 //! with it too: a pose whose rotation is within [`TwoStageOptions::agree_sigmas`] sigmas of
 //! the CNN's is preferred, then the most inliers; (5) the decision: the matches' pose when it
-//! has at least [`TwoStageOptions::min_inliers`] inliers and is not weak by its scores, else
-//! the CNN's (`features`, without a CNN: the best pose of the matches, unless it has fewer
-//! than [`TwoStageOptions::required_inliers`]). Each estimate says where it came from ([`EstimateSource`]), how sure it is
-//! (`confidence`) and which intrinsics it used ([`IntrinsicsSource`]).
+//! has at least [`TwoStageOptions::min_inliers`] inliers and is not weak by its scores, or
+//! when its confidence is higher than the CNN's, else the CNN's (`features`, without a CNN:
+//! the best pose of the matches); never a pose from matches with fewer than
+//! [`TwoStageOptions::required_inliers`]. Each estimate says where it came from
+//! ([`EstimateSource`]), how sure it is (`confidence`) and which intrinsics it used
+//! ([`IntrinsicsSource`]).
 
 use std::sync::Arc;
 
