@@ -558,17 +558,18 @@ pub fn estimate_pair(
         (None, Some(source)) => source,
         (None, None) => IntrinsicsSource::SharedFocal,
     };
+    let evidence = |b: &Solved| MatchEvidence {
+        inliers: b.inliers,
+        matches: b.matches,
+        match_score: b.score,
+        intrinsics: intrinsics(Some(b)),
+        degeneracy: PoseDegeneracy::of(b),
+        cnn_deg: cnn.map(|c| rotation_angle_deg(&b.pose, c)),
+        parallax_deg: b.parallax_deg,
+        sigmas_deg: b.sigmas_deg,
+    };
     let from_matches = |b: &Solved| {
-        let evidence = MatchEvidence {
-            inliers: b.inliers,
-            matches: b.matches,
-            match_score: b.score,
-            intrinsics: intrinsics(Some(b)),
-            degeneracy: PoseDegeneracy::of(b),
-            cnn_deg: cnn.map(|c| rotation_angle_deg(&b.pose, c)),
-            parallax_deg: b.parallax_deg,
-            sigmas_deg: b.sigmas_deg,
-        };
+        let evidence = evidence(b);
         PairEstimate {
             pose: Some(b.pose),
             source: EstimateSource::Matches,
@@ -591,8 +592,7 @@ pub fn estimate_pair(
     // way with its confidence, unless it has fewer inliers than asked for.
     let cnn_odds = cnn_confidence(k.is_none());
     let weak_but_better = |b: &Solved| {
-        b.inliers >= opts.required_inliers
-            && (cnn.is_none() || from_matches(b).confidence > cnn_odds)
+        b.inliers >= opts.required_inliers && (cnn.is_none() || evidence(b).confidence() > cnn_odds)
     };
     Ok(match best {
         Some(b) if b.trusted(opts) || weak_but_better(&b) => from_matches(&b),
