@@ -46,6 +46,8 @@ from pathlib import Path
 
 import numpy as np
 
+from relpose.report import summarise
+
 REPO = Path(__file__).resolve().parent.parent
 CLI = REPO / "target" / "release" / "relpose"
 SHARED = REPO.parent / "shared" / "data"
@@ -267,19 +269,11 @@ def fit(records: list[dict]) -> Model:
 # --- measures ---
 
 
-def pose_error(r: dict) -> float:
-    """max(ROE, RTE) in degrees, 180 for a failure (as `relpose eval`)."""
-    return 180.0 if r["failed"] else max(r["roe_deg"], r["rte_deg"])
-
-
-def auc(errors: np.ndarray, limit: float) -> float:
-    """The area under the share of poses with error <= x, x from 0 to `limit`, over `limit`,
-    in percent (AUC@limit, as `relpose eval`'s summary)."""
-    e = np.sort(errors)
-    e = e[e < limit]
-    x = np.concatenate([[0.0], e, [limit]])
-    share = np.arange(len(e) + 1) / len(errors)
-    return float(np.sum(np.diff(x) * share) / limit * 100)
+def aucs(records: list[dict]) -> tuple[float, float]:
+    """AUC@10 and AUC@20 (percent) of the records' pose error max(ROE, RTE), failures at 180
+    degrees: the core's, as `relpose eval`'s summary gives them."""
+    summary = summarise(records)
+    return summary["auc_10"] * 100, summary["auc_20"] * 100
 
 
 def ece(p: np.ndarray, y: np.ndarray, bins: int = 10) -> float:
@@ -394,14 +388,12 @@ def main() -> int:
         f"{'held-out scene':<16} {'n':>4} {'right':>6} | {'ECE before':>10} {'>=0.8 wrong':>13} "
         f"| {'ECE fit':>7} {'>=0.8 wrong':>13} | AUC@10 AUC@20"
     )
-    pooled_now, pooled_fit, pooled_y, pooled_errors = [], [], [], []
+    pooled_now, pooled_fit, pooled_y = [], [], []
     eces: list[tuple[float, float]] = []
     for name, recs in data.items():
         held_out = group_of[name]
         model = fit([r for other, rs in data.items() if group_of[other] != held_out for r in rs])
         y = np.array([correct(r) for r in recs], dtype=float)
-        errors = np.array([pose_error(r) for r in recs])
-        pooled_errors.append(errors)
         now = np.array([before(r) for r in recs])
         new = np.array([0.0 if r["failed"] else model.predict(r) for r in recs])
         pooled_now.append(now)
@@ -410,20 +402,19 @@ def main() -> int:
         wn, nn = wrong_above(now, y)
         wf, nf = wrong_above(new, y)
         eces.append((ece(now, y), ece(new, y)))
+        a10, a20 = aucs(recs)
         print(
             f"{name:<16} {len(recs):>4} {y.mean():>6.2f} | {ece(now, y):>10.3f} "
             f"{wn:>6.1%} ({nn:>4}) | {ece(new, y):>7.3f} {wf:>6.1%} ({nf:>4}) | "
-            f"{auc(errors, 10):>6.1f} {auc(errors, 20):>6.1f}"
+            f"{a10:>6.1f} {a20:>6.1f}"
         )
-    now, new, y, errors = (
-        np.concatenate(v) for v in (pooled_now, pooled_fit, pooled_y, pooled_errors)
-    )
+    now, new, y = (np.concatenate(v) for v in (pooled_now, pooled_fit, pooled_y))
     wn, nn = wrong_above(now, y)
     wf, nf = wrong_above(new, y)
+    a10, a20 = aucs([r for rs in data.values() for r in rs])
     print(
         f"{'pooled':<16} {len(y):>4} {y.mean():>6.2f} | {ece(now, y):>10.3f} {wn:>6.1%} "
-        f"({nn:>4}) | {ece(new, y):>7.3f} {wf:>6.1%} ({nf:>4}) | "
-        f"{auc(errors, 10):>6.1f} {auc(errors, 20):>6.1f}"
+        f"({nn:>4}) | {ece(new, y):>7.3f} {wf:>6.1%} ({nf:>4}) | {a10:>6.1f} {a20:>6.1f}"
     )
     mean_before, mean_fit = np.mean(eces, axis=0)
     print(f"{'mean scene ECE':<28} | {mean_before:>10.3f} {'':>13} | {mean_fit:>7.3f}")
