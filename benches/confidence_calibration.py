@@ -3,7 +3,7 @@ and RTE), fitted and measured with every scene held out whole.
 
     .venv/bin/python benches/confidence_calibration.py --runs runs/calib            # measure
     .venv/bin/python benches/confidence_calibration.py --runs runs/calib \\
-        --fit crates/relpose-core/src/estimate/confidence_fit.rs                    # refit
+        --fit crates/relpose-core/src/pipeline/confidence_fit.rs                    # refit
 
 Scenes: every real scene of ../shared/data (DTU scan 24, the Middlebury dino, whose ring and
 hemisphere are held out together, Strecha fountain-P11 and castle-P30, the hand-held beer
@@ -304,7 +304,7 @@ def reliability(p: np.ndarray, y: np.ndarray, bins: int = 10) -> list[tuple[str,
 
 
 def rust_fit(model: Model, data: dict[str, list[dict]]) -> str:
-    """The fitted weights as the core's `estimate/confidence_fit.rs`."""
+    """The fitted weights as the core's `pipeline/confidence_fit.rs`."""
 
     def array(name: str, doc: str, w: np.ndarray) -> str:
         values = "".join(f"    {v:.6},\n" for v in w)

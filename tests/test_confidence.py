@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
-FIT = REPO / "crates" / "relpose-core" / "src" / "estimate" / "confidence_fit.rs"
+FIT = REPO / "crates" / "relpose-core" / "src" / "pipeline" / "confidence_fit.rs"
 
 
 def _bench():

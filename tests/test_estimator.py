@@ -491,6 +491,33 @@ def test_estimate_pairs_on_a_real_list_with_a_broken_image(
     )
 
 
+@pytest.mark.parametrize("method", ["cnn", "features", "two-stage"])
+def test_pair_lists_give_the_clis_records(
+    method: str, cli: Path, data: Path, tmp_path: Path
+) -> None:
+    # one pipeline: the same list and options through `relpose infer --pairs` and
+    # Estimator.estimate_pairs give the same records, field for field (but the time); one pair
+    # without K takes the path without intrinsics
+    scene = relpose.datasets.load(data / "dtu_scan24_384" / "scan24_par.txt")
+    pairs = scene.pairs(min_overlap=0.5)[:4]
+    pairs[1] = {k: v for k, v in pairs[1].items() if k not in ("k_a", "k_b")}
+    listed = tmp_path / "pairs.json"
+    listed.write_text(json.dumps(pairs))
+    out = tmp_path / "estimates.json"
+    subprocess.run(
+        [cli, "infer", "--pairs", listed, "--method", method, "--threads", "2", "--out", out],
+        capture_output=True,
+        check=True,
+    )
+    by_cli = json.loads(out.read_text())
+    by_python = _relpose.Estimator(method=method, threads=2).estimate_pairs(listed)
+    assert len(by_cli) == len(by_python) == 4
+    for c, p in zip(by_cli, by_python):
+        c.pop("time_ms")
+        p.pop("time_ms")
+        assert c == p
+
+
 def test_large_images_are_detected_at_the_working_resolution(
     two_stage: _relpose.Estimator, tmp_path: Path
 ) -> None:

@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use image::Rgb;
-use relpose_core::model::{Model, ModelOptions, PairOptions};
+use relpose_core::model::{CacheOptions, Model, ModelOptions};
 use relpose_core::preprocess::{self, InputPolicy, RgbImage};
 
 fn textured(w: u32, h: u32) -> RgbImage {
@@ -64,7 +64,7 @@ fn bench_pairs(c: &mut Criterion) {
     group.bench_function(BenchmarkId::from_parameter("cached"), |b| {
         b.iter(|| {
             model
-                .estimate_pairs(black_box(&paths), &pairs, &PairOptions::default(), &|_| {})
+                .estimate_pairs(black_box(&paths), &pairs, &CacheOptions::default(), &|_| {})
                 .unwrap()
         })
     });

@@ -12,7 +12,7 @@ use plotters::prelude::*;
 use rayon::prelude::*;
 
 use crate::draw::{self, DrawError};
-use crate::estimate::{Estimate, resolve_image};
+use crate::pipeline::{Estimate, resolve_image};
 use crate::plot::{FONT_NAME, register_font};
 use crate::records::EstimateRecord;
 

@@ -12,7 +12,7 @@ use image::{Rgb, RgbImage};
 use nalgebra::{Matrix3, Vector3};
 use plotters::prelude::*;
 
-use crate::estimate::{Correspondences, Estimate};
+use crate::pipeline::{Correspondences, Estimate};
 use crate::plot::{FONT_NAME, PlotError, register_font};
 use crate::pose::RelativePose;
 

@@ -32,7 +32,7 @@ pub enum Error {
     Features(#[from] crate::features::FeatureError),
     /// A pair list could not be run.
     #[error(transparent)]
-    Estimate(#[from] crate::estimate::EstimateError),
+    Estimate(#[from] crate::pipeline::EstimateError),
     /// A picture of an estimate could not be drawn or written.
     #[error(transparent)]
     Draw(#[from] crate::draw::DrawError),

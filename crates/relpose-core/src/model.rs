@@ -4,7 +4,7 @@
 //! pairs it is in (P pairs over N images cost N encoder runs, not 2P).
 //!
 //! The parts, one file each: [`ModelError`] (`model/error.rs`); the folder format and every
-//! metadata key ([`format`]); the options and the signature checks (`model/session.rs`); the
+//! metadata key ([`format`]); the options (`model/options.rs`); the signature checks (`model/signature.rs`); the
 //! Siamese cache over many images and pairs ([`Model::estimate_pairs`], `model/cache.rs`). This
 //! file holds [`Model`] itself: loading, one encoder run, one head run. The runtime and the
 //! sessions it runs on are [`crate::onnx`]'s.
@@ -16,7 +16,8 @@
 mod cache;
 mod error;
 pub mod format;
-mod session;
+mod options;
+mod signature;
 
 use std::path::Path;
 use std::sync::Mutex;
@@ -29,15 +30,13 @@ use crate::pose::{GeometryError, RelativePose};
 use crate::preprocess::{self, ChwImage, InputPolicy, PreprocessError, RgbImage};
 
 pub use crate::onnx::{MAX_THREADS, check_threads, loaded_library};
-pub use cache::{
-    ImageFailure, ImageSource, PairFailure, PairOptions, PairOutcome, PairRun, Progress, RunStats,
-};
+pub use cache::{CacheOptions, PairFailure, PairOutcome, PairRun, RunStats};
 pub use error::ModelError;
 pub use format::{
     ENCODER_FILE, FORMAT_VERSION, HEAD_FILE, KEY_ARCH, KEY_DESCRIPTION, KEY_FORMAT, ModelInfo,
 };
-pub use session::{MAX_BATCH_SIZE, ModelOptions, check_batch_size};
-use session::{check_signatures, dims_text};
+pub use options::{MAX_BATCH_SIZE, ModelOptions, check_batch_size};
+use signature::{check_signatures, dims_text};
 
 /// The head's raw outputs for one pair, before normalisation.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -5,7 +5,8 @@
 //! `eXIf` chunk) how to turn them for display. relpose applies that tag on decode, everywhere
 //! an image file is read ([`crate::preprocess::load_rgb`] and
 //! [`crate::preprocess::decode_rgb`]: the CNN, XFeat, retrieval, the Python binding's paths),
-//! and where only an image's size is read ([`read_header`], [`ImageHeader::upright_size`]):
+//! and where only an image's size is read ([`crate::preprocess::read_header`],
+//! [`crate::preprocess::ImageHeader::upright_size`]):
 //! the same frame as OpenCV's `imread` and PIL's `ImageOps.exif_transpose`. Intrinsics a user
 //! gives are for that upright frame; EXIF focal lengths become K for the upright size.
 //!
@@ -22,15 +23,11 @@
 //! -1: a mirror image is what no rotated pinhole camera sees), so [`upright_camera`] returns
 //! `None` for them; a plain image is still decoded upright.
 
-use std::path::Path;
-
 pub use image::metadata::Orientation;
-use image::{ImageDecoder as _, ImageReader};
 use nalgebra::{Matrix3, UnitQuaternion};
 
 use crate::camera::{Camera, CameraError, ImageSize};
 use crate::pose::Pose;
-use crate::preprocess::PreprocessError;
 
 /// All eight orientations, in EXIF order (1 to 8).
 pub const ALL: [Orientation; 8] = [
@@ -119,35 +116,6 @@ pub fn upright_camera(
         return Camera::new(k, pose).map(Some);
     }
     Camera::from_projection(&(a * camera.projection())).map(Some)
-}
-
-/// What an image file's header says: its stored size and its EXIF orientation.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct ImageHeader {
-    /// Width and height as stored.
-    pub stored: ImageSize,
-    /// The EXIF orientation ([`Orientation::NoTransforms`] where there is none or it is
-    /// invalid).
-    pub orientation: Orientation,
-}
-
-impl ImageHeader {
-    /// The size of the image as relpose decodes it (upright).
-    pub fn upright_size(&self) -> ImageSize {
-        upright_size(self.orientation, self.stored)
-    }
-}
-
-/// Reads an image file's size and EXIF orientation without decoding its pixels.
-pub fn read_header(path: &Path) -> Result<ImageHeader, PreprocessError> {
-    let read_err = |source| PreprocessError::Read { path: path.to_path_buf(), source };
-    let decode_err = |source| PreprocessError::Decode { path: path.to_path_buf(), source };
-    let reader =
-        ImageReader::open(path).map_err(read_err)?.with_guessed_format().map_err(read_err)?;
-    let mut decoder = reader.into_decoder().map_err(decode_err)?;
-    let (width, height) = decoder.dimensions();
-    let orientation = decoder.orientation().unwrap_or(Orientation::NoTransforms);
-    Ok(ImageHeader { stored: ImageSize::new(width, height), orientation })
 }
 
 #[cfg(test)]

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::camera::ImageSize;
 use crate::camera::common_focus;
+use crate::datasets::colmap::Covisibility;
 use crate::datasets::{Scene, View};
 use crate::frustum::{DepthRange, Frustum};
 use crate::pose::{GeometryError, RelativePose};
@@ -367,6 +368,36 @@ pub fn pair_record(scene: &Scene, a: usize, b: usize, overlap: f64) -> Result<Pa
         baseline: (va.camera.center() - vb.camera.center()).norm(),
         axis_angle_deg: cos.acos().to_degrees(),
     })
+}
+
+/// The pairs of `scene` whose co-visibility overlap ([`Covisibility::overlap`], counts for
+/// this scene) is at least `min_overlap` (and above 0), in index order, with the overlap in the record's
+/// `overlap` field. As [`generate`], pairs of views that share a camera centre
+/// are left out and listed in [`PairSet::no_baseline`].
+pub fn covisible(
+    scene: &Scene,
+    covisibility: &Covisibility,
+    min_overlap: f64,
+) -> Result<PairSet, PairsError> {
+    if !(0.0..=1.0).contains(&min_overlap) {
+        return Err(PairsError::InvalidMinOverlap(min_overlap));
+    }
+    if scene.views.len() < 2 {
+        return Err(PairsError::TooFewViews(scene.name.clone()));
+    }
+    let mut set = PairSet { pairs: Vec::new(), no_baseline: Vec::new() };
+    for &(a, b) in covisibility.shared.keys() {
+        let overlap = covisibility.overlap(a, b);
+        if overlap <= 0.0 || overlap < min_overlap {
+            continue;
+        }
+        match pair_record(scene, a, b, overlap) {
+            Ok(p) => set.pairs.push(p),
+            Err(PairsError::Degenerate { .. }) => set.no_baseline.push((a, b)),
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(set)
 }
 
 #[cfg(test)]

@@ -309,6 +309,41 @@ impl RelativePose {
     }
 }
 
+/// What the matches leave undetermined in a relative pose estimated from matches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum PoseDegeneracy {
+    /// The matches determine the pose.
+    None,
+    /// A homography explains the inliers (a dominant plane) but they have parallax: the
+    /// pose is still determined with intrinsics.
+    Planar,
+    /// The rotation alone explains the inliers (identical images, a pure rotation, a tiny
+    /// baseline): the rotation is determined, the translation direction is not.
+    PureRotation,
+    /// Solved without intrinsics, and the matches support focal lengths a factor of two or
+    /// more apart: the focal length, hence the rotation angle, was chosen, not measured.
+    FocalUnknown,
+    /// Too few inliers to check.
+    NotChecked,
+}
+
+impl PoseDegeneracy {
+    /// Every value, in [`Self::name`] order of the docs.
+    pub const ALL: [Self; 5] =
+        [Self::None, Self::Planar, Self::PureRotation, Self::FocalUnknown, Self::NotChecked];
+
+    /// `none`, `planar`, `pure_rotation`, `focal_unknown` or `not_checked`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Planar => "planar",
+            Self::PureRotation => "pure_rotation",
+            Self::FocalUnknown => "focal_unknown",
+            Self::NotChecked => "not_checked",
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -27,9 +27,11 @@ mod decode;
 mod policy;
 mod prepare;
 
-pub use decode::{decode_rgb, load_rgb, rgb_from_interleaved};
+pub use decode::{ImageHeader, decode_rgb, load_rgb, read_header, rgb_from_interleaved};
 pub use image::RgbImage;
-pub use policy::{CropOffset, InputPolicy, ResizeKind, ResizeMode};
+pub use policy::{
+    CropOffset, InputPolicy, KEY_MEAN, KEY_RESIZE_SHORTER, KEY_STD, ResizeKind, ResizeMode,
+};
 pub(crate) use policy::{invalid, join3};
 pub use prepare::{ChwImage, prepare, prepare_at};
 

@@ -433,7 +433,7 @@ fn fuzz_colmap(target: &str, form: &str, file: &str) {
         if let Ok(rec) = colmap::read(dir.path()) {
             let _ = pairs::generate(&rec.scene, &PairOptions::default());
             if let Some(cov) = &rec.covisibility {
-                let _ = cov.pairs(&rec.scene, 0.0);
+                let _ = relpose_core::pairs::covisible(&rec.scene, cov, 0.0);
             }
         }
     });
@@ -472,14 +472,14 @@ fn fuzz_colmap_points3d_bin() {
 #[test]
 fn fuzz_intrinsics_csv() {
     fuzz_records("intrinsics_csv", "k.csv", |p| {
-        drop(relpose_core::estimate::intrinsics::IntrinsicsTable::read(p));
+        drop(relpose_core::pipeline::intrinsics::IntrinsicsTable::read(p));
     });
 }
 
 #[test]
 fn fuzz_intrinsics_json() {
     fuzz_records("intrinsics_json", "k.json", |p| {
-        drop(relpose_core::estimate::intrinsics::IntrinsicsTable::read(p));
+        drop(relpose_core::pipeline::intrinsics::IntrinsicsTable::read(p));
     });
 }
 
@@ -487,7 +487,7 @@ fn fuzz_intrinsics_json() {
 /// it gives is a valid one.
 #[test]
 fn fuzz_exif_focal_length() {
-    use relpose_core::estimate::intrinsics::exif_intrinsics;
+    use relpose_core::pipeline::intrinsics::exif_intrinsics;
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("image.jpg");
     fuzz("exif", |bytes| {

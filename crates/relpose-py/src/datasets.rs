@@ -179,7 +179,7 @@ impl PyScene {
             ));
         }
         let generate = || match cov {
-            Some(c) => c.pairs(&self.inner, min_overlap),
+            Some(c) => relpose_core::pairs::covisible(&self.inner, c, min_overlap),
             None => pairs::generate(&self.inner, &options),
         };
         let set = py.detach(generate).map_err(|e| match e {

@@ -8,7 +8,8 @@ use pyo3::prelude::*;
 use relpose_core::features::{
     self, DIM, FeatureError, MatchOptions, XFeat as CoreXFeat, XFeatOptions,
 };
-use relpose_core::model::{ImageSource, ModelError, ModelOptions};
+use relpose_core::model::{ModelError, ModelOptions};
+use relpose_core::source::ImageSource;
 
 use crate::errors::to_pyerr;
 use crate::model::{extract_input_in, this_pythons_onnxruntime};

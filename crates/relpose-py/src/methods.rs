@@ -1,7 +1,7 @@
 //! What `Estimator(method=...)` adds to the CNN: the `PoseEstimate` result (a `RelativePose`
 //! with its estimate record: source, confidence, intrinsics), K arguments, and the pair-list
-//! run of `Estimator.estimate_pairs`. The work is the core's (`estimate::single`,
-//! `estimate::two_stage`, `estimate::intrinsics`).
+//! run of `Estimator.estimate_pairs`. The work is the core's (`pipeline::images`,
+//! `pipeline::two_stage`, `pipeline::intrinsics`).
 
 use std::path::PathBuf;
 
@@ -11,11 +11,12 @@ use pyo3::prelude::*;
 use pyo3::types::PySequence;
 use relpose_core::RelativePose;
 use relpose_core::draw::DrawOptions;
-use relpose_core::estimate::Estimate;
-use relpose_core::estimate::intrinsics::k_from_params;
-use relpose_core::model::{ImageSource as _, ModelError};
+use relpose_core::model::ModelError;
 use relpose_core::nalgebra::Matrix3;
+use relpose_core::pipeline::Estimate;
+use relpose_core::pipeline::intrinsics::k_from_params;
 use relpose_core::records::{EstimateRecord, PairRecord};
+use relpose_core::source::ImageSource as _;
 
 use crate::errors::{Class, to_pyerr};
 use crate::model::{Input, extract_input_in};

@@ -1,4 +1,4 @@
-//! Bindings of `relpose_core::model` and `relpose_core::estimate`: the `Estimator` class (a
+//! Bindings of `relpose_core::model` and `relpose_core::pipeline`: the `Estimator` class (a
 //! loaded Siamese model, with XFeat for the `features` and `two-stage` methods), whose
 //! results are `PoseEstimate` objects (`RelativePose`s with their record). Arguments are
 //! converted to owned Rust values under the GIL; the work runs with the GIL released.
@@ -13,22 +13,22 @@ use numpy::{IntoPyArray, PyArray3, PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArra
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use relpose_core::estimate::intrinsics::{IntrinsicsOptions, IntrinsicsTable};
-use relpose_core::estimate::method::{
+use relpose_core::features::LighterGlueOptions;
+use relpose_core::model::{
+    Embedding, Model, ModelError, ModelOptions, check_batch_size, check_threads,
+};
+use relpose_core::pipeline::config::{
     DEFAULT_KEYPOINTS, DEFAULT_MAX_KEYPOINTS, DEFAULT_MAX_SIDE, MIN_FOCAL_SUPPORT, MIN_MATCH_SCORE,
     Matcher, Method, PRIOR_FOCAL, TwoStageOptions,
 };
-use relpose_core::estimate::single::InputImage;
-use relpose_core::estimate::{
-    Cancel, Estimator as CoreEstimator, EstimatorConfig, PairListOptions,
-};
-use relpose_core::features::LighterGlueOptions;
-use relpose_core::model::{
-    Embedding, ImageSource, Model, ModelError, ModelOptions, Progress, check_batch_size,
-    check_threads,
+use relpose_core::pipeline::images::InputImage;
+use relpose_core::pipeline::intrinsics::{IntrinsicsOptions, IntrinsicsTable};
+use relpose_core::pipeline::{
+    Estimator as CoreEstimator, EstimatorConfig, PairListOptions, RunControl,
 };
 use relpose_core::preprocess::{self, PreprocessError, RgbImage};
 use relpose_core::records::PairRecord;
+use relpose_core::source::{Cancel, ImageSource, Progress};
 
 use crate::errors::to_pyerr;
 use crate::methods::{PyPoseEstimate, k_from_py, pairs_from_py};
@@ -182,16 +182,13 @@ fn embeddings_to_array<'py>(
 }
 
 impl Estimator {
-    /// How a pair list is run from Python: this estimator's method name, images under `dir`,
-    /// the cache on, and a cancel flag of its own (set on Ctrl-C).
+    /// How a pair list is run from Python: images under `dir`, the cache on, and a cancel
+    /// flag of its own (set on Ctrl-C).
     fn list_options(&self, dir: PathBuf, keep_going: bool) -> (PairListOptions, Cancel) {
         let cancel = Cancel::new();
         let options = PairListOptions {
-            method: self.inner.name().to_owned(),
             images_dir: dir,
-            keep_going,
-            cache: true,
-            cancel: cancel.clone(),
+            control: RunControl { keep_going, cache: true, cancel: cancel.clone() },
         };
         (options, cancel)
     }
@@ -287,7 +284,7 @@ impl Estimator {
         let table = match &intrinsics_file {
             Some(f) => py
                 .detach(|| IntrinsicsTable::read(f))
-                .map_err(|e| to_pyerr(relpose_core::estimate::EstimateError::from(e)))?,
+                .map_err(|e| to_pyerr(relpose_core::pipeline::EstimateError::from(e)))?,
             None => IntrinsicsTable::default(),
         };
         let config = EstimatorConfig {

@@ -71,7 +71,7 @@ pub(crate) fn records_from_py<T: DeserializeOwned>(
 /// Reads a pair list (JSON array, or CSV / Parquet / an hloc ``pairs.txt`` by the ``.csv`` /
 /// ``.parquet`` / ``.txt`` extension) as a list of dicts. With
 /// ``images_dir``, relative image paths are resolved against it as ``relpose infer --images``
-/// does (the core's ``estimate::resolve_image``).
+/// does (the core's ``pipeline::resolve_image``).
 #[pyfunction]
 #[pyo3(signature = (path, images_dir=None))]
 fn read_pairs<'py>(
@@ -83,7 +83,7 @@ fn read_pairs<'py>(
     if let Some(dir) = images_dir {
         for pair in &mut pairs {
             for image in [&mut pair.image_a, &mut pair.image_b].into_iter().flatten() {
-                *image = relpose_core::estimate::resolve_image(&dir, image)
+                *image = relpose_core::pipeline::resolve_image(&dir, image)
                     .to_string_lossy()
                     .into_owned();
             }

@@ -14,12 +14,12 @@ use anyhow::{Context, bail};
 use relpose_core::atomic::FileSet;
 use relpose_core::compare::{self, MethodOnList};
 use relpose_core::contact_sheet;
-use relpose_core::estimate::PairListOptions;
 use relpose_core::evaluate::{self, MethodErrors, MethodSummary};
 use relpose_core::metrics::ErrorSummary;
+use relpose_core::pipeline::{PairListOptions, RunControl};
 use relpose_core::records::{self, EstimateRecord, PairRecord};
 
-use relpose_core::estimate::method::Method;
+use relpose_core::pipeline::config::Method;
 
 use super::method_args::MethodArgs;
 use super::model_args::{ModelArgs, images_dir, progress_bar, report_failures, update};
@@ -186,12 +186,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     check_outputs(&args)?;
     let compared = read_compared(&args, &pairs)?;
     let cancel = interrupt::cancel_on_ctrl_c()?;
+    let method_name = args.method.name(&args.model);
     let options = PairListOptions {
-        method: args.method.name(&args.model),
         images_dir: images_dir(args.images_dir.as_deref(), &args.pairs),
-        keep_going: args.keep_going,
-        cache: !args.no_cache,
-        cancel: cancel.clone(),
+        control: RunControl {
+            keep_going: args.keep_going,
+            cache: !args.no_cache,
+            cancel: cancel.clone(),
+        },
     };
     let bar = progress_bar("eval", pairs.len());
     let run = args.method.run_list(&args.model, &pairs, &options, &|p| update(&bar, p));
@@ -202,17 +204,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut extra_runs = Vec::new();
     for &method in &args.compare_methods {
         let also = args.method.with_method(method);
-        let options = PairListOptions { method: also.name(&args.model), ..options.clone() };
         let bar = progress_bar(method.name(), pairs.len());
         let run = also.run_list(&args.model, &pairs, &options, &|p| update(&bar, p));
         bar.finish_and_clear();
         let run = run?;
         interrupt::check(&cancel)?;
         failed = failed.or(report_failures(&run, &pairs, args.keep_going));
-        extra_runs.push((method, options.method, run.records));
+        extra_runs.push((method, also.name(&args.model), run.records));
     }
 
-    let mut methods: Vec<(&str, &[EstimateRecord])> = vec![(&options.method, &run.records)];
+    let mut methods: Vec<(&str, &[EstimateRecord])> = vec![(&method_name, &run.records)];
     methods.extend(extra_runs.iter().map(|(_, name, r)| (name.as_str(), r.as_slice())));
     methods.extend(compared.iter().map(|m| (m.method.as_str(), m.records.as_slice())));
 
@@ -280,7 +281,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "{} ({} with ground truth), method {}",
         super::count(pairs.len(), "pair"),
         with_gt,
-        options.method
+        method_name
     )?;
     table(&mut text, "ROE", summary.iter().map(|s| (s.method.as_str(), &s.roe)))?;
     table(&mut text, "RTE", summary.iter().map(|s| (s.method.as_str(), &s.rte)))?;

@@ -5,8 +5,8 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use relpose_core::estimate::PairListOptions;
 use relpose_core::export::{colmap, colmap_database};
+use relpose_core::pipeline::{PairListOptions, RunControl};
 use relpose_core::records;
 
 use super::method_args::{MethodArgs, warn_about};
@@ -134,11 +134,8 @@ fn run_database(args: &Args) -> Result<()> {
     let estimator = args.method.load(&args.model)?;
     let cancel = interrupt::cancel_on_ctrl_c()?;
     let options = PairListOptions {
-        method: estimator.name().to_owned(),
         images_dir: images_dir(args.images_dir.as_deref(), list),
-        keep_going: args.keep_going,
-        cache: true,
-        cancel: cancel.clone(),
+        control: RunControl { keep_going: args.keep_going, cache: true, cancel: cancel.clone() },
     };
     let bar = progress_bar("export-colmap", pairs.len());
     let exported = colmap_database::export_pairs(

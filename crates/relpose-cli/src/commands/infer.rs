@@ -4,7 +4,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use relpose_core::estimate::{PairListOptions, resolve_image};
+use relpose_core::pipeline::{PairListOptions, RunControl, resolve_image};
 use relpose_core::preprocess;
 use relpose_core::records::{self, PairRecord};
 
@@ -314,11 +314,12 @@ fn run_list(args: &Args, list: &Path) -> anyhow::Result<()> {
     }
     let cancel = interrupt::cancel_on_ctrl_c()?;
     let options = PairListOptions {
-        method: args.method.name(&args.model),
         images_dir: dir,
-        keep_going: args.keep_going,
-        cache: !args.no_cache,
-        cancel: cancel.clone(),
+        control: RunControl {
+            keep_going: args.keep_going,
+            cache: !args.no_cache,
+            cancel: cancel.clone(),
+        },
     };
     let bar = progress_bar("infer", pairs.len());
     let run = args.method.run_list(&args.model, &pairs, &options, &|p| update(&bar, p));
@@ -327,13 +328,13 @@ fn run_list(args: &Args, list: &Path) -> anyhow::Result<()> {
     interrupt::check(&cancel)?;
     let failed = report_failures(&run, &pairs, args.keep_going);
     let s = run.stats;
-    if args.method.method != relpose_core::estimate::method::Method::Cnn {
+    if args.method.method != relpose_core::pipeline::config::Method::Cnn {
         eprintln!(
             "{} in {:.2} s ({:.1} pairs/s; {}, features computed once per image)",
             super::count(pairs.len(), "pair"),
             s.total_s,
             pairs.len() as f64 / s.total_s.max(1e-9),
-            options.method
+            args.method.name(&args.model)
         );
     } else {
         eprintln!(

@@ -7,7 +7,8 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use anyhow::Context as _;
-use relpose_core::estimate::{Cancel, EstimateError};
+use relpose_core::pipeline::EstimateError;
+use relpose_core::source::Cancel;
 use signal_hook::consts::SIGINT;
 
 /// Exit status of a run stopped by Ctrl-C (128 + SIGINT, as shells report it).

@@ -5,17 +5,18 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use relpose_core::estimate::intrinsics::{IntrinsicsOptions, IntrinsicsTable, k_from_params};
-use relpose_core::estimate::method::{
+use relpose_core::features::LighterGlueOptions;
+use relpose_core::pipeline::config::record_method_name;
+use relpose_core::pipeline::config::{
     DEFAULT_KEYPOINTS, DEFAULT_MAX_KEYPOINTS, DEFAULT_MAX_SIDE, MIN_FOCAL_SUPPORT, MIN_MATCH_SCORE,
     Matcher, Method, PRIOR_FOCAL, PRIOR_FOCAL_RANGE, TwoStageOptions,
 };
-use relpose_core::estimate::single::{InputImage, record_method_name};
-use relpose_core::estimate::{Estimate, Estimator, EstimatorConfig, PairListOptions, PairListRun};
-use relpose_core::features::LighterGlueOptions;
-use relpose_core::model::Progress;
+use relpose_core::pipeline::images::InputImage;
+use relpose_core::pipeline::intrinsics::{IntrinsicsOptions, IntrinsicsTable, k_from_params};
+use relpose_core::pipeline::{Estimate, Estimator, EstimatorConfig, PairListOptions, PairListRun};
 use relpose_core::preprocess::RgbImage;
 use relpose_core::records::{EstimateRecord, PairRecord};
+use relpose_core::source::Progress;
 
 use super::model_args::ModelArgs;
 
@@ -244,7 +245,7 @@ fn warn_undetermined_translation(records: &[EstimateRecord]) {
              camera turning in place, a tiny baseline): the rotation is determined, the \
              translation direction is not (degeneracy pure_rotation, confidence at most {})",
             records.len(),
-            relpose_core::estimate::two_stage::UNDETERMINED_CONFIDENCE
+            relpose_core::pipeline::two_stage::UNDETERMINED_CONFIDENCE
         );
     }
 }

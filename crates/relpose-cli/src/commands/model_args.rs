@@ -4,8 +4,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use relpose_core::model::{
-    MAX_BATCH_SIZE, MAX_THREADS, Model, ModelOptions, Progress, check_batch_size, check_threads,
+    MAX_BATCH_SIZE, MAX_THREADS, Model, ModelOptions, check_batch_size, check_threads,
 };
+use relpose_core::source::Progress;
 
 /// Model selection and runtime options.
 #[derive(clap::Args, Debug)]
@@ -74,7 +75,7 @@ impl ModelArgs {
 
     /// The method name for the records: `cnn:default` or `cnn:<folder name>`.
     pub fn method(&self) -> String {
-        relpose_core::estimate::single::cnn_name(self.model.as_deref())
+        relpose_core::pipeline::config::cnn_name(self.model.as_deref())
     }
 }
 
@@ -109,7 +110,7 @@ pub fn images_dir(images: Option<&Path>, list: &Path) -> PathBuf {
 /// why), to stderr. With `keep_going`, pairs that an input error failed (not those the method
 /// found no pose for) come back as [`PairsFailed`], for the exit code.
 pub fn report_failures(
-    run: &relpose_core::estimate::PairListRun,
+    run: &relpose_core::pipeline::PairListRun,
     pairs: &[relpose_core::records::PairRecord],
     keep_going: bool,
 ) -> Option<PairsFailed> {

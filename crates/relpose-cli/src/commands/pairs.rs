@@ -257,7 +257,8 @@ pub fn run(args: Args) -> Result<()> {
         options = options.with_depth_range(DepthRange { near, far });
     }
     let set = match covisibility.filter(|_| args.covisibility) {
-        Some(cov) => cov.pairs(&scene, args.min_overlap).context("computing co-visible pairs")?,
+        Some(cov) => relpose_core::pairs::covisible(&scene, &cov, args.min_overlap)
+            .context("computing co-visible pairs")?,
         None => pairs::generate(&scene, &options)
             .map_err(depth_range_hint)
             .context("computing pairs")?,

@@ -153,7 +153,7 @@ pub struct Scene {
 /// The size of an image file as stored, read from its header only: its EXIF orientation is
 /// not applied, since readers compare it with the sizes their cameras (for the stored pixels)
 /// are calibrated for; [`orientation::upright`] turns both afterwards.
-/// [`crate::orientation::read_header`] gives the upright size.
+/// [`crate::preprocess::read_header`] gives the upright size.
 pub fn image_size_of(path: &Path) -> Result<ImageSize, DatasetError> {
     let (width, height) = image::image_dimensions(path)
         .map_err(|e| DatasetError::Image { path: path.to_path_buf(), message: e.to_string() })?;

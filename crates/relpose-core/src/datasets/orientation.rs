@@ -54,7 +54,7 @@ fn upright_view(view: &mut View) -> Result<(), DatasetError> {
 /// left it (the reader decides whether its image must be readable; decoding it fails later
 /// with its own error).
 fn image_orientation(path: &Path) -> Orientation {
-    orientation::read_header(path).map_or(Orientation::NoTransforms, |h| h.orientation)
+    crate::preprocess::read_header(path).map_or(Orientation::NoTransforms, |h| h.orientation)
 }
 
 #[cfg(test)]

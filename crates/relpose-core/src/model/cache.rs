@@ -3,27 +3,27 @@
 //! results ([`PairRun`], [`PairOutcome`], [`RunStats`]).
 
 use std::ops::ControlFlow;
-use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use rayon::prelude::*;
 
 use crate::camera::ImageSize;
 use crate::pose::{GeometryError, RelativePose};
-use crate::preprocess::{self, ChwImage, PreprocessError, RgbImage};
+use crate::preprocess::{self, ChwImage, PreprocessError};
+use crate::source::{ImageFailure, ImageSource, Progress};
 
 use super::{Embedding, Model, ModelError};
 
 /// How [`Model::estimate_pairs`] runs.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct PairOptions {
+pub struct CacheOptions {
     /// An image that cannot be read fails only the pairs that use it (reported in
     /// [`PairRun::image_failures`]) instead of stopping the run.
     pub keep_going: bool,
 }
 
-impl PairOptions {
-    /// These options with `keep_going` set (see [`PairOptions::keep_going`]).
+impl CacheOptions {
+    /// These options with `keep_going` set (see [`CacheOptions::keep_going`]).
     pub fn with_keep_going(mut self, keep_going: bool) -> Self {
         self.keep_going = keep_going;
         self
@@ -35,14 +35,14 @@ impl Model {
     /// to by a pair is decoded (in parallel) and encoded once, in batches; then the head runs
     /// on the pairs in batches. `pairs` holds indices into `images`.
     ///
-    /// With [`PairOptions::keep_going`], an image that cannot be read fails only the pairs
+    /// With [`CacheOptions::keep_going`], an image that cannot be read fails only the pairs
     /// that use it (they are reported in [`PairRun::image_failures`]); otherwise the first
     /// such image stops the run with [`ModelError::Image`].
     pub fn estimate_pairs<S: ImageSource>(
         &self,
         images: &[S],
         pairs: &[(usize, usize)],
-        options: &PairOptions,
+        options: &CacheOptions,
         progress: &(dyn Fn(Progress) + Sync),
     ) -> Result<PairRun, ModelError> {
         self.estimate_pairs_until(images, pairs, options, &|p| {
@@ -58,7 +58,7 @@ impl Model {
         &self,
         images: &[S],
         pairs: &[(usize, usize)],
-        options: &PairOptions,
+        options: &CacheOptions,
         progress: &(dyn Fn(Progress) -> ControlFlow<()> + Sync),
     ) -> Result<PairRun, ModelError> {
         let started = Instant::now();
@@ -272,60 +272,6 @@ impl Model {
     }
 }
 
-/// Something [`Model::estimate_pairs`] can read an image from.
-pub trait ImageSource: Sync {
-    /// The decoded RGB image.
-    fn load(&self) -> Result<RgbImage, PreprocessError>;
-    /// How to name it in messages.
-    fn label(&self) -> String;
-    /// Its file, when it is one (the EXIF focal length is read from it).
-    fn path(&self) -> Option<&Path> {
-        None
-    }
-}
-
-impl ImageSource for PathBuf {
-    fn load(&self) -> Result<RgbImage, PreprocessError> {
-        preprocess::load_rgb(self)
-    }
-    fn label(&self) -> String {
-        self.display().to_string()
-    }
-    fn path(&self) -> Option<&Path> {
-        Some(self)
-    }
-}
-
-impl ImageSource for &Path {
-    fn load(&self) -> Result<RgbImage, PreprocessError> {
-        preprocess::load_rgb(self)
-    }
-    fn label(&self) -> String {
-        self.display().to_string()
-    }
-    fn path(&self) -> Option<&Path> {
-        Some(self)
-    }
-}
-
-impl ImageSource for RgbImage {
-    fn load(&self) -> Result<RgbImage, PreprocessError> {
-        Ok(self.clone())
-    }
-    fn label(&self) -> String {
-        format!("{}x{} array", self.width(), self.height())
-    }
-}
-
-/// Progress of [`Model::estimate_pairs`]: images encoded plus pairs estimated so far.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Progress {
-    /// Steps done.
-    pub done: usize,
-    /// All steps: distinct images plus pairs.
-    pub total: usize,
-}
-
 /// Why a pair got no estimate.
 #[derive(Debug)]
 #[non_exhaustive]
@@ -358,17 +304,6 @@ impl PairOutcome {
             Self::Failed(_) => None,
         }
     }
-}
-
-/// An image that could not be read during a `keep_going` run.
-#[derive(Debug)]
-pub struct ImageFailure {
-    /// The image's index.
-    pub index: usize,
-    /// Its label (path).
-    pub label: String,
-    /// What went wrong.
-    pub error: PreprocessError,
 }
 
 /// Counts and timings of a run.

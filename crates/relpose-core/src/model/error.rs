@@ -7,7 +7,7 @@ use crate::pose::GeometryError;
 use crate::preprocess::PreprocessError;
 
 use super::format::FORMAT_VERSION;
-use super::session::MAX_BATCH_SIZE;
+use super::options::MAX_BATCH_SIZE;
 use crate::onnx::{INSTALL_HINT, MAX_THREADS};
 
 /// Why a model could not be loaded or run.

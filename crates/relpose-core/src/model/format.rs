@@ -32,12 +32,9 @@ pub const KEY_DESCRIPTION: &str = "relpose.description";
 pub const KEY_INPUT_SIZE: &str = "relpose.input_size";
 /// Metadata key of the resize mode (`squash` or `shorter-crop`).
 pub const KEY_RESIZE: &str = "relpose.resize";
-/// Metadata key of the shorter side for `shorter-crop`.
-pub const KEY_RESIZE_SHORTER: &str = "relpose.resize_shorter";
-/// Metadata key of the per-channel mean.
-pub const KEY_MEAN: &str = "relpose.mean";
-/// Metadata key of the per-channel standard deviation.
-pub const KEY_STD: &str = "relpose.std";
+/// The metadata keys of the input policy's shorter side, mean and standard deviation (defined
+/// with [`InputPolicy`], whose checks name them).
+pub use crate::preprocess::{KEY_MEAN, KEY_RESIZE_SHORTER, KEY_STD};
 /// Metadata key of the branch's channel plan (informational; written by training).
 pub const KEY_CHANNELS: &str = "relpose.channels";
 /// Metadata key of the pose convention of `q`, `t` (informational; written by training).

@@ -8,6 +8,7 @@ use image::Rgb;
 
 use super::*;
 use crate::camera::ImageSize;
+use crate::source::Progress;
 
 fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures")
@@ -87,7 +88,7 @@ fn cached_equals_naive_and_encodes_each_image_once() {
     let pairs: Vec<(usize, usize)> = (0..7).flat_map(|a| (a + 1..7).map(move |b| (a, b))).collect();
     let progress_calls = std::sync::atomic::AtomicUsize::new(0);
     let run = m
-        .estimate_pairs(&paths, &pairs, &PairOptions::default(), &|p| {
+        .estimate_pairs(&paths, &pairs, &CacheOptions::default(), &|p| {
             assert!(p.done <= p.total);
             progress_calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         })
@@ -133,13 +134,14 @@ fn keep_going_skips_unreadable_images() {
     std::fs::write(&junk, b"not a jpeg").unwrap();
     paths.push(junk);
     let pairs = vec![(0, 1), (1, 3), (2, 0), (3, 2)];
-    let run = m.estimate_pairs(&paths, &pairs, &PairOptions { keep_going: true }, &|_| {}).unwrap();
+    let run =
+        m.estimate_pairs(&paths, &pairs, &CacheOptions { keep_going: true }, &|_| {}).unwrap();
     assert_eq!(run.image_failures.len(), 1);
     assert_eq!(run.image_failures[0].index, 3);
     let ok: Vec<bool> = run.estimates.iter().map(|e| e.pose().is_some()).collect();
     assert_eq!(ok, [true, false, true, false]);
     assert!(matches!(run.estimates[1], PairOutcome::Failed(PairFailure::Image { index: 3 })));
-    let err = m.estimate_pairs(&paths, &pairs, &PairOptions::default(), &|_| {}).unwrap_err();
+    let err = m.estimate_pairs(&paths, &pairs, &CacheOptions::default(), &|_| {}).unwrap_err();
     assert!(matches!(err, ModelError::Image { .. }), "{err}");
     assert!(err.to_string().contains("junk.jpg"), "{err}");
 }
@@ -149,7 +151,7 @@ fn pair_index_out_of_range() {
     let m = tiny();
     let paths: Vec<PathBuf> = vec![PathBuf::from("a.png")];
     let err = m
-        .estimate_pairs(&paths, &[(0, 1)], &PairOptions { keep_going: true }, &|_| {})
+        .estimate_pairs(&paths, &[(0, 1)], &CacheOptions { keep_going: true }, &|_| {})
         .unwrap_err();
     assert!(matches!(err, ModelError::PairIndex { index: 1, count: 1, .. }));
 }
@@ -211,7 +213,7 @@ fn a_run_stops_when_its_progress_says_so() {
     let pairs: Vec<(usize, usize)> = (0..6).map(|k| (k, k + 1)).collect();
     let calls = std::sync::atomic::AtomicUsize::new(0);
     let err = m
-        .estimate_pairs_until(&paths, &pairs, &PairOptions::default(), &|p| {
+        .estimate_pairs_until(&paths, &pairs, &CacheOptions::default(), &|p| {
             calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             if p.done >= 3 { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
         })
@@ -220,7 +222,7 @@ fn a_run_stops_when_its_progress_says_so() {
     assert!(matches!(err, ModelError::Interrupted { done: 3, total: 13 }), "{err}");
     assert_eq!(calls.load(std::sync::atomic::Ordering::Relaxed), 1);
     let run = m
-        .estimate_pairs_until(&paths, &pairs, &PairOptions::default(), &|_| {
+        .estimate_pairs_until(&paths, &pairs, &CacheOptions::default(), &|_| {
             ControlFlow::Continue(())
         })
         .unwrap();
@@ -248,7 +250,7 @@ fn embedded_estimates_equal_the_cached_run_and_stop_when_asked() {
         })
         .unwrap();
     assert_eq!(calls.into_inner(), 1); // 21 pairs fit in one head run
-    let run = m.estimate_pairs(&paths, &pairs, &PairOptions::default(), &|_| {}).unwrap();
+    let run = m.estimate_pairs(&paths, &pairs, &CacheOptions::default(), &|_| {}).unwrap();
     for (k, (pose, cached)) in poses.iter().zip(&run.estimates).enumerate() {
         let cached = cached.pose().unwrap();
         for (x, y) in pose.q_wxyz().iter().zip(cached.q_wxyz()) {
@@ -283,7 +285,7 @@ fn maps_of_any_size_keep_their_shapes_and_pairs_of_mixed_sizes_run_as_one_by_one
     let shapes: Vec<&[usize]> = embeddings.iter().map(Embedding::shape).collect();
     assert_eq!(shapes, [&[6, 7, 12][..], &[6, 8, 13], &[6, 8, 15], &[6, 9, 17]]);
     let pairs: Vec<(usize, usize)> = vec![(0, 1), (0, 1), (1, 0), (2, 3), (0, 3), (3, 3), (2, 1)];
-    let run = m.estimate_pairs(&paths, &pairs, &PairOptions::default(), &|_| {}).unwrap();
+    let run = m.estimate_pairs(&paths, &pairs, &CacheOptions::default(), &|_| {}).unwrap();
     for (k, &(a, b)) in pairs.iter().enumerate() {
         let one = m.estimate(&load(&paths[a]), &load(&paths[b])).unwrap();
         let cached = run.estimates[k].pose().unwrap();

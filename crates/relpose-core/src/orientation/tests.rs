@@ -5,7 +5,7 @@ use proptest::prelude::*;
 use super::*;
 use crate::camera::check_intrinsics;
 use crate::pose::RelativePose;
-use crate::preprocess::{decode_rgb, load_rgb};
+use crate::preprocess::{PreprocessError, decode_rgb, load_rgb, read_header};
 
 /// A TIFF (EXIF) block whose IFD0 holds one entry: `Orientation` of `kind` (3 = SHORT) with
 /// `value`, big- or little-endian.

@@ -4,7 +4,8 @@
 use std::io::Read as _;
 use std::path::Path;
 
-use image::ImageDecoder as _;
+use image::metadata::Orientation;
+use image::{ImageDecoder as _, ImageReader};
 
 use super::{MAX_IMAGE_SIDE, PreprocessError, RgbImage, check_image_size, max_image_pixels};
 use crate::camera::ImageSize;
@@ -86,8 +87,7 @@ fn decode_rgb_named(bytes: &[u8], path: &Path) -> Result<RgbImage, PreprocessErr
     reader.limits(limits.clone());
     let mut decoder = reader.into_decoder().map_err(decode_err)?;
     // An unreadable EXIF block is no orientation (crate::orientation): decoded as stored.
-    let orientation =
-        decoder.orientation().unwrap_or(crate::orientation::Orientation::NoTransforms);
+    let orientation = decoder.orientation().unwrap_or(Orientation::NoTransforms);
     limits.reserve(decoder.total_bytes()).map_err(decode_err)?;
     let decoded = image::DynamicImage::from_decoder(decoder).map_err(decode_err)?;
     // Turned after the conversion to 8-bit RGB, the smallest copy.
@@ -187,4 +187,33 @@ pub fn rgb_from_interleaved(
         expected,
         got: data.len(),
     })
+}
+
+/// What an image file's header says: its stored size and its EXIF orientation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ImageHeader {
+    /// Width and height as stored.
+    pub stored: ImageSize,
+    /// The EXIF orientation ([`Orientation::NoTransforms`] where there is none or it is
+    /// invalid).
+    pub orientation: Orientation,
+}
+
+impl ImageHeader {
+    /// The size of the image as relpose decodes it (upright).
+    pub fn upright_size(&self) -> ImageSize {
+        crate::orientation::upright_size(self.orientation, self.stored)
+    }
+}
+
+/// Reads an image file's size and EXIF orientation without decoding its pixels.
+pub fn read_header(path: &Path) -> Result<ImageHeader, PreprocessError> {
+    let read_err = |source| PreprocessError::Read { path: path.to_path_buf(), source };
+    let decode_err = |source| PreprocessError::Decode { path: path.to_path_buf(), source };
+    let reader =
+        ImageReader::open(path).map_err(read_err)?.with_guessed_format().map_err(read_err)?;
+    let mut decoder = reader.into_decoder().map_err(decode_err)?;
+    let (width, height) = decoder.dimensions();
+    let orientation = decoder.orientation().unwrap_or(Orientation::NoTransforms);
+    Ok(ImageHeader { stored: ImageSize::new(width, height), orientation })
 }

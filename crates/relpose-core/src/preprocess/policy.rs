@@ -3,7 +3,13 @@
 
 use super::{IMAGENET_MEAN, IMAGENET_STD, MAX_IMAGE_SIDE, PreprocessError, check_image_size};
 use crate::camera::ImageSize;
-use crate::model::format::{KEY_MEAN, KEY_RESIZE_SHORTER, KEY_STD};
+
+/// Metadata key of the shorter side for `shorter-crop`.
+pub const KEY_RESIZE_SHORTER: &str = "relpose.resize_shorter";
+/// Metadata key of the per-channel mean.
+pub const KEY_MEAN: &str = "relpose.mean";
+/// Metadata key of the per-channel standard deviation.
+pub const KEY_STD: &str = "relpose.std";
 
 /// How an image is brought to the model's input size.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -2,9 +2,6 @@
 
 use std::collections::BTreeMap;
 
-use crate::datasets::Scene;
-use crate::pairs::{PairSet, PairsError, pair_record};
-
 /// Which views see points in common, from the tracks of `points3D`.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Covisibility {
@@ -24,46 +21,20 @@ impl Covisibility {
         let fewer = self.points_seen[a].min(self.points_seen[b]);
         if fewer == 0 { 0.0 } else { shared as f64 / fewer as f64 }
     }
-
-    /// The pairs of `scene` (the scene these counts are for) whose co-visibility overlap is at
-    /// least `min_overlap` (and above 0), in index order, with the overlap in the record's
-    /// `overlap` field. As [`crate::pairs::generate`], pairs of views that share a camera centre
-    /// are left out and listed in [`PairSet::no_baseline`].
-    pub fn pairs(&self, scene: &Scene, min_overlap: f64) -> Result<PairSet, PairsError> {
-        if !(0.0..=1.0).contains(&min_overlap) {
-            return Err(PairsError::InvalidMinOverlap(min_overlap));
-        }
-        if scene.views.len() < 2 {
-            return Err(PairsError::TooFewViews(scene.name.clone()));
-        }
-        let mut set = PairSet { pairs: Vec::new(), no_baseline: Vec::new() };
-        for &(a, b) in self.shared.keys() {
-            let overlap = self.overlap(a, b);
-            if overlap <= 0.0 || overlap < min_overlap {
-                continue;
-            }
-            match pair_record(scene, a, b, overlap) {
-                Ok(p) => set.pairs.push(p),
-                Err(PairsError::Degenerate { .. }) => set.no_baseline.push((a, b)),
-                Err(e) => return Err(e),
-            }
-        }
-        Ok(set)
-    }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::*;
     use crate::datasets::colmap::read;
     use crate::datasets::colmap::tests::{fixture, write_model};
+    use crate::pairs::{PairsError, covisible};
 
     #[test]
     fn covisibility_pairs() {
         let rec = read(&fixture("1")).unwrap();
         let cov = rec.covisibility.as_ref().unwrap();
         assert_eq!(cov.points_seen.len(), 3);
-        let all = cov.pairs(&rec.scene, 0.0).unwrap();
+        let all = covisible(&rec.scene, cov, 0.0).unwrap();
         assert_eq!(
             all.pairs.iter().map(|p| (p.index_a, p.index_b)).collect::<Vec<_>>(),
             [(0, 1), (0, 2), (1, 2)]
@@ -75,9 +46,9 @@ mod tests {
             assert!(p.overlap > 0.0 && p.overlap <= 1.0);
         }
         let most = all.pairs.iter().map(|p| p.overlap).fold(0.0, f64::max);
-        let strict = cov.pairs(&rec.scene, most).unwrap();
+        let strict = covisible(&rec.scene, cov, most).unwrap();
         assert!(strict.pairs.iter().all(|p| p.overlap == most) && !strict.pairs.is_empty());
-        assert!(matches!(cov.pairs(&rec.scene, 1.5), Err(PairsError::InvalidMinOverlap(_))));
+        assert!(matches!(covisible(&rec.scene, cov, 1.5), Err(PairsError::InvalidMinOverlap(_))));
     }
 
     #[test]
@@ -90,7 +61,7 @@ mod tests {
         std::fs::write(&images, good.replace("0 -1 0 0 1 b.png", "0 0 0 0 1 b.png")).unwrap();
         std::fs::write(d.path().join("points3D.txt"), "7 0 0 5 1 2 3 0.5 1 0 2 0\n").unwrap();
         let rec = read(d.path()).unwrap();
-        let set = rec.covisibility.as_ref().unwrap().pairs(&rec.scene, 0.0).unwrap();
+        let set = covisible(&rec.scene, rec.covisibility.as_ref().unwrap(), 0.0).unwrap();
         assert!(set.pairs.is_empty());
         assert_eq!(set.no_baseline, [(0, 1)]);
         assert!(set.no_baseline_note(&rec.scene).unwrap().contains("a-b"));

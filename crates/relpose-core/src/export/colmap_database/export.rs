@@ -7,11 +7,12 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use super::{DatabaseSummary, EstimatedPair, from_estimates, write_database};
-use crate::estimate::estimator::Estimator;
-use crate::estimate::{EstimateError, PairListOptions, PairListRun, resolve_image};
-use crate::model::Progress;
-use crate::orientation::{Orientation, read_header};
+use crate::orientation::Orientation;
+use crate::pipeline::estimator::Estimator;
+use crate::pipeline::{EstimateError, PairListOptions, PairListRun, resolve_image};
+use crate::preprocess::read_header;
 use crate::records::{PairRecord, hloc};
+use crate::source::Progress;
 
 /// Why a pair list could not be exported.
 #[derive(Debug, thiserror::Error)]
@@ -141,7 +142,7 @@ pub fn export_pairs(
                 }
                 Some(h.upright_size())
             }
-            Err(_) if options.keep_going => None,
+            Err(_) if options.control.keep_going => None,
             Err(e) => return Err(e.into()),
         };
         sizes.insert(path.clone(), size);

@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::Matrix3;
 
 use crate::camera::ImageSize;
-use crate::estimate::correspondences::Correspondences;
+use crate::pipeline::correspondences::Correspondences;
 use crate::pose::RelativePose;
 use crate::records::EstimateRecord;
 

@@ -3,15 +3,17 @@
 //! [`Networks`] and [`MethodOptions`] a run is given ([`super::two_stage`] runs one pair,
 //! [`super::feature_cache`] a pair list).
 
+use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
+use super::EstimateError;
 use super::intrinsics::IntrinsicsOptions;
 use crate::camera::ImageSize;
 use crate::features::{
     FeatureError, LighterGlue, LighterGlueOptions, MatchOptions, XFeat, XFeatOptions,
 };
 use crate::geometry::RansacOptions;
-use crate::model::Model;
+use crate::model::{Model, ModelOptions};
 
 /// Which estimator a pair list runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -326,6 +328,97 @@ pub struct MethodOptions {
     pub two_stage: TwoStageOptions,
     /// How the images' intrinsics are found beyond the pair list ([`super::intrinsics`]).
     pub intrinsics: IntrinsicsOptions,
+}
+
+/// Everything that decides what an [`super::Estimator`] does: the method, the CNN, how the
+/// networks run, the matching and solving options and where intrinsics come from. The CLI
+/// builds it from its flags, the Python `Estimator` from its keyword arguments; the
+/// defaults are the same.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EstimatorConfig {
+    /// The method (default: two-stage).
+    pub method: Method,
+    /// The CNN's model folder (`encoder.onnx` + `head.onnx`); `None`: the embedded default.
+    pub model: Option<PathBuf>,
+    /// How the networks are loaded and run (runtime library, threads, encoder batch).
+    pub runtime: ModelOptions,
+    /// Matching and solving options of `features` and `two-stage`.
+    pub two_stage: TwoStageOptions,
+    /// Where the images' intrinsics come from beyond those given with a pair.
+    pub intrinsics: IntrinsicsOptions,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        Self {
+            method: Method::TwoStage,
+            model: None,
+            runtime: ModelOptions::default(),
+            two_stage: TwoStageOptions::default(),
+            intrinsics: IntrinsicsOptions::default(),
+        }
+    }
+}
+
+impl EstimatorConfig {
+    /// Checks the options before anything is loaded: the matching options (keypoint counts,
+    /// working resolution, thresholds, the focal-length options) and the encoder batch.
+    pub fn validate(&self) -> Result<(), EstimateError> {
+        crate::model::check_batch_size(
+            i128::try_from(self.runtime.batch_size).unwrap_or(i128::MAX),
+        )?;
+        if let Some(t) = self.runtime.threads {
+            crate::onnx::check_threads(i64::try_from(t).unwrap_or(i64::MAX))?;
+        }
+        self.two_stage
+            .check()
+            .map_err(|source| EstimateError::Matching { source: Box::new(source) })
+    }
+
+    /// The method name written into the records: `cnn:<model>`, `features:xfeat` or
+    /// `two-stage:<model>`.
+    pub fn record_method(&self) -> String {
+        record_method_name(self.method, &cnn_name(self.model.as_deref()))
+    }
+
+    /// Whether the method runs the CNN (`cnn`, `two-stage`).
+    pub fn needs_cnn(&self) -> bool {
+        self.method != Method::Features
+    }
+
+    /// Whether the method runs XFeat (`features`, `two-stage`).
+    pub fn needs_xfeat(&self) -> bool {
+        self.method != Method::Cnn
+    }
+
+    /// Whether the method runs LighterGlue (XFeat's, with [`Matcher::LighterGlue`]).
+    pub fn needs_lighterglue(&self) -> bool {
+        self.needs_xfeat() && self.two_stage.matcher == Matcher::LighterGlue
+    }
+}
+
+/// The CNN's name in the records: `cnn:default` (the embedded model) or `cnn:<folder name>`.
+pub fn cnn_name(model_dir: Option<&Path>) -> String {
+    match model_dir {
+        None => "cnn:default".to_owned(),
+        Some(dir) => {
+            let name = dir
+                .canonicalize()
+                .ok()
+                .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()));
+            format!("cnn:{}", name.unwrap_or_else(|| dir.display().to_string()))
+        }
+    }
+}
+
+/// The method name in the records: `cnn:<model>`, `features:xfeat` or `two-stage:<model>`,
+/// with `cnn` the [`cnn_name`].
+pub fn record_method_name(method: Method, cnn: &str) -> String {
+    match method {
+        Method::Cnn => cnn.to_owned(),
+        Method::Features => "features:xfeat".to_owned(),
+        Method::TwoStage => format!("two-stage:{}", cnn.trim_start_matches("cnn:")),
+    }
 }
 
 #[cfg(test)]

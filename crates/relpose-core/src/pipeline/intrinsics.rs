@@ -56,11 +56,11 @@ pub enum IntrinsicsSource {
     SharedFocal,
     /// Unknown, and the shared focal length not determined by the matches (the optical axes
     /// nearly meet or are parallel): an assumed focal length
-    /// ([`super::method::TwoStageOptions::prior_focal`] times the long side), principal
+    /// ([`super::config::TwoStageOptions::prior_focal`] times the long side), principal
     /// points at the image centres.
     PriorFocal,
     /// Unknown and not determined by the matches: of the focal lengths
-    /// [`super::method::FOCAL_HYPOTHESES`], the one whose pose's rotation is nearest the
+    /// [`super::config::FOCAL_HYPOTHESES`], the one whose pose's rotation is nearest the
     /// CNN's (two-stage).
     CnnFocal,
     /// None: the CNN alone.

@@ -5,83 +5,14 @@
 use std::ops::ControlFlow;
 use std::path::PathBuf;
 
-use super::feature_cache::run_pair_list_method;
-use super::intrinsics::IntrinsicsOptions;
-use super::method::{Matcher, Method, MethodOptions, Networks, TwoStageOptions};
-use super::single::{
-    InputImage, cnn_name, estimate_image_pairs, estimate_images, record_method_name,
-};
+use super::config::{EstimatorConfig, Method, MethodOptions, Networks};
+use super::images::{InputImage, estimate_image_pairs, estimate_images};
+use super::pair_list::run_pair_list;
 use super::{Estimate, EstimateError, PairListOptions, PairListRun};
 use crate::features::{FeatureError, LighterGlue, XFeat};
-use crate::model::{ImageSource, Model, ModelInfo, ModelOptions, Progress};
+use crate::model::{Model, ModelInfo};
 use crate::records::PairRecord;
-
-/// Everything that decides what an [`Estimator`] does: the method, the CNN, how the
-/// networks run, the matching and solving options and where intrinsics come from. The CLI
-/// builds it from its flags, the Python `Estimator` from its keyword arguments; the
-/// defaults are the same.
-#[derive(Debug, Clone, PartialEq)]
-pub struct EstimatorConfig {
-    /// The method (default: two-stage).
-    pub method: Method,
-    /// The CNN's model folder (`encoder.onnx` + `head.onnx`); `None`: the embedded default.
-    pub model: Option<PathBuf>,
-    /// How the networks are loaded and run (runtime library, threads, encoder batch).
-    pub runtime: ModelOptions,
-    /// Matching and solving options of `features` and `two-stage`.
-    pub two_stage: TwoStageOptions,
-    /// Where the images' intrinsics come from beyond those given with a pair.
-    pub intrinsics: IntrinsicsOptions,
-}
-
-impl Default for EstimatorConfig {
-    fn default() -> Self {
-        Self {
-            method: Method::TwoStage,
-            model: None,
-            runtime: ModelOptions::default(),
-            two_stage: TwoStageOptions::default(),
-            intrinsics: IntrinsicsOptions::default(),
-        }
-    }
-}
-
-impl EstimatorConfig {
-    /// Checks the options before anything is loaded: the matching options (keypoint counts,
-    /// working resolution, thresholds, the focal-length options) and the encoder batch.
-    pub fn validate(&self) -> Result<(), EstimateError> {
-        crate::model::check_batch_size(
-            i128::try_from(self.runtime.batch_size).unwrap_or(i128::MAX),
-        )?;
-        if let Some(t) = self.runtime.threads {
-            crate::onnx::check_threads(i64::try_from(t).unwrap_or(i64::MAX))?;
-        }
-        self.two_stage
-            .check()
-            .map_err(|source| EstimateError::Matching { source: Box::new(source) })
-    }
-
-    /// The method name written into the records: `cnn:<model>`, `features:xfeat` or
-    /// `two-stage:<model>`.
-    pub fn record_method(&self) -> String {
-        record_method_name(self.method, &cnn_name(self.model.as_deref()))
-    }
-
-    /// Whether the method runs the CNN (`cnn`, `two-stage`).
-    pub fn needs_cnn(&self) -> bool {
-        self.method != Method::Features
-    }
-
-    /// Whether the method runs XFeat (`features`, `two-stage`).
-    pub fn needs_xfeat(&self) -> bool {
-        self.method != Method::Cnn
-    }
-
-    /// Whether the method runs LighterGlue (XFeat's, with [`Matcher::LighterGlue`]).
-    pub fn needs_lighterglue(&self) -> bool {
-        self.needs_xfeat() && self.two_stage.matcher == Matcher::LighterGlue
-    }
-}
+use crate::source::{ImageSource, Progress};
 
 /// A loaded estimator: the networks of its method (and no others) and its options.
 #[derive(Debug)]
@@ -222,7 +153,7 @@ impl Estimator {
     }
 
     /// Runs the method over a pair list (`relpose infer --pairs`, `relpose eval`); the
-    /// records carry this estimator's method name, whatever `options.method` says.
+    /// records carry this estimator's method name.
     pub fn run_pair_list(
         &self,
         pairs: &[PairRecord],
@@ -253,26 +184,23 @@ impl Estimator {
     ) -> Result<PairListRun, EstimateError> {
         let names = pairs.iter().flat_map(|p| [&p.image_a, &p.image_b]).flatten();
         self.check_intrinsics_names(names.map(String::as_str))?;
-        let options = PairListOptions { method: self.name.clone(), ..options.clone() };
-        let mut run = run_pair_list_method(
+        run_pair_list(
             self.networks(),
-            pairs,
-            &options,
             &self.method,
+            &self.name,
+            pairs,
+            options,
             keep_matches,
             progress,
-        )?;
-        if keep_matches && run.correspondences.is_empty() {
-            // the CNN alone: no matches
-            run.correspondences = vec![None; run.records.len()];
-        }
-        Ok(run)
+        )
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::ModelOptions;
+    use crate::pipeline::config::Matcher;
 
     #[test]
     fn only_the_networks_of_the_method_are_loaded() {

@@ -1,11 +1,11 @@
 //! One pair by `features` (XFeat matches and the robust solver of [`crate::geometry`]) or
 //! `two-stage` (the CNN's pose first, then matches refined with it as the prior); the
-//! methods and their options are [`super::method`], pair lists [`super::feature_cache`].
+//! methods and their options are [`super::config`], pair lists [`super::feature_cache`].
 //!
 //! Two-stage, per pair: (1) the CNN pose (the Siamese cache); (2) XFeat features of each
-//! image, once per run (up to [`super::method::DEFAULT_MAX_KEYPOINTS`] each); (3) plain matching
+//! image, once per run (up to [`super::config::DEFAULT_MAX_KEYPOINTS`] each); (3) plain matching
 //! ([`Matcher`]: LighterGlue by default, or mutual nearest neighbours) of the best
-//! [`super::method::DEFAULT_KEYPOINTS`] solved by LO-RANSAC; when that pose is weak (fewer than
+//! [`super::config::DEFAULT_KEYPOINTS`] solved by LO-RANSAC; when that pose is weak (fewer than
 //! [`TwoStageOptions::guided_below`] inliers, or LighterGlue's mean probability over them
 //! below [`TwoStageOptions::min_match_score`]), all keypoints matched again; when it still
 //! has fewer than `guided_below` inliers, (4) the same matches solved with the CNN pose as
@@ -26,57 +26,23 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 
 use super::EstimateError;
 use super::confidence::{MatchEvidence, cnn_confidence};
+use super::config::{EstimateSource, FOCAL_HYPOTHESES, Matcher, TwoStageOptions};
 use super::correspondences::{Correspondences, Estimate};
 pub use super::intrinsics::{IntrinsicsSource, PairIntrinsics};
-use super::method::{EstimateSource, FOCAL_HYPOTHESES, Matcher, TwoStageOptions};
 use crate::camera::ImageSize;
 use crate::features::{FeatureError, Features, LighterGlue, MatchOptions, match_descriptors};
 use crate::geometry::{self, PosePrior, RansacOptions};
-use crate::pose::RelativePose;
+use crate::pose::{PoseDegeneracy, RelativePose};
 use crate::records::{EstimateRecord, PairRecord};
 
-/// What the matches leave undetermined in a pose from matches.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum PoseDegeneracy {
-    /// The matches determine the pose.
-    None,
-    /// A homography explains the inliers (a dominant plane) but they have parallax: the
-    /// pose is still determined with intrinsics.
-    Planar,
-    /// The rotation alone explains the inliers (identical images, a pure rotation, a tiny
-    /// baseline): the rotation is determined, the translation direction is not.
-    PureRotation,
-    /// Solved without intrinsics, and the matches support focal lengths a factor of two or
-    /// more apart: the focal length, hence the rotation angle, was chosen, not measured.
-    FocalUnknown,
-    /// Too few inliers to check.
-    NotChecked,
-}
-
-impl PoseDegeneracy {
-    /// Every value, in [`Self::name`] order of the docs.
-    pub const ALL: [Self; 5] =
-        [Self::None, Self::Planar, Self::PureRotation, Self::FocalUnknown, Self::NotChecked];
-
-    /// `none`, `planar`, `pure_rotation`, `focal_unknown` or `not_checked`.
-    pub fn name(&self) -> &'static str {
-        match self {
-            Self::None => "none",
-            Self::Planar => "planar",
-            Self::PureRotation => "pure_rotation",
-            Self::FocalUnknown => "focal_unknown",
-            Self::NotChecked => "not_checked",
-        }
-    }
-
-    fn of(solved: &Solved) -> Self {
-        match solved.degeneracy {
-            geometry::Degeneracy::PureRotation => Self::PureRotation,
-            _ if solved.focal_ambiguous => Self::FocalUnknown,
-            geometry::Degeneracy::Planar => Self::Planar,
-            geometry::Degeneracy::None => Self::None,
-            geometry::Degeneracy::NotChecked => Self::NotChecked,
-        }
+/// What the matches of `solved` leave undetermined.
+fn degeneracy_of(solved: &Solved) -> PoseDegeneracy {
+    match solved.degeneracy {
+        geometry::Degeneracy::PureRotation => PoseDegeneracy::PureRotation,
+        _ if solved.focal_ambiguous => PoseDegeneracy::FocalUnknown,
+        geometry::Degeneracy::Planar => PoseDegeneracy::Planar,
+        geometry::Degeneracy::None => PoseDegeneracy::None,
+        geometry::Degeneracy::NotChecked => PoseDegeneracy::NotChecked,
     }
 }
 
@@ -563,7 +529,7 @@ pub fn estimate_pair(
         matches: b.matches,
         match_score: b.score,
         intrinsics: intrinsics(Some(b)),
-        degeneracy: PoseDegeneracy::of(b),
+        degeneracy: degeneracy_of(b),
         cnn_deg: cnn.map(|c| rotation_angle_deg(&b.pose, c)),
         parallax_deg: b.parallax_deg,
         sigmas_deg: b.sigmas_deg,

@@ -6,7 +6,8 @@
 
 use super::confidence_fit::{CNN, WITH_CNN, WITHOUT_CNN};
 use super::intrinsics::IntrinsicsSource;
-use super::two_stage::{PoseDegeneracy, UNDETERMINED_CONFIDENCE};
+use super::two_stage::UNDETERMINED_CONFIDENCE;
+use crate::pose::PoseDegeneracy;
 
 /// The inputs of a pose from matches, in the order of the fitted weights (after the
 /// intercept): ln(inliers), inliers / matches, LighterGlue's mean probability over the
