@@ -4,19 +4,20 @@
 //! pairs it is in (P pairs over N images cost N encoder runs, not 2P).
 //!
 //! The parts, one file each: [`ModelError`] (`model/error.rs`); the folder format and every
-//! metadata key ([`format`]); the options (`model/options.rs`); the signature checks (`model/signature.rs`); the
-//! Siamese cache over many images and pairs ([`Model::estimate_pairs`], `model/cache.rs`). This
-//! file holds [`Model`] itself: loading, one encoder run, one head run. The runtime and the
-//! sessions it runs on are [`crate::onnx`]'s.
+//! metadata key ([`format`]); the encoder batch size (`model/batch.rs`); the signature checks
+//! (`model/signature.rs`); the Siamese cache over many images and pairs
+//! ([`Model::estimate_pairs`], `model/cache.rs`). This file holds [`Model`] itself: loading,
+//! one encoder run, one head run. The runtime and the sessions it runs on are
+//! [`crate::onnx`]'s.
 //!
 //! `ort::Session::run` takes `&mut self`, so each session sits behind a `Mutex`: a [`Model`] is
 //! `Send + Sync` and can be shared between threads (runs on one model are serialised; ONNX
 //! Runtime parallelises inside each run).
 
+mod batch;
 mod cache;
 mod error;
 pub mod format;
-mod options;
 mod signature;
 
 use std::path::Path;
@@ -29,13 +30,13 @@ use crate::onnx::{output_f32, read_metadata, session};
 use crate::pose::{GeometryError, RelativePose};
 use crate::preprocess::{self, ChwImage, InputPolicy, PreprocessError, RgbImage};
 
-pub use crate::onnx::{MAX_THREADS, check_threads, loaded_library};
+pub use crate::onnx::{MAX_THREADS, ModelOptions, OnnxError, check_threads, loaded_library};
+pub use batch::{MAX_BATCH_SIZE, check_batch_size};
 pub use cache::{CacheOptions, PairFailure, PairOutcome, PairRun, RunStats};
 pub use error::ModelError;
 pub use format::{
     ENCODER_FILE, FORMAT_VERSION, HEAD_FILE, KEY_ARCH, KEY_DESCRIPTION, KEY_FORMAT, ModelInfo,
 };
-pub use options::{MAX_BATCH_SIZE, ModelOptions, check_batch_size};
 use signature::{check_signatures, dims_text};
 
 /// The head's raw outputs for one pair, before normalisation.
@@ -233,13 +234,13 @@ impl Model {
             batch.extend_from_slice(&image.data);
         }
         let shape = [n as i64, 3, i64::from(size.height), i64::from(size.width)];
-        let input = Tensor::from_array((shape, batch)).map_err(|source| ModelError::Runtime {
+        let input = Tensor::from_array((shape, batch)).map_err(|source| OnnxError::Runtime {
             context: "building the encoder input".into(),
             source,
         })?;
         let mut session = self.encoder.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         let outputs = session.run(ort::inputs!["image" => input]).map_err(|source| {
-            ModelError::Runtime { context: "running the encoder".into(), source }
+            OnnxError::Runtime { context: "running the encoder".into(), source }
         })?;
         let data = output_f32(
             &outputs,
@@ -277,12 +278,13 @@ impl Model {
             .unwrap_or_default();
         let dims: Vec<usize> = got.iter().skip(1).map(|&d| d.max(0) as usize).collect();
         if got.len() != self.embedding_shape.len() + 1 || dims.iter().product::<usize>() != per {
-            return Err(ModelError::OutputShape {
+            return Err(OnnxError::OutputShape {
                 file: "encoder",
                 name: "embedding",
                 got,
                 expected: format!("[N, {}]", dims_text(&self.embedding_shape)),
-            });
+            }
+            .into());
         }
         Ok(dims)
     }
@@ -352,7 +354,7 @@ impl Model {
             } else {
                 self.head_input_shape(n, first_a.values.len())
             };
-            Tensor::from_array((shape, data)).map_err(|source| ModelError::Runtime {
+            Tensor::from_array((shape, data)).map_err(|source| OnnxError::Runtime {
                 context: "building the head input".into(),
                 source,
             })
@@ -361,7 +363,7 @@ impl Model {
         let mut session = self.head.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         let outputs = session
             .run(ort::inputs!["embedding_a" => ta, "embedding_b" => tb])
-            .map_err(|source| ModelError::Runtime { context: "running the head".into(), source })?;
+            .map_err(|source| OnnxError::Runtime { context: "running the head".into(), source })?;
         let extract = |name: &'static str, width: usize| -> Result<Vec<f64>, ModelError> {
             let data = output_f32(
                 &outputs,

@@ -4,6 +4,8 @@
 //! count a session may be given ([`check_threads`]), building a session from the bytes of an
 //! ONNX file, and reading a session's metadata and `f32` outputs.
 
+mod error;
+mod options;
 mod runtime;
 
 use std::collections::HashMap;
@@ -12,8 +14,8 @@ use std::path::Path;
 use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
 
-use crate::model::{ModelError, ModelOptions};
-
+pub use error::OnnxError;
+pub use options::ModelOptions;
 pub(crate) use runtime::runtime;
 pub use runtime::{INSTALL_HINT, loaded_library};
 
@@ -22,11 +24,11 @@ pub const MAX_THREADS: usize = 256;
 
 /// `threads` as a thread count for [`ModelOptions::with_threads`], if it is one from 1 to
 /// [`MAX_THREADS`]: the one check of the CLI's `--threads` and the binding's `threads=`.
-pub fn check_threads(threads: i64) -> Result<usize, ModelError> {
+pub fn check_threads(threads: i64) -> Result<usize, OnnxError> {
     usize::try_from(threads)
         .ok()
         .filter(|t| (1..=MAX_THREADS).contains(t))
-        .ok_or(ModelError::Threads { threads })
+        .ok_or(OnnxError::Threads { threads })
 }
 
 /// Where nothing can exist: external data of a model given as bytes resolves under it.
@@ -45,37 +47,37 @@ pub(crate) fn session(
     path: &Path,
     data_dir: Option<&Path>,
     options: &ModelOptions,
-) -> Result<Session, ModelError> {
+) -> Result<Session, OnnxError> {
     let threads = options
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from));
     let ctx = |what: &str| format!("configuring the session for {} ({what})", path.display());
     let builder = Session::builder(env)
-        .map_err(|source| ModelError::Runtime { context: ctx("builder"), source })?
+        .map_err(|source| OnnxError::Runtime { context: ctx("builder"), source })?
         .with_optimization_level(GraphOptimizationLevel::All)
-        .map_err(|e| ModelError::Runtime { context: ctx("optimisation level"), source: e.into() })?
+        .map_err(|e| OnnxError::Runtime { context: ctx("optimisation level"), source: e.into() })?
         .with_intra_threads(threads.max(1))
-        .map_err(|e| ModelError::Runtime { context: ctx("threads"), source: e.into() })?
+        .map_err(|e| OnnxError::Runtime { context: ctx("threads"), source: e.into() })?
         .with_inter_threads(1)
-        .map_err(|e| ModelError::Runtime { context: ctx("threads"), source: e.into() })?;
+        .map_err(|e| OnnxError::Runtime { context: ctx("threads"), source: e.into() })?;
     let data_dir = data_dir
         .and_then(|d| std::path::absolute(d).ok())
         .and_then(|d| d.to_str().map(str::to_owned))
         .unwrap_or_else(|| NO_FOLDER.to_owned());
     let builder = builder
         .with_config_entry("session.model_external_initializers_file_folder_path", &data_dir)
-        .map_err(|e| ModelError::Runtime {
+        .map_err(|e| OnnxError::Runtime {
             context: ctx("external data folder"),
             source: e.into(),
         })?;
     let mut builder = builder;
     builder
         .commit_from_memory(bytes)
-        .map_err(|source| ModelError::InvalidOnnx { path: path.to_path_buf(), source })
+        .map_err(|source| OnnxError::InvalidOnnx { path: path.to_path_buf(), source })
 }
 
 /// The `f32` output `name` of one run of `file` (`encoder`, `head`, `xfeat`), refused with
-/// [`ModelError::OutputShape`] unless `shape_ok(dims, len)` holds (`expected` says what
+/// [`OnnxError::OutputShape`] unless `shape_ok(dims, len)` holds (`expected` says what
 /// would have).
 pub(crate) fn output_f32<'o>(
     outputs: &'o ort::session::SessionOutputs<'_>,
@@ -83,16 +85,16 @@ pub(crate) fn output_f32<'o>(
     name: &'static str,
     shape_ok: impl FnOnce(&[i64], usize) -> bool,
     expected: impl FnOnce() -> String,
-) -> Result<&'o [f32], ModelError> {
+) -> Result<&'o [f32], OnnxError> {
     let missing =
-        || ModelError::OutputShape { file, name, got: vec![], expected: "an output".into() };
+        || OnnxError::OutputShape { file, name, got: vec![], expected: "an output".into() };
     let (shape, data) =
         outputs.get(name).ok_or_else(missing)?.try_extract_tensor::<f32>().map_err(|source| {
-            ModelError::Runtime { context: format!("reading the {file} output {name}"), source }
+            OnnxError::Runtime { context: format!("reading the {file} output {name}"), source }
         })?;
     let dims: Vec<i64> = shape.iter().copied().collect();
     if !shape_ok(&dims, data.len()) {
-        return Err(ModelError::OutputShape { file, name, got: dims, expected: expected() });
+        return Err(OnnxError::OutputShape { file, name, got: dims, expected: expected() });
     }
     Ok(data)
 }
@@ -101,11 +103,11 @@ pub(crate) fn output_f32<'o>(
 pub(crate) fn read_metadata(
     session: &Session,
     path: &Path,
-) -> Result<HashMap<String, String>, ModelError> {
+) -> Result<HashMap<String, String>, OnnxError> {
     let ctx = || format!("reading the metadata of {}", path.display());
     let meta =
-        session.metadata().map_err(|source| ModelError::Runtime { context: ctx(), source })?;
+        session.metadata().map_err(|source| OnnxError::Runtime { context: ctx(), source })?;
     let keys =
-        meta.custom_keys().map_err(|source| ModelError::Runtime { context: ctx(), source })?;
+        meta.custom_keys().map_err(|source| OnnxError::Runtime { context: ctx(), source })?;
     Ok(keys.into_iter().filter_map(|k| meta.custom(&k).map(|v| (k, v))).collect())
 }

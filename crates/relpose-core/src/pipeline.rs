@@ -89,3 +89,9 @@ pub enum EstimateError {
         reason: String,
     },
 }
+
+impl From<crate::onnx::OnnxError> for EstimateError {
+    fn from(e: crate::onnx::OnnxError) -> Self {
+        Self::Model(e.into())
+    }
+}

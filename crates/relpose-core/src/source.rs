@@ -95,7 +95,8 @@ pub struct ImageFailure {
 }
 
 /// A cancellation flag shared with whoever may stop a run (a Ctrl-C handler): once set, the
-/// run stops before its next batch of images or pair and returns [`EstimateError::Cancelled`].
+/// run stops before its next batch of images or pair and returns
+/// [`crate::pipeline::EstimateError::Cancelled`].
 #[derive(Debug, Clone, Default)]
 pub struct Cancel(Arc<AtomicBool>);
 

@@ -14,7 +14,8 @@ use ort::value::Tensor;
 
 use super::{DIM, FeatureError, Features, Match};
 use crate::camera::ImageSize;
-use crate::model::{ModelError, ModelOptions};
+use crate::model::ModelError;
+use crate::onnx::{ModelOptions, OnnxError};
 
 /// The LighterGlue network, embedded in the binary.
 static LIGHTERGLUE_ONNX: &[u8] =
@@ -107,7 +108,7 @@ impl LighterGlue {
         let out = self.run(a, b)?;
         let (k0, k1) = (out.kept0.len(), out.kept1.len());
         let bad = |what: &str| {
-            FeatureError::Model(ModelError::OutputShape {
+            FeatureError::from(OnnxError::OutputShape {
                 file: FILE,
                 name: "best0",
                 got: vec![k0 as i64, k1 as i64],
@@ -135,7 +136,7 @@ impl LighterGlue {
     fn run(&self, a: &Features, b: &Features) -> Result<Assignment, FeatureError> {
         let runtime = |context: &str| {
             let context = context.to_owned();
-            move |source| ModelError::Runtime { context, source }
+            move |source| OnnxError::Runtime { context, source }
         };
         let points = |f: &Features| {
             let shape = [f.len() as i64, 2];
@@ -155,23 +156,24 @@ impl LighterGlue {
         let mut session = self.session.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         let outputs = session.run(inputs).map_err(runtime("running LighterGlue"))?;
         let int = |name: &'static str| -> Result<Vec<i64>, ModelError> {
-            let value = outputs.get(name).ok_or_else(|| ModelError::OutputShape {
+            let value = outputs.get(name).ok_or_else(|| OnnxError::OutputShape {
                 file: FILE,
                 name,
                 got: vec![],
                 expected: "an output".into(),
             })?;
             let (shape, data) = value.try_extract_tensor::<i64>().map_err(|source| {
-                ModelError::Runtime { context: format!("reading the {FILE} output {name}"), source }
+                OnnxError::Runtime { context: format!("reading the {FILE} output {name}"), source }
             })?;
             if shape.len() != 1 {
                 let got = shape.iter().copied().collect();
-                return Err(ModelError::OutputShape {
+                return Err(OnnxError::OutputShape {
                     file: FILE,
                     name,
                     got,
                     expected: "(K,)".into(),
-                });
+                }
+                .into());
             }
             Ok(data.to_vec())
         };

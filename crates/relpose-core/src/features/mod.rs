@@ -22,7 +22,8 @@ pub use lighterglue::{LighterGlue, LighterGlueOptions};
 pub use matching::{DIM, Match, MatchOptions, match_descriptors};
 
 use crate::camera::ImageSize;
-use crate::model::{ModelError, ModelOptions};
+use crate::model::ModelError;
+use crate::onnx::{ModelOptions, OnnxError};
 use crate::preprocess::RgbImage;
 use extract::Plane;
 
@@ -72,6 +73,12 @@ pub enum FeatureError {
         /// What it must be.
         reason: &'static str,
     },
+}
+
+impl From<OnnxError> for FeatureError {
+    fn from(e: OnnxError) -> Self {
+        Self::Model(e.into())
+    }
 }
 
 /// Why an image is too small for XFeat, in words that fit the image.
@@ -302,14 +309,14 @@ impl XFeat {
 
     fn run(&self, data: Vec<f32>, (w, h): (usize, usize)) -> Result<Dense, FeatureError> {
         let shape = [1i64, 3, h as i64, w as i64];
-        let input = Tensor::from_array((shape, data)).map_err(|source| ModelError::Runtime {
+        let input = Tensor::from_array((shape, data)).map_err(|source| OnnxError::Runtime {
             context: "building the XFeat input".into(),
             source,
         })?;
         let mut session = self.session.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         let outputs = session
             .run(ort::inputs!["image" => input])
-            .map_err(|source| ModelError::Runtime { context: "running XFeat".into(), source })?;
+            .map_err(|source| OnnxError::Runtime { context: "running XFeat".into(), source })?;
         let get = |name: &'static str, c: i64, scale: usize| -> Result<Vec<f32>, ModelError> {
             let expected = [1, c, (h / scale) as i64, (w / scale) as i64];
             let data = crate::onnx::output_f32(

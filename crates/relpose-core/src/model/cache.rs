@@ -13,6 +13,7 @@ use crate::preprocess::{self, ChwImage, PreprocessError};
 use crate::source::{ImageFailure, ImageSource, Progress};
 
 use super::{Embedding, Model, ModelError};
+use crate::onnx::OnnxError;
 
 /// How [`Model::estimate_pairs`] runs.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -179,12 +180,13 @@ impl Model {
         }
         let embeddings = out.into_iter().flatten().collect::<Vec<_>>();
         if embeddings.len() != images.len() {
-            return Err(ModelError::OutputShape {
+            return Err(OnnxError::OutputShape {
                 file: "encoder",
                 name: "embedding",
                 got: vec![embeddings.len() as i64],
                 expected: format!("[{}, ...]", images.len()),
-            });
+            }
+            .into());
         }
         Ok((embeddings, groups.len()))
     }

@@ -189,7 +189,7 @@ fn loading_errors_are_typed_and_clear() {
     std::fs::write(junk.join("encoder.onnx"), b"this is not protobuf").unwrap();
     std::fs::copy(fixtures().join("tiny_model/head.onnx"), junk.join("head.onnx")).unwrap();
     let err = Model::load(&junk, &opts).unwrap_err();
-    assert!(matches!(err, ModelError::InvalidOnnx { .. }), "{err}");
+    assert!(matches!(err, ModelError::Onnx(crate::onnx::OnnxError::InvalidOnnx { .. })), "{err}");
     assert!(err.to_string().contains("is not a valid ONNX model"), "{err}");
 
     let bad = fixtures().join("bad_models");

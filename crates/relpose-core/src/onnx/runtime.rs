@@ -25,7 +25,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, OnceLock};
 
-use crate::model::ModelError;
+use super::OnnxError;
 
 /// The command that installs a runtime this crate works with.
 pub const INSTALL_HINT: &str =
@@ -52,7 +52,7 @@ pub fn loaded_library() -> Option<&'static Path> {
 pub(crate) fn runtime(
     explicit: Option<&Path>,
     host: Option<&Path>,
-) -> Result<&'static Runtime, ModelError> {
+) -> Result<&'static Runtime, OnnxError> {
     let asked = explicit.map(|p| resolve_given(p, "the given runtime path")).transpose()?;
     if let Some(rt) = RUNTIME.get() {
         return same_as_loaded(rt, asked);
@@ -74,7 +74,7 @@ pub(crate) fn runtime(
             Ok(builder) => {
                 let environment =
                     builder.with_name("relpose").with_telemetry(false).build().map_err(
-                        |source| ModelError::Runtime {
+                        |source| OnnxError::Runtime {
                             context: format!(
                                 "creating the ONNX Runtime environment from {}",
                                 path.display()
@@ -88,13 +88,13 @@ pub(crate) fn runtime(
                 // A library that exists but cannot be used is reported; a missing one is skipped.
                 let exists = path.is_absolute() && path.exists();
                 if exists || matches!(source, ort::LoadDynamicError::BadVersion { .. }) {
-                    return Err(ModelError::RuntimeLoad { path: path.clone(), source });
+                    return Err(OnnxError::RuntimeLoad { path: path.clone(), source });
                 }
                 last_error = Some(source);
             }
         }
     }
-    Err(ModelError::RuntimeNotFound {
+    Err(OnnxError::RuntimeNotFound {
         tried: candidates,
         last_error: last_error.map(|e| e.to_string()),
     })
@@ -104,9 +104,9 @@ pub(crate) fn runtime(
 /// an API base, whose version string and API of the version `ort` was built for are not null.
 /// A library that cannot be opened or lacks the symbol passes (ort reports those).
 #[allow(unsafe_code)]
-fn check_entry_points(path: &Path) -> Result<(), ModelError> {
+fn check_entry_points(path: &Path) -> Result<(), OnnxError> {
     use ort::sys::{ORT_API_VERSION, OrtApiBase};
-    let broken = |reason: String| ModelError::RuntimeBroken { path: path.to_path_buf(), reason };
+    let broken = |reason: String| OnnxError::RuntimeBroken { path: path.to_path_buf(), reason };
     // SAFETY: this is the library ort loads next (the trust decision was made when it was
     // chosen, docs/SECURITY.md); opening it twice runs its initialisers once.
     let Ok(library) = (unsafe { libloading::Library::new(path) }) else { return Ok(()) };
@@ -147,10 +147,10 @@ static CHECKED_LIBRARY: OnceLock<libloading::Library> = OnceLock::new();
 fn same_as_loaded(
     rt: &'static Runtime,
     asked: Option<PathBuf>,
-) -> Result<&'static Runtime, ModelError> {
+) -> Result<&'static Runtime, OnnxError> {
     match asked {
         Some(asked) if !same_file(&asked, &rt.library) => {
-            Err(ModelError::RuntimeConflict { loaded: rt.library.clone(), asked })
+            Err(OnnxError::RuntimeConflict { loaded: rt.library.clone(), asked })
         }
         _ => Ok(rt),
     }
@@ -164,7 +164,7 @@ fn same_file(a: &Path, b: &Path) -> bool {
 }
 
 /// The library files to try, in order, when no explicit path is given.
-fn candidates(host: Option<&Path>) -> Result<Vec<PathBuf>, ModelError> {
+fn candidates(host: Option<&Path>) -> Result<Vec<PathBuf>, OnnxError> {
     if let Some(env) = std::env::var_os("ORT_DYLIB_PATH").filter(|v| !v.is_empty()) {
         return resolve_given(Path::new(&env), "ORT_DYLIB_PATH").map(|p| vec![p]);
     }
@@ -216,15 +216,15 @@ const SYSTEM_DIRS: &[&str] = &[
 ];
 
 /// A path given explicitly: the file itself, or the library inside a folder.
-fn resolve_given(path: &Path, what: &'static str) -> Result<PathBuf, ModelError> {
+fn resolve_given(path: &Path, what: &'static str) -> Result<PathBuf, OnnxError> {
     if path.is_dir() {
         return library_in(path)
-            .ok_or_else(|| ModelError::RuntimeMissingAt { path: path.to_path_buf(), what });
+            .ok_or_else(|| OnnxError::RuntimeMissingAt { path: path.to_path_buf(), what });
     }
     if path.is_file() {
         Ok(path.to_path_buf())
     } else {
-        Err(ModelError::RuntimeMissingAt { path: path.to_path_buf(), what })
+        Err(OnnxError::RuntimeMissingAt { path: path.to_path_buf(), what })
     }
 }
 
@@ -450,13 +450,13 @@ mod tests {
         }
         // A missing path is always an error, even with a runtime loaded.
         let err = runtime(Some(Path::new("/nonexistent/libonnxruntime.so")), None).err().unwrap();
-        assert!(matches!(err, ModelError::RuntimeMissingAt { .. }), "{err}");
+        assert!(matches!(err, OnnxError::RuntimeMissingAt { .. }), "{err}");
         // Another library cannot be loaded beside it.
         let dir = tempfile::tempdir().unwrap();
         let other = dir.path().join("libonnxruntime.so.1.31.1");
         std::fs::write(&other, b"").unwrap();
         let err = runtime(Some(&other), None).err().unwrap();
-        assert!(matches!(err, ModelError::RuntimeConflict { .. }), "{err}");
+        assert!(matches!(err, OnnxError::RuntimeConflict { .. }), "{err}");
         assert!(err.to_string().contains("already loaded"), "{err}");
         // A host runtime gives way to the loaded one.
         assert!(runtime(None, Some(&other)).is_ok());

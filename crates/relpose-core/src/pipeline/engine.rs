@@ -1,5 +1,5 @@
 //! The engine every entry point runs, whatever the method: the pairs `jobs` over a set of
-//! images ([`estimate_jobs`]). The CNN's poses come from the Siamese cache (each distinct
+//! images (`estimate_jobs`). The CNN's poses come from the Siamese cache (each distinct
 //! image encoded once) or, without it, from both images of every pair encoded anew; XFeat's
 //! features from the feature cache (each distinct image detected once, in stretches of
 //! consecutive pairs that bound its memory); then each pair is solved on every core. Two

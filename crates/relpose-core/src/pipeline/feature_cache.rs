@@ -1,6 +1,6 @@
 //! The feature cache: XFeat's features of each distinct image of a run computed once
 //! ([`FeatureCache`]), and the pairs whose features are at hand estimated from it on every
-//! core ([`estimate_cached`]: the intrinsics of each pair, then [`super::two_stage`]).
+//! core (`estimate_cached`: the intrinsics of each pair, then [`super::two_stage`]).
 
 use std::time::Instant;
 

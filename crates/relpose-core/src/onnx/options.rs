@@ -1,23 +1,9 @@
-//! How a model is loaded and run: [`ModelOptions`] (the runtime library, threads, the
-//! input policy) and the encoder batch size.
+//! How a network is loaded and run ([`ModelOptions`]).
 
 use std::path::PathBuf;
 
-use super::error::ModelError;
-
-/// The most images one encoder run may take: 1,024 images of 227x227 are 633 MB of input.
-pub const MAX_BATCH_SIZE: usize = 1024;
-
-/// `batch` as an encoder batch size for [`ModelOptions::with_batch_size`], if it is one from 1
-/// to [`MAX_BATCH_SIZE`]: the one check of the CLI's `--batch` and the binding's `batch_size=`.
-pub fn check_batch_size(batch: i128) -> Result<usize, ModelError> {
-    usize::try_from(batch)
-        .ok()
-        .filter(|b| (1..=MAX_BATCH_SIZE).contains(b))
-        .ok_or_else(|| ModelError::BatchSize { batch: batch.to_string() })
-}
-
-/// How a model is loaded and run.
+/// How a network is loaded and run: the runtime library, its threads, and the CNN's encoder
+/// batch.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ModelOptions {
     /// The ONNX Runtime library (file or folder); `None` searches (see [`crate::onnx`]).
@@ -29,7 +15,7 @@ pub struct ModelOptions {
     pub host_runtime_library: Option<PathBuf>,
     /// Threads ONNX Runtime uses inside each run; `None` uses all cores.
     pub threads: Option<usize>,
-    /// Images per encoder run (and pairs per head run is [`super::HEAD_BATCH_FACTOR`] times
+    /// Images per encoder run (and pairs per head run is [`crate::model::HEAD_BATCH_FACTOR`] times
     /// that).
     pub batch_size: usize,
 }
