@@ -171,8 +171,8 @@ where
             let rule = vec![(0, top), (WIDTH as i32, top)];
             root.draw(&PathElement::new(rule, RGBColor(200, 200, 200))).map_err(err)?;
         }
-        let estimate = Estimate { record: row.record.clone(), correspondences: None };
-        let [method, pose] = draw::caption(&estimate, draw::pose_of(&estimate).as_ref());
+        let estimate = Estimate::from_record(row.record.clone());
+        let [method, pose] = draw::caption(&estimate);
         let first = (MARGIN + THUMBNAIL.1 + 4) as i32;
         for (k, line) in [headline(i + 1, row), method, pose].into_iter().enumerate() {
             let y = top + first + k as i32 * LINE as i32;

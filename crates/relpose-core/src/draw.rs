@@ -284,17 +284,10 @@ fn clip_line(l: &Vector3<f64>, w: f64, h: f64) -> Option<((f64, f64), (f64, f64)
     (far != first).then_some((first, far))
 }
 
-/// The record's pose; `None` for a failure.
-pub(crate) fn pose_of(estimate: &Estimate) -> Option<RelativePose> {
-    match (estimate.record.q, estimate.record.t) {
-        (Some(q), Some(t)) => RelativePose::from_raw(q, t).ok(),
-        _ => None,
-    }
-}
-
 /// The caption's two lines: the method, where the pose came from, inliers and confidence;
 /// the pose, the intrinsics and what the matches leave undetermined.
-pub(crate) fn caption(estimate: &Estimate, pose: Option<&RelativePose>) -> [String; 2] {
+pub(crate) fn caption(estimate: &Estimate) -> [String; 2] {
+    let pose = estimate.pose.as_ref();
     let r = &estimate.record;
     let Some(pose) = pose else {
         let n = r.inliers.unwrap_or(0);
@@ -339,7 +332,7 @@ where
     let err = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     let a_point = |p: &[f64; 4]| (px(p[0] * scene.fa), px(p[1] * scene.fa));
     let b_point = |p: &[f64; 4]| (px(scene.x_b + p[2] * scene.fb), px(p[3] * scene.fb));
-    let pose = pose_of(estimate);
+    let pose = estimate.pose;
     if let Some(c) = &estimate.correspondences {
         let inliers: Vec<usize> = (0..c.len()).filter(|&i| c.inliers[i]).collect();
         for i in spread(inliers.len(), options.max_matches).map(|j| inliers[j]) {
@@ -372,7 +365,7 @@ where
     let (_, height) = root.dim_in_pixel();
     let top = height.saturating_sub(CAPTION) as i32;
     let font = (FONT_NAME, FONT_SIZE).into_font().color(&BLACK);
-    for (i, line) in caption(estimate, pose.as_ref()).iter().enumerate() {
+    for (i, line) in caption(estimate).iter().enumerate() {
         let y = top + 6 + i as i32 * (FONT_SIZE as i32 + 6);
         root.draw(&Text::new(line.clone(), (8, y), font.clone())).map_err(err)?;
     }
@@ -402,7 +395,7 @@ mod tests {
             inliers: vec![true, true, false],
             k: [k, k],
         });
-        Estimate { record, correspondences }
+        Estimate { pose: Some(pose), record, correspondences }
     }
 
     #[test]
@@ -433,8 +426,8 @@ mod tests {
         let mut failed = estimate(false);
         failed.record.q = None;
         failed.record.t = None;
-        assert_eq!(pose_of(&failed), None);
-        assert_eq!(caption(&failed, None)[0], "two-stage:default: no pose (0 inliers)");
+        failed.pose = None;
+        assert_eq!(caption(&failed)[0], "two-stage:default: no pose (0 inliers)");
     }
 
     #[test]

@@ -332,6 +332,11 @@ impl PoseDegeneracy {
     pub const ALL: [Self; 5] =
         [Self::None, Self::Planar, Self::PureRotation, Self::FocalUnknown, Self::NotChecked];
 
+    /// The degeneracy a record names (its `degeneracy` field), if it names one.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|d| d.name() == name)
+    }
+
     /// `none`, `planar`, `pure_rotation`, `focal_unknown` or `not_checked`.
     pub fn name(&self) -> &'static str {
         match self {

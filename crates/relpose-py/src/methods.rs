@@ -9,7 +9,6 @@ use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PySequence;
-use relpose_core::RelativePose;
 use relpose_core::draw::DrawOptions;
 use relpose_core::model::ModelError;
 use relpose_core::nalgebra::Matrix3;
@@ -38,7 +37,7 @@ pub struct PyPoseEstimate {
 impl PyPoseEstimate {
     /// The estimate of `record` (which has a pose), or None for a failed record.
     pub fn from_record(py: Python<'_>, record: EstimateRecord) -> PyResult<Option<Py<Self>>> {
-        Self::from_estimate(py, Estimate { record, correspondences: None }, None)
+        Self::from_estimate(py, Estimate::from_record(record), None)
     }
 
     /// The estimate of `estimate` (made from `files`, when both images were files), or None
@@ -48,8 +47,7 @@ impl PyPoseEstimate {
         estimate: Estimate,
         files: Option<[PathBuf; 2]>,
     ) -> PyResult<Option<Py<Self>>> {
-        let (Some(q), Some(t)) = (estimate.record.q, estimate.record.t) else { return Ok(None) };
-        let pose = RelativePose::from_raw(q, t).map_err(to_pyerr)?;
+        let Some(pose) = estimate.pose else { return Ok(None) };
         let this = Self { estimate, files };
         let init = PyClassInitializer::from(PyRelativePose { inner: pose }).add_subclass(this);
         Py::new(py, init).map(Some)

@@ -165,14 +165,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let options = relpose_core::draw::DrawOptions::default();
         relpose_core::draw::write_png(draw, &ia, &ib, &estimate, &options)?;
     }
-    let (Some(q), Some(t)) = (record.q, record.t) else {
+    let Some(pose) = estimate.pose else {
         bail!(
             "{} found no pose: {} inliers among the matches (try --method two-stage, or give --intrinsics)",
             record.method,
             record.inliers.unwrap_or(0)
         );
     };
-    let pose = relpose_core::RelativePose::from_raw(q, t).context("the estimate")?;
     let (method, time_ms) = (record.method.clone(), record.time_ms);
     let (q, t) = (pose.q_wxyz(), pose.t());
     if let Some(records_format) = printed.records().filter(|f| *f != records::Format::Json) {

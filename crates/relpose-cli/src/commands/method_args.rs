@@ -12,8 +12,11 @@ use relpose_core::pipeline::config::{
     Matcher, Method, PRIOR_FOCAL, PRIOR_FOCAL_RANGE, TwoStageOptions,
 };
 use relpose_core::pipeline::images::InputImage;
-use relpose_core::pipeline::intrinsics::{IntrinsicsOptions, IntrinsicsTable, k_from_params};
+use relpose_core::pipeline::intrinsics::{
+    IntrinsicsOptions, IntrinsicsSource, IntrinsicsTable, k_from_params,
+};
 use relpose_core::pipeline::{Estimate, Estimator, EstimatorConfig, PairListOptions, PairListRun};
+use relpose_core::pose::PoseDegeneracy;
 use relpose_core::preprocess::RgbImage;
 use relpose_core::records::{EstimateRecord, PairRecord};
 use relpose_core::source::Progress;
@@ -238,7 +241,11 @@ pub fn warn_about(records: &[EstimateRecord]) {
 }
 
 fn warn_undetermined_translation(records: &[EstimateRecord]) {
-    let n = records.iter().filter(|r| r.degeneracy.as_deref() == Some("pure_rotation")).count();
+    let rotation_only = |r: &&EstimateRecord| {
+        r.degeneracy.as_deref().and_then(PoseDegeneracy::from_name)
+            == Some(PoseDegeneracy::PureRotation)
+    };
+    let n = records.iter().filter(rotation_only).count();
     if n > 0 {
         eprintln!(
             "note: in {n} of {} poses the matches fit a rotation alone (identical images, a \
@@ -255,11 +262,15 @@ fn warn_undetermined_translation(records: &[EstimateRecord]) {
 /// focal length, which the matches do not determine when the optical axes (nearly) meet
 /// (object-centric rigs, turntables) or are parallel (a camera moving along its axis).
 fn warn_estimated_focal(records: &[EstimateRecord]) {
-    let unknown = ["shared_focal", "cnn_focal", "prior_focal"];
     let n = records
         .iter()
         .filter(|r| r.q.is_some())
-        .filter(|r| r.intrinsics.as_deref().is_some_and(|i| unknown.contains(&i)))
+        .filter(|r| {
+            r.intrinsics
+                .as_deref()
+                .and_then(IntrinsicsSource::from_name)
+                .is_some_and(|s| s.is_focal_estimated())
+        })
         .count();
     if n > 0 {
         eprintln!(

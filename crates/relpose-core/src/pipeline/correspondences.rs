@@ -5,6 +5,7 @@
 
 use nalgebra::Matrix3;
 
+use crate::pose::RelativePose;
 use crate::records::EstimateRecord;
 
 /// The correspondences a pose from matches was solved on.
@@ -40,14 +41,30 @@ impl Correspondences {
     }
 }
 
-/// One pair's estimate: its record (pose, source, confidence, degeneracy, the K used ...,
-/// docs/FORMATS.md) and, for a pose from matches, the correspondences it was solved on.
+/// One pair's estimate: its pose, its record (pose, source, confidence, degeneracy, the K
+/// used ..., docs/FORMATS.md) and, for a pose from matches, the correspondences it was solved
+/// on.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Estimate {
+    /// The pose; `None` when the method found none (the record's `q` and `t` are null).
+    pub pose: Option<RelativePose>,
     /// The estimate record, as written by `relpose infer`.
     pub record: EstimateRecord,
     /// The matches of a pose from matches; `None` for the CNN's pose and for failures.
     pub correspondences: Option<Correspondences>,
+}
+
+impl Estimate {
+    /// The estimate of a record read back (from a file of `relpose infer`'s records, whose
+    /// poses the reader checked): the record's `q` and `t` as the pose (`None` where they are
+    /// null), without matches.
+    pub fn from_record(record: EstimateRecord) -> Self {
+        let pose = match (record.q, record.t) {
+            (Some(q), Some(t)) => RelativePose::from_raw(q, t).ok(),
+            _ => None,
+        };
+        Self { pose, record, correspondences: None }
+    }
 }
 
 #[cfg(test)]

@@ -55,6 +55,7 @@ impl Found {
     pub(crate) fn into_estimate(self, method: &str, pair: &PairRecord, time_ms: f64) -> Estimate {
         match self {
             Self::Cnn(pose) => Estimate {
+                pose: Some(pose),
                 record: EstimateRecord::new(method, pair, Some(&pose), time_ms),
                 correspondences: None,
             },

@@ -159,7 +159,7 @@ mod tests {
         assert_eq!(batch.len(), 3);
         assert!(batch[2].is_none(), "the unreadable image's pair");
         for (estimate, (x, y)) in batch.iter().zip([(&a, &b), (&b, &a)]) {
-            let Estimate { record, correspondences } = estimate.as_ref().unwrap();
+            let Estimate { record, correspondences, .. } = estimate.as_ref().unwrap();
             let (ix, iy) =
                 (crate::preprocess::load_rgb(x).unwrap(), crate::preprocess::load_rgb(y).unwrap());
             let pair = PairRecord {

@@ -81,6 +81,29 @@ impl IntrinsicsSource {
             Self::None => "none",
         }
     }
+
+    /// Every value, in [`Self::name`] order.
+    pub const ALL: [Self; 8] = [
+        Self::PairList,
+        Self::Given,
+        Self::File,
+        Self::Exif,
+        Self::SharedFocal,
+        Self::PriorFocal,
+        Self::CnnFocal,
+        Self::None,
+    ];
+
+    /// The source a record names (its `intrinsics` field), if it names one.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| s.name() == name)
+    }
+
+    /// Whether the pose was solved without intrinsics: the focal length estimated from the
+    /// matches, chosen by the CNN's rotation or assumed.
+    pub fn is_focal_estimated(&self) -> bool {
+        matches!(self, Self::SharedFocal | Self::PriorFocal | Self::CnnFocal)
+    }
 }
 
 /// The pixel intrinsics of both images of a pair, if known.

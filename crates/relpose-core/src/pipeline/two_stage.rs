@@ -131,7 +131,11 @@ impl PairEstimate {
     pub fn into_estimate(self, method: &str, pair: &PairRecord, time_ms: f64) -> Estimate {
         let record = self.record(method, pair, time_ms);
         let from_matches = self.pose.is_some() && self.source == EstimateSource::Matches;
-        Estimate { record, correspondences: self.correspondences.filter(|_| from_matches) }
+        Estimate {
+            pose: self.pose,
+            record,
+            correspondences: self.correspondences.filter(|_| from_matches),
+        }
     }
 
     /// Why there is no pose (for the failed-pairs report): the matches' count and inliers.

@@ -208,7 +208,7 @@ impl EstimateRecord {
         check_angle("translation_sigma_deg", self.translation_sigma_deg)?;
         check_intrinsics(&self.k_a, &self.k_b)?;
         if let Some(d) = &self.degeneracy
-            && !crate::pose::PoseDegeneracy::ALL.iter().any(|k| k.name() == d)
+            && crate::pose::PoseDegeneracy::from_name(d).is_none()
         {
             return Err(format!(
                 "degeneracy '{d}' is not one of none, planar, pure_rotation, focal_unknown, \

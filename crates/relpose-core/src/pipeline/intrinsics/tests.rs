@@ -255,3 +255,21 @@ fn exif_focal_lengths_follow_the_orientation() {
         assert_eq!(size, if value >= 5 { ImageSize::new(48, 64) } else { ImageSize::new(64, 48) });
     }
 }
+
+#[test]
+fn source_and_degeneracy_names_round_trip() {
+    for s in IntrinsicsSource::ALL {
+        assert_eq!(IntrinsicsSource::from_name(s.name()), Some(s));
+    }
+    assert_eq!(IntrinsicsSource::from_name("guessed"), None);
+    let estimated: Vec<&str> = IntrinsicsSource::ALL
+        .into_iter()
+        .filter(IntrinsicsSource::is_focal_estimated)
+        .map(|s| s.name())
+        .collect();
+    assert_eq!(estimated, ["shared_focal", "prior_focal", "cnn_focal"]);
+    for d in crate::pose::PoseDegeneracy::ALL {
+        assert_eq!(crate::pose::PoseDegeneracy::from_name(d.name()), Some(d));
+    }
+    assert_eq!(crate::pose::PoseDegeneracy::from_name("ambiguous"), None);
+}
