@@ -30,7 +30,7 @@ pub(crate) mod testdata;
 
 pub use prior::PosePrior;
 pub use ransac::{
-    Degeneracy, FocalPoseEstimate, PoseEstimate, PoseSource, RansacOptions, RansacStats,
+    Degeneracy, PoseSource, RansacOptions, RansacStats, RobustFocalPose, RobustPose,
     estimate_relative_pose, estimate_shared_focal_relative_pose,
 };
 pub use refine::{RefineOptions, RefineStats, RobustLoss};

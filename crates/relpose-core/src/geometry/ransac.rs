@@ -39,7 +39,7 @@ use shared_focal::at_focal;
 
 /// The result of [`estimate_relative_pose`].
 #[derive(Debug, Clone, PartialEq)]
-pub struct PoseEstimate {
+pub struct RobustPose {
     /// The relative pose (camera 1 to camera 2, unit t).
     pub pose: RelativePose,
     /// Whether each correspondence is an inlier of `pose`.
@@ -54,7 +54,7 @@ pub struct PoseEstimate {
 
 /// The result of [`estimate_shared_focal_relative_pose`].
 #[derive(Debug, Clone, PartialEq)]
-pub struct FocalPoseEstimate {
+pub struct RobustFocalPose {
     /// The relative pose (camera 1 to camera 2, unit t).
     pub pose: RelativePose,
     /// The shared focal length, pixels.
@@ -95,7 +95,7 @@ pub fn estimate_relative_pose(
     scores: Option<&[f64]>,
     prior: Option<&PosePrior>,
     opts: &RansacOptions,
-) -> Result<PoseEstimate, SolveError> {
+) -> Result<RobustPose, SolveError> {
     let solve =
         |x1: &_, x2: &_, s: Option<&_>| relative_pose_of_distinct(x1, x2, k1, k2, s, prior, opts);
     on_distinct(x1, x2, scores, solve, |e| &mut e.inliers)
@@ -118,7 +118,7 @@ pub fn estimate_shared_focal_relative_pose(
     pp2: &Vector2<f64>,
     scores: Option<&[f64]>,
     opts: &RansacOptions,
-) -> Result<FocalPoseEstimate, SolveError> {
+) -> Result<RobustFocalPose, SolveError> {
     let solve = |x1: &_, x2: &_, s: Option<&_>| shared_focal_of_distinct(x1, x2, pp1, pp2, s, opts);
     on_distinct(x1, x2, scores, solve, |e| &mut e.inliers)
 }

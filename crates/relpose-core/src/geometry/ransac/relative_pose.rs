@@ -9,8 +9,8 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 
 use super::solvers::Calibrated;
 use super::{
-    Degeneracy, Matches, PoseEstimate, PoseSource, RansacOptions, RansacStats, Sampler,
-    check_scores, fix_cheirality, inlier_indices, lo, msac_score,
+    Degeneracy, Matches, PoseSource, RansacOptions, RansacStats, RobustPose, Sampler, check_scores,
+    fix_cheirality, inlier_indices, lo, msac_score,
 };
 use crate::geometry::essential::essential_from_pose;
 use crate::geometry::homography::{self, transfer_error_sq};
@@ -50,7 +50,7 @@ pub(super) fn relative_pose_of_distinct(
     scores: Option<&[f64]>,
     prior: Option<&PosePrior>,
     opts: &RansacOptions,
-) -> Result<PoseEstimate, SolveError> {
+) -> Result<RobustPose, SolveError> {
     let start = Instant::now();
     opts.check()?;
     if let Some(p) = prior {
@@ -105,7 +105,7 @@ pub(super) fn relative_pose_of_distinct(
                   t: Vector3<f64>,
                   mut stats: RansacStats,
                   source: PoseSource|
-     -> Result<PoseEstimate, SolveError> {
+     -> Result<RobustPose, SolveError> {
         let f = fund(&r, &t);
         // The guard looks at every match the epipolar geometry explains, whatever its
         // cheirality: under a pure rotation the translation, hence the cheirality, is
@@ -162,11 +162,11 @@ pub(super) fn relative_pose_of_distinct(
         let pose = to_relative_pose(&r, &t)
             .ok_or(SolveError::NoModel { inliers: inl.len(), total: n_all })?;
         stats.time_s = start.elapsed().as_secs_f64();
-        Ok(PoseEstimate { pose, inliers: mask, stats, degeneracy, source })
+        Ok(RobustPose { pose, inliers: mask, stats, degeneracy, source })
     };
 
     // (c) Too few matches for RANSAC: the prior, refined where possible.
-    let from_prior = |p: &PosePrior, stats: RansacStats| -> Result<PoseEstimate, SolveError> {
+    let from_prior = |p: &PosePrior, stats: RansacStats| -> Result<RobustPose, SolveError> {
         let (r0, t0) = (p.r(), p.t());
         if active.is_empty() {
             return finish(r0, t0, stats, PoseSource::Prior);

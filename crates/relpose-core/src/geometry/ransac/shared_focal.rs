@@ -9,7 +9,7 @@ use nalgebra::{Vector2, Vector3};
 
 use super::solvers::{SharedFocal, focal_fundamental, focal_in_range};
 use super::{
-    FocalPoseEstimate, Matches, RansacOptions, RansacStats, Sampler, check_scores, fix_cheirality,
+    Matches, RansacOptions, RansacStats, RobustFocalPose, Sampler, check_scores, fix_cheirality,
     inlier_indices, lo, msac_score,
 };
 use crate::geometry::refine::{self, RefineOptions, RobustLoss};
@@ -30,7 +30,7 @@ pub(super) fn shared_focal_of_distinct(
     pp2: &Vector2<f64>,
     scores: Option<&[f64]>,
     opts: &RansacOptions,
-) -> Result<FocalPoseEstimate, SolveError> {
+) -> Result<RobustFocalPose, SolveError> {
     let start = Instant::now();
     opts.check()?;
     check_points(x1, x2, 7)?;
@@ -99,5 +99,5 @@ pub(super) fn shared_focal_of_distinct(
     let pose =
         to_relative_pose(&r, &t).ok_or(SolveError::NoModel { inliers: inl.len(), total: n })?;
     stats.time_s = start.elapsed().as_secs_f64();
-    Ok(FocalPoseEstimate { pose, focal: f * scale, inliers: mask, stats })
+    Ok(RobustFocalPose { pose, focal: f * scale, inliers: mask, stats })
 }
