@@ -54,28 +54,38 @@ fn bench_five_point(c: &mut Criterion) {
     c.bench_function("geometry/five_point", |bch| {
         bch.iter(|| essential::five_point(black_box(&a), black_box(&b)).len())
     });
+    // As RANSAC calls it: without the root polishing.
+    c.bench_function("geometry/five_point_unpolished", |bch| {
+        bch.iter(|| essential::five_point_with(black_box(&a), black_box(&b), false).len())
+    });
 }
 
 fn bench_ransac(c: &mut Criterion) {
-    let d = scene(2, 2000, 0.5, 0.5);
     let opts = RansacOptions::default();
     let mut group = c.benchmark_group("geometry");
-    group.sample_size(20);
-    group.bench_function("estimate_relative_pose/2000_matches_50pct_outliers", |bch| {
-        bch.iter(|| {
-            estimate_relative_pose(
-                black_box(&d.x1),
-                black_box(&d.x2),
-                &d.k,
-                &d.k,
-                None,
-                None,
-                &opts,
-            )
-            .map(|e| e.stats.num_inliers)
-            .unwrap_or(0)
-        })
-    });
+    group.sample_size(10);
+    // 80 % outliers: about 100000 samples, where the minimal solver dominates.
+    for (seed, n, outliers, name) in [
+        (2, 2000, 0.5, "estimate_relative_pose/2000_matches_50pct_outliers"),
+        (3, 1000, 0.8, "estimate_relative_pose/1000_matches_80pct_outliers"),
+    ] {
+        let d = scene(seed, n, outliers, 0.5);
+        group.bench_function(name, |bch| {
+            bch.iter(|| {
+                estimate_relative_pose(
+                    black_box(&d.x1),
+                    black_box(&d.x2),
+                    &d.k,
+                    &d.k,
+                    None,
+                    None,
+                    &opts,
+                )
+                .map(|e| e.stats.num_inliers)
+                .unwrap_or(0)
+            })
+        });
+    }
     group.finish();
 }
 

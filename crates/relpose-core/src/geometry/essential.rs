@@ -85,28 +85,61 @@ pub(crate) fn mat_from_row_major(v: &[f64; 9]) -> Matrix3<f64> {
     Matrix3::new(v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8])
 }
 
-// Polynomials in (x, y, z) of degree <= 3, stored densely by exponent: index 16a + 4b + c
-// for x^a y^b z^c, so that multiplying monomials adds indices.
-type Poly = [f64; 64];
+// Polynomials in (x, y, z) of degree <= 3, stored compactly: a linear one as the coefficients
+// of `LIN`, a quadratic one as those of `QUAD`, a cubic one as those of `COLUMNS`, each
+// monomial x^a y^b z^c named by its code 16a + 4b + c (multiplying monomials adds codes).
 const LIN: [usize; 4] = [16, 4, 1, 0];
 const QUAD: [usize; 10] = [32, 20, 17, 8, 5, 2, 16, 4, 1, 0];
 
+/// The position of monomial `code` in `order`.
+const fn position(order: &[usize], code: usize) -> usize {
+    let mut i = 0;
+    while order[i] != code {
+        i += 1;
+    }
+    i
+}
+
+/// Where the product of monomials `left[i]` and `right[j]` lies in `order`.
+const fn products<const A: usize, const B: usize>(
+    left: &[usize; A],
+    right: &[usize; B],
+    order: &[usize],
+) -> [[usize; B]; A] {
+    let mut t = [[0; B]; A];
+    let mut i = 0;
+    while i < A {
+        let mut j = 0;
+        while j < B {
+            t[i][j] = position(order, left[i] + right[j]);
+            j += 1;
+        }
+        i += 1;
+    }
+    t
+}
+
+/// Where the product of `LIN[i]` and `LIN[j]` lies in `QUAD`.
+const LIN_LIN: [[usize; 4]; 4] = products(&LIN, &LIN, &QUAD);
+/// Where the product of `QUAD[i]` and `LIN[j]` lies in `COLUMNS`.
+const QUAD_LIN: [[usize; 4]; 10] = products(&QUAD, &LIN, &COLUMNS);
+
 #[inline]
-fn mul_lin_lin(p: &Poly, q: &Poly, out: &mut Poly, s: f64) {
-    for &i in &LIN {
+fn mul_lin_lin(p: &[f64; 4], q: &[f64; 4], out: &mut [f64; 10], s: f64) {
+    for i in 0..4 {
         let pi = p[i] * s;
-        for &j in &LIN {
-            out[i + j] += pi * q[j];
+        for j in 0..4 {
+            out[LIN_LIN[i][j]] += pi * q[j];
         }
     }
 }
 
 #[inline]
-fn mul_quad_lin(p: &Poly, q: &Poly, out: &mut Poly, s: f64) {
-    for &i in &QUAD {
+fn mul_quad_lin(p: &[f64; 10], q: &[f64; 4], out: &mut [f64; 20], s: f64) {
+    for i in 0..10 {
         let pi = p[i] * s;
-        for &j in &LIN {
-            out[i + j] += pi * q[j];
+        for j in 0..4 {
+            out[QUAD_LIN[i][j]] += pi * q[j];
         }
     }
 }
@@ -204,21 +237,14 @@ pub fn five_point_with(
     let rows: [[f64; 9]; 5] = std::array::from_fn(|i| constraint_row(&x1[i], &x2[i]));
     let basis: [[f64; 9]; 4] = null_space::<5, 4>(&rows);
     // E = x X + y Y + z Z + W, entry (i, j) is a linear polynomial.
-    let mut e: [[Poly; 3]; 3] = [[[0.0; 64]; 3]; 3];
-    for i in 0..3 {
-        for j in 0..3 {
-            let k = 3 * i + j;
-            e[i][j][16] = basis[0][k];
-            e[i][j][4] = basis[1][k];
-            e[i][j][1] = basis[2][k];
-            e[i][j][0] = basis[3][k];
-        }
-    }
+    let e: [[[f64; 4]; 3]; 3] = std::array::from_fn(|i| {
+        std::array::from_fn(|j| std::array::from_fn(|v| basis[v][3 * i + j]))
+    });
     // S = E E^T (quadratic), symmetric.
-    let mut s: [[Poly; 3]; 3] = [[[0.0; 64]; 3]; 3];
+    let mut s = [[[0.0; 10]; 3]; 3];
     for i in 0..3 {
         for k in i..3 {
-            let mut acc = [0.0; 64];
+            let mut acc = [0.0; 10];
             for j in 0..3 {
                 mul_lin_lin(&e[i][j], &e[k][j], &mut acc, 1.0);
             }
@@ -226,53 +252,40 @@ pub fn five_point_with(
             s[k][i] = acc;
         }
     }
-    let mut trace = [0.0; 64];
+    let mut trace = [0.0; 10];
     for (i, si) in s.iter().enumerate() {
         for (t, v) in trace.iter_mut().zip(si[i].iter()) {
             *t += v;
         }
     }
-    let mut m = SMatrix::<f64, 10, 20>::zeros();
+    // The ten cubic constraints, coefficients in `COLUMNS` order.
+    let mut m = [[0.0f64; 20]; 10];
     // Row 0: det(E) = e_0 . (e_1 x e_2).
-    {
-        let mut det = [0.0; 64];
-        for j in 0..3 {
-            let (a, b) = ((j + 1) % 3, (j + 2) % 3);
-            let mut c = [0.0; 64];
-            mul_lin_lin(&e[1][a], &e[2][b], &mut c, 1.0);
-            mul_lin_lin(&e[1][b], &e[2][a], &mut c, -1.0);
-            mul_quad_lin(&c, &e[0][j], &mut det, 1.0);
-        }
-        for (col, &idx) in COLUMNS.iter().enumerate() {
-            m[(0, col)] = det[idx];
-        }
+    for j in 0..3 {
+        let (a, b) = ((j + 1) % 3, (j + 2) % 3);
+        let mut c = [0.0; 10];
+        mul_lin_lin(&e[1][a], &e[2][b], &mut c, 1.0);
+        mul_lin_lin(&e[1][b], &e[2][a], &mut c, -1.0);
+        mul_quad_lin(&c, &e[0][j], &mut m[0], 1.0);
     }
     // Rows 1..10: 2 E E^T E - tr(E E^T) E = 0.
     for i in 0..3 {
         for l in 0..3 {
-            let mut c = [0.0; 64];
+            let row = &mut m[1 + 3 * i + l];
             for k in 0..3 {
-                mul_quad_lin(&s[i][k], &e[k][l], &mut c, 2.0);
+                mul_quad_lin(&s[i][k], &e[k][l], row, 2.0);
             }
-            mul_quad_lin(&trace, &e[i][l], &mut c, -1.0);
-            for (col, &idx) in COLUMNS.iter().enumerate() {
-                m[(1 + 3 * i + l, col)] = c[idx];
-            }
+            mul_quad_lin(&trace, &e[i][l], row, -1.0);
         }
     }
-    let a: SMatrix<f64, 10, 10> = m.fixed_view::<10, 10>(0, 0).into_owned();
-    let b: SMatrix<f64, 10, 10> = m.fixed_view::<10, 10>(0, 10).into_owned();
-    let Some(g) = a.lu().solve(&b) else {
+    let Some(g) = eliminate(&m) else {
         return Vec::new();
     };
-    if g.iter().any(|v| !v.is_finite()) {
-        return Vec::new();
-    }
     // Row r: monomial_r + sum_k g[r, k] m_{10 + k} = 0. Split each into the coefficients of
     // x, y and 1 as polynomials in z (ascending).
-    let xpart = |r: usize| ZPoly::new(&[g[(r, 2)], g[(r, 1)], g[(r, 0)]]);
-    let ypart = |r: usize| ZPoly::new(&[g[(r, 5)], g[(r, 4)], g[(r, 3)]]);
-    let cpart = |r: usize| ZPoly::new(&[g[(r, 9)], g[(r, 8)], g[(r, 7)], g[(r, 6)]]);
+    let xpart = |r: usize| ZPoly::new(&[g[r][2], g[r][1], g[r][0]]);
+    let ypart = |r: usize| ZPoly::new(&[g[r][5], g[r][4], g[r][3]]);
+    let cpart = |r: usize| ZPoly::new(&[g[r][9], g[r][8], g[r][7], g[r][6]]);
     // k = <e> - z <f> with (e, f) = rows (4, 5), (6, 7), (8, 9).
     let combine = |re: usize, rf: usize| -> [ZPoly; 3] {
         [
@@ -290,9 +303,11 @@ pub fn five_point_with(
         .mul(&minor(1, 1, 2, 2))
         .add_scaled(&bm[0][1].mul(&minor(1, 0, 2, 2)), -1.0)
         .add_scaled(&bm[0][2].mul(&minor(1, 0, 2, 1)), 1.0);
-    let roots = poly::real_roots(det.coefs());
-    let mut out = Vec::with_capacity(roots.len());
-    for z in roots {
+    let mut roots = [0.0; 10];
+    let count = poly::real_roots_into(det.coefs(), &mut roots);
+    let polish_with = polish_roots.then(|| SMatrix::<f64, 10, 20>::from_fn(|i, k| m[i][k]));
+    let mut out = Vec::with_capacity(count);
+    for &z in &roots[..count] {
         let rows: [Vector3<f64>; 3] = std::array::from_fn(|r| {
             Vector3::new(
                 poly::eval(bm[r][0].coefs(), z),
@@ -310,10 +325,9 @@ pub fn five_point_with(
         if v.z.abs() <= 1e-14 * v.norm() || !v.iter().all(|c| c.is_finite()) {
             continue;
         }
-        let (x, y, z) = if polish_roots {
-            polish(&m, v.x / v.z, v.y / v.z, z)
-        } else {
-            (v.x / v.z, v.y / v.z, z)
+        let (x, y, z) = match &polish_with {
+            Some(m) => polish(m, v.x / v.z, v.y / v.z, z),
+            None => (v.x / v.z, v.y / v.z, z),
         };
         let mut ev = [0.0f64; 9];
         for (k, evk) in ev.iter_mut().enumerate() {
@@ -326,6 +340,44 @@ pub fn five_point_with(
         }
     }
     out
+}
+
+/// The rows 4..10 of `G = A^-1 B` for the constraint matrix `[A | B]` (`A`: the first ten
+/// columns), which is all the solver reads: Gaussian elimination with partial pivoting, then
+/// back substitution from the last row up to row 4 only. `None` when `A` is singular or the
+/// result is not finite.
+fn eliminate(m: &[[f64; 20]; 10]) -> Option<[[f64; 10]; 10]> {
+    let mut m = *m;
+    for k in 0..10 {
+        let p = (k..10).max_by(|&a, &b| m[a][k].abs().total_cmp(&m[b][k].abs()))?;
+        m.swap(k, p);
+        let pivot = m[k][k];
+        if !(pivot != 0.0) || !pivot.is_finite() {
+            return None;
+        }
+        let (top, below) = m.split_at_mut(k + 1);
+        let row = &top[k];
+        for r in below.iter_mut() {
+            let f = r[k] / pivot;
+            if f != 0.0 {
+                for j in k + 1..20 {
+                    r[j] -= f * row[j];
+                }
+            }
+        }
+    }
+    let mut g = [[0.0f64; 10]; 10];
+    for r in (4..10).rev() {
+        let (head, later) = g[r..].split_at_mut(1);
+        for (c, out) in head[0].iter_mut().enumerate() {
+            let mut v = m[r][10 + c];
+            for (j, gj) in later.iter().enumerate() {
+                v -= m[r][r + 1 + j] * gj[c];
+            }
+            *out = v / m[r][r];
+        }
+    }
+    g[4..].iter().flatten().all(|v| v.is_finite()).then_some(g)
 }
 
 /// Gauss-Newton polishing of a root (x, y, z) of the ten cubic constraints (rows of `m`,

@@ -31,49 +31,96 @@ fn trimmed(c: &[f64]) -> &[f64] {
     &c[..n]
 }
 
-/// A Sturm sequence stored flat (one allocation): polynomial `k` is
-/// `coef[k * stride..k * stride + lens[k]]`, ascending coefficients.
-struct Sturm {
-    coef: Vec<f64>,
-    stride: usize,
-    lens: Vec<usize>,
-    count: usize,
+/// The Sturm sequence `f_0 = p, f_1 = p', ..., f_L` of a polynomial, kept as the quotients of
+/// its divisions: `f_(k+1) = -(f_(k-1) mod f_k) / s_k` with `s_k > 0`, so that
+/// `f_(k-1) = q_k f_k - s_k f_(k+1)`. Evaluating the whole sequence at `x` then costs the last
+/// two polynomials and one quotient a step (linear for a generic polynomial), instead of every
+/// polynomial of the sequence (the recurrence of PoseLib's `sturm.h`, here for quotients of
+/// any degree). The storage is borrowed, so the solvers' polynomials need no allocation.
+struct Sturm<'a> {
+    /// The quotients' ascending coefficients, `q_1` first.
+    quot: &'a [f64],
+    /// The number of coefficients of each quotient.
+    qlen: &'a [usize],
+    /// `s_1, s_2, ...`.
+    scale: &'a [f64],
+    /// `f_(L-1)`, ascending coefficients.
+    second_last: &'a [f64],
+    /// `f_L`, ascending coefficients.
+    last: &'a [f64],
+    /// Sign changes at minus infinity less those at plus infinity: the distinct real roots.
+    total: usize,
 }
 
-impl Sturm {
-    /// The Sturm sequence of `p` (ascending coefficients, degree >= 1). Polynomial `k` has
-    /// at most `p.len() - k` coefficients, so `p.len()` slots of `p.len()` suffice.
-    fn new(p: &[f64]) -> Self {
-        let stride = p.len();
-        let mut coef = vec![0.0; stride * stride];
-        let mut lens = vec![0usize; stride];
-        coef[..stride].copy_from_slice(p);
-        lens[0] = stride;
-        for i in 1..stride {
-            coef[stride + i - 1] = p[i] * i as f64;
-        }
-        lens[1] = stride - 1;
-        let mut count = 2;
-        while lens[count - 1] > 1 {
-            let (prev, rest) = coef.split_at_mut(count * stride);
-            let a = &prev[(count - 2) * stride..(count - 2) * stride + lens[count - 2]];
-            let b = &prev[(count - 1) * stride..(count - 1) * stride + lens[count - 1]];
-            // The remainder a mod b, computed in the next slot.
-            let r = &mut rest[..a.len()];
-            r.copy_from_slice(a);
-            let lead = b[b.len() - 1];
-            let mut len = a.len();
-            while len >= b.len() {
-                let q = r[len - 1] / lead;
-                let shift = len - b.len();
-                for (i, bi) in b.iter().enumerate() {
-                    r[shift + i] -= q * bi;
-                }
-                len -= 1;
+/// Counts the sign changes of a sequence of values fed one by one, zeros skipped.
+#[derive(Default)]
+struct SignChanges {
+    last: f64,
+    changes: usize,
+}
+
+impl SignChanges {
+    #[inline]
+    fn push(&mut self, v: f64) {
+        if v != 0.0 {
+            if self.last != 0.0 && (v > 0.0) != (self.last > 0.0) {
+                self.changes += 1;
             }
-            let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            let rmax = r[..len].iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            if rmax <= 1e-13 * scale {
+            self.last = v;
+        }
+    }
+}
+
+/// Scratch storage of a [`Sturm`] sequence: `values` holds `6 m` numbers and `qlen` `m`
+/// counts for a polynomial of `m` coefficients.
+struct SturmStorage<P, U> {
+    values: P,
+    qlen: U,
+}
+
+impl<P: AsMut<[f64]>, U: AsMut<[usize]>> SturmStorage<P, U> {
+    /// The Sturm sequence of `p` (ascending coefficients, degree >= 1, non-zero leading
+    /// coefficient): three polynomial slots of `m = p.len()` coefficients, then the quotients
+    /// (at most `2 m` coefficients) and the scales (at most `m`).
+    fn sequence(&mut self, p: &[f64]) -> Sturm<'_> {
+        let m = p.len();
+        let (polys, rest) = self.values.as_mut()[..6 * m].split_at_mut(3 * m);
+        let (quot, scale) = rest.split_at_mut(2 * m);
+        let qlen = self.qlen.as_mut();
+        polys[..m].copy_from_slice(p);
+        for i in 1..m {
+            polys[m + i - 1] = p[i] * i as f64;
+        }
+        // Leading-coefficient signs at plus and minus infinity.
+        let (mut at_pos, mut at_neg) = (SignChanges::default(), SignChanges::default());
+        let mut lead = |c: f64, deg: usize| {
+            at_pos.push(c);
+            at_neg.push(if deg % 2 == 1 { -c } else { c });
+        };
+        lead(p[m - 1], m - 1);
+        lead(polys[2 * m - 2], m - 2);
+        // Slots of f_(k-1), f_k and the next remainder, and their lengths.
+        let (mut a, mut b, mut c) = (0, 1, 2);
+        let mut lens = [m, m - 1, 0];
+        let (mut steps, mut qpos) = (0, 0);
+        while lens[b] > 1 {
+            let (la, lb) = (lens[a], lens[b]);
+            polys.copy_within(a * m..a * m + la, c * m);
+            let head = polys[b * m + lb - 1];
+            let qn = la - lb + 1;
+            for len in (lb..=la).rev() {
+                let q = polys[c * m + len - 1] / head;
+                let shift = len - lb;
+                quot[qpos + shift] = q;
+                for i in 0..lb {
+                    polys[c * m + shift + i] -= q * polys[b * m + i];
+                }
+            }
+            let mut len = lb - 1;
+            let amax = polys[a * m..a * m + la].iter().fold(0.0f64, |x, v| x.max(v.abs()));
+            let r = &mut polys[c * m..c * m + len];
+            let rmax = r.iter().fold(0.0f64, |x, v| x.max(v.abs()));
+            if rmax <= 1e-13 * amax {
                 break; // a multiple root: the sequence ends with gcd(p, p').
             }
             // Strip negligible leading terms so that the division stays well defined.
@@ -83,51 +130,46 @@ impl Sturm {
             for v in &mut r[..len] {
                 *v = -*v / rmax;
             }
-            lens[count] = len;
-            count += 1;
+            lead(r[len - 1], len - 1);
+            qlen[steps] = qn;
+            scale[steps] = rmax;
+            qpos += qn;
+            steps += 1;
+            lens[c] = len;
+            (a, b, c) = (b, c, a);
         }
-        Self { coef, stride, lens, count }
+        let total = at_neg.changes.saturating_sub(at_pos.changes);
+        let (polys, rest) = self.values.as_mut()[..6 * m].split_at(3 * m);
+        let (quot, scale) = rest.split_at(2 * m);
+        Sturm {
+            quot: &quot[..qpos],
+            qlen: &self.qlen.as_mut()[..steps],
+            scale: &scale[..steps],
+            second_last: &polys[a * m..a * m + lens[a]],
+            last: &polys[b * m..b * m + lens[b]],
+            total,
+        }
     }
+}
 
-    fn poly(&self, k: usize) -> &[f64] {
-        &self.coef[k * self.stride..k * self.stride + self.lens[k]]
-    }
-
-    /// Sign changes of the sequence at `x`.
+impl Sturm<'_> {
+    /// Sign changes of the sequence at `x`, from `f_L` up to `f_0`.
     fn sign_changes(&self, x: f64) -> usize {
-        let mut changes = 0;
-        let mut last = 0.0f64;
-        for k in 0..self.count {
-            let v = eval(self.poly(k), x);
-            if v != 0.0 {
-                if last != 0.0 && (v > 0.0) != (last > 0.0) {
-                    changes += 1;
-                }
-                last = v;
-            }
+        let mut count = SignChanges::default();
+        let mut next = eval(self.last, x);
+        let mut cur = eval(self.second_last, x);
+        count.push(next);
+        count.push(cur);
+        let mut end = self.quot.len();
+        for (&n, &s) in self.qlen.iter().zip(self.scale).rev() {
+            let q = &self.quot[end - n..end];
+            end -= n;
+            let prev = eval(q, x) * cur - s * next;
+            count.push(prev);
+            next = cur;
+            cur = prev;
         }
-        changes
-    }
-
-    /// Sign changes at +infinity or -infinity (signs of the leading coefficients).
-    fn sign_changes_at_infinity(&self, positive: bool) -> usize {
-        let mut changes = 0;
-        let mut last = 0.0f64;
-        for k in 0..self.count {
-            let p = self.poly(k);
-            let deg = p.len() - 1;
-            let mut v = p[deg];
-            if !positive && deg % 2 == 1 {
-                v = -v;
-            }
-            if v != 0.0 {
-                if last != 0.0 && (v > 0.0) != (last > 0.0) {
-                    changes += 1;
-                }
-                last = v;
-            }
-        }
-        changes
+        count.changes
     }
 }
 
@@ -150,6 +192,11 @@ fn refine_bracketed(p: &[f64], mut lo: f64, mut hi: f64) -> f64 {
             hi = x;
         }
         let newton = x - fx / dfx;
+        // Converged: the Newton correction is at the rounding level of x (quadratic
+        // convergence leaves nothing for another step to gain).
+        if (newton - x).abs() <= 4.0 * f64::EPSILON * x.abs().max(1e-300) {
+            return newton.max(lo).min(hi);
+        }
         let next =
             if dfx != 0.0 && newton > lo && newton < hi && (newton - x).abs() < 0.5 * prev_step {
                 newton
@@ -170,60 +217,95 @@ fn refine_bracketed(p: &[f64], mut lo: f64, mut hi: f64) -> f64 {
 /// Every distinct real root of `sum c[i] x^i`, ascending. Leading coefficients that are
 /// negligible are dropped first; a constant or empty polynomial has no roots.
 pub fn real_roots(c: &[f64]) -> Vec<f64> {
+    let mut out = vec![0.0; c.len().saturating_sub(1)];
+    let n = real_roots_into(c, &mut out);
+    out.truncate(n);
+    out
+}
+
+/// Polynomials of up to this many coefficients (the five-point solver's degree 10) find their
+/// roots without allocating.
+const STACK_LEN: usize = 11;
+
+/// [`real_roots`] written into `out` (which needs `c.len() - 1` slots; roots beyond its length
+/// are dropped); returns how many there are. Allocates nothing up to degree 10.
+pub fn real_roots_into(c: &[f64], out: &mut [f64]) -> usize {
     if c.iter().any(|v| !v.is_finite()) {
-        return Vec::new();
+        return 0;
     }
     let p = trimmed(c);
-    if p.len() <= 1 {
-        return Vec::new();
+    if p.len() <= 1 || out.is_empty() {
+        return 0;
     }
     if p.len() == 2 {
-        return vec![-p[0] / p[1]];
+        out[0] = -p[0] / p[1];
+        return 1;
     }
-    let seq = Sturm::new(p);
-    // Fujiwara's bound on the roots' magnitude: 2 max |a_(n-k) / a_n|^(1/k).
+    let m = p.len();
+    if m <= STACK_LEN {
+        let mut storage = SturmStorage { values: [0.0; 6 * STACK_LEN], qlen: [0usize; STACK_LEN] };
+        roots_with(p, &storage.sequence(p), out)
+    } else {
+        let mut storage = SturmStorage { values: vec![0.0; 6 * m], qlen: vec![0usize; m] };
+        roots_with(p, &storage.sequence(p), out)
+    }
+}
+
+/// The roots of `p` (trimmed, degree >= 2) isolated with its Sturm sequence `seq`.
+fn roots_with(p: &[f64], seq: &Sturm<'_>, out: &mut [f64]) -> usize {
+    if seq.total == 0 {
+        return 0;
+    }
+    // Fujiwara's bound on the roots' magnitude: 2 max |a_(n-k) / a_n|^(1/k), the k-th roots
+    // taken as exp(ln(a) / k) with one exponential for all of them.
     let deg = p.len() - 1;
     let lead = p[deg];
-    let bound = 2.0
-        * (1..=deg)
-            .map(|k| {
-                let a = (p[deg - k] / lead).abs();
-                if k == deg { (0.5 * a).powf(1.0 / k as f64) } else { a.powf(1.0 / k as f64) }
-            })
-            .fold(0.0f64, f64::max)
-        * (1.0 + 1e-12)
-        + 1e-300;
-    let total =
-        seq.sign_changes_at_infinity(false).saturating_sub(seq.sign_changes_at_infinity(true));
-    let mut roots = Vec::with_capacity(total);
-    if total == 0 {
-        return roots;
+    let log_max = (1..=deg)
+        .map(|k| {
+            let a = (p[deg - k] / lead).abs();
+            let a = if k == deg { 0.5 * a } else { a };
+            if a > 0.0 { a.ln() / k as f64 } else { f64::NEG_INFINITY }
+        })
+        .fold(f64::NEG_INFINITY, f64::max);
+    let bound = 2.0 * log_max.exp() * (1.0 + 1e-12) + 1e-300;
+    let mut n = 0;
+    let (vlo, vhi) = (seq.sign_changes(-bound), seq.sign_changes(bound));
+    isolate(p, seq, (-bound, vlo), (bound, vhi), 0, out, &mut n);
+    n
+}
+
+/// Pushes the roots of `p` in `(lo, hi]` onto `out`, ascending: bisection on the Sturm counts
+/// `vlo`, `vhi` until an interval holds one root and `p` changes sign over it.
+fn isolate(
+    p: &[f64],
+    seq: &Sturm<'_>,
+    (lo, vlo): (f64, usize),
+    (hi, vhi): (f64, usize),
+    depth: usize,
+    out: &mut [f64],
+    n: &mut usize,
+) {
+    let count = vlo.saturating_sub(vhi);
+    if count == 0 || *n >= out.len() {
+        return;
     }
-    // Intervals (lo, hi] with their sign-change counts.
-    let mut stack = vec![(-bound, bound, seq.sign_changes(-bound), seq.sign_changes(bound), 0)];
-    while let Some((lo, hi, vlo, vhi, depth)) = stack.pop() {
-        let count = vlo.saturating_sub(vhi);
-        if count == 0 {
-            continue;
+    if count == 1 {
+        let (flo, fhi) = (eval(p, lo), eval(p, hi));
+        if (flo > 0.0) != (fhi > 0.0) || fhi == 0.0 {
+            out[*n] = refine_bracketed(p, lo, hi);
+            *n += 1;
+            return;
         }
-        if count == 1 {
-            let (flo, fhi) = (eval(p, lo), eval(p, hi));
-            if (flo > 0.0) != (fhi > 0.0) || fhi == 0.0 {
-                roots.push(refine_bracketed(p, lo, hi));
-                continue;
-            }
-        }
-        let mid = 0.5 * (lo + hi);
-        if depth > 200 || hi - lo <= 1e-14 * mid.abs().max(1e-300) {
-            roots.push(mid); // a cluster (multiple) root
-            continue;
-        }
-        let vmid = seq.sign_changes(mid);
-        stack.push((lo, mid, vlo, vmid, depth + 1));
-        stack.push((mid, hi, vmid, vhi, depth + 1));
     }
-    roots.sort_by(f64::total_cmp);
-    roots
+    let mid = 0.5 * (lo + hi);
+    if depth > 200 || hi - lo <= 1e-14 * mid.abs().max(1e-300) {
+        out[*n] = mid; // a cluster (multiple) root
+        *n += 1;
+        return;
+    }
+    let vmid = seq.sign_changes(mid);
+    isolate(p, seq, (lo, vlo), (mid, vmid), depth + 1, out, n);
+    isolate(p, seq, (mid, vmid), (hi, vhi), depth + 1, out, n);
 }
 
 #[cfg(test)]

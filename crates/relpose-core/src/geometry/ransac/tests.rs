@@ -337,7 +337,8 @@ fn digest(pose: &RelativePose, focal: f64, inliers: &[bool], stats: &RansacStats
 fn seeded_problems_give_pinned_outputs() {
     // Pinned on 2026-12-22 before the two LO-RANSAC loops became one: the loop must decide
     // exactly as before (calibrated with and without PROSAC scores, with a prior, and shared
-    // focal).
+    // focal). Re-pinned on 2026-12-25 when the root finder, the five-point elimination and the
+    // MSAC sum changed in their last bits.
     let mut got = Vec::new();
     for (seed, kind, outliers) in [(401u64, 0u8, 0.3), (402, 1, 0.6), (403, 2, 0.5)] {
         let s = random_scene(seed, 300, kind, 0.5, outliers);
@@ -374,18 +375,18 @@ fn seeded_problems_give_pinned_outputs() {
         got.push(digest(&e.pose, e.focal, &e.inliers, &e.stats));
     }
     let pinned: [u64; 12] = [
-        16120540539151121990,
-        16849275868844813422,
-        10133817253843038929,
-        15522826054752715038,
-        8791840962999067393,
-        6638459548853279388,
-        14942011952712625888,
-        624375192132871523,
-        14727222382375476343,
-        6026831127705895394,
-        13676334152747812759,
-        2948632759542516201,
+        17295212511651434861,
+        5092110982279904273,
+        11956043148931117003,
+        1444470553775417185,
+        11584194854036458408,
+        5975533238308199484,
+        10447691188900334622,
+        7265517383367303504,
+        632112955526484331,
+        14727715033954319570,
+        1616772710413356540,
+        4927853143882668274,
     ];
     assert_eq!(got, pinned);
 }
