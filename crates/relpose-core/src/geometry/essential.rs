@@ -305,7 +305,6 @@ pub fn five_point_with(
         .add_scaled(&bm[0][2].mul(&minor(1, 0, 2, 1)), 1.0);
     let mut roots = [0.0; 10];
     let count = poly::real_roots_into(det.coefs(), &mut roots);
-    let polish_with = polish_roots.then(|| SMatrix::<f64, 10, 20>::from_fn(|i, k| m[i][k]));
     let mut out = Vec::with_capacity(count);
     for &z in &roots[..count] {
         let rows: [Vector3<f64>; 3] = std::array::from_fn(|r| {
@@ -325,9 +324,10 @@ pub fn five_point_with(
         if v.z.abs() <= 1e-14 * v.norm() || !v.iter().all(|c| c.is_finite()) {
             continue;
         }
-        let (x, y, z) = match &polish_with {
-            Some(m) => polish(m, v.x / v.z, v.y / v.z, z),
-            None => (v.x / v.z, v.y / v.z, z),
+        let (x, y, z) = if polish_roots {
+            polish(&m, v.x / v.z, v.y / v.z, z)
+        } else {
+            (v.x / v.z, v.y / v.z, z)
         };
         let mut ev = [0.0f64; 9];
         for (k, evk) in ev.iter_mut().enumerate() {
@@ -383,26 +383,42 @@ fn eliminate(m: &[[f64; 20]; 10]) -> Option<[[f64; 10]; 10]> {
 /// Gauss-Newton polishing of a root (x, y, z) of the ten cubic constraints (rows of `m`,
 /// monomials in [`COLUMNS`] order): up to four steps, each kept only if it lowers the
 /// residual.
-fn polish(m: &SMatrix<f64, 10, 20>, mut x: f64, mut y: f64, mut z: f64) -> (f64, f64, f64) {
+fn polish(m: &[[f64; 20]; 10], mut x: f64, mut y: f64, mut z: f64) -> (f64, f64, f64) {
     let residual = |x: f64, y: f64, z: f64| -> (nalgebra::SVector<f64, 10>, SMatrix<f64, 10, 3>) {
         let pw = |v: f64| [1.0, v, v * v, v * v * v];
         let (px, py, pz) = (pw(x), pw(y), pw(z));
-        let mut mono = nalgebra::SVector::<f64, 20>::zeros();
-        let mut d = SMatrix::<f64, 20, 3>::zeros();
+        let mut mono = [0.0f64; 20];
+        let mut d = [[0.0f64; 3]; 20];
         for (k, &idx) in COLUMNS.iter().enumerate() {
             let (a, b, c) = (idx / 16, (idx / 4) % 4, idx % 4);
             mono[k] = px[a] * py[b] * pz[c];
             if a > 0 {
-                d[(k, 0)] = a as f64 * px[a - 1] * py[b] * pz[c];
+                d[k][0] = a as f64 * px[a - 1] * py[b] * pz[c];
             }
             if b > 0 {
-                d[(k, 1)] = b as f64 * px[a] * py[b - 1] * pz[c];
+                d[k][1] = b as f64 * px[a] * py[b - 1] * pz[c];
             }
             if c > 0 {
-                d[(k, 2)] = c as f64 * px[a] * py[b] * pz[c - 1];
+                d[k][2] = c as f64 * px[a] * py[b] * pz[c - 1];
             }
         }
-        (m * mono, m * d)
+        // The products by hand: over arrays they unroll, where nalgebra's generic product
+        // of these shapes went through a strided loop.
+        let row = |i: usize| -> (f64, [f64; 3]) {
+            let (mut r, mut j) = (0.0, [0.0; 3]);
+            for (k, &mik) in m[i].iter().enumerate() {
+                r += mik * mono[k];
+                for (jc, dc) in j.iter_mut().zip(&d[k]) {
+                    *jc += mik * dc;
+                }
+            }
+            (r, j)
+        };
+        let rows: [(f64, [f64; 3]); 10] = std::array::from_fn(row);
+        (
+            nalgebra::SVector::<f64, 10>::from_fn(|i, _| rows[i].0),
+            SMatrix::<f64, 10, 3>::from_fn(|i, c| rows[i].1[c]),
+        )
     };
     for _ in 0..4 {
         let (r, j) = residual(x, y, z);
