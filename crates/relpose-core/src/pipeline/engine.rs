@@ -243,7 +243,7 @@ fn feature_runs(jobs: &[Option<(usize, usize)>], max_images: usize) -> Vec<std::
 }
 
 /// Estimates the pairs `jobs` (positions in `images`; `None` for a pair without images) by
-/// `method` with the networks `nets`, `pair` giving each job's pair record (its names and
+/// `method` with the networks `nets`, `pairs` holding each job's pair record (its names and
 /// K). Every network the method needs must be given. Without `keep_going`, an unreadable
 /// image, rejected intrinsics or a failed detection is the error; with it, the job fails.
 /// `progress` is called as images and pairs are done; a set cancel flag stops the run
@@ -253,7 +253,7 @@ pub(crate) fn estimate_jobs<S: ImageSource>(
     method: &MethodOptions,
     images: &[S],
     jobs: &[Option<(usize, usize)>],
-    pair: &(dyn Fn(usize) -> PairRecord + Sync),
+    pairs: &[PairRecord],
     control: &RunControl,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<JobsRun, EstimateError> {
@@ -282,13 +282,10 @@ pub(crate) fn estimate_jobs<S: ImageSource>(
     if control.cancel.is_cancelled() {
         return Err(EstimateError::Cancelled);
     }
-    // the jobs with images, and each one's position among them
-    let with_images: Vec<usize> = (0..jobs.len()).filter(|&i| jobs[i].is_some()).collect();
+    // the jobs with images, and each job's position among them
     let compact: Vec<(usize, usize)> = jobs.iter().flatten().copied().collect();
-    let mut position: Vec<Option<usize>> = vec![None; jobs.len()];
-    for (p, &i) in with_images.iter().enumerate() {
-        position[i] = Some(p);
-    }
+    let mut next = 0..;
+    let position: Vec<Option<usize>> = jobs.iter().map(|j| j.and_then(|_| next.next())).collect();
     let cnn_run = match cnn_model {
         Some(model) => Some(run_cnn(model, images, &compact, control, progress)?),
         None => None,
@@ -337,7 +334,7 @@ pub(crate) fn estimate_jobs<S: ImageSource>(
             &cache,
             &sources,
             &local_jobs,
-            &|j| pair(run_jobs[j]),
+            &|j| &pairs[run_jobs[j]],
             &|j| cnn_pose(run_jobs[j]),
             method,
             nets.glue,

@@ -131,11 +131,11 @@ fn estimate_detected_pair<S: ImageSource>(
 /// method fails on (rejected intrinsics) fails with its error. Calls `progress` once a job
 /// and stops early (its remaining jobs failed) once `cancel` is set.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn estimate_cached<S: ImageSource>(
+pub(crate) fn estimate_cached<'p, S: ImageSource>(
     cache: &FeatureCache,
     images: &[S],
     jobs: &[(usize, usize)],
-    pair: &(dyn Fn(usize) -> PairRecord + Sync),
+    pair: &(dyn Fn(usize) -> &'p PairRecord + Sync),
     cnn: &(dyn Fn(usize) -> Option<RelativePose> + Sync),
     method: &MethodOptions,
     glue: Option<&LighterGlue>,
@@ -164,7 +164,7 @@ pub(crate) fn estimate_cached<S: ImageSource>(
             } else {
                 match (features(a), features(b)) {
                     (Ok(fa), Ok(fb)) => estimate_detected_pair(
-                        &pair(j),
+                        pair(j),
                         (fa, fb),
                         (&images[a], &images[b]),
                         cnn(j).as_ref(),

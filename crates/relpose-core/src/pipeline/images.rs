@@ -67,7 +67,7 @@ pub fn estimate_images(
         method,
         &images,
         &[Some((0, 1))],
-        &|_| pair.clone(),
+        std::slice::from_ref(pair),
         &control,
         &|_| {},
     )?;
@@ -97,11 +97,15 @@ pub fn estimate_image_pairs<S: ImageSource>(
     keep_going: bool,
     progress: &(dyn Fn(Progress) -> ControlFlow<()> + Sync),
 ) -> Result<Vec<Option<Estimate>>, EstimateError> {
-    let pair_record = |&(a, b): &(usize, usize)| PairRecord {
-        image_a: Some(images[a].label()),
-        image_b: Some(images[b].label()),
-        ..PairRecord::default()
-    };
+    // each job's pair record: its images' names
+    let pairs: Vec<PairRecord> = jobs
+        .iter()
+        .map(|&(a, b)| PairRecord {
+            image_a: images.get(a).map(ImageSource::label),
+            image_b: images.get(b).map(ImageSource::label),
+            ..PairRecord::default()
+        })
+        .collect();
     let control = RunControl { keep_going, cache: true, cancel: Cancel::new() };
     let report = |p: Progress| {
         if progress(p).is_break() {
@@ -109,13 +113,13 @@ pub fn estimate_image_pairs<S: ImageSource>(
         }
     };
     let all: Vec<Option<(usize, usize)>> = jobs.iter().copied().map(Some).collect();
-    let run =
-        estimate_jobs(nets, method, images, &all, &|j| pair_record(&jobs[j]), &control, &report)?;
+    let run = estimate_jobs(nets, method, images, &all, &pairs, &control, &report)?;
     let ms = run.stats.total_s * 1e3 / jobs.len().max(1) as f64;
-    jobs.iter()
+    pairs
+        .iter()
         .zip(run.outcomes)
-        .map(|(job, outcome)| match outcome {
-            Ok(found) => Ok(Some(found.into_estimate(record_method, &pair_record(job), ms))),
+        .map(|(pair, outcome)| match outcome {
+            Ok(found) => Ok(Some(found.into_estimate(record_method, pair, ms))),
             // an image unreadable under keep_going, a degenerate CNN output or, with
             // keep_going, a pair the method failed on: no estimate
             Err(failure) if failure.stops && !keep_going => Err(failure.into_error()),

@@ -107,15 +107,7 @@ pub(crate) fn run_pair_list(
             }
         }
     }
-    let run = estimate_jobs(
-        nets,
-        method,
-        &images,
-        &jobs,
-        &|i| pairs[i].clone(),
-        &options.control,
-        progress,
-    )?;
+    let run = estimate_jobs(nets, method, &images, &jobs, pairs, &options.control, progress)?;
     let per_pair_ms = run.stats.total_s * 1e3 / pairs.len() as f64;
     let mut records = Vec::with_capacity(pairs.len());
     let mut failed_pairs = Vec::new();

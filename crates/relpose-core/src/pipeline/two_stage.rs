@@ -1,6 +1,6 @@
 //! One pair by `features` (XFeat matches and the robust solver of [`crate::geometry`]) or
 //! `two-stage` (the CNN's pose first, then matches refined with it as the prior); the
-//! methods and their options are [`super::config`], pair lists [`super::feature_cache`].
+//! methods and their options are [`super::config`], many pairs [`super::engine`].
 //!
 //! Two-stage, per pair: (1) the CNN pose (the Siamese cache); (2) XFeat features of each
 //! image, once per run (up to [`super::config::DEFAULT_MAX_KEYPOINTS`] each); (3) plain matching
