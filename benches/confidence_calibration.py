@@ -40,7 +40,7 @@ import math
 import subprocess
 import sys
 import textwrap
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import date
 from pathlib import Path
 
@@ -50,6 +50,7 @@ from relpose.report import summarise
 
 REPO = Path(__file__).resolve().parent.parent
 CLI = REPO / "target" / "release" / "relpose"
+"""The binary that runs the scenes (``--cli`` another, to compare builds on the same pairs)."""
 SHARED = REPO.parent / "shared" / "data"
 THRESHOLD_DEG = 10.0
 L2 = 1.0
@@ -116,18 +117,20 @@ def run(args: list[str]) -> None:
         raise RuntimeError(f"{' '.join(args)}: {done.stderr.strip()}")
 
 
-def collect(scene: Scene, runs: Path, n_pairs: int) -> list[tuple[str, list[dict]]]:
+def collect(
+    scene: Scene, runs: Path, n_pairs: int, cli: Path = CLI
+) -> list[tuple[str, list[dict]]]:
     """The records of the scene's two runs (with K, without K), run where missing."""
     out = runs / scene.name
     out.mkdir(parents=True, exist_ok=True)
     if scene.synth_args is not None:
         folder = runs / "synth" / scene.name.removeprefix("synth_")
         if not (folder / "Rectified").is_dir():
-            run([str(CLI), "synth", "--out", str(folder), "--force", *scene.synth_args])
+            run([str(cli), "synth", "--out", str(folder), "--force", *scene.synth_args])
     pairs_file = out / "pairs.json"
     if not pairs_file.exists():
         every = out / "all_pairs.json"
-        run([str(CLI), "pairs", *scene.pairs_args, "--min-overlap", "0.3", "--out", str(every)])
+        run([str(cli), "pairs", *scene.pairs_args, "--min-overlap", "0.3", "--out", str(every)])
         pairs = json.loads(every.read_text())
         rng = np.random.default_rng(7)
         keep = sorted(rng.permutation(len(pairs))[:n_pairs].tolist())
@@ -142,9 +145,19 @@ def collect(scene: Scene, runs: Path, n_pairs: int) -> list[tuple[str, list[dict
     for variant, lst in (("k", pairs_file), ("no_k", no_k)):
         est = out / f"estimates_{variant}.json"
         if not est.exists():
-            run([str(CLI), "infer", "--pairs", str(lst), "--no-exif", "--out", str(est)])
+            run([str(cli), "infer", "--pairs", str(lst), "--no-exif", "--out", str(est)])
         results.append((variant, json.loads(est.read_text())))
     return results
+
+
+def collect_cnn(scene: Scene, runs: Path, cli: Path = CLI) -> list[dict]:
+    """The records of `--method cnn` on the scene's pairs (with K; the CNN takes none), run
+    where missing (after :func:`collect`, which draws the pairs)."""
+    out = runs / scene.name / "estimates_cnn.json"
+    if not out.exists():
+        lst = runs / scene.name / "pairs.json"
+        run([str(cli), "infer", "--pairs", str(lst), "--method", "cnn", "--out", str(out)])
+    return json.loads(out.read_text())
 
 
 # --- the model ---
@@ -232,8 +245,13 @@ class Model:
     with_cnn: np.ndarray
     without_cnn: np.ndarray
     cnn: np.ndarray
+    cnn_method: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    """`--method cnn`: the intercept alone (the log-odds of its share right on scenes the CNN
+    never saw)."""
 
     def predict(self, r: dict) -> float:
+        if str(r.get("method", "")).startswith("cnn"):
+            return float(sigmoid(self.cnn_method[0]))
         if r.get("source") == "cnn":
             x = np.array([1.0, *cnn_features(r)])
             return float(sigmoid(x @ self.cnn))
@@ -264,6 +282,16 @@ def fit(records: list[dict]) -> Model:
     )
     # (the unused cnn_far weight put back as 0, so that both weight vectors read the same inputs)
     return Model(w_with, np.insert(w_without, cnn_column + 1, 0.0), w_cnn)
+
+
+def fit_cnn_method(records: list[dict]) -> np.ndarray:
+    """The intercept of `--method cnn`'s confidence: the log-odds of its share within 10
+    degrees on the synthetic scenes among `records` (the shipped CNN was fine-tuned on half of
+    the views of every real scene here), that share kept within [0.5, n - 0.5] / n."""
+    synth = [r for r in records if r["_scene"].startswith("synth_") and not r["failed"]]
+    n = max(len(synth), 1)
+    share = min(max(sum(correct(r) for r in synth), 0.5), n - 0.5) / n
+    return np.array([math.log(share / (1.0 - share))])
 
 
 # --- measures ---
@@ -331,6 +359,7 @@ def rust_fit(model: Model, data: dict[str, list[dict]]) -> str:
             model.without_cnn,
         )
         + array("CNN", "The CNN's pose: whether K was unknown.", model.cnn)
+        + array("CNN_METHOD", "A pose of `--method cnn`: the intercept alone.", model.cnn_method)
     )
 
 
@@ -349,6 +378,7 @@ def main() -> int:
     ap.add_argument("--pairs", type=int, default=80, help="pairs per scene (default 80)")
     ap.add_argument("--fit", type=Path, help="write the model fitted on every scene here")
     ap.add_argument("--only", nargs="*", help="scene names to run (default: all)")
+    ap.add_argument("--cli", type=Path, default=CLI, help=f"the relpose binary (default {CLI})")
     ap.add_argument(
         "--hold-out",
         choices=["scene", "rig"],
@@ -356,16 +386,18 @@ def main() -> int:
         help="held out of each fit: the scene (default), or every world of a synthetic rig",
     )
     args = ap.parse_args()
-    if not CLI.exists():
-        print(f"build the CLI first: {CLI} is missing", file=sys.stderr)
+    if not args.cli.exists():
+        print(f"build the CLI first: {args.cli} is missing", file=sys.stderr)
         return 1
     data: dict[str, list[dict]] = {}
+    cnn_data: dict[str, list[dict]] = {}
     group_of: dict[str, str] = {}
     for scene in scenes(args.runs):
         if args.only and scene.name not in args.only:
             continue
         try:
-            runs = collect(scene, args.runs, args.pairs)
+            runs = collect(scene, args.runs, args.pairs, args.cli)
+            cnn_runs = collect_cnn(scene, args.runs, args.cli)
         except (RuntimeError, OSError) as e:
             print(f"{scene.name}: skipped ({e})", file=sys.stderr)
             continue
@@ -373,6 +405,11 @@ def main() -> int:
             {**r, "_variant": variant, "_scene": scene.name}
             for variant, recs in runs
             for r in recs
+            if r.get("roe_deg") is not None
+        ]
+        cnn_data[scene.name] = [
+            {**r, "_variant": "cnn", "_scene": scene.name}
+            for r in cnn_runs
             if r.get("roe_deg") is not None
         ]
         group_of[scene.name] = scene.held_out_as(args.hold_out)
@@ -426,8 +463,29 @@ def main() -> int:
         na, ra = a.get(bin_, (0, float("nan")))
         nb, rb = b_.get(bin_, (0, float("nan")))
         print(f"{bin_:<10} {na:>8} {ra:>6.2f} | {nb:>6} {rb:>6.2f}")
+    # `--method cnn`: a constant per fit, measured on the synthetic scenes held out of it
+    cnn_p, cnn_y = [], []
+    for name, recs in cnn_data.items():
+        if not name.startswith("synth_"):
+            continue
+        held_out = group_of[name]
+        w = fit_cnn_method(
+            [r for other, rs in cnn_data.items() if group_of[other] != held_out for r in rs]
+        )
+        cnn_p.append(np.full(len(recs), float(sigmoid(w[0]))))
+        cnn_y.append(np.array([correct(r) for r in recs], dtype=float))
+    if cnn_p:
+        p, y = np.concatenate(cnn_p), np.concatenate(cnn_y)
+        real = [r for name, rs in cnn_data.items() if not name.startswith("synth_") for r in rs]
+        print(
+            f"\n--method cnn, synthetic scenes held out: {len(y)} poses, right {y.mean():.3f}, "
+            f"confidence {p.min():.3f}-{p.max():.3f}, ECE {ece(p, y):.3f}; the real scenes "
+            f"(half of whose views the CNN was fine-tuned on): {len(real)} poses, right "
+            f"{np.mean([correct(r) for r in real]):.3f}"
+        )
     if args.fit:
         model = fit([r for rs in data.values() for r in rs])
+        model.cnn_method = fit_cnn_method([r for rs in cnn_data.values() for r in rs])
         args.fit.write_text(rust_fit(model, data))
         # in the house layout (rustfmt.toml), as `make lint` checks
         subprocess.run(["rustfmt", "--edition", "2024", str(args.fit)], check=False)

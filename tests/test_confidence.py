@@ -40,14 +40,14 @@ def _weights() -> dict[str, np.ndarray]:
 def test_the_cores_confidence_is_the_fitted_model(cli: Path, data: Path, tmp_path: Path) -> None:
     bench = _bench()
     w = _weights()
-    assert set(w) == {"WITH_CNN", "WITHOUT_CNN", "CNN"}
+    assert set(w) == {"WITH_CNN", "WITHOUT_CNN", "CNN", "CNN_METHOD"}
     assert len(w["WITH_CNN"]) == len(bench.MATCH_FEATURES) + 1
     # the script's features are the core's, by name and order
     core = (FIT.parent / "confidence.rs").read_text()
     names = re.search(r"MATCH_FEATURES: \[&str; \d+\] = \[([^\]]*)\]", core)
     assert names is not None
     assert re.findall(r'"(\w+)"', names.group(1)) == bench.MATCH_FEATURES
-    model = bench.Model(w["WITH_CNN"], w["WITHOUT_CNN"], w["CNN"])
+    model = bench.Model(w["WITH_CNN"], w["WITHOUT_CNN"], w["CNN"], w["CNN_METHOD"])
     every = tmp_path / "all.json"
     scan = data / "dtu_scan24_384" / "scan24_par.txt"
     subprocess.run(
@@ -66,7 +66,7 @@ def test_the_cores_confidence_is_the_fitted_model(cli: Path, data: Path, tmp_pat
     )
     seen = set()
     for variant, lst in (("k", with_k), ("no_k", no_k)):
-        for method in ("two-stage", "features"):
+        for method in ("two-stage", "features", "cnn"):
             out = tmp_path / f"{variant}-{method}.json"
             subprocess.run(
                 [cli, "infer", "--pairs", lst, "--method", method, "--no-exif", "--out", out],
@@ -77,8 +77,9 @@ def test_the_cores_confidence_is_the_fitted_model(cli: Path, data: Path, tmp_pat
                 if r["failed"]:
                     continue
                 r["_variant"], r["_scene"] = variant, "test"
-                seen.add((method, r["source"], r.get("cnn_deg") is not None))
+                seen.add((method, r.get("source"), r.get("cnn_deg") is not None))
                 assert 0.0 <= r["confidence"] <= 1.0, r
                 assert r["confidence"] == pytest.approx(model.predict(r), abs=1e-6), r
-    # matches with the CNN at hand (two-stage) and without (features)
-    assert {("two-stage", "matches", True), ("features", "matches", False)} <= seen, seen
+    # matches with the CNN at hand (two-stage) and without (features), the CNN alone
+    want = {("two-stage", "matches", True), ("features", "matches", False), ("cnn", None, False)}
+    assert want <= seen, seen

@@ -335,7 +335,8 @@ def test_the_cnn_method_keeps_its_record_fields(two_stage: _relpose.Estimator) -
     cnn = _relpose.Estimator(threads=2, method="cnn")
     e = cnn.estimate(EXAMPLE_A, EXAMPLE_B)
     assert cnn.method == "cnn" and e.method == "cnn:default"
-    assert (e.source, e.confidence, e.intrinsics) == (None, None, None)
+    assert (e.source, e.intrinsics) == (None, None)
+    assert e.confidence is not None and 0.0 < e.confidence < 0.5
     with pytest.raises(ValueError, match="K_a / K_b"):
         cnn.estimate(EXAMPLE_A, EXAMPLE_B, K_a=np.eye(3))
     (rec,) = cnn.estimate_pairs([_example_pair()])

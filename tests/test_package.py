@@ -55,7 +55,10 @@ def test_the_default_method_is_the_clis(cli):
     shown = repr(pose)
     assert "Some(" not in shown and shown.startswith("PoseEstimate(method='two-stage:default', ")
     assert f"source='{record['source']}'" in shown and f"confidence={pose.confidence:.3f}" in shown
-    assert "source=None, confidence=None" in repr(relpose.Estimator(method="cnn").estimate(A, B))
+    # the CNN alone: no source, its fitted confidence (a probability, low on unseen scenes)
+    alone = relpose.Estimator(method="cnn").estimate(A, B)
+    assert f"source=None, confidence={alone.confidence:.3f}" in repr(alone)
+    assert 0.0 < alone.confidence < 0.5
 
 
 def test_every_option_gives_the_clis_record(cli):

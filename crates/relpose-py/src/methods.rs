@@ -75,8 +75,8 @@ impl PyPoseEstimate {
         self.estimate.record.source.as_deref()
     }
 
-    /// The probability that the pose is within 10 degrees (the larger of ROE and RTE; features
-    /// and two-stage, docs/FORMATS.md); None for the CNN method.
+    /// The probability that the pose is within 10 degrees (the larger of ROE and RTE,
+    /// docs/FORMATS.md); None for a record that has none.
     #[getter]
     fn confidence(&self) -> Option<f64> {
         self.estimate.record.confidence

@@ -220,6 +220,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 text,
                 "source:         {source} ({n} inliers, confidence {c:.2}, intrinsics {k})"
             )?;
+        } else if let Some(c) = record.confidence {
+            writeln!(text, "confidence:     {c:.2}")?;
         }
         if let Some(d) = record.degeneracy.as_deref().filter(|d| *d != "none") {
             writeln!(text, "degeneracy:     {d}")?;

@@ -63,9 +63,9 @@ pub struct MethodArgs {
     #[arg(help_heading = "Matching", long, default_value_t = DEFAULT_MAX_SIDE, value_name = "PIXELS", value_parser = parse_max_side)]
     pub feature_max_side: u32,
     /// LighterGlue's mean matching probability over a pose's inliers below which the pose is
-    /// not trusted (textureless shading, repeated structure): it is matched again and, under
-    /// two-stage, replaced by the CNN's when nothing better is found and its confidence is
-    /// no higher than the CNN's; 0 turns it off.
+    /// weak (textureless shading, repeated structure): its pair is matched again with every
+    /// keypoint, and the pose of the two with the higher confidence is replaced by the CNN's
+    /// where the CNN's confidence is higher (two-stage); 0 turns it off.
     #[arg(help_heading = "Matching", long, default_value_t = MIN_MATCH_SCORE, value_name = "P", value_parser = parse_probability)]
     pub min_match_score: f64,
     /// Without intrinsics: a focal length counts as supported by the matches when its pose

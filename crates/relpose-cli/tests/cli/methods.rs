@@ -62,7 +62,7 @@ fn features_and_two_stage_on_real_pairs() {
             assert!(r["inliers"].as_u64().unwrap() >= 15);
         }
     }
-    // the CNN alone: no source/confidence fields, as before
+    // the CNN alone: no source, and the confidence fitted for it (low: a prior, not an answer)
     let out = dir.path().join("cnn.json");
     let o = relpose()
         .args(["infer", "--method", "cnn", "--pairs"])
@@ -76,6 +76,8 @@ fn features_and_two_stage_on_real_pairs() {
     assert!(o.status.success(), "{}", stderr(&o));
     let cnn = estimates(&out);
     assert!(cnn[0].get("source").is_none() && cnn[0]["method"] == "cnn:default");
+    let c = cnn[0]["confidence"].as_f64().unwrap();
+    assert!(c > 0.0 && c < 0.5 && cnn.iter().all(|r| r["confidence"] == c), "{cnn:?}");
 }
 
 #[test]

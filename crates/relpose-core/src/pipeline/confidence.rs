@@ -4,7 +4,7 @@
 //! `benches/confidence_calibration.py --fit` on real and synthetic scenes; that script also
 //! measures the calibration with every scene held out of the fit (docs/RESULTS.md).
 
-use super::confidence_fit::{CNN, WITH_CNN, WITHOUT_CNN};
+use super::confidence_fit::{CNN, CNN_METHOD, WITH_CNN, WITHOUT_CNN};
 use super::intrinsics::IntrinsicsSource;
 use super::two_stage::UNDETERMINED_CONFIDENCE;
 use crate::pose::PoseDegeneracy;
@@ -105,6 +105,12 @@ pub fn cnn_confidence(k_unknown: bool) -> f64 {
     logistic(&CNN, &[f64::from(u8::from(k_unknown))])
 }
 
+/// The probability that a pose of `--method cnn` (the CNN alone, on any pair) is within 10
+/// degrees: how often it is on scenes the CNN never saw.
+pub fn cnn_method_confidence() -> f64 {
+    logistic(&CNN_METHOD, &[])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -147,5 +153,7 @@ mod tests {
         for k_unknown in [true, false] {
             assert!((0.0..=1.0).contains(&cnn_confidence(k_unknown)));
         }
+        let alone = cnn_method_confidence();
+        assert!((alone - 1.0 / (1.0 + (-CNN_METHOD[0]).exp())).abs() < 1e-12);
     }
 }

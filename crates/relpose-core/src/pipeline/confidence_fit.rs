@@ -7,13 +7,15 @@
 
 /// A pose from matches with the CNN's at hand (two-stage): MATCH_FEATURES.
 pub const WITH_CNN: [f64; 11] = [
-    -5.9591, 1.05217, 2.5689, -1.2379, -0.66374, -0.876125, 0.0, -0.82019, 0.319736, 0.103437,
-    -0.939819,
+    -6.87753, 1.27579, 1.88814, -0.913317, -0.709196, -0.836863, 0.0, -0.806177, 0.324274,
+    0.141859, -0.92018,
 ];
 /// A pose from matches without a CNN (features): MATCH_FEATURES, `cnn_far` unused.
 pub const WITHOUT_CNN: [f64; 11] = [
-    -8.05634, 1.34758, 1.91431, -0.888599, -0.602831, -0.786704, 0.0, 0.0, 0.207831, 0.0275398,
-    -0.974207,
+    -8.81944, 1.56303, 1.26242, -0.750503, -0.624401, -0.752625, 0.0, 0.0, 0.220719, 0.0538702,
+    -0.929437,
 ];
 /// The CNN's pose: whether K was unknown.
-pub const CNN: [f64; 2] = [-4.08123, 1.07967];
+pub const CNN: [f64; 2] = [-4.71345, 1.22762];
+/// A pose of `--method cnn`: the intercept alone.
+pub const CNN_METHOD: [f64; 1] = [-3.85015];

@@ -151,29 +151,23 @@ pub struct TwoStageOptions {
     pub ransac: RansacOptions,
     /// The CNN prior's angular sigma, degrees.
     pub prior_sigma_deg: f64,
-    /// Fewer inliers than this and the matches' pose is not trusted outright: two-stage
-    /// keeps it only where its confidence is higher than the CNN's, else gives the CNN's;
-    /// `features`, which has no CNN, returns it with its (low) confidence.
-    pub min_inliers: usize,
     /// Fewer inliers than this and a pose from matches is never returned: the CNN's instead
     /// (two-stage), a failed pair (features); 0 (the default) asks for nothing
     /// (`--min-inliers`).
     pub required_inliers: usize,
     /// A pose from LighterGlue matches whose inliers' mean matching probability is below
-    /// this is not trusted either (nor counted as strong: it gets the second matching, not
-    /// the CNN's guide). On shading without texture LighterGlue finds 30-200 consistent
+    /// this is weak: it gets the second matching (not the CNN's guide). On shading without texture LighterGlue finds 30-200 consistent
     /// matches at probabilities of 0.2-0.45 that give wrong poses; on texture, 0.5-0.95
     /// (docs/RESULTS.md, two-stage). 0 turns the test off; not used with [`Matcher::Mnn`]
     /// (its scores are cosine similarities).
     pub min_match_score: f64,
     /// Plain matching with fewer inliers than this is matched again with every keypoint (as
-    /// is one below [`Self::min_match_score`]) and retried guided by the CNN (two-stage).
+    /// is one below [`Self::min_match_score`]) and retried guided by the CNN (two-stage). A
+    /// pose with fewer inliers, or scored below `min_match_score`, is weak: the CNN's pose
+    /// replaces it where the fitted confidence gives the CNN's the better odds.
     pub guided_below: usize,
     /// Half-width of the guide's epipolar band in prior sigmas.
     pub guide_sigmas: f64,
-    /// When matching is weak, poses from matches whose rotation is within this many prior
-    /// sigmas of the CNN's are preferred to those that are not (then: most inliers).
-    pub agree_sigmas: f64,
     /// Without intrinsics: the focal lengths the matches support are those whose pose has at
     /// least this share of the best-supported pose's inliers (the shared-focal solver's and
     /// the calibrated solver's at each of [`FOCAL_HYPOTHESES`]). Among them the CNN's rotation
@@ -200,16 +194,13 @@ impl Default for TwoStageOptions {
             // validation scans, five times faster (docs/RESULTS.md, two-stage)
             ransac: RansacOptions { max_iterations: 10_000, ..RansacOptions::default() },
             prior_sigma_deg: 15.0,
-            min_inliers: 30,
             required_inliers: 0,
             min_match_score: MIN_MATCH_SCORE,
-            // LighterGlue's matches are trusted from `min_inliers` on: re-matching guided by
-            // the CNN (and its preference for poses near the CNN's) only for weaker pairs;
-            // at 100 the preference replaced right poses of 45-85 inliers by the CNN's on
-            // the textured validation scan (benches/two_stage_validation.py --cli)
+            // re-matching guided by the CNN only for weaker pairs: at 100 its poses replaced
+            // right poses of 45-85 inliers by the CNN's on the textured validation scan
+            // (benches/two_stage_validation.py --cli)
             guided_below: 30,
             guide_sigmas: 1.0,
-            agree_sigmas: 2.0,
             min_focal_support: MIN_FOCAL_SUPPORT,
             prior_focal: PRIOR_FOCAL,
         }

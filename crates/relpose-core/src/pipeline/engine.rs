@@ -10,6 +10,7 @@ use std::collections::HashMap;
 use std::ops::ControlFlow;
 use std::time::Instant;
 
+use super::confidence::cnn_method_confidence;
 use super::config::{Matcher, Method, MethodOptions, Networks};
 use super::feature_cache::{FeatureCache, estimate_cached};
 use super::two_stage::PairEstimate;
@@ -56,7 +57,10 @@ impl Found {
         match self {
             Self::Cnn(pose) => Estimate {
                 pose: Some(pose),
-                record: EstimateRecord::new(method, pair, Some(&pose), time_ms),
+                record: EstimateRecord {
+                    confidence: Some(cnn_method_confidence()),
+                    ..EstimateRecord::new(method, pair, Some(&pose), time_ms)
+                },
                 correspondences: None,
             },
             Self::Pair(e) => e.into_estimate(method, pair, time_ms),

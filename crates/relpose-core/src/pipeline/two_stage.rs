@@ -11,11 +11,10 @@
 //! has fewer than `guided_below` inliers, (4) the same matches solved with the CNN pose as
 //! the [`PosePrior`], and mutual-nearest-neighbour matches restricted to candidates near the
 //! CNN's epipolar geometry (a band of [`TwoStageOptions::guide_sigmas`] prior sigmas) solved
-//! with it too: a pose whose rotation is within [`TwoStageOptions::agree_sigmas`] sigmas of
-//! the CNN's is preferred, then the most inliers; (5) the decision: the matches' pose when it
-//! has at least [`TwoStageOptions::min_inliers`] inliers and is not weak by its scores, or
-//! when its confidence is higher than the CNN's, else the CNN's (`features`, without a CNN:
-//! the best pose of the matches); never a pose from matches with fewer than
+//! with it too; (5) one decision: of these poses, the one the fitted model of
+//! [`super::confidence`] gives the best odds of being within 10 degrees; it is kept unless it
+//! is weak and the CNN's pose has the better odds (`features`, without a CNN: the best pose
+//! of the matches); never a pose from matches with fewer than
 //! [`TwoStageOptions::required_inliers`]. Each estimate says where it came from
 //! ([`EstimateSource`]), how sure it is (`confidence`) and which intrinsics it used
 //! ([`IntrinsicsSource`]).
@@ -201,9 +200,10 @@ impl Solved {
         self.score.is_none_or(|s| s >= opts.min_match_score)
     }
 
-    /// Whether this pose is kept rather than the CNN's (two-stage) or a failure (features).
-    fn trusted(&self, opts: &TwoStageOptions) -> bool {
-        self.inliers >= opts.min_inliers.max(opts.required_inliers) && self.scored_well(opts)
+    /// Whether this pose is kept rather than the CNN's whatever their odds: enough inliers
+    /// ([`TwoStageOptions::guided_below`]), scored well.
+    fn strong(&self, opts: &TwoStageOptions) -> bool {
+        self.inliers >= opts.guided_below && self.scored_well(opts)
     }
 }
 
@@ -473,56 +473,6 @@ pub fn estimate_pair(
         plain_matches(fa, fb, opts, glue)?
     };
     let glued = opts.matcher == Matcher::LighterGlue;
-    let mut best = solve(fa, fb, &plain, glued, k, None, cnn, opts);
-    // Few inliers: matched again, then guided by the CNN. Unsure (LighterGlue's mean
-    // probability over the inliers low: shading, repeated structure): matched again only;
-    // the CNN's guide is not asked, since on shading its epipolar band gathers as many
-    // consistent nearest neighbours as it is wide (the validation scans without texture).
-    let few_inliers = |b: &Option<Solved>| b.as_ref().is_none_or(|b| b.inliers < opts.guided_below);
-    let weak =
-        |b: &Option<Solved>| few_inliers(b) || b.as_ref().is_some_and(|b| !b.scored_well(opts));
-    // (scored well, inliers): of two poses of plain matches, the better
-    let strength = |s: &Solved| (s.scored_well(opts), s.inliers);
-    if weak(&best) && (has_more(fa) || has_more(fb)) {
-        // Weak: every detected keypoint (up to `max_keypoints`) matched again.
-        let more = plain_matches(fa, fb, opts, glue)?;
-        let solved = solve(fa, fb, &more, glued, k, None, cnn, opts);
-        if let Some(s) = solved
-            && best.as_ref().is_none_or(|b| strength(&s) > strength(b))
-        {
-            best = Some(s);
-            plain = more;
-        }
-    }
-    let mut guided = false;
-    if let (Some(prior), Some(k)) = (&prior, k)
-        && few_inliers(&best)
-    {
-        // Weak: the same matches with the CNN prior, and matches guided by its epipolar
-        // geometry; a pose whose rotation agrees with the CNN's (within `agree_sigmas`
-        // sigmas) beats one that does not, then the most inliers wins.
-        let limit = (opts.guide_sigmas * opts.prior_sigma_deg).to_radians();
-        let matches = guided_matches(fa, fb, k, prior, limit, &opts.matching);
-        let agrees = |s: &Solved| {
-            rotation_angle_deg(&s.pose, &prior.pose) <= opts.agree_sigmas * opts.prior_sigma_deg
-        };
-        let candidates = [
-            (best.take(), false),
-            (solve(fa, fb, &plain, glued, Some(k), Some(prior), None, opts), false),
-            (solve(fa, fb, &matches, false, Some(k), Some(prior), None, opts), true),
-        ];
-        // (scored well, agrees with the CNN, inliers): poses LighterGlue is unsure of last,
-        // then agreeing poses first, then the most inliers
-        let rank = |s: &Solved| (s.scored_well(opts), agrees(s), s.inliers);
-        for (candidate, is_guided) in candidates {
-            if let Some(c) = candidate
-                && best.as_ref().is_none_or(|b| rank(&c) > rank(b))
-            {
-                best = Some(c);
-                guided = is_guided;
-            }
-        }
-    }
     let intrinsics = |b: Option<&Solved>| match (k, b.and_then(|b| b.intrinsics)) {
         (Some(k), _) => k.source,
         (None, Some(source)) => source,
@@ -538,6 +488,48 @@ pub fn estimate_pair(
         parallax_deg: b.parallax_deg,
         sigmas_deg: b.sigmas_deg,
     };
+    // One decision: of every pose the matches give with the inliers asked for, the one the
+    // fitted model ([`super::confidence`]) gives the best odds of being within 10 degrees.
+    let odds = |b: &Option<Solved>| match b {
+        Some(b) if b.inliers >= opts.required_inliers => evidence(b).confidence(),
+        _ => f64::NEG_INFINITY,
+    };
+    let mut best = solve(fa, fb, &plain, glued, k, None, cnn, opts);
+    // Few inliers: matched again, then guided by the CNN. Unsure (LighterGlue's mean
+    // probability over the inliers low: shading, repeated structure): matched again only;
+    // the CNN's guide is not asked, since on shading its epipolar band gathers as many
+    // consistent nearest neighbours as it is wide (the validation scans without texture).
+    let few_inliers = |b: &Option<Solved>| b.as_ref().is_none_or(|b| b.inliers < opts.guided_below);
+    let weak =
+        |b: &Option<Solved>| few_inliers(b) || b.as_ref().is_some_and(|b| !b.scored_well(opts));
+    if weak(&best) && (has_more(fa) || has_more(fb)) {
+        // Weak: every detected keypoint (up to `max_keypoints`) matched again.
+        let more = plain_matches(fa, fb, opts, glue)?;
+        let solved = solve(fa, fb, &more, glued, k, None, cnn, opts);
+        if odds(&solved) > odds(&best) {
+            best = solved;
+            plain = more;
+        }
+    }
+    let mut guided = false;
+    if let (Some(prior), Some(k)) = (&prior, k)
+        && few_inliers(&best)
+    {
+        // Weak: the same matches with the CNN prior, and matches guided by its epipolar
+        // geometry, compete with the plain pose.
+        let limit = (opts.guide_sigmas * opts.prior_sigma_deg).to_radians();
+        let matches = guided_matches(fa, fb, k, prior, limit, &opts.matching);
+        let candidates = [
+            (solve(fa, fb, &plain, glued, Some(k), Some(prior), None, opts), false),
+            (solve(fa, fb, &matches, false, Some(k), Some(prior), None, opts), true),
+        ];
+        for (candidate, is_guided) in candidates {
+            if odds(&candidate) > odds(&best) {
+                best = candidate;
+                guided = is_guided;
+            }
+        }
+    }
     let from_matches = |b: &Solved| {
         let evidence = evidence(b);
         PairEstimate {
@@ -556,16 +548,17 @@ pub fn estimate_pair(
             correspondences: Some(b.fit.correspondences()),
         }
     };
-    // A pose from matches that is not trusted outright (few inliers, LighterGlue unsure)
-    // still beats the CNN's where the fitted confidence gives it the better odds; without
-    // the CNN's pose to fall back on (features), the best pose found, however weak. Either
-    // way with its confidence, unless it has fewer inliers than asked for.
-    let cnn_odds = cnn_confidence(k.is_none());
-    let weak_but_better = |b: &Solved| {
-        b.inliers >= opts.required_inliers && (cnn.is_none() || evidence(b).confidence() > cnn_odds)
-    };
+    // The CNN's pose (two-stage) competes with a weak pose only: its odds are fitted on the
+    // pairs whose matches were weak, and elsewhere a pose from matches at low odds is still
+    // far nearer than the CNN's (docs/RESULTS.md, confidence). Without it (features), the
+    // best pose found, however weak. Either way with its confidence, unless it has fewer
+    // inliers than asked for.
+    let kept = odds(&best) > f64::NEG_INFINITY
+        && (cnn.is_none()
+            || best.as_ref().is_some_and(|b| b.strong(opts))
+            || odds(&best) > cnn_confidence(k.is_none()));
     Ok(match best {
-        Some(b) if b.trusted(opts) || weak_but_better(&b) => from_matches(&b),
+        Some(b) if kept => from_matches(&b),
         other => {
             let source = intrinsics(other.as_ref());
             let (matches, inliers, match_score) =

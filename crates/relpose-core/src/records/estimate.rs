@@ -57,7 +57,7 @@ pub struct EstimateRecord {
     /// `features` / `two-stage`: where the pose came from (`matches` or `cnn`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub source: Option<String>,
-    /// `features` / `two-stage`: confidence in [0, 1] (docs/FORMATS.md).
+    /// The probability that the pose is within 10 degrees, in [0, 1] (docs/FORMATS.md).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub confidence: Option<f64>,
     /// `features` / `two-stage`: the intrinsics used (`pair_list`, `given`, `shared_focal`,

@@ -153,7 +153,7 @@ fn the_inlier_threshold_grows_with_the_working_resolution() {
 }
 
 #[test]
-fn lighterglue_poses_are_trusted_only_when_their_inliers_score_well() {
+fn lighterglue_poses_are_weak_when_their_inliers_score_low() {
     assert!((inlier_mean(&[0.2, 0.9, 0.5], &[true, false, true]) - 0.35).abs() < 1e-12);
     assert_eq!(inlier_mean(&[0.7], &[false]), 0.0);
     let (fa, fb) = two_views(nalgebra::Rotation3::identity(), Vector3::new(1.0, 0.0, 0.0));
@@ -165,12 +165,39 @@ fn lighterglue_poses_are_trusted_only_when_their_inliers_score_well() {
     let as_glue = solve(&fa, &fb, &m, true, Some(&known), None, None, &opts).unwrap();
     assert_eq!(as_glue.inliers, fa.len());
     assert!((as_glue.score.unwrap() - 0.3).abs() < 1e-6);
-    // 300 inliers at probability 0.3: not trusted; as cosine scores (mnn): trusted
-    assert!(!as_glue.scored_well(&opts) && !as_glue.trusted(&opts));
+    // 300 inliers at probability 0.3: weak; as cosine scores (mnn): not
+    assert!(!as_glue.scored_well(&opts));
     let as_mnn = solve(&fa, &fb, &m, false, Some(&known), None, None, &opts).unwrap();
-    assert!(as_mnn.score.is_none() && as_mnn.trusted(&opts));
+    assert!(as_mnn.score.is_none() && as_mnn.scored_well(&opts));
     let off = TwoStageOptions { min_match_score: 0.0, ..opts };
-    assert!(as_glue.trusted(&off));
+    assert!(as_glue.scored_well(&off));
     let bad = TwoStageOptions { min_match_score: 1.5, ..opts };
     assert!(bad.check().unwrap_err().to_string().contains("min_match_score"));
+}
+
+#[test]
+fn the_cnn_wins_only_where_the_model_gives_it_the_better_odds() {
+    let r = nalgebra::Rotation3::from_axis_angle(&Vector3::y_axis(), 0.2);
+    let c2 = Vector3::new(1.0, 0.2, 0.1);
+    let (fa, fb) = two_views(r, c2);
+    let truth =
+        RelativePose::new(nalgebra::UnitQuaternion::from_rotation_matrix(&r), &-(r * c2)).unwrap();
+    let k = Matrix3::new(800.0, 0.0, 319.5, 0.0, 800.0, 239.5, 0.0, 0.0, 1.0);
+    let known = PairIntrinsics { k_a: k, k_b: k, source: IntrinsicsSource::Given };
+    let off = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.7);
+    let cnn = RelativePose::new(off * truth.rotation, &truth.direction).unwrap();
+    // 300 exact matches beat a CNN 40 degrees off: the matches' pose, at its odds
+    let e = estimate_pair(&fa, &fb, Some(&known), Some(&cnn), &mnn(), None).unwrap();
+    assert_eq!(e.source, EstimateSource::Matches);
+    assert!(e.confidence > cnn_confidence(false), "{}", e.confidence);
+    let (roe, rte) = errors(&e.pose.unwrap(), &truth);
+    assert!(roe < 0.2 && rte < 0.5, "ROE {roe} RTE {rte}");
+    // asked for more inliers than any candidate has: no pose from matches competes, so the
+    // CNN's (two-stage) or none (features)
+    let strict = TwoStageOptions { required_inliers: 301, ..mnn() };
+    let e = estimate_pair(&fa, &fb, Some(&known), Some(&cnn), &strict, None).unwrap();
+    assert_eq!((e.source, e.pose), (EstimateSource::Cnn, Some(cnn)));
+    assert_eq!(e.confidence, cnn_confidence(false));
+    let e = estimate_pair(&fa, &fb, Some(&known), None, &strict, None).unwrap();
+    assert!(e.pose.is_none());
 }
