@@ -167,7 +167,7 @@ class Estimator:
         intrinsics: Sequence[float] | None = None,
         intrinsics_file: _Path | None = None,
         exif: bool = True,
-        keypoints: int = 1024,
+        keypoints: int = 2048,
         max_keypoints: int = 4096,
         feature_max_side: int | None = 1600,  # None: the stored size
         min_match_score: float = 0.4,

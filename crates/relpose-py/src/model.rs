@@ -205,7 +205,7 @@ impl Estimator {
 }
 
 // The keyword defaults above are literals (so that Python's signature shows them): the core's.
-const _: () = assert!(DEFAULT_KEYPOINTS == 1024 && DEFAULT_MAX_KEYPOINTS == 4096);
+const _: () = assert!(DEFAULT_KEYPOINTS == 2048 && DEFAULT_MAX_KEYPOINTS == 4096);
 const _: () = assert!(DEFAULT_MAX_SIDE == 1600 && MIN_MATCH_SCORE == 0.4);
 const _: () = assert!(MIN_FOCAL_SUPPORT == 0.9 && PRIOR_FOCAL == 1.0);
 
@@ -215,14 +215,14 @@ impl Estimator {
     #[pyo3(signature = (
         model = None, threads = None, batch_size = 16, runtime = None, method = "two-stage",
         intrinsics = None, intrinsics_file = None, exif = true,
-        keypoints = 1024, max_keypoints = 4096, feature_max_side = Some(1600),
+        keypoints = 2048, max_keypoints = 4096, feature_max_side = Some(1600),
         min_match_score = 0.4, matcher = "lighterglue", match_threshold = None,
         focal_support = 0.9, prior_focal = 1.0, min_inliers = 0
     ),
     // As the signature above, with feature_max_side's default as Python writes it (pyo3 shows
     // `Some(1600)` as `...`); tests/test_package.py checks the two agree.
     text_signature = "(model=None, threads=None, batch_size=16, runtime=None, \
-        method='two-stage', intrinsics=None, intrinsics_file=None, exif=True, keypoints=1024, \
+        method='two-stage', intrinsics=None, intrinsics_file=None, exif=True, keypoints=2048, \
         max_keypoints=4096, feature_max_side=1600, min_match_score=0.4, matcher='lighterglue', \
         match_threshold=None, focal_support=0.9, prior_focal=1.0, min_inliers=0)")]
     #[allow(clippy::too_many_arguments)] // Python keyword arguments

@@ -7,15 +7,15 @@
 
 /// A pose from matches with the CNN's at hand (two-stage): MATCH_FEATURES.
 pub const WITH_CNN: [f64; 11] = [
-    -6.87753, 1.27579, 1.88814, -0.913317, -0.709196, -0.836863, 0.0, -0.806177, 0.324274,
-    0.141859, -0.92018,
+    -6.08763, 1.55001, 1.1596, -3.68456, -0.304421, -1.52206, 0.0, -0.860091, 0.157726, 0.324404,
+    -0.978942,
 ];
 /// A pose from matches without a CNN (features): MATCH_FEATURES, `cnn_far` unused.
 pub const WITHOUT_CNN: [f64; 11] = [
-    -8.81944, 1.56303, 1.26242, -0.750503, -0.624401, -0.752625, 0.0, 0.0, 0.220719, 0.0538702,
-    -0.929437,
+    -7.93834, 1.7967, 0.494058, -3.61246, -0.206937, -1.41113, 0.0, 0.0, 0.0410779, 0.257923,
+    -1.00219,
 ];
 /// The CNN's pose: whether K was unknown.
-pub const CNN: [f64; 2] = [-4.71345, 1.22762];
+pub const CNN: [f64; 2] = [-3.4095, 0.0];
 /// A pose of `--method cnn`: the intercept alone.
 pub const CNN_METHOD: [f64; 1] = [-3.85015];

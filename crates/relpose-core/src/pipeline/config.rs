@@ -101,10 +101,10 @@ impl EstimateSource {
     }
 }
 
-/// XFeat keypoints per image matched first by `features` and `two-stage`: LighterGlue's
-/// cost grows with the square of the count (0.33 s of CPU per pair at 1024 keypoints on
-/// 1536x1024 castle images, 1.1 s at 2048, 3.5 s at 4096; benches/README.md).
-pub const DEFAULT_KEYPOINTS: usize = 1024;
+/// XFeat keypoints per image matched first by `features` and `two-stage`: twice 1024 halves
+/// the median ROE on outdoor photographs for about a quarter more time a pair
+/// (benches/README.md, "Keypoints of the first matching").
+pub const DEFAULT_KEYPOINTS: usize = 2048;
 
 /// XFeat keypoints per image matched when the first [`DEFAULT_KEYPOINTS`] give a weak pose
 /// (fewer than [`TwoStageOptions::guided_below`] inliers): wide baselines and little
