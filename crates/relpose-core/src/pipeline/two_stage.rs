@@ -553,10 +553,9 @@ pub fn estimate_pair(
     // far nearer than the CNN's (docs/RESULTS.md, confidence). Without it (features), the
     // best pose found, however weak. Either way with its confidence, unless it has fewer
     // inliers than asked for.
-    let kept = odds(&best) > f64::NEG_INFINITY
-        && (cnn.is_none()
-            || best.as_ref().is_some_and(|b| b.strong(opts))
-            || odds(&best) > cnn_confidence(k.is_none()));
+    let (best_odds, cnn_odds) = (odds(&best), cnn_confidence(k.is_none()));
+    let kept = best_odds > f64::NEG_INFINITY
+        && (cnn.is_none() || best.as_ref().is_some_and(|b| b.strong(opts)) || best_odds > cnn_odds);
     Ok(match best {
         Some(b) if kept => from_matches(&b),
         other => {
@@ -566,7 +565,7 @@ pub fn estimate_pair(
             PairEstimate {
                 pose: cnn.copied(),
                 source: EstimateSource::Cnn,
-                confidence: cnn_confidence(k.is_none()),
+                confidence: cnn_odds,
                 intrinsics: if cnn.is_some() { IntrinsicsSource::None } else { source },
                 matches,
                 inliers,
